@@ -1,0 +1,1 @@
+"""Shared node plumbing for the batwing packages (parameters, main loop, QoS)."""

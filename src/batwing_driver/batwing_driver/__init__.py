@@ -1,0 +1,1 @@
+"""batwing_driver."""

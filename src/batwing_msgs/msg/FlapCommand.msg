@@ -1,0 +1,16 @@
+# The flap command that both the rig (driver_node) and the twin (sim_node) follow,
+# on /batwing/flap_command.
+#
+# Units: SI. The wing's shoulder angle q1 follows q1(t) = -A*cos(phase) + q1_0 with
+# d(phase)/dt = 2*pi*f(t); f(t) moves from its current value to frequency_hz linearly over ramp_s.
+#
+# enable = false stops flapping: the frequency ramps to zero over ramp_s (0 = at once) and the
+# motors are then switched off. A command that is NaN, infinite, negative, above the receiver's
+# limits (max frequency, max ramp rate) or that arrives while the rig link is down is rejected:
+# never forwarded, counted and reported in batwing_msgs/RigStatus.
+
+std_msgs/Header header
+
+bool enable                    # true: flap at frequency_hz; false: stop
+float64 frequency_hz           # wing flapping frequency (gearbox output shaft) [Hz], > 0 when enabled
+float64 ramp_s                 # duration of the linear frequency ramp to the new value [s], >= 0

@@ -1,0 +1,42 @@
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'batwing_sim'
+
+
+def share_tree(*dirs):
+    """data_files entries installing each directory tree under share/<package>/."""
+    entries = []
+    for top in dirs:
+        for root, _, files in os.walk(top):
+            paths = [os.path.join(root, f) for f in files]
+            if paths:
+                entries.append((os.path.join('share', package_name, root), paths))
+    return entries
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    package_data={'': ['*.yaml', '*.json', '*.txt', '*.h', '*.hpp', '*.cpp', '*.ino']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml'] + glob('*.md')),
+    ] + share_tree('config', 'launch', 'urdf'),
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='batwing lab',
+    maintainer_email='batwing@example.com',
+    description='Digital twin of the batwing rig: the 4-DOF bat-wing model of the seed paper (kinematics, TMT dynamics with constraints, membrane spring network, quasi-steady aerodynamics, RK4) and its ROS node.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sim_node = batwing_sim.node:main',
+            'batwing-sim-report = batwing_sim.report:main',
+            'batwing-sim-sweep = batwing_sim.sweep:main',
+        ],
+    },
+)
