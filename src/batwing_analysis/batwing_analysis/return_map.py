@@ -1,0 +1,209 @@
+"""Return maps of peak sequences (the paper's Fig. 7) and their steady-state figures.
+
+A return map pairs each peak with the next one, (p_n, p_n+1). A steady limit cycle is a fixed
+point on the diagonal; the slope of the map there (a least-squares line through the recent
+pairs) estimates the cycle's Floquet multiplier: |slope| < 1 means the cycle attracts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from batwing_analysis.errors import AnalysisError, EmptySignalError
+
+
+@dataclass(frozen=True)
+class ReturnMapFigures:
+    """Figures of one signal's return map (NaN where undetermined)."""
+
+    peak_count: int
+    mean: float                  # of the recent peaks
+    spread: float                # standard deviation of the recent peaks
+    diagonal_distance: float     # RMS distance of the recent pairs from the diagonal
+    fixed_point_slope: float     # least-squares slope through the recent pairs
+    settled: bool
+    settling_time_s: float       # first peak to the first peak after which spread stays low
+    first_half_mean: float
+    second_half_mean: float
+    first_half_spread: float
+    second_half_spread: float
+    cycle_frequency_hz: float    # from the last peak interval
+    mean_cycle_frequency_hz: float  # from the recent peak intervals
+
+    def as_dict(self) -> dict[str, float | int | bool]:
+        return asdict(self)
+
+
+def pairs(values: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The return map: abscissae p_n and ordinates p_n+1."""
+    v = np.asarray(values, dtype=np.float64)
+    return v[:-1], v[1:]
+
+
+def fixed_point_slope(values: ArrayLike, rel_tol: float = 1e-9) -> float:
+    """Least-squares slope of p_n+1 against p_n; NaN with fewer than 3 pairs or no spread."""
+    x, y = pairs(values)
+    if x.size < 3:
+        return math.nan
+    dx = x - x.mean()
+    sxx = float(dx @ dx)
+    if sxx <= (rel_tol * max(1.0, float(np.abs(x).max()))) ** 2 * x.size:
+        return math.nan
+    return float(dx @ (y - y.mean()) / sxx)
+
+
+def diagonal_distance(values: ArrayLike) -> float:
+    """RMS perpendicular distance of the pairs from the diagonal p_n+1 = p_n."""
+    x, y = pairs(values)
+    if x.size == 0:
+        return math.nan
+    return float(np.sqrt(np.mean((y - x) ** 2) / 2.0))
+
+
+def settling_index(values: ArrayLike, threshold: float, window: int) -> int | None:
+    """First peak k after which the spread (std over ``window`` peaks) stays under threshold.
+
+    Returns None when the record never settles (or is shorter than one window).
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if window < 2:
+        raise AnalysisError(f'settling window {window!r} must be >= 2 peaks')
+    if v.size < window:
+        return None
+    w = np.lib.stride_tricks.sliding_window_view(v, window)
+    s = w.std(axis=1)
+    bad = np.flatnonzero(s >= threshold)
+    if bad.size == 0:
+        return 0
+    k = int(bad[-1]) + 1
+    return k if k < s.size else None
+
+
+def cycle_frequencies(times_s: ArrayLike) -> NDArray[np.float64]:
+    """Cycle-by-cycle frequency [Hz] from the intervals between successive peaks."""
+    t = np.asarray(times_s, dtype=np.float64)
+    dt = np.diff(t)
+    with np.errstate(divide='ignore'):
+        return np.where(dt > 0.0, 1.0 / np.where(dt > 0.0, dt, 1.0), math.nan)
+
+
+def _mean_std(v: NDArray[np.float64]) -> tuple[float, float]:
+    if v.size == 0:
+        return math.nan, math.nan
+    return float(v.mean()), float(v.std())
+
+
+def return_map_figures(times_s: ArrayLike, values: ArrayLike, recent: int = 50,
+                       settle_threshold: float | None = None,
+                       settle_window: int = 5) -> ReturnMapFigures:
+    """Figures of the return map of the peaks (times [s], values) of one signal.
+
+    ``recent``: how many of the latest peaks the mean, spread, diagonal distance, slope and
+    mean frequency use. ``settle_threshold``: spread (std over ``settle_window`` peaks) under
+    which the signal counts as settled, in signal units; None uses 2 % of the mean |peak|.
+    The first/second halves split the peaks of the whole record by count, as the paper colours
+    its Fig. 7.
+    """
+    t = np.asarray(times_s, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    if v.size == 0:
+        raise EmptySignalError('no peaks: cannot build a return map of an empty peak series')
+    if t.shape != v.shape:
+        raise AnalysisError(f'peak times {t.shape} and values {v.shape} differ in shape')
+    if recent < 2:
+        raise AnalysisError(f'recent {recent!r} must be >= 2 peaks')
+    r = v[-recent:]
+    mean, spread = _mean_std(r)
+    if settle_threshold is None:
+        settle_threshold = 0.02 * float(np.mean(np.abs(v)))
+    k = settling_index(v, settle_threshold, settle_window)
+    half = v.size // 2
+    m1, s1 = _mean_std(v[:half])
+    m2, s2 = _mean_std(v[half:])
+    f = cycle_frequencies(t[-recent:])
+    return ReturnMapFigures(
+        peak_count=int(v.size), mean=mean, spread=spread,
+        diagonal_distance=diagonal_distance(r), fixed_point_slope=fixed_point_slope(r),
+        settled=k is not None,
+        settling_time_s=float(t[k] - t[0]) if k is not None else math.nan,
+        first_half_mean=m1, second_half_mean=m2, first_half_spread=s1, second_half_spread=s2,
+        cycle_frequency_hz=float(f[-1]) if f.size else math.nan,
+        mean_cycle_frequency_hz=float(np.nanmean(f)) if f.size and np.isfinite(f).any()
+        else math.nan)
+
+
+class PeakHistory:
+    """The peaks of one signal so far (bounded), with their return-map figures on demand."""
+
+    def __init__(self, capacity: int = 100_000) -> None:
+        self.capacity = capacity
+        self._t = np.empty(0)
+        self._v = np.empty(0)
+        self.count = 0
+
+    def extend(self, times_s: ArrayLike, values: ArrayLike) -> None:
+        self._t = np.concatenate((self._t, np.asarray(times_s, dtype=np.float64)))
+        self._v = np.concatenate((self._v, np.asarray(values, dtype=np.float64)))
+        self.count += int(np.asarray(values).size)
+        if self._v.size > self.capacity:
+            self._t, self._v = self._t[-self.capacity:], self._v[-self.capacity:]
+
+    @property
+    def times_s(self) -> NDArray[np.float64]:
+        return self._t
+
+    @property
+    def values(self) -> NDArray[np.float64]:
+        return self._v
+
+
+@dataclass(frozen=True)
+class CycleFigures:
+    """Rig against twin over one cycle of the twin (its peak to its next peak)."""
+
+    cycle_start_s: float
+    cycle_period_s: float
+    phase_lag_s: float
+    phase_lag_rad: float
+    amplitude_ratio: float
+    rig_mean_a: float
+    twin_mean_a: float
+
+
+def compare_cycle(twin_peak_t0: float, twin_peak_t1: float, rig_peak_times: ArrayLike,
+                  rig_t: ArrayLike, rig_x: ArrayLike, twin_t: ArrayLike,
+                  twin_x: ArrayLike) -> CycleFigures | None:
+    """Lag and amplitude of the rig against the twin over the twin cycle [t0, t1).
+
+    The lag is the rig peak nearest to t0 (within half a period) minus t0, positive when the
+    rig lags. Amplitudes are peak-to-peak of the filtered samples over the twin cycle and over
+    the same cycle shifted by the lag for the rig. None when no rig peak matches or a window
+    has fewer than 3 samples.
+    """
+    period = twin_peak_t1 - twin_peak_t0
+    if not period > 0.0:
+        return None
+    rp = np.asarray(rig_peak_times, dtype=np.float64)
+    if rp.size == 0:
+        return None
+    j = int(np.argmin(np.abs(rp - twin_peak_t0)))
+    lag = float(rp[j] - twin_peak_t0)
+    if abs(lag) > 0.5 * period:
+        return None
+    rt, rx = np.asarray(rig_t), np.asarray(rig_x)
+    tt, tx = np.asarray(twin_t), np.asarray(twin_x)
+    twin_sel = (tt >= twin_peak_t0) & (tt < twin_peak_t1)
+    rig_sel = (rt >= twin_peak_t0 + lag) & (rt < twin_peak_t1 + lag)
+    if np.count_nonzero(twin_sel) < 3 or np.count_nonzero(rig_sel) < 3:
+        return None
+    twin_ptp = float(np.ptp(tx[twin_sel]))
+    rig_ptp = float(np.ptp(rx[rig_sel]))
+    return CycleFigures(
+        cycle_start_s=float(twin_peak_t0), cycle_period_s=float(period), phase_lag_s=lag,
+        phase_lag_rad=2.0 * math.pi * lag / period,
+        amplitude_ratio=rig_ptp / twin_ptp if twin_ptp > 0.0 else math.nan,
+        rig_mean_a=float(rx[rig_sel].mean()), twin_mean_a=float(tx[twin_sel].mean()))

@@ -1,0 +1,88 @@
+"""Streaming peaks equal find_peaks on the whole series, whatever the chunking."""
+
+import numpy as np
+import pytest
+from scipy import signal as sps
+
+from batwing_analysis.errors import PeakSettingsError
+from batwing_analysis.filters import design_lowpass, lowpass
+from batwing_analysis.peaks import Peaks, PeakSettings, StreamingPeakDetector, detect_peaks
+
+
+def _noisy_cycle(n=30_000, fs=500.0, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    x = (0.3 + 0.2 * np.sin(2 * np.pi * 2.5 * t) + 0.05 * np.sin(2 * np.pi * 7.5 * t + 1)
+         + 0.03 * rng.standard_normal(n))
+    return t, x
+
+
+def _stream(det, t, x, rng, max_chunk=200):
+    parts, i = [], 0
+    while i < x.size:
+        n = int(rng.integers(0, max_chunk))
+        parts.append(det.process(t[i:i + n], x[i:i + n]))
+        i += n
+    parts.append(det.flush())
+    return Peaks.concat(parts)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+@pytest.mark.parametrize('wlen', [51, 200, 401])
+def test_streaming_equals_find_peaks(seed, wlen):
+    t, raw = _noisy_cycle(seed=seed)
+    x = lowpass(raw, design_lowpass(15.0, 500.0, 4))
+    s = PeakSettings(prominence=0.05, wlen=wlen)
+    ref, props = sps.find_peaks(x, **s.find_peaks_kwargs())
+    got = _stream(StreamingPeakDetector(s), t, x, np.random.default_rng(seed))
+    np.testing.assert_array_equal(got.index, ref)
+    np.testing.assert_allclose(got.prominence, props['prominences'], rtol=0, atol=0)
+    np.testing.assert_array_equal(got.value, x[ref])
+    assert ref.size > 50
+
+
+def test_raw_noise_is_not_double_counted():
+    t, raw = _noisy_cycle(seed=5)
+    s = PeakSettings(prominence=0.15, wlen=200)
+    peaks = detect_peaks(t, lowpass(raw, design_lowpass(15.0, 500.0, 4)), s)
+    # 2.5 Hz for 60 s: one peak per cycle, never a noise ripple.
+    assert peaks.index.size in (149, 150)
+    assert np.all(np.diff(peaks.time_s) > 0.3)
+
+
+def test_plateaus_and_heights_match_scipy():
+    rng = np.random.default_rng(3)
+    x = np.round(rng.standard_normal(5000).cumsum() * 2) / 2  # many flat tops
+    t = np.arange(x.size) * 1.0
+    s = PeakSettings(prominence=1.0, wlen=31, height=0.0)
+    ref, _ = sps.find_peaks(x, **s.find_peaks_kwargs())
+    got = _stream(StreamingPeakDetector(s), t, x, rng, max_chunk=17)
+    np.testing.assert_array_equal(got.index, ref)
+    np.testing.assert_array_equal(detect_peaks(t, x, s).index, ref)
+
+
+def test_group_delay_corrects_peak_times():
+    fs = 1000.0
+    d = design_lowpass(20.0, fs, 4)
+    t = np.arange(10_000) / fs
+    x = np.cos(2 * np.pi * 1.0 * t)  # peaks at whole seconds
+    peaks = detect_peaks(t, lowpass(x, d), PeakSettings(0.5, 500), delay_s=d.group_delay_s)
+    err = peaks.time_s - np.round(peaks.time_s)
+    assert peaks.index.size >= 8
+    assert np.abs(err[1:]).max() <= 1.5 / fs
+
+
+def test_memory_bounded():
+    s = PeakSettings(prominence=0.05, wlen=100)
+    det = StreamingPeakDetector(s)
+    t, x = _noisy_cycle(n=50_000)
+    for i in range(0, x.size, 10):
+        det.process(t[i:i + 10], x[i:i + 10])
+        assert det._x.size <= 3 * s.wlen
+
+
+@pytest.mark.parametrize('kw', [dict(prominence=0.0, wlen=10), dict(prominence=1.0, wlen=2),
+                                dict(prominence=float('nan'), wlen=10)])
+def test_bad_settings(kw):
+    with pytest.raises(PeakSettingsError):
+        PeakSettings(**kw)
