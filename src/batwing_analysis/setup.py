@@ -30,7 +30,7 @@ setup(
     zip_safe=False,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
-    description=('Analysis of batwing runs: streaming low-pass, peak detection and return maps, '
+    description='batwing analysis: low-pass, peaks, return maps, live and offline.',
                  'live (analysis_node) and offline from rosbag2 bags (batwing-analyze).'),
     license='Apache-2.0',
     entry_points={

@@ -30,7 +30,7 @@ setup(
     zip_safe=False,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
-    description='The whole batwing graph: launch file and main job, rosbag2 recorder and player, a small topic inspector.',
+    description='The batwing graph: launch, main job, recorder, player, inspector.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -30,7 +30,7 @@ setup(
     zip_safe=False,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
-    description='Driver of the batwing rig: Arduino Uno firmware, binary serial protocol, the serial bridge node and a hardware-free rig on a pseudo-terminal.',
+    description='The batwing rig: firmware, serial protocol, driver_node, hardware-free rig.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

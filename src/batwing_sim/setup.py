@@ -30,7 +30,7 @@ setup(
     zip_safe=False,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
-    description='Digital twin of the batwing rig: the 4-DOF bat-wing model of the seed paper (kinematics, TMT dynamics with constraints, membrane spring network, quasi-steady aerodynamics, RK4) and its ROS node.',
+    description='The batwing digital twin: 4-DOF bat-wing model of the seed paper, and sim_node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -1,0 +1,62 @@
+"""Fixtures shared by every test of the workspace (package unit tests and tests/)."""
+
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+import sys
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / 'tests'))
+
+from batwing_testing import NodeProcess, ros_env  # noqa: E402
+
+_DOMAIN_BASE = int(os.environ.get('BATWING_TEST_DOMAIN_BASE', '100'))
+_DOMAIN_SPAN = int(os.environ.get('BATWING_TEST_DOMAIN_SPAN', '100'))
+_domains = itertools.count()
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A ROS_DOMAIN_ID of this test's own (BATWING_TEST_DOMAIN_BASE + n mod SPAN)."""
+    return _DOMAIN_BASE + next(_domains) % _DOMAIN_SPAN
+
+
+@pytest.fixture
+def node_env(domain_id: int) -> dict[str, str]:
+    """Environment for this test's child processes: its domain, LOCALHOST discovery."""
+    return ros_env(domain_id)
+
+
+@pytest.fixture
+def start_node(node_env, tmp_path):
+    """Start installed executables as processes; all are stopped (SIGINT, then SIGKILL) after."""
+    started: list[NodeProcess] = []
+
+    def start(package: str, name: str, *args: str, params: dict | None = None,
+              ros_args: tuple[str, ...] = (), env: dict[str, str] | None = None) -> NodeProcess:
+        proc = NodeProcess(package, name, env or node_env, tmp_path / 'logs', args=args,
+                           ros_args=ros_args, params=params)
+        started.append(proc)
+        return proc
+
+    yield start
+    for proc in started:
+        proc.__exit__(None, None, None)
+
+
+@pytest.fixture
+def rclpy_node(domain_id: int):
+    """An rclpy node in the test process, on the test's domain, in a context of its own."""
+    import rclpy
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node(f'test_probe_{os.getpid()}', context=context)
+    try:
+        yield node
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)

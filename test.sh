@@ -1,0 +1,16 @@
+#!/usr/bin/env bash
+# The test command (README): builds the environment if needed, lints, runs every test.
+# Extra arguments go to pytest, e.g. ./test.sh -k driver -x
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")"
+scripts/bootstrap.sh --firmware
+set +u
+# shellcheck source=scripts/env.sh
+source scripts/env.sh
+set -u
+export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST   # tests never leave this machine
+export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-99}"
+echo "== ruff (line length 99)"
+ruff check .
+echo "== pytest"
+python -m pytest --durations=15 "$@"

@@ -1,0 +1,93 @@
+"""Each node runs as its own installed process, is seen in the graph, and stops cleanly.
+
+The installed executables are started exactly as ``ros2 run <package> <executable>`` would
+start them (install/<package>/lib/<package>/<executable>).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from batwing_testing import wait_until
+
+# node name -> (package, executable, published (topic, type), subscribed (topic, type))
+NODES = {
+    'sim_node': ('batwing_sim', 'sim_node', [
+        ('/batwing/sim/joint_states', 'sensor_msgs/msg/JointState'),
+        ('/batwing/sim/aero_wrench', 'geometry_msgs/msg/WrenchStamped'),
+        ('/batwing/sim/tip', 'geometry_msgs/msg/PointStamped'),
+        ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
+        ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
+    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')]),
+    'driver_node': ('batwing_driver', 'driver_node', [
+        ('/batwing/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
+        ('/batwing/rig_status', 'batwing_msgs/msg/RigStatus'),
+        ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
+    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')]),
+    'analysis_node': ('batwing_analysis', 'analysis_node', [
+        ('/batwing/analysis/return_map', 'batwing_msgs/msg/ReturnMap'),
+    ], [
+        ('/batwing/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
+        ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
+    ]),
+}
+
+# a parameter each node must refuse: (name, value as given on the command line)
+BAD_PARAMETERS = {
+    'sim_node': [('publish_rate_hz', '-5.0'), ('publish_rate_hz', 'fast')],
+    'driver_node': [('sample_rate_hz', '-1'), ('lowpass_cutoff_hz', 'nan')],
+    'analysis_node': [('cutoff_hz', '-3.0')],
+}
+
+
+def _topics(pairs):
+    return {(name, t) for name, types in pairs for t in types}
+
+
+@pytest.mark.parametrize('node_name', sorted(NODES))
+def test_node_is_seen_in_the_graph_and_exits_cleanly_on_sigint(node_name, start_node,
+                                                               rclpy_node):
+    package, exe, published, subscribed = NODES[node_name]
+    proc = start_node(package, exe)
+
+    def seen():
+        assert proc.alive(), f'{exe} died:\n{proc.output()[-3000:]}'
+        return (node_name, '/') in rclpy_node.get_node_names_and_namespaces()
+    wait_until(seen, 20.0, what=f'{node_name} in the graph')
+
+    def has_topics():
+        assert proc.alive(), f'{exe} died:\n{proc.output()[-3000:]}'
+        pubs = _topics(rclpy_node.get_publisher_names_and_types_by_node(node_name, '/'))
+        subs = _topics(rclpy_node.get_subscriber_names_and_types_by_node(node_name, '/'))
+        return set(published) <= pubs and set(subscribed) <= subs
+    try:
+        wait_until(has_topics, 10.0, what=f'the topics of {node_name}')
+    except TimeoutError:
+        pubs = rclpy_node.get_publisher_names_and_types_by_node(node_name, '/')
+        subs = rclpy_node.get_subscriber_names_and_types_by_node(node_name, '/')
+        pytest.fail(f'{node_name} publishes {pubs} and subscribes {subs}; expected at least '
+                    f'{published} and {subscribed}')
+
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    code = proc.proc.wait(timeout=10)
+    elapsed = time.monotonic() - t0
+    assert code == 0, f'{exe} exited {code} on SIGINT:\n{proc.output()[-3000:]}'
+    assert elapsed < 2.0, f'{exe} took {elapsed:.2f} s to exit after SIGINT'
+
+
+@pytest.mark.parametrize('node_name,param,value', [
+    (node, p, v) for node, cases in sorted(BAD_PARAMETERS.items()) for p, v in cases])
+def test_bad_parameter_is_refused_with_one_line(node_name, param, value, start_node):
+    package, exe, _, _ = NODES[node_name]
+    proc = start_node(package, exe, ros_args=('-p', f'{param}:={value}'))
+    code = proc.proc.wait(timeout=20)
+    out = proc.output()
+    assert code != 0, f'{exe} accepted {param}:={value}:\n{out[-2000:]}'
+    lines = [line for line in out.splitlines() if f"'{param}'" in line]
+    assert len(lines) == 1, f'expected one line naming {param!r}, got:\n{out[-2000:]}'
+    assert value.lower() in lines[0].lower() and 'allowed' in lines[0], lines[0]
+    assert 'Traceback' not in out, out[-2000:]
