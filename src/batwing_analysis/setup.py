@@ -31,7 +31,6 @@ setup(
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
     description='batwing analysis: low-pass, peaks, return maps, live and offline.',
-                 'live (analysis_node) and offline from rosbag2 bags (batwing-analyze).'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
