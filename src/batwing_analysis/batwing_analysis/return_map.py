@@ -207,3 +207,78 @@ def compare_cycle(twin_peak_t0: float, twin_peak_t1: float, rig_peak_times: Arra
         phase_lag_rad=2.0 * math.pi * lag / period,
         amplitude_ratio=rig_ptp / twin_ptp if twin_ptp > 0.0 else math.nan,
         rig_mean_a=float(rx[rig_sel].mean()), twin_mean_a=float(tx[twin_sel].mean()))
+
+
+class CycleComparator:
+    """Pairs twin cycles with the rig's samples and peaks as both streams arrive.
+
+    A twin cycle runs from one twin peak to the next. It is compared (:func:`compare_cycle`)
+    once the rig's stream has gone half a period past its end and the rig's peak detector has
+    decided every peak that could match (``rig_decision_lag_s`` behind its newest sample).
+    Cycles that cannot be compared within ``keep_s`` are dropped and counted.
+    """
+
+    def __init__(self, rig_decision_lag_s: float, keep_s: float = 10.0) -> None:
+        self.rig_decision_lag_s = rig_decision_lag_s
+        self.keep_s = keep_s
+        self._rig_t = np.empty(0)
+        self._rig_x = np.empty(0)
+        self._twin_t = np.empty(0)
+        self._twin_x = np.empty(0)
+        self._rig_peaks = np.empty(0)
+        self._last_twin_peak: float | None = None
+        self._pending: list[tuple[float, float]] = []
+        self.dropped = 0
+
+    @staticmethod
+    def _append(t: NDArray[np.float64], x: NDArray[np.float64], tn: ArrayLike, xn: ArrayLike,
+                keep_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        tn = np.asarray(tn, dtype=np.float64)
+        xn = np.asarray(xn, dtype=np.float64)
+        ok = np.isfinite(xn)
+        t = np.concatenate((t, tn[ok]))
+        x = np.concatenate((x, xn[ok]))
+        if t.size and t[0] < t[-1] - keep_s:
+            i = int(np.searchsorted(t, t[-1] - keep_s))
+            t, x = t[i:], x[i:]
+        return t, x
+
+    def add_rig(self, t: ArrayLike, x: ArrayLike, peak_times: ArrayLike) -> None:
+        self._rig_t, self._rig_x = self._append(self._rig_t, self._rig_x, t, x, self.keep_s)
+        self._rig_peaks = np.concatenate((self._rig_peaks, np.asarray(peak_times, float)))
+        if self._rig_t.size:
+            self._rig_peaks = self._rig_peaks[self._rig_peaks >= self._rig_t[0] - self.keep_s]
+
+    def add_twin(self, t: ArrayLike, x: ArrayLike, peak_times: ArrayLike) -> None:
+        self._twin_t, self._twin_x = self._append(self._twin_t, self._twin_x, t, x,
+                                                  self.keep_s)
+        for tp in np.asarray(peak_times, dtype=np.float64):
+            if self._last_twin_peak is not None:
+                self._pending.append((self._last_twin_peak, float(tp)))
+            self._last_twin_peak = float(tp)
+
+    def ready(self) -> list[CycleFigures]:
+        """The cycles that can be compared now, oldest first."""
+        out: list[CycleFigures] = []
+        if not self._pending or self._rig_t.size == 0:
+            if len(self._pending) > 100:
+                self.dropped += len(self._pending) - 100
+                del self._pending[:-100]
+            return out
+        rig_now = float(self._rig_t[-1])
+        keep: list[tuple[float, float]] = []
+        for t0, t1 in self._pending:
+            half = 0.5 * (t1 - t0)
+            if rig_now - self.rig_decision_lag_s >= t0 + half and rig_now >= t1 + half:
+                c = compare_cycle(t0, t1, self._rig_peaks, self._rig_t, self._rig_x,
+                                  self._twin_t, self._twin_x)
+                if c is None:
+                    self.dropped += 1
+                else:
+                    out.append(c)
+            elif rig_now - t1 > self.keep_s:
+                self.dropped += 1
+            else:
+                keep.append((t0, t1))
+        self._pending = keep[-100:]
+        return out

@@ -1,0 +1,113 @@
+"""Messages <-> analysis values. With node.py, the only module that imports message types."""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from builtin_interfaces.msg import Time
+import numpy as np
+from numpy.typing import NDArray
+
+from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
+
+from batwing_analysis.return_map import CycleFigures, ReturnMapFigures
+
+
+def stamp_s(stamp: Time) -> float:
+    """A builtin_interfaces/Time as float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def time_msg(t_s: float) -> Time:
+    """Float seconds (>= 0) as builtin_interfaces/Time."""
+    ns = int(round(t_s * 1e9))
+    if ns < 0:
+        ns = 0
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def currents_arrays(msgs: Sequence[MotorCurrents]) -> dict[str, NDArray[np.float64]]:
+    """Arrays of stamps [s], seq and raw currents [A] of a batch of MotorCurrents."""
+    n = len(msgs)
+    t = np.empty(n)
+    up = np.empty(n)
+    down = np.empty(n)
+    seq = np.empty(n)
+    for i, m in enumerate(msgs):
+        st = m.header.stamp
+        t[i] = st.sec + st.nanosec * 1e-9
+        up[i] = m.upstroke_raw_a
+        down[i] = m.downstroke_raw_a
+        seq[i] = m.seq
+    return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq}
+
+
+def lowpass_message(src: MotorCurrents, up_f: float, down_f: float, cutoff_hz: float,
+                    order: int) -> MotorCurrents:
+    """The input sample with the analysis filter's output in the *_filtered_a fields."""
+    out = MotorCurrents()
+    out.header = src.header
+    out.seq = src.seq
+    out.device_time_s = src.device_time_s
+    out.upstroke_raw_a = src.upstroke_raw_a
+    out.downstroke_raw_a = src.downstroke_raw_a
+    out.upstroke_filtered_a = up_f
+    out.downstroke_filtered_a = down_f
+    out.filter_cutoff_hz = cutoff_hz
+    out.filter_order = order
+    out.motor_duty = src.motor_duty
+    out.flap_phase_rad = src.flap_phase_rad
+    return out
+
+
+def return_map_message(signal: str, unit: str, times_s: NDArray[np.float64],
+                       values: NDArray[np.float64], fig: ReturnMapFigures,
+                       recent: int) -> ReturnMap:
+    """ReturnMap of one signal: the recent peaks, their pairs and the figures."""
+    t = times_s[-recent:]
+    v = values[-recent:]
+    msg = ReturnMap()
+    msg.signal = signal
+    msg.unit = unit
+    msg.peak_values = v.tolist()
+    msg.peak_times = [time_msg(x) for x in t]
+    msg.peak_n = v[:-1].tolist()
+    msg.peak_n1 = v[1:].tolist()
+    msg.peak_count = fig.peak_count
+    msg.mean = fig.mean
+    msg.spread = fig.spread
+    msg.diagonal_distance = _f(fig.diagonal_distance)
+    msg.fixed_point_slope = _f(fig.fixed_point_slope)
+    msg.settled = fig.settled
+    msg.settling_time_s = _f(fig.settling_time_s)
+    msg.first_half_mean = _f(fig.first_half_mean)
+    msg.second_half_mean = _f(fig.second_half_mean)
+    msg.first_half_spread = _f(fig.first_half_spread)
+    msg.second_half_spread = _f(fig.second_half_spread)
+    msg.cycle_frequency_hz = _f(fig.cycle_frequency_hz)
+    return msg
+
+
+def comparison_message(signal: str, c: CycleFigures) -> CycleComparison:
+    msg = CycleComparison()
+    msg.signal = signal
+    msg.cycle_start_s = c.cycle_start_s
+    msg.cycle_period_s = c.cycle_period_s
+    msg.phase_lag_s = c.phase_lag_s
+    msg.phase_lag_rad = c.phase_lag_rad
+    msg.amplitude_ratio = _f(c.amplitude_ratio)
+    msg.rig_mean_a = c.rig_mean_a
+    msg.twin_mean_a = c.twin_mean_a
+    return msg
+
+
+def return_map_peaks(msg: ReturnMap) -> tuple[str, float, float, int]:
+    """(signal, time [s], value, peak_count) of the newest peak a ReturnMap announces."""
+    if not msg.peak_values:
+        return msg.signal, math.nan, math.nan, msg.peak_count
+    return (msg.signal, stamp_s(msg.peak_times[-1]), msg.peak_values[-1], msg.peak_count)
+
+
+def _f(x: float) -> float:
+    return float(x)
