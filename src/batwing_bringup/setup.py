@@ -38,6 +38,7 @@ setup(
             'player_node = batwing_bringup.player_node:main',
             'batwing-topic = batwing_bringup.inspect:main',
             'batwing-run = batwing_bringup.main_job:main',
+            'batwing-bag-recover = batwing_bringup.recover:main',
         ],
     },
 )

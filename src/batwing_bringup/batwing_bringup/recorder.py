@@ -1,0 +1,421 @@
+"""rosbag2 bag writing without ROS: MCAP (default) or sqlite3 storage, splits, metadata v9.
+
+A :class:`BagWriter` writes one rosbag2 bag directory the way Jazzy's ``ros2 bag record`` lays
+it out: ``<bag>/<bag>_0.mcap``, ``<bag>/<bag>_1.mcap``, ... (or ``.db3``) and
+``metadata.yaml`` (version 9) listing every file, every topic with its type, RIHS01 hash and
+the publishers' offered QoS profiles, and the run's ``custom_data``. Messages go in serialized
+(CDR bytes as taken from DDS), with the type definitions embedded so the bag reads without this
+workspace (see :mod:`batwing_bringup.msgdefs`).
+
+Durability: :meth:`BagWriter.flush` ends the MCAP chunk in progress and flushes it to the file,
+or commits the sqlite3 transaction (WAL journal). The recorder calls it at least every second,
+so a recorder killed with SIGKILL loses at most the last second; ``batwing-bag-recover`` (see
+:mod:`batwing_bringup.recover`) then rebuilds the file's index and ``metadata.yaml``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import sqlite3
+import time
+from typing import Any, Literal, Protocol
+
+import yaml
+
+Storage = Literal['mcap', 'sqlite3']
+STORAGES: tuple[str, ...] = ('mcap', 'sqlite3')
+COMPRESSIONS: tuple[str, ...] = ('none', 'zstd', 'lz4')
+METADATA_VERSION = 9
+ROS_DISTRO = 'jazzy'
+LIBRARY = 'batwing_bringup recorder'
+#: MCAP metadata record holding the run metadata while recording (for the recovery)
+CUSTOM_DATA_RECORD = 'batwing_custom_data'
+
+_TIME_MAX = {'sec': 9223372036, 'nsec': 854775807}
+
+#: QoS fields as metadata version 9 writes them, with the defaults of "unspecified" durations.
+QosDict = dict[str, Any]
+
+
+class BagError(RuntimeError):
+    """A bag that cannot be written or read as asked (the message names the path or value)."""
+
+
+def default_qos_dict(reliability: str = 'reliable', durability: str = 'volatile',
+                     depth: int = 10, history: str = 'keep_last') -> QosDict:
+    """One offered QoS profile in the metadata v9 layout (durations "infinite")."""
+    return {
+        'history': history, 'depth': depth, 'reliability': reliability,
+        'durability': durability, 'deadline': dict(_TIME_MAX), 'lifespan': dict(_TIME_MAX),
+        'liveliness': 'automatic', 'liveliness_lease_duration': dict(_TIME_MAX),
+        'avoid_ros_namespace_conventions': False,
+    }
+
+
+def dump_qos_profiles(profiles: list[QosDict]) -> str:
+    """The YAML text of a list of QoS profiles (as in MCAP channel metadata and sqlite3)."""
+    return yaml.safe_dump(profiles, default_flow_style=False, sort_keys=False).strip()
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """A topic to record: name, ``pkg/msg/Name`` type, definition, hash and offered QoS."""
+
+    name: str
+    msgtype: str
+    definition: str
+    type_hash: str
+    offered_qos: tuple[QosDict, ...] = ()
+    serialization_format: str = 'cdr'
+
+
+@dataclass(frozen=True)
+class SplitPolicy:
+    """Start a new file when the current one exceeds either limit (0 = no limit)."""
+
+    max_bytes: int = 0
+    max_duration_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.max_bytes < 0:
+            raise BagError(f'split max_bytes must be >= 0, got {self.max_bytes}')
+        if self.max_duration_s < 0.0:
+            raise BagError(f'split max_duration_s must be >= 0, got {self.max_duration_s}')
+
+
+@dataclass
+class FileStats:
+    """What one storage file holds (for ``metadata.yaml``)."""
+
+    path: str
+    start_ns: int = 2**63 - 1
+    end_ns: int = 0
+    count: int = 0
+    opened_monotonic: float = field(default_factory=time.monotonic)
+
+    def add(self, t_ns: int) -> None:
+        self.count += 1
+        if t_ns < self.start_ns:
+            self.start_ns = t_ns
+        if t_ns > self.end_ns:
+            self.end_ns = t_ns
+
+
+class StorageFile(Protocol):
+    """One storage file of a bag."""
+
+    def add_topic(self, topic_id: int, spec: TopicSpec) -> None: ...
+    def write(self, topic_id: int, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None: ...
+    def flush(self) -> None: ...
+    def note_custom_data(self, custom_data: dict[str, str]) -> None: ...
+    def size(self) -> int: ...
+    def close(self, metadata_text: str) -> None: ...
+
+
+class McapFile:
+    """An MCAP file with the ``ros2`` profile, as rosbag2_storage_mcap writes it."""
+
+    def __init__(self, path: Path, compression: str = 'zstd',
+                 chunk_size: int = 4 * 1024 * 1024) -> None:
+        from mcap.writer import CompressionType, Writer
+        kinds = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
+                 'lz4': CompressionType.LZ4}
+        if compression not in kinds:
+            raise BagError(f'MCAP compression {compression!r} not one of {list(kinds)}')
+        self._stream = open(path, 'xb')  # noqa: SIM115 (closed in close())
+        self._writer = Writer(self._stream, chunk_size=chunk_size, compression=kinds[compression])
+        self._writer.start(profile='ros2', library=LIBRARY)
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[int, int] = {}
+
+    def add_topic(self, topic_id: int, spec: TopicSpec) -> None:
+        schema = self._schemas.get(spec.msgtype)
+        if schema is None:
+            schema = self._writer.register_schema(
+                name=spec.msgtype, encoding='ros2msg', data=spec.definition.encode())
+            self._schemas[spec.msgtype] = schema
+        self._channels[topic_id] = self._writer.register_channel(
+            topic=spec.name, message_encoding=spec.serialization_format, schema_id=schema,
+            metadata={'offered_qos_profiles': dump_qos_profiles(list(spec.offered_qos)),
+                      'topic_type_hash': spec.type_hash})
+
+    def write(self, topic_id: int, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
+        self._writer.add_message(self._channels[topic_id], log_time=log_ns, data=data,
+                                 publish_time=pub_ns, sequence=seq & 0xFFFFFFFF)
+
+    def flush(self) -> None:
+        self._writer.flush()
+        os.fsync(self._stream.fileno())
+
+    def note_custom_data(self, custom_data: dict[str, str]) -> None:
+        # a metadata record outside the chunks: survives a kill, read back by the recovery
+        self._writer.add_metadata(CUSTOM_DATA_RECORD, dict(custom_data))
+
+    def size(self) -> int:
+        return self._stream.tell()
+
+    def close(self, metadata_text: str) -> None:
+        self._writer.add_metadata('rosbag2', {'serialized_metadata': metadata_text})
+        self._writer.finish()
+        self._stream.close()
+
+
+SQLITE_SCHEMA = """
+PRAGMA journal_mode=WAL;
+PRAGMA synchronous=NORMAL;
+CREATE TABLE schema(schema_version INTEGER PRIMARY KEY, ros_distro TEXT NOT NULL);
+CREATE TABLE metadata(id INTEGER PRIMARY KEY, metadata_version INTEGER NOT NULL,
+                      metadata TEXT NOT NULL);
+CREATE TABLE topics(id INTEGER PRIMARY KEY, name TEXT NOT NULL, type TEXT NOT NULL,
+                    serialization_format TEXT NOT NULL, offered_qos_profiles TEXT NOT NULL,
+                    type_description_hash TEXT NOT NULL);
+CREATE TABLE message_definitions(id INTEGER PRIMARY KEY, topic_type TEXT NOT NULL,
+                                 encoding TEXT NOT NULL,
+                                 encoded_message_definition TEXT NOT NULL,
+                                 type_description_hash TEXT NOT NULL);
+CREATE TABLE messages(id INTEGER PRIMARY KEY, topic_id INTEGER NOT NULL,
+                      timestamp INTEGER NOT NULL, data BLOB NOT NULL);
+CREATE INDEX timestamp_idx ON messages (timestamp ASC);
+"""
+
+
+class Sqlite3File:
+    """A rosbag2 sqlite3 file (schema version 4, as Jazzy), WAL journal, commit per flush."""
+
+    def __init__(self, path: Path) -> None:
+        if path.exists():
+            raise BagError(f'{path} exists already, not overwriting')
+        self._path = path
+        self._db = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
+        self._db.executescript(SQLITE_SCHEMA)
+        self._db.execute('INSERT INTO schema VALUES (4, ?)', (ROS_DISTRO,))
+        self._types: set[str] = set()
+        self._pending: list[tuple[int, int, bytes]] = []
+
+    def add_topic(self, topic_id: int, spec: TopicSpec) -> None:
+        if spec.msgtype not in self._types:
+            self._db.execute(
+                'INSERT INTO message_definitions (topic_type, encoding, '
+                'encoded_message_definition, type_description_hash) VALUES (?, ?, ?, ?)',
+                (spec.msgtype, 'ros2msg', spec.definition, spec.type_hash))
+            self._types.add(spec.msgtype)
+        self._db.execute('INSERT INTO topics VALUES (?, ?, ?, ?, ?, ?)', (
+            topic_id, spec.name, spec.msgtype, spec.serialization_format,
+            dump_qos_profiles(list(spec.offered_qos)), spec.type_hash))
+
+    def write(self, topic_id: int, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None:
+        self._pending.append((topic_id, log_ns, bytes(data)))
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        rows, self._pending = self._pending, []
+        self._db.execute('BEGIN')
+        self._db.executemany(
+            'INSERT INTO messages (topic_id, timestamp, data) VALUES (?, ?, ?)', rows)
+        self._db.execute('COMMIT')
+
+    def note_custom_data(self, custom_data: dict[str, str]) -> None:
+        self.flush()
+        interim = {'custom_data': dict(custom_data), 'interim': True}
+        self._db.execute('DELETE FROM metadata')
+        self._db.execute('INSERT INTO metadata (metadata_version, metadata) VALUES (?, ?)',
+                         (METADATA_VERSION, yaml.safe_dump(interim)))
+
+    def size(self) -> int:
+        total = 0
+        for suffix in ('', '-wal'):
+            p = Path(str(self._path) + suffix)
+            if p.exists():
+                total += p.stat().st_size
+        return total + sum(len(r[2]) for r in self._pending)
+
+    def close(self, metadata_text: str) -> None:
+        self.flush()
+        self._db.execute('DELETE FROM metadata')
+        self._db.execute('INSERT INTO metadata (metadata_version, metadata) VALUES (?, ?)',
+                         (METADATA_VERSION, metadata_text))
+        self._db.execute('PRAGMA wal_checkpoint(TRUNCATE)')
+        self._db.execute('PRAGMA journal_mode=DELETE')
+        self._db.close()
+
+
+def metadata_dict(storage: str, files: list[FileStats], topics: dict[int, TopicSpec],
+                  counts: dict[int, int], custom_data: dict[str, str],
+                  compression: str = '') -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of metadata.yaml version 9."""
+    used = [f for f in files if f.count]
+    start = min((f.start_ns for f in used), default=0)
+    end = max((f.end_ns for f in used), default=0)
+    return {
+        'version': METADATA_VERSION,
+        'storage_identifier': storage,
+        'duration': {'nanoseconds': max(0, end - start)},
+        'starting_time': {'nanoseconds_since_epoch': start},
+        'message_count': sum(counts.values()),
+        'topics_with_message_count': [
+            {'topic_metadata': {
+                'name': spec.name, 'type': spec.msgtype,
+                'serialization_format': spec.serialization_format,
+                'offered_qos_profiles': list(spec.offered_qos),
+                'type_description_hash': spec.type_hash},
+             'message_count': counts.get(tid, 0)}
+            for tid, spec in topics.items()],
+        'compression_format': '',
+        'compression_mode': '',
+        'relative_file_paths': [f.path for f in files],
+        'files': [{'path': f.path,
+                   'starting_time': {'nanoseconds_since_epoch': f.start_ns if f.count else 0},
+                   'duration': {'nanoseconds': max(0, f.end_ns - f.start_ns) if f.count else 0},
+                   'message_count': f.count} for f in files],
+        'custom_data': dict(custom_data) if custom_data else None,
+        'ros_distro': ROS_DISTRO,
+    }
+
+
+def write_metadata_yaml(bag_dir: Path, info: dict[str, Any]) -> None:
+    """Write ``metadata.yaml`` atomically (temporary file, then rename)."""
+    text = yaml.safe_dump({'rosbag2_bagfile_information': info}, default_flow_style=False,
+                          sort_keys=False)
+    tmp = bag_dir / 'metadata.yaml.tmp'
+    tmp.write_text(text, encoding='utf-8')
+    tmp.replace(bag_dir / 'metadata.yaml')
+
+
+class BagWriter:
+    """Writes one rosbag2 bag directory; not thread-safe (one writer thread)."""
+
+    def __init__(self, path: str | Path, storage: str = 'mcap', compression: str = 'zstd',
+                 split: SplitPolicy | None = None, chunk_size: int = 4 * 1024 * 1024) -> None:
+        self.path = Path(path)
+        if storage not in STORAGES:
+            raise BagError(f'storage {storage!r} not one of {list(STORAGES)}')
+        if compression not in COMPRESSIONS:
+            raise BagError(f'compression {compression!r} not one of {list(COMPRESSIONS)}')
+        if self.path.exists():
+            raise BagError(f'{self.path} exists already, not overwriting')
+        self.storage = storage
+        self.compression = compression
+        self.split = split or SplitPolicy()
+        self.chunk_size = chunk_size
+        self.topics: dict[int, TopicSpec] = {}
+        self.counts: dict[int, int] = {}
+        self.custom_data: dict[str, str] = {}
+        self.files: list[FileStats] = []
+        self._file: StorageFile | None = None
+        self._closed = False
+
+    # --- life cycle -------------------------------------------------------------------------
+    def open(self) -> BagWriter:
+        """Create the bag directory and its first file."""
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.mkdir()
+        except FileExistsError:
+            raise BagError(f'{self.path} exists already, not overwriting') from None
+        self._open_file()
+        return self
+
+    def __enter__(self) -> BagWriter:
+        return self.open() if self._file is None else self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _open_file(self) -> None:
+        ext = 'mcap' if self.storage == 'mcap' else 'db3'
+        name = f'{self.path.name}_{len(self.files)}.{ext}'
+        if self.storage == 'mcap':
+            self._file = McapFile(self.path / name, self.compression, self.chunk_size)
+        else:
+            self._file = Sqlite3File(self.path / name)
+        self.files.append(FileStats(name))
+        for tid, spec in self.topics.items():
+            self._file.add_topic(tid, spec)
+        if self.custom_data:
+            self._file.note_custom_data(self.custom_data)
+
+    def _metadata(self) -> dict[str, Any]:
+        return metadata_dict(self.storage, self.files, self.topics, self.counts,
+                             self.custom_data)
+
+    def _close_file(self) -> None:
+        assert self._file is not None
+        self._file.close(yaml.safe_dump(self._metadata(), sort_keys=False).strip())
+        self._file = None
+
+    def close(self) -> None:
+        """Close the current file and write metadata.yaml; idempotent."""
+        if self._closed or self._file is None:
+            return
+        self._close_file()
+        write_metadata_yaml(self.path, self._metadata())
+        self._closed = True
+
+    # --- writing ----------------------------------------------------------------------------
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A string entry of the bag's custom_data (run metadata)."""
+        if not isinstance(value, str):
+            raise BagError(f'custom_data {key!r}: value must be a string, got {value!r}')
+        self.custom_data[key] = value
+        if self._file is not None:
+            self._file.note_custom_data(self.custom_data)
+
+    def update_custom_data(self, entries: dict[str, str]) -> None:
+        """Several custom_data entries at once (one record in the file)."""
+        for key, value in entries.items():
+            if not isinstance(value, str):
+                raise BagError(f'custom_data {key!r}: value must be a string, got {value!r}')
+        self.custom_data.update(entries)
+        if self._file is not None:
+            self._file.note_custom_data(self.custom_data)
+
+    def add_topic(self, spec: TopicSpec) -> int:
+        """Register a topic (once per name); return its id."""
+        for tid, have in self.topics.items():
+            if have.name == spec.name:
+                if have.msgtype != spec.msgtype:
+                    raise BagError(f'topic {spec.name} already recorded as {have.msgtype}, '
+                                   f'not {spec.msgtype}')
+                return tid
+        if self._file is None:
+            raise BagError(f'bag {self.path} is not open')
+        tid = len(self.topics) + 1
+        self.topics[tid] = spec
+        self.counts[tid] = 0
+        self._file.add_topic(tid, spec)
+        return tid
+
+    def write(self, topic_id: int, log_ns: int, data: bytes, pub_ns: int | None = None,
+              seq: int = 0) -> None:
+        """Append one serialized message received at ``log_ns`` (ns since the epoch)."""
+        if self._file is None:
+            raise BagError(f'bag {self.path} is not open')
+        self._file.write(topic_id, log_ns, log_ns if pub_ns is None else pub_ns, seq, data)
+        self.counts[topic_id] += 1
+        self.files[-1].add(log_ns)
+
+    def flush(self) -> None:
+        """Make everything written so far durable; split if a limit is reached."""
+        if self._file is None:
+            return
+        self._file.flush()
+        if self._split_due():
+            self._close_file()
+            self._open_file()
+
+    def _split_due(self) -> bool:
+        current = self.files[-1]
+        if not current.count:
+            return False
+        if self.split.max_bytes and self._file is not None and \
+                self._file.size() >= self.split.max_bytes:
+            return True
+        return bool(self.split.max_duration_s) and \
+            (current.end_ns - current.start_ns) >= self.split.max_duration_s * 1e9
+
+    @property
+    def message_count(self) -> int:
+        return sum(self.counts.values())

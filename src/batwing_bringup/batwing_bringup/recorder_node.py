@@ -1,0 +1,363 @@
+"""recorder_node: records the batwing topics, serialized, into a rosbag2 bag (MCAP or sqlite3).
+
+Wiring only; the bag is written by :mod:`batwing_bringup.recorder`. A timer scans the ROS graph
+(``graph_scan_period_s``) and subscribes, raw (CDR bytes, no deserialisation), to every topic
+that matches the selection (``topics`` list, else ``topic_regex``) and has a publisher; topics
+that appear later are picked up by the next scan. The subscription's QoS follows the publishers'
+offered QoS (reliable only if all of them are, transient local only if all of them are), as
+rosbag2 does, and those offered profiles go into the bag's metadata.
+
+Throughput: the subscriptions belong to a second, never-spun node and are drained by one thread
+that takes messages straight from them (``take_message``) and writes them to the bag; rclpy's
+executor would saturate near 4,000 messages/s. The same thread flushes the bag every
+``flush_interval_s`` (<= 1 s), so SIGKILL loses at most that much (``batwing-bag-recover``).
+
+Run metadata (the bag's custom_data): git revision of the workspace, the firmware version from
+the first /batwing/rig_status that names it, the parameters of ``metadata_nodes`` read through
+their parameter services, and the text of ``metadata_files`` (the YAML parameter files).
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+import importlib
+import json
+import os
+from pathlib import Path
+import re
+import subprocess
+import threading
+import time
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
+from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriter, QosDict, SplitPolicy,
+                                      TopicSpec)
+from batwing_common.node_main import run_node
+from batwing_common.params import ParameterError, ParamSpec, declare_parameters
+
+DEFAULT_REGEX = r'^/batwing/.*|^/diagnostics$'
+
+SPECS = (
+    ParamSpec('output', '', 'bag directory to create; "" = rosbag2_<date>_<time> in the '
+              'working directory'),
+    ParamSpec('storage', 'mcap', 'storage plugin', choices=STORAGES),
+    ParamSpec('compression', 'zstd', 'MCAP chunk compression', choices=COMPRESSIONS),
+    ParamSpec('topics', [''], 'topics to record; [""] = all topics matching topic_regex'),
+    ParamSpec('topic_regex', DEFAULT_REGEX, 'regular expression selecting the topics to record '
+              '(used when topics is empty)'),
+    ParamSpec('exclude_regex', '', 'topics matching this expression are not recorded'),
+    ParamSpec('max_bag_size_bytes', 0, 'start a new file above this size (0 = never)',
+              min=0, max=2**62),
+    ParamSpec('max_bag_duration_s', 0.0, 'start a new file after this span of messages '
+              '(0 = never)', min=0.0, max=1e7),
+    ParamSpec('flush_interval_s', 0.5, 'make written messages durable this often [s]',
+              min=0.01, max=1.0),
+    ParamSpec('graph_scan_period_s', 0.5, 'look for new topics this often [s]',
+              min=0.05, max=60.0),
+    ParamSpec('queue_depth', 2000, 'subscription history depth (messages buffered in DDS)',
+              min=1, max=100000),
+    ParamSpec('metadata_nodes', ['/driver_node', '/sim_node', '/analysis_node'],
+              'nodes whose parameters go into the custom_data ([""] = none)'),
+    ParamSpec('metadata_files', [''], 'YAML files whose text goes into the custom_data'),
+    ParamSpec('status_period_s', 1.0, 'period of the /diagnostics status [s]',
+              min=0.1, max=60.0),
+)
+
+
+def _qos_dict(qos: QoSProfile) -> QosDict:
+    """An rclpy QoS profile in the rosbag2 metadata v9 layout."""
+    def t(d: Any) -> dict[str, int]:
+        ns = d.nanoseconds
+        return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+    return {
+        'history': qos.history.name.lower(), 'depth': int(qos.depth),
+        'reliability': qos.reliability.name.lower(), 'durability': qos.durability.name.lower(),
+        'deadline': t(qos.deadline), 'lifespan': t(qos.lifespan),
+        'liveliness': qos.liveliness.name.lower(),
+        'liveliness_lease_duration': t(qos.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
+    }
+
+
+def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
+    """The QoS that receives from all ``offered`` publishers (rosbag2's adaptation)."""
+    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE
+                                     for q in offered)
+    transient = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                      for q in offered)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                    else DurabilityPolicy.VOLATILE))
+
+
+def message_class(msgtype: str) -> type:
+    """The Python class of ``pkg/msg/Name``; DefinitionError if the package is not installed."""
+    pkg, kind, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ImportError, AttributeError) as exc:
+        raise DefinitionError(f'message type {msgtype} is not importable: {exc}') from exc
+
+
+def git_revision(start: Path) -> str:
+    """``<sha>`` (``-dirty`` appended if the tree has changes), or "" outside a repository."""
+    try:
+        sha = subprocess.run(['git', '-C', str(start), 'rev-parse', 'HEAD'], check=True,
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(['git', '-C', str(start), 'status', '--porcelain',
+                                '--untracked-files=no'], check=True, capture_output=True,
+                               text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ''
+    return sha + ('-dirty' if dirty else '')
+
+
+class RecorderNode(Node):
+    """Subscribes raw to the selected topics and hands the bytes to a BagWriter."""
+
+    def __init__(self) -> None:
+        super().__init__('recorder_node')
+        p = declare_parameters(self, SPECS)
+        self._topics = [t for t in p['topics'] if t]
+        try:
+            self._regex = re.compile(p['topic_regex'])
+        except re.error as exc:
+            raise ParameterError('topic_regex', p['topic_regex'], f'a regular expression '
+                                 f'({exc})') from None
+        try:
+            self._exclude = re.compile(p['exclude_regex']) if p['exclude_regex'] else None
+        except re.error as exc:
+            raise ParameterError('exclude_regex', p['exclude_regex'],
+                                 f'a regular expression ({exc})') from None
+        output = p['output'] or datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
+        self._depth = p['queue_depth']
+        self._flush_s = p['flush_interval_s']
+        self._defs = MessageDefinitions()
+        self._bag = BagWriter(output, storage=p['storage'], compression=p['compression'],
+                              split=SplitPolicy(p['max_bag_size_bytes'],
+                                                p['max_bag_duration_s'])).open()
+        self._lock = threading.Lock()
+        self._subs: list[tuple[Any, int]] = []
+        self._subscribed: set[str] = set()
+        self._refused: set[str] = set()
+        self._drain = Node('_recorder_drain', context=self.context,
+                           start_parameter_services=False)
+        self._stop = threading.Event()
+        self._written = 0
+        self._status_last = (time.monotonic(), 0)
+
+        meta = {'batwing.recorder': json.dumps({k: v for k, v in p.items()}),
+                'batwing.git_revision': git_revision(Path(os.environ.get('BATWING_ROOT',
+                                                                         os.getcwd()))),
+                'batwing.started': datetime.now().astimezone().isoformat()}
+        for f in (x for x in p['metadata_files'] if x):
+            try:
+                meta[f'batwing.config.{Path(f).name}'] = Path(f).read_text(encoding='utf-8')
+            except OSError as exc:
+                self.get_logger().warning(f'metadata file {f} not read: {exc}')
+        self._bag.update_custom_data(meta)
+        self._pending_nodes = [n for n in p['metadata_nodes'] if n]
+        self._param_requests: dict[str, Any] = {}
+
+        from batwing_msgs.msg import RigStatus
+        from diagnostic_msgs.msg import DiagnosticArray
+        from batwing_common.qos import STATUS
+        self._firmware_seen = False
+        self._rig_sub = self.create_subscription(RigStatus, '/batwing/rig_status',
+                                                 self._on_rig_status, STATUS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._scan()
+        self.create_timer(p['graph_scan_period_s'], self._scan)
+        self.create_timer(p['status_period_s'], self._status)
+        self._thread = threading.Thread(target=self._drain_loop, name='recorder-drain',
+                                        daemon=True)
+        self._thread.start()
+        self.get_logger().info(f'recording to {self._bag.path} ({p["storage"]})')
+
+    # --- topic discovery ---------------------------------------------------------------------
+    def _wanted(self, name: str) -> bool:
+        if self._exclude is not None and self._exclude.search(name):
+            return False
+        if self._topics:
+            return name in self._topics
+        return self._regex.search(name) is not None
+
+    def _scan(self) -> None:
+        for name, types in self.get_topic_names_and_types():
+            if name in self._subscribed or name in self._refused or not self._wanted(name):
+                continue
+            infos = self.get_publishers_info_by_topic(name)
+            infos = [i for i in infos if i.node_name != '_recorder_drain']
+            if not infos:
+                continue  # no publisher yet: its offered QoS is unknown
+            msgtype = types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f'{name} has several types {types}; recording '
+                                          f'{msgtype}')
+            try:
+                cls = message_class(msgtype)
+                definition, rihs01 = self._defs.get(msgtype)
+            except DefinitionError as exc:
+                self.get_logger().error(f'not recording {name}: {exc}')
+                self._refused.add(name)
+                continue
+            hashes = {_hash_str(i.topic_type_hash) for i in infos} - {''}
+            type_hash = hashes.pop() if len(hashes) == 1 else rihs01
+            offered = [i.qos_profile for i in infos]
+            spec = TopicSpec(name, msgtype, definition, type_hash,
+                             tuple(_qos_dict(q) for q in offered))
+            with self._lock:
+                tid = self._bag.add_topic(spec)
+            sub = self._drain.create_subscription(
+                cls, name, _never_called, subscription_qos(offered, self._depth), raw=True)
+            with self._lock:
+                self._subs.append((sub, tid))
+            self._subscribed.add(name)
+            self.get_logger().info(f'recording {name} [{msgtype}]')
+        self._request_parameters()
+
+    # --- run metadata -------------------------------------------------------------------------
+    def _on_rig_status(self, msg: Any) -> None:
+        if not self._firmware_seen and msg.firmware_version:
+            self._firmware_seen = True
+            with self._lock:
+                self._bag.update_custom_data({
+                    'batwing.firmware_version': msg.firmware_version,
+                    'batwing.protocol_version': str(msg.protocol_version),
+                    'batwing.rig_port': msg.port,
+                    'batwing.hardware_free': str(bool(msg.hardware_free)).lower()})
+
+    def _request_parameters(self) -> None:
+        from rcl_interfaces.srv import GetParameters, ListParameters
+        for node in list(self._pending_nodes):
+            state = self._param_requests.get(node)
+            if state is not None:
+                continue
+            lister = self.create_client(ListParameters, f'{node}/list_parameters')
+            if not lister.service_is_ready():
+                self.destroy_client(lister)
+                continue
+            getter = self.create_client(GetParameters, f'{node}/get_parameters')
+            self._param_requests[node] = 'pending'
+            future = lister.call_async(ListParameters.Request())
+
+            def on_list(fut: Any, node: str = node, getter: Any = getter) -> None:
+                try:
+                    names = list(fut.result().result.names)
+                except Exception as exc:  # noqa: BLE001 (a dead node: retried next scan)
+                    self.get_logger().warning(f'parameters of {node} not listed: {exc}')
+                    self._param_requests.pop(node, None)
+                    return
+                req = GetParameters.Request(names=names)
+                getter.call_async(req).add_done_callback(
+                    lambda f: self._on_parameters(node, names, f))
+
+            future.add_done_callback(on_list)
+
+    def _on_parameters(self, node: str, names: list[str], fut: Any) -> None:
+        from rclpy.parameter import parameter_value_to_python
+        try:
+            values = fut.result().values
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().warning(f'parameters of {node} not read: {exc}')
+            self._param_requests.pop(node, None)
+            return
+        params = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
+        with self._lock:
+            self._bag.update_custom_data(
+                {f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
+                                                                     default=str)})
+        self._pending_nodes.remove(node)
+        self._param_requests[node] = 'done'
+
+    # --- the drain thread -----------------------------------------------------------------
+    def _drain_loop(self) -> None:
+        last_flush = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                got = self._drain_once()
+            except Exception as exc:  # noqa: BLE001 (context shut down under us: stop)
+                if not self._stop.is_set() and self.context.ok():
+                    self.get_logger().error(f'drain failed: {exc!r}')
+                break
+            now = time.monotonic()
+            if now - last_flush >= self._flush_s:
+                with self._lock:
+                    self._bag.flush()
+                last_flush = now
+            if not got:
+                time.sleep(0.0005)
+
+    def _drain_once(self, batch: int = 500) -> int:
+        got = 0
+        with self._lock:
+            subs = list(self._subs)
+            for sub, tid in subs:
+                for _ in range(batch):
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                    if taken is None:
+                        break
+                    data, info = taken
+                    self._bag.write(tid, info['received_timestamp'], data,
+                                    info['source_timestamp'],
+                                    info.get('publication_sequence_number') or 0)
+                    got += 1
+        self._written += got
+        return got
+
+    def _status(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        now = time.monotonic()
+        t0, n0 = self._status_last
+        rate = (self._written - n0) / max(now - t0, 1e-9)
+        self._status_last = (now, self._written)
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name='recorder_node',
+                              message=f'recording {len(self._subs)} topics',
+                              hardware_id=str(self._bag.path))
+        st.values = [KeyValue(key='messages', value=str(self._written)),
+                     KeyValue(key='rate_msg_per_s', value=f'{rate:.1f}'),
+                     KeyValue(key='files', value=str(len(self._bag.files))),
+                     KeyValue(key='topics', value=','.join(sorted(self._subscribed)))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+    def close(self) -> None:
+        """Stop the drain thread, take what is left, close the bag (metadata.yaml)."""
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        try:
+            while self._drain_once():
+                pass
+        except Exception as exc:  # noqa: BLE001 (context gone: close what we have)
+            self.get_logger().warning(f'final drain stopped: {exc}')
+        with self._lock:
+            self._bag.close()
+        print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
+              flush=True)
+        self._drain.destroy_node()
+
+
+def _hash_str(type_hash: Any) -> str:
+    if type_hash is None or getattr(type_hash, 'version', -1) != 1:
+        return ''
+    return 'RIHS01_' + bytes(type_hash.value).hex()
+
+
+def _never_called(_msg: Any) -> None:  # the drain node is never spun
+    raise AssertionError('recorder subscriptions are drained, not spun')
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(RecorderNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,228 @@
+"""Recover a bag whose recorder was killed (SIGKILL, power loss): ``batwing-bag-recover BAG``.
+
+A recorder killed without closing leaves its storage files without an index (MCAP: no summary
+and footer; sqlite3: data in the WAL journal) and no ``metadata.yaml``. The recorder flushes
+(MCAP: ends a chunk and fsyncs; sqlite3: commits) at least once a second, so everything up to
+the last flush is on disk. This tool
+
+* MCAP: reads each file sequentially up to the last complete chunk and rewrites it as a
+  complete MCAP file (summary, indexes, footer; the original is kept as ``*.mcap.incomplete``
+  with ``--keep``); files already complete are only read;
+* sqlite3: opens each file (sqlite replays the WAL), checkpoints the WAL into the file;
+* writes ``metadata.yaml`` (version 9) from what the files contain, including the run's
+  custom data noted while recording.
+
+On a Jazzy install ``ros2 bag reindex BAG`` rebuilds ``metadata.yaml`` too (but not a
+truncated MCAP file's index).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+import sqlite3
+import sys
+from typing import Any, Sequence
+
+import yaml
+
+from batwing_bringup.recorder import (CUSTOM_DATA_RECORD, LIBRARY, BagError, FileStats,
+                                      TopicSpec, metadata_dict, write_metadata_yaml)
+
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+
+
+class _BagContents:
+    """Topics, counts and files collected while reading the storage files."""
+
+    def __init__(self) -> None:
+        self.topics: dict[int, TopicSpec] = {}
+        self.by_name: dict[str, int] = {}
+        self.counts: dict[int, int] = {}
+        self.files: list[FileStats] = []
+        self.custom_data: dict[str, str] = {}
+
+    def topic_id(self, spec: TopicSpec) -> int:
+        tid = self.by_name.get(spec.name)
+        if tid is None:
+            tid = len(self.topics) + 1
+            self.topics[tid] = spec
+            self.by_name[spec.name] = tid
+            self.counts[tid] = 0
+        return tid
+
+
+def mcap_is_complete(path: Path) -> bool:
+    """True if the file ends with the MCAP footer magic (closed by its writer)."""
+    size = path.stat().st_size
+    if size < 2 * len(MCAP_MAGIC):
+        return False
+    with path.open('rb') as f:
+        f.seek(-len(MCAP_MAGIC), 2)
+        return f.read() == MCAP_MAGIC
+
+
+def _read_mcap_records(path: Path) -> tuple[list[Any], bool]:
+    """All records up to the first incomplete one, and whether the end was reached cleanly."""
+    from mcap.exceptions import McapError
+    from mcap.stream_reader import StreamReader
+    records: list[Any] = []
+    with path.open('rb') as f:
+        reader = StreamReader(f, validate_crcs=True)
+        try:
+            for rec in reader.records:
+                records.append(rec)
+        except (McapError, EOFError, ValueError, OSError):
+            return records, False
+    return records, True
+
+
+def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) -> int:
+    """Read (and rewrite if incomplete) one MCAP file; return its messages count."""
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.writer import CompressionType, Writer
+
+    complete = mcap_is_complete(path)
+    records, _ = _read_mcap_records(path)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    stats = FileStats(path.name)
+    tids: dict[int, int] = {}
+    messages: list[Message] = []
+    for rec in records:
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+            schema = schemas.get(rec.schema_id)
+            meta = dict(rec.metadata)
+            qos = yaml.safe_load(meta.get('offered_qos_profiles', '') or '[]') or []
+            spec = TopicSpec(
+                name=rec.topic, msgtype=schema.name if schema else '',
+                definition=schema.data.decode() if schema else '',
+                type_hash=meta.get('topic_type_hash', ''), offered_qos=tuple(qos),
+                serialization_format=rec.message_encoding)
+            tids[rec.id] = contents.topic_id(spec)
+        elif isinstance(rec, Message):
+            if rec.channel_id not in tids:
+                continue
+            messages.append(rec)
+            stats.add(rec.log_time)
+            contents.counts[tids[rec.channel_id]] += 1
+        elif isinstance(rec, Metadata) and rec.name == CUSTOM_DATA_RECORD:
+            contents.custom_data.update(rec.metadata)
+    contents.files.append(stats)
+    if complete:
+        return stats.count
+
+    tmp = path.with_name(path.name + '.recovering')
+    with tmp.open('wb') as out:
+        writer = Writer(out, compression=CompressionType.ZSTD)
+        writer.start(profile='ros2', library=LIBRARY + ' (recovered)')
+        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data)
+                      for sid, s in schemas.items()}
+        channel_ids = {cid: writer.register_channel(c.topic, c.message_encoding,
+                                                    schema_ids.get(c.schema_id, 0),
+                                                    dict(c.metadata))
+                       for cid, c in channels.items()}
+        for m in messages:
+            writer.add_message(channel_ids[m.channel_id], log_time=m.log_time, data=m.data,
+                               publish_time=m.publish_time, sequence=m.sequence)
+        if contents.custom_data:
+            writer.add_metadata(CUSTOM_DATA_RECORD, dict(contents.custom_data))
+        writer.finish()
+    if keep:
+        path.replace(path.with_name(path.name + '.incomplete'))
+    tmp.replace(path)
+    return stats.count
+
+
+def recover_sqlite3_file(path: Path, contents: _BagContents) -> int:
+    """Replay the WAL of one sqlite3 file into it; return its messages count."""
+    db = sqlite3.connect(str(path), isolation_level=None)
+    try:
+        db.execute('PRAGMA wal_checkpoint(TRUNCATE)')
+        db.execute('PRAGMA journal_mode=DELETE')
+        defs = {row[0]: row[1] for row in db.execute(
+            'SELECT topic_type, encoded_message_definition FROM message_definitions')}
+        tids: dict[int, int] = {}
+        for tid, name, typ, fmt, qos, type_hash in db.execute(
+                'SELECT id, name, type, serialization_format, offered_qos_profiles, '
+                'type_description_hash FROM topics'):
+            spec = TopicSpec(name=name, msgtype=typ, definition=defs.get(typ, ''),
+                             type_hash=type_hash, offered_qos=tuple(yaml.safe_load(qos) or []),
+                             serialization_format=fmt)
+            tids[tid] = contents.topic_id(spec)
+        stats = FileStats(path.name)
+        for tid, count, t0, t1 in db.execute(
+                'SELECT topic_id, COUNT(*), MIN(timestamp), MAX(timestamp) FROM messages '
+                'GROUP BY topic_id'):
+            if tid in tids:
+                contents.counts[tids[tid]] += count
+                stats.count += count
+                stats.start_ns = min(stats.start_ns, t0)
+                stats.end_ns = max(stats.end_ns, t1)
+        for (text,) in db.execute('SELECT metadata FROM metadata ORDER BY id'):
+            meta = yaml.safe_load(text) or {}
+            contents.custom_data.update(meta.get('custom_data') or {})
+        contents.files.append(stats)
+        return stats.count
+    finally:
+        db.close()
+
+
+def _file_index(path: Path) -> int:
+    stem = path.name.rsplit('.', 1)[0]
+    tail = stem.rsplit('_', 1)[-1]
+    return int(tail) if tail.isdigit() else 0
+
+
+def recover_bag(bag: str | Path, keep: bool = False) -> dict[str, Any]:
+    """Recover the bag directory ``bag``; return the metadata written."""
+    bag = Path(bag)
+    if not bag.is_dir():
+        raise BagError(f'{bag}: not a bag directory')
+    mcaps = sorted(bag.glob('*.mcap'), key=_file_index)
+    dbs = sorted(bag.glob('*.db3'), key=_file_index)
+    if mcaps and dbs:
+        raise BagError(f'{bag}: holds both .mcap and .db3 files; recover them apart')
+    if not mcaps and not dbs:
+        raise BagError(f'{bag}: no .mcap or .db3 file to recover')
+    contents = _BagContents()
+    if mcaps:
+        for path in mcaps:
+            recover_mcap_file(path, contents, keep=keep)
+        storage = 'mcap'
+    else:
+        for path in dbs:
+            recover_sqlite3_file(path, contents)
+        storage = 'sqlite3'
+    info = metadata_dict(storage, contents.files, contents.topics, contents.counts,
+                         contents.custom_data)
+    write_metadata_yaml(bag, info)
+    return info
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog='batwing-bag-recover',
+        description='Make a bag left by a killed recorder readable again: complete its MCAP '
+                    'files up to the last flush (or replay its sqlite3 WAL) and rewrite '
+                    'metadata.yaml.')
+    parser.add_argument('bag', help='bag directory')
+    parser.add_argument('--keep', action='store_true',
+                        help='keep each incomplete MCAP file as <name>.incomplete')
+    args = parser.parse_args(argv)
+    try:
+        info = recover_bag(args.bag, keep=args.keep)
+    except BagError as exc:
+        print(f'batwing-bag-recover: {exc}', file=sys.stderr)
+        return 1
+    print(f'{args.bag}: {info["message_count"]} messages on '
+          f'{len(info["topics_with_message_count"])} topics in {len(info["files"])} file(s), '
+          f'{info["duration"]["nanoseconds"] / 1e9:.3f} s; metadata.yaml written')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
