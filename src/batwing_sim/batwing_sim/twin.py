@@ -1,0 +1,173 @@
+"""The digital twin: the wing model following flap commands, stepped at its own dt.
+
+``Twin.command(enable, frequency_hz, ramp_s, t_s)`` applies a flap command with the shared
+schedule semantics (:mod:`batwing_sim.schedule`); ``Twin.advance_to(t_s)`` integrates the
+physics (RK4 on the free coordinate, fixed step ``dt_s`` on the grid t0 + k dt, split at
+commands, ramp ends and zeros of q1_dot) and returns a :class:`TwinSample` at exactly t_s
+(a partial step from the last grid point, not committed). Time is an argument: no clock here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from batwing_sim import fast, model, motor
+from batwing_sim.integrate import qd1_zeros
+from batwing_sim.params import WingParams
+from batwing_sim.schedule import FlapSchedule
+
+#: largest RK4 step within 1e-6 rad of a fine reference over two Table I cycles
+#: (integrate.default_dt_search; MODEL.md, "Step size")
+DEFAULT_DT_S = 0.004
+
+
+class TwinError(ValueError):
+    """A twin call refused (names the bad value)."""
+
+
+@dataclass(frozen=True)
+class TwinSample:
+    """Everything the twin publishes for one instant (SI units, base frame)."""
+
+    seq: int
+    time_s: float
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    lagrange: np.ndarray
+    aero_force: np.ndarray
+    lift_n: float
+    drag_n: float
+    center_of_pressure: np.ndarray
+    membrane_generalized: np.ndarray   # Q_k on q2..q4 [N m]
+    membrane_tension_n: float
+    tip: np.ndarray
+    residual: float
+    frequency_hz: float
+    phase_rad: float                   # crank / flap phase in [0, 2 pi)
+    running: bool
+    upstroke_current_a: float
+    downstroke_current_a: float
+
+
+def static_equilibrium(p: WingParams, q1: float) -> float:
+    """Free coordinate u at rest with the shoulder held at q1 (0.0 if none is bracketed)."""
+    pv = p.vector()
+
+    def f(u: float) -> float:
+        return fast.reduced(u, 0.0, q1, 0.0, 0.0, 0.0, pv)[0]
+
+    grid = np.radians(np.linspace(-30.0, 30.0, 121))
+    vals = [f(u) for u in grid]
+    best = None
+    for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]):
+        if fa == 0.0 or (fa > 0) != (fb > 0):
+            if fa > fb:  # stable: acceleration decreasing through zero
+                r = brentq(f, a, b, xtol=1e-14)
+                if best is None or abs(r) < abs(best):
+                    best = r
+    return 0.0 if best is None else float(best)
+
+
+class Twin:
+    """Wing model + flap schedule + motor model, advanced in simulated time."""
+
+    def __init__(self, params: WingParams, dt_s: float | None = None, t0_s: float = 0.0,
+                 u0: float | None = None, ud0: float = 0.0,
+                 max_frequency_hz: float = 10.0) -> None:
+        dt = DEFAULT_DT_S if dt_s is None else float(dt_s)
+        if not (math.isfinite(dt) and 0.0 < dt <= 0.05):
+            raise TwinError(f'dt_s {dt_s!r} must be in (0, 0.05]')
+        self.params = params
+        self.dt_s = dt
+        self._pv = params.vector()
+        self._t0 = float(t0_s)
+        self.schedule = FlapSchedule(max_frequency_hz, t0=t0_s)
+        self._t = float(t0_s)
+        q1_rest = self._path(self._t)[0]
+        self._u = static_equilibrium(params, q1_rest) if u0 is None else float(u0)
+        self._ud = float(ud0)
+        self._seq = 0
+        self._stage = np.empty((3, 3))
+
+    @property
+    def time_s(self) -> float:
+        """Time of the committed state."""
+        return self._t
+
+    def _path(self, t: float) -> tuple[float, float, float]:
+        return self.schedule.shoulder(t, self.params.amplitude_rad, self.params.q1_mean_rad)
+
+    def command(self, enable: bool, frequency_hz: float, ramp_s: float, t_s: float) -> None:
+        """Apply a flap command at t_s (>= the twin's time); ScheduleError on bad values."""
+        if t_s < self._t:
+            raise TwinError(f't_s {t_s!r} is before the twin time {self._t}')
+        self._advance_state(t_s)
+        self.schedule.command(enable, frequency_hz, ramp_s, t_s)
+
+    def _step(self, u: float, ud: float, ta: float, tb: float) -> tuple[float, float]:
+        edges = [ta] + sorted(set(self.schedule.breakpoints(ta, tb))
+                              | set(qd1_zeros(self._path, ta, tb, n_probe=2))) + [tb]
+        for a, b in zip(edges[:-1], edges[1:]):
+            h = b - a
+            if h <= 1e-12:
+                continue
+            st = self._stage
+            st[0], st[1], st[2] = self._path(a), self._path(a + 0.5 * h), self._path(b)
+            s = float(np.sign(st[1, 1]))
+            u, ud = fast.rk4_step(self._pv, u, ud, h, st, s)
+        return u, ud
+
+    def _advance_state(self, t_s: float) -> None:
+        """Commit steps up to exactly t_s (grid steps, then a last partial step)."""
+        dt = self.dt_s
+        while True:
+            k = math.floor((self._t - self._t0) / dt + 1e-9) + 1
+            t_next = self._t0 + k * dt
+            if t_next > t_s + 1e-12:
+                break
+            self._u, self._ud = self._step(self._u, self._ud, self._t, t_next)
+            self._t = t_next
+        if t_s > self._t + 1e-12:
+            self._u, self._ud = self._step(self._u, self._ud, self._t, t_s)
+            self._t = t_s
+
+    def advance_to(self, t_s: float) -> TwinSample:
+        """Integrate to t_s and return the sample there (grid steps committed, the rest not)."""
+        if not math.isfinite(t_s) or t_s < self._t:
+            raise TwinError(f't_s {t_s!r} must be finite and >= the twin time {self._t}')
+        dt = self.dt_s
+        while True:
+            k = math.floor((self._t - self._t0) / dt + 1e-9) + 1
+            t_next = self._t0 + k * dt
+            if t_next > t_s + 1e-12:
+                break
+            self._u, self._ud = self._step(self._u, self._ud, self._t, t_next)
+            self._t = t_next
+        u, ud = self._u, self._ud
+        if t_s > self._t + 1e-12:
+            u, ud = self._step(u, ud, self._t, t_s)
+        return self._sample(t_s, u, ud)
+
+    def _sample(self, t: float, u: float, ud: float) -> TwinSample:
+        p = self.params
+        path = self._path(t)
+        q, qd = model.on_manifold(p, u, ud, path)
+        sol = model.solve(p, q, qd, path)
+        f = self.schedule.frequency(t)
+        phase = self.schedule.phase(t) % (2.0 * math.pi)
+        cur = motor.currents(p.motor, float(sol.lagrange[0]), p.amplitude_rad * math.sin(phase),
+                             2.0 * math.pi * f, float(qd[0]))
+        self._seq += 1
+        return TwinSample(
+            seq=self._seq, time_s=t, q=sol.q, qd=sol.qd, qdd=sol.qdd, lagrange=sol.lagrange,
+            aero_force=sol.aero_force, lift_n=sol.lift_n, drag_n=sol.drag_n,
+            center_of_pressure=sol.center_of_pressure,
+            membrane_generalized=sol.membrane_generalized[1:],
+            membrane_tension_n=sol.membrane_tension_n, tip=sol.tip, residual=sol.residual,
+            frequency_hz=f, phase_rad=phase, running=self.schedule.running(t),
+            upstroke_current_a=cur.upstroke_a, downstroke_current_a=cur.downstroke_a)
