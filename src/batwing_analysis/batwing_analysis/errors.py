@@ -36,8 +36,7 @@ class MissingTopicError(BagError):
 
     def __init__(self, bag: str, missing: list[str], available: list[str]) -> None:
         super().__init__(
-            f"bag '{bag}' has none of the expected topics {missing}; "
-            f"it has {available or 'no topics'}")
+            f"bag '{bag}' lacks the topics {missing}; it has {available or 'no topics'}")
         self.bag = bag
         self.missing = missing
         self.available = available

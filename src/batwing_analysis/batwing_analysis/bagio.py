@@ -1,0 +1,256 @@
+"""Read batwing rosbag2 bags (MCAP or sqlite3) with rosbags: no ROS runtime needed.
+
+Message types come from rosbags' Jazzy type store, the batwing_msgs definitions (installed
+share/ or the source tree) and any definitions the bag embeds. Bad bags raise
+:class:`~batwing_analysis.errors.BagError` subclasses naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import sqlite3
+from typing import Any, Iterable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from batwing_analysis.errors import BagError, BagNotFoundError, MissingTopicError, \
+    TruncatedBagError
+
+CURRENT_TOPICS = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
+LOWPASS_TOPICS = {'rig': '/batwing/analysis/lowpass/rig',
+                  'twin': '/batwing/analysis/lowpass/twin'}
+RETURN_MAP_TOPIC = '/batwing/analysis/return_map'
+COMPARISON_TOPIC = '/batwing/analysis/comparison'
+TIP_TOPIC = '/batwing/sim/tip'
+JOINT_STATES_TOPIC = '/batwing/sim/joint_states'
+MSGS_PACKAGE = 'batwing_msgs'
+
+
+@dataclass
+class CurrentSeries:
+    """A MotorCurrents stream: header stamps [s], sequence numbers and currents [A]."""
+
+    topic: str
+    t: NDArray[np.float64]
+    seq: NDArray[np.int64]
+    upstroke: NDArray[np.float64]
+    downstroke: NDArray[np.float64]
+    upstroke_filtered: NDArray[np.float64]
+    downstroke_filtered: NDArray[np.float64]
+    filter_cutoff_hz: float
+    filter_order: int
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    def sample_rate_hz(self) -> float:
+        """Rate from the median sample interval (NaN with fewer than 2 samples)."""
+        if self.t.size < 2:
+            return float('nan')
+        dt = float(np.median(np.diff(self.t)))
+        return 1.0 / dt if dt > 0 else float('nan')
+
+
+@dataclass
+class PublishedPeak:
+    """The newest peak a recorded ReturnMap announced."""
+
+    signal: str
+    time_s: float
+    value: float
+    peak_count: int
+
+
+@dataclass
+class BagData:
+    path: Path
+    storage: str
+    topics: dict[str, tuple[str, int]]            # topic -> (type, message count)
+    currents: dict[str, CurrentSeries] = field(default_factory=dict)
+    lowpass: dict[str, CurrentSeries] = field(default_factory=dict)
+    published_peaks: list[PublishedPeak] = field(default_factory=list)
+    comparisons: list[dict[str, Any]] = field(default_factory=list)
+    tip: NDArray[np.float64] | None = None          # (n, 4): t, x, y, z
+    joint_t: NDArray[np.float64] | None = None
+    joint_names: list[str] = field(default_factory=list)
+    joint_positions: NDArray[np.float64] | None = None  # (n, n_joints)
+
+
+def msg_dirs() -> list[Path]:
+    """Where batwing_msgs .msg files may be: installed share/ dirs, then the source tree."""
+    dirs = []
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / 'share' / MSGS_PACKAGE / 'msg')
+    here = Path(__file__).resolve()
+    for up in here.parents[:4]:
+        dirs.append(up / 'src' / MSGS_PACKAGE / 'msg')
+        dirs.append(up / MSGS_PACKAGE / 'msg')
+    return [d for d in dirs if d.is_dir()]
+
+
+def typestore() -> Any:
+    """rosbags type store: ROS 2 Jazzy types plus batwing_msgs from its .msg files."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    dirs = msg_dirs()
+    if dirs:
+        types: dict[str, Any] = {}
+        for f in sorted(dirs[0].glob('*.msg')):
+            types.update(get_types_from_msg(f.read_text(), f'{MSGS_PACKAGE}/msg/{f.stem}'))
+        store.register(types)
+    return store
+
+
+def _register_bag_definitions(store: Any, connections: Iterable[Any]) -> None:
+    """Add the types a bag embeds that the store does not know yet."""
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import get_types_from_idl, get_types_from_msg
+    for c in connections:
+        if c.msgtype in store.fielddefs or c.msgdef is None:
+            continue
+        try:
+            if c.msgdef.format == MessageDefinitionFormat.MSG:
+                store.register(get_types_from_msg(c.msgdef.data, c.msgtype))
+            elif c.msgdef.format == MessageDefinitionFormat.IDL:
+                store.register(get_types_from_idl(c.msgdef.data))
+        except Exception:  # noqa: BLE001 - an unreadable definition only loses that topic
+            pass
+
+
+def _check_path(path: Path) -> None:
+    if not path.exists():
+        raise BagNotFoundError(f"bag '{path}' does not exist")
+    if path.is_file():
+        if path.suffix in ('.mcap', '.db3'):
+            raise BagNotFoundError(
+                f"'{path}' is a storage file: pass the bag directory '{path.parent}'")
+        raise BagNotFoundError(f"'{path}' is not a rosbag2 bag directory")
+    if not (path / 'metadata.yaml').exists():
+        data = sorted(p.name for p in path.iterdir() if p.suffix in ('.mcap', '.db3'))
+        if data:
+            raise TruncatedBagError(
+                f"bag '{path}' has {data} but no metadata.yaml: the recording was not closed "
+                f'(recorder killed?); reindex it before analysis')
+        raise BagNotFoundError(f"'{path}' is not a rosbag2 bag (no metadata.yaml)")
+
+
+def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
+    """Read the batwing topics of a bag into arrays.
+
+    Raises BagNotFoundError, TruncatedBagError (cut-short or corrupt files) or, when
+    ``require_currents``, MissingTopicError if neither current topic is in the bag.
+    """
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    bag = Path(path)
+    _check_path(bag)
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except ReaderError as exc:
+        raise TruncatedBagError(
+            f"bag '{bag}' is truncated or corrupt (cannot be opened): {exc}") from None
+    except (sqlite3.DatabaseError, OSError, EOFError, ValueError) as exc:
+        raise TruncatedBagError(
+            f"bag '{bag}' is truncated or corrupt: {type(exc).__name__}: {exc}") from None
+    try:
+        topics = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        wanted_currents = [t for t in CURRENT_TOPICS.values() if t in topics]
+        if require_currents and not wanted_currents:
+            raise MissingTopicError(str(bag), list(CURRENT_TOPICS.values()), sorted(topics))
+        store = typestore()
+        _register_bag_definitions(store, reader.connections)
+        data = BagData(path=bag, storage=_storage_of(bag), topics=topics)
+        wanted = set(wanted_currents) | {t for t in LOWPASS_TOPICS.values() if t in topics}
+        wanted |= {t for t in (RETURN_MAP_TOPIC, COMPARISON_TOPIC, TIP_TOPIC,
+                               JOINT_STATES_TOPIC) if t in topics}
+        conns = [c for c in reader.connections if c.topic in wanted]
+        rows: dict[str, list[Any]] = {t: [] for t in wanted}
+        read = 0
+        try:
+            for conn, _ts, raw in reader.messages(connections=conns):
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                rows[conn.topic].append(msg)
+                read += 1
+        except Exception as exc:  # noqa: BLE001 - any failure mid-file means a broken file
+            raise TruncatedBagError(
+                f"bag '{bag}' is truncated or corrupt after {read} messages: "
+                f'{type(exc).__name__}: {exc}') from None
+    finally:
+        try:
+            reader.close()
+        except Exception:  # noqa: BLE001
+            pass
+    for source, topic in CURRENT_TOPICS.items():
+        if rows.get(topic):
+            data.currents[source] = _currents(topic, rows[topic])
+    for source, topic in LOWPASS_TOPICS.items():
+        if rows.get(topic):
+            data.lowpass[source] = _currents(topic, rows[topic])
+    for m in rows.get(RETURN_MAP_TOPIC, []):
+        if m.peak_values:
+            data.published_peaks.append(PublishedPeak(
+                m.signal, _stamp(m.peak_times[-1]), float(m.peak_values[-1]), m.peak_count))
+    for m in rows.get(COMPARISON_TOPIC, []):
+        data.comparisons.append({k: getattr(m, k) for k in (
+            'signal', 'cycle_start_s', 'cycle_period_s', 'phase_lag_s', 'phase_lag_rad',
+            'amplitude_ratio', 'rig_mean_a', 'twin_mean_a')})
+    if rows.get(TIP_TOPIC):
+        data.tip = np.array([[_stamp(m.header.stamp), m.point.x, m.point.y, m.point.z]
+                             for m in rows[TIP_TOPIC]])
+    if rows.get(JOINT_STATES_TOPIC):
+        js = rows[JOINT_STATES_TOPIC]
+        names = list(js[0].name)
+        data.joint_names = names
+        data.joint_t = np.array([_stamp(m.header.stamp) for m in js])
+        pos = np.full((len(js), len(names)), np.nan)
+        for i, m in enumerate(js):
+            if list(m.name) == names and len(m.position) == len(names):
+                pos[i] = m.position
+        data.joint_positions = pos
+    return data
+
+
+def _storage_of(bag: Path) -> str:
+    if any(bag.glob('*.mcap')):
+        return 'mcap'
+    if any(bag.glob('*.db3')):
+        return 'sqlite3'
+    return 'unknown'
+
+
+def _stamp(st: Any) -> float:
+    return st.sec + st.nanosec * 1e-9
+
+
+def _currents(topic: str, msgs: list[Any]) -> CurrentSeries:
+    n = len(msgs)
+    cols = np.empty((6, n))
+    seq = np.empty(n, dtype=np.int64)
+    for i, m in enumerate(msgs):
+        st = m.header.stamp
+        cols[0, i] = st.sec + st.nanosec * 1e-9
+        cols[1, i] = m.upstroke_raw_a
+        cols[2, i] = m.downstroke_raw_a
+        cols[3, i] = m.upstroke_filtered_a
+        cols[4, i] = m.downstroke_filtered_a
+        seq[i] = m.seq
+    last = msgs[-1]
+    return CurrentSeries(topic, cols[0], seq, cols[1], cols[2], cols[3], cols[4],
+                         float(last.filter_cutoff_hz), int(last.filter_order))
+
+
+def require_topics(data: BagData, topics: Iterable[str]) -> None:
+    """Raise MissingTopicError naming the topics of ``topics`` the bag lacks."""
+    missing = [t for t in topics if t not in data.topics]
+    if missing:
+        raise MissingTopicError(str(data.path), missing, sorted(data.topics))
+
+
+__all__ = ['BagData', 'BagError', 'CurrentSeries', 'PublishedPeak', 'read_bag',
+           'require_topics', 'typestore']

@@ -1,0 +1,252 @@
+"""batwing-analyze BAG: the paper's figures and a JSON of the analysis figures, from a bag.
+
+It reads the bag with rosbags (no ROS runtime), runs the recorded currents through the same
+:class:`~batwing_analysis.pipeline.SignalAnalysis` as analysis_node (settings from the node's
+params file, config/analysis.yaml), and writes PNGs and ``analysis.json`` into the output
+directory (default: ``<bag>_analysis`` next to the bag). Bad input prints one line naming what
+is wrong and exits non-zero.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, replace
+import json
+import math
+import os
+from pathlib import Path
+import sys
+from typing import Any, Sequence
+
+import numpy as np
+
+from batwing_analysis.bagio import CURRENT_TOPICS, BagData, read_bag
+from batwing_analysis.errors import AnalysisError, EmptySignalError
+from batwing_analysis.filters import zero_phase_lowpass
+from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
+from batwing_analysis.return_map import CycleComparator, CycleFigures
+
+MOTORS = ('upstroke', 'downstroke')
+EXIT_BAD_INPUT = 1
+
+
+def default_params_file() -> Path | None:
+    """The installed config/analysis.yaml (or the source tree's)."""
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        p = Path(prefix) / 'share' / 'batwing_analysis' / 'config' / 'analysis.yaml'
+        if prefix and p.is_file():
+            return p
+    p = Path(__file__).resolve().parents[1] / 'config' / 'analysis.yaml'
+    return p if p.is_file() else None
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if math.isfinite(x) else None
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe: NaN/inf become null, numpy scalars become Python ones."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, (np.floating, float)):
+        return _finite(float(obj))
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
+            ) -> dict[str, Any]:
+    """Run the analysis over the bag's series; return figures, peaks and series for plots."""
+    signals: dict[str, Any] = {}
+    series: dict[str, dict[str, Any]] = {}
+    analyses: dict[str, SignalAnalysis] = {}
+    inputs: list[tuple[str, str, np.ndarray, np.ndarray]] = []
+    for source, cs in data.currents.items():
+        for motor in MOTORS:
+            inputs.append((f'{source}/{motor}', 'A', cs.t, getattr(cs, motor)))
+    if joints:
+        if data.joint_positions is None:
+            raise AnalysisError(f'joint signals {list(joints)} asked for but the bag has no '
+                                f'joint states')
+        for j in joints:
+            if j not in data.joint_names:
+                raise AnalysisError(f"joint '{j}' is not in the bag's joint states "
+                                    f'{data.joint_names}')
+            inputs.append((f'twin/{j}', 'rad', data.joint_t,
+                           data.joint_positions[:, data.joint_names.index(j)]))
+    for name, unit, t, x in inputs:
+        if x.size == 0 or not np.isfinite(x).any():
+            raise EmptySignalError(f"signal '{name}' has no finite samples")
+        sig = SignalAnalysis(name, unit, config)
+        y, first = sig.process(t, x)
+        last = sig.flush()
+        analyses[name] = sig
+        fig = sig.figures()
+        ok = np.isfinite(y)
+        try:
+            zp = np.full(y.shape, np.nan)
+            zp[ok] = zero_phase_lowpass(x[ok], sig.design)
+        except EmptySignalError:
+            zp = y
+        series[name] = {'t': t, 'raw': x, 'filtered': zp, 'causal': y}
+        signals[name] = {
+            'unit': unit, 'samples': int(x.size), 'nan_skipped': sig.nan_skipped,
+            'sample_rate_hz_measured': _rate(t),
+            'peaks_before_end': int(first.index.size),
+            'peaks': {'time_s': sig.history.times_s.tolist(),
+                      'value': sig.history.values.tolist()},
+            'figures': fig.as_dict() if fig is not None else None,
+            'peaks_decided_at_end': int(last.index.size),
+        }
+    comparisons: dict[str, list[CycleFigures]] = {}
+    if {'rig', 'twin'} <= set(data.currents):
+        for motor in MOTORS:
+            rig, twin = analyses[f'rig/{motor}'], analyses[f'twin/{motor}']
+            cmp = CycleComparator(rig_decision_lag_s=0.0, keep_s=math.inf)
+            cmp.add_twin(series[f'twin/{motor}']['t'], series[f'twin/{motor}']['causal'],
+                         twin.history.times_s)
+            cmp.add_rig(series[f'rig/{motor}']['t'], series[f'rig/{motor}']['causal'],
+                        rig.history.times_s)
+            comparisons[motor] = cmp.ready()
+    return {'signals': signals, 'series': series, 'comparisons': comparisons}
+
+
+def _rate(t: np.ndarray) -> float:
+    if t.size < 2:
+        return math.nan
+    dt = float(np.median(np.diff(t)))
+    return 1.0 / dt if dt > 0 else math.nan
+
+
+def compare_published(data: BagData, signals: dict[str, Any]) -> dict[str, Any]:
+    """Peaks the node published live (ReturnMap) against the offline peaks of the same signal."""
+    out: dict[str, Any] = {}
+    by_signal: dict[str, list[tuple[float, float]]] = {}
+    for p in data.published_peaks:
+        by_signal.setdefault(p.signal, []).append((p.time_s, p.value))
+    for name, live in by_signal.items():
+        off = signals.get(name)
+        if off is None:
+            out[name] = {'published': len(live), 'offline': None}
+            continue
+        ot = np.asarray(off['peaks']['time_s'])
+        lt = np.asarray([p[0] for p in live])
+        matched = int(sum(bool(np.any(np.abs(ot - x) < 1e-6)) for x in lt))
+        out[name] = {'published': len(live), 'offline': int(ot.size), 'matched': matched}
+    return out
+
+
+def summarize_comparisons(comparisons: dict[str, list[CycleFigures]]) -> dict[str, Any]:
+    out = {}
+    for motor, cycles in comparisons.items():
+        if not cycles:
+            out[motor] = {'cycles': 0}
+            continue
+        lag = np.array([c.phase_lag_s for c in cycles])
+        ratio = np.array([c.amplitude_ratio for c in cycles])
+        out[motor] = {'cycles': len(cycles), 'phase_lag_s_mean': float(lag.mean()),
+                      'phase_lag_s_std': float(lag.std()),
+                      'phase_lag_rad_mean': float(np.mean([c.phase_lag_rad for c in cycles])),
+                      'amplitude_ratio_mean': float(np.nanmean(ratio)),
+                      'per_cycle': [asdict(c) for c in cycles]}
+    return out
+
+
+def run(bag: Path, out_dir: Path, config: AnalysisConfig, joints: Sequence[str] = (),
+        figures: bool = True) -> dict[str, Any]:
+    """Analyse ``bag`` into ``out_dir``; return the JSON document written."""
+    data = read_bag(bag)
+    result = analyze(data, config, joints)
+    missing = [t for t in CURRENT_TOPICS.values() if t not in data.topics]
+    doc: dict[str, Any] = {
+        'bag': str(bag), 'storage': data.storage,
+        'topics': {t: {'type': ty, 'messages': n} for t, (ty, n) in sorted(data.topics.items())},
+        'missing_topics': missing,
+        'config': asdict(config),
+        'signals': result['signals'],
+        'comparison': summarize_comparisons(result['comparisons']),
+        'published_peaks': compare_published(data, result['signals']),
+        'figures': [],
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if figures:
+        from batwing_analysis import report
+        files = [report.timeseries_figure(out_dir / 'lowpass_timeseries.png',
+                                          result['series'], f'{bag.name}: motor currents'),
+                 report.return_map_figure(out_dir / 'return_map.png', {
+                     n: (np.asarray(s['peaks']['value']), s['unit'])
+                     for n, s in result['signals'].items()})]
+        if data.tip is not None and len(data.tip) > 1:
+            files.append(report.tip_path_figure(out_dir / 'tip_path.png', data.tip))
+        if result['comparisons']:
+            files.append(report.overlay_figure(out_dir / 'rig_vs_twin.png', result['series'],
+                                               result['comparisons']))
+        doc['figures'] = [f.name for f in files]
+    (out_dir / 'analysis.json').write_text(json.dumps(_clean(doc), indent=1))
+    return doc
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog='batwing-analyze',
+        description='Analyse a batwing rosbag2 bag (MCAP or sqlite3): low-pass series, peaks, '
+                    'return maps, rig against twin; writes PNGs and analysis.json.')
+    ap.add_argument('bag', type=Path, help='bag directory (with metadata.yaml)')
+    ap.add_argument('--out', type=Path, default=None,
+                    help='output directory (default: <bag>_analysis next to the bag)')
+    ap.add_argument('--params', type=Path, default=None,
+                    help='analysis_node params file (default: the installed analysis.yaml)')
+    ap.add_argument('--sample-rate-hz', type=float, default=None)
+    ap.add_argument('--cutoff-hz', type=float, default=None)
+    ap.add_argument('--order', type=int, default=None)
+    ap.add_argument('--joints', default=None,
+                    help='comma-separated twin joints analysed as signals (default: params)')
+    ap.add_argument('--no-figures', action='store_true', help='write the JSON only')
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        params = args.params or default_params_file()
+        config = AnalysisConfig.from_params_file(params) if params else AnalysisConfig()
+        joints_text = ''
+        if params:
+            import yaml
+            raw = yaml.safe_load(Path(params).read_text()) or {}
+            joints_text = str(raw.get('analysis_node', {}).get('ros__parameters', {})
+                              .get('joint_signals', ''))
+        if args.joints is not None:
+            joints_text = args.joints
+        overrides = {k: v for k, v in (('sample_rate_hz', args.sample_rate_hz),
+                                       ('cutoff_hz', args.cutoff_hz),
+                                       ('filter_order', args.order)) if v is not None}
+        config = replace(config, **overrides)
+        joints = [j.strip() for j in joints_text.split(',') if j.strip()]
+        bag = args.bag.resolve() if args.bag.exists() else args.bag
+        out = args.out or bag.parent / f'{bag.name}_analysis'
+        doc = run(bag, out, config, joints, figures=not args.no_figures)
+    except (AnalysisError, OSError) as exc:
+        print(f'batwing-analyze: error: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+    for t in doc['missing_topics']:
+        print(f'batwing-analyze: warning: bag has no {t}; analysed without it', file=sys.stderr)
+    for name, s in doc['signals'].items():
+        f = s['figures'] or {}
+        print(f"{name}: {len(s['peaks']['value'])} peaks, mean {f.get('mean')}, "
+              f"spread {f.get('spread')}, slope {f.get('fixed_point_slope')}, "
+              f"settled {f.get('settled')} after {f.get('settling_time_s')} s, "
+              f"{f.get('mean_cycle_frequency_hz')} Hz"
+              + (f", {s['nan_skipped']} NaN skipped" if s['nan_skipped'] else ''))
+    print(f'wrote {out}/analysis.json' + (f" and {', '.join(doc['figures'])}"
+                                          if doc['figures'] else ''))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

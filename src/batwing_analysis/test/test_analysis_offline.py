@@ -1,0 +1,141 @@
+"""Offline analysis of bags written here with rosbags: figures, same peaks, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy import signal as sps
+
+from batwing_analysis.bagio import read_bag
+from batwing_analysis.errors import (BagNotFoundError, EmptySignalError, MissingTopicError,
+                                     TruncatedBagError)
+from batwing_analysis.filters import design_lowpass, lowpass
+from batwing_analysis.offline import main
+from batwing_analysis.pipeline import AnalysisConfig
+from batwing_analysis.synthetic import settling_currents, write_currents_bag
+
+
+@pytest.fixture(scope='module')
+def streams():
+    return {'rig': settling_currents(12.0, lag_s=0.03, gain=1.1, seed=1),
+            'twin': settling_currents(12.0, seed=2, noise_a=0.0)}
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_bag_roundtrip(tmp_path, streams, storage):
+    bag = write_currents_bag(tmp_path / 'run', streams, storage)
+    data = read_bag(bag)
+    assert data.storage == storage
+    assert set(data.currents) == {'rig', 'twin'}
+    np.testing.assert_array_equal(data.currents['rig'].upstroke, streams['rig']['upstroke'])
+    np.testing.assert_allclose(data.currents['twin'].t, streams['twin']['t'], atol=1e-9)
+
+
+def test_cli_writes_figures_and_json_with_scipy_peaks(tmp_path, streams):
+    bag = write_currents_bag(tmp_path / 'run', streams)
+    out = tmp_path / 'out'
+    assert main([str(bag), '--out', str(out)]) == 0
+    doc = json.loads((out / 'analysis.json').read_text())
+    assert {'lowpass_timeseries.png', 'return_map.png', 'rig_vs_twin.png'} <= set(
+        doc['figures'])
+    for f in doc['figures']:
+        assert (out / f).stat().st_size > 10_000
+    cfg = AnalysisConfig()
+    d = design_lowpass(cfg.cutoff_hz, cfg.sample_rate_hz, cfg.filter_order)
+    for name, s in doc['signals'].items():
+        source, motor = name.split('/')
+        y = lowpass(streams[source][motor], d)
+        ref, _ = sps.find_peaks(y, prominence=cfg.current_prominence_a,
+                                wlen=int(round(cfg.peak_window_s * cfg.sample_rate_hz)))
+        expect = streams[source]['t'][ref] - d.group_delay_s
+        np.testing.assert_allclose(s['peaks']['time_s'], expect, atol=1e-9)
+        fig = s['figures']
+        assert fig['peak_count'] == ref.size >= 20
+        assert abs(fig['mean_cycle_frequency_hz'] - 2.0) < 0.02
+        assert fig['settled']
+        assert fig['first_half_spread'] > fig['second_half_spread']
+    up = doc['comparison']['upstroke']
+    assert up['cycles'] >= 15
+    assert abs(up['phase_lag_s_mean'] - 0.03) < 0.004
+    assert abs(up['amplitude_ratio_mean'] - 1.1) < 0.05
+
+
+def test_only_twin_is_analysed_and_rig_reported_missing(tmp_path, streams, capsys):
+    bag = write_currents_bag(tmp_path / 'twin_only', {'twin': streams['twin']})
+    assert main([str(bag), '--out', str(tmp_path / 'o'), '--no-figures']) == 0
+    assert "bag has no /batwing/motor_currents" in capsys.readouterr().err
+
+
+def _one_error_line(capsys):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith('batwing-analyze: error: ')
+    return err[0]
+
+
+def test_bag_without_current_topics(tmp_path, capsys):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Writer(tmp_path / 'other', version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
+        w.write(c, 1, store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
+                                          'std_msgs/msg/String'))
+    with pytest.raises(MissingTopicError, match=r"lacks the topics.*motor_currents.*chatter"):
+        read_bag(tmp_path / 'other')
+    assert main([str(tmp_path / 'other')]) == 1
+    assert '/batwing/sim/motor_currents' in _one_error_line(capsys)
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_truncated_bag(tmp_path, streams, storage, capsys):
+    bag = write_currents_bag(tmp_path / 'cut', streams, storage)
+    f = next(p for p in bag.iterdir() if p.suffix in ('.mcap', '.db3'))
+    raw = f.read_bytes()
+    f.write_bytes(raw[:len(raw) // 2])
+    with pytest.raises(TruncatedBagError, match='cut'):
+        read_bag(bag)
+    assert main([str(bag)]) == 1
+    assert 'truncated or corrupt' in _one_error_line(capsys)
+
+
+def test_unclosed_bag_without_metadata(tmp_path, streams):
+    bag = write_currents_bag(tmp_path / 'killed', streams)
+    (bag / 'metadata.yaml').unlink()
+    with pytest.raises(TruncatedBagError, match='no metadata.yaml'):
+        read_bag(bag)
+
+
+def test_missing_path(tmp_path, capsys):
+    with pytest.raises(BagNotFoundError, match='does not exist'):
+        read_bag(tmp_path / 'nope')
+    assert main([str(tmp_path / 'nope')]) == 1
+    assert 'does not exist' in _one_error_line(capsys)
+
+
+def test_cutoff_above_nyquist_cli(tmp_path, streams, capsys):
+    bag = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+    assert main([str(bag), '--cutoff-hz', '300', '--no-figures']) == 1
+    assert 'cutoff_hz 300.0 must be in (0, 250.0)' in _one_error_line(capsys)
+
+
+def test_nan_samples_skipped_and_counted(tmp_path, streams):
+    twin = {k: v.copy() for k, v in streams['twin'].items()}
+    twin['upstroke'][[100, 2000, 2001]] = np.nan
+    bag = write_currents_bag(tmp_path / 'nan', {'twin': twin})
+    out = tmp_path / 'o'
+    assert main([str(bag), '--out', str(out), '--no-figures']) == 0
+    doc = json.loads((out / 'analysis.json').read_text())
+    s = doc['signals']['twin/upstroke']
+    assert s['nan_skipped'] == 3
+    assert s['figures']['peak_count'] >= 20
+
+
+def test_empty_signal(tmp_path, streams, capsys):
+    twin = {k: v.copy() for k, v in streams['twin'].items()}
+    twin['downstroke'][:] = np.nan
+    bag = write_currents_bag(tmp_path / 'empty', {'twin': twin})
+    with pytest.raises(EmptySignalError, match="'twin/downstroke' has no finite samples"):
+        from batwing_analysis.offline import analyze
+        analyze(read_bag(bag), AnalysisConfig())
+    assert main([str(bag), '--no-figures']) == 1
+    _one_error_line(capsys)
