@@ -1,0 +1,487 @@
+"""The serial link to the rig: open the port, read in its own thread, reconnect (ROS-free).
+
+:class:`SerialLink` owns one serial device (a real board's tty or the hardware-free rig's
+pseudo-terminal; opened with pyserial either way). Its reader thread blocks on the port, feeds
+the bytes to :class:`batwing_driver.protocol.Decoder`, maps the device clock of each sample to
+host time (:class:`batwing_driver.clock.DeviceClock`) and hands the samples to a callback, in
+that thread. Other threads send commands with :meth:`SerialLink.send` (serialised by a lock).
+
+Link states (the values of ``batwing_msgs/RigStatus.link_state``):
+
+- ``DOWN``: no device (the path is absent or cannot be opened); the path is polled every
+  ``reopen_period_s`` so a device that comes back is reopened well within 1 s.
+- ``CONNECTING``: the port is open, an Identify is sent every ``identify_period_s`` until the
+  device answers with its hello frame.
+- ``UP``: hello seen, frames arriving. On each new connection the link first sends
+  SetEnable(false): the motors stay off until the host sends a new command. Heartbeats go out
+  every ``heartbeat_period_s`` (the firmware's watchdog is 500 ms).
+- ``TIMEOUT``: the device went silent (no frame for ``silence_timeout_s`` while up, or no hello
+  for ``hello_timeout_s`` after opening): the port is closed and reopened, and the state stays
+  ``TIMEOUT`` until the device talks again.
+
+Faults never escape the thread: a vanished device, an I/O error, line noise (skipped and
+counted by the decoder, which resynchronises on the next delimiter), a device reset (a hello
+while up that the host did not ask for, or a device clock that steps back: counted in
+``device_resets``). Sequence numbers are checked within a connection (``sequence_gaps``,
+``duplicate_samples``); a reconnect or a reset starts the count afresh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import enum
+import os
+import threading
+import time
+from typing import Callable
+
+import serial
+
+from batwing_driver import protocol as proto
+from batwing_driver.clock import DeviceClock
+
+
+class LinkState(enum.IntEnum):
+    """Same values as batwing_msgs/RigStatus.LINK_*."""
+
+    DOWN = 0
+    CONNECTING = 1
+    UP = 2
+    TIMEOUT = 3
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """How to open and watch the port."""
+
+    port: str
+    baud: int = 1_000_000
+    heartbeat_period_s: float = 0.1       # well under the firmware's 500 ms watchdog
+    silence_timeout_s: float = 0.5        # no frame for this long while up -> TIMEOUT
+    hello_timeout_s: float = 1.0          # no hello for this long after opening -> TIMEOUT
+    identify_period_s: float = 0.2        # Identify resent while connecting
+    reopen_period_s: float = 0.1          # path polled this often while down
+    read_timeout_s: float = 0.02          # longest blocking read (timers checked after it)
+    seq_modulus: int = 1 << 32            # sample sequence numbers wrap here
+    sample_rate_hz: int | None = None     # ask the device for this rate (None: keep its own)
+
+    def __post_init__(self) -> None:
+        if not self.port:
+            raise ValueError('port: a device path is required, got an empty string')
+        for name in ('heartbeat_period_s', 'silence_timeout_s', 'hello_timeout_s',
+                     'identify_period_s', 'reopen_period_s', 'read_timeout_s'):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ValueError(f'{name} must be > 0 s, got {value!r}')
+        if self.heartbeat_period_s >= 0.5:
+            raise ValueError(f'heartbeat_period_s must be < 0.5 s (firmware watchdog), '
+                             f'got {self.heartbeat_period_s!r}')
+
+
+@dataclass(frozen=True)
+class TimedSample:
+    """A decoded sample with its device time mapped to host time."""
+
+    sample: proto.Sample
+    host_time_s: float      # device clock mapped to host (time.time()) seconds
+    device_time_s: float    # unwrapped device clock [s]
+    receive_time_s: float   # host time at which its bytes were read
+
+
+@dataclass
+class LinkStats:
+    """Counters (totals since the link was created) and the latest device reports."""
+
+    state: LinkState = LinkState.DOWN
+    frames_received: int = 0
+    crc_errors: int = 0
+    framing_errors: int = 0
+    bytes_discarded: int = 0
+    samples_received: int = 0
+    sequence_gaps: int = 0
+    duplicate_samples: int = 0
+    nacks: int = 0
+    acks: int = 0
+    unexpected_frames: int = 0
+    reconnects: int = 0
+    connections: int = 0
+    device_resets: int = 0
+    timeouts: int = 0
+    disconnects: int = 0
+    write_errors: int = 0
+    heartbeats_sent: int = 0
+    sample_rate_hz: float = 0.0
+    hello: proto.Hello | None = None
+    status: proto.Status | None = None
+    last_error: str = ''
+    clock_offset_s: float = float('nan')
+    clock_drift: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+SampleCallback = Callable[[list[TimedSample]], None]
+EventCallback = Callable[[str, str], None]   # (kind, one-line message)
+
+
+class SerialLink:
+    """The port, its reader thread and its counters. Call :meth:`start`, then :meth:`close`.
+
+    ``on_samples`` gets each read's samples (in order) in the reader thread; ``on_event`` gets
+    ``(kind, message)`` for state changes and faults (kinds: ``state``, ``reset``, ``nack``,
+    ``error``, ``status``). ``clock`` is the host time source (seconds), injectable for tests.
+    """
+
+    def __init__(self, config: LinkConfig, on_samples: SampleCallback,
+                 on_event: EventCallback | None = None,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.config = config
+        self._on_samples = on_samples
+        self._on_event = on_event or (lambda kind, msg: None)
+        self._now = clock
+        self._lock = threading.Lock()        # guards the port for writes, open and close
+        self._stats_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._port: serial.Serial | None = None
+        self._decoder = proto.Decoder()
+        self._decoder_base = (0, 0, 0, 0)    # counters of decoders already retired
+        self._device_clock = DeviceClock()
+        self._stats = LinkStats()
+        self._cmd_seq = 0
+        self._last_seq: int | None = None
+        self._ever_up = False
+        self._timed_out = False
+        self._opened_at = 0.0
+        self._last_frame_at = 0.0
+        self._last_identify_at = -1e9
+        self._last_heartbeat_at = -1e9
+        self._rate_window_start = 0.0
+        self._rate_window_count = 0
+        self._pending: dict[int, proto.Frame] = {}
+
+    # ---------------------------------------------------------------- public API
+    def start(self) -> None:
+        """Start the reader thread (it opens the port when the path exists)."""
+        if self._thread is not None:
+            raise RuntimeError('link already started')
+        self._thread = threading.Thread(target=self._run, name='batwing-link-reader',
+                                        daemon=True)
+        self._thread.start()
+
+    def close(self, stop_motors: bool = True, timeout_s: float = 1.0) -> None:
+        """Stop the motors (SetEnable false), stop the thread and close the port."""
+        if stop_motors:
+            self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False), drain=True)
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        with self._lock:
+            self._close_port_locked()
+
+    @property
+    def state(self) -> LinkState:
+        return self._stats.state
+
+    def stats(self) -> LinkStats:
+        """A copy of the counters and latest reports."""
+        with self._stats_lock:
+            s = self._stats
+            dec = self._decoder
+            base = self._decoder_base
+            copy = LinkStats(**{k: getattr(s, k) for k in s.__dataclass_fields__})
+            copy.frames_received = base[0] + dec.frames_ok
+            copy.crc_errors = base[1] + dec.crc_errors
+            copy.framing_errors = base[2] + dec.framing_errors
+            copy.bytes_discarded = base[3] + dec.bytes_discarded
+            est = self._device_clock.estimate()
+            copy.clock_offset_s = est.offset_s
+            copy.clock_drift = est.drift
+            copy.extra = dict(s.extra)
+        return copy
+
+    def next_cmd_seq(self) -> int:
+        """A fresh command sequence number (wraps within the protocol's range)."""
+        with self._stats_lock:
+            self._cmd_seq = (self._cmd_seq + 1) % CMD_SEQ_MODULUS
+            return self._cmd_seq
+
+    def send(self, frame: proto.Frame, drain: bool = False) -> bool:
+        """Encode and write one host->device frame; False if no port is open or it failed."""
+        data = proto.encode(frame)
+        with self._lock:
+            port = self._port
+            if port is None:
+                return False
+            try:
+                port.write(data)
+                if drain:
+                    port.flush()
+            except (serial.SerialException, OSError) as exc:
+                with self._stats_lock:
+                    self._stats.write_errors += 1
+                self._error(f'write failed on {self.config.port}: {exc}')
+                return False
+        seq = getattr(frame, 'cmd_seq', None)
+        if seq is not None and not isinstance(frame, proto.Heartbeat):
+            with self._stats_lock:
+                self._pending[seq] = frame
+                if len(self._pending) > 64:
+                    self._pending.pop(next(iter(self._pending)))
+        return True
+
+    def is_up(self) -> bool:
+        return self._stats.state == LinkState.UP
+
+    # ---------------------------------------------------------------- reader thread
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._step()
+            except Exception as exc:   # noqa: BLE001 - no fault may kill the reader
+                self._error(f'link error: {type(exc).__name__}: {exc}')
+                self._drop_port(LinkState.DOWN)
+                self._stop.wait(self.config.reopen_period_s)
+
+    def _step(self) -> None:
+        cfg = self.config
+        port = self._port
+        if port is None:
+            if not self._try_open():
+                self._stop.wait(cfg.reopen_period_s)
+            return
+        try:
+            waiting = port.in_waiting
+            data = port.read(waiting if waiting > 0 else 1)
+            if data and waiting == 0 and port.in_waiting:
+                data += port.read(port.in_waiting)
+        except (serial.SerialException, OSError, TypeError) as exc:
+            # pyserial raises TypeError from a closed fd on some versions.
+            with self._stats_lock:
+                self._stats.disconnects += 1
+            self._error(f'device {cfg.port} lost: {exc}')
+            self._drop_port(LinkState.DOWN)
+            return
+        now = self._now()
+        if data:
+            self._handle_bytes(data, now)
+        self._timers(now)
+
+    def _try_open(self) -> bool:
+        cfg = self.config
+        if not os.path.exists(cfg.port):
+            self._set_state(LinkState.DOWN)
+            return False
+        try:
+            port = serial.Serial(cfg.port, cfg.baud, timeout=cfg.read_timeout_s,
+                                 write_timeout=0.2, exclusive=True)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            self._error(f'cannot open {cfg.port}: {exc}')
+            self._set_state(LinkState.DOWN)
+            return False
+        now = self._now()
+        with self._stats_lock:
+            self._retire_decoder()
+            self._last_seq = None
+            self._device_clock.reset()
+        with self._lock:
+            self._port = port
+        self._opened_at = now
+        self._last_frame_at = now
+        self._last_identify_at = -1e9
+        self._set_state(LinkState.TIMEOUT if self._timed_out else LinkState.CONNECTING)
+        return True
+
+    def _retire_decoder(self) -> None:
+        dec = self._decoder
+        b = self._decoder_base
+        self._decoder_base = (b[0] + dec.frames_ok, b[1] + dec.crc_errors,
+                              b[2] + dec.framing_errors, b[3] + dec.bytes_discarded)
+        self._decoder = proto.Decoder()
+
+    def _close_port_locked(self) -> None:
+        port = self._port
+        self._port = None
+        if port is not None:
+            try:
+                port.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    def _drop_port(self, new_state: LinkState) -> None:
+        with self._lock:
+            self._close_port_locked()
+        self._set_state(new_state)
+
+    def _timers(self, now: float) -> None:
+        cfg = self.config
+        state = self._stats.state
+        if state == LinkState.UP:
+            if now - self._last_frame_at > cfg.silence_timeout_s:
+                with self._stats_lock:
+                    self._stats.timeouts += 1
+                self._timed_out = True
+                self._error(f'device on {cfg.port} silent for {now - self._last_frame_at:.2f} s'
+                            f' (timeout {cfg.silence_timeout_s} s): reconnecting')
+                self._drop_port(LinkState.TIMEOUT)
+                return
+            if now - self._last_heartbeat_at >= cfg.heartbeat_period_s:
+                self._last_heartbeat_at = now
+                if self.send(proto.Heartbeat(cmd_seq=self.next_cmd_seq())):
+                    with self._stats_lock:
+                        self._stats.heartbeats_sent += 1
+        elif self._port is not None:   # CONNECTING, or TIMEOUT with the port reopened
+            if now - self._opened_at > cfg.hello_timeout_s:
+                if not self._timed_out:
+                    with self._stats_lock:
+                        self._stats.timeouts += 1
+                    self._error(f'no hello from {cfg.port} within {cfg.hello_timeout_s} s: '
+                                'reopening')
+                self._timed_out = True
+                self._drop_port(LinkState.TIMEOUT)
+                return
+            if now - self._last_identify_at >= cfg.identify_period_s:
+                self._last_identify_at = now
+                self.send(proto.Identify(cmd_seq=self.next_cmd_seq()))
+        if now - self._rate_window_start >= 1.0:
+            dt = now - self._rate_window_start
+            with self._stats_lock:
+                self._stats.sample_rate_hz = (self._rate_window_count / dt
+                                              if self._rate_window_start > 0 else 0.0)
+            self._rate_window_start = now
+            self._rate_window_count = 0
+
+    def _handle_bytes(self, data: bytes, now: float) -> None:
+        with self._stats_lock:
+            frames = self._decoder.feed(data)
+        if not frames:
+            return
+        self._last_frame_at = now
+        samples: list[TimedSample] = []
+        for frame in frames:
+            if isinstance(frame, proto.Sample):
+                if self._stats.state != LinkState.UP:
+                    continue   # before the hello: not yet trusted (and motors are off)
+                ts = self._timed_sample(frame, now)
+                if ts is not None:
+                    samples.append(ts)
+            elif isinstance(frame, proto.Status):
+                with self._stats_lock:
+                    self._stats.status = frame
+            elif isinstance(frame, proto.Hello):
+                self._handle_hello(frame, now)
+            elif isinstance(frame, proto.Ack):
+                with self._stats_lock:
+                    self._stats.acks += 1
+                    self._pending.pop(frame.cmd_seq, None)
+            elif isinstance(frame, proto.Nack):
+                with self._stats_lock:
+                    self._stats.nacks += 1
+                    cmd = self._pending.pop(frame.cmd_seq, None)
+                self._on_event('nack', f'device refused command #{frame.cmd_seq} '
+                               f'(type {frame.cmd_type}, {cmd!r}): {_error_name(frame.error)}')
+                with self._stats_lock:
+                    self._stats.last_error = (f'device nack for command #{frame.cmd_seq}: '
+                                              f'{_error_name(frame.error)}')
+            else:
+                with self._stats_lock:
+                    self._stats.unexpected_frames += 1
+        if samples:
+            with self._stats_lock:
+                self._stats.samples_received += len(samples)
+            self._rate_window_count += len(samples)
+            self._on_samples(samples)
+
+    def _timed_sample(self, frame: proto.Sample, now: float) -> TimedSample | None:
+        clock = self._device_clock
+        step_backs = clock.step_backs
+        host, device_s = clock.observe(frame.device_time_us, now)
+        if clock.step_backs != step_backs:
+            # The device clock stepped back without a hello: the board restarted.
+            self._device_reset(f'device clock stepped back to {frame.device_time_us} us',
+                               reset_clock=False)
+        last = self._last_seq
+        mod = self.config.seq_modulus
+        if last is not None:
+            step = (frame.seq - last) % mod
+            if step == 0 or step > mod // 2:
+                # The same or an older sequence number: a duplicate, dropped.
+                with self._stats_lock:
+                    self._stats.duplicate_samples += 1
+                return None
+            if step > 1:
+                with self._stats_lock:
+                    self._stats.sequence_gaps += step - 1
+        self._last_seq = frame.seq
+        return TimedSample(frame, host, device_s, now)
+
+    def _handle_hello(self, hello: proto.Hello, now: float) -> None:
+        state = self._stats.state
+        with self._stats_lock:
+            self._stats.hello = hello
+        if state == LinkState.UP:
+            solicited = now - self._last_identify_at < 1.0
+            last = self._device_clock.last_device_us
+            stepped_back = last is not None and hello.device_time_us < last and \
+                last - hello.device_time_us < self._device_clock.unwrapper.modulus // 2
+            if not solicited or stepped_back:
+                self._device_reset(f'hello again from {self.config.port} '
+                                   f'(device time {hello.device_time_us} us): board reset')
+                self._request_rate(hello, now)
+            return
+        # CONNECTING or TIMEOUT: the device answered; the link is up.
+        self._timed_out = False
+        with self._stats_lock:
+            self._stats.connections += 1
+            if self._ever_up:
+                self._stats.reconnects += 1
+            self._last_seq = None
+            self._device_clock.reset()
+        self._ever_up = True
+        self._last_heartbeat_at = -1e9
+        self._set_state(LinkState.UP)
+        # Motors off until the host sends a new command.
+        self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False))
+        self._request_rate(hello, now)
+        self._on_event('connected', f'connected to {self.config.port}: firmware '
+                       f'{hello.firmware_version!r}, protocol {hello.protocol_version}, '
+                       f'{hello.sample_rate_hz} Hz')
+
+    def _request_rate(self, hello: proto.Hello, now: float) -> None:
+        """Ask for the configured sample rate if the device runs another (it answers Hello)."""
+        rate = self.config.sample_rate_hz
+        if rate is not None and hello.sample_rate_hz != rate:
+            self._last_identify_at = now   # the Hello that follows is expected
+            self.send(proto.SetSampleRate(cmd_seq=self.next_cmd_seq(), sample_rate_hz=rate))
+
+    def _device_reset(self, message: str, reset_clock: bool = True) -> None:
+        with self._stats_lock:
+            self._stats.device_resets += 1
+            self._stats.last_error = message
+            self._last_seq = None
+            if reset_clock:
+                self._device_clock.reset()
+        self._on_event('reset', message)
+        self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False))
+
+    # ---------------------------------------------------------------- helpers
+    def _set_state(self, state: LinkState) -> None:
+        old = self._stats.state
+        if old == state:
+            return
+        with self._stats_lock:
+            self._stats.state = state
+        self._on_event('state', f'link {old.name} -> {state.name} ({self.config.port})')
+
+    def _error(self, message: str) -> None:
+        with self._stats_lock:
+            self._stats.last_error = message
+        self._on_event('error', message)
+
+
+def _error_name(code: object) -> str:
+    name = getattr(code, 'name', None)
+    return name if isinstance(name, str) else str(code)
+
+
+#: Command sequence numbers wrap here (uint16 cmd_seq on the wire).
+CMD_SEQ_MODULUS = 1 << 16

@@ -1,0 +1,209 @@
+"""The hardware-free rig's physics: motors, gearbox, crank, wing load, current sensors (ROS-free).
+
+The rig: two DC motors in a 58:1 twin-motor gearbox turn one output shaft, the crank, at angle
+``theta``; a crank-rocker linkage turns that rotation into the shoulder angle
+``q1 = -A cos(theta) + q1_mean`` (batwing_sim's convention). The firmware's speed loop makes
+the crank follow the frequency set-point; here the loop is a first-order lag of time constant
+``speed_loop_tau_s`` on the crank speed.
+
+The load: batwing_sim's wing model (:func:`batwing_sim.model.accelerations`) gives, at the
+shoulder path value ``(q1, q1_dot, q1_ddot)`` taken from the crank, the wing's acceleration and
+the shoulder torque ``lambda_1`` the gearbox must supply. The wing's free coordinate (q2, with
+q3, q4 tied to it by the constraints) is integrated by semi-implicit Euler at the plant step
+(``plant_dt_s``, 2 ms by default: about 7 % RMS error in ``lambda_1`` against RK4 at 0.5 ms,
+well inside the sensor noise, for one model evaluation per step). The crank torque is
+``lambda_1 * dq1/dtheta = lambda_1 * A sin(theta)`` plus the gearbox's viscous loss and the
+reflected rotor inertia.
+
+The motors: ``batwing_sim.motor`` (the same parameters and equations as the twin) maps that
+crank torque and the crank speed to the two motor currents (the motor named for the stroke,
+upstroke while q1 rises, carries ``stroke_share``); its armature equation
+``V = R i + K_t N omega`` gives the duty on a ``supply_v`` supply. With the motors disabled
+the H-bridge is open: no current, and the crank coasts to a stop.
+
+The current sensors (ACS712-5A class on the Uno's 10-bit ADC at 5 V: 512 counts at 0 A,
+0.0264 A per count) add Gaussian noise and quantise.
+
+Everything takes time as an argument; a seeded ``random.Random`` makes runs reproducible.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import random
+
+from batwing_sim import motor
+
+A_PER_COUNT_ACS712_5A = 5.0 / 1024.0 / 0.185   # 5 V / 10 bit / 185 mV per A = 0.0264 A/count
+ADC_OFFSET_COUNTS = 512.0                       # sensor output at 0 A (Vcc / 2)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Rig hardware values not in the wing parameters (estimates for the lab's bench)."""
+
+    plant_dt_s: float = 0.002            # physics step; samples in between hold the last step
+    speed_loop_tau_s: float = 0.08       # crank speed follows the set-point with this lag [s]
+    supply_v: float = 6.0                # motor driver supply [V]
+    rotor_inertia_kg_m2: float = 5.0e-8  # one motor's rotor + pinion inertia [kg m^2]
+    gearbox_viscous_n_m_s: float = 2.0e-4  # output-shaft viscous loss [N m s/rad]
+    adc_offset_counts: float = ADC_OFFSET_COUNTS
+    a_per_count: float = A_PER_COUNT_ACS712_5A
+    noise_counts: float = 1.2            # sensor + ADC noise, standard deviation [counts]
+    wing: bool = True                    # False: no wing load (motors and gearbox only)
+    seed: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ('plant_dt_s', 'speed_loop_tau_s', 'supply_v', 'a_per_count'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f'{name} must be finite and > 0, got {value!r}')
+        if not (math.isfinite(self.noise_counts) and self.noise_counts >= 0.0):
+            raise ValueError(f'noise_counts must be >= 0, got {self.noise_counts!r}')
+
+
+@dataclass(frozen=True)
+class PlantOutput:
+    """One sample of the rig's sensors."""
+
+    adc_up: int              # upstroke motor current sensor [counts 0..1023]
+    adc_down: int            # downstroke motor current sensor [counts 0..1023]
+    current_up_a: float      # the true currents behind them [A]
+    current_down_a: float
+    duty: float              # PWM duty [-1, 1]
+    phase_rad: float         # crank angle in [0, 2 pi)
+
+
+class WingLoad:
+    """The wing on the shoulder: integrates its free coordinate, returns lambda_1 [N m]."""
+
+    def __init__(self, params: object) -> None:
+        from batwing_sim import model
+        self._model = model
+        self.params = params
+        self._pv = params.vector()  # type: ignore[attr-defined]
+        self.amplitude_rad = float(params.amplitude_rad)  # type: ignore[attr-defined]
+        self.q1_mean_rad = float(params.q1_mean_rad)  # type: ignore[attr-defined]
+        self.reset()
+
+    def reset(self) -> None:
+        self.q2 = 0.0
+        self.q2_dot = 0.0
+        self.lambda1_n_m = 0.0
+
+    def step(self, theta: float, omega: float, alpha: float, dt_s: float) -> float:
+        """Shoulder torque at this crank state; advance the wing by dt_s (semi-implicit Euler)."""
+        A = self.amplitude_rad
+        s, c = math.sin(theta), math.cos(theta)
+        q1 = -A * c + self.q1_mean_rad
+        q1_dot = A * s * omega
+        q1_ddot = A * (c * omega * omega + s * alpha)
+        path = (q1, q1_dot, q1_ddot)
+        q, qd = self._model.on_manifold(self.params, self.q2, self.q2_dot, path)
+        sign = 1.0 if q1_dot >= 0.0 else -1.0
+        qdd, lam = self._model.accelerations(self.params, q, qd, path, sign, pv=self._pv)
+        self.q2_dot += dt_s * float(qdd[1])
+        self.q2 += dt_s * self.q2_dot
+        if not (math.isfinite(self.q2) and abs(self.q2) < 10.0):
+            self.reset()   # never let a numerical blow-up take the rig down
+            return 0.0
+        self.lambda1_n_m = float(lam[0])
+        return self.lambda1_n_m
+
+
+class RigPlant:
+    """Crank + gearbox + motors + wing + sensors, advanced to the time of each sample."""
+
+    def __init__(self, params: object | None = None, config: PlantConfig = PlantConfig()
+                 ) -> None:
+        if params is None:
+            from batwing_sim.params import load_params
+            params = load_params()
+        self.params = params
+        self.motor = params.motor  # type: ignore[attr-defined]
+        self.config = config
+        self.wing = WingLoad(params) if config.wing else None
+        self._rng = random.Random(config.seed)
+        self.reset(0.0)
+
+    def reset(self, t: float) -> None:
+        """Crank at rest at theta = 0 (wing at the bottom of its stroke), time origin t."""
+        self.t = t
+        self.theta_rad = 0.0
+        self.omega_rad_s = 0.0
+        self.alpha_rad_s2 = 0.0
+        self.duty = 0.0
+        self.torque_n_m = 0.0
+        self.current_up_a = 0.0
+        self.current_down_a = 0.0
+        if self.wing is not None:
+            self.wing.reset()
+
+    def crank_frequency_hz(self) -> float:
+        return self.omega_rad_s / (2.0 * math.pi)
+
+    def step_to(self, t: float, setpoint_hz: float | None, open_duty: float, enabled: bool,
+                max_duty: float = 1.0) -> PlantOutput:
+        """Advance the physics to time t (whole plant steps) and read the sensors."""
+        dt = self.config.plant_dt_s
+        while self.t + dt <= t:
+            self._step(dt, setpoint_hz, open_duty, enabled, max_duty)
+            self.t += dt
+        return self._read()
+
+    def _step(self, dt: float, setpoint_hz: float | None, open_duty: float, enabled: bool,
+              max_duty: float) -> None:
+        cfg = self.config
+        m = self.motor
+        N, kt, R = m.gear_ratio, m.torque_constant_n_m_per_a, m.resistance_ohm
+        if not enabled:
+            target = 0.0
+            tau = cfg.speed_loop_tau_s * 0.5     # motors off: the load and friction stop it
+        elif setpoint_hz is None:
+            # Open-loop duty: the speed the duty sustains against the present load.
+            v = open_duty * cfg.supply_v
+            i_total = self.current_up_a + self.current_down_a
+            target = (v - R * 0.5 * i_total) / (kt * N)
+            tau = cfg.speed_loop_tau_s
+        else:
+            target = 2.0 * math.pi * setpoint_hz
+            tau = cfg.speed_loop_tau_s
+        alpha = (target - self.omega_rad_s) / tau
+        omega = self.omega_rad_s + dt * alpha
+        theta = self.theta_rad + dt * omega
+        load = 0.0
+        if self.wing is not None:
+            lam = self.wing.step(theta, omega, alpha, dt)
+            load = lam * self.wing.amplitude_rad * math.sin(theta)
+        # Output-shaft torque the motors supply: wing, gearbox loss, reflected rotor inertia.
+        torque = load + cfg.gearbox_viscous_n_m_s * omega + \
+            2.0 * cfg.rotor_inertia_kg_m2 * N * N * alpha
+        q1_dot = math.sin(theta) * omega      # sign of the shoulder rate: which stroke
+        if enabled:
+            # batwing_sim.motor with the crank torque as the "shoulder torque" at dq1/dtheta 1.
+            mc = motor.currents(m, torque, 1.0, omega, q1_dot)
+            up, down = mc.upstroke_a, mc.downstroke_a
+            v = motor.voltage(m, 0.5 * (up + down), omega)
+            duty = max(-max_duty, min(max_duty, v / cfg.supply_v))
+        else:
+            up = down = 0.0      # driver off: no current flows (the H-bridge is open)
+            duty = 0.0
+        self.theta_rad = theta % (2.0 * math.pi)
+        self.omega_rad_s = omega
+        self.alpha_rad_s2 = alpha
+        self.torque_n_m = torque
+        self.current_up_a, self.current_down_a = up, down
+        self.duty = duty
+
+    def _read(self) -> PlantOutput:
+        cfg = self.config
+        gauss = self._rng.gauss
+        sd = cfg.noise_counts
+
+        def adc(i: float) -> int:
+            x = cfg.adc_offset_counts + i / cfg.a_per_count + (gauss(0.0, sd) if sd else 0.0)
+            return min(1023, max(0, int(round(x))))
+
+        return PlantOutput(adc(self.current_up_a), adc(self.current_down_a), self.current_up_a,
+                           self.current_down_a, self.duty, self.theta_rad % (2.0 * math.pi))

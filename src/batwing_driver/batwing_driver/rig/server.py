@@ -1,0 +1,408 @@
+"""``batwing-fake-rig``: the hardware-free rig as a process on a pseudo-terminal.
+
+It creates a pty, sets its slave end raw and exposes it under a stable path, a symlink like the
+``/dev/serial/by-id/...`` links of a real board (default ``<dir>/ttyBATWING0`` in a fresh temp
+directory). An unplug closes the pty and removes the link; a replug opens a new pty (another
+``/dev/pts/N``) and puts the link back. It then runs :class:`~.firmware.FakeFirmware` on
+:class:`~.plant.RigPlant` in a single-threaded select loop that sends each sample at its
+time, and serves a control socket (``<dir>/control.sock``: one text line in, one JSON line
+out; see :func:`_control`) for fault injection:
+
+    state                  firmware and link state (JSON)
+    unplug [S]             close the pty and remove the link (replug after S seconds if given)
+    replug                 new pty, link back
+    reset                  reboot the firmware (clock and sequence from zero, motors off, Hello)
+    garbage N              N random non-zero bytes, then a delimiter (line noise between frames)
+    noise N                N random bytes, zeros included, no delimiter (corrupts what follows)
+    truncate               send the next sample frame cut in half (the one after it merges)
+    silent [S]             stop transmitting (for S seconds, or until 'talk')
+    talk                   transmit again
+    quit                   exit
+
+SIGUSR1 resets the firmware; SIGTERM / SIGINT exit cleanly (link, socket and info file removed).
+The first line on stdout is ``BATWING_RIG port=<link> control=<socket> pid=<pid>``; the same,
+as JSON, goes to ``--info-file`` if given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import os
+import random
+import select
+import signal
+import socket
+import sys
+import tempfile
+import time
+import tty
+
+from batwing_driver import protocol as proto
+from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
+from batwing_driver.rig.plant import PlantConfig, RigPlant
+
+TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
+
+
+class Pty:
+    """One pseudo-terminal pair behind a symlink."""
+
+    def __init__(self, link_path: str) -> None:
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        self.slave_path = os.ttyname(self.slave)
+        self.link_path = link_path
+        tmp = f'{link_path}.tmp{os.getpid()}'
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(self.slave_path, tmp)
+        os.replace(tmp, link_path)
+
+    def close(self) -> None:
+        try:
+            if os.path.islink(self.link_path) and \
+                    os.readlink(self.link_path) == self.slave_path:
+                os.unlink(self.link_path)
+        except OSError:
+            pass
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class RigServer:
+    """The fake rig's event loop: pty I/O, firmware timing, control socket."""
+
+    def __init__(self, directory: str, link_name: str, fw_config: FirmwareConfig,
+                 plant_config: PlantConfig, seed: int = 1) -> None:
+        self.directory = directory
+        self.link_path = os.path.join(directory, link_name)
+        self.control_path = os.path.join(directory, 'control.sock')
+        self.plant = RigPlant(config=plant_config)
+        self.fw = FakeFirmware(self.plant, fw_config)
+        self._rng = random.Random(seed)
+        self.decoder = proto.Decoder()
+        self._decoded_errors = 0
+        self.pty: Pty | None = None
+        self.tx = bytearray()
+        self.running = True
+        self.reset_requested = False    # set by SIGUSR1, acted on in the loop
+        self.parent_pid: int | None = None   # exit when this process is gone
+        self._parent_check_at = 0.0
+        self._orphaned_at: float | None = None
+        self.silent_until: float | None = None   # inf: until 'talk'
+        self.replug_at: float | None = None
+        self.truncate_next = False
+        self.corrupt_next = False
+        self.counters = {'tx_bytes': 0, 'tx_frames': 0, 'tx_dropped_frames': 0,
+                         'samples_sent': 0, 'samples_destroyed': 0, 'samples_unsent': 0,
+                         'unplugs': 0, 'replugs': 0, 'resets': 0, 'garbage_bytes': 0,
+                         'truncated_frames': 0, 'rx_frames': 0}
+        self.t_boot_monotonic = time.monotonic()
+        self.fw.boot(self.t_boot_monotonic)
+        if os.path.exists(self.control_path):
+            os.unlink(self.control_path)
+        self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.ctl.bind(self.control_path)
+        self.ctl.listen(8)
+        self.ctl.setblocking(False)
+        self.plug()
+
+    # ------------------------------------------------------------------ faults
+    def plug(self) -> None:
+        if self.pty is None:
+            self.pty = Pty(self.link_path)
+            self.decoder.reset()
+            self.tx.clear()
+
+    def unplug(self) -> None:
+        if self.pty is not None:
+            self.pty.close()
+            self.pty = None
+            self.tx.clear()
+            self.counters['unplugs'] += 1
+
+    def reset(self, now: float) -> None:
+        self.counters['resets'] += 1
+        self.t_boot_monotonic = now
+        self.decoder.reset()
+        if self.pty is not None:
+            self.tx += b'\x00'   # the firmware flushes a half-received frame at boot
+        self._queue(self.fw.boot(now), now)
+
+    # ------------------------------------------------------------------ output
+    def _queue(self, frames: list[proto.Frame], now: float) -> None:
+        silent = self.silent_until is not None and now < self.silent_until
+        for frame in frames:
+            is_sample = isinstance(frame, proto.Sample)
+            if silent or self.pty is None:
+                if is_sample:
+                    self.counters['samples_unsent'] += 1
+                continue
+            data = proto.encode(frame)
+            if is_sample and self.truncate_next:
+                self.truncate_next = False
+                data = data[:max(1, len(data) // 2)]
+                self.counters['truncated_frames'] += 1
+                self.counters['samples_destroyed'] += 1
+                self.corrupt_next = True
+            elif self.corrupt_next:
+                # This frame merges with the broken bytes before it: the host loses it.
+                self.corrupt_next = False
+                if is_sample:
+                    self.counters['samples_destroyed'] += 1
+            if len(self.tx) + len(data) > TX_BUFFER_MAX:
+                self.counters['tx_dropped_frames'] += 1
+                continue
+            self.tx += data
+            self.counters['tx_frames'] += 1
+            if is_sample:
+                self.counters['samples_sent'] += 1
+        if self.silent_until is not None and now >= self.silent_until:
+            self.silent_until = None
+
+    def _flush(self) -> None:
+        if self.pty is None or not self.tx:
+            return
+        try:
+            n = os.write(self.pty.master, self.tx)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            if exc.errno in (errno.EIO, errno.EBADF):
+                return
+            raise
+        del self.tx[:n]
+        self.counters['tx_bytes'] += n
+
+    def inject(self, data: bytes, destroys_next: bool) -> None:
+        if self.pty is None:
+            return
+        self.tx += data
+        self.counters['garbage_bytes'] += len(data)
+        if destroys_next:
+            self.corrupt_next = True
+
+    # ------------------------------------------------------------------ input
+    def _read_pty(self, now: float) -> None:
+        assert self.pty is not None
+        try:
+            data = os.read(self.pty.master, 4096)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            if exc.errno == errno.EIO:   # nobody has the slave open: nothing to read
+                return
+            raise
+        before = self.decoder.crc_errors + self.decoder.framing_errors
+        frames = self.decoder.feed(data)
+        for _ in range(self.decoder.crc_errors + self.decoder.framing_errors - before):
+            self.fw.rx_error()
+        for frame in frames:
+            self.counters['rx_frames'] += 1
+            self._queue(self.fw.receive(frame, now), now)
+
+    # ------------------------------------------------------------------ control
+    def _control(self, line: str, now: float) -> dict[str, object]:
+        words = line.split()
+        if not words:
+            return {'ok': False, 'error': 'empty command'}
+        cmd, args = words[0], words[1:]
+        try:
+            if cmd == 'state':
+                return {'ok': True, **self.state(now)}
+            if cmd == 'unplug':
+                self.unplug()
+                self.replug_at = now + float(args[0]) if args else None
+            elif cmd == 'replug':
+                self.replug_at = None
+                self.plug()
+                self.counters['replugs'] += 1
+            elif cmd == 'reset':
+                self.reset(now)
+            elif cmd == 'garbage':
+                n = int(args[0]) if args else 32
+                self.inject(bytes(self._rng.randrange(1, 256) for _ in range(n)) + b'\x00',
+                            False)
+            elif cmd == 'noise':
+                n = int(args[0]) if args else 32
+                data = bytes(self._rng.randrange(0, 256) for _ in range(n))
+                self.inject(data, not data.endswith(b'\x00'))
+            elif cmd == 'truncate':
+                self.truncate_next = True
+            elif cmd == 'silent':
+                self.silent_until = now + float(args[0]) if args else float('inf')
+            elif cmd == 'talk':
+                self.silent_until = None
+            elif cmd == 'quit':
+                self.running = False
+            else:
+                return {'ok': False, 'error': f'unknown command {cmd!r}'}
+        except (ValueError, IndexError) as exc:
+            return {'ok': False, 'error': f'bad arguments for {cmd!r}: {exc}'}
+        return {'ok': True, **self.state(now)}
+
+    def state(self, now: float) -> dict[str, object]:
+        return {
+            'port': self.link_path, 'pts': self.pty.slave_path if self.pty else None,
+            'plugged': self.pty is not None,
+            'silent': self.silent_until is not None and now < self.silent_until,
+            't_boot_monotonic': self.t_boot_monotonic,
+            'clock_start_us': self.fw.config.clock_start_us,
+            'clock_drift': self.fw.config.clock_drift,
+            'firmware': self.fw.state(now), 'counters': dict(self.counters),
+            'current_up_a': self.plant.current_up_a,
+            'current_down_a': self.plant.current_down_a,
+        }
+
+    def _serve_client(self, conn: socket.socket, now: float) -> None:
+        try:
+            conn.settimeout(0.5)
+            buf = b''
+            while not buf.endswith(b'\n') and len(buf) < 4096:
+                chunk = conn.recv(4096)
+                if not chunk:
+                    break
+                buf += chunk
+            reply = self._control(buf.decode('utf-8', 'replace').strip(), now)
+            conn.sendall((json.dumps(reply) + '\n').encode())
+        except OSError:
+            pass
+        finally:
+            conn.close()
+
+    # ------------------------------------------------------------------ loop
+    def serve(self) -> None:
+        fw = self.fw
+        while self.running:
+            now = time.monotonic()
+            if self.reset_requested:
+                self.reset_requested = False
+                self.reset(now)
+            if self.parent_pid is not None and now >= self._parent_check_at:
+                self._parent_check_at = now + 0.2
+                if self._orphaned_at is None and os.getppid() != self.parent_pid:
+                    self._orphaned_at = now
+                if self._orphaned_at is not None and now - self._orphaned_at > 1.0:
+                    self.running = False     # the watchdog has long stopped the motors
+            if self.replug_at is not None and now >= self.replug_at:
+                self.replug_at = None
+                self.plug()
+                self.counters['replugs'] += 1
+            self._queue(fw.poll(now), now)
+            self._flush()
+            rlist: list[object] = [self.ctl]
+            wlist: list[object] = []
+            if self.pty is not None:
+                rlist.append(self.pty.master)
+                if self.tx:
+                    wlist.append(self.pty.master)
+            wait = fw.next_due() - time.monotonic()
+            if self.replug_at is not None:
+                wait = min(wait, self.replug_at - now)
+            wait = min(max(wait, 0.0), 0.05)
+            try:
+                readable, _, _ = select.select(rlist, wlist, [], wait)
+            except InterruptedError:
+                continue
+            now = time.monotonic()
+            for r in readable:
+                if r is self.ctl:
+                    try:
+                        conn, _ = self.ctl.accept()
+                    except (BlockingIOError, InterruptedError):
+                        continue
+                    self._serve_client(conn, now)
+                elif self.pty is not None and r == self.pty.master:
+                    self._read_pty(now)
+
+    def close(self) -> None:
+        self.unplug()
+        try:
+            self.ctl.close()
+            os.unlink(self.control_path)
+        except OSError:
+            pass
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog='batwing-fake-rig', description=__doc__.split('\n')[0])
+    ap.add_argument('--dir', default='', help='directory for the link and the control socket '
+                    '(default: a new temp directory)')
+    ap.add_argument('--link-name', default='ttyBATWING0', help='name of the stable symlink')
+    ap.add_argument('--rate', type=int, default=500, help='sample rate at boot [Hz]')
+    ap.add_argument('--max-rate', type=int, default=2000,
+                    help='highest sample rate SetSampleRate accepts [Hz] (firmware: 2000)')
+    ap.add_argument('--max-frequency', type=float, default=6.0,
+                    help='firmware limit on the flapping frequency [Hz]')
+    ap.add_argument('--max-duty', type=float, default=1.0, help='PWM duty clamp (0, 1]')
+    ap.add_argument('--watchdog', type=float, default=0.3, help='heartbeat watchdog [s]')
+    ap.add_argument('--exit-with-parent', action='store_true',
+                    help='exit (after the watchdog would trip) when the parent process dies')
+    ap.add_argument('--drift-ppm', type=float, default=0.0, help='device crystal error [ppm]')
+    ap.add_argument('--clock-start-us', type=int, default=0,
+                    help='device clock at boot [us] (near 2^32 to exercise the wrap)')
+    ap.add_argument('--plant-dt', type=float, default=0.002, help='physics step [s]')
+    ap.add_argument('--noise-counts', type=float, default=1.2, help='sensor noise [counts]')
+    ap.add_argument('--no-wing', action='store_true', help='no wing load (motors only)')
+    ap.add_argument('--seed', type=int, default=1, help='noise seed')
+    ap.add_argument('--info-file', default='', help='write the port and socket here (JSON)')
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
+    os.makedirs(directory, exist_ok=True)
+    try:
+        fw_cfg = FirmwareConfig(sample_rate_hz=args.rate, max_sample_rate_hz=args.max_rate,
+                                max_frequency_hz=args.max_frequency,
+                                max_duty=args.max_duty, watchdog_s=args.watchdog,
+                                clock_drift=args.drift_ppm * 1e-6,
+                                clock_start_us=args.clock_start_us)
+        plant_cfg = PlantConfig(plant_dt_s=args.plant_dt, noise_counts=args.noise_counts,
+                                wing=not args.no_wing, seed=args.seed)
+    except ValueError as exc:
+        print(f'batwing-fake-rig: {exc}', file=sys.stderr)
+        return 2
+    server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed)
+    if args.exit_with_parent:
+        server.parent_pid = os.getppid()
+
+    def stop(signum: int, frame: object) -> None:
+        server.running = False
+
+    def reset(signum: int, frame: object) -> None:
+        server.reset_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, reset)
+    info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
+            'dir': directory}
+    if args.info_file:
+        tmp = args.info_file + '.tmp'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            json.dump(info, fh)
+        os.replace(tmp, args.info_file)
+    print(f'BATWING_RIG port={server.link_path} control={server.control_path} '
+          f'pid={os.getpid()}', flush=True)
+    try:
+        server.serve()
+    finally:
+        server.close()
+        if args.info_file:
+            try:
+                os.unlink(args.info_file)
+            except OSError:
+                pass
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
