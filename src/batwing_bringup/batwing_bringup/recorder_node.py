@@ -237,36 +237,35 @@ class RecorderNode(Node):
         from rcl_interfaces.srv import GetParameters, ListParameters
         for node in list(self._pending_nodes):
             state = self._param_requests.get(node)
-            if state is not None:
+            if state is None:  # clients kept: a new client needs discovery before it is ready
+                state = self._param_requests[node] = {
+                    'list': self.create_client(ListParameters, f'{node}/list_parameters'),
+                    'get': self.create_client(GetParameters, f'{node}/get_parameters'),
+                    'busy': False}
+            if state['busy'] or not state['list'].service_is_ready():
                 continue
-            lister = self.create_client(ListParameters, f'{node}/list_parameters')
-            if not lister.service_is_ready():
-                self.destroy_client(lister)
-                continue
-            getter = self.create_client(GetParameters, f'{node}/get_parameters')
-            self._param_requests[node] = 'pending'
-            future = lister.call_async(ListParameters.Request())
+            state['busy'] = True
+            future = state['list'].call_async(ListParameters.Request())
 
-            def on_list(fut: Any, node: str = node, getter: Any = getter) -> None:
+            def on_list(fut: Any, node: str = node, state: dict = state) -> None:
                 try:
                     names = list(fut.result().result.names)
                 except Exception as exc:  # noqa: BLE001 (a dead node: retried next scan)
                     self.get_logger().warning(f'parameters of {node} not listed: {exc}')
-                    self._param_requests.pop(node, None)
+                    state['busy'] = False
                     return
-                req = GetParameters.Request(names=names)
-                getter.call_async(req).add_done_callback(
-                    lambda f: self._on_parameters(node, names, f))
+                state['get'].call_async(GetParameters.Request(names=names)).add_done_callback(
+                    lambda f: self._on_parameters(node, names, f, state))
 
             future.add_done_callback(on_list)
 
-    def _on_parameters(self, node: str, names: list[str], fut: Any) -> None:
+    def _on_parameters(self, node: str, names: list[str], fut: Any, state: dict) -> None:
         from rclpy.parameter import parameter_value_to_python
         try:
             values = fut.result().values
         except Exception as exc:  # noqa: BLE001
             self.get_logger().warning(f'parameters of {node} not read: {exc}')
-            self._param_requests.pop(node, None)
+            state['busy'] = False
             return
         params = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
         with self._lock:
@@ -274,7 +273,9 @@ class RecorderNode(Node):
                 {f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
                                                                      default=str)})
         self._pending_nodes.remove(node)
-        self._param_requests[node] = 'done'
+        self.destroy_client(state['list'])
+        self.destroy_client(state['get'])
+        self.get_logger().info(f'parameters of {node} recorded ({len(params)})')
 
     # --- the drain thread -----------------------------------------------------------------
     def _drain_loop(self) -> None:

@@ -62,7 +62,7 @@ def mcap_is_complete(path: Path) -> bool:
         return f.read() == MCAP_MAGIC
 
 
-def _read_mcap_records(path: Path) -> tuple[list[Any], bool]:
+def read_mcap_records(path: Path) -> tuple[list[Any], bool]:
     """All records up to the first incomplete one, and whether the end was reached cleanly."""
     from mcap.exceptions import McapError
     from mcap.stream_reader import StreamReader
@@ -83,7 +83,7 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
     from mcap.writer import CompressionType, Writer
 
     complete = mcap_is_complete(path)
-    records, _ = _read_mcap_records(path)
+    records, _ = read_mcap_records(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     stats = FileStats(path.name)

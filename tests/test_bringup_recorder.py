@@ -1,0 +1,190 @@
+"""recorder_node as a real process: clean close on SIGINT and SIGTERM, recovery after SIGKILL.
+
+A publisher process offers a 500 Hz MotorCurrents stream (with sequence numbers), RigStatus
+(transient local, with a firmware version), a topic that appears only later, and a topic
+outside the selection. The bag is then read back with rosbags, no ROS runtime needed.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from batwing_testing import NodeProcess, executable, ros_env, wait_until  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+DOMAIN_ID = int(os.environ.get('BATWING_BRINGUP_DOMAIN_ID', '53'))
+
+PUBLISHER = textwrap.dedent('''
+    import time
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.executors import ExternalShutdownException
+    from batwing_msgs.msg import MotorCurrents, RigStatus
+    from std_msgs.msg import String
+    from batwing_common.qos import SAMPLES, STATUS
+    rclpy.init()
+    node = Node('test_publisher')
+    currents = node.create_publisher(MotorCurrents, '/batwing/test/motor_currents', SAMPLES)
+    status = node.create_publisher(RigStatus, '/batwing/rig_status', STATUS)
+    other = node.create_publisher(String, '/other/not_recorded', 10)
+    state = {'late': None, 'seq': 0}
+    t0 = time.monotonic()
+
+    def tick():
+        now = time.monotonic() - t0
+        for _ in range(int(now * 500) + 1 - state['seq']):
+            seq = state['seq']
+            currents.publish(MotorCurrents(seq=seq, device_time_s=seq / 500.0))
+            state['seq'] = seq = seq + 1
+            if seq % 50 == 0:
+                status.publish(RigStatus(firmware_version='test-fw-9.9', link_state=2))
+                other.publish(String(data='x'))
+                if state['late'] is not None:
+                    state['late'].publish(String(data=f'late {seq}'))
+        if state['late'] is None and now > 1.0:
+            state['late'] = node.create_publisher(String, '/batwing/test/late', 10)
+
+    node.create_timer(0.002, tick)
+    print('publishing', flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+''')
+
+
+@pytest.fixture
+def graph(tmp_path):
+    env = ros_env(DOMAIN_ID)
+    pub = subprocess.Popen([sys.executable, '-c', PUBLISHER], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        yield env, tmp_path
+    finally:
+        pub.send_signal(signal.SIGINT)
+        try:
+            pub.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            pub.kill()
+            pub.wait()
+
+
+def _start_recorder(env, tmp_path: Path, bag: Path) -> NodeProcess:
+    rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs', params={
+        'output': str(bag), 'flush_interval_s': 0.2, 'graph_scan_period_s': 0.2,
+        'metadata_nodes': ['/test_publisher']})
+    rec.wait_for_output(r'recording /batwing/test/late', timeout_s=30)
+    rec.wait_for_output(r'parameters of /test_publisher recorded', timeout_s=30)
+    return rec
+
+
+def _flushed_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic already flushed into the (still open) MCAP files."""
+    from mcap.records import Channel, Message
+
+    from batwing_bringup.recover import read_mcap_records
+    counts: dict[str, int] = {}
+    for path in bag.glob('*.mcap'):
+        topics: dict[int, str] = {}
+        for rec in read_mcap_records(path)[0]:
+            if isinstance(rec, Channel):
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Message):
+                name = topics.get(rec.channel_id, '?')
+                counts[name] = counts.get(name, 0) + 1
+    return counts
+
+
+def _wait_for_data(bag: Path, min_currents: int = 500) -> None:
+    def enough() -> bool:
+        counts = _flushed_counts(bag)
+        return counts.get('/batwing/test/late', 0) > 0 and \
+            counts.get('/batwing/test/motor_currents', 0) >= min_currents
+    wait_until(enough, 20, interval_s=0.1,
+               what=f'{min_currents} currents and a late message flushed into {bag}')
+
+
+def _read(bag: Path):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    out: dict[str, list] = {}
+    with Reader(bag) as reader:
+        store = get_typestore(Stores.EMPTY)
+        for conn in reader.connections:  # the definitions embedded in the bag, nothing else
+            store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, store.deserialize_cdr(raw, conn.msgtype)))
+        conns = {c.topic: c for c in reader.connections}
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    custom = meta.get('custom_data') or {}
+    return out, conns, custom
+
+
+def _assert_contiguous(msgs) -> None:
+    seqs = [m.seq for _, m in msgs]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), 'sequence gaps in the bag'
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_clean_close_on_signal(graph, sig) -> None:
+    env, tmp = graph
+    bag = tmp / 'bag'
+    rec = _start_recorder(env, tmp, bag)
+    _wait_for_data(bag)
+    t_stop = time.monotonic()
+    assert rec.stop(sig, timeout_s=10) == 0, rec.output()[-2000:]
+    assert time.monotonic() - t_stop < 5.0
+    assert 'bag closed' in rec.log_path.read_text()
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    msgs, conns, custom = _read(bag)
+    assert {'/batwing/test/motor_currents', '/batwing/rig_status',
+            '/batwing/test/late'} <= set(msgs)
+    assert '/other/not_recorded' not in conns
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert {k: len(v) for k, v in msgs.items()} == {k: v for k, v in counts.items() if v}
+    assert len(msgs['/batwing/test/motor_currents']) > 250
+    _assert_contiguous(msgs['/batwing/test/motor_currents'])
+    status_qos = conns['/batwing/rig_status'].ext.offered_qos_profiles[0]
+    assert status_qos.durability.name == 'TRANSIENT_LOCAL'
+    assert custom['batwing.firmware_version'] == 'test-fw-9.9'
+    assert 'batwing.git_revision' in custom
+    assert 'batwing.parameters.test_publisher' in custom
+    from batwing_bringup.recover import mcap_is_complete
+    assert all(mcap_is_complete(f) for f in bag.glob('*.mcap'))
+
+
+def test_recovery_after_sigkill(graph) -> None:
+    env, tmp = graph
+    bag = tmp / 'bag'
+    rec = _start_recorder(env, tmp, bag)
+    _wait_for_data(bag, 1000)
+    kill_ns = time.time_ns()
+    rec.kill()
+    assert rec.proc.returncode == -signal.SIGKILL
+    assert not (bag / 'metadata.yaml').exists()
+
+    out = subprocess.run([str(executable('batwing_bringup', 'batwing-bag-recover')), str(bag)],
+                         env=env, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert 'metadata.yaml written' in out.stdout
+    msgs, _, custom = _read(bag)
+    currents = msgs['/batwing/test/motor_currents']
+    _assert_contiguous(currents)
+    last_ns = max(t for t, _ in currents)
+    # everything up to the last flush (every 0.2 s here, at most 1 s by the parameter's range)
+    assert kill_ns - last_ns < 1.0e9, f'lost {(kill_ns - last_ns) / 1e9:.2f} s before the kill'
+    assert custom['batwing.firmware_version'] == 'test-fw-9.9'
