@@ -193,7 +193,7 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
         if rows.get(topic):
             data.lowpass[source] = _currents(topic, rows[topic])
     for m in rows.get(RETURN_MAP_TOPIC, []):
-        if m.peak_values:
+        if len(m.peak_values):
             data.published_peaks.append(PublishedPeak(
                 m.signal, _stamp(m.peak_times[-1]), float(m.peak_values[-1]), m.peak_count))
     for m in rows.get(COMPARISON_TOPIC, []):

@@ -54,6 +54,11 @@ def test_cli_writes_figures_and_json_with_scipy_peaks(tmp_path, streams):
         assert abs(fig['mean_cycle_frequency_hz'] - 2.0) < 0.02
         assert fig['settled']
         assert fig['first_half_spread'] > fig['second_half_spread']
+    # The synthetic cycle amplitude decays as exp(-t / 1.5 s): at 2 Hz the map contracts by
+    # exp(-0.5 / 1.5) per cycle, which the fixed-point slope must recover (noise-free twin).
+    for motor in ('upstroke', 'downstroke'):
+        slope = doc['signals'][f'twin/{motor}']['figures']['fixed_point_slope']
+        assert abs(slope - np.exp(-0.5 / 1.5)) < 0.03, (motor, slope)
     up = doc['comparison']['upstroke']
     assert up['cycles'] >= 15
     assert abs(up['phase_lag_s_mean'] - 0.03) < 0.004

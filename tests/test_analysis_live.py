@@ -1,0 +1,163 @@
+"""analysis_node as a real process: the peaks it publishes live are the offline peaks of the
+bag recorded meanwhile; NaN samples are skipped and counted; a bad cutoff exits 2.
+
+The test publishes a synthetic settling current stream for the rig and the twin, records the
+inputs (serialized exactly as sent) and the node's ReturnMap messages (raw bytes as received)
+into a rosbag2 bag with rosbags, then runs the installed ``batwing-analyze`` on that bag.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from batwing_testing import INSTALL, wait_until
+
+pytestmark = pytest.mark.ros
+
+RATE_HZ = 500.0
+PARAMS = {'sample_rate_hz': RATE_HZ, 'cutoff_hz': 20.0, 'filter_order': 4,
+          'current_prominence_a': 0.02, 'peak_window_s': 0.6, 'recent_peaks': 50}
+NAN_AT = (300, 301, 1500)   # rig upstroke samples made NaN
+
+
+def _params_file(path):
+    lines = ['analysis_node:', '  ros__parameters:']
+    lines += [f'    {k}: {v!r}' for k, v in PARAMS.items()]
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def _diag_values(arr, source):
+    for st in arr.status:
+        if st.name == f'analysis_node: {source}':
+            return {kv.key: kv.value for kv in st.values}
+    return None
+
+
+def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_node, tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from batwing_analysis.bagio import typestore
+    from batwing_analysis.synthetic import settling_currents
+    from batwing_common.qos import SAMPLES, STATUS
+    from batwing_msgs.msg import MotorCurrents, ReturnMap
+
+    params = _params_file(tmp_path / 'analysis.yaml')
+    proc = start_node('batwing_analysis', 'analysis_node',
+                      ros_args=('--params-file', str(params)))
+    topics = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
+    pubs = {s: rclpy_node.create_publisher(MotorCurrents, t, SAMPLES) for s, t in topics.items()}
+    maps: list[tuple[int, bytes]] = []
+    diags: list[DiagnosticArray] = []
+    clock = rclpy_node.get_clock()
+    map_sub = rclpy_node.create_subscription(
+        ReturnMap, '/batwing/analysis/return_map',
+        lambda raw: maps.append((clock.now().nanoseconds, raw)), STATUS, raw=True)
+    rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    executor = SingleThreadedExecutor(context=rclpy_node.context)
+    executor.add_node(rclpy_node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        def matched():
+            assert proc.alive(), proc.output()[-3000:]
+            return (all(p.get_subscription_count() >= 1 for p in pubs.values())
+                    and map_sub.get_publisher_count() >= 1)
+        wait_until(matched, 20.0, what='analysis_node matched to the test topics')
+
+        streams = {'rig': settling_currents(8.0, RATE_HZ, lag_s=0.025, gain=1.1, seed=3),
+                   'twin': settling_currents(8.0, RATE_HZ, seed=4, noise_a=0.0)}
+        streams['rig']['upstroke'][list(NAN_AT)] = np.nan
+        n = streams['rig']['t'].size
+        inputs: dict[str, list[tuple[int, bytes]]] = {'rig': [], 'twin': []}
+        wall0 = time.perf_counter()
+        speed = 2.0  # twice real time: 1000 messages/s per source
+        for i in range(n):
+            for s, pub in pubs.items():
+                st = streams[s]
+                m = MotorCurrents()
+                ns = int(round(st['t'][i] * 1e9))
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                m.header.frame_id = s
+                m.seq = i
+                m.upstroke_raw_a = float(st['upstroke'][i])
+                m.downstroke_raw_a = float(st['downstroke'][i])
+                m.upstroke_filtered_a = m.downstroke_filtered_a = math.nan
+                m.flap_phase_rad = math.nan
+                pub.publish(m)
+                inputs[s].append((ns, serialize_message(m)))
+            delay = wall0 + (i + 1) / (RATE_HZ * speed) - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+
+        def all_processed():
+            assert proc.alive(), proc.output()[-3000:]
+            if not diags:
+                return None
+            vals = [_diag_values(diags[-1], s) for s in ('rig', 'twin')]
+            if all(v and int(v['messages']) == n for v in vals):
+                return vals
+            return None
+        rig_diag, _ = wait_until(all_processed, 15.0, what='node diagnostics counting all input')
+        assert int(rig_diag['nan_skipped']) == len(NAN_AT)
+        assert int(rig_diag['sequence_gaps']) == 0
+        published = int(rig_diag['return_maps_published'])
+        wait_until(lambda: len(maps) >= published, 10.0, what='every ReturnMap received')
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        spinner.join(timeout=2.0)
+
+    # The bag, as a recorder would write it: inputs and the node's ReturnMap output.
+    store = typestore()
+    bag = tmp_path / 'live_run'
+    with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        for s, rows in inputs.items():
+            c = w.add_connection(topics[s], 'batwing_msgs/msg/MotorCurrents', typestore=store)
+            for ts, raw in rows:
+                w.write(c, ts, raw)
+        c = w.add_connection('/batwing/analysis/return_map', 'batwing_msgs/msg/ReturnMap',
+                             typestore=store)
+        for ts, raw in maps:
+            w.write(c, ts, bytes(raw))
+
+    exe = INSTALL / 'batwing_analysis' / 'lib' / 'batwing_analysis' / 'batwing-analyze'
+    out = tmp_path / 'report'
+    run = subprocess.run([str(exe), str(bag), '--out', str(out), '--params', str(params),
+                          '--no-figures'], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    doc = json.loads((out / 'analysis.json').read_text())
+    from batwing_analysis.bagio import read_bag
+    live: dict[str, list] = {}
+    for p in read_bag(bag).published_peaks:
+        live.setdefault(p.signal, []).append(p)
+    assert set(live) == {'rig/upstroke', 'rig/downstroke', 'twin/upstroke', 'twin/downstroke'}
+    for name, peaks in live.items():
+        off = doc['signals'][name]['peaks']
+        k = len(peaks)
+        assert k >= 10, name
+        # Live, the last peaks wait for their prominence window; offline they are decided at
+        # the end of the record. Everything the node published is offline, in order.
+        assert len(off['value']) - k == doc['signals'][name]['peaks_decided_at_end'], name
+        np.testing.assert_allclose([p.time_s for p in peaks], off['time_s'][:k], atol=2e-9)
+        np.testing.assert_array_equal([p.value for p in peaks], off['value'][:k])
+        assert [p.peak_count for p in peaks] == list(range(1, k + 1))
+    assert doc['signals']['rig/upstroke']['nan_skipped'] == len(NAN_AT)
+
+
+def test_cutoff_at_nyquist_exits_2_naming_the_parameter(start_node):
+    proc = start_node('batwing_analysis', 'analysis_node',
+                      params={'sample_rate_hz': 500.0, 'cutoff_hz': 250.0})
+    code = proc.proc.wait(timeout=20)
+    assert code == 2, proc.output()
+    lines = [ln for ln in proc.output().splitlines() if 'cutoff_hz' in ln]
+    assert len(lines) == 1 and '250.0' in lines[0] and 'Nyquist' in lines[0], proc.output()
