@@ -110,6 +110,9 @@ class LinkStats:
     disconnects: int = 0
     write_errors: int = 0
     heartbeats_sent: int = 0
+    commands_retried: int = 0
+    commands_lost: int = 0
+    watchdog_trips: int = 0            # device watchdog trips seen in status frames (total)
     sample_rate_hz: float = 0.0
     hello: proto.Hello | None = None
     status: proto.Status | None = None
@@ -157,7 +160,8 @@ class SerialLink:
         self._last_heartbeat_at = -1e9
         self._rate_window_start = 0.0
         self._rate_window_count = 0
-        self._pending: dict[int, proto.Frame] = {}
+        self._pending: dict[int, _Pending] = {}
+        self._last_trips: int | None = None   # device's saturating counter, this boot
 
     # ---------------------------------------------------------------- public API
     def start(self) -> None:
@@ -199,6 +203,10 @@ class SerialLink:
             copy.extra = dict(s.extra)
         return copy
 
+    def hello(self) -> proto.Hello | None:
+        """The device's latest Hello (cheap: no copy of the counters)."""
+        return self._stats.hello
+
     def next_cmd_seq(self) -> int:
         """A fresh command sequence number (wraps within the protocol's range)."""
         with self._stats_lock:
@@ -221,10 +229,11 @@ class SerialLink:
                     self._stats.write_errors += 1
                 self._error(f'write failed on {self.config.port}: {exc}')
                 return False
-        seq = getattr(frame, 'cmd_seq', None)
-        if seq is not None and not isinstance(frame, proto.Heartbeat):
+        if isinstance(frame, _RETRIED):
             with self._stats_lock:
-                self._pending[seq] = frame
+                old = self._pending.get(frame.cmd_seq)
+                self._pending[frame.cmd_seq] = _Pending(
+                    frame, self._now(), old.tries + 1 if old is not None else 1)
                 if len(self._pending) > 64:
                     self._pending.pop(next(iter(self._pending)))
         return True
@@ -282,6 +291,8 @@ class SerialLink:
         with self._stats_lock:
             self._retire_decoder()
             self._last_seq = None
+            self._last_trips = None
+            self._pending.clear()     # never resend a command from an old connection
             self._device_clock.reset()
         with self._lock:
             self._port = port
@@ -310,6 +321,8 @@ class SerialLink:
     def _drop_port(self, new_state: LinkState) -> None:
         with self._lock:
             self._close_port_locked()
+        with self._stats_lock:
+            self._pending.clear()
         self._set_state(new_state)
 
     def _timers(self, now: float) -> None:
@@ -342,6 +355,8 @@ class SerialLink:
             if now - self._last_identify_at >= cfg.identify_period_s:
                 self._last_identify_at = now
                 self.send(proto.Identify(cmd_seq=self.next_cmd_seq()))
+        if self._pending and self._stats.state == LinkState.UP:
+            self._retry(now)
         if now - self._rate_window_start >= 1.0:
             dt = now - self._rate_window_start
             with self._stats_lock:
@@ -349,6 +364,21 @@ class SerialLink:
                                               if self._rate_window_start > 0 else 0.0)
             self._rate_window_start = now
             self._rate_window_count = 0
+
+    def _retry(self, now: float) -> None:
+        """Resend a command that got neither Ack nor Nack within ACK_TIMEOUT_S (twice)."""
+        with self._stats_lock:
+            late = [p for p in self._pending.values() if now - p.sent_at > ACK_TIMEOUT_S]
+        for p in late:
+            if p.tries > MAX_RETRIES:
+                with self._stats_lock:
+                    self._pending.pop(p.frame.cmd_seq, None)
+                    self._stats.commands_lost += 1
+                self._error(f'command {p.frame!r} got no reply after {p.tries} tries')
+                continue
+            with self._stats_lock:
+                self._stats.commands_retried += 1
+            self.send(p.frame)
 
     def _handle_bytes(self, data: bytes, now: float) -> None:
         with self._stats_lock:
@@ -367,6 +397,12 @@ class SerialLink:
             elif isinstance(frame, proto.Status):
                 with self._stats_lock:
                     self._stats.status = frame
+                    last = self._last_trips
+                    if last is not None and frame.watchdog_trips > last:
+                        self._stats.watchdog_trips += frame.watchdog_trips - last
+                    elif last is None and frame.watchdog_tripped and frame.watchdog_trips:
+                        self._stats.watchdog_trips += 1   # tripped while we were away
+                    self._last_trips = frame.watchdog_trips
             elif isinstance(frame, proto.Hello):
                 self._handle_hello(frame, now)
             elif isinstance(frame, proto.Ack):
@@ -376,9 +412,10 @@ class SerialLink:
             elif isinstance(frame, proto.Nack):
                 with self._stats_lock:
                     self._stats.nacks += 1
-                    cmd = self._pending.pop(frame.cmd_seq, None)
+                    pending = self._pending.pop(frame.cmd_seq, None)
+                cmd = pending.frame if pending is not None else f'type {frame.cmd_type}'
                 self._on_event('nack', f'device refused command #{frame.cmd_seq} '
-                               f'(type {frame.cmd_type}, {cmd!r}): {_error_name(frame.error)}')
+                               f'({cmd!r}): {_error_name(frame.error)}')
                 with self._stats_lock:
                     self._stats.last_error = (f'device nack for command #{frame.cmd_seq}: '
                                               f'{_error_name(frame.error)}')
@@ -458,6 +495,8 @@ class SerialLink:
             self._stats.device_resets += 1
             self._stats.last_error = message
             self._last_seq = None
+            self._last_trips = None
+            self._pending.clear()     # the board forgot them: motors off until a new command
             if reset_clock:
                 self._device_clock.reset()
         self._on_event('reset', message)
@@ -485,3 +524,15 @@ def _error_name(code: object) -> str:
 
 #: Command sequence numbers wrap here (uint16 cmd_seq on the wire).
 CMD_SEQ_MODULUS = 1 << 16
+#: A command without Ack/Nack after this long is resent (the device answers within ~2 ms).
+ACK_TIMEOUT_S = 0.1
+MAX_RETRIES = 2
+#: Commands that are resent when unanswered (heartbeats and identifies repeat anyway).
+_RETRIED = (proto.SetEnable, proto.SetFrequency, proto.SetDuty, proto.SetSampleRate)
+
+
+@dataclass
+class _Pending:
+    frame: proto.Frame
+    sent_at: float
+    tries: int
