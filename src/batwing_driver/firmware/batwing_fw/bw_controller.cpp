@@ -40,8 +40,14 @@ float CrankTracker::frequency_hz(uint32_t now_us) const {
 }
 
 uint16_t CrankTracker::phase_wire(uint32_t t_us) const {
-  if (!sensed(t_us)) return kPhaseNone;
-  const uint32_t since = t_us - last_us_;
+  if (pulses_ < 2) return kPhaseNone;
+  int32_t since_last = static_cast<int32_t>(t_us - last_us_);
+  if (since_last < 0) {  // a sample taken just before the latest pulse: the previous turn
+    since_last += static_cast<int32_t>(period_us_);
+    if (since_last < 0) since_last = 0;
+  }
+  if (static_cast<uint32_t>(since_last) >= kTimeoutUs) return kPhaseNone;
+  const uint32_t since = static_cast<uint32_t>(since_last);
   if (since >= period_us_) return 65534;  // late pulse: hold just below 2 pi
   const float ph = kTwoPiWire * static_cast<float>(since) / static_cast<float>(period_us_);
   const uint32_t w = static_cast<uint32_t>(ph + 0.5f);

@@ -498,6 +498,8 @@ void test_crank() {
   CHECK_NEAR(k.frequency_hz(1500000UL), 2.5, 1e-4);
   CHECK(std::abs(static_cast<int>(k.phase_wire(1500000UL)) - 16384) <= 1);
   CHECK(k.phase_wire(1400000UL) == 0);
+  // A sample stamped 100 ms before the latest pulse lies 3/4 into the previous turn.
+  CHECK(std::abs(static_cast<int>(k.phase_wire(1300000UL)) - 49151) <= 1);
   CHECK(k.phase_wire(1900000UL) == 65534);           // late: held below 2 pi
   CHECK_NEAR(k.frequency_hz(2000000UL), 1.0 / 0.6, 1e-3);  // and the frequency falls
   CHECK(!k.sensed(3400000UL) && k.phase_wire(3400000UL) == bw::kPhaseNone);
