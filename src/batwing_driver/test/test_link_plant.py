@@ -1,0 +1,160 @@
+"""The hardware-free rig without I/O: plant physics and the firmware's protocol behaviour."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from batwing_driver import protocol as proto
+from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
+from batwing_driver.rig.plant import PlantConfig, RigPlant
+
+
+def _run(fw: FakeFirmware, t0: float, t1: float, heartbeat_s: float | None = 0.1):
+    """Poll the firmware every millisecond from t0 to t1, heartbeating; return the frames."""
+    out = []
+    t = t0
+    next_hb = t0
+    while t < t1:
+        if heartbeat_s is not None and t >= next_hb:
+            out += fw.receive(proto.Heartbeat(cmd_seq=1), t)
+            next_hb += heartbeat_s
+        out += fw.poll(t)
+        t += 1e-3
+    return out
+
+
+def _steady_currents(frequency_hz: float, wing: bool = True):
+    plant = RigPlant(config=PlantConfig(noise_counts=0.0, wing=wing))
+    fw = FakeFirmware(plant, FirmwareConfig(sample_rate_hz=500))
+    fw.boot(0.0)
+    fw.receive(proto.SetEnable(1, True), 0.0)
+    fw.receive(proto.SetFrequency(2, frequency_hz, 0.5), 0.0)
+    _run(fw, 0.0, 2.0)                             # ramp and settle
+    cycle = 1.0 / frequency_hz
+    rows = []
+    t = 2.0
+    while t < 2.0 + 2 * cycle:
+        s = plant.step_to(t, frequency_hz, 0.0, True)
+        rows.append((plant.current_up_a, plant.current_down_a, s.duty, plant.omega_rad_s))
+        t += 1e-3
+    return plant, rows
+
+
+def _rms(xs):
+    return math.sqrt(sum(x * x for x in xs) / len(xs))
+
+
+def test_currents_and_duty_grow_with_flapping_frequency():
+    _, slow = _steady_currents(2.0)
+    _, fast = _steady_currents(4.0)
+    i_slow = _rms([r[0] + r[1] for r in slow])
+    i_fast = _rms([r[0] + r[1] for r in fast])
+    assert i_fast > 1.5 * i_slow                     # wing inertia and aero grow ~ f^2
+    assert max(r[2] for r in fast) > max(r[2] for r in slow)
+    # The currents vary over a stroke (the wing's torque changes sign), not a constant.
+    assert max(r[0] for r in fast) - min(r[0] for r in fast) > 0.2
+
+
+def test_without_wing_the_currents_are_the_gearbox_loss_alone():
+    plant, rows = _steady_currents(3.0, wing=False)
+    m = plant.motor
+    cfg = plant.config
+    omega = 2 * math.pi * 3.0
+    # Independent: viscous torque b*omega through the gearbox, plus each motor's no-load current.
+    expected_total = cfg.gearbox_viscous_n_m_s * omega / (
+        m.gear_ratio * m.efficiency * m.torque_constant_n_m_per_a) + 2 * m.no_load_current_a
+    for up, down, _, w in rows:
+        assert w == pytest.approx(omega, rel=1e-6)
+        assert up + down == pytest.approx(expected_total, rel=1e-6)
+
+
+def test_adc_quantises_and_saturates_at_ten_bits():
+    plant = RigPlant(config=PlantConfig(noise_counts=0.0, wing=False))
+    plant.current_up_a = 0.0
+    plant.current_down_a = 100.0                      # far beyond the sensor's range
+    out = plant._read()
+    assert out.adc_up == 512 and out.adc_down == 1023
+    noisy = RigPlant(config=PlantConfig(noise_counts=2.0, wing=False, seed=7))
+    counts = [noisy._read().adc_up for _ in range(2000)]
+    assert all(isinstance(c, int) and 0 <= c <= 1023 for c in counts)
+    mean = sum(counts) / len(counts)
+    sd = math.sqrt(sum((c - mean) ** 2 for c in counts) / len(counts))
+    assert mean == pytest.approx(512.0, abs=0.2)
+    assert sd == pytest.approx(math.sqrt(2.0 ** 2 + 1 / 12), rel=0.1)   # noise + rounding
+
+
+def test_samples_are_contiguous_at_the_configured_rate_and_the_clock_wraps():
+    start = (1 << 32) - 500_000                       # wraps 0.5 s after boot
+    fw = FakeFirmware(RigPlant(config=PlantConfig(wing=False)),
+                      FirmwareConfig(sample_rate_hz=1000, clock_start_us=start))
+    fw.boot(10.0)
+    frames = _run(fw, 10.0, 11.0)
+    samples = [f for f in frames if isinstance(f, proto.Sample)]
+    assert [s.seq for s in samples] == list(range(len(samples)))
+    assert len(samples) == pytest.approx(1000, abs=2)
+    times = [s.device_time_us for s in samples]
+    steps = [(b - a) % (1 << 32) for a, b in zip(times, times[1:])]
+    assert set(steps) <= {999, 1000, 1001}
+    assert times[-1] < times[0]                       # wrapped
+    statuses = [f for f in frames if isinstance(f, proto.Status)]
+    assert 9 <= len(statuses) <= 12                   # ~10 Hz
+
+
+def test_watchdog_stops_the_motors_without_heartbeats():
+    fw = FakeFirmware(RigPlant(config=PlantConfig(wing=False)), FirmwareConfig())
+    fw.boot(0.0)
+    fw.receive(proto.SetEnable(1, True), 0.0)
+    fw.receive(proto.SetFrequency(2, 2.0, 0.0), 0.0)
+    _run(fw, 0.0, 1.0)                                # heartbeats: keeps running
+    assert fw.enabled and not fw.watchdog_tripped
+    frames = _run(fw, 1.0, 1.2, heartbeat_s=None)     # 200 ms without: still running
+    assert fw.enabled
+    frames = _run(fw, 1.2, 1.5, heartbeat_s=None)     # past 300 ms: stopped
+    assert not fw.enabled and fw.watchdog_tripped and fw.watchdog_trips == 1
+    trip = [f for f in frames if isinstance(f, proto.Status) and f.watchdog_tripped]
+    assert trip and not trip[0].enabled
+    assert trip[0].device_time_us <= fw.device_us(1.0 + 0.3 + 0.002)
+    # Cleared only by SetEnable(true).
+    fw.receive(proto.Heartbeat(3), 1.6)
+    assert fw.watchdog_tripped
+    fw.receive(proto.SetEnable(4, True), 1.7)
+    assert fw.enabled and not fw.watchdog_tripped
+
+
+def test_commands_are_acked_or_nacked_as_in_protocol_md():
+    fw = FakeFirmware(RigPlant(config=PlantConfig(wing=False)), FirmwareConfig())
+    fw.boot(0.0)
+    reply = fw.receive(proto.SetFrequency(1, 2.0, 0.0), 0.0)
+    assert reply == [proto.Nack(1, proto.FrameType.SET_FREQUENCY, proto.ErrorCode.NOT_ENABLED)]
+    assert not fw.invalid_command                     # NOT_ENABLED changes nothing
+    assert fw.receive(proto.SetEnable(2, True), 0.0)[0] == proto.Ack(
+        2, proto.FrameType.SET_ENABLE)
+    assert fw.receive(proto.SetFrequency(3, 4.0, 2.0), 0.0) == [
+        proto.Ack(3, proto.FrameType.SET_FREQUENCY)]
+    assert fw.ramp.value(1.0) == pytest.approx(2.0)   # linear: half-way at half the ramp
+    assert fw.ramp.value(3.0) == pytest.approx(4.0)
+    reply = fw.receive(proto.SetFrequency(4, 7.0, 0.0), 1.0)   # above kMaxFrequencyHz 6 Hz
+    assert reply[0] == proto.Nack(4, proto.FrameType.SET_FREQUENCY,
+                                  proto.ErrorCode.OUT_OF_RANGE)
+    assert not fw.enabled and fw.invalid_command      # an invalid command stops the motors
+    hello = fw.receive(proto.Identify(5), 1.0)
+    assert hello[0] == proto.Ack(5, proto.FrameType.IDENTIFY)
+    assert isinstance(hello[1], proto.Hello) and hello[1].sample_rate_hz == 500
+    reply = fw.receive(proto.SetSampleRate(6, 2000), 1.0)
+    assert reply[1].sample_rate_hz == 2000
+    assert fw.receive(proto.SetSampleRate(7, 5000), 1.0)[0].error == \
+        proto.ErrorCode.OUT_OF_RANGE
+    assert fw.receive(proto.Heartbeat(8), 1.0) == [proto.Ack(8, proto.FrameType.HEARTBEAT)]
+
+
+def test_sample_rate_change_keeps_the_sequence():
+    fw = FakeFirmware(RigPlant(config=PlantConfig(wing=False)), FirmwareConfig())
+    fw.boot(0.0)
+    frames = _run(fw, 0.0, 0.5)
+    fw.receive(proto.SetSampleRate(1, 1000), 0.5)
+    frames += _run(fw, 0.5, 1.0)
+    seqs = [f.seq for f in frames if isinstance(f, proto.Sample)]
+    assert seqs == list(range(len(seqs)))
+    assert len(seqs) == pytest.approx(250 + 500, abs=3)

@@ -1,0 +1,199 @@
+"""SerialLink against the hardware-free rig process, through a real pseudo-terminal.
+
+One rig process and one link serve the module; each test injects one fault through the rig's
+control socket and asserts the link's states and counters (as deltas) and the rig's own view.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from batwing_driver import protocol as proto
+from batwing_driver.link import LinkConfig, LinkState, SerialLink
+from batwing_driver.rig.control import RigProcess, wait_for
+
+
+class Recorder:
+    """Collects the link's samples and events (they arrive in the reader thread)."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.seqs: list[int] = []
+        self.stamps: list[float] = []
+        self.events: list[tuple[float, str, str]] = []
+        self.states: list[tuple[float, str]] = []
+
+    def on_samples(self, samples) -> None:
+        with self.lock:
+            for s in samples:
+                self.seqs.append(s.sample.seq)
+                self.stamps.append(s.host_time_s)
+
+    def on_event(self, kind: str, message: str) -> None:
+        with self.lock:
+            self.events.append((time.monotonic(), kind, message))
+            if kind == 'state':
+                self.states.append((time.monotonic(), message.split('->')[1].split()[0]))
+
+    def count(self) -> int:
+        with self.lock:
+            return len(self.seqs)
+
+
+@pytest.fixture(scope='module')
+def rig(tmp_path_factory):
+    directory = tmp_path_factory.mktemp('rig')
+    with RigProcess(['--rate', '500'], directory=str(directory)) as proc:
+        yield proc
+
+
+@pytest.fixture(scope='module')
+def link(rig):
+    rec = Recorder()
+    lnk = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=500), rec.on_samples,
+                     rec.on_event)
+    lnk.rec = rec
+    lnk.start()
+    wait_for(lnk.is_up, 5.0, what='link UP')
+    yield lnk
+    lnk.close()
+
+
+def _up(link, timeout_s: float = 3.0) -> None:
+    wait_for(link.is_up, timeout_s, what='link UP')
+
+
+def _samples_after(link, n: int, timeout_s: float = 3.0) -> None:
+    start = link.rec.count()
+    wait_for(lambda: link.rec.count() >= start + n, timeout_s, what=f'{n} more samples')
+
+
+def _enable(link, frequency_hz: float = 2.0) -> None:
+    assert link.send(proto.SetEnable(link.next_cmd_seq(), True))
+    assert link.send(proto.SetFrequency(link.next_cmd_seq(), frequency_hz, 0.2))
+
+
+def test_samples_flow_without_gaps_and_the_heartbeat_keeps_the_motors_on(link, rig):
+    _up(link)
+    before = link.stats()
+    _enable(link)
+    wait_for(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
+    _samples_after(link, 750)            # 1.5 s at 500 Hz: longer than the 300 ms watchdog
+    after = link.stats()
+    assert after.sequence_gaps == before.sequence_gaps
+    assert after.duplicate_samples == before.duplicate_samples
+    fw = rig.state()['firmware']
+    assert fw['enabled'] and not fw['watchdog_tripped'] and fw['since_rx_s'] < 0.25
+    assert after.heartbeats_sent > before.heartbeats_sent
+    assert after.hello is not None and after.hello.sample_rate_hz == 500
+    with link.rec.lock:
+        seqs = list(link.rec.seqs[-700:])
+        stamps = list(link.rec.stamps[-700:])
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert min(steps) > 0.0                         # stamps increase
+    assert sum(steps) / len(steps) == pytest.approx(0.002, rel=0.02)
+
+
+def test_garbage_bytes_are_skipped_counted_and_resynchronised(link, rig):
+    _up(link)
+    before = link.stats()
+    rig.command('garbage 300')
+    _samples_after(link, 100)
+    after = link.stats()
+    assert after.framing_errors + after.crc_errors > before.framing_errors + before.crc_errors
+    assert after.bytes_discarded >= before.bytes_discarded + 250
+    assert after.sequence_gaps == before.sequence_gaps        # clean junk: no sample lost
+    assert after.state == LinkState.UP and after.reconnects == before.reconnects
+
+
+def test_truncated_frames_lose_exactly_the_samples_the_rig_destroyed(link, rig):
+    _up(link)
+    before = link.stats()
+    rig_before = rig.state()['counters']['samples_destroyed']
+    for _ in range(3):
+        rig.command('truncate')
+        _samples_after(link, 20)
+    rig.command('noise 40')
+    _samples_after(link, 100)
+    after = link.stats()
+    destroyed = rig.state()['counters']['samples_destroyed'] - rig_before
+    assert destroyed >= 3
+    assert after.sequence_gaps - before.sequence_gaps == destroyed
+    assert after.framing_errors + after.crc_errors >= \
+        before.framing_errors + before.crc_errors + 3
+    assert after.state == LinkState.UP and after.reconnects == before.reconnects
+
+
+def test_unplug_and_replug_reconnects_within_a_second_with_motors_off(link, rig):
+    _up(link)
+    _enable(link, 2.5)
+    wait_for(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
+    before = link.stats()
+    rig.command('unplug')
+    wait_for(lambda: link.state == LinkState.DOWN, 2.0, what='link DOWN after unplug')
+    # Without heartbeats the rig's watchdog stops the motors.
+    wait_for(lambda: rig.state()['firmware']['watchdog_tripped'], 1.0, what='watchdog trip')
+    time.sleep(0.3)                                   # stays unplugged a while
+    assert link.state == LinkState.DOWN
+    t_replug = time.monotonic()
+    rig.command('replug')
+    wait_for(link.is_up, 1.0, what='link UP within 1 s of the replug')
+    assert time.monotonic() - t_replug < 1.0
+    after = link.stats()
+    assert after.reconnects == before.reconnects + 1
+    assert after.disconnects == before.disconnects + 1
+    assert after.device_resets == before.device_resets
+    _samples_after(link, 250)
+    fw = rig.state()['firmware']
+    assert not fw['enabled']                          # motors off until a new command
+    wait_for(lambda: link.stats().watchdog_trips > before.watchdog_trips, 1.0,
+             what='the trip reported in a status frame')
+
+
+def test_board_reset_is_counted_and_the_stream_resumes(link, rig):
+    _up(link)
+    _enable(link)
+    before = link.stats()
+    rig.command('reset')
+    wait_for(lambda: link.stats().device_resets == before.device_resets + 1, 2.0,
+             what='device reset counted')
+    _samples_after(link, 200)
+    after = link.stats()
+    assert after.state == LinkState.UP
+    assert after.reconnects == before.reconnects      # same connection
+    assert after.sequence_gaps == before.sequence_gaps  # a restart is not a gap
+    with link.rec.lock:
+        seqs = list(link.rec.seqs[-200:])
+    assert seqs == list(range(seqs[0], seqs[0] + 200))
+    assert not rig.state()['firmware']['enabled']
+
+
+def test_silent_device_times_out_then_reconnects(link, rig):
+    _up(link)
+    before = link.stats()
+    rig.command('silent 1.5')
+    wait_for(lambda: link.state == LinkState.TIMEOUT, 1.5, what='LINK_TIMEOUT')
+    t_timeout = time.monotonic()
+    assert link.stats().timeouts == before.timeouts + 1
+    wait_for(link.is_up, 3.0, what='link UP after the device talks again')
+    assert time.monotonic() - t_timeout > 0.5        # it was silent, not a glitch
+    after = link.stats()
+    assert after.reconnects == before.reconnects + 1
+    assert 'silent' in after.last_error
+    _samples_after(link, 100)
+
+
+def test_a_missing_device_path_is_link_down_and_close_is_prompt(tmp_path):
+    rec = Recorder()
+    lnk = SerialLink(LinkConfig(port=str(tmp_path / 'ttyNONE')), rec.on_samples, rec.on_event)
+    lnk.start()
+    time.sleep(0.3)
+    assert lnk.state == LinkState.DOWN
+    assert not lnk.send(proto.Heartbeat(1))
+    t0 = time.monotonic()
+    lnk.close()
+    assert time.monotonic() - t0 < 0.5
