@@ -253,22 +253,25 @@ def periodic_orbit(p: WingParams, u_guess: float = 0.0, ud_guess: float = 0.0, d
 
 
 def default_dt_search(p: WingParams, candidates: Sequence[float] = (
-        2e-2, 1e-2, 5e-3, 4e-3, 2.5e-3, 2e-3, 1e-3, 5e-4, 2.5e-4, 2e-4, 1e-4),
+        2e-2, 1e-2, 6.25e-3, 5e-3, 4e-3, 2.5e-3, 2e-3, 1.25e-3, 1e-3, 5e-4),
         t_end: float | None = None, tol_rad: float = 1e-6,
         u0: float = 0.0, ud0: float = 0.0) -> tuple[float, dict[float, float]]:
     """Largest candidate dt whose RK4 stays within tol of a fine reference over two cycles.
 
-    The error is the largest |q_i(t) - q_i_ref(t)| over all joints on the common grid.
+    The error is the largest |q_i(t) - q_i_ref(t)| over all joints and over every step of the
+    candidate run (the reference step, min(candidates) / 16, divides every candidate).
     """
     period = 2 * math.pi / p.omega_rad_s
     t_end = 2 * period if t_end is None else t_end
     fine = min(candidates) / 16
-    grid_dt = max(candidates)
-    ref = rk4_cosine(p, u0, ud0, t_end, fine, record_every=int(round(grid_dt / fine)))
+    ref = rk4_cosine(p, u0, ud0, t_end, fine)
     errors = {}
     for dt in candidates:
-        tr = rk4_cosine(p, u0, ud0, t_end, dt, record_every=int(round(grid_dt / dt)))
-        k = min(len(tr.t), len(ref.t))
-        errors[dt] = float(np.max(np.abs(tr.q[:k] - ref.q[:k])))
+        ratio = int(round(dt / fine))
+        if abs(ratio * fine - dt) > 1e-12 * dt:
+            raise ValueError(f'candidate dt {dt} is not a multiple of the reference step {fine}')
+        tr = rk4_cosine(p, u0, ud0, t_end, dt)
+        k = min(len(tr.t), len(ref.t[::ratio]))
+        errors[dt] = float(np.max(np.abs(tr.q[:k] - ref.q[::ratio][:k])))
     ok = [dt for dt in candidates if errors[dt] <= tol_rad]
     return (max(ok) if ok else min(candidates)), errors

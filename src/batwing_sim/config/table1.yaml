@@ -23,7 +23,7 @@ q4_offset_deg: 20.0        # wrist offset in eq. 1 row 3 [deg]
 # --- membrane (eq. 6): trapezoid, spanwise linear springs
 c_r_m: 6.3e-3              # root chord as printed in Table I [m] (see chord_scale)
 c_t_m: 1.4e-3              # tip chord as printed in Table I [m] (see chord_scale)
-chord_scale: 1.0           # factor applied to both printed chords (10: the 63 mm / 14 mm reading, MODEL.md)
+chord_scale: 10.0          # factor applied to both printed chords (10: the 63 mm / 14 mm reading, MODEL.md)
 x_lr_fraction: 0.2         # leading-edge root offset from the shoulder along x, times c_r (Table I: 0.2 c_r)
 x_lt_fraction: 0.5         # leading-edge tip offset from the hand tip along x, times c_t (Table I: 0.5 c_t)
 l0_m: 5.0e-2               # spring rest length [m]
@@ -42,7 +42,7 @@ aero: true                 # false: no aerodynamic force (Q_aero = 0)
 
 # --- gravity and dynamics options
 g_m_s2: 9.81               # gravitational acceleration [m/s^2]
-gyroscopic: true           # include omega x (I omega) for the links' rotational rows (missing as printed, MODEL.md)
+gyroscopic: false          # include omega x (I omega) for the links' rotational rows (missing as printed, MODEL.md)
 
 # --- flapping (eq. 1): q1 = -A cos(phase) + q1_mean, phase = omega t for the paper's run
 amplitude_deg: 70.0        # flapping amplitude A [deg]

@@ -1,0 +1,40 @@
+"""Figures of merit of a simulated run (ROS-free): fold ranges, the 8-shaped tip path."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def figure_eight_crossings(q1: np.ndarray, q1_dot: np.ndarray, tip_y: np.ndarray,
+                           tip_z: np.ndarray, n_grid: int = 200) -> int:
+    """Crossings of the downstroke and upstroke branches of the tip path in the y-z plane.
+
+    Over one cycle the tip's distance from the shoulder axis r = sqrt(y^2 + z^2) is compared at
+    equal shoulder angles on the two strokes; each sign change of r_down - r_up inside the stroke
+    is a crossing of the path with itself. One crossing: an 8; none: a simple loop.
+    """
+    r = np.hypot(tip_y, tip_z)
+    down = q1_dot < 0
+    up = q1_dot > 0
+    if down.sum() < 4 or up.sum() < 4:
+        return 0
+    lo = max(q1[down].min(), q1[up].min())
+    hi = min(q1[down].max(), q1[up].max())
+    span = hi - lo
+    grid = np.linspace(lo + 0.02 * span, hi - 0.02 * span, n_grid)
+
+    def branch(mask):
+        o = np.argsort(q1[mask])
+        return np.interp(grid, q1[mask][o], r[mask][o])
+
+    d = branch(down) - branch(up)
+    tol = 1e-9 * max(1e-12, float(np.max(np.abs(r))))
+    sgn = np.sign(np.where(np.abs(d) < tol, 0.0, d))
+    sgn = sgn[sgn != 0]
+    return int(np.count_nonzero(np.diff(sgn) != 0))
+
+
+def fold_figures(q: np.ndarray, span_m: np.ndarray) -> dict[str, float]:
+    """Range of the joint angles and of the span (folding amplitude)."""
+    return {'q2_range_rad': float(np.ptp(q[:, 1])), 'span_range_m': float(np.ptp(span_m)),
+            'span_min_m': float(np.min(span_m)), 'span_max_m': float(np.max(span_m))}

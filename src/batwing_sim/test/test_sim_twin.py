@@ -1,0 +1,45 @@
+"""The twin: same trajectory as the batch integrator, sampling does not disturb it."""
+
+import math
+
+import numpy as np
+import pytest
+
+from batwing_sim import integrate, twin
+from batwing_sim.params import load_params
+
+
+def test_twin_matches_cosine_run_and_sampling_is_transparent():
+    p = load_params()
+    u0, ud0 = integrate.periodic_orbit(p)
+    # the paper's path q1 = -A cos(omega t) + mean: a step to 2.5 Hz at t = 0, phase 0
+    tw = twin.Twin(p, u0=u0, ud0=ud0)
+    tw.command(True, p.frequency_hz, 0.0, 0.0)
+    tw2 = twin.Twin(p, u0=u0, ud0=ud0)
+    tw2.command(True, p.frequency_hz, 0.0, 0.0)
+    ref = integrate.rk4_cosine(p, u0, ud0, 0.8, twin.DEFAULT_DT_S)
+    samples = [tw.advance_to(t) for t in np.arange(1, 401) * 0.002]   # 500 Hz, off-grid
+    last = tw2.advance_to(0.8)
+    np.testing.assert_allclose(samples[-1].q, ref.q[-1], atol=1e-10)
+    np.testing.assert_allclose(last.q, samples[-1].q, atol=1e-12)
+    assert all(s.residual < 1e-9 for s in samples)
+    assert samples[-1].seq == 400
+    s = samples[100]
+    assert s.frequency_hz == pytest.approx(2.5) and 0 <= s.phase_rad < 2 * math.pi
+    assert np.all(np.isfinite([s.upstroke_current_a, s.downstroke_current_a]))
+
+
+def test_twin_stops_and_refuses_bad_calls():
+    p = load_params(overrides={'c_v_n_m_s': 2e-3})
+    tw = twin.Twin(p)
+    tw.command(True, 2.0, 0.5, 0.1)
+    tw.advance_to(1.0)
+    tw.command(False, 0.0, 0.5, 1.0)
+    s = tw.advance_to(2.0)
+    assert not s.running and s.frequency_hz == 0.0 and s.qd[0] == 0.0
+    with pytest.raises(twin.TwinError, match='t_s'):
+        tw.advance_to(1.5)
+    with pytest.raises(ValueError, match='frequency_hz'):
+        tw.command(True, float('nan'), 0.5, 2.0)
+    with pytest.raises(twin.TwinError, match='dt_s'):
+        twin.Twin(p, dt_s=0.0)
