@@ -39,6 +39,7 @@ setup(
             'batwing-topic = batwing_bringup.inspect:main',
             'batwing-run = batwing_bringup.main_job:main',
             'batwing-bag-recover = batwing_bringup.recover:main',
+            'flap_profile = batwing_bringup.profile_node:main',
         ],
     },
 )

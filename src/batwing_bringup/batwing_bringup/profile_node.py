@@ -1,0 +1,115 @@
+"""flap_profile: publishes a flap-command profile on /batwing/flap_command.
+
+The profile (parallel lists ``t_s``, ``frequency_hz``, ``ramp_s``, and ``stop_after_s``) comes
+from config/main_job.yaml, the file that batwing-run and the launch file both use. The profile
+clock starts once ``wait_for_subscribers`` subscribers (driver_node and sim_node) listen, or
+after ``wait_timeout_s``; the current command is re-sent every ``resend_period_s`` so a node
+that restarts picks it up. On shutdown nothing is sent: driver_node stops the motors itself.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from rclpy.node import Node
+
+from batwing_bringup.profile import FlapProfile, ProfileError, Step
+from batwing_common.node_main import run_node
+from batwing_common.params import ParameterError, ParamSpec, declare_parameters
+
+SPECS = (
+    ParamSpec('t_s', [0.0, 5.0, 10.0], 'times of the profile steps from its start [s]'),
+    ParamSpec('frequency_hz', [1.0, 2.0, 3.0], 'flapping frequency of each step [Hz]'),
+    ParamSpec('ramp_s', [1.0, 1.0, 1.0], 'ramp duration to each step\'s frequency [s]'),
+    ParamSpec('stop_after_s', 0.0, 'send enable=false this long after the start (0 = never)',
+              min=0.0, max=1e6),
+    ParamSpec('stop_ramp_s', 1.0, 'ramp to standstill at the stop [s]', min=0.0, max=60.0),
+    ParamSpec('max_frequency_hz', 6.0, 'refuse profiles above this frequency [Hz]',
+              min=0.1, max=50.0),
+    ParamSpec('wait_for_nodes', ['driver_node', 'sim_node'],
+              'start once these nodes subscribe to /batwing/flap_command ([""] = none)'),
+    ParamSpec('wait_for_rig_link', True, 'and once /batwing/rig_status reports the link up'),
+    ParamSpec('wait_timeout_s', 20.0, 'start anyway after this long [s]', min=0.0, max=600.0),
+    ParamSpec('resend_period_s', 1.0, 're-send the current command this often (0 = never)',
+              min=0.0, max=60.0),
+    ParamSpec('period_s', 0.02, 'timer period [s]', min=0.001, max=1.0),
+)
+
+
+class FlapProfileNode(Node):
+    """Timer -> FlapProfile.due -> FlapCommand."""
+
+    def __init__(self) -> None:
+        super().__init__('flap_profile')
+        p = declare_parameters(self, SPECS)
+        try:
+            self.profile = FlapProfile.from_lists(p['t_s'], p['frequency_hz'], p['ramp_s'],
+                                                  p['stop_after_s'], p['stop_ramp_s'],
+                                                  p['max_frequency_hz'])
+        except ProfileError as exc:
+            raise ParameterError('t_s/frequency_hz/ramp_s', p['frequency_hz'], str(exc)) \
+                from None
+        from batwing_msgs.msg import FlapCommand
+
+        from batwing_common.qos import COMMANDS
+        self._cls = FlapCommand
+        self._pub = self.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        self._link_up = not p['wait_for_rig_link']
+        if p['wait_for_rig_link']:
+            from batwing_msgs.msg import RigStatus
+
+            from batwing_common.qos import STATUS
+            self._status_sub = self.create_subscription(
+                RigStatus, '/batwing/rig_status', self._on_status, STATUS)
+        self._p = p
+        self._created = time.monotonic()
+        self._t0: float | None = None
+        self._last_t = -1.0
+        self._last_sent: Step | None = None
+        self._last_send_time = 0.0
+        self.create_timer(p['period_s'], self._tick)
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        if self._t0 is None:
+            listening = {i.node_name for i in
+                         self.get_subscriptions_info_by_topic('/batwing/flap_command')}
+            missing = [n for n in self._p['wait_for_nodes'] if n and n not in listening]
+            waited = now - self._created
+            if (missing or not self._link_up) and waited < self._p['wait_timeout_s']:
+                return
+            if missing or not self._link_up:
+                self.get_logger().warning(f'starting the profile after {waited:.1f} s without '
+                                          f'{missing or ""}{"" if self._link_up else " rig link"}')
+            self._t0 = now
+            self.get_logger().info(f'profile started after {waited:.1f} s: '
+                                   f'{[(s.t_s, s.frequency_hz) for s in self.profile.steps]}')
+        t = now - self._t0
+        for step in self.profile.due(self._last_t, t):
+            self._send(step)
+            what = f'flap at {step.frequency_hz} Hz' if step.enable else 'stop'
+            self.get_logger().info(f't={t:.2f} s: {what} (ramp {step.ramp_s} s)')
+        self._last_t = t
+        period = self._p['resend_period_s']
+        if period and self._last_sent is not None and now - self._last_send_time >= period:
+            self._send(self._last_sent)
+
+    def _on_status(self, msg: Any) -> None:
+        if msg.link_state == msg.LINK_UP:
+            self._link_up = True
+
+    def _send(self, step: Step) -> None:
+        msg = self._cls(enable=step.enable, frequency_hz=step.frequency_hz, ramp_s=step.ramp_s)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._pub.publish(msg)
+        self._last_sent = step
+        self._last_send_time = time.monotonic()
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(FlapProfileNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,30 @@
+# The main job's flap-command profile (ROS params-file format): batwing-run starts flap_profile
+# with this file, and launch/batwing.launch.py does the same. A ramp through three flapping
+# frequencies (gearbox output shaft): low, middle (the paper's 2.5 Hz, omega = 5 pi rad/s), high.
+flap_profile:
+  ros__parameters:
+    t_s: [0.0, 5.0, 10.0]            # [s] from the profile start (once driver and twin listen)
+    frequency_hz: [1.5, 2.5, 3.5]    # [Hz]
+    ramp_s: [1.0, 1.0, 1.0]          # [s] linear ramp to each frequency
+    stop_after_s: 0.0                # [s] 0: keep flapping until the job stops
+    stop_ramp_s: 1.0                 # [s]
+    max_frequency_hz: 6.0            # [Hz] refuse a profile above this
+    wait_for_nodes: [driver_node, sim_node]  # start once both listen to /batwing/flap_command
+    wait_for_rig_link: true          # and the rig's link is up (driver rejects commands before)
+    wait_timeout_s: 20.0             # [s]
+    resend_period_s: 1.0             # [s]
+    period_s: 0.02                   # [s]
+
+# batwing-run itself (read by batwing-run; valid ROS params-file syntax so that the file still
+# loads with --params-file: the section is for a node called batwing_run, which has none)
+batwing_run:
+  ros__parameters:
+    duration_s: 15.0                 # [s] default run length (--duration overrides)
+    stop_timeout_s: 10.0             # [s] SIGINT -> wait this long -> SIGKILL
+    progress_period_s: 1.0           # [s]
+    nodes:                           # package/executable, started in this order
+      - batwing_bringup/recorder_node
+      - batwing_driver/driver_node
+      - batwing_sim/sim_node
+      - batwing_analysis/analysis_node
+      - batwing_bringup/flap_profile

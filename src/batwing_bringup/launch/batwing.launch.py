@@ -1,0 +1,64 @@
+"""The batwing graph on a ROS 2 Jazzy install: ``ros2 launch batwing_bringup batwing.launch.py``.
+
+The same nodes and the same YAML parameter files as ``batwing-run`` (share/<pkg>/config/*.yaml,
+found the same way, see batwing_bringup.main_job.find_params_file): driver_node (the hardware-
+free rig unless ``port:=/dev/ttyACM0``), sim_node, analysis_node, recorder_node (``bag:=DIR``;
+default rosbag2_<date>_<time> in the working directory) and flap_profile (the flap-command
+profile of config/main_job.yaml). ``record:=false`` leaves the recorder out; ``use_sim:=false``
+the twin. The offline report is then ``batwing-analyze <bag>``.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _nodes(context, *args, **kwargs):
+    from batwing_bringup.main_job import JobConfig, find_params_file
+
+    job = JobConfig.load(None)
+    port = LaunchConfiguration('port').perform(context)
+    bag = LaunchConfiguration('bag').perform(context)
+    record = LaunchConfiguration('record').perform(context).lower() in ('true', '1', 'yes')
+    use_sim = LaunchConfiguration('use_sim').perform(context).lower() in ('true', '1', 'yes')
+    actions = []
+    for spec in job.nodes:
+        if spec.name == 'recorder_node' and not record:
+            continue
+        if spec.name == 'sim_node' and not use_sim:
+            continue
+        params = []
+        if spec.name == 'flap_profile':
+            params.append(str(job.config_file))
+            waited = ['driver_node'] + (['sim_node'] if use_sim else [])
+            params.append({'wait_for_nodes': waited})
+        else:
+            found = find_params_file(spec.package, spec.name)
+            if found is not None:
+                params.append(str(found))
+        if spec.name == 'driver_node' and port:
+            params.append({'port': port})
+        if spec.name == 'recorder_node':
+            files = [str(f) for f in (find_params_file(s.package, s.name) for s in job.nodes)
+                     if f is not None] + [str(job.config_file)]
+            extra = {'metadata_files': files}
+            if bag:
+                extra['output'] = bag
+            params.append(extra)
+        actions.append(Node(package=spec.package, executable=spec.executable, name=spec.name,
+                            parameters=params, output='screen', emulate_tty=True))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument('port', default_value='',
+                              description='serial device of the board; empty: hardware-free '
+                                          'rig'),
+        DeclareLaunchArgument('bag', default_value='',
+                              description='bag directory to record into'),
+        DeclareLaunchArgument('record', default_value='true', description='run recorder_node'),
+        DeclareLaunchArgument('use_sim', default_value='true', description='run sim_node'),
+        OpaqueFunction(function=_nodes),
+    ])
