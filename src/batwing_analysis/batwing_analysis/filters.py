@@ -16,6 +16,11 @@ from scipy import signal as sps
 
 from batwing_analysis.errors import EmptySignalError, FilterDesignError, NonFiniteSampleError
 
+try:  # scipy's compiled kernel behind sosfilt: same arithmetic, without ~35 us of checks
+    from scipy.signal._sosfilt import _sosfilt as _sosfilt_kernel
+except ImportError:  # pragma: no cover - other scipy layouts: the public function
+    _sosfilt_kernel = None
+
 MAX_ORDER = 12
 
 
@@ -70,8 +75,9 @@ class StreamingLowPass:
     :func:`finite_only` first.
     """
 
-    def __init__(self, design: LowPassDesign) -> None:
+    def __init__(self, design: LowPassDesign, fast: bool = True) -> None:
         self.design = design
+        self.fast = fast  # False: always the public scipy.signal.sosfilt
         self._zi_unit = sps.sosfilt_zi(design.sos)
         self.state: NDArray[np.float64] | None = None
         self.samples_in = 0
@@ -94,7 +100,13 @@ class StreamingLowPass:
                 f'samples only (skip them with finite_only())')
         if self.state is None:
             self.state = self._zi_unit * xs[0]
-        y, self.state = sps.sosfilt(self.design.sos, xs, zi=self.state)
+        if _sosfilt_kernel is not None and self.fast:
+            y2 = np.array(xs.reshape(1, -1), dtype=np.float64, order='C')
+            zi = np.array(self.state.reshape(1, -1, 2), dtype=np.float64, order='C')
+            _sosfilt_kernel(self.design.sos, y2, zi)
+            y, self.state = y2[0], zi[0]
+        else:
+            y, self.state = sps.sosfilt(self.design.sos, xs, zi=self.state)
         self.samples_in += xs.size
         return y
 

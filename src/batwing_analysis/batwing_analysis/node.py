@@ -66,7 +66,7 @@ SPECS = (
               1e-6, 10.0),
     ParamSpec('settle_window', 5, 'peaks per spread window of the settling test', 2, 1000),
     ParamSpec('lowpass_decimation', 1, 'publish every n-th low-pass sample', 1, 10000),
-    ParamSpec('intake_period_s', 0.005,
+    ParamSpec('intake_period_s', 0.01,
               'how often the worker thread drains the subscriptions [s]', 0.0002, 0.5),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics [s]', 0.05, 60.0),
 )

@@ -20,5 +20,5 @@ analysis_node:
     settle_spread_rel: 0.02
     settle_window: 5
     lowpass_decimation: 1
-    intake_period_s: 0.005       # [s]
+    intake_period_s: 0.01        # [s]; shorter costs CPU (bench/analysis_live.py)
     diagnostics_period_s: 1.0    # [s]

@@ -9,13 +9,14 @@ from batwing_analysis.filters import (StreamingLowPass, design_lowpass, finite_o
                                       zero_phase_lowpass)
 
 
+@pytest.mark.parametrize('fast', [True, False])
 @pytest.mark.parametrize('order', [1, 2, 4, 7])
-def test_random_chunks_equal_sosfilt(order):
+def test_random_chunks_equal_sosfilt(order, fast):
     rng = np.random.default_rng(order)
     design = design_lowpass(20.0, 500.0, order)
     x = 0.4 + np.sin(2 * np.pi * 3 * np.arange(20_000) / 500.0) + 0.2 * rng.standard_normal(20_000)
     ref = sps.sosfilt(design.sos, x, zi=sps.sosfilt_zi(design.sos) * x[0])[0]
-    f = StreamingLowPass(design)
+    f = StreamingLowPass(design, fast=fast)
     out, i = [], 0
     while i < x.size:
         n = int(rng.integers(0, 40)) if rng.random() < 0.9 else int(rng.integers(0, 3000))
