@@ -34,5 +34,6 @@ def test_firmware_builds_for_the_uno_and_fits(tmp_path: Path) -> None:
     # The image really contains the protocol code and both interrupt handlers.
     syms = subprocess.run(['avr-nm', '-C', figures['elf']], capture_output=True, text=True,
                           check=True).stdout
-    for name in ('__vector_21', '__vector_1', 'bw::crc16'):  # ADC, INT0, the codec
+    # ADC complete, Timer1 compare B (sample clock), INT0 (hall), the codec
+    for name in ('__vector_21', '__vector_12', '__vector_1', 'bw::crc16'):
         assert name in syms, f'{name} missing from the firmware image'

@@ -1,7 +1,7 @@
 // batwing rig firmware for the Arduino Uno (ATmega328P, 16 MHz).
 //
 // Thin hardware layer over the host-tested logic (bw_controller.*) and codec (bw_protocol.*):
-// Timer1 triggers the ADC at the sample rate (A0 then A1, one SAMPLE frame per pair), Timer2
+// Timer1 starts the ADC at the sample rate (A0 then A1, one SAMPLE frame per pair), Timer2
 // drives both motors' PWM through an L298N, INT0 timestamps the crank hall sensor, and the
 // main loop moves bytes between the UART and the controller. Pins, parts and calibration:
 // firmware/README.md. Protocol: src/batwing_driver/PROTOCOL.md.
@@ -76,8 +76,9 @@ void configure_sample_timer(uint16_t rate_hz) {
       cs = _BV(CS11) | _BV(CS10);
     }
     OCR1A = static_cast<uint16_t>(ticks - 1);  // CTC top: the period
-    OCR1B = static_cast<uint16_t>(ticks - 1);  // compare B triggers the ADC
+    OCR1B = static_cast<uint16_t>(ticks - 1);  // compare B starts the conversions
     TIFR1 = _BV(OCF1A) | _BV(OCF1B);
+    TIMSK1 = _BV(OCIE1B);
     g_adc_channel = 0;
     ADMUX = (ADMUX & 0xF0) | kAdcUp;
     TCCR1B = _BV(WGM12) | cs;  // CTC on OCR1A
@@ -86,10 +87,11 @@ void configure_sample_timer(uint16_t rate_hz) {
 
 void configure_adc() {
   ADMUX = _BV(REFS1) | _BV(REFS0) | kAdcUp;  // internal 1.1 V reference, A0
-  ADCSRB = _BV(ADTS2) | _BV(ADTS0);          // auto trigger: Timer1 compare match B
+  ADCSRB = 0;
   DIDR0 = _BV(ADC0D) | _BV(ADC1D);           // no digital input buffers on A0, A1
-  // Enable, auto trigger, interrupt, prescaler 128 (125 kHz ADC clock, 104 us a conversion).
-  ADCSRA = _BV(ADEN) | _BV(ADATE) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
+  // Enable, interrupt, prescaler 128 (125 kHz ADC clock, 104 us a conversion); single
+  // conversions started by the Timer1 compare-B interrupt.
+  ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
 }
 
 void configure_pwm() {
@@ -176,12 +178,25 @@ void send_samples() {
 
 }  // namespace
 
+// Sample clock: Timer1 compare match B starts the A0 conversion. (Starting it from this
+// interrupt rather than by the ADC's hardware auto-trigger costs a few microseconds of jitter,
+// irrelevant behind the 159 Hz RC filter, and runs identically in simavr, which does not model
+// the timer auto-trigger.)
+ISR(TIMER1_COMPB_vect) {
+  if (g_adc_channel != 0 || (ADCSRA & _BV(ADSC))) {  // the previous pair is still converting
+    ++g_seq;
+    g_overrun = true;
+    return;
+  }
+  g_adc_time = micros();
+  ADCSRA |= _BV(ADSC);
+}
+
 // ADC conversion complete: A0 done -> start A1 at once; A1 done -> queue the pair.
 ISR(ADC_vect) {
   const uint16_t v = ADC;
   if (g_adc_channel == 0) {
     g_adc_first = v;
-    g_adc_time = micros();
     ADMUX = (ADMUX & 0xF0) | kAdcDown;
     g_adc_channel = 1;
     ADCSRA |= _BV(ADSC);
@@ -189,7 +204,6 @@ ISR(ADC_vect) {
   }
   ADMUX = (ADMUX & 0xF0) | kAdcUp;
   g_adc_channel = 0;
-  TIFR1 = _BV(OCF1B);  // clear the trigger flag so the next compare match triggers again
   const uint32_t seq = g_seq++;
   const uint8_t next = static_cast<uint8_t>((g_head + 1) & (kRingSize - 1));
   if (next == g_tail) {  // the main loop is behind: drop, the host sees the seq gap

@@ -1,0 +1,223 @@
+/*
+ * Firmware in the loop: runs the real batwing firmware ELF (ATmega328P, 16 MHz) in libsimavr,
+ * in real time, with its UART bridged to a pseudo-terminal (uart_pty from libsimavrparts), its
+ * current-sense ADC inputs and its crank hall input fed from stdin, and the motor drive it
+ * applies (L298N enable PWM and direction pins) reported on stdout. A plant model (Python, the
+ * driver's hardware-free rig) closes the loop: it reads "pwm" lines and writes "a"/"h" lines.
+ *
+ *   bw_fil [--fast] <batwing_fw.elf>
+ *
+ * stdin, one command per line:
+ *   a <up_counts> <down_counts>   ADC inputs A0 / A1 in counts of the 1.1 V reference (0..1023)
+ *   h <0|1>                       hall sensor output on D2 (1 idle, 0 = magnet at the sensor)
+ *   q                             quit (EOF on stdin quits too)
+ * stdout, one event per line, each starting with "bw " (uart_pty prints its own lines too):
+ *   bw pty <path>                              the device path (the pty's slave side)
+ *   bw pwm <sim_us> <up_permille> <down_permille>  the motor drive changed (sign: direction)
+ *   bw stat <sim_us> <wall_us>                 once a second: simulated vs wall time
+ *   bw exit <reason>
+ * --fast: do not pace the simulation to the wall clock.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "avr_adc.h"
+#include "avr_ioport.h"
+#include "sim_avr.h"
+#include "sim_elf.h"
+#include "parts/uart_pty.h"
+
+/* ATmega328P data-space register addresses (datasheet, register summary). */
+enum {
+  kPORTB = 0x25,
+  kPORTD = 0x2B,
+  kTCCR2A = 0xB0,
+  kOCR2A = 0xB3,
+  kOCR2B = 0xB4,
+};
+enum { kCOM2A1 = 7, kCOM2B1 = 5 };
+
+static const uint32_t kFreq = 16000000UL;
+static const uint32_t kAdcRefMv = 1100;
+static volatile sig_atomic_t g_stop = 0;
+
+static void on_signal(int sig) {
+  (void)sig;
+  g_stop = 1;
+}
+
+static uint64_t wall_us(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return (uint64_t)ts.tv_sec * 1000000ULL + (uint64_t)ts.tv_nsec / 1000ULL;
+}
+
+/* Counts -> millivolts such that simavr's (mv * 1023) / 1100 gives back the counts. */
+static uint32_t counts_to_mv(long counts) {
+  if (counts < 0) counts = 0;
+  if (counts > 1023) counts = 1023;
+  return (uint32_t)((counts * kAdcRefMv + 1022) / 1023);
+}
+
+/* Motor drive in per-mille from the L298N pins: enable PWM (Timer2) and direction. */
+static int drive_permille(avr_t* avr, int pwm_on, uint8_t ocr, int en_pin_high, int in_a,
+                          int in_b) {
+  int mag;
+  if (pwm_on)
+    mag = (int)((ocr * 1000 + 127) / 255);
+  else
+    mag = en_pin_high ? 1000 : 0;
+  (void)avr;
+  if (in_a == in_b) return 0; /* coast (EN low) or brake: no drive */
+  return in_a ? mag : -mag;
+}
+
+static void read_drive(avr_t* avr, int* up, int* down) {
+  const uint8_t tccr2a = avr->data[kTCCR2A];
+  const uint8_t portd = avr->data[kPORTD];
+  const uint8_t portb = avr->data[kPORTB];
+  /* up: EN = D3 (OC2B), IN1 = D4, IN2 = D5; down: EN = D11 (OC2A, PB3), IN3 = D7, IN4 = D8 (PB0) */
+  *up = drive_permille(avr, (tccr2a >> kCOM2B1) & 1, avr->data[kOCR2B], (portd >> 3) & 1,
+                       (portd >> 4) & 1, (portd >> 5) & 1);
+  *down = drive_permille(avr, (tccr2a >> kCOM2A1) & 1, avr->data[kOCR2A], (portb >> 3) & 1,
+                         (portd >> 7) & 1, portb & 1);
+}
+
+static int handle_line(avr_t* avr, const char* line) {
+  long a = 0, b = 0;
+  if (line[0] == 'a' && sscanf(line + 1, "%ld %ld", &a, &b) == 2) {
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0), counts_to_mv(a));
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), counts_to_mv(b));
+  } else if (line[0] == 'h' && sscanf(line + 1, "%ld", &a) == 1) {
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2), a ? 1 : 0);
+  } else if (line[0] == 'q') {
+    return 0;
+  } else if (line[0] != '\0') {
+    fprintf(stderr, "bw_fil: ignoring bad command line '%s'\n", line);
+  }
+  return 1;
+}
+
+int main(int argc, char** argv) {
+  int fast = 0;
+  const char* elf = NULL;
+  for (int i = 1; i < argc; ++i) {
+    if (strcmp(argv[i], "--fast") == 0)
+      fast = 1;
+    else
+      elf = argv[i];
+  }
+  if (!elf) {
+    fprintf(stderr, "usage: %s [--fast] <firmware.elf>\n", argv[0]);
+    return 2;
+  }
+  elf_firmware_t fw;
+  memset(&fw, 0, sizeof fw);
+  if (elf_read_firmware(elf, &fw) != 0) {
+    fprintf(stderr, "bw_fil: cannot read firmware %s\n", elf);
+    return 2;
+  }
+  strcpy(fw.mmcu, "atmega328p");
+  fw.frequency = kFreq;
+  avr_t* avr = avr_make_mcu_by_name(fw.mmcu);
+  if (!avr) {
+    fprintf(stderr, "bw_fil: simavr has no atmega328p\n");
+    return 2;
+  }
+  avr_init(avr);
+  avr_load_firmware(avr, &fw);
+  avr->frequency = kFreq;
+  avr->vcc = avr->avcc = avr->aref = 5000;
+  avr->log = LOG_ERROR;
+
+  /* Idle inputs: hall high (pull-up, no magnet), currents 0. */
+  avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2), 1);
+  avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0), 0);
+  avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), 0);
+
+  static uart_pty_t pty;
+  uart_pty_init(avr, &pty);
+  uart_pty_connect(&pty, '0');
+  printf("bw pty %s\n", pty.port[0].slavename);
+  fflush(stdout);
+
+  signal(SIGINT, on_signal);
+  signal(SIGTERM, on_signal);
+  signal(SIGPIPE, SIG_IGN);
+  fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);
+
+  char line[256];
+  size_t line_len = 0;
+  int last_up = 0x7FFFFFFF, last_down = 0x7FFFFFFF;
+  const uint64_t step = kFreq / 1000; /* 1 ms of simulated time per slice */
+  const uint64_t t0 = wall_us();
+  uint64_t next_stat_us = 1000000ULL;
+  const char* reason = "quit";
+  int state = cpu_Running;
+  for (;;) {
+    if (g_stop) {
+      reason = "signal";
+      break;
+    }
+    const avr_cycle_count_t target = avr->cycle + step;
+    while (avr->cycle < target) {
+      state = avr_run(avr);
+      if (state == cpu_Done || state == cpu_Crashed) break;
+    }
+    if (state == cpu_Done || state == cpu_Crashed) {
+      reason = state == cpu_Crashed ? "crashed" : "done";
+      break;
+    }
+    /* commands from the plant */
+    int quit = 0;
+    for (;;) {
+      char c;
+      const ssize_t r = read(STDIN_FILENO, &c, 1);
+      if (r == 0) {
+        quit = 1; /* EOF */
+        reason = "eof";
+        break;
+      }
+      if (r < 0) break; /* EAGAIN: nothing more now */
+      if (c == '\n') {
+        line[line_len] = '\0';
+        line_len = 0;
+        if (!handle_line(avr, line)) {
+          quit = 1;
+          break;
+        }
+      } else if (line_len + 1 < sizeof line) {
+        line[line_len++] = c;
+      }
+    }
+    if (quit) break;
+    const uint64_t sim_us = avr->cycle / (kFreq / 1000000UL);
+    int up, down;
+    read_drive(avr, &up, &down);
+    if (up != last_up || down != last_down) {
+      printf("bw pwm %llu %d %d\n", (unsigned long long)sim_us, up, down);
+      fflush(stdout);
+      last_up = up;
+      last_down = down;
+    }
+    const uint64_t w = wall_us() - t0;
+    if (sim_us >= next_stat_us) {
+      printf("bw stat %llu %llu\n", (unsigned long long)sim_us, (unsigned long long)w);
+      fflush(stdout);
+      next_stat_us += 1000000ULL;
+    }
+    if (!fast && sim_us > w + 200) usleep((useconds_t)(sim_us - w));
+  }
+  printf("bw exit %s\n", reason);
+  fflush(stdout);
+  uart_pty_stop(&pty);
+  return state == cpu_Crashed ? 1 : 0;
+}

@@ -1,0 +1,152 @@
+"""Python side of the firmware-in-the-loop harness (bw_fil.c): start the real firmware ELF in
+simavr, get its serial device (a pty), feed its ADC and crank hall input, watch its motor drive.
+
+    with FirmwareInTheLoop(elf, harness) as fil:
+        port = fil.port                  # open with pyserial / os.open like a real board
+        fil.set_adc(up_counts, down_counts)
+        fil.set_hall(False)              # magnet at the sensor (active low)
+        fil.drive                        # latest (sim_time_us, up_permille, down_permille)
+
+A plant model (e.g. the driver's hardware-free rig) reads ``drive`` (or passes ``on_drive``) and
+writes currents with ``set_adc``. Plain Python, no ROS; the harness paces the simulation to the
+wall clock.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+class FilError(RuntimeError):
+    """The harness could not start or died."""
+
+
+def build_harness(outdir: Path) -> Path:
+    """Compile bw_fil with simavr/build.sh into outdir; return the executable."""
+    r = subprocess.run([str(HERE / 'build.sh'), str(outdir)], capture_output=True, text=True,
+                       timeout=120)
+    if r.returncode != 0:
+        raise FilError(f'building bw_fil failed:\n{r.stderr}')
+    return Path(r.stdout.strip().splitlines()[-1])
+
+
+class FirmwareInTheLoop:
+    """One running harness process."""
+
+    def __init__(self, elf: Path | str, harness: Path | str, *, fast: bool = False,
+                 on_drive: Callable[[int, int, int], None] | None = None,
+                 start_timeout_s: float = 10.0) -> None:
+        self.elf = Path(elf)
+        self.harness = Path(harness)
+        self.fast = fast
+        self.on_drive = on_drive
+        self.start_timeout_s = start_timeout_s
+        self.port = ''
+        self.drive: tuple[int, int, int] = (0, 0, 0)
+        self.sim_wall: tuple[int, int] = (0, 0)  # last "stat": (sim_us, wall_us)
+        self.exit_reason = ''
+        self._proc: subprocess.Popen[str] | None = None
+        self._reader: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._lock = threading.Lock()
+
+    def __enter__(self) -> FirmwareInTheLoop:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        if not self.elf.is_file():
+            raise FilError(f'firmware ELF {self.elf} does not exist')
+        cmd = [str(self.harness)] + (['--fast'] if self.fast else []) + [str(self.elf)]
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      text=True, bufsize=1)
+        self._reader = threading.Thread(target=self._read, name='bw_fil-reader', daemon=True)
+        self._reader.start()
+        if not self._ready.wait(self.start_timeout_s) or not self.port:
+            self.stop()
+            raise FilError(f'bw_fil gave no pty within {self.start_timeout_s} s')
+
+    def _read(self) -> None:
+        assert self._proc is not None and self._proc.stdout is not None
+        for line in self._proc.stdout:
+            parts = line.split()
+            if len(parts) < 2 or parts[0] != 'bw':
+                continue
+            if parts[1] == 'pty':
+                self.port = parts[2]
+                self._ready.set()
+            elif parts[1] == 'pwm':
+                d = (int(parts[2]), int(parts[3]), int(parts[4]))
+                with self._lock:
+                    self.drive = d
+                if self.on_drive is not None:
+                    self.on_drive(*d)
+            elif parts[1] == 'stat':
+                self.sim_wall = (int(parts[2]), int(parts[3]))
+            elif parts[1] == 'exit':
+                self.exit_reason = parts[2]
+        self._ready.set()
+
+    def _send(self, line: str) -> None:
+        if self._proc is None or self._proc.poll() is not None or self._proc.stdin is None:
+            raise FilError(f'bw_fil is not running (exit: {self.exit_reason or "?"})')
+        self._proc.stdin.write(line + '\n')
+        self._proc.stdin.flush()
+
+    def set_adc(self, up_counts: int, down_counts: int) -> None:
+        """ADC inputs A0 / A1 in counts of the 1.1 V reference, 0..1023."""
+        self._send(f'a {int(up_counts)} {int(down_counts)}')
+
+    def set_hall(self, level: bool) -> None:
+        """Hall sensor output on D2: True idle (high), False magnet at the sensor."""
+        self._send(f'h {1 if level else 0}')
+
+    def alive(self) -> bool:
+        return self._proc is not None and self._proc.poll() is None
+
+    def stop(self, timeout_s: float = 3.0) -> int | None:
+        """Quit the harness (then SIGTERM, then SIGKILL); return its exit status."""
+        proc = self._proc
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            try:
+                self._send('q')
+            except (FilError, BrokenPipeError, OSError):
+                pass
+            deadline = time.monotonic() + timeout_s
+            while proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(timeout_s)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+        if self._reader is not None:
+            self._reader.join(timeout_s)
+        for f in (proc.stdin, proc.stdout):
+            if f is not None:
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        self._proc = None
+        return proc.returncode
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid if self._proc is not None else -1
+
+
+__all__ = ['FirmwareInTheLoop', 'FilError', 'build_harness', 'HERE']
