@@ -45,6 +45,9 @@ def _prange(n):  # pragma: no cover - replaced by numba.prange under numba
 
 prange = numba.prange if HAVE_NUMBA else _prange
 reduced = _jit()(gen.reduced)
+#: compiled versions of the generated kernels, usable as ``model.solve(..., kernels=fast)``
+eom = _jit()(gen.eom)
+outputs = _jit()(gen.outputs)
 
 
 @_jit()
@@ -146,3 +149,5 @@ def warm_up() -> None:
     cosine_batch(pv[None, :].copy(), np.array([p.amplitude_rad]), np.array([p.omega_rad_s]),
                  np.array([p.q1_mean_rad]), np.zeros(1), np.zeros(1), 1e-3, 4, 1)
     rk4_step(pv, 0.0, 0.0, 1e-3, np.zeros((3, 3)), 1.0)
+    eom(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
+    outputs(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -78,12 +78,17 @@ def on_manifold(p: WingParams, q2: float, q2_dot: float,
 
 
 def mass_and_rhs(p: WingParams, q: Sequence[float], qd: Sequence[float],
-                 sign_qd1: float | None = None, pv: np.ndarray | None = None
+                 sign_qd1: float | None = None, pv: np.ndarray | None = None,
+                 kernels: Any = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """M_bar (4x4), d_EOM (4), Q_k (4), Q_aero (4) from the generated derivation."""
+    """M_bar (4x4), d_EOM (4), Q_k (4), Q_aero (4) from the generated derivation.
+
+    ``kernels``: the module providing ``eom``/``outputs`` (default the generated numpy code;
+    :mod:`batwing_sim.fast` provides the same compiled).
+    """
     pv = p.vector() if pv is None else pv
     s = float(np.sign(qd[0])) if sign_qd1 is None else sign_qd1
-    out = gen.eom(*q, *qd, s, pv)
+    out = (kernels or gen).eom(*q, *qd, s, pv)
     M = np.empty((4, 4))
     k = 0
     for i in range(4):
@@ -129,14 +134,14 @@ def tmt_mass_and_rhs(p: WingParams, q: Sequence[float], qd: Sequence[float],
 
 def accelerations(p: WingParams, q: Sequence[float], qd: Sequence[float],
                   q1_path: Sequence[float], sign_qd1: float | None = None,
-                  baumgarte: tuple[float, float] = (0.0, 0.0), pv: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  baumgarte: tuple[float, float] = (0.0, 0.0), pv: np.ndarray | None = None,
+                  kernels: Any = None) -> tuple[np.ndarray, np.ndarray]:
     """qdd (4) and lambda (3) from the full KKT system of eq. 3.
 
     ``baumgarte = (a, b)`` adds -2 a dc/dt - b^2 c to d_lambda (0, 0: none; the integrators
     project onto the constraints instead, see :mod:`batwing_sim.integrate`).
     """
-    M, d_eom, _, _ = mass_and_rhs(p, q, qd, sign_qd1, pv)
+    M, d_eom, _, _ = mass_and_rhs(p, q, qd, sign_qd1, pv, kernels)
     Tcn = constraint_jacobian(p)
     d_lam = np.array([q1_path[2], 0.0, 0.0])
     if baumgarte != (0.0, 0.0):
@@ -152,15 +157,23 @@ def accelerations(p: WingParams, q: Sequence[float], qd: Sequence[float],
 
 
 def solve(p: WingParams, q: Sequence[float], qd: Sequence[float], q1_path: Sequence[float],
-          sign_qd1: float | None = None) -> Solution:
+          sign_qd1: float | None = None, pv: np.ndarray | None = None,
+          kernels: Any = None) -> Solution:
     """Solve eq. 3 at one instant and evaluate every output."""
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qd, dtype=float)
-    pv = p.vector()
+    pv = p.vector() if pv is None else pv
+    k = kernels or gen
     s = float(np.sign(qd[0])) if sign_qd1 is None else sign_qd1
-    qdd, lam = accelerations(p, q, qd, q1_path, s, pv=pv)
-    _, _, Qk, Qa = mass_and_rhs(p, q, qd, s, pv)
-    o = gen.outputs(*q, *qd, s, pv)
+    M, d_eom, Qk, Qa = mass_and_rhs(p, q, qd, s, pv, k)
+    Tcn = constraint_jacobian(p)
+    K = np.zeros((7, 7))
+    K[:4, :4] = M
+    K[:4, 4:] = Tcn.T
+    K[4:, :4] = Tcn
+    x = np.linalg.solve(K, np.concatenate([d_eom, [q1_path[2], 0.0, 0.0]]))
+    qdd, lam = x[:4], -x[4:]
+    o = k.outputs(*q, *qd, s, pv)
     return Solution(
         q=q, qd=qd, qdd=qdd, lagrange=lam, aero_force=np.array(o[0:3]), lift_n=float(o[3]),
         drag_n=float(-o[4]), center_of_pressure=np.array(o[5:8]), aero_generalized=Qa,

@@ -157,7 +157,7 @@ class Twin:
         p = self.params
         path = self._path(t)
         q, qd = model.on_manifold(p, u, ud, path)
-        sol = model.solve(p, q, qd, path)
+        sol = model.solve(p, q, qd, path, pv=self._pv, kernels=fast)
         f = self.schedule.frequency(t)
         phase = self.schedule.phase(t) % (2.0 * math.pi)
         cur = motor.currents(p.motor, float(sol.lagrange[0]), p.amplitude_rad * math.sin(phase),

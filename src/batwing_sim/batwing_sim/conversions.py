@@ -1,0 +1,111 @@
+"""Twin samples <-> ROS messages: the only module besides node.py that imports message types.
+
+Frames: every vector is in the paper's base frame ``batwing_base`` (MODEL.md). The aero wrench's
+force is f_aero and its torque is rp x f_aero, the moment about the shoulder (frame origin).
+JointState efforts are the constraint torques T_cn^T lambda on each joint: the shoulder's is
+lambda_1, the torque the gearbox supplies; the passive joints' are the torques the elastic
+coupling of eq. 1 applies to hold q3 = 2 q2 and q4 = 2 q3 - 20 deg.
+"""
+
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PointStamped, WrenchStamped
+import numpy as np
+from sensor_msgs.msg import JointState
+
+from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
+
+from batwing_sim.model import JOINT_NAMES
+from batwing_sim.twin import TwinSample
+
+FRAME_ID = 'batwing_base'
+
+
+def stamp(ns: int) -> Time:
+    """builtin_interfaces/Time from integer nanoseconds."""
+    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+
+
+def joint_efforts(sample: TwinSample, ratio_3: float, ratio_4: float) -> list[float]:
+    """T_cn^T lambda: the constraint torque on each joint [N m]."""
+    lam = sample.lagrange
+    return [float(lam[0]), float(-ratio_3 * lam[1]), float(lam[1] - ratio_4 * lam[2]),
+            float(lam[2])]
+
+
+def joint_state(sample: TwinSample, t: Time, efforts: list[float]) -> JointState:
+    msg = JointState()
+    msg.header.stamp = t
+    msg.header.frame_id = FRAME_ID
+    msg.name = list(JOINT_NAMES)
+    msg.position = [float(v) for v in sample.q]
+    msg.velocity = [float(v) for v in sample.qd]
+    msg.effort = efforts
+    return msg
+
+
+def aero_wrench(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> WrenchStamped:
+    msg = WrenchStamped()
+    msg.header.stamp = t
+    msg.header.frame_id = frame_id
+    f = sample.aero_force
+    m = np.cross(sample.center_of_pressure, f)
+    msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in f)
+    msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in m)
+    return msg
+
+
+def tip_point(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> PointStamped:
+    msg = PointStamped()
+    msg.header.stamp = t
+    msg.header.frame_id = frame_id
+    msg.point.x, msg.point.y, msg.point.z = (float(v) for v in sample.tip)
+    return msg
+
+
+def motor_currents(sample: TwinSample, t: Time) -> MotorCurrents:
+    """Predicted currents; the twin does not filter (filtered = raw, filter_order 0)."""
+    msg = MotorCurrents()
+    msg.header.stamp = t
+    msg.header.frame_id = 'twin'
+    msg.seq = sample.seq % (1 << 32)
+    msg.device_time_s = float(sample.time_s)
+    msg.upstroke_raw_a = float(sample.upstroke_current_a)
+    msg.downstroke_raw_a = float(sample.downstroke_current_a)
+    msg.upstroke_filtered_a = msg.upstroke_raw_a
+    msg.downstroke_filtered_a = msg.downstroke_raw_a
+    msg.filter_cutoff_hz = 0.0
+    msg.filter_order = 0
+    msg.motor_duty = 0.0
+    msg.flap_phase_rad = float(sample.phase_rad) if sample.running else math.nan
+    return msg
+
+
+def wing_state(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> WingState:
+    msg = WingState()
+    msg.header.stamp = t
+    msg.header.frame_id = frame_id
+    msg.time_s = float(sample.time_s)
+    msg.q = [float(v) for v in sample.q]
+    msg.qd = [float(v) for v in sample.qd]
+    msg.qdd = [float(v) for v in sample.qdd]
+    msg.lagrange = [float(v) for v in sample.lagrange]
+    msg.constraint_residual = float(sample.residual)
+    msg.lift_n = float(sample.lift_n)
+    msg.drag_n = float(sample.drag_n)
+    msg.aero_force = [float(v) for v in sample.aero_force]
+    msg.center_of_pressure = [float(v) for v in sample.center_of_pressure]
+    msg.membrane_generalized_force = [float(v) for v in sample.membrane_generalized]
+    msg.tip = [float(v) for v in sample.tip]
+    msg.frequency_hz = float(sample.frequency_hz)
+    msg.upstroke_current_a = float(sample.upstroke_current_a)
+    msg.downstroke_current_a = float(sample.downstroke_current_a)
+    return msg
+
+
+def flap_command(msg: FlapCommand) -> tuple[bool, float, float]:
+    """(enable, frequency_hz, ramp_s) of a FlapCommand."""
+    return bool(msg.enable), float(msg.frequency_hz), float(msg.ramp_s)

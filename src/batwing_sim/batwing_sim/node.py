@@ -1,0 +1,186 @@
+"""sim_node: the digital twin on ROS, following /batwing/flap_command like the rig does.
+
+A timer at ``publish_rate_hz`` (on the node's clock: ROS time, so ``use_sim_time`` works) reads
+the time, advances the twin to it (RK4 at its own ``dt_s``) and publishes the sample on
+/batwing/sim/{joint_states, aero_wrench, tip, motor_currents, wing_state}; /diagnostics at
+``diagnostics_period_s``. Flap commands go to the twin's schedule at their arrival time.
+All physics is in the ROS-free :mod:`batwing_sim.twin`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from typing import Any
+
+from batwing_common.node_main import run_node
+from batwing_common.params import ParameterError, ParamSpec, declare_parameters
+from batwing_common.qos import COMMANDS, SAMPLES
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PointStamped, WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
+
+from batwing_sim import conversions, fast
+from batwing_sim.params import ParamsError, load_params
+from batwing_sim.schedule import ScheduleError
+from batwing_sim.twin import DEFAULT_DT_S, Twin, TwinError
+
+SPECS = (
+    ParamSpec('publish_rate_hz', 500.0,
+              'sample rate of every /batwing/sim topic [Hz] (default: the driver sample rate)',
+              1.0, 5000.0),
+    ParamSpec('dt_s', DEFAULT_DT_S,
+              'RK4 step of the physics [s], independent of the publish rate (default: the '
+              'largest within 1e-6 rad of a fine reference over two Table I cycles)',
+              1e-6, 0.05),
+    ParamSpec('params_file', '', 'wing parameter YAML (empty: the installed Table I)'),
+    ParamSpec('joint_damping_n_m_s', 0.002,
+              'viscous damping of the passive joints [N m s/rad] (Table I: 0; a little lets '
+              'start-up transients decay, MODEL.md); negative: keep the parameter file value',
+              -1.0, 10.0),
+    ParamSpec('max_frequency_hz', 10.0, 'flap commands above this are refused [Hz]', 0.1,
+              100.0),
+    ParamSpec('frame_id', 'batwing_base', 'frame of the wrench, tip and wing state'),
+    ParamSpec('command_topic', '/batwing/flap_command', 'FlapCommand input'),
+    ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics [s]', 0.05, 60.0),
+    ParamSpec('publish_wing_state', True, 'also publish /batwing/sim/wing_state'),
+    ParamSpec('max_clock_jump_s', 5.0,
+              'a forward clock jump larger than this restarts the twin instead of '
+              'integrating through it [s]', 0.01, 3600.0),
+)
+
+
+class SimNode(Node):
+    """Wires parameters, a timer, one subscription and five publishers to a Twin."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('sim_node', **kwargs)
+        p = declare_parameters(self, SPECS)
+        self.cfg = p
+        try:
+            params = load_params(p['params_file'] or None)
+            if p['joint_damping_n_m_s'] >= 0.0:
+                params = params.with_(c_v_n_m_s=p['joint_damping_n_m_s'])
+        except ParamsError as exc:
+            raise ParameterError('params_file', p['params_file'], str(exc)) from None
+        self.params = params
+        fast.warm_up()
+        self._origin_ns = self.get_clock().now().nanoseconds
+        self.twin = Twin(params, dt_s=p['dt_s'], t0_s=0.0,
+                         max_frequency_hz=p['max_frequency_hz'])
+        frame = p['frame_id']
+        self._frame = frame
+        self.pub_joints = self.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+        self.pub_wrench = self.create_publisher(WrenchStamped, '/batwing/sim/aero_wrench',
+                                                SAMPLES)
+        self.pub_tip = self.create_publisher(PointStamped, '/batwing/sim/tip', SAMPLES)
+        self.pub_currents = self.create_publisher(MotorCurrents, '/batwing/sim/motor_currents',
+                                                  SAMPLES)
+        self.pub_state = (self.create_publisher(WingState, '/batwing/sim/wing_state', SAMPLES)
+                          if p['publish_wing_state'] else None)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(FlapCommand, p['command_topic'], self._on_command, COMMANDS)
+        self.create_timer(1.0 / p['publish_rate_hz'], self._on_tick)
+        self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
+        self.published = 0
+        self.commands = 0
+        self.rejected = 0
+        self.resets = 0
+        self.last_error = ''
+        self.max_tick_s = 0.0
+        self.last_sample = None
+        self.get_logger().info(
+            f"twin up: {p['publish_rate_hz']} Hz, dt {p['dt_s']} s, damping "
+            f'{params.c_v_n_m_s} N m s/rad, params {p["params_file"] or "Table I"}')
+
+    def _now_s(self) -> float:
+        return (self.get_clock().now().nanoseconds - self._origin_ns) * 1e-9
+
+    def _reset(self, why: str) -> None:
+        """The clock went backwards (bag loop, sim restart): start the twin again from rest."""
+        self.resets += 1
+        self.last_error = why
+        self.get_logger().warning(why + ': twin restarted from rest')
+        self._origin_ns = self.get_clock().now().nanoseconds
+        self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
+                         max_frequency_hz=self.cfg['max_frequency_hz'])
+
+    def _on_command(self, msg: FlapCommand) -> None:
+        enable, f, ramp = conversions.flap_command(msg)
+        t = max(self._now_s(), self.twin.time_s)
+        try:
+            self.twin.command(enable, f, ramp, t)
+            self.commands += 1
+        except (ScheduleError, TwinError) as exc:
+            self.rejected += 1
+            self.last_error = f'flap command refused: {exc}'
+            self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
+
+    def _on_tick(self) -> None:
+        start = time.perf_counter()
+        t = self._now_s()
+        if t < self.twin.time_s:
+            self._reset(f'clock jumped back by {self.twin.time_s - t:.3f} s')
+            t = 0.0
+        elif t - self.twin.time_s > self.cfg['max_clock_jump_s']:
+            self._reset(f'clock jumped ahead by {t - self.twin.time_s:.3f} s')
+            t = 0.0
+        sample = self.twin.advance_to(t)
+        stamp = conversions.stamp(self._origin_ns + round(t * 1e9))
+        efforts = conversions.joint_efforts(sample, self.params.ratio_3, self.params.ratio_4)
+        self.pub_joints.publish(conversions.joint_state(sample, stamp, efforts))
+        self.pub_wrench.publish(conversions.aero_wrench(sample, stamp, self._frame))
+        self.pub_tip.publish(conversions.tip_point(sample, stamp, self._frame))
+        self.pub_currents.publish(conversions.motor_currents(sample, stamp))
+        if self.pub_state is not None:
+            self.pub_state.publish(conversions.wing_state(sample, stamp, self._frame))
+        self.published += 1
+        self.last_sample = sample
+        self.max_tick_s = max(self.max_tick_s, time.perf_counter() - start)
+
+    def _on_diagnostics(self) -> None:
+        s = self.last_sample
+        st = DiagnosticStatus()
+        st.name = 'sim_node: twin'
+        st.hardware_id = 'batwing_twin'
+        ok = s is None or (math.isfinite(float(s.q[1])) and s.residual < 1e-6)
+        st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
+        st.message = 'running' if ok else 'constraint residual or state out of bounds'
+        if s is not None and not s.running:
+            st.message = 'idle (no flap command)' if ok else st.message
+        values = {
+            'sim_time_s': f'{self.twin.time_s:.6f}', 'samples_published': str(self.published),
+            'commands_accepted': str(self.commands), 'commands_rejected': str(self.rejected),
+            'clock_resets': str(self.resets), 'dt_s': repr(self.cfg['dt_s']),
+            'publish_rate_hz': repr(self.cfg['publish_rate_hz']),
+            'max_tick_ms': f'{1e3 * self.max_tick_s:.3f}', 'last_error': self.last_error,
+        }
+        if s is not None:
+            values.update({'frequency_hz': f'{s.frequency_hz:.4f}',
+                           'q2_rad': f'{float(s.q[1]):.6f}',
+                           'shoulder_torque_n_m': f'{float(s.lagrange[0]):.6f}',
+                           'constraint_residual': f'{s.residual:.3e}'})
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.pub_diag.publish(arr)
+        self.max_tick_s = 0.0
+
+    def close(self) -> None:
+        """Nothing to release (no hardware); print the totals (the context may be gone)."""
+        print(f'[sim_node] twin stopped after {self.published} samples (pid {os.getpid()})',
+              file=sys.stderr, flush=True)
+
+
+def main(args: Any = None) -> int:
+    return run_node(lambda: SimNode(), args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
