@@ -163,10 +163,17 @@ def run(bag: Path, out_dir: Path, config: AnalysisConfig, joints: Sequence[str] 
     data = read_bag(bag)
     result = analyze(data, config, joints)
     missing = [t for t in CURRENT_TOPICS.values() if t not in data.topics]
+    sources = {}
+    for source, cs in data.currents.items():
+        gaps = int(np.count_nonzero((np.diff(cs.seq) - 1) % (1 << 32))) if len(cs) > 1 else 0
+        sources[source] = {'topic': cs.topic, 'samples': len(cs), 'sequence_gaps': gaps,
+                           'sample_rate_hz_measured': cs.sample_rate_hz(),
+                           'duration_s': float(cs.t[-1] - cs.t[0]) if len(cs) else 0.0}
     doc: dict[str, Any] = {
         'bag': str(bag), 'storage': data.storage,
         'topics': {t: {'type': ty, 'messages': n} for t, (ty, n) in sorted(data.topics.items())},
         'missing_topics': missing,
+        'sources': sources,
         'config': asdict(config),
         'signals': result['signals'],
         'comparison': summarize_comparisons(result['comparisons']),
@@ -236,6 +243,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     for t in doc['missing_topics']:
         print(f'batwing-analyze: warning: bag has no {t}; analysed without it', file=sys.stderr)
+    for source, s in doc['sources'].items():
+        rate = s['sample_rate_hz_measured']
+        if rate and abs(rate / config.sample_rate_hz - 1.0) > 0.05:
+            print(f'batwing-analyze: warning: {source} samples arrive at {rate:.1f} Hz but the '
+                  f'filter is designed for sample_rate_hz {config.sample_rate_hz} '
+                  f'(--sample-rate-hz to change)', file=sys.stderr)
+        if s['sequence_gaps']:
+            print(f"batwing-analyze: warning: {source} has {s['sequence_gaps']} sequence gaps "
+                  f'in the bag', file=sys.stderr)
     for name, s in doc['signals'].items():
         f = s['figures'] or {}
         print(f"{name}: {len(s['peaks']['value'])} peaks, mean {f.get('mean')}, "

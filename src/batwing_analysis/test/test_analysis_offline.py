@@ -144,3 +144,44 @@ def test_empty_signal(tmp_path, streams, capsys):
         analyze(read_bag(bag), AnalysisConfig())
     assert main([str(bag), '--no-figures']) == 1
     _one_error_line(capsys)
+
+
+def _joint_and_tip_rows(t, q2):
+    from batwing_analysis.bagio import typestore
+    store = typestore()
+    T = store.types
+    js, tip = [], []
+    for ti, qi in zip(t, q2):
+        ns = int(round(ti * 1e9))
+        hdr = T['std_msgs/msg/Header'](
+            stamp=T['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9),
+            frame_id='batwing_base')
+        m = T['sensor_msgs/msg/JointState'](
+            header=hdr, name=['q1', 'q2'], position=np.array([0.0, qi]),
+            velocity=np.zeros(2), effort=np.zeros(0))
+        js.append((ns, store.serialize_cdr(m, 'sensor_msgs/msg/JointState')))
+        p = T['geometry_msgs/msg/PointStamped'](
+            header=hdr, point=T['geometry_msgs/msg/Point'](x=0.0, y=np.cos(qi), z=np.sin(2 * qi)))
+        tip.append((ns, store.serialize_cdr(p, 'geometry_msgs/msg/PointStamped')))
+    return js, tip
+
+
+def test_joint_angle_poincare_section_and_tip_path(tmp_path, streams):
+    t = streams['twin']['t']
+    q2 = 0.4 + 0.3 * np.sin(2 * np.pi * 2.0 * (t - t[0]))
+    js, tip = _joint_and_tip_rows(t, q2)
+    bag = write_currents_bag(
+        tmp_path / 'twin', {'twin': streams['twin']},
+        extra={'/batwing/sim/joint_states': js, '/batwing/sim/tip': tip},
+        extra_types={'/batwing/sim/joint_states': 'sensor_msgs/msg/JointState',
+                     '/batwing/sim/tip': 'geometry_msgs/msg/PointStamped'})
+    out = tmp_path / 'o'
+    assert main([str(bag), '--out', str(out), '--joints', 'q2']) == 0
+    doc = json.loads((out / 'analysis.json').read_text())
+    assert 'tip_path.png' in doc['figures']
+    q = doc['signals']['twin/q2']
+    assert q['unit'] == 'rad'
+    # a pure sine: every peak at 0.7 rad (the low-pass passes 2 Hz at unit gain), one per cycle
+    np.testing.assert_allclose(q['peaks']['value'][2:], 0.7, atol=2e-3)
+    assert abs(q['figures']['mean_cycle_frequency_hz'] - 2.0) < 0.01
+    assert main([str(bag), '--out', str(out), '--joints', 'q9', '--no-figures']) == 1

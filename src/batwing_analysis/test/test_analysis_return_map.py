@@ -72,3 +72,29 @@ def test_compare_cycle_known_lag_and_ratio():
     assert c.rig_mean_a == pytest.approx(0.6, abs=2e-3)
     assert c.twin_mean_a == pytest.approx(0.5, abs=2e-3)
     assert compare_cycle(1.0, 1.5, [], t, rig, t, twin) is None
+
+
+def test_cycle_comparator_streams_cycles_once_decidable():
+    from batwing_analysis.return_map import CycleComparator
+    fs, f0, lag = 500.0, 2.0, 0.04
+    t = np.arange(int(6 * fs)) / fs
+    twin = 0.5 + 0.2 * np.cos(2 * np.pi * f0 * t)
+    rig = 0.5 + 0.1 * np.cos(2 * np.pi * f0 * (t - lag))
+    twin_peaks = np.arange(0, 6, 0.5)
+    rig_peaks = twin_peaks + lag
+    cmp = CycleComparator(rig_decision_lag_s=0.3)
+    got = []
+    for i in range(0, t.size, 50):
+        sl = slice(i, i + 50)
+        cmp.add_twin(t[sl], twin[sl], twin_peaks[(twin_peaks >= t[sl][0])
+                                                  & (twin_peaks <= t[sl][-1])])
+        decided = rig_peaks[(rig_peaks >= t[sl][0]) & (rig_peaks <= t[sl][-1])]
+        cmp.add_rig(t[sl], rig[sl], decided)
+        got += cmp.ready()
+    assert len(got) == twin_peaks.size - 1  # every cycle, each once
+    starts = [c.cycle_start_s for c in got]
+    assert starts == sorted(set(starts))
+    for c in got:
+        assert c.phase_lag_s == pytest.approx(lag)
+        assert c.amplitude_ratio == pytest.approx(0.5, rel=1e-3)
+        assert c.cycle_period_s == pytest.approx(0.5)

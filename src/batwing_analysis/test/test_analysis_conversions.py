@@ -1,0 +1,63 @@
+"""Messages <-> analysis values (needs the built batwing_msgs; skipped without it)."""
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip('batwing_msgs.msg')
+
+from batwing_msgs.msg import MotorCurrents  # noqa: E402
+
+from batwing_analysis.conversions import (comparison_message, currents_arrays,  # noqa: E402
+                                          lowpass_message, return_map_message, stamp_s,
+                                          time_msg)
+from batwing_analysis.return_map import CycleFigures, return_map_figures  # noqa: E402
+
+
+def test_time_round_trip():
+    for t in (0.0, 1.5, 1797191935.0623324, 12.000000001):
+        assert abs(stamp_s(time_msg(t)) - t) < 1e-9 * max(1.0, t / 1e9) + 1e-9
+
+
+def test_currents_arrays_and_lowpass_message():
+    msgs = []
+    for i in range(3):
+        m = MotorCurrents()
+        m.header.stamp = time_msg(10.0 + i * 0.002)
+        m.header.frame_id = 'rig'
+        m.seq = 4294967294 + i if i < 2 else 0
+        m.upstroke_raw_a = 0.1 * i
+        m.downstroke_raw_a = -0.1 * i
+        m.flap_phase_rad = math.nan
+        msgs.append(m)
+    a = currents_arrays(msgs)
+    np.testing.assert_allclose(a['t'], [10.0, 10.002, 10.004], atol=1e-9)
+    np.testing.assert_allclose(a['upstroke'], [0.0, 0.1, 0.2])
+    np.testing.assert_array_equal(a['seq'], [4294967294, 4294967295, 0])
+    out = lowpass_message(msgs[1], 0.05, -0.05, 20.0, 4)
+    assert out.header.frame_id == 'rig' and out.seq == msgs[1].seq
+    assert out.upstroke_raw_a == 0.1 and out.upstroke_filtered_a == 0.05
+    assert out.filter_cutoff_hz == 20.0 and out.filter_order == 4
+    assert math.isnan(out.flap_phase_rad)
+
+
+def test_return_map_message_carries_recent_pairs_and_figures():
+    t = np.arange(10) * 0.5 + 100.0
+    v = 1.0 + 0.5 ** np.arange(10)
+    fig = return_map_figures(t, v, recent=4)
+    msg = return_map_message('twin/upstroke', 'A', t, v, fig, recent=4)
+    assert msg.signal == 'twin/upstroke' and msg.unit == 'A'
+    np.testing.assert_array_equal(msg.peak_values, v[-4:])
+    np.testing.assert_array_equal(msg.peak_n, v[-4:-1])
+    np.testing.assert_array_equal(msg.peak_n1, v[-3:])
+    assert [stamp_s(x) for x in msg.peak_times] == pytest.approx(t[-4:])
+    assert msg.peak_count == 10
+    assert msg.fixed_point_slope == pytest.approx(0.5)
+    assert msg.cycle_frequency_hz == pytest.approx(2.0)
+
+
+def test_comparison_message():
+    c = CycleFigures(1.0, 0.5, 0.02, 0.2513, 1.1, 0.4, 0.38)
+    msg = comparison_message('downstroke', c)
+    assert (msg.signal, msg.phase_lag_s, msg.amplitude_ratio) == ('downstroke', 0.02, 1.1)
