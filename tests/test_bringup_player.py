@@ -99,9 +99,10 @@ def test_replay_reproduces_recorded_return_maps(tmp_path) -> None:
                 'output': str(out), 'topics': ['/batwing/analysis/return_map'],
                 'graph_scan_period_s': 0.1, 'metadata_nodes': ['']}) as recorder:
         recorder.wait_for_output(r'recording /batwing/analysis/return_map', timeout_s=30)
-        player = NodeProcess('batwing_bringup', 'player_node', env, logs,
-                             args=[str(BAG), '--topics', *INPUTS, '--clock', '--delay', '1.0'])
-        assert player.proc.wait(timeout=60) == 0, player.output()[-2000:]
+        with NodeProcess('batwing_bringup', 'player_node', env, logs,
+                         args=[str(BAG), '--topics', *INPUTS, '--clock', '--delay',
+                               '1.0']) as player:
+            assert player.proc.wait(timeout=60) == 0, player.output()[-2000:]
         # the last peaks come once analysis_node has worked through its intake
         start = t_first + int(SETTLE_S * 1e9)
         try:

@@ -69,24 +69,29 @@ def graph(tmp_path):
     env = ros_env(DOMAIN_ID)
     pub = subprocess.Popen([sys.executable, '-c', PUBLISHER], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, start_new_session=True)
+    started: list[NodeProcess] = []
+
+    def start(bag: Path) -> NodeProcess:
+        rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs', params={
+            'output': str(bag), 'flush_interval_s': 0.2, 'graph_scan_period_s': 0.2,
+            'metadata_nodes': ['/test_publisher']})
+        started.append(rec)
+        rec.wait_for_output(r'recording /batwing/test/late', timeout_s=30)
+        rec.wait_for_output(r'parameters of /test_publisher recorded', timeout_s=30)
+        return rec
+
     try:
-        yield env, tmp_path
+        yield start, env, tmp_path
     finally:
+        for rec in started:
+            if rec.alive():
+                rec.kill()
         pub.send_signal(signal.SIGINT)
         try:
             pub.wait(timeout=5)
         except subprocess.TimeoutExpired:
             pub.kill()
             pub.wait()
-
-
-def _start_recorder(env, tmp_path: Path, bag: Path) -> NodeProcess:
-    rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs', params={
-        'output': str(bag), 'flush_interval_s': 0.2, 'graph_scan_period_s': 0.2,
-        'metadata_nodes': ['/test_publisher']})
-    rec.wait_for_output(r'recording /batwing/test/late', timeout_s=30)
-    rec.wait_for_output(r'parameters of /test_publisher recorded', timeout_s=30)
-    return rec
 
 
 def _flushed_counts(bag: Path) -> dict[str, int]:
@@ -138,9 +143,9 @@ def _assert_contiguous(msgs) -> None:
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_clean_close_on_signal(graph, sig) -> None:
-    env, tmp = graph
+    start, _, tmp = graph
     bag = tmp / 'bag'
-    rec = _start_recorder(env, tmp, bag)
+    rec = start(bag)
     _wait_for_data(bag)
     t_stop = time.monotonic()
     assert rec.stop(sig, timeout_s=10) == 0, rec.output()[-2000:]
@@ -168,9 +173,9 @@ def test_clean_close_on_signal(graph, sig) -> None:
 
 
 def test_recovery_after_sigkill(graph) -> None:
-    env, tmp = graph
+    start, env, tmp = graph
     bag = tmp / 'bag'
-    rec = _start_recorder(env, tmp, bag)
+    rec = start(bag)
     _wait_for_data(bag, 1000)
     kill_ns = time.time_ns()
     rec.kill()

@@ -40,6 +40,7 @@ setup(
             'batwing-run = batwing_bringup.main_job:main',
             'batwing-bag-recover = batwing_bringup.recover:main',
             'flap_profile = batwing_bringup.profile_node:main',
+            'batwing-make-reference-bags = batwing_bringup.reference_bags:main',
         ],
     },
 )

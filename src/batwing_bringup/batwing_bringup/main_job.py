@@ -160,7 +160,8 @@ class Child:
             return ''
 
 
-def build_children(cfg: JobConfig, run_dir: Path, port: str | None) -> list[Child]:
+def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
+                   frequency_hz: float | None = None) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -185,6 +186,9 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None) -> list[Chil
             cmd += ['-p', f'wait_for_nodes:=[{",".join(names) or chr(39) * 2}]']
             if 'driver_node' not in names:
                 cmd += ['-p', 'wait_for_rig_link:=false']
+            if frequency_hz is not None:
+                cmd += ['-p', 't_s:=[0.0]', '-p', f'frequency_hz:=[{frequency_hz!r}]',
+                        '-p', 'ramp_s:=[1.0]', '-p', 'stop_after_s:=0.0']
         children.append(Child(spec, cmd, logs / f'{spec.name}.log', params_file=params))
     return children
 
@@ -354,6 +358,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='directory for the run folders (default: ./runs)')
     ap.add_argument('--config', type=Path, default=None,
                     help='main job YAML (default: the installed config/main_job.yaml)')
+    ap.add_argument('--frequency', type=float, default=None, metavar='HZ',
+                    help='flap at this one frequency instead of the configured profile')
     ap.add_argument('--skip', nargs='+', default=[], metavar='NODE',
                     help='do not start these nodes (e.g. sim_node for a rig-only run)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
@@ -361,6 +367,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         ap.error(f'--duration must be > 0, got {args.duration}')
+    if args.frequency is not None and not 0 < args.frequency <= 50:
+        ap.error(f'--frequency must be in (0, 50] Hz, got {args.frequency}')
     return args
 
 
@@ -379,7 +387,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
                            f'({[n.name for n in cfg.nodes]})')
         cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
-        children = build_children(cfg, run_dir, args.port)
+        children = build_children(cfg, run_dir, args.port, args.frequency)
     except JobError as exc:
         print(f'batwing-run: {exc}', file=sys.stderr)
         return EXIT_FAILED
