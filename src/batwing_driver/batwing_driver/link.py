@@ -33,6 +33,7 @@ import enum
 import os
 import threading
 import time
+import traceback
 from typing import Callable
 
 import serial
@@ -109,6 +110,7 @@ class LinkStats:
     timeouts: int = 0
     disconnects: int = 0
     write_errors: int = 0
+    faults: int = 0                    # unexpected exceptions caught in the reader thread
     heartbeats_sent: int = 0
     commands_retried: int = 0
     commands_lost: int = 0
@@ -247,7 +249,13 @@ class SerialLink:
             try:
                 self._step()
             except Exception as exc:   # noqa: BLE001 - no fault may kill the reader
-                self._error(f'link error: {type(exc).__name__}: {exc}')
+                where = traceback.extract_tb(exc.__traceback__)[-1]
+                message = (f'link fault: {type(exc).__name__}: {exc} (at {where.filename}:'
+                           f'{where.lineno}); reopening {self.config.port}')
+                with self._stats_lock:
+                    self._stats.last_error = message
+                    self._stats.faults += 1
+                self._on_event('fault', message)
                 self._drop_port(LinkState.DOWN)
                 self._stop.wait(self.config.reopen_period_s)
 

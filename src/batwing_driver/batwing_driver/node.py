@@ -195,6 +195,8 @@ class DriverNode(Node):
 
     def _on_samples(self, samples: list[TimedSample]) -> None:
         """Calibrate, filter and publish a read's samples (runs in the link's thread)."""
+        if self._closed or not self.context.ok():
+            return                        # shutting down: rclpy can no longer publish
         cfg = self.cfg
         hello = self.link.hello()
         rate = hello.sample_rate_hz if hello is not None else cfg.sample_rate_hz
@@ -230,16 +232,27 @@ class DriverNode(Node):
             msg.downstroke_filtered_a = float(fdown[i])
             msg.motor_duty = float(s.duty)
             msg.flap_phase_rad = math.nan if s.phase is None else float(s.phase)
-            publish(msg)
+            try:
+                publish(msg)
+            except Exception:  # noqa: BLE001 - rclpy raises RCLError once shut down
+                if self.context.ok():
+                    raise
+                return
 
     def _on_link_event(self, kind: str, message: str) -> None:
         log = self.get_logger()
+        if kind in ('error', 'fault', 'reset', 'nack'):
+            with self._lock:
+                self._last_error = message      # RigStatus.last_error: the latest fault
         if kind in ('connected', 'reset'):
             with self._lock:
                 self._armed = False       # motors off until a new command
                 self._commanded_hz = 0.0
                 self._disarm_at = None
-            (log.info if kind == 'connected' else log.warning)(message)
+            if kind == 'connected':
+                log.info(message)
+            else:
+                log.warning(message)
         elif kind == 'state':
             if 'UP' in message.split('->')[-1] or 'CONNECTING' in message:
                 log.info(message)
@@ -250,9 +263,9 @@ class DriverNode(Node):
                     self._armed = False
                     self._commanded_hz = 0.0
                     self._disarm_at = None
+        elif kind == 'fault':
+            log.error(message)
         elif kind == 'nack':
-            with self._lock:
-                self._last_error = message
             log.warning(message)
         else:
             log.warning(message, throttle_duration_sec=1.0)
