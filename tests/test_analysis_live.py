@@ -23,13 +23,14 @@ pytestmark = pytest.mark.ros
 
 RATE_HZ = 500.0
 PARAMS = {'sample_rate_hz': RATE_HZ, 'cutoff_hz': 20.0, 'filter_order': 4,
-          'current_prominence_a': 0.02, 'peak_window_s': 0.6, 'recent_peaks': 50}
+          'current_prominence_a': 0.02, 'peak_window_s': 0.6, 'recent_peaks': 50,
+          'lowpass_decimation': 10, 'joint_signals': 'q2'}
 NAN_AT = (300, 301, 1500)   # rig upstroke samples made NaN
 
 
 def _params_file(path):
     lines = ['analysis_node:', '  ros__parameters:']
-    lines += [f'    {k}: {v!r}' for k, v in PARAMS.items()]
+    lines += [f"    {k}: {v!r}".replace("'", '"') for k, v in PARAMS.items()]
     path.write_text('\n'.join(lines) + '\n')
     return path
 
@@ -51,12 +52,20 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     from batwing_analysis.synthetic import settling_currents
     from batwing_common.qos import SAMPLES, STATUS
     from batwing_msgs.msg import MotorCurrents, ReturnMap
+    from sensor_msgs.msg import JointState
+
+    from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
 
     params = _params_file(tmp_path / 'analysis.yaml')
     proc = start_node('batwing_analysis', 'analysis_node',
                       ros_args=('--params-file', str(params)))
     topics = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
     pubs = {s: rclpy_node.create_publisher(MotorCurrents, t, SAMPLES) for s, t in topics.items()}
+    joint_pub = rclpy_node.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+    lowpass: dict[str, list[MotorCurrents]] = {'rig': [], 'twin': []}
+    for s in lowpass:
+        rclpy_node.create_subscription(MotorCurrents, f'/batwing/analysis/lowpass/{s}',
+                                       lowpass[s].append, SAMPLES)
     maps: list[tuple[int, bytes]] = []
     diags: list[DiagnosticArray] = []
     clock = rclpy_node.get_clock()
@@ -72,6 +81,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
         def matched():
             assert proc.alive(), proc.output()[-3000:]
             return (all(p.get_subscription_count() >= 1 for p in pubs.values())
+                    and joint_pub.get_subscription_count() >= 1
                     and map_sub.get_publisher_count() >= 1)
         wait_until(matched, 20.0, what='analysis_node matched to the test topics')
 
@@ -79,7 +89,9 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
                    'twin': settling_currents(8.0, RATE_HZ, seed=4, noise_a=0.0)}
         streams['rig']['upstroke'][list(NAN_AT)] = np.nan
         n = streams['rig']['t'].size
-        inputs: dict[str, list[tuple[int, bytes]]] = {'rig': [], 'twin': []}
+        inputs: dict[str, list[tuple[int, bytes]]] = {'rig': [], 'twin': [], 'joints': []}
+        t_twin = streams['twin']['t']
+        q2 = 0.4 + 0.3 * np.sin(2 * np.pi * 2.0 * (t_twin - t_twin[0]))
         wall0 = time.perf_counter()
         speed = 2.0  # twice real time: 1000 messages/s per source
         for i in range(n):
@@ -96,6 +108,10 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
                 m.flap_phase_rad = math.nan
                 pub.publish(m)
                 inputs[s].append((ns, serialize_message(m)))
+            js = JointState(name=['q1', 'q2'], position=[0.0, float(q2[i])])
+            js.header.stamp = m.header.stamp
+            joint_pub.publish(js)
+            inputs['joints'].append((ns, serialize_message(js)))
             delay = wall0 + (i + 1) / (RATE_HZ * speed) - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
@@ -108,21 +124,44 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
             if all(v and int(v['messages']) == n for v in vals):
                 return vals
             return None
-        rig_diag, _ = wait_until(all_processed, 15.0, what='node diagnostics counting all input')
+        try:
+            rig_diag, _ = wait_until(all_processed, 15.0, what='node diagnostics counting input')
+        except TimeoutError:
+            last = [_diag_values(diags[-1], s) for s in ('rig', 'twin')] if diags else None
+            pytest.fail(f'node did not count all {n} samples per source: {last}\n'
+                        f'{proc.output()[-3000:]}')
         assert int(rig_diag['nan_skipped']) == len(NAN_AT)
         assert int(rig_diag['sequence_gaps']) == 0
         published = int(rig_diag['return_maps_published'])
         wait_until(lambda: len(maps) >= published, 10.0, what='every ReturnMap received')
+        wait_until(lambda: all(len(v) >= n // 10 for v in lowpass.values()), 10.0,
+                   what='the decimated low-pass series')
     finally:
         executor.shutdown(timeout_sec=1.0)
         spinner.join(timeout=2.0)
 
+    # The published low-pass series is the analysis filter's output, every 10th sample.
+    cfg = AnalysisConfig.from_params_file(params)
+    for s, msgs in lowpass.items():
+        assert [m.seq for m in msgs] == list(range(0, n, 10)), s
+        for motor in ('upstroke', 'downstroke'):
+            y, _ = SignalAnalysis(f'{s}/{motor}', 'A', cfg).process(streams[s]['t'],
+                                                                   streams[s][motor])
+            got = np.array([getattr(m, f'{motor}_filtered_a') for m in msgs])
+            np.testing.assert_allclose(got, y[::10], rtol=0, atol=1e-12, equal_nan=True)
+        assert all(m.filter_cutoff_hz == 20.0 and m.filter_order == 4 for m in msgs)
+    assert any(math.isnan(m.upstroke_filtered_a) for m in lowpass['rig'])  # sample 300
+
     # The bag, as a recorder would write it: inputs and the node's ReturnMap output.
     store = typestore()
     bag = tmp_path / 'live_run'
+    input_topics = dict(topics, joints='/batwing/sim/joint_states')
+    input_types = {'rig': 'batwing_msgs/msg/MotorCurrents',
+                   'twin': 'batwing_msgs/msg/MotorCurrents',
+                   'joints': 'sensor_msgs/msg/JointState'}
     with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         for s, rows in inputs.items():
-            c = w.add_connection(topics[s], 'batwing_msgs/msg/MotorCurrents', typestore=store)
+            c = w.add_connection(input_topics[s], input_types[s], typestore=store)
             for ts, raw in rows:
                 w.write(c, ts, raw)
         c = w.add_connection('/batwing/analysis/return_map', 'batwing_msgs/msg/ReturnMap',
@@ -140,7 +179,9 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     live: dict[str, list] = {}
     for p in read_bag(bag).published_peaks:
         live.setdefault(p.signal, []).append(p)
-    assert set(live) == {'rig/upstroke', 'rig/downstroke', 'twin/upstroke', 'twin/downstroke'}
+    assert set(live) == {'rig/upstroke', 'rig/downstroke', 'twin/upstroke', 'twin/downstroke',
+                         'twin/q2'}
+    assert doc['signals']['twin/q2']['unit'] == 'rad'
     for name, peaks in live.items():
         off = doc['signals'][name]['peaks']
         k = len(peaks)

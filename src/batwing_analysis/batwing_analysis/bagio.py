@@ -121,6 +121,28 @@ def _register_bag_definitions(store: Any, connections: Iterable[Any]) -> None:
             pass
 
 
+def deserialize(store: Any, raw: bytes | memoryview, msgtype: str) -> Any:
+    """CDR bytes to a message, accepting the trailing slack that rmw leaves.
+
+    rmw_fastrtps serializes some messages (e.g. a JointState with empty velocity or effort)
+    with up to 8 bytes of padding after the last field; rosbags' ``deserialize_cdr`` refuses
+    more than 3. The fields are parsed the same either way, so the slack is ignored.
+    """
+    from rosbags.serde import SerdeError
+    try:
+        return store.deserialize_cdr(raw, msgtype)
+    except SerdeError as exc:
+        if 'size mismatch' not in str(exc):
+            raise
+    msgdef = store.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+    message, pos = func(raw[4:], 0, msgdef.cls, store)
+    if pos + 4 > len(raw) or len(raw) - (pos + 4) > 16:
+        raise SerdeError(f'CDR message size mismatch for {msgtype!r}: parsed {pos + 4} of '
+                         f'{len(raw)} bytes')
+    return message
+
+
 def _check_path(path: Path) -> None:
     if not path.exists():
         raise BagNotFoundError(f"bag '{path}' does not exist")
@@ -174,7 +196,7 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
         read = 0
         try:
             for conn, _ts, raw in reader.messages(connections=conns):
-                msg = store.deserialize_cdr(raw, conn.msgtype)
+                msg = deserialize(store, raw, conn.msgtype)
                 rows[conn.topic].append(msg)
                 read += 1
         except Exception as exc:  # noqa: BLE001 - any failure mid-file means a broken file

@@ -61,3 +61,30 @@ def test_comparison_message():
     c = CycleFigures(1.0, 0.5, 0.02, 0.2513, 1.1, 0.4, 0.38)
     msg = comparison_message('downstroke', c)
     assert (msg.signal, msg.phase_lag_s, msg.amplitude_ratio) == ('downstroke', 0.02, 1.1)
+
+
+def test_rmw_serialized_joint_states_with_trailing_padding_read_back(tmp_path):
+    """rmw leaves up to 8 bytes after a JointState with empty effort; the bag still reads."""
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from batwing_analysis.bagio import read_bag
+    from batwing_analysis.synthetic import settling_currents, write_currents_bag
+    twin = settling_currents(1.0)
+    rows = []
+    for i, t in enumerate(twin['t']):
+        js = JointState(name=['q1', 'q2'], position=[0.0, 0.01 * i])
+        js.header.stamp = time_msg(float(t))
+        rows.append((int(t * 1e9), serialize_message(js)))
+    from rosbags.serde import SerdeError
+
+    from batwing_analysis.bagio import typestore
+    with pytest.raises(SerdeError, match='size mismatch'):  # rosbags alone refuses the slack
+        typestore().deserialize_cdr(rows[0][1], 'sensor_msgs/msg/JointState')
+    bag = write_currents_bag(tmp_path / 'js', {'twin': twin},
+                             extra={'/batwing/sim/joint_states': rows},
+                             extra_types={'/batwing/sim/joint_states':
+                                          'sensor_msgs/msg/JointState'})
+    data = read_bag(bag)
+    assert data.joint_names == ['q1', 'q2']
+    np.testing.assert_allclose(data.joint_positions[:, 1], 0.01 * np.arange(len(rows)))
