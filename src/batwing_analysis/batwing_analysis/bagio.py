@@ -156,7 +156,7 @@ def _check_path(path: Path) -> None:
         if data:
             raise TruncatedBagError(
                 f"bag '{path}' has {data} but no metadata.yaml: the recording was not closed "
-                f'(recorder killed?); reindex it before analysis')
+                f"(recorder killed?); recover it first: batwing-bag-recover '{path}'")
         raise BagNotFoundError(f"'{path}' is not a rosbag2 bag (no metadata.yaml)")
 
 
@@ -176,10 +176,12 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
         reader.open()
     except ReaderError as exc:
         raise TruncatedBagError(
-            f"bag '{bag}' is truncated or corrupt (cannot be opened): {exc}") from None
+            f"bag '{bag}' is truncated or corrupt (cannot be opened): {exc}; "
+            f"try batwing-bag-recover '{bag}'") from None
     except (sqlite3.DatabaseError, OSError, EOFError, ValueError) as exc:
         raise TruncatedBagError(
-            f"bag '{bag}' is truncated or corrupt: {type(exc).__name__}: {exc}") from None
+            f"bag '{bag}' is truncated or corrupt: {type(exc).__name__}: {exc}; "
+            f"try batwing-bag-recover '{bag}'") from None
     try:
         topics = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
         wanted_currents = [t for t in CURRENT_TOPICS.values() if t in topics]
@@ -202,7 +204,7 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
         except Exception as exc:  # noqa: BLE001 - any failure mid-file means a broken file
             raise TruncatedBagError(
                 f"bag '{bag}' is truncated or corrupt after {read} messages: "
-                f'{type(exc).__name__}: {exc}') from None
+                f"{type(exc).__name__}: {exc}; try batwing-bag-recover '{bag}'") from None
     finally:
         try:
             reader.close()
