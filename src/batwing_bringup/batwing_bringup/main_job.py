@@ -7,9 +7,11 @@ starts, each as its own process (the installed executables, as ``ros2 run`` woul
 hardware-free rig unless ``--port`` names a board), sim_node, analysis_node and flap_profile
 (the flap-command profile of config/main_job.yaml). It prints a progress line every second
 (time, commanded and measured frequency, rig samples, rig link state, messages recorded), stops
-after ``--duration`` or on Ctrl-C (SIGINT to every child, a wait, SIGKILL for stragglers), and
-leaves ``<out>/<timestamp>/bag`` (rosbag2, MCAP) and ``<out>/<timestamp>/report`` (batwing-analyze
-figures and analysis.json, plus summary.txt/summary.json; the summary is also printed).
+``--duration`` seconds after the graph is ready (the first flap command, sent once the driver's
+link is up and the twin listens) or on Ctrl-C (SIGINT to every child, a wait, SIGKILL for
+stragglers), and leaves ``<out>/<timestamp>/bag`` (rosbag2, MCAP) and
+``<out>/<timestamp>/report`` (batwing-analyze figures and analysis.json, plus
+summary.txt/summary.json; the summary is also printed).
 
 Exit status: 0 on a complete run, 1 if a node failed or the bag is missing, 2 on bad arguments.
 """
@@ -95,6 +97,7 @@ class JobConfig:
     duration_s: float = 15.0
     stop_timeout_s: float = 10.0
     progress_period_s: float = 1.0
+    startup_timeout_s: float = 120.0
     nodes: tuple[NodeSpec, ...] = ()
     config_file: Path | None = None
 
@@ -117,7 +120,8 @@ class JobConfig:
         if not nodes:
             raise JobError(f'{path}: batwing_run.nodes is empty')
         return cls(float(job.get('duration_s', 15.0)), float(job.get('stop_timeout_s', 10.0)),
-                   float(job.get('progress_period_s', 1.0)), tuple(nodes), path)
+                   float(job.get('progress_period_s', 1.0)),
+                   float(job.get('startup_timeout_s', 120.0)), tuple(nodes), path)
 
 
 # --- child processes ------------------------------------------------------------------------
@@ -161,7 +165,8 @@ class Child:
 
 
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
-                   frequency_hz: float | None = None) -> list[Child]:
+                   frequency_hz: float | None = None,
+                   record_exclude: str | None = None) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -179,6 +184,8 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                      if c is not None] + [str(cfg.config_file)]
             cmd += ['-p', f'output:={run_dir / "bag"}',
                     '-p', f'metadata_files:=[{",".join(files)}]']
+            if record_exclude:
+                cmd += ['-p', f'exclude_regex:={record_exclude}']
         if spec.executable == 'driver_node' and port:
             cmd += ['-p', f'port:={port}']
         if spec.executable == 'flap_profile':
@@ -219,7 +226,7 @@ def stop_children(children: Sequence[Child], timeout_s: float,
 class Progress:
     """Subscribes to rig status, flap commands and diagnostics; formats one line."""
 
-    def __init__(self) -> None:
+    def __init__(self, expected_nodes: Sequence[str] = ()) -> None:
         import rclpy
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
@@ -229,13 +236,15 @@ class Progress:
         from batwing_msgs.msg import FlapCommand, RigStatus
         from diagnostic_msgs.msg import DiagnosticArray
         self.node = Node('batwing_run')
+        self.expected = list(expected_nodes)
         self.rig: Any = None
         self.command: Any = None
+        self.command_at: float | None = None
         self.recorder: dict[str, str] = {}
         self.node.create_subscription(RigStatus, '/batwing/rig_status',
                                       lambda m: setattr(self, 'rig', m), STATUS)
-        self.node.create_subscription(FlapCommand, '/batwing/flap_command',
-                                      lambda m: setattr(self, 'command', m), COMMANDS)
+        self.node.create_subscription(FlapCommand, '/batwing/flap_command', self._on_command,
+                                      COMMANDS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         from rclpy.executors import SingleThreadedExecutor
         self.executor = SingleThreadedExecutor()
@@ -250,6 +259,18 @@ class Progress:
                 self.executor.spin_once(timeout_sec=0.1)
             except Exception:  # noqa: BLE001 (shutting down)
                 break
+
+    def _on_command(self, msg: Any) -> None:
+        self.command = msg
+        if self.command_at is None:
+            self.command_at = time.monotonic()
+
+    def nodes_seen(self) -> str:
+        try:
+            names = set(self.node.get_node_names())
+        except Exception:  # noqa: BLE001
+            return '?'
+        return ', '.join(f'{n}{"" if n in names else " (not yet)"}' for n in self.expected)
 
     def _on_diag(self, msg: Any) -> None:
         for st in msg.status:
@@ -360,6 +381,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='main job YAML (default: the installed config/main_job.yaml)')
     ap.add_argument('--frequency', type=float, default=None, metavar='HZ',
                     help='flap at this one frequency instead of the configured profile')
+    ap.add_argument('--record-exclude', default=None, metavar='REGEX',
+                    help='topics the recorder leaves out (its exclude_regex)')
     ap.add_argument('--skip', nargs='+', default=[], metavar='NODE',
                     help='do not start these nodes (e.g. sim_node for a rig-only run)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
@@ -387,7 +410,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
                            f'({[n.name for n in cfg.nodes]})')
         cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
-        children = build_children(cfg, run_dir, args.port, args.frequency)
+        children = build_children(cfg, run_dir, args.port, args.frequency,
+                                  args.record_exclude)
     except JobError as exc:
         print(f'batwing-run: {exc}', file=sys.stderr)
         return EXIT_FAILED
@@ -406,19 +430,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f'batwing-run: {run_dir} (ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}, '
           f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; rig: {args.port or "hardware-free"}; '
           f'{duration:.0f} s; Ctrl-C stops)', flush=True)
-    progress = Progress()
-    t_start = time.monotonic()
+    progress = Progress([c.spec.name for c in children])
+    t_start: float | None = None
     try:
         for c in children:
             c.start(env)
             print(f'  started {c.spec.name} (pid {c.proc.pid})'
                   + (f' with {c.params_file}' if c.params_file else ' (no params file)'),
                   flush=True)
-        t_start = time.monotonic()
-        next_line = t_start + cfg.progress_period_s
+        t_launch = time.monotonic()
+        t_start = None  # the run's clock starts with the first flap command (graph ready)
+        has_profile = any(c.spec.name == 'flap_profile' for c in children)
+        next_line = t_launch + cfg.progress_period_s
         while not stop.is_set():
             now = time.monotonic()
-            if now - t_start >= duration:
+            if t_start is None:
+                ready = (progress.command_at is not None if has_profile
+                         else now - t_launch >= 5.0)
+                if ready:
+                    t_start = now
+                    print(f'batwing-run: graph ready after {now - t_launch:.1f} s; running '
+                          f'{duration:.0f} s', flush=True)
+                elif now - t_launch > cfg.startup_timeout_s:
+                    problems.append(f'graph not ready (no flap command) after '
+                                    f'{cfg.startup_timeout_s:.0f} s; nodes seen: '
+                                    f'{progress.nodes_seen()}')
+                    break
+            elif now - t_start >= duration:
                 break
             dead = [c for c in children if not c.alive()]
             if dead:
@@ -428,11 +466,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                 break
             if now >= next_line:
                 if not args.quiet:
-                    print(progress.line(now - t_start, duration), flush=True)
+                    if t_start is None:
+                        print(f'starting {now - t_launch:5.1f} s: nodes up '
+                              f'{progress.nodes_seen()}', flush=True)
+                    else:
+                        print(progress.line(now - t_start, duration), flush=True)
                 next_line += cfg.progress_period_s
             stop.wait(min(0.1, max(0.0, next_line - now)))
     finally:
-        ran = time.monotonic() - t_start
+        ran = time.monotonic() - t_start if t_start is not None else 0.0
         t_stop = time.monotonic()
         print('batwing-run: stopping the graph', flush=True)
         stop_children(children, cfg.stop_timeout_s)

@@ -40,6 +40,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         with tempfile.TemporaryDirectory(prefix=f'bw_{name}_') as tmp:
             cmd = [str(run), '--duration', str(spec['duration_s']), '--frequency',
                    str(bag['frequency_hz']), '--out', tmp, '--no-report', '--quiet']
+            if spec.get('exclude_regex'):
+                cmd += ['--record-exclude', spec['exclude_regex']]
             print(f'{name}: {" ".join(cmd[1:])}', flush=True)
             out = subprocess.run(cmd, env=env, text=True, capture_output=True)
             print(out.stdout[-1500:], flush=True)

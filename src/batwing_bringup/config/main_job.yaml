@@ -19,7 +19,9 @@ flap_profile:
 # loads with --params-file: the section is for a node called batwing_run, which has none)
 batwing_run:
   ros__parameters:
-    duration_s: 15.0                 # [s] default run length (--duration overrides)
+    duration_s: 15.0                 # [s] default run length from the first flap command
+                                     # (the graph ready), --duration overrides
+    startup_timeout_s: 120.0         # [s] give up if the graph is not ready by then
     stop_timeout_s: 10.0             # [s] SIGINT -> wait this long -> SIGKILL
     progress_period_s: 1.0           # [s]
     nodes:                           # package/executable, started in this order

@@ -1,0 +1,200 @@
+"""The reference bags of bags/ (bags/README.md), read offline with rosbags: no ROS runtime.
+
+Each bag is a batwing-run of the hardware-free rig with the twin at one flapping frequency
+(bags/reference.yaml). Checked: topics and types; the sample streams at the nominal rates the
+nodes ran with (their parameters, recorded in the bag's custom_data) within 2 %, from the
+sources' own stamps; no sequence gaps; the live analysis figures recorded in the bag (cycle
+frequency, rig/twin amplitude ratio) within the stated bands; and the twin's tip path over one
+cycle crossing itself (an 8) at the high frequency and not at the low one, by an independent
+polyline self-intersection count.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+BAGS = Path(__file__).resolve().parents[1] / 'bags'
+SPEC = yaml.safe_load((BAGS / 'reference.yaml').read_text())
+
+TYPES = {
+    '/batwing/flap_command': 'batwing_msgs/msg/FlapCommand',
+    '/batwing/motor_currents': 'batwing_msgs/msg/MotorCurrents',
+    '/batwing/rig_status': 'batwing_msgs/msg/RigStatus',
+    '/batwing/sim/joint_states': 'sensor_msgs/msg/JointState',
+    '/batwing/sim/aero_wrench': 'geometry_msgs/msg/WrenchStamped',
+    '/batwing/sim/tip': 'geometry_msgs/msg/PointStamped',
+    '/batwing/sim/motor_currents': 'batwing_msgs/msg/MotorCurrents',
+    '/batwing/analysis/return_map': 'batwing_msgs/msg/ReturnMap',
+    '/batwing/analysis/comparison': 'batwing_msgs/msg/CycleComparison',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+}
+
+
+class Bag:
+    """A reference bag, deserialized with the definitions embedded in it."""
+
+    def __init__(self, path: Path) -> None:
+        from rosbags.rosbag2 import Reader
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+        meta = yaml.safe_load((path / 'metadata.yaml').read_text())
+        self.info = meta['rosbag2_bagfile_information']
+        self.custom = self.info.get('custom_data') or {}
+        store = get_typestore(Stores.EMPTY)
+        self.msgs: dict[str, list] = {}
+        with Reader(path) as reader:
+            for conn in reader.connections:
+                store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+            self.types = {c.topic: c.msgtype for c in reader.connections}
+            for conn, t, raw in reader.messages():
+                self.msgs.setdefault(conn.topic, []).append(
+                    (t, store.deserialize_cdr(raw, conn.msgtype)))
+
+    def params(self, node: str) -> dict:
+        return json.loads(self.custom[f'batwing.parameters.{node}'])
+
+    def stamps(self, topic: str) -> np.ndarray:
+        return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                         for _, m in self.msgs[topic]])
+
+    def flapping_since_s(self) -> float:
+        """Stamp time of the first flap command plus the settling allowance."""
+        t, m = self.msgs['/batwing/flap_command'][0]
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 + SPEC['settle_s']
+
+
+@pytest.fixture(scope='module', params=sorted(SPEC['bags']))
+def ref(request):
+    path = BAGS / request.param
+    assert (path / 'metadata.yaml').is_file(), \
+        f'{path} missing: regenerate with bags/make_reference_bags.sh'
+    return request.param, SPEC['bags'][request.param], Bag(path)
+
+
+def test_topics_and_types(ref) -> None:
+    _, _, bag = ref
+    assert bag.info['version'] == 9
+    for topic, msgtype in TYPES.items():
+        assert bag.types.get(topic) == msgtype, topic
+        assert bag.msgs.get(topic), f'{topic} empty'
+
+
+@pytest.mark.parametrize(('topic', 'node', 'param'), [
+    ('/batwing/motor_currents', 'driver_node', 'sample_rate_hz'),
+    ('/batwing/sim/motor_currents', 'sim_node', 'publish_rate_hz'),
+    ('/batwing/sim/joint_states', 'sim_node', 'publish_rate_hz'),
+    ('/batwing/sim/tip', 'sim_node', 'publish_rate_hz'),
+])
+def test_rates_within_2_percent_of_nominal(ref, topic, node, param) -> None:
+    _, _, bag = ref
+    nominal = float(bag.params(node)[param])
+    t = bag.stamps(topic)
+    rate = (len(t) - 1) / (t[-1] - t[0])
+    assert rate == pytest.approx(nominal, rel=SPEC['rate_tolerance']), \
+        f'{topic}: {rate:.1f} Hz, nominal {nominal:.1f} Hz'
+
+
+@pytest.mark.parametrize('topic', ['/batwing/motor_currents', '/batwing/sim/motor_currents'])
+def test_no_sequence_gaps(ref, topic) -> None:
+    _, _, bag = ref
+    seq = np.array([m.seq for _, m in bag.msgs[topic]], dtype=np.int64)
+    steps = np.diff(seq) % 2**32
+    assert np.all(steps == 1), f'{topic}: gaps after seq {seq[:-1][steps != 1][:5]}'
+    status = bag.msgs['/batwing/rig_status'][-1][1]
+    assert status.sequence_gaps == 0 and status.crc_errors == 0
+
+
+def test_analysis_figures_within_bands(ref) -> None:
+    _, spec, bag = ref
+    f0 = spec['frequency_hz']
+    since = bag.flapping_since_s()
+    freqs: dict[str, list[float]] = {}
+    for _, m in bag.msgs['/batwing/analysis/return_map']:
+        if m.peak_times and m.peak_times[-1].sec + m.peak_times[-1].nanosec * 1e-9 > since:
+            freqs.setdefault(m.signal, []).append(m.cycle_frequency_hz)
+    expected = SPEC['peaks_per_cycle'] * f0
+    for signal in ('rig/upstroke', 'rig/downstroke', 'twin/upstroke', 'twin/downstroke'):
+        assert freqs.get(signal), f'no return map of {signal} after the start-up'
+        f = float(np.median(freqs[signal]))
+        assert f == pytest.approx(expected, rel=SPEC['frequency_tolerance']), \
+            f'{signal}: current peaks at {f:.3f} Hz, expected {expected:.3f} Hz'
+    ratios = [m.amplitude_ratio for _, m in bag.msgs['/batwing/analysis/comparison']
+              if m.cycle_start_s > since and np.isfinite(m.amplitude_ratio)]
+    assert ratios, 'no rig/twin comparison after the start-up'
+    lo, hi = SPEC['amplitude_ratio_band']
+    assert lo <= float(np.median(ratios)) <= hi
+
+
+def self_intersections(y: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
+    """Points where the closed polyline (y, z) crosses itself (non-adjacent segments)."""
+    p = np.column_stack([y, z])
+    a, b = p, np.roll(p, -1, axis=0)
+    n = len(p)
+    d = b - a
+    hits = []
+    for i in range(n):
+        j = np.arange(i + 2, n)
+        if i == 0:
+            j = j[j != n - 1]  # the closing segment touches segment 0
+        if not len(j):
+            continue
+        r, s = d[i], d[j]
+        denom = r[0] * s[:, 1] - r[1] * s[:, 0]
+        qp = a[j] - a[i]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            t = (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / denom
+            u = (qp[:, 0] * r[1] - qp[:, 1] * r[0]) / denom
+        ok = (np.abs(denom) > 0) & (t > 0) & (t < 1) & (u > 0) & (u < 1)
+        for k in np.flatnonzero(ok):
+            hits.append(tuple(a[i] + t[k] * r))
+    return hits
+
+
+def _last_cycle_tip(bag: Bag, f0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tip y, z over the last full cycle of the twin, from one top reversal of q1 to the next."""
+    js = bag.msgs['/batwing/sim/joint_states']
+    q1 = np.array([m.position[0] for _, m in js])
+    t_js = bag.stamps('/batwing/sim/joint_states')
+    tip = bag.msgs['/batwing/sim/tip']
+    t_tip = bag.stamps('/batwing/sim/tip')
+    y = np.array([m.point.y for _, m in tip])
+    z = np.array([m.point.z for _, m in tip])
+    # top reversals: local maxima of q1 at least 0.8 period apart
+    period = 1.0 / f0
+    tops = [i for i in range(1, len(q1) - 1) if q1[i] >= q1[i - 1] and q1[i] > q1[i + 1]]
+    tops = [i for k, i in enumerate(tops) if k == 0 or t_js[i] - t_js[tops[k - 1]] > 0.8 * period]
+    assert len(tops) >= 3, 'fewer than two full cycles of the twin'
+    t0, t1 = t_js[tops[-2]], t_js[tops[-1]]
+    sel = (t_tip >= t0) & (t_tip < t1)
+    q1_tip = np.interp(t_tip[sel], t_js, q1)
+    return y[sel], z[sel], q1_tip
+
+
+def test_tip_path_is_an_eight_only_at_high_frequency(ref) -> None:
+    name, spec, bag = ref
+    if spec['figure_eight'] is None:
+        pytest.skip(f'{name}: the shape is not asserted at {spec["frequency_hz"]} Hz')
+    y, z, q1 = _last_cycle_tip(bag, spec['frequency_hz'])
+    assert len(y) > 50
+    # crossings within 3 % of the stroke ends are the turn-arounds themselves, not an 8;
+    # crossings closer together than 1 % of the path's size are one touch (sampling)
+    ang = np.arctan2(z, y)
+    lo, hi = ang.min(), ang.max()
+    margin = 0.03 * (hi - lo)
+    size = float(np.hypot(np.ptp(y), np.ptp(z)))
+    inner: list[tuple[float, float]] = []
+    for py, pz in self_intersections(y, z):
+        if lo + margin < np.arctan2(pz, py) < hi - margin and \
+                all(np.hypot(py - a, pz - b) > 0.01 * size for a, b in inner):
+            inner.append((py, pz))
+    if spec['figure_eight']:
+        assert inner, f'{name}: the tip path does not cross itself (no 8)'
+    else:
+        assert not inner, f'{name}: the tip path crosses itself at {inner}'
+    from batwing_sim.analysis import figure_eight_crossings  # the twin's own detector agrees
+    q1d = np.gradient(q1)
+    assert (figure_eight_crossings(q1, q1d, y, z) > 0) == bool(inner)
