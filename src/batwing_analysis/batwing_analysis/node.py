@@ -60,6 +60,10 @@ SPECS = (
               1e-9, 100.0),
     ParamSpec('peak_window_s', 1.0, 'window over which peak prominence is measured [s]', 0.006,
               60.0),
+    ParamSpec('relative_prominence', 0.6,
+              'keep a peak only if its prominence is at least this fraction of the largest '
+              'within peak_window_s/2 (one peak per cycle when a stroke has two humps); 0: off',
+              0.0, 0.99),
     ParamSpec('recent_peaks', 50, 'peaks used by the steady-state figures', 2, 10000),
     ParamSpec('settle_spread_rel', 0.02,
               'settled when the peak spread stays under this fraction of the mean |peak|',
@@ -121,7 +125,10 @@ class AnalysisNode(Node):
                 from None
         self.joints = joints
         any_sig = self.signals['rig/upstroke']
-        decision_lag = (any_sig.settings.wlen // 2 / p['sample_rate_hz']
+        # how far behind its newest sample the rig's peak detector decides: half a window for
+        # the prominence, another half for the dominance rule
+        stages = 2 if any_sig.settings.relative_prominence > 0.0 else 1
+        decision_lag = (stages * (any_sig.settings.wlen // 2) / p['sample_rate_hz']
                         + any_sig.design.group_delay_s)
         self.comparators = {m: CycleComparator(decision_lag) for m in MOTORS}
         self.sources = {s: _Source(s) for s in SOURCES}

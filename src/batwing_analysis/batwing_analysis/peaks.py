@@ -13,6 +13,7 @@ that preceded detection.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import NamedTuple
 import warnings
 
@@ -30,8 +31,12 @@ class PeakSettings:
     prominence: float
     wlen: int
     height: float | None = None
+    relative_prominence: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.relative_prominence < 1.0:
+            raise PeakSettingsError(
+                f'relative_prominence {self.relative_prominence!r} must be in [0, 1)')
         if not np.isfinite(self.prominence) or self.prominence <= 0.0:
             raise PeakSettingsError(f'prominence {self.prominence!r} must be finite and > 0')
         if isinstance(self.wlen, bool) or int(self.wlen) != self.wlen or self.wlen < 3:
@@ -41,15 +46,18 @@ class PeakSettings:
 
     @classmethod
     def from_seconds(cls, prominence: float, window_s: float, sample_rate_hz: float,
-                     height: float | None = None) -> PeakSettings:
+                     height: float | None = None,
+                     relative_prominence: float = 0.0) -> PeakSettings:
         """Settings with the prominence window given in seconds."""
         if not np.isfinite(window_s) or window_s * sample_rate_hz < 3:
             raise PeakSettingsError(
                 f'window_s {window_s!r} must span at least 3 samples at {sample_rate_hz!r} Hz')
-        return cls(prominence, int(round(window_s * sample_rate_hz)), height)
+        return cls(prominence, int(round(window_s * sample_rate_hz)), height,
+                   relative_prominence)
 
     def find_peaks_kwargs(self) -> dict[str, float | int | None]:
-        """The equivalent keyword arguments of ``scipy.signal.find_peaks``."""
+        """The equivalent keyword arguments of ``scipy.signal.find_peaks`` (the first stage;
+        with ``relative_prominence`` > 0 apply :func:`select_dominant` to its result)."""
         return {'prominence': self.prominence, 'wlen': self.wlen, 'height': self.height}
 
 
@@ -89,6 +97,8 @@ class StreamingPeakDetector:
         self._t = np.empty(0)
         self._off = 0            # global index of self._x[0]
         self._next = 0           # peaks at global index < _next are decided
+        self._stage1 = Peaks.empty()  # first-stage peaks kept for the dominance rule
+        self._next2 = 0          # first-stage peaks at index < _next2 passed the second stage
         self.samples_in = 0
         self.peak_count = 0
 
@@ -140,7 +150,9 @@ class StreamingPeakDetector:
             out = Peaks(sel + self._off, self._t[sel] - self.delay_s, buf[sel].copy(),
                         prom[keep])
             self._next = int(chosen[-1]) + self._off + 1
-            self.peak_count += sel.size
+        if self.settings.relative_prominence > 0.0:
+            out = self._dominant(out, n_total, final)
+        self.peak_count += out.index.size
         # Trim what no future decision needs: the left window of the earliest possible peak.
         waiting = rise[~ready]
         if waiting.size:
@@ -156,6 +168,43 @@ class StreamingPeakDetector:
             self._t = self._t[cut:].copy()
             self._off += cut
         return out
+
+
+    def _dominant(self, new: Peaks, n_total: int, final: bool) -> Peaks:
+        """Second stage: keep the first-stage peaks that dominate their neighbourhood."""
+        st = Peaks.concat([self._stage1, new]) if new.index.size else self._stage1
+        half = self._half
+        horizon = math.inf if final else n_total - 1 - 2 * half
+        undecided = st.index >= self._next2
+        ready = undecided & (st.index <= horizon)
+        r = self.settings.relative_prominence
+        keep = []
+        for j in np.flatnonzero(ready):
+            lo = np.searchsorted(st.index, st.index[j] - half, side='left')
+            hi = np.searchsorted(st.index, st.index[j] + half, side='right')
+            if st.prominence[j] >= r * float(st.prominence[lo:hi].max()):
+                keep.append(j)
+        if ready.any():
+            self._next2 = int(st.index[np.flatnonzero(ready)[-1]]) + 1
+        first_needed = st.index[undecided & ~ready]
+        limit = (int(first_needed[0]) if first_needed.size else self._next2) - half
+        self._stage1 = Peaks(*(getattr(st, f)[st.index >= limit] for f in Peaks._fields))
+        k = np.asarray(keep, dtype=np.int64)
+        return Peaks(st.index[k], st.time_s[k], st.value[k], st.prominence[k])
+
+
+def select_dominant(index: ArrayLike, prominence: ArrayLike, half: int,
+                    relative: float) -> NDArray[np.bool_]:
+    """The dominance rule on a whole series (reference for the streaming second stage): a
+    peak is kept when its prominence is at least ``relative`` times the largest prominence
+    of the peaks within ``half`` samples of it."""
+    idx = np.asarray(index)
+    prom = np.asarray(prominence, dtype=np.float64)
+    keep = np.zeros(idx.size, dtype=bool)
+    for j in range(idx.size):
+        near = np.abs(idx - idx[j]) <= half
+        keep[j] = prom[j] >= relative * prom[near].max()
+    return keep
 
 
 def detect_peaks(t: ArrayLike, x: ArrayLike, settings: PeakSettings,

@@ -30,6 +30,7 @@ class AnalysisConfig:
     current_prominence_a: float = 0.02  # minimum peak prominence for currents [A]
     angle_prominence_rad: float = 0.05  # minimum peak prominence for joint angles [rad]
     peak_window_s: float = 1.0         # window over which prominence is measured [s]
+    relative_prominence: float = 0.6   # keep peaks >= this x the largest prominence nearby
     recent_peaks: int = 50             # peaks the steady-state figures use
     settle_spread_rel: float = 0.02    # settled: spread under this fraction of mean |peak|
     settle_window: int = 5             # peaks per spread window for settling
@@ -76,8 +77,9 @@ class SignalAnalysis:
         fs = sample_rate_hz or config.sample_rate_hz
         self.design = design_lowpass(config.cutoff_hz, fs, config.filter_order)
         self.lowpass = StreamingLowPass(self.design)
-        self.settings = PeakSettings.from_seconds(config.prominence_for(unit),
-                                                  config.peak_window_s, fs)
+        self.settings = PeakSettings.from_seconds(
+            config.prominence_for(unit), config.peak_window_s, fs,
+            relative_prominence=config.relative_prominence)
         self.detector = StreamingPeakDetector(self.settings, delay_s=self.design.group_delay_s)
         self.history = PeakHistory()
         self.nan_skipped = 0

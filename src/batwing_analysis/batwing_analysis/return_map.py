@@ -32,7 +32,7 @@ class ReturnMapFigures:
     first_half_spread: float
     second_half_spread: float
     cycle_frequency_hz: float    # from the last peak interval
-    mean_cycle_frequency_hz: float  # from the recent peak intervals
+    mean_cycle_frequency_hz: float  # recent peaks: intervals over their total duration
 
     def as_dict(self) -> dict[str, float | int | bool]:
         return asdict(self)
@@ -91,6 +91,13 @@ def cycle_frequencies(times_s: ArrayLike) -> NDArray[np.float64]:
         return np.where(dt > 0.0, 1.0 / np.where(dt > 0.0, dt, 1.0), math.nan)
 
 
+def _mean_frequency(t: NDArray[np.float64]) -> float:
+    """Cycles per second over the peaks: (n - 1) intervals over their total duration."""
+    if t.size < 2 or not t[-1] > t[0]:
+        return math.nan
+    return float((t.size - 1) / (t[-1] - t[0]))
+
+
 def _mean_std(v: NDArray[np.float64]) -> tuple[float, float]:
     if v.size == 0:
         return math.nan, math.nan
@@ -132,8 +139,7 @@ def return_map_figures(times_s: ArrayLike, values: ArrayLike, recent: int = 50,
         settling_time_s=float(t[k] - t[0]) if k is not None else math.nan,
         first_half_mean=m1, second_half_mean=m2, first_half_spread=s1, second_half_spread=s2,
         cycle_frequency_hz=float(f[-1]) if f.size else math.nan,
-        mean_cycle_frequency_hz=float(np.nanmean(f)) if f.size and np.isfinite(f).any()
-        else math.nan)
+        mean_cycle_frequency_hz=_mean_frequency(t[-recent:]))
 
 
 class PeakHistory:

@@ -16,6 +16,7 @@ analysis_node:
     current_prominence_a: 0.02   # [A]
     angle_prominence_rad: 0.05   # [rad]
     peak_window_s: 1.0           # [s]
+    relative_prominence: 0.6     # one peak per cycle when a stroke's current has two humps
     recent_peaks: 50
     settle_spread_rel: 0.02
     settle_window: 5

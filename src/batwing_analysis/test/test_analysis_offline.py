@@ -11,6 +11,7 @@ from batwing_analysis.errors import (BagNotFoundError, EmptySignalError, Missing
                                      TruncatedBagError)
 from batwing_analysis.filters import design_lowpass, lowpass
 from batwing_analysis.offline import main
+from batwing_analysis.peaks import select_dominant
 from batwing_analysis.pipeline import AnalysisConfig
 from batwing_analysis.synthetic import settling_currents, write_currents_bag
 
@@ -45,8 +46,10 @@ def test_cli_writes_figures_and_json_with_scipy_peaks(tmp_path, streams):
     for name, s in doc['signals'].items():
         source, motor = name.split('/')
         y = lowpass(streams[source][motor], d)
-        ref, _ = sps.find_peaks(y, prominence=cfg.current_prominence_a,
-                                wlen=int(round(cfg.peak_window_s * cfg.sample_rate_hz)))
+        wlen = int(round(cfg.peak_window_s * cfg.sample_rate_hz))
+        ref, props = sps.find_peaks(y, prominence=cfg.current_prominence_a, wlen=wlen)
+        ref = ref[select_dominant(ref, props['prominences'], wlen // 2,
+                                  cfg.relative_prominence)]
         expect = streams[source]['t'][ref] - d.group_delay_s
         np.testing.assert_allclose(s['peaks']['time_s'], expect, atol=1e-9)
         fig = s['figures']

@@ -86,3 +86,38 @@ def test_memory_bounded():
 def test_bad_settings(kw):
     with pytest.raises(PeakSettingsError):
         PeakSettings(**kw)
+
+
+def _double_hump(n=20_000, fs=500.0, f0=2.0, seed=0):
+    """Two humps per cycle (a major and a minor one), like the motor currents of a stroke."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    ph = 2 * np.pi * f0 * t
+    env = 1.0 + 0.8 * np.exp(-t / 1.0)
+    x = 0.3 + env * (0.5 * np.maximum(np.sin(ph), 0) ** 2
+                     + 0.2 * np.maximum(np.sin(ph + np.pi), 0) ** 2)
+    return t, x + 0.005 * rng.standard_normal(n)
+
+
+@pytest.mark.parametrize('seed', [0, 1])
+def test_dominance_stage_equals_its_whole_series_rule_and_keeps_one_peak_per_cycle(seed):
+    from batwing_analysis.peaks import select_dominant
+    t, raw = _double_hump(seed=seed)
+    x = lowpass(raw, design_lowpass(20.0, 500.0, 4))
+    s = PeakSettings(prominence=0.02, wlen=250, relative_prominence=0.6)
+    ref, props = sps.find_peaks(x, **s.find_peaks_kwargs())
+    assert ref.size >= 158  # 40 s at 2 Hz: both humps of the 80 cycles pass the first stage
+    keep = select_dominant(ref, props['prominences'], s.wlen // 2, s.relative_prominence)
+    got = _stream(StreamingPeakDetector(s), t, x, np.random.default_rng(seed))
+    np.testing.assert_array_equal(got.index, ref[keep])
+    # one (major) peak per 0.5 s cycle, the transient included (away from the record's end,
+    # where a minor hump may lack its major neighbour)
+    inner = got.index < x.size - s.wlen
+    assert np.count_nonzero(inner) in (78, 79)
+    np.testing.assert_allclose(np.diff(got.time_s[inner]), 0.5, atol=0.01)
+    assert got.value[inner].min() > 0.75  # majors only: minor humps peak below 0.3 + 0.2 * 1.8
+
+
+def test_bad_relative_prominence():
+    with pytest.raises(PeakSettingsError, match='relative_prominence'):
+        PeakSettings(0.1, 10, relative_prominence=1.0)
