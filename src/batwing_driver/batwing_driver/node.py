@@ -41,7 +41,8 @@ PARAMS = (
     ParamSpec('port', '', 'serial device of the rig (e.g. /dev/serial/by-id/...); empty: start '
               'the hardware-free rig on a pseudo-terminal and use it', read_only=True),
     ParamSpec('baud', 500000, 'serial baud rate (PROTOCOL.md: 500000)', min=9600, max=4000000),
-    ParamSpec('sample_rate_hz', 500, 'sample rate asked of the device [Hz]', min=10, max=5000),
+    ParamSpec('sample_rate_hz', 500, 'sample rate asked of the device [Hz] (the Uno firmware '
+              'takes 10..2000)', min=10, max=20000),
     ParamSpec('lowpass_cutoff_hz', 20.0, '-3 dB cutoff of the published filtered current [Hz]',
               min=0.01, max=2500.0),
     ParamSpec('lowpass_order', 4, 'Butterworth order of the low-pass', min=1, max=12),
@@ -173,7 +174,8 @@ class DriverNode(Node):
         from batwing_driver.rig.control import RigControlError, RigProcess
         cfg = self.cfg
         self._rig_dir = tempfile.mkdtemp(prefix='batwing-rig-')
-        args = ['--rate', str(min(cfg.sample_rate_hz, 2000)), '--exit-with-parent',
+        args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent',
+                '--max-rate', str(max(2000, cfg.sample_rate_hz)),
                 '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args]
         try:
             self._rig = RigProcess(args, directory=self._rig_dir,

@@ -74,6 +74,7 @@ class RigProcess:
         self.port = fields['port']
         self.control_path = fields['control']
         self.pid = int(fields['pid'])
+        self.realtime = fields.get('realtime', 'off')
         self.control = RigControl(self.control_path)
 
     def command(self, line: str) -> dict[str, Any]:

@@ -342,6 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help='firmware limit on the flapping frequency [Hz]')
     ap.add_argument('--max-duty', type=float, default=1.0, help='PWM duty clamp (0, 1]')
     ap.add_argument('--watchdog', type=float, default=0.3, help='heartbeat watchdog [s]')
+    ap.add_argument('--realtime', action='store_true',
+                    help='run at SCHED_FIFO priority 10 if permitted (a board does not share '
+                    'the host CPU; benchmarks use this so that host load does not delay frames)')
     ap.add_argument('--exit-with-parent', action='store_true',
                     help='exit (after the watchdog would trip) when the parent process dies')
     ap.add_argument('--drift-ppm', type=float, default=0.0, help='device crystal error [ppm]')
@@ -370,6 +373,17 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f'batwing-fake-rig: {exc}', file=sys.stderr)
         return 2
+    realtime = 'off'
+    if args.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+            realtime = 'SCHED_FIFO 10'
+        except (OSError, AttributeError):
+            try:
+                os.nice(-10)
+                realtime = 'nice -10'
+            except OSError:
+                realtime = 'refused'
     server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed)
     if args.exit_with_parent:
         server.parent_pid = os.getppid()
@@ -384,14 +398,14 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGUSR1, reset)
     info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
-            'dir': directory}
+            'dir': directory, 'realtime': realtime}
     if args.info_file:
         tmp = args.info_file + '.tmp'
         with open(tmp, 'w', encoding='utf-8') as fh:
             json.dump(info, fh)
         os.replace(tmp, args.info_file)
     print(f'BATWING_RIG port={server.link_path} control={server.control_path} '
-          f'pid={os.getpid()}', flush=True)
+          f'pid={os.getpid()} realtime={realtime.replace(" ", "_")}', flush=True)
     try:
         server.serve()
     finally:

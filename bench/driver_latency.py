@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""Frame-to-topic latency of driver_node over the hardware-free rig's pty, at 500 Hz and 1 kHz.
+
+Latency of a sample = the subscriber's receive time (CLOCK_MONOTONIC, read in the callback)
+minus the sample's device time mapped back to CLOCK_MONOTONIC: the rig's device clock is
+``micros()`` since its boot, and the rig reports its boot instant on CLOCK_MONOTONIC, so this is
+exact (no drift configured) and includes the rig's own wake-up delay before it writes the frame
+(an upper bound of write-to-topic latency). The header-stamp latency (receive wall time minus
+the driver's clock-mapped stamp) is reported too.
+
+Baseline, same run: the link alone (SerialLink, no ROS) in this process, reading the same rig:
+the floor that the pty, the rig and the decoder set. Target: p99 < 2 ms.
+
+    source scripts/env.sh && python bench/driver_latency.py [--seconds 20]
+
+Prints one JSON object as the last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAIN_ID = int(os.environ.get('BATWING_BENCH_DOMAIN', '37'))
+
+
+def _percentiles(xs: list[float]) -> dict[str, float]:
+    if not xs:
+        return {'n': 0}
+    s = sorted(xs)
+    n = len(s)
+
+    def q(p: float) -> float:
+        return s[min(n - 1, int(p * (n - 1) + 0.5))]
+    return {'n': n, 'p50_ms': q(0.5) * 1e3, 'p90_ms': q(0.9) * 1e3, 'p99_ms': q(0.99) * 1e3,
+            'p999_ms': q(0.999) * 1e3, 'max_ms': s[-1] * 1e3}
+
+
+def _enable(link) -> None:
+    """Flap at 2.5 Hz so the plant and the currents are those of a running rig."""
+    from batwing_driver import protocol as proto
+    link.send(proto.SetEnable(link.next_cmd_seq(), True))
+    link.send(proto.SetFrequency(link.next_cmd_seq(), 2.5, 0.5))
+
+
+def baseline(rate_hz: int, seconds: float) -> dict[str, object]:
+    """The link alone: device time -> SerialLink callback in this process."""
+    from batwing_driver.link import LinkConfig, SerialLink
+    from batwing_driver.rig.control import RigProcess, wait_for
+    lat: list[float] = []
+    with RigProcess(['--rate', str(rate_hz), '--realtime'],
+                    directory=tempfile.mkdtemp(prefix='bw-bl-')) as rig:
+        t_boot = rig.state()['t_boot_monotonic']
+
+        def on_samples(samples) -> None:
+            now = time.monotonic()
+            for s in samples:
+                lat.append(now - (t_boot + s.device_time_s))
+        link = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=rate_hz), on_samples)
+        link.start()
+        wait_for(link.is_up, 5.0, what='link up')
+        _enable(link)
+        time.sleep(1.0)
+        lat.clear()
+        time.sleep(seconds)
+        n = len(lat)
+        link.close()
+    out = _percentiles(lat[:n])
+    return out
+
+
+def driver(rate_hz: int, seconds: float) -> dict[str, object]:
+    """driver_node as its own process; this process subscribes /batwing/motor_currents."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from batwing_common.qos import COMMANDS, SAMPLES
+    from batwing_driver.rig.control import RigProcess, wait_for
+    from batwing_msgs.msg import FlapCommand, MotorCurrents
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    exe = ROOT / 'install' / 'batwing_driver' / 'lib' / 'batwing_driver' / 'driver_node'
+    lat: list[float] = []
+    stamp_lat: list[float] = []
+    seqs: list[int] = []
+    lock = threading.Lock()
+    with RigProcess(['--rate', str(rate_hz), '--realtime'],
+                    directory=tempfile.mkdtemp(prefix='bw-lat-')) as rig:
+        t_boot = rig.state()['t_boot_monotonic']
+        proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'port:={rig.port}',
+                                 '-p', f'sample_rate_hz:={rate_hz}'], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+        node = rclpy.create_node('latency_probe', context=ctx)
+
+        def on_msg(msg: MotorCurrents) -> None:
+            mono = time.monotonic()
+            wall = time.time()
+            with lock:
+                lat.append(mono - (t_boot + msg.device_time_s))
+                stamp_lat.append(wall - (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec))
+                seqs.append(msg.seq)
+        node.create_subscription(MotorCurrents, '/batwing/motor_currents', on_msg, SAMPLES)
+        pub = node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        th = threading.Thread(target=ex.spin, daemon=True)
+        th.start()
+        try:
+            wait_for(lambda: len(seqs) > 100, 30.0, what='samples from driver_node')
+            wait_for(lambda: pub.get_subscription_count() > 0, 10.0, what='command subscriber')
+            cmd = FlapCommand()
+            cmd.enable, cmd.frequency_hz, cmd.ramp_s = True, 2.5, 0.5
+            pub.publish(cmd)
+            wait_for(lambda: rig.state()['firmware']['enabled'], 5.0, what='rig flapping')
+            time.sleep(1.0)
+            with lock:
+                lat.clear()
+                stamp_lat.clear()
+                seqs.clear()
+            time.sleep(seconds)
+            with lock:
+                lat_c, st_c, seq_c = list(lat), list(stamp_lat), list(seqs)
+        finally:
+            proc.terminate()
+            proc.wait(10)
+            ex.shutdown(1.0)
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+    gaps = sum(1 for a, b in zip(seq_c, seq_c[1:]) if b != a + 1)
+    out = _percentiles(lat_c)
+    out['stamp'] = _percentiles(st_c)
+    out['seq_gaps'] = gaps
+    out['received_rate_hz'] = len(seq_c) / seconds
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--rates', default='500,1000')
+    args = ap.parse_args()
+    results: dict[str, object] = {'benchmark': 'driver_latency', 'seconds': args.seconds,
+                                  'target_p99_ms': 2.0}
+    ok = True
+    for rate in [int(r) for r in args.rates.split(',')]:
+        base = baseline(rate, min(args.seconds, 10.0))
+        drv = driver(rate, args.seconds)
+        drv['baseline_link_only'] = base
+        if base.get('p99_ms'):
+            drv['p99_ratio_to_baseline'] = drv['p99_ms'] / base['p99_ms']
+            drv['p50_ratio_to_baseline'] = drv['p50_ms'] / base['p50_ms']
+        ok = ok and drv.get('p99_ms', 1e9) < 2.0
+        results[f'{rate}_hz'] = drv
+        print(f'{rate} Hz: driver p50 {drv.get("p50_ms", 0):.3f} ms p99 '
+              f'{drv.get("p99_ms", 0):.3f} ms; link-only p50 {base.get("p50_ms", 0):.3f} ms '
+              f'p99 {base.get("p99_ms", 0):.3f} ms', file=sys.stderr)
+    results['meets_target'] = ok
+    results['loadavg'] = os.getloadavg()
+    print(json.dumps(results))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
