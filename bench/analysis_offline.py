@@ -3,7 +3,8 @@
 Measures samples per second per signal for the library path batwing-analyze uses
 (SignalAnalysis: NaN check, streaming SOS low-pass in one chunk, streaming peak detector,
 flush, return-map figures), and as baseline, in the same run, bare scipy on the same series
-(sosfilt with steady-state zi, then find_peaks with the equivalent settings). Target: >= 5 M
+(sosfilt with steady-state zi, then find_peaks with the equivalent settings; the dominance
+rule's reference is applied untimed to check the peaks are the same). Target: >= 5 M
 samples/s per signal. Prints one JSON object as its last line.
 
     python bench/analysis_offline.py [--samples 10000000] [--repeats 3]
@@ -18,6 +19,7 @@ import time
 import numpy as np
 from scipy import signal as sps
 
+from batwing_analysis.peaks import select_dominant
 from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
 from batwing_analysis.synthetic import settling_currents
 
@@ -73,9 +75,12 @@ def main() -> None:
 
     def baseline():
         yb = sps.sosfilt(design.sos, x, zi=sps.sosfilt_zi(design.sos) * x[0])[0]
-        return sps.find_peaks(yb, **settings.find_peaks_kwargs())[0]
+        return sps.find_peaks(yb, **settings.find_peaks_kwargs())
 
-    base_s, ref = best_of(baseline, args.repeats)
+    base_s, (ref, props) = best_of(baseline, args.repeats)
+    if settings.relative_prominence > 0:  # the dominance stage's whole-series rule, untimed
+        ref = ref[select_dominant(ref, props['prominences'], settings.wlen // 2,
+                                  settings.relative_prominence)]
     same = bool(np.array_equal(sig.history.values, y[ref]))
     rate = n / total_s
     print(f'{n} samples: ours {total_s:.3f} s ({rate / 1e6:.1f} M/s), scipy baseline '

@@ -178,19 +178,16 @@ class StreamingPeakDetector:
         undecided = st.index >= self._next2
         ready = undecided & (st.index <= horizon)
         r = self.settings.relative_prominence
-        keep = []
-        for j in np.flatnonzero(ready):
-            lo = np.searchsorted(st.index, st.index[j] - half, side='left')
-            hi = np.searchsorted(st.index, st.index[j] + half, side='right')
-            if st.prominence[j] >= r * float(st.prominence[lo:hi].max()):
-                keep.append(j)
+        keep = np.flatnonzero(ready)
+        if keep.size:
+            ref = neighbourhood_max(st.index, st.prominence, half)
+            keep = keep[st.prominence[keep] >= r * ref[keep]]
         if ready.any():
             self._next2 = int(st.index[np.flatnonzero(ready)[-1]]) + 1
         first_needed = st.index[undecided & ~ready]
         limit = (int(first_needed[0]) if first_needed.size else self._next2) - half
         self._stage1 = Peaks(*(getattr(st, f)[st.index >= limit] for f in Peaks._fields))
-        k = np.asarray(keep, dtype=np.int64)
-        return Peaks(st.index[k], st.time_s[k], st.value[k], st.prominence[k])
+        return Peaks(st.index[keep], st.time_s[keep], st.value[keep], st.prominence[keep])
 
 
 def select_dominant(index: ArrayLike, prominence: ArrayLike, half: int,
@@ -201,10 +198,28 @@ def select_dominant(index: ArrayLike, prominence: ArrayLike, half: int,
     idx = np.asarray(index)
     prom = np.asarray(prominence, dtype=np.float64)
     keep = np.zeros(idx.size, dtype=bool)
-    for j in range(idx.size):
+    for j in range(idx.size):  # deliberately plain: the reference for the vectorised stage
         near = np.abs(idx - idx[j]) <= half
         keep[j] = prom[j] >= relative * prom[near].max()
     return keep
+
+
+def neighbourhood_max(index: NDArray[np.int64], prominence: NDArray[np.float64],
+                      half: int) -> NDArray[np.float64]:
+    """For each peak (sorted by index), the largest prominence within ``half`` samples."""
+    n = index.size
+    ref = prominence.copy()
+    if n < 2:
+        return ref
+    lo = np.searchsorted(index, index - half, side='left')
+    hi = np.searchsorted(index, index + half, side='right')
+    j = np.arange(n)
+    for k in range(1, int(max((hi - j).max(), (j - lo).max() + 1))):
+        right = j + k < hi
+        ref[right] = np.maximum(ref[right], prominence[(j + k)[right]])
+        left = j - k >= lo
+        ref[left] = np.maximum(ref[left], prominence[(j - k)[left]])
+    return ref
 
 
 def detect_peaks(t: ArrayLike, x: ArrayLike, settings: PeakSettings,

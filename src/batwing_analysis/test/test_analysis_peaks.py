@@ -121,3 +121,13 @@ def test_dominance_stage_equals_its_whole_series_rule_and_keeps_one_peak_per_cyc
 def test_bad_relative_prominence():
     with pytest.raises(PeakSettingsError, match='relative_prominence'):
         PeakSettings(0.1, 10, relative_prominence=1.0)
+
+
+def test_neighbourhood_max_matches_brute_force():
+    from batwing_analysis.peaks import neighbourhood_max
+    rng = np.random.default_rng(7)
+    idx = np.sort(rng.choice(5000, 400, replace=False))
+    prom = rng.random(400)
+    for half in (0, 3, 40, 300):
+        brute = [prom[np.abs(idx - i) <= half].max() for i in idx]
+        np.testing.assert_array_equal(neighbourhood_max(idx, prom, half), brute)
