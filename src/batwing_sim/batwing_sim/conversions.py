@@ -13,7 +13,6 @@ import math
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, WrenchStamped
-import numpy as np
 from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
@@ -52,7 +51,8 @@ def aero_wrench(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> Wrench
     msg.header.stamp = t
     msg.header.frame_id = frame_id
     f = sample.aero_force
-    m = np.cross(sample.center_of_pressure, f)
+    r = sample.center_of_pressure
+    m = (r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0])
     msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(v) for v in f)
     msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(v) for v in m)
     return msg

@@ -180,7 +180,8 @@ def _emit(name: str, args: list[str], outputs: list[Any], doc: str) -> str:
         lines.append(f'    {field} = P[{i}]')
     for sym, expr in reps:
         lines.append(f'    {sym} = {_fix(printer.doprint(expr))}')
-    outs = ', '.join(_fix(printer.doprint(e)) for e in exprs)
+    outs = ', '.join(repr(float(e)) if e.is_Number else _fix(printer.doprint(e))
+                     for e in exprs)   # constants as floats: homogeneous tuples for numba
     lines.append(f'    return ({outs},)')
     return '\n'.join(lines) + '\n'
 

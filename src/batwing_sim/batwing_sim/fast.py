@@ -140,6 +140,44 @@ def cosine_batch(Pm, A, w, qm, u0, ud0, dt, n_steps, every):
     return us, uds
 
 
+@_jit()
+def solve_full(q, qd, qdd1, s, P):
+    """Eq. 3 (7x7 KKT) at one instant, compiled: (qdd, lambda, Q_k, Q_aero, outputs).
+
+    The same system as :func:`batwing_sim.model.solve` (a test checks they agree).
+    """
+    e = eom(q[0], q[1], q[2], q[3], qd[0], qd[1], qd[2], qd[3], s, P)
+    r3 = P[31]
+    r4 = P[32]
+    cv = P[30]
+    K = np.zeros((7, 7))
+    b = np.zeros(7)
+    k = 0
+    for i in range(4):
+        for j in range(i, 4):
+            K[i, j] = e[k]
+            K[j, i] = e[k]
+            k += 1
+    Qk = np.empty(4)
+    Qa = np.empty(4)
+    for i in range(4):
+        b[i] = e[10 + i] + e[14 + i] + e[18 + i] - cv * qd[i]
+        Qk[i] = e[14 + i]
+        Qa[i] = e[18 + i]
+    T = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, -r3, 1.0, 0.0], [0.0, 0.0, -r4, 1.0]])
+    for i in range(3):
+        for j in range(4):
+            K[j, 4 + i] = T[i, j]
+            K[4 + i, j] = T[i, j]
+    b[4] = qdd1
+    x = np.linalg.solve(K, b)
+    o = outputs(q[0], q[1], q[2], q[3], qd[0], qd[1], qd[2], qd[3], s, P)
+    out = np.empty(17)
+    for i in range(17):
+        out[i] = o[i]
+    return x[:4].copy(), -x[4:].copy(), Qk, Qa, out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) every fast function once."""
     from batwing_sim.params import load_params
@@ -151,3 +189,4 @@ def warm_up() -> None:
     rk4_step(pv, 0.0, 0.0, 1e-3, np.zeros((3, 3)), 1.0)
     eom(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
     outputs(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
+    solve_full(np.array([0.0, 0.1, 0.2, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 1.0, pv)

@@ -1,10 +1,14 @@
 """sim_node: the digital twin on ROS, following /batwing/flap_command like the rig does.
 
-A timer at ``publish_rate_hz`` (on the node's clock: ROS time, so ``use_sim_time`` works) reads
-the time, advances the twin to it (RK4 at its own ``dt_s``) and publishes the sample on
-/batwing/sim/{joint_states, aero_wrench, tip, motor_currents, wing_state}; /diagnostics at
-``diagnostics_period_s``. Flap commands go to the twin's schedule at their arrival time.
-All physics is in the ROS-free :mod:`batwing_sim.twin`.
+A publishing thread paced by the node's clock (ROS time: ``use_sim_time`` works, via
+``Clock.sleep_until``) wakes at every sample time t_k = t_0 + k / ``publish_rate_hz``, advances
+the twin to exactly t_k (RK4 at its own ``dt_s``) and publishes the sample, stamped t_k, on
+/batwing/sim/{joint_states, aero_wrench, tip, motor_currents, wing_state}. A late wake-up
+publishes the due samples at once (no gaps; more than ``max_lag_s`` behind, it skips ahead and
+counts it). The executor runs the flap-command subscription and the /diagnostics timer; a lock
+guards the twin. Flap commands act at their arrival time. All physics is in the ROS-free
+:mod:`batwing_sim.twin`. (A thread rather than an executor timer: the sample grid stays exact
+and the executor's per-callback overhead stays off the 500-1000 Hz path.)
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import threading
 import time
 from typing import Any
 
@@ -21,6 +26,7 @@ from batwing_common.qos import COMMANDS, SAMPLES
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.node import Node
+from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
@@ -49,6 +55,8 @@ SPECS = (
     ParamSpec('command_topic', '/batwing/flap_command', 'FlapCommand input'),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics [s]', 0.05, 60.0),
     ParamSpec('publish_wing_state', True, 'also publish /batwing/sim/wing_state'),
+    ParamSpec('max_lag_s', 0.5, 'further behind than this, skip ahead instead of catching up '
+              '[s]', 0.001, 60.0),
     ParamSpec('max_clock_jump_s', 5.0,
               'a forward clock jump larger than this restarts the twin instead of '
               'integrating through it [s]', 0.01, 3600.0),
@@ -85,7 +93,6 @@ class SimNode(Node):
                           if p['publish_wing_state'] else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(FlapCommand, p['command_topic'], self._on_command, COMMANDS)
-        self.create_timer(1.0 / p['publish_rate_hz'], self._on_tick)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         self.published = 0
         self.commands = 0
@@ -93,7 +100,16 @@ class SimNode(Node):
         self.resets = 0
         self.last_error = ''
         self.max_tick_s = 0.0
+        self.skipped = 0
         self.last_sample = None
+        self._lock = threading.Lock()
+        self._period_ns = int(round(1e9 / p['publish_rate_hz']))
+        self._k = 1
+        self._wall_periods: list[float] = []
+        self._last_wall = None
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, name='sim_publisher', daemon=True)
+        self._thread.start()
         self.get_logger().info(
             f"twin up: {p['publish_rate_hz']} Hz, dt {p['dt_s']} s, damping "
             f'{params.c_v_n_m_s} N m s/rad, params {p["params_file"] or "Table I"}')
@@ -102,7 +118,7 @@ class SimNode(Node):
         return (self.get_clock().now().nanoseconds - self._origin_ns) * 1e-9
 
     def _reset(self, why: str) -> None:
-        """The clock went backwards (bag loop, sim restart): start the twin again from rest."""
+        """The clock jumped (bag loop, sim restart): start the twin again from rest."""
         self.resets += 1
         self.last_error = why
         self.get_logger().warning(why + ': twin restarted from rest')
@@ -112,26 +128,57 @@ class SimNode(Node):
 
     def _on_command(self, msg: FlapCommand) -> None:
         enable, f, ramp = conversions.flap_command(msg)
-        t = max(self._now_s(), self.twin.time_s)
         try:
-            self.twin.command(enable, f, ramp, t)
+            with self._lock:
+                # at its arrival, but never past the next sample time (that is not yet out)
+                next_sample = self._k * self._period_ns * 1e-9
+                t = min(max(self._now_s(), self.twin.time_s), next_sample)
+                self.twin.command(enable, f, ramp, max(t, self.twin.time_s))
             self.commands += 1
         except (ScheduleError, TwinError) as exc:
             self.rejected += 1
             self.last_error = f'flap command refused: {exc}'
             self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
 
-    def _on_tick(self) -> None:
+    def _loop(self) -> None:
+        clock = self.get_clock()
+        try:
+            while self._running and self.context.ok():
+                target = self._origin_ns + self._k * self._period_ns
+                now = clock.now().nanoseconds
+                if now < target:
+                    clock.sleep_until(Time(nanoseconds=target, clock_type=clock.clock_type),
+                                      self.context)
+                    continue       # re-read the clock (woken by a time jump or shutdown)
+                self._tick(now, target)
+        except Exception as exc:  # noqa: BLE001 - shutdown races end the loop, anything else logged
+            if self._running and self.context.ok():
+                self.last_error = f'publisher thread stopped: {exc!r}'
+                print(f'[sim_node] {self.last_error}', file=sys.stderr, flush=True)
+
+    def _tick(self, now_ns: int, target_ns: int) -> None:
         start = time.perf_counter()
-        t = self._now_s()
-        if t < self.twin.time_s:
-            self._reset(f'clock jumped back by {self.twin.time_s - t:.3f} s')
-            t = 0.0
-        elif t - self.twin.time_s > self.cfg['max_clock_jump_s']:
-            self._reset(f'clock jumped ahead by {t - self.twin.time_s:.3f} s')
-            t = 0.0
-        sample = self.twin.advance_to(t)
-        stamp = conversions.stamp(self._origin_ns + round(t * 1e9))
+        with self._lock:
+            t = (target_ns - self._origin_ns) * 1e-9
+            if now_ns - target_ns > self.cfg['max_clock_jump_s'] * 1e9:
+                self._reset(f'clock jumped ahead by {(now_ns - target_ns) * 1e-9:.3f} s')
+                self._k = 1
+                return
+            if t < self.twin.time_s - 1e-9 or now_ns < self._origin_ns:
+                self._reset(f'clock jumped back by {self.twin.time_s - t:.3f} s')
+                self._k = 1
+                return
+            if now_ns - target_ns > self.cfg['max_lag_s'] * 1e9:
+                k_now = (now_ns - self._origin_ns) // self._period_ns
+                self.skipped += int(k_now - self._k)
+                self.last_error = (f'{int(k_now - self._k)} samples skipped: '
+                                   f'{(now_ns - target_ns) * 1e-9:.3f} s behind')
+                self.get_logger().warning(self.last_error, throttle_duration_sec=5.0)
+                self._k = int(k_now)
+                target_ns = self._origin_ns + self._k * self._period_ns
+                t = (target_ns - self._origin_ns) * 1e-9
+            sample = self.twin.advance_to(t)
+        stamp = conversions.stamp(target_ns)
         efforts = conversions.joint_efforts(sample, self.params.ratio_3, self.params.ratio_4)
         self.pub_joints.publish(conversions.joint_state(sample, stamp, efforts))
         self.pub_wrench.publish(conversions.aero_wrench(sample, stamp, self._frame))
@@ -139,8 +186,13 @@ class SimNode(Node):
         self.pub_currents.publish(conversions.motor_currents(sample, stamp))
         if self.pub_state is not None:
             self.pub_state.publish(conversions.wing_state(sample, stamp, self._frame))
+        self._k += 1
         self.published += 1
         self.last_sample = sample
+        wall = time.monotonic()
+        if self._last_wall is not None and len(self._wall_periods) < 100000:
+            self._wall_periods.append(wall - self._last_wall)
+        self._last_wall = wall
         self.max_tick_s = max(self.max_tick_s, time.perf_counter() - start)
 
     def _on_diagnostics(self) -> None:
@@ -160,6 +212,12 @@ class SimNode(Node):
             'publish_rate_hz': repr(self.cfg['publish_rate_hz']),
             'max_tick_ms': f'{1e3 * self.max_tick_s:.3f}', 'last_error': self.last_error,
         }
+        periods, self._wall_periods = self._wall_periods, []
+        if periods:
+            jit = sorted(abs(d - self._period_ns * 1e-9) for d in periods)
+            values['publish_jitter_p99_ms'] = f'{1e3 * jit[int(0.99 * (len(jit) - 1))]:.3f}'
+            values['publish_jitter_max_ms'] = f'{1e3 * jit[-1]:.3f}'
+        values['samples_skipped'] = str(self.skipped)
         if s is not None:
             values.update({'frequency_hz': f'{s.frequency_hz:.4f}',
                            'q2_rad': f'{float(s.q[1]):.6f}',
@@ -173,7 +231,9 @@ class SimNode(Node):
         self.max_tick_s = 0.0
 
     def close(self) -> None:
-        """Nothing to release (no hardware); print the totals (the context may be gone)."""
+        """Stop and join the publisher thread; print the totals (the context may be gone)."""
+        self._running = False
+        self._thread.join(timeout=1.0)
         print(f'[sim_node] twin stopped after {self.published} samples (pid {os.getpid()})',
               file=sys.stderr, flush=True)
 

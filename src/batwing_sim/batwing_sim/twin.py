@@ -109,9 +109,20 @@ class Twin:
         self._advance_state(t_s)
         self.schedule.command(enable, frequency_hz, ramp_s, t_s)
 
+    def _reversals(self, ta: float, tb: float) -> list[float]:
+        """Zeros of q1_dot in (ta, tb): where the phase crosses k pi (or f reaches 0)."""
+        pa, pb = self.schedule.phase(ta), self.schedule.phase(tb)
+        ka, kb = math.floor(pa / math.pi), math.floor(pb / math.pi)
+        if ka == kb or pb <= pa:
+            return []
+        if kb - ka > 1:   # a step longer than half a stroke: fall back to sampling
+            return qd1_zeros(self._path, ta, tb, n_probe=8)
+        target = kb * math.pi
+        return [brentq(lambda t: self.schedule.phase(t) - target, ta, tb, xtol=1e-14)]
+
     def _step(self, u: float, ud: float, ta: float, tb: float) -> tuple[float, float]:
-        edges = [ta] + sorted(set(self.schedule.breakpoints(ta, tb))
-                              | set(qd1_zeros(self._path, ta, tb, n_probe=2))) + [tb]
+        extra = self.schedule.breakpoints(ta, tb) + self._reversals(ta, tb)
+        edges = [ta] + sorted(extra) + [tb]
         for a, b in zip(edges[:-1], edges[1:]):
             h = b - a
             if h <= 1e-12:
@@ -157,17 +168,19 @@ class Twin:
         p = self.params
         path = self._path(t)
         q, qd = model.on_manifold(p, u, ud, path)
-        sol = model.solve(p, q, qd, path, pv=self._pv, kernels=fast)
+        s = 1.0 if path[1] > 0.0 else (-1.0 if path[1] < 0.0 else 0.0)
+        qdd, lam, Qk, _, o = fast.solve_full(q, qd, path[2], s, self._pv)
         f = self.schedule.frequency(t)
         phase = self.schedule.phase(t) % (2.0 * math.pi)
-        cur = motor.currents(p.motor, float(sol.lagrange[0]), p.amplitude_rad * math.sin(phase),
+        cur = motor.currents(p.motor, float(lam[0]), p.amplitude_rad * math.sin(phase),
                              2.0 * math.pi * f, float(qd[0]))
+        c = model.constraint(p, q, path[0])
         self._seq += 1
         return TwinSample(
-            seq=self._seq, time_s=t, q=sol.q, qd=sol.qd, qdd=sol.qdd, lagrange=sol.lagrange,
-            aero_force=sol.aero_force, lift_n=sol.lift_n, drag_n=sol.drag_n,
-            center_of_pressure=sol.center_of_pressure,
-            membrane_generalized=sol.membrane_generalized[1:],
-            membrane_tension_n=sol.membrane_tension_n, tip=sol.tip, residual=sol.residual,
-            frequency_hz=f, phase_rad=phase, running=self.schedule.running(t),
+            seq=self._seq, time_s=t, q=q, qd=qd, qdd=qdd, lagrange=lam,
+            aero_force=o[0:3], lift_n=float(o[3]), drag_n=float(-o[4]),
+            center_of_pressure=o[5:8], membrane_generalized=Qk[1:],
+            membrane_tension_n=float(o[14] * p.c_r_m), tip=o[8:11],
+            residual=math.sqrt(float(c @ c)), frequency_hz=f, phase_rad=phase,
+            running=self.schedule.running(t),
             upstroke_current_a=cur.upstroke_a, downstroke_current_a=cur.downstroke_a)

@@ -11,4 +11,5 @@ sim_node:
     command_topic: /batwing/flap_command
     diagnostics_period_s: 1.0     # [s]
     publish_wing_state: true      # also /batwing/sim/wing_state (batwing_msgs/WingState)
+    max_lag_s: 0.5                # [s] further behind than this, skip ahead (counted) instead of catching up
     max_clock_jump_s: 5.0         # [s] larger forward clock jumps restart the twin

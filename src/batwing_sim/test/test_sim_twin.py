@@ -43,3 +43,19 @@ def test_twin_stops_and_refuses_bad_calls():
         tw.command(True, float('nan'), 0.5, 2.0)
     with pytest.raises(twin.TwinError, match='dt_s'):
         twin.Twin(p, dt_s=0.0)
+
+
+def test_compiled_full_solve_equals_model_solve():
+    from batwing_sim import fast, model
+    p = load_params()
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        qq, qdq = rng.uniform(-1, 1, 4), rng.uniform(-10, 10, 4)
+        path = (qq[0], qdq[0], rng.uniform(-300, 300))
+        ref = model.solve(p, qq, qdq, path)
+        qdd, lam, Qk, Qa, o = fast.solve_full(qq, qdq, path[2], float(np.sign(qdq[0])),
+                                              p.vector())
+        np.testing.assert_allclose(qdd, ref.qdd, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(lam, ref.lagrange, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(o[8:11], ref.tip, atol=1e-15)
+        np.testing.assert_allclose(Qk, ref.membrane_generalized, atol=1e-15)
