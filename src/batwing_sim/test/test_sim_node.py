@@ -1,0 +1,167 @@
+"""sim_node in-process over DDS: topics, names, rate, flap commands, use_sim_time, bad params.
+
+Domain: $BATWING_SIM_TEST_DOMAIN (default 13), discovery on localhost only.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+pytestmark = pytest.mark.ros
+
+DOMAIN = int(os.environ.get('BATWING_SIM_TEST_DOMAIN', '13'))
+
+
+def _wait(pred, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f'timed out after {timeout_s} s waiting for {what}')
+        time.sleep(0.01)
+
+
+@pytest.fixture()
+def graph():
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=DOMAIN)
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes = []
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set() and ctx.ok():
+            ex.spin_once(timeout_sec=0.01)
+
+    th = threading.Thread(target=spin, daemon=True)
+
+    def add(node):
+        nodes.append(node)
+        ex.add_node(node)
+        return node
+    th.start()
+    yield ctx, add
+    stop.set()
+    th.join(2.0)
+    for n in nodes:
+        if hasattr(n, 'close'):
+            n.close()
+        n.destroy_node()
+    ex.shutdown()
+    rclpy.try_shutdown(context=ctx)
+
+
+def _probe(ctx, add, name='sim_probe'):
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from batwing_common.qos import SAMPLES
+    from batwing_msgs.msg import MotorCurrents, WingState
+    got = {'js': [], 'ws': [], 'mc': []}
+    n = add(Node(name, context=ctx))
+    n.create_subscription(JointState, '/batwing/sim/joint_states',
+                          lambda m: got['js'].append(m), SAMPLES)
+    n.create_subscription(WingState, '/batwing/sim/wing_state',
+                          lambda m: got['ws'].append(m), SAMPLES)
+    n.create_subscription(MotorCurrents, '/batwing/sim/motor_currents',
+                          lambda m: got['mc'].append(m), SAMPLES)
+    return n, got
+
+
+def _t(stamp):
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+def test_topics_rate_names_and_flap_commands(graph):
+    from rclpy.parameter import Parameter
+
+    from batwing_common.qos import COMMANDS
+    from batwing_msgs.msg import FlapCommand
+    from batwing_sim.model import JOINT_NAMES
+    from batwing_sim.node import SimNode
+    ctx, add = graph
+    probe, got = _probe(ctx, add)
+    add(SimNode(context=ctx, parameter_overrides=[Parameter('publish_rate_hz', value=200.0)]))
+    _wait(lambda: len(got['js']) > 40 and len(got['mc']) > 40, 20.0, 'joint states')
+    js = got['js'][-1]
+    assert list(js.name) == list(JOINT_NAMES) and len(js.effort) == 4
+    stamps = [_t(m.header.stamp) for m in got['js'][-30:]]
+    periods = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert all(abs(d - 0.005) < 1e-6 for d in periods), periods
+    seqs = [m.seq for m in got['mc'][-30:]]
+    assert all(b == a + 1 for a, b in zip(seqs, seqs[1:]))
+    pub = probe.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+    cmd = FlapCommand()
+    cmd.enable, cmd.frequency_hz, cmd.ramp_s = True, 3.0, 0.2
+    _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'command subscriber')
+    pub.publish(cmd)
+    _wait(lambda: got['ws'] and got['ws'][-1].frequency_hz == pytest.approx(3.0), 10.0,
+          'frequency 3 Hz')
+    n0 = len(got['ws'])
+    _wait(lambda: len(got['ws']) > n0 + 80, 10.0, 'flapping samples')
+    q1 = [m.q[0] for m in got['ws'][n0:]]
+    assert max(q1) - min(q1) > 0.5                       # the shoulder sweeps
+    assert all(m.constraint_residual < 1e-6 for m in got['ws'][n0:])
+    cmd.enable, cmd.frequency_hz, cmd.ramp_s = False, 0.0, 0.1
+    pub.publish(cmd)
+    _wait(lambda: got['ws'][-1].frequency_hz == 0.0, 10.0, 'stopped')
+    bad = FlapCommand()
+    bad.enable, bad.frequency_hz, bad.ramp_s = True, float('nan'), 0.1
+    pub.publish(bad)
+    time_before = got['ws'][-1].header.stamp
+    _wait(lambda: _t(got['ws'][-1].header.stamp) > _t(time_before) + 0.1, 10.0, 'still running')
+    assert got['ws'][-1].frequency_hz == 0.0
+
+
+def test_paced_by_sim_time(graph):
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from batwing_sim.node import SimNode
+    ctx, add = graph
+    probe, got = _probe(ctx, add, 'sim_probe_clock')
+    clock_pub = probe.create_publisher(Clock, '/clock', 10)
+    sim = add(SimNode(context=ctx, parameter_overrides=[
+        Parameter('publish_rate_hz', value=100.0), Parameter('use_sim_time', value=True)]))
+    assert isinstance(sim, Node)
+    _wait(lambda: clock_pub.get_subscription_count() > 0, 10.0, '/clock subscriber')
+    t_ns = 100 * 10 ** 9
+    for _ in range(30):                 # let the node adopt the sim clock (it restarts there)
+        m = Clock()
+        m.clock.sec, m.clock.nanosec = divmod(t_ns, 10 ** 9)
+        clock_pub.publish(m)
+        time.sleep(0.01)
+    got['js'].clear()
+    start = t_ns
+    for _ in range(100):                # 1 s of sim time in 10 ms steps, 3x slower than real
+        t_ns += 10 ** 7
+        m = Clock()
+        m.clock.sec, m.clock.nanosec = divmod(t_ns, 10 ** 9)
+        clock_pub.publish(m)
+        time.sleep(0.03)
+    _wait(lambda: got['js'] and _t(got['js'][-1].header.stamp) >= (t_ns - 10 ** 7) * 1e-9,
+          10.0, 'samples up to the last sim time')
+    stamps = [_t(x.header.stamp) for x in got['js']]
+    inside = [s for s in stamps if start * 1e-9 < s <= t_ns * 1e-9]
+    assert 95 <= len(inside) <= 101, len(inside)   # 100 Hz of sim time, not of wall time
+    assert max(stamps) <= t_ns * 1e-9 + 1e-9       # never ahead of the sim clock
+
+
+def test_bad_parameter_is_refused(graph):
+    from rclpy.parameter import Parameter
+
+    from batwing_common.params import ParameterError
+    from batwing_sim.node import SimNode
+    ctx, _ = graph
+    with pytest.raises(ParameterError, match='publish_rate_hz'):
+        SimNode(context=ctx, parameter_overrides=[Parameter('publish_rate_hz', value=-5.0)])
+    with pytest.raises(ParameterError, match='params_file'):
+        SimNode(context=ctx, parameter_overrides=[Parameter('params_file', value='/nope.yaml')])
