@@ -155,6 +155,7 @@ def main() -> None:
     from rclpy.executors import SingleThreadedExecutor
     e = env()
     os.environ.update({k: e[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')})
+    library_cost_per_message(2000)  # warm-up (first calls of scipy/numpy paths)
     lib_us = library_cost_per_message()
     rclpy.init()
     node = rclpy.create_node('bench_analysis_live')
