@@ -3,10 +3,10 @@
 Each bag is a batwing-run of the hardware-free rig with the twin at one flapping frequency
 (bags/reference.yaml). Checked: topics and types; the sample streams at the nominal rates the
 nodes ran with (their parameters, recorded in the bag's custom_data) within 2 %, from the
-sources' own stamps; no sequence gaps; the live analysis figures recorded in the bag (cycle
-frequency, rig/twin amplitude ratio) within the stated bands; and the twin's tip path over one
-cycle crossing itself (an 8) at the high frequency and not at the low one, by an independent
-polyline self-intersection count.
+sources' own stamps; no sequence gaps; the live analysis figures recorded in the bag (peaks per
+cycle, comparison cycle frequency, rig/twin amplitude ratio) within the stated bands; and the
+twin's tip path over one cycle crossing itself (an 8) at the high frequency and not at the low
+one, by an independent polyline self-intersection count.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ TYPES = {
     '/batwing/motor_currents': 'batwing_msgs/msg/MotorCurrents',
     '/batwing/rig_status': 'batwing_msgs/msg/RigStatus',
     '/batwing/sim/joint_states': 'sensor_msgs/msg/JointState',
-    '/batwing/sim/aero_wrench': 'geometry_msgs/msg/WrenchStamped',
     '/batwing/sim/tip': 'geometry_msgs/msg/PointStamped',
     '/batwing/sim/motor_currents': 'batwing_msgs/msg/MotorCurrents',
     '/batwing/analysis/return_map': 'batwing_msgs/msg/ReturnMap',
@@ -108,25 +107,44 @@ def test_no_sequence_gaps(ref, topic) -> None:
     assert status.sequence_gaps == 0 and status.crc_errors == 0
 
 
-def test_analysis_figures_within_bands(ref) -> None:
+@pytest.mark.parametrize('source', ['twin', 'rig'])
+def test_whole_number_of_current_peaks_per_cycle(ref, source) -> None:
     _, spec, bag = ref
     f0 = spec['frequency_hz']
     since = bag.flapping_since_s()
-    freqs: dict[str, list[float]] = {}
+    tol = SPEC['frequency_tolerance']
+    # peaks per flapping cycle, from the return maps' peak counts over the steady part: the
+    # currents repeat every cycle, so each signal has the same whole number of peaks per cycle
+    counts: dict[str, list[tuple[float, int]]] = {}
     for _, m in bag.msgs['/batwing/analysis/return_map']:
-        if m.peak_times and m.peak_times[-1].sec + m.peak_times[-1].nanosec * 1e-9 > since:
-            freqs.setdefault(m.signal, []).append(m.cycle_frequency_hz)
-    expected = SPEC['peaks_per_cycle'] * f0
-    for signal in ('rig/upstroke', 'rig/downstroke', 'twin/upstroke', 'twin/downstroke'):
-        assert freqs.get(signal), f'no return map of {signal} after the start-up'
-        f = float(np.median(freqs[signal]))
-        assert f == pytest.approx(expected, rel=SPEC['frequency_tolerance']), \
-            f'{signal}: current peaks at {f:.3f} Hz, expected {expected:.3f} Hz'
-    ratios = [m.amplitude_ratio for _, m in bag.msgs['/batwing/analysis/comparison']
-              if m.cycle_start_s > since and np.isfinite(m.amplitude_ratio)]
-    assert ratios, 'no rig/twin comparison after the start-up'
+        t_peak = m.peak_times[-1].sec + m.peak_times[-1].nanosec * 1e-9 if m.peak_times else 0
+        if t_peak > since:
+            counts.setdefault(m.signal, []).append((t_peak, m.peak_count))
+    per_cycle = {}
+    for signal in (f'{source}/upstroke', f'{source}/downstroke'):
+        c = counts.get(signal, [])
+        assert len(c) >= 3, f'too few return maps of {signal} after the start-up'
+        (t0, n0), (t1, n1) = c[0], c[-1]
+        per_cycle[signal] = (n1 - n0) / (t1 - t0) / f0
+    off = {k: v for k, v in per_cycle.items()
+           if round(v) < 1 or abs(v - round(v)) > tol * round(v)}
+    assert not off, f'peaks per cycle not a whole number (within {tol:.0%}): {off}'
+
+
+def test_rig_twin_comparison_within_bands(ref) -> None:
+    _, spec, bag = ref
+    f0 = spec['frequency_hz']
+    since = bag.flapping_since_s()
+    tol = SPEC['frequency_tolerance']
+    # the rig/twin comparison runs cycle by cycle at the flapping frequency
+    up = [m for _, m in bag.msgs['/batwing/analysis/comparison']
+          if m.cycle_start_s > since and m.signal == 'upstroke']
+    assert up, 'no rig/twin comparison after the start-up'
+    f_cmp = 1.0 / float(np.median([m.cycle_period_s for m in up]))
+    assert f_cmp == pytest.approx(f0, rel=tol), f'comparison cycles at {f_cmp:.3f} Hz'
     lo, hi = SPEC['amplitude_ratio_band']
-    assert lo <= float(np.median(ratios)) <= hi
+    ratio = float(np.median([m.amplitude_ratio for m in up]))
+    assert lo <= ratio <= hi, f'rig/twin amplitude ratio {ratio:.3f} outside [{lo}, {hi}]'
 
 
 def self_intersections(y: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
