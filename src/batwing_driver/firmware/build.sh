@@ -2,6 +2,7 @@
 # Compiles the batwing firmware for the Arduino Uno with Debian's AVR toolchain (gcc-avr,
 # avr-libc, arduino-core-avr, arduino-mk) and prints its flash and RAM use.
 #   firmware/build.sh [OBJDIR]      default OBJDIR: firmware/batwing_fw/build-uno
+#   BW_EXTRA_CPPFLAGS=-DBW_BAUD=1000000UL firmware/build.sh DIR    a variant (other baud)
 # Last line: JSON {"elf":..., "flash_bytes":..., "flash_max":32256, "ram_bytes":..., ...}.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -19,7 +20,7 @@ if [ ${#missing[@]} -gt 0 ]; then
   exit 3
 fi
 mkdir -p "$objdir"
-make -C "$here/batwing_fw" OBJDIR="$objdir" -j2 >"$objdir/make.log" 2>&1 || {
+make -C "$here/batwing_fw" OBJDIR="$objdir" BW_EXTRA_CPPFLAGS="${BW_EXTRA_CPPFLAGS:-}" -j2 >"$objdir/make.log" 2>&1 || {
   tail -40 "$objdir/make.log" >&2
   echo "error: firmware build failed (log: $objdir/make.log)" >&2
   exit 1

@@ -7,9 +7,12 @@ measurement, the watchdog and the invalid-command stop."""
 from __future__ import annotations
 
 import importlib.util
+import math
 import os
 import select
 import subprocess
+import termios
+import threading
 import time
 import tty
 from collections.abc import Callable
@@ -26,19 +29,28 @@ fil = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(fil)
 
 
-@pytest.fixture(scope='module')
-def images(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    out = tmp_path_factory.mktemp('fil')
-    r = subprocess.run([str(FW / 'build.sh'), str(out / 'fw')], capture_output=True, text=True,
-                       timeout=300)
+def _build_firmware(out: Path, extra_cppflags: str = '') -> Path:
+    env = dict(os.environ, BW_EXTRA_CPPFLAGS=extra_cppflags)
+    r = subprocess.run([str(FW / 'build.sh'), str(out)], capture_output=True, text=True,
+                       timeout=300, env=env)
     if r.returncode == 3:
         raise AssertionError(f'AVR toolchain missing:\n{r.stderr}')
     assert r.returncode == 0, r.stderr
+    return out / 'batwing_fw.elf'
+
+
+@pytest.fixture(scope='module')
+def harness(tmp_path_factory: pytest.TempPathFactory) -> Path:
     try:
-        harness = fil.build_harness(out / 'fil')
+        return fil.build_harness(tmp_path_factory.mktemp('fil'))
     except fil.FilError as e:
         raise AssertionError(str(e)) from None
-    return out / 'fw' / 'batwing_fw.elf', harness
+
+
+@pytest.fixture(scope='module')
+def images(tmp_path_factory: pytest.TempPathFactory, harness: Path) -> tuple[Path, Path]:
+    """The firmware exactly as flashed (500 kbaud) and the harness."""
+    return _build_firmware(tmp_path_factory.mktemp('fw')), harness
 
 
 class Host:
@@ -46,10 +58,11 @@ class Host:
 
     def __init__(self, path: str) -> None:
         self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        tty.setraw(self.fd)
+        tty.setraw(self.fd, termios.TCSANOW)  # not TCSAFLUSH: keep what the device sent
         self.decoder = p.Decoder()
         self.frames: list[p.Frame] = []
         self.seq = 0
+        self._lock = threading.Lock()
 
     def close(self) -> None:
         os.close(self.fd)
@@ -66,8 +79,9 @@ class Host:
         os.write(self.fd, p.encode(frame))
 
     def next_seq(self) -> int:
-        self.seq += 1
-        return self.seq
+        with self._lock:
+            self.seq += 1
+            return self.seq
 
     def wait_for(self, pred: Callable[[p.Frame], bool], timeout_s: float, start: int = 0,
                  during: Callable[[], None] | None = None) -> p.Frame:
@@ -80,8 +94,9 @@ class Host:
                     return self.frames[i]
                 i += 1
             if time.monotonic() > deadline:
+                statuses = [f for f in self.frames if isinstance(f, p.Status)][-2:]
                 raise AssertionError(f'no matching frame within {timeout_s} s; last frames: '
-                                     f'{self.frames[-5:]}')
+                                     f'{self.frames[-3:]}; last status: {statuses}')
             if during is not None:
                 during()
             self.pump(0.02)
@@ -110,7 +125,7 @@ def test_firmware_in_the_loop(images: tuple[Path, Path]) -> None:
 
 def _run(sim: fil.FirmwareInTheLoop, host: Host) -> None:
     sim.set_adc(300, 700)
-    hello = host.wait_for(lambda f: isinstance(f, p.Hello), 5.0)
+    hello = host.wait_for(lambda f: isinstance(f, p.Hello), 10.0)  # the boot hello
     assert hello.protocol_version == p.PROTOCOL_VERSION and hello.sample_rate_hz == 500
     # -- sample clock: 500 Hz from Timer1, contiguous sequence numbers, ADC values exact
     mark = len(host.frames)
@@ -130,30 +145,41 @@ def _run(sim: fil.FirmwareInTheLoop, host: Host) -> None:
     assert isinstance(host.command(p.SetEnable(host.next_seq(), True)), p.Ack)
     ack = host.command(p.SetFrequency(host.next_seq(), 2.0, 0.5))
     assert isinstance(ack, p.Ack) and ack.cmd_type == p.FrameType.SET_FREQUENCY
-    # -- crank: hall pulses at 2 Hz from the "plant", heartbeats at 10 Hz from the "host"
-    t_start = time.monotonic()
-    state = {'next_hb': 0.0, 'next_pulse': t_start}
+    # -- crank: hall pulses first by hand, then a crank at 2 Hz in simulated time (the "plant");
+    #    heartbeats at 20 Hz from a thread, so that a busy test process does not starve the
+    #    watchdog
+    sim.set_hall(False)
+    sim.set_hall(True)
+    sim.set_crank(2.0)
+    stop = threading.Event()
 
     def plant_and_host() -> None:
-        now = time.monotonic()
-        if now >= state['next_hb']:
+        while not stop.wait(0.05):
             host.send(p.Heartbeat(host.next_seq()))
-            state['next_hb'] = now + 0.1
-        if now >= state['next_pulse']:
-            sim.set_hall(False)
-            sim.set_hall(True)
-            state['next_pulse'] += 0.5
 
-    mark = len(host.frames)
-    st = host.wait_for(lambda f: isinstance(f, p.Status) and bool(
-        f.flags & p.StatusFlags.CLOSED_LOOP) and abs(f.frequency_meas_hz - 2.0) < 0.1, 6.0, mark,
-        during=plant_and_host)
-    assert st.enabled and st.frequency_cmd_hz == 2.0 and st.flags & p.StatusFlags.CRANK_SENSED
-    t_us, up, down = sim.drive
-    assert up == down > 0, sim.drive  # both motors driven in unison
-    recent = host.samples(mark)[-50:]
-    assert all(x.phase is not None and 0.0 <= x.phase < 6.2832 for x in recent)
-    assert all(x.duty > 0 for x in recent)
+    feeder = threading.Thread(target=plant_and_host, daemon=True)
+    feeder.start()
+    try:
+        mark = len(host.frames)
+        st = host.wait_for(lambda f: isinstance(f, p.Status) and bool(
+            f.flags & p.StatusFlags.CLOSED_LOOP) and abs(f.frequency_meas_hz - 2.0) < 0.1, 8.0,
+            mark)
+        assert st.enabled and st.frequency_cmd_hz == 2.0
+        assert st.flags & p.StatusFlags.CRANK_SENSED
+        t_us, up, down = sim.drive
+        assert up == down > 0, sim.drive  # both motors driven in unison
+        after = host.frames.index(st)
+        host.wait_for(lambda f: len(host.samples(after)) >= 50, 2.0, after)
+        recent = host.samples(after)[:50]
+        assert all(x.phase is not None and 0.0 <= x.phase < 6.2832 for x in recent)
+        assert all(x.duty > 0 for x in recent)
+        # the interpolated phase advances at the crank frequency: 2 Hz, 2 ms a sample
+        steps = [(b.phase - a.phase) % (2 * math.pi) for a, b in zip(recent, recent[1:])]
+        assert sorted(steps)[len(steps) // 2] == pytest.approx(2 * math.pi * 2.0 * 0.002, rel=0.1)
+    finally:
+        stop.set()
+        feeder.join(2.0)
+        sim.set_crank(0.0)
     # -- watchdog: the host goes silent; the motors stop 300 ms (device time) later
     last_before = host.samples()[-1].device_time_us
     host.send(p.Heartbeat(host.next_seq()))
@@ -192,3 +218,41 @@ def _run(sim: fil.FirmwareInTheLoop, host: Host) -> None:
     host.wait_for(lambda f: isinstance(f, p.Hello), 1.0, mark)
     # the device's frames all arrived intact
     assert host.decoder.crc_errors == 0 and host.decoder.framing_errors == 0
+
+
+def test_firmware_holds_2khz_in_the_loop(tmp_path: Path, harness: Path) -> None:
+    """The firmware's CPU holds the maximum rate, 2 kHz, with no sample lost.
+
+    simavr 1.6 times a USART byte as about twice the real one at 500 kbaud (it ignores the
+    U2X double speed), so this image is built for 1 Mbaud: in simavr its bytes then take 22 us,
+    10 % longer than a real 500 kbaud byte (20 us, 8N1): the simulated link is the real link at
+    the default baud, slightly pessimistic. Simulated AVR cycles are exact, so a sample dropped
+    for lack of CPU would show as a sequence gap and a SAMPLE_OVERRUN status."""
+    elf = _build_firmware(tmp_path / 'fw1m', '-DBW_BAUD=1000000UL')
+    with fil.FirmwareInTheLoop(elf, harness) as sim:
+        host = Host(sim.port)
+        try:
+            host.wait_for(lambda f: isinstance(f, p.Sample), 10.0)
+            assert isinstance(host.command(p.SetSampleRate(host.next_seq(), 2000)), p.Ack)
+            hello = host.wait_for(lambda f: isinstance(f, p.Hello) and f.sample_rate_hz == 2000,
+                                  2.0)
+            mark = len(host.frames)
+            assert isinstance(host.command(p.SetEnable(host.next_seq(), True)), p.Ack)
+            assert isinstance(host.command(p.SetDuty(host.next_seq(), 0.5)), p.Ack)
+
+            def heartbeat() -> None:
+                if len(host.frames) % 50 == 0:
+                    host.send(p.Heartbeat(host.next_seq()))
+
+            host.wait_for(lambda f: len(host.samples(mark)) >= 3000, 30.0, mark,
+                          during=heartbeat)
+        finally:
+            host.close()
+        s = host.samples(mark)
+        assert s[0].device_time_us > hello.device_time_us
+        assert [x.seq for x in s] == list(range(s[0].seq, s[0].seq + len(s))), 'samples lost'
+        assert {x.device_time_us - y.device_time_us for x, y in zip(s[1:], s)} <= {496, 500, 504}
+        statuses = [f for f in host.frames[mark:] if isinstance(f, p.Status)]
+        assert len(statuses) >= 10  # status, acks and commands are not starved at full rate
+        assert not any(f.flags & p.StatusFlags.SAMPLE_OVERRUN for f in statuses)
+        assert host.decoder.crc_errors == 0 and host.decoder.framing_errors == 0

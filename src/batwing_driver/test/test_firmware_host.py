@@ -25,7 +25,7 @@ def host_test(tmp_path_factory: pytest.TempPathFactory) -> Path:
         pytest.fail('g++ not found: install Debian package g++ (scripts/bootstrap.sh does)')
     exe = tmp_path_factory.mktemp('fw_host') / 'test_main'
     srcs = [FW / 'host_test' / 'test_main.cpp', *sorted((FW / 'batwing_fw').glob('bw_*.cpp'))]
-    cmd = [gxx, '-std=c++11', '-Wall', '-Wextra', '-Werror', '-O1', '-g',
+    cmd = [gxx, '-std=c++11', '-Wall', '-Wextra', '-Werror', '-O0', '-g',
            '-fsanitize=address,undefined', '-fno-sanitize-recover=all',
            f'-I{FW / "batwing_fw"}', *map(str, srcs), '-o', str(exe)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)

@@ -11,7 +11,6 @@ MONITOR_BAUDRATE = 500000
 # Debian's core 1.8.x expects a newer avr-gcc than Debian's 5.4 (shared note):
 CXXFLAGS_STD = -std=gnu++11
 CPPFLAGS += -DDECIMAL_DIG=17
-# A 128-byte TX buffer holds five SAMPLE frames (22 bytes each) between loop passes.
-CPPFLAGS += -DSERIAL_TX_BUFFER_SIZE=128
-
+# Extra defines for variants (e.g. BW_EXTRA_CPPFLAGS=-DBW_BAUD=1000000UL); empty by default.
+CPPFLAGS += $(BW_EXTRA_CPPFLAGS)
 include /usr/share/arduino/Arduino.mk

@@ -11,6 +11,7 @@
 
 #include "bw_controller.h"
 #include "bw_protocol.h"
+#include "bw_uart_avr.h"
 
 namespace {
 
@@ -26,7 +27,10 @@ const uint8_t kPinLed = 13;      // on while the motors are enabled
 const uint8_t kAdcUp = 0;        // A0: upstroke motor current (L298N SENSE A)
 const uint8_t kAdcDown = 1;      // A1: downstroke motor current (L298N SENSE B)
 
-const uint32_t kBaud = 500000UL;
+#ifndef BW_BAUD
+#define BW_BAUD 500000UL  // PROTOCOL.md "Link"; override with BW_EXTRA_CPPFLAGS=-DBW_BAUD=...
+#endif
+const uint32_t kBaud = BW_BAUD;
 const uint32_t kTickUs = 2000UL;      // controller period
 const uint32_t kStatusUs = 100000UL;  // status period (10 Hz)
 
@@ -128,7 +132,7 @@ void apply_duty() {
 void send_frame(const bw::Frame& f) {
   uint8_t buf[bw::kMaxWireFrame];
   const size_t n = bw::encode(f, buf, sizeof buf);
-  if (n > 0) Serial.write(buf, n);  // blocks only while the TX buffer is full
+  if (n > 0) bw_uart::write(buf, n);  // waits only while the TX ring is full
 }
 
 void send_status(uint32_t now) {
@@ -158,10 +162,14 @@ void send_reply(const bw::Reply& r) {
   if (r.status) send_status(micros());
 }
 
+// Sends queued samples, at most kMaxSamplesPerPass per loop pass: when the CPU or the link is
+// saturated the ring would otherwise never empty and commands, ticks and status would starve.
+const uint8_t kMaxSamplesPerPass = 2;
+
 void send_samples() {
   const int wire = static_cast<int>(bw::kMaxWireFrame < 22 ? bw::kMaxWireFrame : 22);
-  while (g_tail != g_head) {
-    if (Serial.availableForWrite() < wire) return;  // never block on samples
+  for (uint8_t sent = 0; sent < kMaxSamplesPerPass && g_tail != g_head; ++sent) {
+    if (bw_uart::tx_free() < wire) return;  // never block on samples
     const RawSample& s = g_ring[g_tail];  // the ISR does not touch the tail slot
     bw::Frame f;
     f.type = bw::kSample;
@@ -228,8 +236,9 @@ void setup() {
   pinMode(kPinHall, INPUT_PULLUP);
   configure_pwm();
   apply_duty();  // motors off
-  Serial.begin(kBaud);
-  Serial.write(static_cast<uint8_t>(0));  // flush a half-received frame on the host
+  bw_uart::init(kBaud);
+  const uint8_t flush = 0;
+  bw_uart::write(&flush, 1);  // a delimiter: ends a half-received frame on the host
   configure_adc();
   configure_sample_timer(g_ctl.sample_rate_hz());
   attachInterrupt(digitalPinToInterrupt(kPinHall), on_hall, FALLING);
@@ -240,11 +249,9 @@ void setup() {
 }
 
 void loop() {
-  int avail = Serial.available();
-  while (avail-- > 0) {
-    const int c = Serial.read();
-    if (c < 0) break;
-    const bw::StreamDecoder::Result r = g_rx.feed(static_cast<uint8_t>(c));
+  uint8_t c;
+  for (uint8_t budget = 64; budget > 0 && bw_uart::read(&c); --budget) {
+    const bw::StreamDecoder::Result r = g_rx.feed(c);
     if (r == bw::StreamDecoder::kFrame) {
       send_reply(g_ctl.handle_command(g_rx.frame(), micros()));
     } else if (r == bw::StreamDecoder::kError) {

@@ -1,6 +1,7 @@
 /*
  * Firmware in the loop: runs the real batwing firmware ELF (ATmega328P, 16 MHz) in libsimavr,
- * in real time, with its UART bridged to a pseudo-terminal (uart_pty from libsimavrparts), its
+ * in real time, with its UART bridged to a pseudo-terminal (its own bridge, in the simulation
+ * thread: libsimavrparts' uart_pty drops bytes when its thread falls behind), its
  * current-sense ADC inputs and its crank hall input fed from stdin, and the motor drive it
  * applies (L298N enable PWM and direction pins) reported on stdout. A plant model (Python, the
  * driver's hardware-free rig) closes the loop: it reads "pwm" lines and writes "a"/"h" lines.
@@ -10,13 +11,17 @@
  * stdin, one command per line:
  *   a <up_counts> <down_counts>   ADC inputs A0 / A1 in counts of the 1.1 V reference (0..1023)
  *   h <0|1>                       hall sensor output on D2 (1 idle, 0 = magnet at the sensor)
+ *   k <hz>                        or: a crank turning at hz in simulated time, one 1 ms hall
+ *                                 pulse per turn (0 stops); exact even when the host lags
  *   q                             quit (EOF on stdin quits too)
- * stdout, one event per line, each starting with "bw " (uart_pty prints its own lines too):
+ * stdout, one event per line, each starting with "bw " (simavr prints a few lines of its own):
  *   bw pty <path>                              the device path (the pty's slave side)
  *   bw pwm <sim_us> <up_permille> <down_permille>  the motor drive changed (sign: direction)
- *   bw stat <sim_us> <wall_us>                 once a second: simulated vs wall time
+ *   bw stat <sim_us> <wall_us> <tx_bytes> <tx_dropped>   once a second: simulated and wall
+ *                                time, bytes the USART sent, bytes dropped (nobody read the pty)
  *   bw exit <reason>
  * --fast: do not pace the simulation to the wall clock.
+ * BW_FIL_PROFILE=<file>: write a statistical profile of the program counter at exit.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -31,9 +36,12 @@
 
 #include "avr_adc.h"
 #include "avr_ioport.h"
+#include "avr_uart.h"
 #include "sim_avr.h"
+#include "sim_cycle_timers.h"
 #include "sim_elf.h"
-#include "parts/uart_pty.h"
+#include <pty.h>
+#include <termios.h>
 
 /* ATmega328P data-space register addresses (datasheet, register summary). */
 enum {
@@ -46,6 +54,57 @@ enum {
 enum { kCOM2A1 = 7, kCOM2B1 = 5 };
 
 static const uint32_t kFreq = 16000000UL;
+
+/* ---- UART <-> pty bridge ---- */
+static uint8_t g_out[1 << 16]; /* device -> host, 1.5 s at 2 kHz sampling */
+static size_t g_out_len = 0;
+static uint64_t g_out_dropped = 0;
+static uint64_t g_out_total = 0; /* bytes the USART sent */
+static uint8_t g_in[4096]; /* host -> device, waiting for the USART to take them */
+static size_t g_in_len = 0, g_in_pos = 0;
+static int g_xon = 1;
+
+static void uart_out_hook(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)param;
+  ++g_out_total;
+  if (g_out_len < sizeof g_out)
+    g_out[g_out_len++] = (uint8_t)value;
+  else
+    ++g_out_dropped;
+}
+static void uart_xon_hook(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)value;
+  (void)param;
+  g_xon = 1;
+}
+static void uart_xoff_hook(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)value;
+  (void)param;
+  g_xon = 0;
+}
+
+/* Moves bytes between the pty master and the simulated USART (called between slices). */
+static void pump_pty(avr_t* avr, int master, avr_irq_t* uart_in) {
+  while (g_out_len > 0) {
+    const ssize_t w = write(master, g_out, g_out_len);
+    if (w <= 0) {
+      if (w < 0 && errno == EIO) g_out_len = 0; /* no one has the slave open: discard */
+      break;
+    }
+    memmove(g_out, g_out + w, g_out_len - (size_t)w);
+    g_out_len -= (size_t)w;
+  }
+  if (g_in_pos == g_in_len) {
+    g_in_pos = 0;
+    const ssize_t r = read(master, g_in, sizeof g_in);
+    g_in_len = r > 0 ? (size_t)r : 0;
+  }
+  while (g_xon && g_in_pos < g_in_len) avr_raise_irq(uart_in, g_in[g_in_pos++]);
+  (void)avr;
+}
 static const uint32_t kAdcRefMv = 1100;
 static volatile sig_atomic_t g_stop = 0;
 
@@ -58,6 +117,26 @@ static uint64_t wall_us(void) {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
   return (uint64_t)ts.tv_sec * 1000000ULL + (uint64_t)ts.tv_nsec / 1000ULL;
+}
+
+/* ---- constant-speed crank (the "k" command), timed in simulated cycles ---- */
+static double g_crank_hz = 0.0;
+static avr_irq_t* g_hall_irq = NULL;
+
+static avr_cycle_count_t hall_release(avr_t* avr, avr_cycle_count_t when, void* param) {
+  (void)avr;
+  (void)when;
+  (void)param;
+  avr_raise_irq(g_hall_irq, 1);
+  return 0;
+}
+
+static avr_cycle_count_t crank_turn(avr_t* avr, avr_cycle_count_t when, void* param) {
+  (void)param;
+  if (g_crank_hz <= 0.0) return 0;
+  avr_raise_irq(g_hall_irq, 0);
+  avr_cycle_timer_register_usec(avr, 1000, hall_release, NULL);
+  return when + (avr_cycle_count_t)((double)kFreq / g_crank_hz + 0.5);
 }
 
 /* Counts -> millivolts such that simavr's (mv * 1023) / 1100 gives back the counts. */
@@ -98,6 +177,16 @@ static int handle_line(avr_t* avr, const char* line) {
     avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), counts_to_mv(b));
   } else if (line[0] == 'h' && sscanf(line + 1, "%ld", &a) == 1) {
     avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2), a ? 1 : 0);
+  } else if (line[0] == 'k') {
+    double hz = 0.0;
+    if (sscanf(line + 1, "%lf", &hz) == 1 && hz >= 0.0 && hz <= 100.0) {
+      const int was_running = g_crank_hz > 0.0;
+      g_crank_hz = hz;
+      if (hz > 0.0 && !was_running)
+        avr_cycle_timer_register(avr, (avr_cycle_count_t)((double)kFreq / hz), crank_turn, NULL);
+    } else {
+      fprintf(stderr, "bw_fil: bad crank frequency in '%s'\n", line);
+    }
   } else if (line[0] == 'q') {
     return 0;
   } else if (line[0] != '\0') {
@@ -138,21 +227,51 @@ int main(int argc, char** argv) {
   avr->vcc = avr->avcc = avr->aref = 5000;
   avr->log = LOG_ERROR;
 
+  g_hall_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);
   /* Idle inputs: hall high (pull-up, no magnet), currents 0. */
   avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2), 1);
   avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0), 0);
   avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), 0);
 
-  static uart_pty_t pty;
-  uart_pty_init(avr, &pty);
-  uart_pty_connect(&pty, '0');
-  printf("bw pty %s\n", pty.port[0].slavename);
+  int master = -1, slave = -1;
+  char slave_name[128];
+  if (openpty(&master, &slave, slave_name, NULL, NULL) < 0) {
+    fprintf(stderr, "bw_fil: openpty: %s\n", strerror(errno));
+    return 2;
+  }
+  struct termios tio;
+  tcgetattr(slave, &tio);
+  cfmakeraw(&tio);
+  tcsetattr(slave, TCSANOW, &tio);
+  /* The slave stays open here too, so output queues in the pty until the host opens it by
+   * name (like a USB serial adapter's buffer) instead of failing with EIO. */
+  fcntl(master, F_SETFL, fcntl(master, F_GETFL) | O_NONBLOCK);
+  /* Binary data: no stdio echo of the UART. And no "poll sleep": simavr usleep()s on UCSR0A
+   * reads while the UART is idle; pacing is done here instead. */
+  uint32_t uart_flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &uart_flags);
+  uart_flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POOL_SLEEP);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &uart_flags);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                          uart_out_hook, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                          uart_xon_hook, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                          uart_xoff_hook, NULL);
+  avr_irq_t* uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+  printf("bw pty %s\n", slave_name);
   fflush(stdout);
 
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
   signal(SIGPIPE, SIG_IGN);
   fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);
+
+  /* BW_FIL_PROFILE=<file>: sample the program counter every ~97 cycles; written at exit as
+   * "<byte address hex> <count>" lines (firmware/simavr/profile.py maps them to functions). */
+  const char* prof_path = getenv("BW_FIL_PROFILE");
+  uint32_t* prof_hist = prof_path ? calloc(0x4000, sizeof(uint32_t)) : NULL;
+  avr_cycle_count_t prof_next = 0;
 
   char line[256];
   size_t line_len = 0;
@@ -171,11 +290,16 @@ int main(int argc, char** argv) {
     while (avr->cycle < target) {
       state = avr_run(avr);
       if (state == cpu_Done || state == cpu_Crashed) break;
+      if (prof_hist && avr->cycle >= prof_next) { /* statistical PC profile */
+        prof_hist[(avr->pc >> 1) & 0x3FFF]++;
+        prof_next = avr->cycle + 97;
+      }
     }
     if (state == cpu_Done || state == cpu_Crashed) {
       reason = state == cpu_Crashed ? "crashed" : "done";
       break;
     }
+    pump_pty(avr, master, uart_in);
     /* commands from the plant */
     int quit = 0;
     for (;;) {
@@ -210,14 +334,27 @@ int main(int argc, char** argv) {
     }
     const uint64_t w = wall_us() - t0;
     if (sim_us >= next_stat_us) {
-      printf("bw stat %llu %llu\n", (unsigned long long)sim_us, (unsigned long long)w);
+      printf("bw stat %llu %llu %llu %llu\n", (unsigned long long)sim_us,
+             (unsigned long long)w, (unsigned long long)g_out_total,
+             (unsigned long long)g_out_dropped);
       fflush(stdout);
       next_stat_us += 1000000ULL;
     }
     if (!fast && sim_us > w + 200) usleep((useconds_t)(sim_us - w));
   }
+  if (prof_hist) {
+    FILE* f = fopen(prof_path, "w");
+    if (f) {
+      for (int i = 0; i < 0x4000; ++i)
+        if (prof_hist[i]) fprintf(f, "%05x %u\n", i * 2, prof_hist[i]);
+      fclose(f);
+    }
+    free(prof_hist);
+  }
   printf("bw exit %s\n", reason);
   fflush(stdout);
-  uart_pty_stop(&pty);
+  pump_pty(avr, master, uart_in);
+  close(master);
+  close(slave);
   return state == cpu_Crashed ? 1 : 0;
 }

@@ -5,6 +5,7 @@ simavr, get its serial device (a pty), feed its ADC and crank hall input, watch 
         port = fil.port                  # open with pyserial / os.open like a real board
         fil.set_adc(up_counts, down_counts)
         fil.set_hall(False)              # magnet at the sensor (active low)
+        fil.set_crank(2.0)               # or a crank at 2 Hz, timed in simulated time
         fil.drive                        # latest (sim_time_us, up_permille, down_permille)
 
 A plant model (e.g. the driver's hardware-free rig) reads ``drive`` (or passes ``on_drive``) and
@@ -50,6 +51,8 @@ class FirmwareInTheLoop:
         self.port = ''
         self.drive: tuple[int, int, int] = (0, 0, 0)
         self.sim_wall: tuple[int, int] = (0, 0)  # last "stat": (sim_us, wall_us)
+        self.tx_bytes = 0  # bytes the simulated USART sent (at the last stat)
+        self.tx_dropped = 0  # device bytes the harness dropped (nobody read the pty)
         self.exit_reason = ''
         self._proc: subprocess.Popen[str] | None = None
         self._reader: threading.Thread | None = None
@@ -92,6 +95,8 @@ class FirmwareInTheLoop:
                     self.on_drive(*d)
             elif parts[1] == 'stat':
                 self.sim_wall = (int(parts[2]), int(parts[3]))
+                self.tx_bytes = int(parts[4])
+                self.tx_dropped = int(parts[5])
             elif parts[1] == 'exit':
                 self.exit_reason = parts[2]
         self._ready.set()
@@ -109,6 +114,12 @@ class FirmwareInTheLoop:
     def set_hall(self, level: bool) -> None:
         """Hall sensor output on D2: True idle (high), False magnet at the sensor."""
         self._send(f'h {1 if level else 0}')
+
+    def set_crank(self, frequency_hz: float) -> None:
+        """A crank turning at frequency_hz in simulated time: one hall pulse a turn (0 stops).
+
+        Timed by the simulator, so exact even when this process or the simulation lags."""
+        self._send(f'k {float(frequency_hz):.6f}')
 
     def alive(self) -> bool:
         return self._proc is not None and self._proc.poll() is None
