@@ -61,6 +61,7 @@ def main() -> None:
         'target_wing_s_per_wall_s': 2000.0, 'meets_target': bool(best_par >= 2000.0),
         'finite': bool(np.all(np.isfinite(us))),
     }
+    out['load_average_1min'] = os.getloadavg()[0]
     print(json.dumps(out))
 
 

@@ -89,6 +89,7 @@ def main() -> None:
         'steps_per_s_fast_default_dt': round(fast_dt / dt),
     }
     _ = np
+    out['load_average_1min'] = os.getloadavg()[0]
     print(json.dumps(out))
 
 

@@ -118,6 +118,9 @@ class Twin:
         if kb - ka > 1:   # a step longer than half a stroke: fall back to sampling
             return qd1_zeros(self._path, ta, tb, n_probe=8)
         target = kb * math.pi
+        fa, fb = pa - target, pb - target
+        if not (fa < 0.0 < fb):      # the reversal sits on a step end (rounding): no split
+            return []
         return [brentq(lambda t: self.schedule.phase(t) - target, ta, tb, xtol=1e-14)]
 
     def _step(self, u: float, ud: float, ta: float, tb: float) -> tuple[float, float]:

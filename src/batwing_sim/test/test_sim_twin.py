@@ -59,3 +59,12 @@ def test_compiled_full_solve_equals_model_solve():
         np.testing.assert_allclose(lam, ref.lagrange, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(o[8:11], ref.tip, atol=1e-15)
         np.testing.assert_allclose(Qk, ref.membrane_generalized, atol=1e-15)
+
+
+def test_reversal_on_a_step_end_is_handled():
+    """Stroke reversals that land on the step grid (phase = k pi at t_k) need no split."""
+    p = load_params()
+    tw = twin.Twin(p, u0=0.06, ud0=0.0)
+    tw.command(True, p.frequency_hz, 0.0, 0.0)
+    s = tw.advance_to(4.0)            # 0.2 s half period = 80 steps of 2.5 ms exactly
+    assert np.isfinite(s.q).all() and s.time_s == 4.0
