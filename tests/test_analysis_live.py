@@ -45,6 +45,7 @@ def _diag_values(arr, source):
 def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_node, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile
     from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -71,7 +72,9 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     clock = rclpy_node.get_clock()
     map_sub = rclpy_node.create_subscription(
         ReturnMap, '/batwing/analysis/return_map',
-        lambda raw: maps.append((clock.now().nanoseconds, raw)), STATUS, raw=True)
+        lambda raw: maps.append((clock.now().nanoseconds, raw)),
+        QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
+                   durability=STATUS.durability), raw=True)
     rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     executor = SingleThreadedExecutor(context=rclpy_node.context)
     executor.add_node(rclpy_node)

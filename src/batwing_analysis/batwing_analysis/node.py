@@ -21,6 +21,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
@@ -32,6 +33,13 @@ from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
 from batwing_analysis.return_map import CycleComparator
 
 SOURCES = ('rig', 'twin')
+#: SAMPLES with a deeper local history: 2 s at 1 kHz rides out a stalled worker thread
+#: (history depth is local to the subscriber and does not affect QoS compatibility).
+INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES.reliability,
+                        durability=SAMPLES.durability)
+#: STATUS with a deeper history, so that a burst of peaks never overwrites an undelivered map.
+RESULTS_QOS = QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
+                         durability=STATUS.durability)
 MOTORS = ('upstroke', 'downstroke')
 
 SPECS = (
@@ -139,18 +147,19 @@ class AnalysisNode(Node):
         self.comparisons_published = 0
         self._drained = _DrainedByWorker()
         self._subs = {
-            s: self.create_subscription(MotorCurrents, p[f'{s}_topic'], _never_called, SAMPLES,
-                                        callback_group=self._drained)
+            s: self.create_subscription(MotorCurrents, p[f'{s}_topic'], _never_called,
+                                        INTAKE_QOS, callback_group=self._drained)
             for s in SOURCES}
         self._joint_sub = None
         if joints:
             self._joint_sub = self.create_subscription(
-                JointState, p['joint_states_topic'], _never_called, SAMPLES,
+                JointState, p['joint_states_topic'], _never_called, INTAKE_QOS,
                 callback_group=self._drained)
         self._pub_lowpass = {s: self.create_publisher(MotorCurrents, p[f'lowpass_{s}_topic'],
                                                       SAMPLES) for s in SOURCES}
-        self._pub_map = self.create_publisher(ReturnMap, p['return_map_topic'], STATUS)
-        self._pub_cmp = self.create_publisher(CycleComparison, p['comparison_topic'], STATUS)
+        self._pub_map = self.create_publisher(ReturnMap, p['return_map_topic'], RESULTS_QOS)
+        self._pub_cmp = self.create_publisher(CycleComparison, p['comparison_topic'],
+                                              RESULTS_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._lock = threading.Lock()
