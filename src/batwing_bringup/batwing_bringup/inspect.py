@@ -83,8 +83,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_hz.add_argument('topic')
     p_hz.add_argument('-w', '--window', type=float, default=1.0, help='report period [s]')
     p_hz.add_argument('-n', '--reports', type=int, default=0, help='stop after N reports')
-    for p in (p_list, p_info, p_echo, p_hz):
-        p.add_argument('--wait', type=float, default=2.0, help='discovery time [s]')
+    p_list.add_argument('--wait', type=float, default=2.0, help='discovery time [s]')
+    for p in (p_info, p_echo, p_hz):
+        p.add_argument('--wait', type=float, default=10.0,
+                       help='how long to wait for the topic to appear [s]')
     args = ap.parse_args(list(sys.argv[1:] if argv is None else argv))
 
     import rclpy
@@ -100,9 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             for name, types in sorted(node.get_topic_names_and_types()):
                 print(f'{name} [{", ".join(types)}]' if args.show_types else name)
             return 0
-        msgtype = _wait_for_type(node, args.topic, max(args.wait, 5.0))
+        msgtype = _wait_for_type(node, args.topic, args.wait)
         if args.cmd == 'info':
-            time.sleep(min(args.wait, 1.0))
+            time.sleep(0.5)  # the other endpoints of the topic
             print(f'Type: {msgtype}')
             for label, infos in (('Publisher', node.get_publishers_info_by_topic(args.topic)),
                                  ('Subscription',
