@@ -240,9 +240,12 @@ def test_firmware_holds_2khz_in_the_loop(tmp_path: Path, harness: Path) -> None:
             assert isinstance(host.command(p.SetEnable(host.next_seq(), True)), p.Ack)
             assert isinstance(host.command(p.SetDuty(host.next_seq(), 0.5)), p.Ack)
 
-            def heartbeat() -> None:
-                if len(host.frames) % 50 == 0:
+            next_hb = [0.0]
+
+            def heartbeat() -> None:  # 20 Hz
+                if time.monotonic() >= next_hb[0]:
                     host.send(p.Heartbeat(host.next_seq()))
+                    next_hb[0] = time.monotonic() + 0.05
 
             host.wait_for(lambda f: len(host.samples(mark)) >= 3000, 30.0, mark,
                           during=heartbeat)
