@@ -205,3 +205,14 @@ def test_cutoff_at_nyquist_exits_2_naming_the_parameter(start_node):
     assert code == 2, proc.output()
     lines = [ln for ln in proc.output().splitlines() if 'cutoff_hz' in ln]
     assert len(lines) == 1 and '250.0' in lines[0] and 'Nyquist' in lines[0], proc.output()
+
+
+def test_sigterm_exits_0_within_2_s(start_node):
+    import signal
+    proc = start_node('batwing_analysis', 'analysis_node')
+    proc.wait_for_output(r'analysing /batwing/motor_currents', timeout_s=20.0)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    code = proc.proc.wait(timeout=10)
+    assert code == 0, proc.output()[-3000:]
+    assert time.monotonic() - t0 < 2.0
