@@ -106,3 +106,39 @@ def test_cpp_and_python_agree_on_random_frames(host_test: Path) -> None:
         ints = [x for x in frame.STRUCT.unpack_from(raw, 2) if not isinstance(x, bytes)]
         assert [int(x) for x in parts[2:2 + len(ints)]] == ints, (wire.hex(), line)
         assert parts[-1] == wire.hex(), 'C++ re-encoding differs from the Python wire bytes'
+
+
+def test_firmware_ramp_follows_the_twin_schedule(host_test: Path) -> None:
+    """The firmware's frequency ramp and batwing_sim's FlapSchedule (MODEL.md, "Flap schedule")
+    give the same f(t) for the same commands: ramps started mid-ramp from the current value,
+    steps, and a stop (FlapCommand enable=false ramp_s=r is SetFrequency(0, r) on the wire)."""
+    from batwing_sim.schedule import FlapSchedule
+
+    rng = random.Random(11)
+    sched = FlapSchedule(max_frequency_hz=6.0)
+    script: list[str] = []
+    probes: list[float] = []
+    t_ms = 0
+    for _ in range(40):
+        t_ms += rng.randrange(1, 3000)
+        stop = rng.random() < 0.15
+        f_mhz = 0 if stop else rng.randrange(100, 6000)
+        ramp_ms = rng.choice([0, rng.randrange(1, 4000)])
+        sched.command(not stop, f_mhz / 1000, ramp_ms / 1000, t_ms / 1000)
+        script.append(f'cmd {t_ms * 1000} {f_mhz} {ramp_ms}')
+        for _ in range(5):  # probe inside and after the ramp, before the next command
+            tp = t_ms + rng.randrange(0, 3000)
+            probes.append(tp / 1000)
+            script.append(f'at {tp * 1000}')
+        # later commands must not come before the probes of this one
+        t_ms = max(t_ms, int(max(probes[-5:]) * 1000))
+        expected = [sched.frequency(tp) for tp in probes[-5:]]
+        script.append('#' + ' '.join(map(repr, expected)))
+    lines = [ln for ln in script if not ln.startswith('#')]
+    r = subprocess.run([str(host_test), '--ramp'], input='\n'.join(lines) + '\n',
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    got = [float(x) for x in r.stdout.split()]
+    want = [float(x) for ln in script if ln.startswith('#') for x in ln[1:].split()]
+    assert len(got) == len(want) == 200
+    assert got == pytest.approx(want, abs=2e-4)  # float32 on the device

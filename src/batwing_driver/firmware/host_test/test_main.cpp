@@ -3,6 +3,7 @@
 //   test_main <path to test/vectors/frames.json>     all tests, exit 0 if all pass
 //   test_main --decode                               stdin: wire hex per line; stdout: the
 //                                                    decoded payload integers (cross-check)
+//   test_main --ramp                                 the controller's ramp on a command script
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -601,10 +602,36 @@ int decode_lines() {
   return 0;
 }
 
+// stdin: "cmd <t_us> <mHz> <ms>" (a SetFrequency at t) or "at <t_us>"; stdout per "at": the
+// controller's ramped set-point [Hz]. Enabled at t = 0. For the cross-check against the twin's
+// FlapSchedule (test_firmware_host.py).
+int ramp_lines() {
+  bw::Controller c;
+  c.handle_command(cmd_enable(1, true), 0);
+  std::string word;
+  unsigned long long t = 0, mhz = 0, ms = 0;
+  uint16_t seq = 2;
+  while (std::cin >> word) {
+    if (word == "cmd" && std::cin >> t >> mhz >> ms) {
+      bw::Frame f = cmd_freq(seq++, 0.0, 0.0);
+      f.u.set_frequency.frequency_mhz = static_cast<uint16_t>(mhz);
+      f.u.set_frequency.ramp_ms = static_cast<uint16_t>(ms);
+      const bw::Reply r = c.handle_command(f, static_cast<uint32_t>(t));
+      if (!r.ack) std::printf("nack\n");
+    } else if (word == "at" && std::cin >> t) {
+      std::printf("%.6f\n", static_cast<double>(c.setpoint_hz(static_cast<uint32_t>(t))));
+    } else {
+      return 2;
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   if (argc == 2 && std::string(argv[1]) == "--decode") return decode_lines();
+  if (argc == 2 && std::string(argv[1]) == "--ramp") return ramp_lines();
   if (argc != 2) {
     std::fprintf(stderr, "usage: %s <frames.json> | --decode\n", argv[0]);
     return 2;
