@@ -1,14 +1,15 @@
 """sim_node: the digital twin on ROS, following /batwing/flap_command like the rig does.
 
-A publishing thread paced by the node's clock (ROS time: ``use_sim_time`` works, via
-``Clock.sleep_until``) wakes at every sample time t_k = t_0 + k / ``publish_rate_hz``, advances
-the twin to exactly t_k (RK4 at its own ``dt_s``) and publishes the sample, stamped t_k, on
-/batwing/sim/{joint_states, aero_wrench, tip, motor_currents, wing_state}. A late wake-up
-publishes the due samples at once (no gaps; more than ``max_lag_s`` behind, it skips ahead and
-counts it). The executor runs the flap-command subscription and the /diagnostics timer; a lock
-guards the twin. Flap commands act at their arrival time. All physics is in the ROS-free
-:mod:`batwing_sim.twin`. (A thread rather than an executor timer: the sample grid stays exact
-and the executor's per-callback overhead stays off the 500-1000 Hz path.)
+A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` it sleeps with
+``Clock.sleep_until``, otherwise with a plain sleep on the same system time) wakes at every
+sample time t_k = t_0 + k / ``publish_rate_hz``, advances the twin to exactly t_k (RK4 at its
+own ``dt_s``) and publishes the sample, stamped t_k, on /batwing/sim/{joint_states,
+aero_wrench, tip, motor_currents, wing_state}. A late wake-up publishes the due samples at once
+(no gaps; more than ``max_lag_s`` behind, it skips ahead and counts it). The executor runs the
+flap-command subscription and the /diagnostics timer; a lock guards the twin. Flap commands act
+at their arrival time. All physics is in the ROS-free :mod:`batwing_sim.twin`. (A thread rather
+than an executor timer: the sample grid stays exact and the executor's per-callback overhead
+stays off the 500-1000 Hz path.)
 """
 
 from __future__ import annotations
@@ -147,8 +148,11 @@ class SimNode(Node):
                 target = self._origin_ns + self._k * self._period_ns
                 now = clock.now().nanoseconds
                 if now < target:
-                    clock.sleep_until(Time(nanoseconds=target, clock_type=clock.clock_type),
-                                      self.context)
+                    if getattr(clock, 'ros_time_is_active', False):
+                        clock.sleep_until(Time(nanoseconds=target, clock_type=clock.clock_type),
+                                          self.context)
+                    else:          # system time: a plain sleep is cheaper than a clock event
+                        time.sleep(min((target - now) * 1e-9, 0.05))
                     continue       # re-read the clock (woken by a time jump or shutdown)
                 self._tick(now, target)
         except Exception as exc:  # noqa: BLE001 - shutdown races end the loop, anything else logged
