@@ -149,8 +149,14 @@ def main() -> int:
     lossless = [r['achieved_send_rate_hz'] for r in results if r['lost'] == 0]
     best = max(lossless, default=0.0)
     base_rate = baseline[0]['received'] / max(args.seconds, 1e-9)
+    marginal = None
+    if len(results) >= 2 and results[-1]['recorded'] > results[0]['recorded']:
+        # CPU per message without the process start-up (imports, discovery): the slope
+        marginal = round((results[-1]['recorder_cpu_s'] - results[0]['recorder_cpu_s'])
+                         / (results[-1]['recorded'] - results[0]['recorded']) * 1e6, 1)
     print(json.dumps({
         'benchmark': 'recorder_throughput',
+        'recorder_marginal_cpu_us_per_msg': marginal,
         'recorder': results,
         'baseline_executor_10k': baseline[0],
         'max_lossless_rate_msg_per_s': best,
