@@ -11,6 +11,7 @@ import math
 import os
 import select
 import subprocess
+import sys
 import termios
 import threading
 import time
@@ -259,3 +260,59 @@ def test_firmware_holds_2khz_in_the_loop(tmp_path: Path, harness: Path) -> None:
         assert len(statuses) >= 10  # status, acks and commands are not starved at full rate
         assert not any(f.flags & p.StatusFlags.SAMPLE_OVERRUN for f in statuses)
         assert host.decoder.crc_errors == 0 and host.decoder.framing_errors == 0
+
+
+HOST_SCRIPT = r'''
+import os, sys, termios, time, tty
+sys.path.insert(0, sys.argv[2])
+from batwing_driver import protocol as p
+fd = os.open(sys.argv[1], os.O_RDWR | os.O_NOCTTY)
+tty.setraw(fd, termios.TCSANOW)
+os.write(fd, p.encode(p.SetEnable(1, True)) + p.encode(p.SetDuty(2, 0.5)))
+seq = 3
+while True:  # heartbeats at 20 Hz until killed
+    os.write(fd, p.encode(p.Heartbeat(seq)))
+    seq = (seq + 1) % 65536
+    time.sleep(0.05)
+'''
+
+
+def test_watchdog_stops_the_motors_when_the_host_is_killed(images: tuple[Path, Path]) -> None:
+    """A host process drives the real firmware, then dies by SIGKILL: the motors stop within
+    the 300 ms watchdog (simulated time), and the next status reports the trip."""
+    elf, harness = images
+    pkg = str(Path(p.__file__).resolve().parents[1])
+    with fil.FirmwareInTheLoop(elf, harness) as sim:
+        watcher = Host(sim.port)  # reads the device's frames; sends nothing
+        proc = subprocess.Popen([sys.executable, '-c', HOST_SCRIPT, sim.port, pkg])
+        try:
+            deadline = time.monotonic() + 15.0
+
+            def running() -> bool:  # duty 0.5 on both: PWM 128/255 read back from Timer2
+                _, up, down = sim.drive
+                return up == down and abs(up - 500) <= 4
+
+            while not running():
+                assert time.monotonic() < deadline, f'motors never started: {sim.drive}'
+                assert proc.poll() is None, 'host process died'
+                watcher.pump(0.02)
+            time.sleep(0.5)  # the host runs a while (heartbeats keep the motors on)
+            assert running(), sim.drive
+            proc.kill()
+            proc.wait(5)
+            killed_us = sim.sim_time_us()
+            deadline = time.monotonic() + 15.0
+            while sim.drive[1:] != (0, 0):
+                assert time.monotonic() < deadline, 'the motors did not stop'
+                watcher.pump(0.02)
+            stopped_us = sim.drive[0]
+            trip = watcher.wait_for(lambda f: isinstance(f, p.Status) and f.watchdog_tripped,
+                                    5.0)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5)
+            watcher.close()
+    # the last heartbeat arrived at most 50 ms (+ link latency) before the kill
+    assert 0.20 <= (stopped_us - killed_us) / 1e6 <= 0.31, (killed_us, stopped_us)
+    assert trip.watchdog_trips == 1 and not trip.enabled and trip.duty == 0.0

@@ -13,12 +13,14 @@
  *   h <0|1>                       hall sensor output on D2 (1 idle, 0 = magnet at the sensor)
  *   k <hz>                        or: a crank turning at hz in simulated time, one 1 ms hall
  *                                 pulse per turn (0 stops); exact even when the host lags
+ *   t                             print the simulated time now ("bw time")
  *   q                             quit (EOF on stdin quits too)
  * stdout, one event per line, each starting with "bw " (simavr prints a few lines of its own):
  *   bw pty <path>                              the device path (the pty's slave side)
  *   bw pwm <sim_us> <up_permille> <down_permille>  the motor drive changed (sign: direction)
  *   bw stat <sim_us> <wall_us> <tx_bytes> <tx_dropped>   once a second: simulated and wall
  *                                time, bytes the USART sent, bytes dropped (nobody read the pty)
+ *   bw time <sim_us>                           answer to "t"
  *   bw exit <reason>
  * --fast: do not pace the simulation to the wall clock.
  * BW_FIL_PROFILE=<file>: write a statistical profile of the program counter at exit.
@@ -187,6 +189,9 @@ static int handle_line(avr_t* avr, const char* line) {
     } else {
       fprintf(stderr, "bw_fil: bad crank frequency in '%s'\n", line);
     }
+  } else if (line[0] == 't') {
+    printf("bw time %llu\n", (unsigned long long)(avr->cycle / (kFreq / 1000000UL)));
+    fflush(stdout);
   } else if (line[0] == 'q') {
     return 0;
   } else if (line[0] != '\0') {

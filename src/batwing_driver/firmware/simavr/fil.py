@@ -50,6 +50,7 @@ class FirmwareInTheLoop:
         self.start_timeout_s = start_timeout_s
         self.port = ''
         self.drive: tuple[int, int, int] = (0, 0, 0)
+        self.drive_log: list[tuple[int, int, int]] = []  # every drive change, in order
         self.sim_wall: tuple[int, int] = (0, 0)  # last "stat": (sim_us, wall_us)
         self.tx_bytes = 0  # bytes the simulated USART sent (at the last stat)
         self.tx_dropped = 0  # device bytes the harness dropped (nobody read the pty)
@@ -57,6 +58,8 @@ class FirmwareInTheLoop:
         self._proc: subprocess.Popen[str] | None = None
         self._reader: threading.Thread | None = None
         self._ready = threading.Event()
+        self._time_event = threading.Event()
+        self._time_us = 0
         self._lock = threading.Lock()
 
     def __enter__(self) -> FirmwareInTheLoop:
@@ -91,12 +94,16 @@ class FirmwareInTheLoop:
                 d = (int(parts[2]), int(parts[3]), int(parts[4]))
                 with self._lock:
                     self.drive = d
+                    self.drive_log.append(d)
                 if self.on_drive is not None:
                     self.on_drive(*d)
             elif parts[1] == 'stat':
                 self.sim_wall = (int(parts[2]), int(parts[3]))
                 self.tx_bytes = int(parts[4])
                 self.tx_dropped = int(parts[5])
+            elif parts[1] == 'time':
+                self._time_us = int(parts[2])
+                self._time_event.set()
             elif parts[1] == 'exit':
                 self.exit_reason = parts[2]
         self._ready.set()
@@ -120,6 +127,14 @@ class FirmwareInTheLoop:
 
         Timed by the simulator, so exact even when this process or the simulation lags."""
         self._send(f'k {float(frequency_hz):.6f}')
+
+    def sim_time_us(self, timeout_s: float = 5.0) -> int:
+        """The simulated time now [us] (asks the harness and waits for its answer)."""
+        self._time_event.clear()
+        self._send('t')
+        if not self._time_event.wait(timeout_s):
+            raise FilError(f'bw_fil did not answer a time request within {timeout_s} s')
+        return self._time_us
 
     def alive(self) -> bool:
         return self._proc is not None and self._proc.poll() is None
