@@ -21,6 +21,8 @@ from batwing_sim.model import JOINT_NAMES
 from batwing_sim.twin import TwinSample
 
 FRAME_ID = 'batwing_base'
+# Every builder takes an optional message to fill: the node reuses one per topic (no per-sample
+# allocation; rclpy serialises at publish time).
 
 
 def stamp(ns: int) -> Time:
@@ -35,8 +37,9 @@ def joint_efforts(sample: TwinSample, ratio_3: float, ratio_4: float) -> list[fl
             float(lam[2])]
 
 
-def joint_state(sample: TwinSample, t: Time, efforts: list[float]) -> JointState:
-    msg = JointState()
+def joint_state(sample: TwinSample, t: Time, efforts: list[float],
+                msg: JointState | None = None) -> JointState:
+    msg = JointState() if msg is None else msg
     msg.header.stamp = t
     msg.header.frame_id = FRAME_ID
     msg.name = list(JOINT_NAMES)
@@ -46,8 +49,9 @@ def joint_state(sample: TwinSample, t: Time, efforts: list[float]) -> JointState
     return msg
 
 
-def aero_wrench(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> WrenchStamped:
-    msg = WrenchStamped()
+def aero_wrench(sample: TwinSample, t: Time, frame_id: str = FRAME_ID,
+                msg: WrenchStamped | None = None) -> WrenchStamped:
+    msg = WrenchStamped() if msg is None else msg
     msg.header.stamp = t
     msg.header.frame_id = frame_id
     f = sample.aero_force
@@ -58,17 +62,18 @@ def aero_wrench(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> Wrench
     return msg
 
 
-def tip_point(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> PointStamped:
-    msg = PointStamped()
+def tip_point(sample: TwinSample, t: Time, frame_id: str = FRAME_ID,
+              msg: PointStamped | None = None) -> PointStamped:
+    msg = PointStamped() if msg is None else msg
     msg.header.stamp = t
     msg.header.frame_id = frame_id
     msg.point.x, msg.point.y, msg.point.z = (float(v) for v in sample.tip)
     return msg
 
 
-def motor_currents(sample: TwinSample, t: Time) -> MotorCurrents:
+def motor_currents(sample: TwinSample, t: Time, msg: MotorCurrents | None = None) -> MotorCurrents:
     """Predicted currents; the twin does not filter (filtered = raw, filter_order 0)."""
-    msg = MotorCurrents()
+    msg = MotorCurrents() if msg is None else msg
     msg.header.stamp = t
     msg.header.frame_id = 'twin'
     msg.seq = sample.seq % (1 << 32)
@@ -84,8 +89,9 @@ def motor_currents(sample: TwinSample, t: Time) -> MotorCurrents:
     return msg
 
 
-def wing_state(sample: TwinSample, t: Time, frame_id: str = FRAME_ID) -> WingState:
-    msg = WingState()
+def wing_state(sample: TwinSample, t: Time, frame_id: str = FRAME_ID,
+               msg: WingState | None = None) -> WingState:
+    msg = WingState() if msg is None else msg
     msg.header.stamp = t
     msg.header.frame_id = frame_id
     msg.time_s = float(sample.time_s)

@@ -104,6 +104,7 @@ class SimNode(Node):
         self.skipped = 0
         self.last_sample = None
         self._lock = threading.Lock()
+        self._msgs = (JointState(), WrenchStamped(), PointStamped(), MotorCurrents(), WingState())
         self._period_ns = int(round(1e9 / p['publish_rate_hz']))
         self._k = 1
         self._wall_periods: list[float] = []
@@ -184,12 +185,13 @@ class SimNode(Node):
             sample = self.twin.advance_to(t)
         stamp = conversions.stamp(target_ns)
         efforts = conversions.joint_efforts(sample, self.params.ratio_3, self.params.ratio_4)
-        self.pub_joints.publish(conversions.joint_state(sample, stamp, efforts))
-        self.pub_wrench.publish(conversions.aero_wrench(sample, stamp, self._frame))
-        self.pub_tip.publish(conversions.tip_point(sample, stamp, self._frame))
-        self.pub_currents.publish(conversions.motor_currents(sample, stamp))
+        m = self._msgs
+        self.pub_joints.publish(conversions.joint_state(sample, stamp, efforts, m[0]))
+        self.pub_wrench.publish(conversions.aero_wrench(sample, stamp, self._frame, m[1]))
+        self.pub_tip.publish(conversions.tip_point(sample, stamp, self._frame, m[2]))
+        self.pub_currents.publish(conversions.motor_currents(sample, stamp, m[3]))
         if self.pub_state is not None:
-            self.pub_state.publish(conversions.wing_state(sample, stamp, self._frame))
+            self.pub_state.publish(conversions.wing_state(sample, stamp, self._frame, m[4]))
         self._k += 1
         self.published += 1
         self.last_sample = sample
