@@ -7,8 +7,8 @@ publish-period jitter |T_k - 1/rate| of the received /batwing/sim/joint_states m
 ways: from the header stamps (sim_node stamps the exact sample times, so this shows only gaps),
 from the arrival times at this probe (includes the probe's own scheduling: an upper bound), and
 as sim_node itself measures it between its publish calls (``publish_jitter_p99_ms`` in its
-/diagnostics, over the last diagnostics period, worst window reported). Prints one JSON object
-as its last line.
+/diagnostics, per diagnostics period: worst and median window reported). Prints one JSON
+object as its last line.
 
     source scripts/env.sh && python bench/sim_node.py [--seconds 10]
 """
@@ -118,6 +118,8 @@ def _measure(cmd: list[str], rate: float, seconds: float, warm_s: float,
         'arrival_jitter_p50_ms': round(1e3 * float(np.percentile(arr_jit, 50)), 3),
         'arrival_jitter_p99_ms': round(1e3 * float(np.percentile(arr_jit, 99)), 3),
         'node_reported_publish_jitter_p99_ms': max(node_jitter) if node_jitter else None,
+        'node_reported_publish_jitter_p99_ms_median_window':
+            float(np.median(node_jitter)) if node_jitter else None,
         'cpu_percent_of_one_core': round(100.0 * (c1 - c0) / (w1 - w0), 1),
         'received': len(st), 'expected': int(round(rate * (w1 - w0))),
         'rate_hz': round((len(st) - 1) / (st[-1] - st[0]), 2) if len(st) > 1 else 0.0,
