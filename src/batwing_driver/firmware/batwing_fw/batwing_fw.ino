@@ -24,8 +24,8 @@ const uint8_t kPinIn3 = 7;       // L298N IN3/IN4: downstroke motor direction
 const uint8_t kPinIn4 = 8;
 const uint8_t kPinHall = 2;      // INT0, crank hall sensor (open collector, active low)
 const uint8_t kPinLed = 13;      // on while the motors are enabled
-const uint8_t kAdcUp = 0;        // A0: upstroke motor current (L298N SENSE A)
-const uint8_t kAdcDown = 1;      // A1: downstroke motor current (L298N SENSE B)
+const uint8_t kAdcUp = 0;        // A0: upstroke motor current (ACS712-5A in its lead)
+const uint8_t kAdcDown = 1;      // A1: downstroke motor current (ACS712-5A in its lead)
 
 #ifndef BW_BAUD
 #define BW_BAUD 500000UL  // PROTOCOL.md "Link"; override with BW_EXTRA_CPPFLAGS=-DBW_BAUD=...
@@ -90,7 +90,7 @@ void configure_sample_timer(uint16_t rate_hz) {
 }
 
 void configure_adc() {
-  ADMUX = _BV(REFS1) | _BV(REFS0) | kAdcUp;  // internal 1.1 V reference, A0
+  ADMUX = _BV(REFS0) | kAdcUp;  // AVcc (5 V) reference, A0: the ACS712 sensors' full range
   ADCSRB = 0;
   DIDR0 = _BV(ADC0D) | _BV(ADC1D);           // no digital input buffers on A0, A1
   // Enable, interrupt, prescaler 128 (125 kHz ADC clock, 104 us a conversion); single

@@ -109,10 +109,10 @@ Reply Controller::handle_command(const Frame& f, uint32_t now_us) {
     case kSetFrequency: {
       seq = f.u.set_frequency.cmd_seq;
       const float hz = static_cast<float>(f.u.set_frequency.frequency_mhz) * 0.001f;
-      if (hz > cfg_.max_frequency_hz) {
-        error = kErrOutOfRange;
-      } else if (!enabled_) {
+      if (!enabled_) {
         error = kErrNotEnabled;
+      } else if (hz > cfg_.max_frequency_hz) {
+        error = kErrOutOfRange;
       } else {
         const float from = mode_ == kModeFrequency ? setpoint_hz(now_us)
                                                    : (meas_valid_ ? meas_hz_ : 0.0f);
@@ -146,10 +146,10 @@ Reply Controller::handle_command(const Frame& f, uint32_t now_us) {
     case kSetDuty: {
       seq = f.u.set_duty.cmd_seq;
       const float d = static_cast<float>(f.u.set_duty.duty_permille) * 0.001f;
-      if (d > cfg_.max_duty || d < -cfg_.max_duty) {
-        error = kErrOutOfRange;
-      } else if (!enabled_) {
+      if (!enabled_) {
         error = kErrNotEnabled;
+      } else if (d > cfg_.max_duty || d < -cfg_.max_duty) {
+        error = kErrOutOfRange;
       } else {
         mode_ = kModeDuty;
         duty_cmd_ = d;

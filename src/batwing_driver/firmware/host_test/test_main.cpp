@@ -430,6 +430,9 @@ void test_commands() {
   CHECK(r.nack && r.nack_frame.error == bw::kErrNotEnabled && r.nack_frame.cmd_seq == 1);
   r = c.handle_command(cmd_duty(2, 500), 0);
   CHECK(r.nack && r.nack_frame.error == bw::kErrNotEnabled);
+  r = c.handle_command(cmd_freq(2, 7.0, 0.0), 0);  // disabled is checked before the range
+  CHECK(r.nack && r.nack_frame.error == bw::kErrNotEnabled);
+  CHECK(!(c.status_frame(0, crank).u.status.flags & bw::kFlagInvalidCommand));
   r = c.handle_command(cmd_seq_only(bw::kIdentify, 3), 0);
   CHECK(r.ack && r.hello && r.ack_frame.cmd_type == bw::kIdentify);
   bw::Frame h = c.hello_frame(5);
@@ -437,6 +440,11 @@ void test_commands() {
   CHECK(std::strcmp(h.u.hello.firmware_version, bw::kFirmwareVersion) == 0);
   r = c.handle_command(cmd_enable(4, true), 0);
   CHECK(r.ack && r.status && c.enabled());
+  // SetEnable(1) while enabled is idempotent: a running ramp is not reset.
+  c.handle_command(cmd_freq(40, 2.0, 1.0), 0);
+  CHECK(c.handle_command(cmd_enable(41, true), 500000UL).ack);
+  CHECK_NEAR(c.setpoint_hz(500000UL), 1.0, 1e-4);
+  CHECK(c.target_hz() == 2.0f);
   // Out of range frequency: NACK and stop.
   c.handle_command(cmd_freq(5, 2.0, 0.0), 0);
   c.tick(1000, crank);

@@ -9,7 +9,7 @@
  *   bw_fil [--fast] <batwing_fw.elf>
  *
  * stdin, one command per line:
- *   a <up_counts> <down_counts>   ADC inputs A0 / A1 in counts of the 1.1 V reference (0..1023)
+ *   a <up_counts> <down_counts>   ADC inputs A0 / A1 in counts of the 5 V reference (0..1023)
  *   h <0|1>                       hall sensor output on D2 (1 idle, 0 = magnet at the sensor)
  *   k <hz>                        or: a crank turning at hz in simulated time, one 1 ms hall
  *                                 pulse per turn (0 stops); exact even when the host lags
@@ -107,7 +107,7 @@ static void pump_pty(avr_t* avr, int master, avr_irq_t* uart_in) {
   while (g_xon && g_in_pos < g_in_len) avr_raise_irq(uart_in, g_in[g_in_pos++]);
   (void)avr;
 }
-static const uint32_t kAdcRefMv = 1100;
+static const uint32_t kAdcRefMv = 5000; /* the firmware uses the AVcc reference */
 static volatile sig_atomic_t g_stop = 0;
 
 static void on_signal(int sig) {
@@ -141,7 +141,7 @@ static avr_cycle_count_t crank_turn(avr_t* avr, avr_cycle_count_t when, void* pa
   return when + (avr_cycle_count_t)((double)kFreq / g_crank_hz + 0.5);
 }
 
-/* Counts -> millivolts such that simavr's (mv * 1023) / 1100 gives back the counts. */
+/* Counts -> millivolts such that simavr's (mv * 1023) / 5000 gives back the counts. */
 static uint32_t counts_to_mv(long counts) {
   if (counts < 0) counts = 0;
   if (counts > 1023) counts = 1023;
@@ -229,7 +229,7 @@ int main(int argc, char** argv) {
   avr_init(avr);
   avr_load_firmware(avr, &fw);
   avr->frequency = kFreq;
-  avr->vcc = avr->avcc = avr->aref = 5000;
+  avr->vcc = avr->avcc = avr->aref = kAdcRefMv;
   avr->log = LOG_ERROR;
 
   g_hall_irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 2);

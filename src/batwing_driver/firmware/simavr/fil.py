@@ -115,7 +115,7 @@ class FirmwareInTheLoop:
         self._proc.stdin.flush()
 
     def set_adc(self, up_counts: int, down_counts: int) -> None:
-        """ADC inputs A0 / A1 in counts of the 1.1 V reference, 0..1023."""
+        """ADC inputs A0 / A1 in counts of the 5 V reference, 0..1023 (512 = 0 A on an ACS712)."""
         self._send(f'a {int(up_counts)} {int(down_counts)}')
 
     def set_hall(self, level: bool) -> None:
