@@ -24,10 +24,18 @@ import pytest
 from batwing_driver import protocol as p
 
 FW = Path(__file__).resolve().parents[1] / 'firmware'
-_spec = importlib.util.spec_from_file_location('bw_fil_py', FW / 'simavr' / 'fil.py')
-assert _spec is not None and _spec.loader is not None
-fil = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(fil)
+
+
+def _load_module(name: str, path: Path):  # noqa: ANN202 - a module loaded from a file
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+fil = _load_module('fil', FW / 'simavr' / 'fil.py')
 
 
 def _build_firmware(out: Path, extra_cppflags: str = '') -> Path:
@@ -316,3 +324,57 @@ def test_watchdog_stops_the_motors_when_the_host_is_killed(images: tuple[Path, P
     # the last heartbeat arrived at most 50 ms (+ link latency) before the kill
     assert 0.20 <= (stopped_us - killed_us) / 1e6 <= 0.31, (killed_us, stopped_us)
     assert trip.watchdog_trips == 1 and not trip.enabled and trip.duty == 0.0
+
+
+def test_real_firmware_closes_the_loop_on_the_rig_plant(images: tuple[Path, Path]) -> None:
+    """Firmware in the loop with the hardware-free rig's physics (batwing_driver.rig.plant:
+    motors, gearbox, crank, batwing_sim's wing load, ACS712 sensors) in lock-step in simulated
+    time: the real firmware's PWM turns the plant's crank, the plant's hall pulses close the
+    firmware's speed loop at the commanded 2 Hz, and the plant's currents come back as ADC
+    samples that change over the flap cycle."""
+    from batwing_driver.rig.plant import RigPlant
+
+    fil_rig = _load_module('bw_fil_rig_py', FW / 'simavr' / 'fil_rig.py')
+    elf, harness = images
+    bridge = fil_rig.PlantBridge(RigPlant())
+    with fil.FirmwareInTheLoop(elf, harness, plant=bridge, step_us=2000) as sim:
+        host = Host(sim.port)
+        stop = threading.Event()
+
+        def heartbeats() -> None:
+            while not stop.wait(0.05):
+                host.send(p.Heartbeat(host.next_seq()))
+
+        feeder = threading.Thread(target=heartbeats, daemon=True)
+        try:
+            host.wait_for(lambda f: isinstance(f, p.Sample), 10.0)
+            assert isinstance(host.command(p.SetEnable(host.next_seq(), True)), p.Ack)
+            feeder.start()
+            assert isinstance(host.command(p.SetFrequency(host.next_seq(), 2.0, 1.0)), p.Ack)
+            mark = len(host.frames)
+            # settled: several statuses in a row in closed loop within 10 % of 2 Hz
+            good: list[p.Status] = []
+
+            def settled(f: p.Frame) -> bool:
+                if isinstance(f, p.Status):
+                    ok = bool(f.flags & p.StatusFlags.CLOSED_LOOP) and abs(
+                        f.frequency_meas_hz - 2.0) < 0.2
+                    good[:] = good + [f] if ok else []
+                return len(good) >= 5
+
+            host.wait_for(settled, 40.0, mark)
+            after = len(host.frames)
+            host.wait_for(lambda f: len(host.samples(after)) >= 500, 20.0, after)
+        finally:
+            stop.set()
+            if feeder.is_alive():
+                feeder.join(2.0)
+            host.close()
+        assert sim.steps > 1000 and bridge.pulses >= 4
+    s = host.samples(after)[:500]  # one second at 500 Hz: two flap cycles
+    assert all(x.phase is not None for x in s)
+    ups = [x.adc_up for x in s]
+    assert max(ups) - min(ups) >= 10, 'the wing load should modulate the current over a cycle'
+    assert 505 < sum(ups) / len(ups) < 700  # positive current (512 counts = 0 A)
+    assert all(x.duty > 0 for x in s)
+    assert abs(bridge.plant.crank_frequency_hz() - 2.0) < 0.3

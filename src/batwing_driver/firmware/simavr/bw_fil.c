@@ -23,11 +23,15 @@
  *   bw time <sim_us>                           answer to "t"
  *   bw exit <reason>
  * --fast: do not pace the simulation to the wall clock.
+ * --step-us N: lock-step with a plant: every N us of simulated time print
+ *   "bw step <sim_us> <up_permille> <down_permille>" and wait for "s <up> <down> [<hall>]" (ADC
+ *   counts and the hall level for the next step), so the plant runs in simulated time exactly.
  * BW_FIL_PROFILE=<file>: write a statistical profile of the program counter at exit.
  */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -172,8 +176,15 @@ static void read_drive(avr_t* avr, int* up, int* down) {
                          (portd >> 7) & 1, portb & 1);
 }
 
+/* Returns 0 to quit, 2 for a lock-step reply ("s"), 1 otherwise. */
 static int handle_line(avr_t* avr, const char* line) {
-  long a = 0, b = 0;
+  long a = 0, b = 0, h = -1;
+  if (line[0] == 's' && sscanf(line + 1, "%ld %ld %ld", &a, &b, &h) >= 2) {
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0), counts_to_mv(a));
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), counts_to_mv(b));
+    if (h == 0 || h == 1) avr_raise_irq(g_hall_irq, (uint32_t)h);
+    return 2;
+  }
   if (line[0] == 'a' && sscanf(line + 1, "%ld %ld", &a, &b) == 2) {
     avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0), counts_to_mv(a));
     avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), counts_to_mv(b));
@@ -203,14 +214,17 @@ static int handle_line(avr_t* avr, const char* line) {
 int main(int argc, char** argv) {
   int fast = 0;
   const char* elf = NULL;
+  long step_us = 0;
   for (int i = 1; i < argc; ++i) {
     if (strcmp(argv[i], "--fast") == 0)
       fast = 1;
+    else if (strcmp(argv[i], "--step-us") == 0 && i + 1 < argc)
+      step_us = atol(argv[++i]);
     else
       elf = argv[i];
   }
-  if (!elf) {
-    fprintf(stderr, "usage: %s [--fast] <firmware.elf>\n", argv[0]);
+  if (!elf || step_us < 0 || step_us > 100000) {
+    fprintf(stderr, "usage: %s [--fast] [--step-us N] <firmware.elf>\n", argv[0]);
     return 2;
   }
   elf_firmware_t fw;
@@ -281,7 +295,8 @@ int main(int argc, char** argv) {
   char line[256];
   size_t line_len = 0;
   int last_up = 0x7FFFFFFF, last_down = 0x7FFFFFFF;
-  const uint64_t step = kFreq / 1000; /* 1 ms of simulated time per slice */
+  /* 1 ms of simulated time per slice, or the lock-step period */
+  const uint64_t step = step_us > 0 ? (uint64_t)step_us * (kFreq / 1000000UL) : kFreq / 1000;
   const uint64_t t0 = wall_us();
   uint64_t next_stat_us = 1000000ULL;
   const char* reason = "quit";
@@ -305,6 +320,16 @@ int main(int argc, char** argv) {
       break;
     }
     pump_pty(avr, master, uart_in);
+    const uint64_t sim_us = avr->cycle / (kFreq / 1000000UL);
+    int up, down;
+    read_drive(avr, &up, &down);
+    /* Lock-step: hand the plant this step's time and drive, wait for its inputs ("s"). */
+    int waiting = 0;
+    if (step_us > 0) {
+      printf("bw step %llu %d %d\n", (unsigned long long)sim_us, up, down);
+      fflush(stdout);
+      waiting = 1;
+    }
     /* commands from the plant */
     int quit = 0;
     for (;;) {
@@ -315,22 +340,26 @@ int main(int argc, char** argv) {
         reason = "eof";
         break;
       }
-      if (r < 0) break; /* EAGAIN: nothing more now */
+      if (r < 0) {
+        if (!waiting || g_stop) break; /* EAGAIN: nothing more now */
+        struct pollfd pfd = {STDIN_FILENO, POLLIN, 0};
+        poll(&pfd, 1, 100);
+        continue;
+      }
       if (c == '\n') {
         line[line_len] = '\0';
         line_len = 0;
-        if (!handle_line(avr, line)) {
+        const int h = handle_line(avr, line);
+        if (h == 0) {
           quit = 1;
           break;
         }
+        if (h == 2) waiting = 0;
       } else if (line_len + 1 < sizeof line) {
         line[line_len++] = c;
       }
     }
     if (quit) break;
-    const uint64_t sim_us = avr->cycle / (kFreq / 1000000UL);
-    int up, down;
-    read_drive(avr, &up, &down);
     if (up != last_up || down != last_down) {
       printf("bw pwm %llu %d %d\n", (unsigned long long)sim_us, up, down);
       fflush(stdout);

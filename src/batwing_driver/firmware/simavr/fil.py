@@ -8,9 +8,12 @@ simavr, get its serial device (a pty), feed its ADC and crank hall input, watch 
         fil.set_crank(2.0)               # or a crank at 2 Hz, timed in simulated time
         fil.drive                        # latest (sim_time_us, up_permille, down_permille)
 
-A plant model (e.g. the driver's hardware-free rig) reads ``drive`` (or passes ``on_drive``) and
-writes currents with ``set_adc``. Plain Python, no ROS; the harness paces the simulation to the
-wall clock.
+A plant model (e.g. the driver's hardware-free rig) either reads ``drive`` (or passes
+``on_drive``) and writes currents with ``set_adc`` in wall time, or runs in lock-step in
+simulated time: ``plant(sim_us, up_permille, down_permille) -> (adc_up, adc_down, hall_level)``
+is called every ``step_us`` of simulated time and the simulation waits for it
+(``fil_rig.py`` does that with batwing_driver.rig.plant.RigPlant). Plain Python, no ROS; the
+harness paces the simulation to the wall clock.
 """
 
 from __future__ import annotations
@@ -42,11 +45,16 @@ class FirmwareInTheLoop:
 
     def __init__(self, elf: Path | str, harness: Path | str, *, fast: bool = False,
                  on_drive: Callable[[int, int, int], None] | None = None,
-                 start_timeout_s: float = 10.0) -> None:
+                 plant: Callable[[int, int, int], tuple[int, int, bool]] | None = None,
+                 step_us: int = 2000, start_timeout_s: float = 10.0) -> None:
         self.elf = Path(elf)
         self.harness = Path(harness)
         self.fast = fast
         self.on_drive = on_drive
+        self.plant = plant
+        self.step_us = step_us
+        self.steps = 0
+        self._send_lock = threading.Lock()
         self.start_timeout_s = start_timeout_s
         self.port = ''
         self.drive: tuple[int, int, int] = (0, 0, 0)
@@ -72,7 +80,10 @@ class FirmwareInTheLoop:
     def start(self) -> None:
         if not self.elf.is_file():
             raise FilError(f'firmware ELF {self.elf} does not exist')
-        cmd = [str(self.harness)] + (['--fast'] if self.fast else []) + [str(self.elf)]
+        cmd = [str(self.harness)] + (['--fast'] if self.fast else [])
+        if self.plant is not None:
+            cmd += ['--step-us', str(int(self.step_us))]
+        cmd.append(str(self.elf))
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                       text=True, bufsize=1)
         self._reader = threading.Thread(target=self._read, name='bw_fil-reader', daemon=True)
@@ -101,6 +112,16 @@ class FirmwareInTheLoop:
                 self.sim_wall = (int(parts[2]), int(parts[3]))
                 self.tx_bytes = int(parts[4])
                 self.tx_dropped = int(parts[5])
+            elif parts[1] == 'step' and self.plant is not None:
+                try:
+                    up, down, hall = self.plant(int(parts[2]), int(parts[3]), int(parts[4]))
+                except Exception as e:  # a broken plant must not hang the simulation
+                    self.exit_reason = f'plant raised {e!r}'
+                    self._quietly('q')
+                    raise
+                if not self._quietly(f's {int(up)} {int(down)} {1 if hall else 0}'):
+                    break  # the harness is gone (stopping)
+                self.steps += 1
             elif parts[1] == 'time':
                 self._time_us = int(parts[2])
                 self._time_event.set()
@@ -111,8 +132,16 @@ class FirmwareInTheLoop:
     def _send(self, line: str) -> None:
         if self._proc is None or self._proc.poll() is not None or self._proc.stdin is None:
             raise FilError(f'bw_fil is not running (exit: {self.exit_reason or "?"})')
-        self._proc.stdin.write(line + '\n')
-        self._proc.stdin.flush()
+        with self._send_lock:
+            self._proc.stdin.write(line + '\n')
+            self._proc.stdin.flush()
+
+    def _quietly(self, line: str) -> bool:
+        try:
+            self._send(line)
+        except (FilError, BrokenPipeError, OSError, ValueError):
+            return False
+        return True
 
     def set_adc(self, up_counts: int, down_counts: int) -> None:
         """ADC inputs A0 / A1 in counts of the 5 V reference, 0..1023 (512 = 0 A on an ACS712)."""
