@@ -56,21 +56,22 @@ def main() -> None:
     args = ap.parse_args()
     from batwing_driver.rig.plant import RigPlant  # the driver package's plant
 
-    tmp = Path(tempfile.mkdtemp(prefix='bw_fil_rig_'))
-    elf = args.elf
-    if elf is None:
-        subprocess.run([str(HERE.parent / 'build.sh'), str(tmp / 'fw')], check=True,
-                       capture_output=True)
-        elf = tmp / 'fw' / 'batwing_fw.elf'
-    harness = args.harness or fil.build_harness(tmp / 'fil')
-    bridge = PlantBridge(RigPlant())
-    with fil.FirmwareInTheLoop(elf, harness, plant=bridge, step_us=args.step_us) as sim:
-        print(sim.port, flush=True)
-        try:
-            while sim.alive():
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            pass
+    with tempfile.TemporaryDirectory(prefix='bw_fil_rig_') as tmp_dir:
+        tmp = Path(tmp_dir)
+        elf = args.elf
+        if elf is None:
+            subprocess.run([str(HERE.parent / 'build.sh'), str(tmp / 'fw')], check=True,
+                           capture_output=True)
+            elf = tmp / 'fw' / 'batwing_fw.elf'
+        harness = args.harness or fil.build_harness(tmp / 'fil')
+        bridge = PlantBridge(RigPlant())
+        with fil.FirmwareInTheLoop(elf, harness, plant=bridge, step_us=args.step_us) as sim:
+            print(sim.port, flush=True)
+            try:
+                while sim.alive():
+                    time.sleep(0.5)
+            except KeyboardInterrupt:
+                pass
 
 
 if __name__ == '__main__':
