@@ -32,5 +32,7 @@ read -r text data bss _ < <(avr-size -A "$elf" | awk '
   $1==".text"{t=$2} $1==".data"{d=$2} $1==".bss"{b=$2} END{print t+0, d+0, b+0}')
 flash=$((text + data))
 ram=$((data + bss))
-printf '{"elf": "%s", "flash_bytes": %d, "flash_max": 32256, "ram_bytes": %d, "ram_max": 2048, "flash_pct": %.1f, "ram_pct": %.1f}\n' \
-  "$elf" "$flash" "$ram" "$(echo "100*$flash/32256" | bc -l)" "$(echo "100*$ram/2048" | bc -l)"
+awk -v elf="$elf" -v f="$flash" -v r="$ram" 'BEGIN {
+  printf "{\"elf\": \"%s\", \"flash_bytes\": %d, \"flash_max\": 32256, \"ram_bytes\": %d, ", elf, f, r
+  printf "\"ram_max\": 2048, \"flash_pct\": %.1f, \"ram_pct\": %.1f}\n", 100 * f / 32256, 100 * r / 2048
+}'
