@@ -119,9 +119,19 @@ def run_rate(elf: Path, harness: Path, rate: int, seconds: float, workdir: Path)
         'sample_path_cpu_share': round(path_share, 3),
         'sample_path_us_per_sample': round(path_share * 1e6 / rate, 1),
         'idle_loop_share': round(idle_share, 3),
+        'stack_depth_bytes': profile.stack_depth_bytes(prof_file),
         'top_functions': [(k, round(v, 3)) for k, v in shares[:6]],
         'wall_seconds': round(wall, 2),
     }
+
+
+def _static_ram_of(elf: Path) -> int:
+    """.data + .bss of the image [bytes] (avr-size -A)."""
+    out = subprocess.run(['avr-size', '-A', str(elf)], capture_output=True, text=True,
+                         check=True).stdout
+    sizes = {ln.split()[0]: int(ln.split()[1]) for ln in out.splitlines()
+             if ln.startswith('.') and len(ln.split()) >= 2}
+    return sizes.get('.data', 0) + sizes.get('.bss', 0)
 
 
 def main() -> None:
@@ -138,6 +148,7 @@ def main() -> None:
         elf = work / 'fw' / 'batwing_fw.elf'
         harness = fil.build_harness(work / 'fil')
         results = [run_rate(elf, harness, r, args.seconds, work) for r in rates]
+        elf_copy = _static_ram_of(elf)
     base = results[0]
     for r in results:
         print(f"{r['rate_hz']:5d} Hz: {r['samples']} samples in {r['sim_seconds']} s, "
@@ -146,8 +157,13 @@ def main() -> None:
               f"({r['sample_path_us_per_sample']} us/sample)")
         r['cpu_share_vs_baseline'] = round(
             r['sample_path_cpu_share'] / max(base['sample_path_cpu_share'], 1e-9), 2)
+    static_ram = elf_copy
+    deepest = max(r['stack_depth_bytes'] or 0 for r in results)
     out = {
         'baseline_rate_hz': base['rate_hz'],
+        'static_ram_bytes': static_ram,
+        'max_stack_depth_bytes': deepest,
+        'ram_free_bytes': 2048 - static_ram - deepest,
         'link': 'simavr USART, 22 us/byte (1 Mbaud image; real 500 kbaud is 20 us/byte)',
         'results': results,
         'max_rate_without_loss_hz': max(

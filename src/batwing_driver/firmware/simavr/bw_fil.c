@@ -26,7 +26,8 @@
  * --step-us N: lock-step with a plant: every N us of simulated time print
  *   "bw step <sim_us> <up_permille> <down_permille>" and wait for "s <up> <down> [<hall>]" (ADC
  *   counts and the hall level for the next step), so the plant runs in simulated time exactly.
- * BW_FIL_PROFILE=<file>: write a statistical profile of the program counter at exit.
+ * BW_FIL_PROFILE=<file>: write a statistical profile of the program counter at exit, and the
+ *   lowest stack pointer seen ("# sp_min", for the stack depth).
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -291,6 +292,7 @@ int main(int argc, char** argv) {
   const char* prof_path = getenv("BW_FIL_PROFILE");
   uint32_t* prof_hist = prof_path ? calloc(0x4000, sizeof(uint32_t)) : NULL;
   avr_cycle_count_t prof_next = 0;
+  uint16_t prof_sp_min = 0xFFFF;
 
   char line[256];
   size_t line_len = 0;
@@ -310,6 +312,10 @@ int main(int argc, char** argv) {
     while (avr->cycle < target) {
       state = avr_run(avr);
       if (state == cpu_Done || state == cpu_Crashed) break;
+      if (prof_hist) { /* lowest stack pointer seen: the stack's depth */
+        const uint16_t sp = (uint16_t)(avr->data[0x5D] | (avr->data[0x5E] << 8));
+        if (sp < prof_sp_min) prof_sp_min = sp;
+      }
       if (prof_hist && avr->cycle >= prof_next) { /* statistical PC profile */
         prof_hist[(avr->pc >> 1) & 0x3FFF]++;
         prof_next = avr->cycle + 97;
@@ -379,6 +385,7 @@ int main(int argc, char** argv) {
   if (prof_hist) {
     FILE* f = fopen(prof_path, "w");
     if (f) {
+      fprintf(f, "# sp_min %04x\n", prof_sp_min); /* RAMEND is 0x08ff */
       for (int i = 0; i < 0x4000; ++i)
         if (prof_hist[i]) fprintf(f, "%05x %u\n", i * 2, prof_hist[i]);
       fclose(f);

@@ -25,6 +25,8 @@ def function_shares(elf: Path, profile: Path) -> list[tuple[str, float]]:
     addrs = [a for a, _ in syms]
     counts: Counter[str] = Counter()
     for line in profile.read_text().splitlines():
+        if line.startswith('#'):
+            continue
         pc_hex, n = line.split()
         i = bisect.bisect_right(addrs, int(pc_hex, 16)) - 1
         counts[syms[i][1] if i >= 0 else '?'] += int(n)
@@ -32,9 +34,21 @@ def function_shares(elf: Path, profile: Path) -> list[tuple[str, float]]:
     return [(name, n / total) for name, n in counts.most_common()]
 
 
+RAMEND = 0x08FF  # ATmega328P: last SRAM address; the stack grows down from it
+
+
+def stack_depth_bytes(profile: Path) -> int | None:
+    """Deepest stack seen in the run: RAMEND - lowest SP ('# sp_min' line), None if absent."""
+    for line in profile.read_text().splitlines():
+        if line.startswith('# sp_min'):
+            return RAMEND - int(line.split()[2], 16)
+    return None
+
+
 def main() -> None:
     for name, share in function_shares(Path(sys.argv[1]), Path(sys.argv[2]))[:25]:
         print(f'{100 * share:6.2f} %  {name}')
+    print(f'stack depth: {stack_depth_bytes(Path(sys.argv[2]))} bytes')
 
 
 if __name__ == '__main__':
