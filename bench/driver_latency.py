@@ -77,7 +77,7 @@ def baseline(rate_hz: int, seconds: float) -> dict[str, object]:
     return out
 
 
-def driver(rate_hz: int, seconds: float) -> dict[str, object]:
+def driver(rate_hz: int, seconds: float, realtime_priority: int = 0) -> dict[str, object]:
     """driver_node as its own process; this process subscribes /batwing/motor_currents."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -96,7 +96,8 @@ def driver(rate_hz: int, seconds: float) -> dict[str, object]:
                     directory=tempfile.mkdtemp(prefix='bw-lat-')) as rig:
         t_boot = rig.state()['t_boot_monotonic']
         proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'port:={rig.port}',
-                                 '-p', f'sample_rate_hz:={rate_hz}'], env=env,
+                                 '-p', f'sample_rate_hz:={rate_hz}',
+                                 '-p', f'realtime_priority:={realtime_priority}'], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=DOMAIN_ID)
@@ -156,14 +157,17 @@ def main() -> int:
         base = baseline(rate, min(args.seconds, 10.0))
         drv = driver(rate, args.seconds)
         drv['baseline_link_only'] = base
+        drv['reader_sched_fifo_20'] = driver(rate, args.seconds, realtime_priority=20)
         if base.get('p99_ms'):
             drv['p99_ratio_to_baseline'] = drv['p99_ms'] / base['p99_ms']
             drv['p50_ratio_to_baseline'] = drv['p50_ms'] / base['p50_ms']
         ok = ok and drv.get('p99_ms', 1e9) < 2.0
+        rt = drv['reader_sched_fifo_20']
         results[f'{rate}_hz'] = drv
         print(f'{rate} Hz: driver p50 {drv.get("p50_ms", 0):.3f} ms p99 '
               f'{drv.get("p99_ms", 0):.3f} ms; link-only p50 {base.get("p50_ms", 0):.3f} ms '
-              f'p99 {base.get("p99_ms", 0):.3f} ms', file=sys.stderr)
+              f'p99 {base.get("p99_ms", 0):.3f} ms; driver with a SCHED_FIFO reader p50 '
+              f'{rt.get("p50_ms", 0):.3f} ms p99 {rt.get("p99_ms", 0):.3f} ms', file=sys.stderr)
     results['meets_target'] = ok
     results['loadavg'] = os.getloadavg()
     print(json.dumps(results))

@@ -65,6 +65,7 @@ class LinkConfig:
     read_timeout_s: float = 0.02          # longest blocking read (timers checked after it)
     seq_modulus: int = 1 << 32            # sample sequence numbers wrap here
     sample_rate_hz: int | None = None     # ask the device for this rate (None: keep its own)
+    realtime_priority: int = 0            # > 0: SCHED_FIFO priority of the reader thread
 
     def __post_init__(self) -> None:
         if not self.port:
@@ -132,8 +133,9 @@ class SerialLink:
     """The port, its reader thread and its counters. Call :meth:`start`, then :meth:`close`.
 
     ``on_samples`` gets each read's samples (in order) in the reader thread; ``on_event`` gets
-    ``(kind, message)`` for state changes and faults (kinds: ``state``, ``reset``, ``nack``,
-    ``error``, ``status``). ``clock`` is the host time source (seconds), injectable for tests.
+    ``(kind, message)`` for state changes and faults (kinds: ``state``, ``connected``,
+    ``reset``, ``nack``, ``error``, ``fault``, ``info``). ``clock`` is the host time source
+    (seconds), injectable for tests.
     """
 
     def __init__(self, config: LinkConfig, on_samples: SampleCallback,
@@ -245,6 +247,14 @@ class SerialLink:
 
     # ---------------------------------------------------------------- reader thread
     def _run(self) -> None:
+        prio = self.config.realtime_priority
+        if prio > 0:
+            # Linux: pid 0 is the calling thread, so only the reader becomes real-time.
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+                self._on_event('info', f'reader thread at SCHED_FIFO priority {prio}')
+            except (OSError, AttributeError) as exc:
+                self._error(f'cannot run the reader at SCHED_FIFO {prio}: {exc}')
         while not self._stop.is_set():
             try:
                 self._step()

@@ -62,6 +62,8 @@ PARAMS = (
               min=0.01, max=0.25),
     ParamSpec('silence_timeout_s', 0.5, 'no frame for this long: LINK_TIMEOUT, reconnect [s]',
               min=0.05, max=10.0),
+    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the serial reader thread '
+              '(0: normal scheduling; needs CAP_SYS_NICE or an rtprio limit)', min=0, max=99),
     ParamSpec('status_rate_hz', 10.0, 'RigStatus publishing rate [Hz]', min=1.0, max=50.0),
     ParamSpec('frame_id', 'rig', 'header.frame_id of MotorCurrents (the source, "rig")'),
     ParamSpec('fake_rig_args', '', 'extra command-line arguments of the hardware-free rig '
@@ -84,6 +86,7 @@ class DriverConfig:
     max_duty: float
     heartbeat_period_s: float
     silence_timeout_s: float
+    realtime_priority: int
     status_rate_hz: float
     frame_id: str
     fake_rig_args: tuple[str, ...]
@@ -114,6 +117,7 @@ class DriverConfig:
             max_duty=float(v['max_duty']),  # type: ignore[arg-type]
             heartbeat_period_s=float(v['heartbeat_period_s']),  # type: ignore[arg-type]
             silence_timeout_s=float(v['silence_timeout_s']),  # type: ignore[arg-type]
+            realtime_priority=int(v['realtime_priority']),  # type: ignore[call-overload]
             status_rate_hz=float(v['status_rate_hz']),  # type: ignore[arg-type]
             frame_id=str(v['frame_id']), fake_rig_args=rig_args)
 
@@ -158,7 +162,8 @@ class DriverNode(Node):
         self.link = SerialLink(
             LinkConfig(port=port, baud=cfg.baud, heartbeat_period_s=cfg.heartbeat_period_s,
                        silence_timeout_s=cfg.silence_timeout_s,
-                       sample_rate_hz=cfg.sample_rate_hz),
+                       sample_rate_hz=cfg.sample_rate_hz,
+                       realtime_priority=cfg.realtime_priority),
             on_samples=self._on_samples, on_event=self._on_link_event)
         self.create_timer(1.0 / cfg.status_rate_hz, self._on_status_timer)
         self.create_timer(1.0, self._on_diag_timer)
@@ -267,6 +272,8 @@ class DriverNode(Node):
                     self._disarm_at = None
         elif kind == 'fault':
             log.error(message)
+        elif kind == 'info':
+            log.info(message)
         elif kind == 'nack':
             log.warning(message)
         else:

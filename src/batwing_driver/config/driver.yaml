@@ -14,6 +14,7 @@ driver_node:
     max_ramp_rate_hz_per_s: 10.0 # flap commands changing frequency faster are rejected [Hz/s]
     heartbeat_period_s: 0.1      # firmware watchdog: 300 ms
     silence_timeout_s: 0.5       # no frame for this long: LINK_TIMEOUT and reconnect [s]
+    realtime_priority: 0         # SCHED_FIFO priority of the serial reader thread (0: off)
     status_rate_hz: 10.0         # /batwing/rig_status rate [Hz]
     frame_id: rig
     fake_rig_args: ""            # extra arguments of batwing-fake-rig when port is ""
