@@ -197,3 +197,31 @@ def test_a_missing_device_path_is_link_down_and_close_is_prompt(tmp_path):
     t0 = time.monotonic()
     lnk.close()
     assert time.monotonic() - t0 < 0.5
+
+
+def test_device_clock_wrap_and_drift_through_the_pty(tmp_path):
+    """A board whose micros() wraps 1 s after boot and whose crystal runs 300 ppm fast."""
+    start = (1 << 32) - 1_000_000
+    with RigProcess(['--rate', '500', '--clock-start-us', str(start), '--drift-ppm', '300'],
+                    directory=str(tmp_path)) as rig:
+        rec = Recorder()
+        device_s: list[float] = []
+
+        def on_samples(samples) -> None:
+            rec.on_samples(samples)
+            device_s.extend(s.device_time_s for s in samples)
+        lnk = SerialLink(LinkConfig(port=rig.port), on_samples, rec.on_event)
+        lnk.start()
+        try:
+            wait_for(lambda: rec.count() >= 1500, 6.0, what='3 s of samples')
+            stats = lnk.stats()
+        finally:
+            lnk.close()
+    assert stats.device_resets == 0 and stats.sequence_gaps == 0
+    assert any(d > 4294.967296 for d in device_s)   # unwrapped past 2^32 us
+    steps = [b - a for a, b in zip(device_s, device_s[1:])]
+    assert min(steps) > 0 and max(steps) < 0.0021       # continuous across the wrap
+    with rec.lock:
+        stamps = list(rec.stamps)
+    host_steps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert min(host_steps) > 0.0                        # host stamps keep increasing

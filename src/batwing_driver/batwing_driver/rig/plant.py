@@ -4,7 +4,8 @@ The rig: two DC motors in a 58:1 twin-motor gearbox turn one output shaft, the c
 ``theta``; a crank-rocker linkage turns that rotation into the shoulder angle
 ``q1 = -A cos(theta) + q1_mean`` (batwing_sim's convention). The firmware's speed loop makes
 the crank follow the frequency set-point; here the loop is a first-order lag of time constant
-``speed_loop_tau_s`` on the crank speed.
+``speed_loop_tau_s`` on the crank speed, and no faster than the speed that the clamped duty
+(``max_duty`` of the supply) sustains against the present motor current.
 
 The load: batwing_sim's wing model (:func:`batwing_sim.model.accelerations`) gives, at the
 shoulder path value ``(q1, q1_dot, q1_ddot)`` taken from the crank, the wing's acceleration and
@@ -169,6 +170,10 @@ class RigPlant:
         else:
             target = 2.0 * math.pi * setpoint_hz
             tau = cfg.speed_loop_tau_s
+            # Duty saturation: no faster than the clamped voltage sustains at this load.
+            i_motor = 0.5 * (self.current_up_a + self.current_down_a)
+            limit = (max_duty * cfg.supply_v - R * max(i_motor, 0.0)) / (kt * N)
+            target = min(target, max(limit, 0.0))
         alpha = (target - self.omega_rad_s) / tau
         omega = self.omega_rad_s + dt * alpha
         theta = self.theta_rad + dt * omega
