@@ -15,7 +15,7 @@ so a recorder killed with SIGKILL loses at most the last second; ``batwing-bag-r
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import sqlite3
@@ -387,10 +387,6 @@ class BagWriter:
         self.counts[tid] = 0
         self._file.add_topic(tid, spec)
         return tid
-
-    def update_offered_qos(self, topic_id: int, offered_qos: tuple[QosDict, ...]) -> None:
-        """Publishers that joined later: their profiles go into metadata.yaml at close."""
-        self.topics[topic_id] = replace(self.topics[topic_id], offered_qos=offered_qos)
 
     def write(self, topic_id: int, log_ns: int, data: bytes, pub_ns: int | None = None,
               seq: int = 0) -> None:

@@ -144,7 +144,9 @@ class RecorderNode(Node):
                                                 p['max_bag_duration_s'])).open()
         self._lock = threading.Lock()
         self._subs: list[tuple[Any, int]] = []
-        self._subscribed: dict[str, tuple[int, int]] = {}  # name -> (topic id, publishers)
+        # name -> topic id; the offered QoS is that of the publishers present at subscription
+        # (as rosbag2 records it: the MCAP channel, written then, and metadata.yaml must agree)
+        self._subscribed: dict[str, int] = {}
         self._refused: set[str] = set()
         self._drain = Node('_recorder_drain', context=self.context,
                            start_parameter_services=False)
@@ -190,10 +192,7 @@ class RecorderNode(Node):
 
     def _scan(self) -> None:
         for name, types in self.get_topic_names_and_types():
-            if name in self._subscribed:
-                self._update_offered(name)
-                continue
-            if name in self._refused or not self._wanted(name):
+            if name in self._subscribed or name in self._refused or not self._wanted(name):
                 continue
             infos = self.get_publishers_info_by_topic(name)
             infos = [i for i in infos if i.node_name != '_recorder_drain']
@@ -221,19 +220,9 @@ class RecorderNode(Node):
                 cls, name, _never_called, subscription_qos(offered, self._depth), raw=True)
             with self._lock:
                 self._subs.append((sub, tid))
-            self._subscribed[name] = (tid, len(infos))
+            self._subscribed[name] = tid
             self.get_logger().info(f'recording {name} [{msgtype}]')
         self._request_parameters()
-
-    def _update_offered(self, name: str) -> None:
-        tid, known = self._subscribed[name]
-        infos = [i for i in self.get_publishers_info_by_topic(name)
-                 if i.node_name != '_recorder_drain']
-        if len(infos) > known:  # more publishers than ever before: record all their QoS
-            with self._lock:
-                self._bag.update_offered_qos(tid, tuple(_qos_dict(i.qos_profile)
-                                                        for i in infos))
-            self._subscribed[name] = (tid, len(infos))
 
     # --- run metadata -------------------------------------------------------------------------
     def _on_rig_status(self, msg: Any) -> None:
