@@ -8,8 +8,12 @@ exact (no drift configured) and includes the rig's own wake-up delay before it w
 (an upper bound of write-to-topic latency). The header-stamp latency (receive wall time minus
 the driver's clock-mapped stamp) is reported too.
 
-Baseline, same run: the link alone (SerialLink, no ROS) in this process, reading the same rig:
-the floor that the pty, the rig and the decoder set. Target: p99 < 2 ms.
+Baselines, same run: the link alone (SerialLink, no ROS) in this process, reading the same rig
+(the floor that the pty, the rig and the decoder set), and the machine's own scheduling floor (a
+timestamp through a plain pipe between two SCHED_FIFO processes). The driver is measured with
+normal scheduling and with its reader thread at SCHED_FIFO (parameter realtime_priority).
+Target: p99 < 2 ms. On a virtual machine whose vCPUs the host deschedules, the pipe floor's own
+p99 can be tens of milliseconds; compare against it.
 
     source scripts/env.sh && python bench/driver_latency.py [--seconds 20]
 
@@ -49,6 +53,61 @@ def _enable(link) -> None:
     from batwing_driver import protocol as proto
     link.send(proto.SetEnable(link.next_cmd_seq(), True))
     link.send(proto.SetFrequency(link.next_cmd_seq(), 2.5, 0.5))
+
+
+def os_floor(rate_hz: int, seconds: float) -> dict[str, object]:
+    """Scheduling floor of this machine: a timestamp per sample period through a plain pipe
+    from a SCHED_FIFO writer process to a SCHED_FIFO reader (when permitted). No pty, no
+    Python decoder, no ROS: whatever tail this has, nothing above it can beat."""
+    import select
+    import struct
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - child
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except (OSError, AttributeError):
+            pass
+        t0 = time.monotonic()
+        k = 0
+        while time.monotonic() - t0 < seconds:
+            k += 1
+            delay = t0 + k / rate_hz - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            os.write(w, struct.pack('<d', time.monotonic()))
+        os._exit(0)
+    os.close(w)
+    policy = 'normal'
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+        policy = 'SCHED_FIFO'
+    except (OSError, AttributeError):
+        pass
+    lat: list[float] = []
+    buf = b''
+    try:
+        while True:
+            ready, _, _ = select.select([r], [], [], 1.0)
+            if not ready:
+                continue
+            now = time.monotonic()
+            chunk = os.read(r, 4096)
+            if not chunk:
+                break
+            buf += chunk
+            while len(buf) >= 8:
+                (t,) = struct.unpack('<d', buf[:8])
+                buf = buf[8:]
+                lat.append(now - t)
+    finally:
+        if policy == 'SCHED_FIFO':
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.close(r)
+        os.waitpid(pid, 0)
+    out = _percentiles(lat)
+    out['policy'] = policy
+    return out
 
 
 def baseline(rate_hz: int, seconds: float) -> dict[str, object]:
@@ -157,6 +216,7 @@ def main() -> int:
         base = baseline(rate, min(args.seconds, 10.0))
         drv = driver(rate, args.seconds)
         drv['baseline_link_only'] = base
+        drv['baseline_os_pipe_floor'] = floor = os_floor(rate, min(args.seconds, 10.0))
         drv['reader_sched_fifo_20'] = driver(rate, args.seconds, realtime_priority=20)
         if base.get('p99_ms'):
             drv['p99_ratio_to_baseline'] = drv['p99_ms'] / base['p99_ms']
@@ -167,7 +227,9 @@ def main() -> int:
         print(f'{rate} Hz: driver p50 {drv.get("p50_ms", 0):.3f} ms p99 '
               f'{drv.get("p99_ms", 0):.3f} ms; link-only p50 {base.get("p50_ms", 0):.3f} ms '
               f'p99 {base.get("p99_ms", 0):.3f} ms; driver with a SCHED_FIFO reader p50 '
-              f'{rt.get("p50_ms", 0):.3f} ms p99 {rt.get("p99_ms", 0):.3f} ms', file=sys.stderr)
+              f'{rt.get("p50_ms", 0):.3f} ms p99 {rt.get("p99_ms", 0):.3f} ms; OS pipe floor '
+              f'p50 {floor.get("p50_ms", 0):.3f} ms p99 {floor.get("p99_ms", 0):.3f} ms',
+              file=sys.stderr)
     results['meets_target'] = ok
     results['loadavg'] = os.getloadavg()
     print(json.dumps(results))

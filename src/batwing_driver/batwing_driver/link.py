@@ -285,6 +285,7 @@ class SerialLink:
             # pyserial raises TypeError from a closed fd on some versions.
             with self._stats_lock:
                 self._stats.disconnects += 1
+            self._timed_out = False       # gone, not silent: DOWN, then CONNECTING on return
             self._error(f'device {cfg.port} lost: {exc}')
             self._drop_port(LinkState.DOWN)
             return
