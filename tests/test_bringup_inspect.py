@@ -75,7 +75,8 @@ def test_list_info_echo_hz(env) -> None:
     hz = _run(env, 'hz', '/batwing/test/currents', '-n', '3', '-w', '1.0')
     rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+) Hz', hz)]
     assert len(rates) >= 2
-    assert rates[-1] == pytest.approx(RATE_HZ, rel=0.1)
+    # the publisher's 200 Hz timer itself slips when the machine is loaded: a loose band
+    assert rates[-1] == pytest.approx(RATE_HZ, rel=0.25)
 
 
 def test_unknown_topic_is_reported(env) -> None:

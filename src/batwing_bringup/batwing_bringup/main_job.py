@@ -145,11 +145,17 @@ class Child:
         return self.proc is not None and self.proc.poll() is None
 
     def signal(self, sig: int) -> None:
-        if self.alive():
-            try:
+        """SIGINT/SIGTERM to the node only (it stops what it started, e.g. the driver its
+        hardware-free rig, as under ros2 launch); SIGKILL to its whole process group."""
+        if not self.alive():
+            return
+        try:
+            if sig == signal.SIGKILL:
                 os.killpg(self.proc.pid, sig)
-            except ProcessLookupError:
-                pass
+            else:
+                self.proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
 
     def finish(self) -> None:
         if self.proc is not None:
