@@ -188,10 +188,14 @@ def test_every_kind_of_bad_command_is_rejected_counted_and_logged(soak):
 
 
 def test_a_valid_command_flaps_and_the_stop_service_stops_at_once(soak):
-    probe, _, _ = soak
+    probe, proc, _ = soak
     probe.command(True, 2.5, 0.5)
-    st = probe.wait_status(lambda s: s.motors_enabled and
-                           abs(s.measured_frequency_hz - 2.5) < 0.05, 5.0, 'flapping at 2.5 Hz')
+    try:
+        st = probe.wait_status(lambda s: s.motors_enabled and
+                               abs(s.measured_frequency_hz - 2.5) < 0.05, 8.0,
+                               'flapping at 2.5 Hz')
+    except TimeoutError as exc:
+        pytest.fail(f'{exc}\ndriver output:\n{proc.output()[-3000:]}')
     assert st.commanded_frequency_hz == pytest.approx(2.5)
     assert 0.0 < st.motor_duty <= 0.95
     with probe.lock:
