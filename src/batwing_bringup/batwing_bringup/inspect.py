@@ -98,7 +98,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     node = Node('_batwing_topic')
     try:
         if args.cmd == 'list':
-            time.sleep(args.wait)  # discovery: the graph fills in over this time
+            # discovery: the graph fills in over --wait; while no other node is seen at all
+            # (a participant restarted on the same port can take longer), up to 10 s more
+            deadline = time.monotonic() + args.wait
+            extended = deadline + 10.0
+            while True:
+                now = time.monotonic()
+                others = [n for n in node.get_node_names() if n != node.get_name()]
+                if now >= extended or (now >= deadline and others):
+                    break
+                time.sleep(0.1)
             for name, types in sorted(node.get_topic_names_and_types()):
                 print(f'{name} [{", ".join(types)}]' if args.show_types else name)
             return 0
