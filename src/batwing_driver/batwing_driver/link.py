@@ -366,8 +366,12 @@ class SerialLink:
                 if not self._timed_out:
                     with self._stats_lock:
                         self._stats.timeouts += 1
-                    self._error(f'no hello from {cfg.port} within {cfg.hello_timeout_s} s: '
-                                'reopening')
+                        bad_version = self._decoder.last_bad_version
+                    hint = '' if bad_version is None else (
+                        f' (it sends protocol version {bad_version}, this host speaks '
+                        f'{proto.PROTOCOL_VERSION})')
+                    self._error(f'no hello from {cfg.port} within {cfg.hello_timeout_s} s'
+                                f'{hint}: reopening')
                 self._timed_out = True
                 self._drop_port(LinkState.TIMEOUT)
                 return

@@ -225,3 +225,37 @@ def test_device_clock_wrap_and_drift_through_the_pty(tmp_path):
         stamps = list(rec.stamps)
     host_steps = [b - a for a, b in zip(stamps, stamps[1:])]
     assert min(host_steps) > 0.0                        # host stamps keep increasing
+
+
+def test_a_device_speaking_another_protocol_version_is_named(tmp_path):
+    """A raw pty that answers with version-2 frames: the link never comes up and says why."""
+    import os
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    link_path = tmp_path / 'ttyV2'
+    os.symlink(os.ttyname(slave), link_path)
+    raw = bytearray(proto.encode_raw(proto.Hello('v2 board', 2, 500, 1234)))
+    raw[0] = 2                                        # version byte
+    crc = proto.crc16(bytes(raw[:-2]))
+    raw[-2:] = bytes((crc & 0xFF, crc >> 8))
+    frame = proto.cobs_encode(bytes(raw)) + b'\x00'
+    rec = Recorder()
+    lnk = SerialLink(LinkConfig(port=str(link_path), hello_timeout_s=0.5), rec.on_samples,
+                     rec.on_event)
+    lnk.start()
+    try:
+        def answered() -> bool:
+            os.write(master, frame)
+            time.sleep(0.05)
+            return 'protocol version 2' in lnk.stats().last_error
+        wait_for(answered, 3.0, what='the version named in last_error')
+        stats = lnk.stats()
+        assert stats.reconnects == 0 and stats.hello is None
+        assert stats.state in (LinkState.CONNECTING, LinkState.TIMEOUT)
+        assert stats.framing_errors > 0
+    finally:
+        lnk.close()
+        os.close(master)
+        os.close(slave)
