@@ -93,6 +93,7 @@ class FakeFirmware:
         self.config = config
         self.plant = plant
         self.watchdog_trips_total = 0
+        self.boots = 0
         self.boot(0.0)
         self.boots = 0           # counts boot() calls after construction (power-on, resets)
 
