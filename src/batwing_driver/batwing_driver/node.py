@@ -187,6 +187,10 @@ class DriverNode(Node):
                                    executable=[sys.executable, '-m',
                                                'batwing_driver.rig.server'])
         except RigControlError as exc:
+            try:
+                os.rmdir(self._rig_dir)
+            except OSError:
+                pass
             raise ParameterError('fake_rig_args', ' '.join(cfg.fake_rig_args),
                                  f'arguments batwing-fake-rig accepts ({exc})') from None
         return self._rig.port
