@@ -73,7 +73,7 @@ def check_command(req: CommandRequest, limits: CommandLimits, setpoint_hz: float
         return f'frequency_hz {f!r} above max_frequency_hz {limits.max_frequency_hz}'
     delta = abs(f - max(setpoint_hz, 0.0))
     rate = math.inf if r == 0.0 else delta / r
-    if delta > 1e-9 and rate > limits.max_ramp_rate_hz_per_s:
+    if delta > 1e-9 and rate > limits.max_ramp_rate_hz_per_s * (1.0 + 1e-9):  # rounding
         return (f'ramp from {setpoint_hz:.3f} Hz to {f!r} Hz over {r!r} s is '
                 f'{rate:.3g} Hz/s, above max_ramp_rate_hz_per_s '
                 f'{limits.max_ramp_rate_hz_per_s}')
