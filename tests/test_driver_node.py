@@ -211,6 +211,27 @@ def test_a_valid_command_flaps_and_the_stop_service_stops_at_once(soak):
                       'RigStatus shows the motors stopped')
 
 
+def test_a_ramped_stop_ramps_down_then_disarms(soak):
+    probe, proc, _ = soak
+    probe.command(True, 2.0, 0.4)
+    st = probe.wait_status(lambda s: s.motors_enabled and s.commanded_frequency_hz == 2.0, 5.0,
+                           'flapping commanded at 2.0 Hz')
+    rig = _rig_control(st.port)
+    wait_until(lambda: rig.state()['firmware']['frequency_setpoint_hz'] >= 1.99, 3.0,
+               what='set-point at 2 Hz')
+    t0 = time.monotonic()
+    probe.command(False, 0.0, 1.0)
+    wait_until(lambda: 0.0 < rig.state()['firmware']['frequency_setpoint_hz'] < 1.9, 1.0,
+               what='the set-point ramping down')
+    assert rig.state()['firmware']['enabled']          # still armed while ramping
+    wait_until(lambda: not rig.state()['firmware']['enabled'], 3.0, what='disarmed after ramp')
+    assert time.monotonic() - t0 >= 0.9                 # not before the ramp ended
+    fw = rig.state()['firmware']
+    assert not fw['watchdog_tripped'] and not fw['invalid_command']
+    probe.wait_status(lambda s: not s.motors_enabled and s.commanded_frequency_hz == 0.0, 2.0,
+                      'RigStatus shows the motors stopped')
+
+
 def test_currents_are_calibrated_filtered_and_stamped_from_the_device_clock(soak):
     probe, _, _ = soak
     with probe.lock:

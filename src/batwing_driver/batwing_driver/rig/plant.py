@@ -88,10 +88,14 @@ class WingLoad:
         self.q1_mean_rad = float(params.q1_mean_rad)  # type: ignore[attr-defined]
         self.reset()
 
+    #: |q2| of the arm joint's mechanical end stops [rad] (steady flapping stays within 0.3)
+    q2_stop_rad = 0.8
+
     def reset(self) -> None:
         self.q2 = 0.0
         self.q2_dot = 0.0
         self.lambda1_n_m = 0.0
+        self.stop_hits = 0
 
     def step(self, theta: float, omega: float, alpha: float, dt_s: float) -> float:
         """Shoulder torque at this crank state; advance the wing by dt_s (semi-implicit Euler)."""
@@ -106,9 +110,15 @@ class WingLoad:
         qdd, lam = self._model.accelerations(self.params, q, qd, path, sign, pv=self._pv)
         self.q2_dot += dt_s * float(qdd[1])
         self.q2 += dt_s * self.q2_dot
-        if not (math.isfinite(self.q2) and abs(self.q2) < 10.0):
+        if not (math.isfinite(self.q2) and math.isfinite(self.q2_dot)):
             self.reset()   # never let a numerical blow-up take the rig down
             return 0.0
+        if abs(self.q2) > self.q2_stop_rad:
+            # The arm joint's mechanical stop: an inelastic end stop (the model, driven from
+            # a standing crank through a ramp, can otherwise wind the wing up without bound).
+            self.q2 = math.copysign(self.q2_stop_rad, self.q2)
+            self.q2_dot = 0.0
+            self.stop_hits += 1
         self.lambda1_n_m = float(lam[0])
         return self.lambda1_n_m
 
