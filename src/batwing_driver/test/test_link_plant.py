@@ -158,3 +158,23 @@ def test_sample_rate_change_keeps_the_sequence():
     seqs = [f.seq for f in frames if isinstance(f, proto.Sample)]
     assert seqs == list(range(len(seqs)))
     assert len(seqs) == pytest.approx(250 + 500, abs=3)
+
+
+@pytest.mark.parametrize('idle_s', [0.0, 0.414, 0.874])
+def test_the_crank_reaches_the_set_point_whatever_the_wing_did_while_idle(idle_s):
+    """Regression: after these idle times the wing model wound q2 up (15 rad, 11 A peaks)."""
+    plant = RigPlant(config=PlantConfig(noise_counts=0.0))
+    t = 0.0
+    while t < idle_s:
+        t += 0.002
+        plant.step_to(t, 0.0, 0.0, False, 0.95)
+    t_on = t
+    peak_a = 0.0
+    while t < t_on + 3.0:
+        t += 0.002
+        plant.step_to(t, min(2.5, 2.5 * (t - t_on) / 0.5), 0.0, True, 0.95)
+        if t > t_on + 2.0:
+            peak_a = max(peak_a, abs(plant.current_up_a), abs(plant.current_down_a))
+    assert plant.crank_frequency_hz() == pytest.approx(2.5, abs=0.02)
+    assert abs(plant.wing.q2) <= plant.wing.q2_stop_rad
+    assert peak_a < 3.0          # steady 2.5 Hz flapping draws ~1 A peaks (FA-130 motors)
