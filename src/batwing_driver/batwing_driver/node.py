@@ -3,9 +3,9 @@
 Wires :class:`batwing_driver.link.SerialLink` (its own reader thread) to the topics:
 
 - publishes ``/batwing/motor_currents`` (batwing_msgs/MotorCurrents, one per device sample,
-  from the reader thread: calibrated currents, streaming Butterworth low-pass from
-  batwing_analysis.filters, stamps from the device clock mapping), ``/batwing/rig_status``
-  (batwing_msgs/RigStatus, ``status_rate_hz``) and ``/diagnostics`` (1 Hz);
+  from the reader thread: calibrated currents, the Butterworth low-pass designed by
+  batwing_analysis.filters stepped per sample, stamps from the device clock mapping),
+  ``/batwing/rig_status`` (batwing_msgs/RigStatus, ``status_rate_hz``) and ``/diagnostics``;
 - subscribes ``/batwing/flap_command``: a command that is NaN, infinite, negative, over a limit
   or arrives while the link is not up is rejected (never forwarded, counted, one log line,
   ``RigStatus.rejected_commands`` and ``last_error``);
@@ -26,16 +26,16 @@ import tempfile
 import threading
 import time
 
-import numpy as np
 from rclpy.node import Node
 
-from batwing_analysis.filters import StreamingLowPass, design_lowpass
+from batwing_analysis.filters import design_lowpass
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS
 from batwing_driver import protocol as proto
 from batwing_driver.commands import CommandLimits, check_command, command_frames
 from batwing_driver.link import LinkConfig, LinkState, SerialLink, TimedSample
+from batwing_driver.lowpass import SampleLowPass
 
 PARAMS = (
     ParamSpec('port', '', 'serial device of the rig (e.g. /dev/serial/by-id/...); empty: start '
@@ -142,7 +142,7 @@ class DriverNode(Node):
         self._armed_at = 0.0
         self._disarm_at: float | None = None
         self._duty_over = 0
-        self._filters: tuple[StreamingLowPass, StreamingLowPass] | None = None
+        self._filter: SampleLowPass | None = None
         self._filter_rate = 0
         self._rig = None
         self._rig_dir: str | None = None
@@ -200,7 +200,8 @@ class DriverNode(Node):
         cfg = self.cfg
         cutoff = min(cfg.lowpass_cutoff_hz, 0.45 * rate_hz)
         design = design_lowpass(cutoff, float(rate_hz), cfg.lowpass_order)
-        self._filters = (StreamingLowPass(design), StreamingLowPass(design))
+        # batwing_analysis's design, stepped per sample (== its StreamingLowPass, tested).
+        self._filter = SampleLowPass(design, channels=2)
         self._filter_rate = rate_hz
         self._filter_cutoff = cutoff
 
@@ -211,36 +212,31 @@ class DriverNode(Node):
         cfg = self.cfg
         hello = self.link.hello()
         rate = hello.sample_rate_hz if hello is not None else cfg.sample_rate_hz
-        if self._filters is None or rate != self._filter_rate:
+        if self._filter is None or rate != self._filter_rate:
             self._design_filters(rate)
-        assert self._filters is not None
+        lowpass = self._filter.step  # type: ignore[union-attr]
         off, gain = cfg.current_offset_counts, cfg.current_a_per_count
-        n = len(samples)
-        up = np.empty(n)
-        down = np.empty(n)
-        for i, ts in enumerate(samples):
-            up[i] = (ts.sample.adc_up - off) * gain
-            down[i] = (ts.sample.adc_down - off) * gain
-        fup = self._filters[0].process(up)
-        fdown = self._filters[1].process(down)
         msg = self._MotorCurrents()
         msg.header.frame_id = cfg.frame_id
         msg.filter_cutoff_hz = float(self._filter_cutoff)
         msg.filter_order = cfg.lowpass_order
         publish = self.pub_currents.publish
         stamp = msg.header.stamp
-        for i, ts in enumerate(samples):
+        for ts in samples:
             s = ts.sample
+            up = (s.adc_up - off) * gain
+            down = (s.adc_down - off) * gain
+            fup, fdown = lowpass((up, down))
             t = ts.host_time_s
             sec = math.floor(t)
             stamp.sec = int(sec)
             stamp.nanosec = min(int((t - sec) * 1e9), 999_999_999)
             msg.seq = s.seq
             msg.device_time_s = ts.device_time_s
-            msg.upstroke_raw_a = float(up[i])
-            msg.downstroke_raw_a = float(down[i])
-            msg.upstroke_filtered_a = float(fup[i])
-            msg.downstroke_filtered_a = float(fdown[i])
+            msg.upstroke_raw_a = up
+            msg.downstroke_raw_a = down
+            msg.upstroke_filtered_a = fup
+            msg.downstroke_filtered_a = fdown
             msg.motor_duty = float(s.duty)
             msg.flap_phase_rad = math.nan if s.phase is None else float(s.phase)
             try:
