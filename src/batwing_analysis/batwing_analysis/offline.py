@@ -254,14 +254,24 @@ def main(argv: Sequence[str] | None = None) -> int:
                   f'in the bag', file=sys.stderr)
     for name, s in doc['signals'].items():
         f = s['figures'] or {}
-        print(f"{name}: {len(s['peaks']['value'])} peaks, mean {f.get('mean')}, "
-              f"spread {f.get('spread')}, slope {f.get('fixed_point_slope')}, "
-              f"settled {f.get('settled')} after {f.get('settling_time_s')} s, "
-              f"{f.get('mean_cycle_frequency_hz')} Hz"
+        unit = s.get('unit', '')
+        settled = (f"settled after {_num(f.get('settling_time_s'))} s" if f.get('settled')
+                   else 'not settled')
+        print(f"{name}: {len(s['peaks']['value'])} peaks, mean {_num(f.get('mean'))} {unit}, "
+              f"spread {_num(f.get('spread'))} {unit}, "
+              f"fixed-point slope {_num(f.get('fixed_point_slope'))}, {settled}, "
+              f"cycle {_num(f.get('mean_cycle_frequency_hz'))} Hz"
               + (f", {s['nan_skipped']} NaN skipped" if s['nan_skipped'] else ''))
     print(f'wrote {out}/analysis.json' + (f" and {', '.join(doc['figures'])}"
                                           if doc['figures'] else ''))
     return 0
+
+
+def _num(value: object) -> str:
+    """A figure for the summary: 4 significant digits, 'n/a' where undetermined."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value == value:
+        return f'{value:.4g}'
+    return 'n/a'
 
 
 if __name__ == '__main__':
