@@ -67,8 +67,9 @@ def link_only(rate_hz: int, seconds: float) -> dict[str, object]:
             'held': gaps == 0 and losses == 0 and len(got) >= 0.97 * rate_hz * seconds}
 
 
-def through_driver(rate_hz: int, seconds: float) -> dict[str, object]:
+def through_driver(rate_hz: int, seconds: float, depth: int = 0) -> dict[str, object]:
     import rclpy
+    from rclpy.qos import QoSProfile
 
     from batwing_common.qos import SAMPLES, STATUS
     from batwing_msgs.msg import MotorCurrents, RigStatus
@@ -79,13 +80,17 @@ def through_driver(rate_hz: int, seconds: float) -> dict[str, object]:
     with _rig(rate_hz) as rig:
         proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'port:={rig.port}',
                                  '-p', f'sample_rate_hz:={rate_hz}',
-                                 '-p', f'lowpass_cutoff_hz:={cutoff}'],
+                                 '-p', f'lowpass_cutoff_hz:={cutoff}',
+                                 '-p', f'samples_qos_depth:={depth}'],
                                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=DOMAIN_ID)
         node = rclpy.create_node('max_rate_probe', context=ctx)
+        qos = SAMPLES if depth <= 0 else QoSProfile(
+            history=SAMPLES.history, depth=depth, reliability=SAMPLES.reliability,
+            durability=SAMPLES.durability)
         sub = node.create_subscription(MotorCurrents, '/batwing/motor_currents',
-                                       lambda m: None, SAMPLES)
+                                       lambda m: None, qos)
         st_sub = node.create_subscription(RigStatus, '/batwing/rig_status', lambda m: None,
                                           STATUS)
         seqs: list[int] = []
@@ -131,7 +136,8 @@ def through_driver(rate_hz: int, seconds: float) -> dict[str, object]:
     gaps = sum(1 for a, b in zip(got, got[1:]) if b != a + 1)
     dups = len(got) - len(set(got))
     driver_gaps = (st1.sequence_gaps - st0.sequence_gaps) if (st0 and st1) else None
-    return {'rate_hz': rate_hz, 'seconds': seconds, 'received': len(got),
+    return {'rate_hz': rate_hz, 'seconds': seconds, 'qos_depth': depth or SAMPLES.depth,
+            'received': len(got),
             'expected': int(rate_hz * seconds), 'gaps': gaps, 'duplicates': dups,
             'driver_sequence_gaps': driver_gaps, 'rig_dropped': losses,
             'driver_cpu_s_total': cpu,
@@ -178,12 +184,25 @@ def main() -> int:
         if h['held']:
             best = rate
             break
+    # The same, with a history of 0.5 s of samples on both sides (parameter samples_qos_depth)
+    # instead of the shared SAMPLES depth: what a deeper buffer buys against subscriber stalls.
+    deep = []
+    deep_best = 0
+    for rate in sorted(r for r in rates if r >= 2000):
+        h = through_driver(rate, args.hold_seconds, depth=max(200, rate // 2))
+        deep.append(h)
+        print(f'hold {rate} Hz, QoS depth {rate // 2}: held={h["held"]} gaps={h["gaps"]}',
+              file=sys.stderr)
+        if not h['held']:
+            break
+        deep_best = rate
     base_best = max([b['rate_hz'] for b in base if b['held']], default=0)
     print(json.dumps({
         'benchmark': 'driver_max_rate', 'max_rate_held_hz': best,
         'hold_seconds': args.hold_seconds, 'target_hz': 2000, 'meets_target': best >= 2000,
         'baseline_link_only_max_rate_hz': base_best,
         'ratio_to_baseline': best / base_best if base_best else None,
+        'max_rate_held_hz_deep_qos': deep_best, 'holds_deep_qos': deep,
         'rates_tried': rates, 'probes': probes, 'holds': holds, 'baseline_probes': base,
         'loadavg': os.getloadavg(), 'rig_args': RIG_ARGS,
     }))

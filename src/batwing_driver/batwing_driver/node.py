@@ -27,6 +27,7 @@ import threading
 import time
 
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from batwing_analysis.filters import design_lowpass
 from batwing_common.node_main import run_node
@@ -65,6 +66,9 @@ PARAMS = (
     ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the serial reader thread '
               '(0: normal scheduling; needs CAP_SYS_NICE or an rtprio limit)', min=0, max=99),
     ParamSpec('status_rate_hz', 10.0, 'RigStatus publishing rate [Hz]', min=1.0, max=50.0),
+    ParamSpec('samples_qos_depth', 0, 'history depth of /batwing/motor_currents (0: the shared '
+              'batwing_common.qos.SAMPLES depth; about rate x 0.5 s rides out subscriber stalls '
+              'at high rates)', min=0, max=100000),
     ParamSpec('frame_id', 'rig', 'header.frame_id of MotorCurrents (the source, "rig")'),
     ParamSpec('fake_rig_args', '', 'extra command-line arguments of the hardware-free rig '
               '(batwing-fake-rig --help), used when port is empty'),
@@ -87,6 +91,7 @@ class DriverConfig:
     heartbeat_period_s: float
     silence_timeout_s: float
     realtime_priority: int
+    samples_qos_depth: int
     status_rate_hz: float
     frame_id: str
     fake_rig_args: tuple[str, ...]
@@ -118,6 +123,7 @@ class DriverConfig:
             heartbeat_period_s=float(v['heartbeat_period_s']),  # type: ignore[arg-type]
             silence_timeout_s=float(v['silence_timeout_s']),  # type: ignore[arg-type]
             realtime_priority=int(v['realtime_priority']),  # type: ignore[call-overload]
+            samples_qos_depth=int(v['samples_qos_depth']),  # type: ignore[call-overload]
             status_rate_hz=float(v['status_rate_hz']),  # type: ignore[arg-type]
             frame_id=str(v['frame_id']), fake_rig_args=rig_args)
 
@@ -152,8 +158,12 @@ class DriverNode(Node):
             port = self._start_fake_rig()
         self.port = port
 
+        qos = SAMPLES
+        if cfg.samples_qos_depth > 0:
+            qos = QoSProfile(history=SAMPLES.history, depth=cfg.samples_qos_depth,
+                             reliability=SAMPLES.reliability, durability=SAMPLES.durability)
         self.pub_currents = self.create_publisher(MotorCurrents, '/batwing/motor_currents',
-                                                  SAMPLES)
+                                                  qos)
         self.pub_status = self.create_publisher(RigStatus, '/batwing/rig_status', STATUS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(FlapCommand, '/batwing/flap_command', self._on_command,

@@ -15,6 +15,7 @@ driver_node:
     heartbeat_period_s: 0.1      # firmware watchdog: 300 ms
     silence_timeout_s: 0.5       # no frame for this long: LINK_TIMEOUT and reconnect [s]
     realtime_priority: 0         # SCHED_FIFO priority of the serial reader thread (0: off)
+    samples_qos_depth: 0         # history of /batwing/motor_currents (0: batwing_common SAMPLES)
     status_rate_hz: 10.0         # /batwing/rig_status rate [Hz]
     frame_id: rig
     fake_rig_args: ""            # extra arguments of batwing-fake-rig when port is ""
