@@ -7,7 +7,10 @@ subscriber in this process drains /batwing/motor_currents straight from the subs
 executor: it keeps up with far more than the driver sends) and checks every sequence number.
 A rate *holds* when no sample is missing or duplicated at the subscriber, the driver counted no
 sequence gap, and the rig dropped nothing. The highest rate that held in the probe is then run
-for ``--hold-seconds`` (60 s); if it fails the next lower one is tried.
+for ``--hold-seconds`` (60 s); if it fails the next lower one is tried. Then the rates from
+2 kHz up are held again with a history of 0.5 s of samples on both sides (driver parameter
+``samples_qos_depth``) instead of the shared SAMPLES depth of 200, which a subscriber stall of
+100 ms overruns at 2 kHz.
 
 Baseline, same run: the link alone (SerialLink in this process, no ROS) at the same rates.
 Target: >= 2 kHz.
@@ -176,7 +179,7 @@ def main() -> int:
     held = [p['rate_hz'] for p in probes if p['held']]
     holds = []
     best = 0
-    for rate in sorted(held, reverse=True)[:2]:
+    for rate in sorted(held, reverse=True):      # step down until one holds
         h = through_driver(rate, args.hold_seconds)
         holds.append(h)
         print(f'hold {rate} Hz for {args.hold_seconds} s: held={h["held"]} gaps={h["gaps"]}',
@@ -202,7 +205,8 @@ def main() -> int:
         'hold_seconds': args.hold_seconds, 'target_hz': 2000, 'meets_target': best >= 2000,
         'baseline_link_only_max_rate_hz': base_best,
         'ratio_to_baseline': best / base_best if base_best else None,
-        'max_rate_held_hz_deep_qos': deep_best, 'holds_deep_qos': deep,
+        'max_rate_held_hz_deep_qos': deep_best, 'meets_target_deep_qos': deep_best >= 2000,
+        'holds_deep_qos': deep,
         'rates_tried': rates, 'probes': probes, 'holds': holds, 'baseline_probes': base,
         'loadavg': os.getloadavg(), 'rig_args': RIG_ARGS,
     }))
