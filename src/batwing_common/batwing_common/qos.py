@@ -2,8 +2,9 @@
 
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
-#: High-rate sample streams (currents, joint states): reliable, deep enough for 1 kHz bursts.
-SAMPLES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+#: High-rate sample streams (currents, joint states): reliable, with 0.5 s of history at 2 kHz
+#: (a subscriber stalled for 100 ms at 2 kHz overran a depth of 200: bench/driver_max_rate.py).
+SAMPLES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
