@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 12586206520
+    nanoseconds: 12262246528
   starting_time:
-    nanoseconds_since_epoch: 1797192676492888417
-  message_count: 18190
+    nanoseconds_since_epoch: 1797196630484124589
+  message_count: 19665
   topics_with_message_count:
   - topic_metadata:
       name: /batwing/flap_command
@@ -50,73 +50,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 38
-  - topic_metadata:
-      name: /batwing/sim/joint_states
-      type: sensor_msgs/msg/JointState
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
-    message_count: 4720
-  - topic_metadata:
-      name: /batwing/sim/motor_currents
-      type: batwing_msgs/msg/MotorCurrents
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_48dd9b08aaba751a0be4ab8b0aac71e3d35102bd53485078661c474159c27e67
-    message_count: 4718
-  - topic_metadata:
-      name: /batwing/sim/tip
-      type: geometry_msgs/msg/PointStamped
-      serialization_format: cdr
-      offered_qos_profiles:
-      - history: unknown
-        depth: 0
-        reliability: reliable
-        durability: volatile
-        deadline:
-          sec: 9223372036
-          nsec: 854775807
-        lifespan:
-          sec: 9223372036
-          nsec: 854775807
-        liveliness: automatic
-        liveliness_lease_duration:
-          sec: 9223372036
-          nsec: 854775807
-        avoid_ros_namespace_conventions: false
-      type_description_hash: RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
-    message_count: 4710
+    message_count: 41
   - topic_metadata:
       name: /batwing/analysis/comparison
       type: batwing_msgs/msg/CycleComparison
@@ -138,7 +72,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_a610766e60e3a27335114f9c8e47c2505e30b74c3e7ad69f9c41a030652f2895
-    message_count: 23
+    message_count: 42
   - topic_metadata:
       name: /batwing/analysis/return_map
       type: batwing_msgs/msg/ReturnMap
@@ -160,7 +94,73 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_63dae98d09b22c6c5be039527f7cbf95ada4548fd704d0310fd8ed373bb2b52f
-    message_count: 102
+    message_count: 131
+  - topic_metadata:
+      name: /batwing/sim/joint_states
+      type: sensor_msgs/msg/JointState
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
+    message_count: 5108
+  - topic_metadata:
+      name: /batwing/sim/motor_currents
+      type: batwing_msgs/msg/MotorCurrents
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_48dd9b08aaba751a0be4ab8b0aac71e3d35102bd53485078661c474159c27e67
+    message_count: 5109
+  - topic_metadata:
+      name: /batwing/sim/tip
+      type: geometry_msgs/msg/PointStamped
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: unknown
+        depth: 0
+        reliability: reliable
+        durability: volatile
+        deadline:
+          sec: 9223372036
+          nsec: 854775807
+        lifespan:
+          sec: 9223372036
+          nsec: 854775807
+        liveliness: automatic
+        liveliness_lease_duration:
+          sec: 9223372036
+          nsec: 854775807
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_4c0296af86e01e562e9e0405d138a01537247580076c58ea38d7923ac1045897
+    message_count: 5098
   - topic_metadata:
       name: /batwing/motor_currents
       type: batwing_msgs/msg/MotorCurrents
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_48dd9b08aaba751a0be4ab8b0aac71e3d35102bd53485078661c474159c27e67
-    message_count: 3786
+    message_count: 4047
   - topic_metadata:
       name: /batwing/rig_status
       type: batwing_msgs/msg/RigStatus
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_04352370db4d347d239ff4120d39217a9fa9fc8edc40fea5411c94a7aca3f99d
-    message_count: 85
+    message_count: 81
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -212,12 +212,12 @@ rosbag2_bagfile_information:
   files:
   - path: bag_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797192676492888417
+      nanoseconds_since_epoch: 1797196630484124589
     duration:
-      nanoseconds: 12586206520
-    message_count: 18190
+      nanoseconds: 12262246528
+    message_count: 19665
   custom_data:
-    batwing.recorder: '{"output": "/tmp/bw_ref_high_1tris_z5/20261213-201113/bag",
+    batwing.recorder: '{"output": "/tmp/bw_ref_high_pclc5yzd/20261213-211707/bag",
       "storage": "mcap", "compression": "zstd", "topics": [""], "topic_regex": "^/batwing/.*|^/diagnostics$",
       "exclude_regex": "^/batwing/analysis/lowpass/|^/batwing/sim/wing_state$|^/batwing/sim/aero_wrench$",
       "max_bag_size_bytes": 0, "max_bag_duration_s": 0.0, "flush_interval_s": 0.5,
@@ -228,8 +228,8 @@ rosbag2_bagfile_information:
       "/work/main/install/batwing_bringup/share/batwing_bringup/config/main_job.yaml",
       "/work/main/install/batwing_bringup/share/batwing_bringup/config/main_job.yaml"],
       "status_period_s": 1.0}'
-    batwing.git_revision: ffd9e8b8903c9c8a4a0fb5007a645b1bcc2435fb-dirty
-    batwing.started: '2026-12-13T20:11:15.302637+00:00'
+    batwing.git_revision: 89bb58f41a0cdc33819e48bf04f05e751893283a-dirty
+    batwing.started: '2026-12-13T21:17:09.297516+00:00'
     batwing.config.recorder.yaml: "# recorder_node parameters (ROS params-file format);\
       \ batwing-run sets output and metadata_files.\nrecorder_node:\n  ros__parameters:\n\
       \    storage: mcap                    # mcap | sqlite3\n    compression: zstd\
@@ -258,9 +258,10 @@ rosbag2_bagfile_information:
       \ are rejected [Hz/s]\n    heartbeat_period_s: 0.1      # firmware watchdog:\
       \ 300 ms\n    silence_timeout_s: 0.5       # no frame for this long: LINK_TIMEOUT\
       \ and reconnect [s]\n    realtime_priority: 0         # SCHED_FIFO priority\
-      \ of the serial reader thread (0: off)\n    status_rate_hz: 10.0         # /batwing/rig_status\
-      \ rate [Hz]\n    frame_id: rig\n    fake_rig_args: \"\"            # extra arguments\
-      \ of batwing-fake-rig when port is \"\"\n"
+      \ of the serial reader thread (0: off)\n    samples_qos_depth: 0         # history\
+      \ of /batwing/motor_currents (0: batwing_common SAMPLES)\n    status_rate_hz:\
+      \ 10.0         # /batwing/rig_status rate [Hz]\n    frame_id: rig\n    fake_rig_args:\
+      \ \"\"            # extra arguments of batwing-fake-rig when port is \"\"\n"
     batwing.config.sim.yaml: "# sim_node parameters (ROS 2 params file):\n#   ros2\
       \ run batwing_sim sim_node --ros-args --params-file share/batwing_sim/config/sim.yaml\n\
       sim_node:\n  ros__parameters:\n    publish_rate_hz: 500.0        # [Hz] every\
@@ -286,8 +287,12 @@ rosbag2_bagfile_information:
       \    return_map_topic: /batwing/analysis/return_map\n    comparison_topic: /batwing/analysis/comparison\n\
       \    sample_rate_hz: 500.0        # [Hz], the driver's and the twin's default\
       \ rate\n    cutoff_hz: 20.0              # [Hz], -3 dB, must be below sample_rate_hz\
-      \ / 2\n    filter_order: 4\n    current_prominence_a: 0.02   # [A]\n    angle_prominence_rad:\
-      \ 0.05   # [rad]\n    peak_window_s: 1.0           # [s]\n    relative_prominence:\
+      \ / 2\n    filter_order: 4\n    # [A] on the low-passed currents: ~2 ADC counts\
+      \ (0.0264 A each) and ~5x the rig's low-passed\n    # sensor noise (1.2 counts\
+      \ at 500 Hz through 20 Hz: ~0.01 A sd), far below the smallest\n    # stroke\
+      \ hump (~0.6 A at 1.5 Hz); 0.02 A (under one count) let noise wiggles count\
+      \ as peaks\n    current_prominence_a: 0.05\n    angle_prominence_rad: 0.05 \
+      \  # [rad]\n    peak_window_s: 1.0           # [s]\n    relative_prominence:\
       \ 0.6     # one peak per cycle when a stroke's current has two humps\n    recent_peaks:\
       \ 50\n    settle_spread_rel: 0.02\n    settle_window: 5\n    lowpass_decimation:\
       \ 1\n    intake_period_s: 0.01        # [s]; shorter costs CPU (bench/analysis_live.py)\n\
@@ -322,17 +327,8 @@ rosbag2_bagfile_information:
       true, "stop_after_s": 0.0, "stop_ramp_s": 1.0, "t_s": [0.0], "use_sim_time":
       false, "wait_for_nodes": ["driver_node", "sim_node"], "wait_for_rig_link": true,
       "wait_timeout_s": 20.0}'
-    batwing.parameters.sim_node: '{"command_topic": "/batwing/flap_command", "diagnostics_period_s":
-      1.0, "dt_s": 0.0025, "frame_id": "batwing_base", "joint_damping_n_m_s": 0.002,
-      "max_clock_jump_s": 5.0, "max_frequency_hz": 10.0, "max_lag_s": 0.5, "params_file":
-      "", "publish_rate_hz": 500.0, "publish_wing_state": true, "start_type_description_service":
-      true, "use_sim_time": false}'
-    batwing.firmware_version: fake-rig 1.0
-    batwing.protocol_version: '1'
-    batwing.rig_port: /tmp/batwing-rig-09wtdbi0/ttyBATWING0
-    batwing.hardware_free: 'true'
     batwing.parameters.analysis_node: '{"angle_prominence_rad": 0.05, "comparison_topic":
-      "/batwing/analysis/comparison", "current_prominence_a": 0.02, "cutoff_hz": 20.0,
+      "/batwing/analysis/comparison", "current_prominence_a": 0.05, "cutoff_hz": 20.0,
       "diagnostics_period_s": 1.0, "filter_order": 4, "intake_period_s": 0.01, "joint_signals":
       "", "joint_states_topic": "/batwing/sim/joint_states", "lowpass_decimation":
       1, "lowpass_rig_topic": "/batwing/analysis/lowpass/rig", "lowpass_twin_topic":
@@ -341,10 +337,19 @@ rosbag2_bagfile_information:
       "rig_topic": "/batwing/motor_currents", "sample_rate_hz": 500.0, "settle_spread_rel":
       0.02, "settle_window": 5, "start_type_description_service": true, "twin_topic":
       "/batwing/sim/motor_currents", "use_sim_time": false}'
+    batwing.parameters.sim_node: '{"command_topic": "/batwing/flap_command", "diagnostics_period_s":
+      1.0, "dt_s": 0.0025, "frame_id": "batwing_base", "joint_damping_n_m_s": 0.002,
+      "max_clock_jump_s": 5.0, "max_frequency_hz": 10.0, "max_lag_s": 0.5, "params_file":
+      "", "publish_rate_hz": 500.0, "publish_wing_state": true, "start_type_description_service":
+      true, "use_sim_time": false}'
     batwing.parameters.driver_node: '{"baud": 500000, "current_a_per_count": 0.026393581081081082,
       "current_offset_counts": 512.0, "fake_rig_args": "", "frame_id": "rig", "heartbeat_period_s":
       0.1, "lowpass_cutoff_hz": 20.0, "lowpass_order": 4, "max_duty": 0.95, "max_frequency_hz":
       5.0, "max_ramp_rate_hz_per_s": 10.0, "port": "", "realtime_priority": 0, "sample_rate_hz":
-      500, "silence_timeout_s": 0.5, "start_type_description_service": true, "status_rate_hz":
-      10.0, "use_sim_time": false}'
+      500, "samples_qos_depth": 0, "silence_timeout_s": 0.5, "start_type_description_service":
+      true, "status_rate_hz": 10.0, "use_sim_time": false}'
+    batwing.firmware_version: fake-rig 1.0
+    batwing.protocol_version: '1'
+    batwing.rig_port: /tmp/batwing-rig-x96rikfg/ttyBATWING0
+    batwing.hardware_free: 'true'
   ros_distro: jazzy

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 import math
 import random
 
+import numpy as np
+
 from batwing_sim import motor
 
 A_PER_COUNT_ACS712_5A = 5.0 / 1024.0 / 0.185   # 5 V / 10 bit / 185 mV per A = 0.0264 A/count
@@ -53,6 +55,9 @@ class PlantConfig:
     a_per_count: float = A_PER_COUNT_ACS712_5A
     noise_counts: float = 1.2            # sensor + ADC noise, standard deviation [counts]
     wing: bool = True                    # False: no wing load (motors and gearbox only)
+    #: passive-joint damping of the wing [N m s/rad]: sim_node's joint_damping_n_m_s
+    #: (batwing_sim config/sim.yaml), so the rig's wing is the twin's; < 0 keeps the file's c_v
+    joint_damping_n_m_s: float = 0.002
     seed: int = 1
 
     def __post_init__(self) -> None:
@@ -77,50 +82,106 @@ class PlantOutput:
 
 
 class WingLoad:
-    """The wing on the shoulder: integrates its free coordinate, returns lambda_1 [N m]."""
+    """The twin's wing on the shoulder, driven by the crank: integrates it, returns lambda_1.
+
+    The same model and integrator as :class:`batwing_sim.twin.Twin`: numba RK4
+    (:func:`batwing_sim.fast.rk4_step`) on the free coordinate u = q2, the shoulder path
+    q1 = -A cos(theta) + q1_mean taken from the crank's own motion over the step (constant crank
+    acceleration within a step), the step split where q1_dot changes sign (eq. 9's sign switch,
+    as the twin splits it), the joint damping ``c_v`` the twin node uses (sim_node's
+    ``joint_damping_n_m_s``), and the shoulder torque lambda_1 from the full KKT system
+    (:func:`batwing_sim.fast.solve_full`) at the end of each step. The wing starts at the
+    twin's static equilibrium (:func:`batwing_sim.twin.static_equilibrium`).
+    """
 
     def __init__(self, params: object) -> None:
-        from batwing_sim import model
+        from batwing_sim import fast, model, twin
+        self._fast = fast
         self._model = model
         self.params = params
         self._pv = params.vector()  # type: ignore[attr-defined]
         self.amplitude_rad = float(params.amplitude_rad)  # type: ignore[attr-defined]
         self.q1_mean_rad = float(params.q1_mean_rad)  # type: ignore[attr-defined]
+        self._stage = np.empty((3, 3))
+        self._u_rest = twin.static_equilibrium(params, -self.amplitude_rad + self.q1_mean_rad)
+        fast.rk4_step(self._pv, 0.0, 0.0, 1e-3, np.zeros((3, 3)), 1.0)   # compile / load now
         self.reset()
 
-    #: |q2| of the arm joint's mechanical end stops [rad] (steady flapping stays within 0.3)
-    q2_stop_rad = 0.8
-
     def reset(self) -> None:
-        self.q2 = 0.0
+        """The wing at rest in its static equilibrium at the bottom of the stroke (theta = 0)."""
+        self.q2 = self._u_rest
         self.q2_dot = 0.0
         self.lambda1_n_m = 0.0
-        self.stop_hits = 0
+        self.resets = 0
 
-    def step(self, theta: float, omega: float, alpha: float, dt_s: float) -> float:
-        """Shoulder torque at this crank state; advance the wing by dt_s (semi-implicit Euler)."""
+    def _path_row(self, row: int, theta: float, omega: float, alpha: float) -> None:
         A = self.amplitude_rad
         s, c = math.sin(theta), math.cos(theta)
-        q1 = -A * c + self.q1_mean_rad
-        q1_dot = A * s * omega
-        q1_ddot = A * (c * omega * omega + s * alpha)
-        path = (q1, q1_dot, q1_ddot)
-        q, qd = self._model.on_manifold(self.params, self.q2, self.q2_dot, path)
-        sign = 1.0 if q1_dot >= 0.0 else -1.0
-        qdd, lam = self._model.accelerations(self.params, q, qd, path, sign, pv=self._pv)
-        self.q2_dot += dt_s * float(qdd[1])
-        self.q2 += dt_s * self.q2_dot
+        st = self._stage
+        st[row, 0] = -A * c + self.q1_mean_rad
+        st[row, 1] = A * s * omega
+        st[row, 2] = A * (c * omega * omega + s * alpha)
+
+    def _rk4(self, theta0: float, omega0: float, alpha: float, h: float) -> None:
+        hh = 0.5 * h
+        self._path_row(0, theta0, omega0, alpha)
+        self._path_row(1, theta0 + omega0 * hh + 0.5 * alpha * hh * hh, omega0 + alpha * hh,
+                       alpha)
+        self._path_row(2, theta0 + omega0 * h + 0.5 * alpha * h * h, omega0 + alpha * h, alpha)
+        qd1 = self._stage[1, 1]
+        s = 1.0 if qd1 > 0.0 else (-1.0 if qd1 < 0.0 else 0.0)
+        self.q2, self.q2_dot = self._fast.rk4_step(self._pv, self.q2, self.q2_dot, h,
+                                                  self._stage, s)
+
+    def advance(self, theta0: float, omega0: float, alpha: float, dt_s: float) -> float:
+        """Advance the wing over dt_s along the crank motion theta0 + omega0 t + alpha t^2 / 2.
+
+        Returns lambda_1 [N m] at the end of the step.
+        """
+        # Zeros of q1_dot = A sin(theta) omega inside the step: theta crossing k pi (the crank
+        # turning forward), or omega crossing 0 (a crank at rest or reversing: no split needed
+        # for the usual forward crank; handled by the midpoint sign).
+        theta1 = theta0 + omega0 * dt_s + 0.5 * alpha * dt_s * dt_s
+        t_split = None
+        if theta1 != theta0:
+            lo, hi = min(theta0, theta1), max(theta0, theta1)
+            k = math.floor(lo / math.pi) + 1.0
+            target = k * math.pi
+            if lo < target < hi:
+                t_split = _time_to_angle(target - theta0, omega0, alpha, dt_s)
+        if t_split is not None and 1e-9 * dt_s < t_split < dt_s * (1.0 - 1e-9):
+            self._rk4(theta0, omega0, alpha, t_split)
+            self._rk4(theta0 + omega0 * t_split + 0.5 * alpha * t_split * t_split,
+                      omega0 + alpha * t_split, alpha, dt_s - t_split)
+        else:
+            self._rk4(theta0, omega0, alpha, dt_s)
         if not (math.isfinite(self.q2) and math.isfinite(self.q2_dot)):
-            self.reset()   # never let a numerical blow-up take the rig down
+            self.reset()   # never let a numerical blow-up take the rig down (counted)
+            self.resets += 1
             return 0.0
-        if abs(self.q2) > self.q2_stop_rad:
-            # The arm joint's mechanical stop: an inelastic end stop (the model, driven from
-            # a standing crank through a ramp, can otherwise wind the wing up without bound).
-            self.q2 = math.copysign(self.q2_stop_rad, self.q2)
-            self.q2_dot = 0.0
-            self.stop_hits += 1
-        self.lambda1_n_m = float(lam[0])
+        self.lambda1_n_m = self._torque(theta1, omega0 + alpha * dt_s, alpha)
         return self.lambda1_n_m
+
+    def _torque(self, theta: float, omega: float, alpha: float) -> float:
+        """lambda_1 [N m] (batwing_sim.fast.solve_full) at the wing's present state."""
+        self._path_row(0, theta, omega, alpha)
+        path = self._stage[0]
+        q, qd = self._model.on_manifold(self.params, self.q2, self.q2_dot, path)
+        qd1, qdd1 = float(path[1]), float(path[2])
+        s = 1.0 if qd1 > 0.0 else (-1.0 if qd1 < 0.0 else 0.0)
+        return float(self._fast.solve_full(q, qd, qdd1, s, self._pv)[1][0])
+
+
+def _time_to_angle(d: float, omega0: float, alpha: float, dt_s: float) -> float | None:
+    """Smallest t in (0, dt_s) with omega0 t + alpha t^2 / 2 = d (None if none)."""
+    if abs(alpha) < 1e-12:
+        return d / omega0 if omega0 != 0.0 else None
+    disc = omega0 * omega0 + 2.0 * alpha * d
+    if disc < 0.0:
+        return None
+    r = math.sqrt(disc)
+    roots = [t for t in ((-omega0 + r) / alpha, (-omega0 - r) / alpha) if 0.0 < t < dt_s]
+    return min(roots) if roots else None
 
 
 class RigPlant:
@@ -134,6 +195,9 @@ class RigPlant:
         self.params = params
         self.motor = params.motor  # type: ignore[attr-defined]
         self.config = config
+        if config.joint_damping_n_m_s >= 0.0:
+            params = params.with_(c_v_n_m_s=config.joint_damping_n_m_s)  # type: ignore
+        self.wing_params = params
         self.wing = WingLoad(params) if config.wing else None
         self._rng = random.Random(config.seed)
         self.reset(0.0)
@@ -185,11 +249,13 @@ class RigPlant:
             limit = (max_duty * cfg.supply_v - R * max(i_motor, 0.0)) / (kt * N)
             target = min(target, max(limit, 0.0))
         alpha = (target - self.omega_rad_s) / tau
-        omega = self.omega_rad_s + dt * alpha
-        theta = self.theta_rad + dt * omega
+        # Constant crank acceleration over the step (the wing sees the same motion).
+        theta0, omega0 = self.theta_rad, self.omega_rad_s
+        omega = omega0 + dt * alpha
+        theta = theta0 + dt * omega0 + 0.5 * dt * dt * alpha
         load = 0.0
         if self.wing is not None:
-            lam = self.wing.step(theta, omega, alpha, dt)
+            lam = self.wing.advance(theta0, omega0, alpha, dt)
             load = lam * self.wing.amplitude_rad * math.sin(theta)
         # Output-shaft torque the motors supply: wing, gearbox loss, reflected rotor inertia.
         torque = load + cfg.gearbox_viscous_n_m_s * omega + \
