@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from batwing_driver import protocol as proto
@@ -162,7 +164,11 @@ def test_sample_rate_change_keeps_the_sequence():
 
 @pytest.mark.parametrize('idle_s', [0.0, 0.414, 0.874])
 def test_the_crank_reaches_the_set_point_whatever_the_wing_did_while_idle(idle_s):
-    """Regression: after these idle times the wing model wound q2 up (15 rad, 11 A peaks)."""
+    """Regression: after these idle times the old wing model wound q2 up (15 rad, 11 A peaks).
+
+    Started from a standing crank through a ramp, the wing (the twin's model, no end stops)
+    stays bounded near the twin's steady fold (q2 within -0.06..0.16 rad at 2.5 Hz).
+    """
     plant = RigPlant(config=PlantConfig(noise_counts=0.0))
     t = 0.0
     while t < idle_s:
@@ -170,11 +176,95 @@ def test_the_crank_reaches_the_set_point_whatever_the_wing_did_while_idle(idle_s
         plant.step_to(t, 0.0, 0.0, False, 0.95)
     t_on = t
     peak_a = 0.0
+    q2_max = 0.0
     while t < t_on + 3.0:
         t += 0.002
         plant.step_to(t, min(2.5, 2.5 * (t - t_on) / 0.5), 0.0, True, 0.95)
+        q2_max = max(q2_max, abs(plant.wing.q2))
         if t > t_on + 2.0:
             peak_a = max(peak_a, abs(plant.current_up_a), abs(plant.current_down_a))
     assert plant.crank_frequency_hz() == pytest.approx(2.5, abs=0.02)
-    assert abs(plant.wing.q2) <= plant.wing.q2_stop_rad
-    assert peak_a < 3.0          # steady 2.5 Hz flapping draws ~1 A peaks (FA-130 motors)
+    assert plant.wing.resets == 0
+    assert q2_max < 0.35          # rad: the whole start-up, not only the steady part
+    assert peak_a < 3.0          # steady 2.5 Hz flapping draws ~1.5 A peaks (FA-130 motors)
+
+
+def _settled(frequency_hz: float, seconds: float):
+    plant = RigPlant(config=PlantConfig(noise_counts=0.0))
+    t = 0.0
+    while t < seconds - 1e-9:
+        t += 0.002
+        plant.step_to(t, min(frequency_hz, frequency_hz * t / 0.5), 0.0, True, 0.95)
+    return plant, t
+
+
+def test_steady_currents_are_the_twins_predicted_currents_at_the_crank_phase():
+    """At steady flapping the rig's currents are the twin's (batwing_sim.twin.Twin) at the same
+    crank phase, plus the rig's own gearbox loss; the rig reaches the twin's wing orbit."""
+    from batwing_sim.twin import Twin
+    f = 2.5
+    plant, t = _settled(f, 6.0)
+    twin = Twin(plant.wing_params)           # same wing parameters and damping
+    twin.command(True, f, 0.0, 0.0)
+    twin.advance_to(6.0)
+    ts = 6.0 + np.arange(0.0, 1.0 / f, 5e-4)
+    tw = [twin.advance_to(x) for x in ts]
+    phase = np.array([s.phase_rad for s in tw])
+    order = np.argsort(phase)
+    th, ru, rd, q2 = [], [], [], []
+    for _ in range(int(round(2.0 / f / 0.002))):
+        t += 0.002
+        plant.step_to(t, f, 0.0, True, 0.95)
+        th.append(plant.theta_rad)
+        ru.append(plant.current_up_a)
+        rd.append(plant.current_down_a)
+        q2.append(plant.wing.q2)
+    two_pi = 2.0 * math.pi
+    for rig, key in ((ru, 'upstroke_current_a'), (rd, 'downstroke_current_a')):
+        pred = np.array([getattr(s, key) for s in tw])
+        expected = np.interp(th, phase[order], pred[order], period=two_pi)
+        diff = np.array(rig) - expected
+        m = plant.motor
+        loss = plant.config.gearbox_viscous_n_m_s * two_pi * f / (
+            m.gear_ratio * m.efficiency * m.torque_constant_n_m_per_a)   # both motors [A]
+        assert 0.0 <= diff.mean() <= loss
+        assert diff.std() < 0.03 * np.ptp(pred), key
+        assert np.ptp(rig) == pytest.approx(np.ptp(pred), rel=0.05), key
+    q2_twin = np.interp(th, phase[order], np.array([s.q[1] for s in tw])[order], period=two_pi)
+    assert np.max(np.abs(np.array(q2) - q2_twin)) < 0.005   # rad
+
+
+def test_the_wing_uses_the_twin_nodes_damping_and_the_twins_motor():
+    """PlantConfig's default damping is sim_node's joint_damping_n_m_s (config/sim.yaml)."""
+    yaml = pytest.importorskip('yaml')
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory('batwing_sim'))
+    except Exception:   # noqa: BLE001 - no ament index: the source tree
+        share = Path(__file__).resolve().parents[2] / 'batwing_sim'
+    sim = yaml.safe_load((share / 'config' / 'sim.yaml').read_text())
+    damping = sim['sim_node']['ros__parameters']['joint_damping_n_m_s']
+    plant = RigPlant()
+    assert plant.config.joint_damping_n_m_s == damping
+    assert plant.wing_params.c_v_n_m_s == damping
+    from batwing_sim.params import load_params
+    assert plant.motor == load_params().motor
+
+
+def test_wing_load_integrates_as_the_twins_fast_path_on_a_cosine_crank():
+    """On a crank at constant speed the wing's state equals batwing_sim.fast.cosine_run's."""
+    from batwing_sim import fast
+    plant = RigPlant(config=PlantConfig(noise_counts=0.0))
+    p = plant.wing_params
+    w = 2.0 * math.pi * 2.5
+    plant.omega_rad_s = w                  # a crank already at speed: q1 = -A cos(w t) + mean
+    wing = plant.wing
+    u0 = wing.q2
+    theta, dt = 0.0, 0.002
+    for _ in range(500):
+        wing.advance(theta, w, 0.0, dt)
+        theta += w * dt
+    us, uds = fast.cosine_run(p.vector(), p.amplitude_rad, w, p.q1_mean_rad, u0, 0.0, 0.0,
+                              dt, 500, 500)
+    assert wing.q2 == pytest.approx(us[-1], abs=1e-9)
+    assert wing.q2_dot == pytest.approx(uds[-1], abs=1e-7)
