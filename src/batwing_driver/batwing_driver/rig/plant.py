@@ -7,14 +7,21 @@ the crank follow the frequency set-point; here the loop is a first-order lag of 
 ``speed_loop_tau_s`` on the crank speed, and no faster than the speed that the clamped duty
 (``max_duty`` of the supply) sustains against the present motor current.
 
-The load: batwing_sim's wing model (:func:`batwing_sim.model.accelerations`) gives, at the
-shoulder path value ``(q1, q1_dot, q1_ddot)`` taken from the crank, the wing's acceleration and
-the shoulder torque ``lambda_1`` the gearbox must supply. The wing's free coordinate (q2, with
-q3, q4 tied to it by the constraints) is integrated by semi-implicit Euler at the plant step
-(``plant_dt_s``, 2 ms by default: about 7 % RMS error in ``lambda_1`` against RK4 at 0.5 ms,
-well inside the sensor noise, for one model evaluation per step). The crank torque is
-``lambda_1 * dq1/dtheta = lambda_1 * A sin(theta)`` plus the gearbox's viscous loss and the
-reflected rotor inertia.
+The load: the twin's wing (:class:`WingLoad`: the same model, integrator and damping as
+:class:`batwing_sim.twin.Twin` in sim_node) driven along the shoulder path
+``(q1, q1_dot, q1_ddot)`` the crank makes, constant crank acceleration within a plant step. Its
+free coordinate (q2, with q3, q4 tied to it by the constraints) is integrated by
+:func:`batwing_sim.fast.rk4_step` at the plant step (``plant_dt_s``, 2 ms; the twin's RK4 step is
+2.5 ms), split at the reversals of q1 as the twin splits them, with the passive-joint damping
+``joint_damping_n_m_s`` of sim_node (0.002 N m s/rad, batwing_sim config/sim.yaml). The
+shoulder torque ``lambda_1`` comes from the full KKT system (:func:`batwing_sim.fast.solve_full`).
+At steady flapping the rig's currents are therefore the twin's predicted currents at the same
+crank phase, plus what the rig adds: the crank's speed-loop lag, the gearbox's viscous loss, the
+reflected rotor inertia, sensor noise and the ADC. (The arm-joint end stops of earlier versions
+are gone: they were a workaround for the wind-up of the earlier wing (semi-implicit Euler, no
+damping) when the crank started from rest; this one stays bounded through that start, tested.)
+The crank torque is ``lambda_1 * dq1/dtheta = lambda_1 * A sin(theta)`` plus the gearbox's
+viscous loss and the reflected rotor inertia.
 
 The motors: ``batwing_sim.motor`` (the same parameters and equations as the twin) maps that
 crank torque and the crank speed to the two motor currents (the motor named for the stroke,
