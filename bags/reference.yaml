@@ -14,6 +14,7 @@ rate_tolerance: 0.02      # sample streams within 2 % of their nominal rate
 frequency_tolerance: 0.03
 amplitude_ratio_band: [0.5, 2.0]    # rig peak-to-peak over twin peak-to-peak: the rig's plant is
                                     # the twin's model with friction, noise and ADC quantisation
+                                    # (measured 0.90-1.04, bags/README.md)
 bags:
   ref_low:  {frequency_hz: 1.5, figure_eight: false}
   ref_mid:  {frequency_hz: 2.5, figure_eight: null}   # the paper's 5 pi rad/s; not asserted

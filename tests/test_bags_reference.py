@@ -4,7 +4,8 @@ Each bag is a batwing-run of the hardware-free rig with the twin at one flapping
 (bags/reference.yaml). Checked: topics and types; the sample streams at the nominal rates the
 nodes ran with (their parameters, recorded in the bag's custom_data) within 2 %, from the
 sources' own stamps; no sequence gaps; the live analysis figures recorded in the bag (peaks per
-cycle, comparison cycle frequency, rig/twin amplitude ratio) within the stated bands; and the
+cycle, comparison cycle frequency, rig/twin amplitude ratio) within the stated bands; the raw
+currents' swing, rig against twin; and the
 twin's tip path over one cycle crossing itself (an 8) at the high frequency and not at the low
 one, by an independent polyline self-intersection count.
 """
@@ -145,6 +146,29 @@ def test_rig_twin_comparison_within_bands(ref) -> None:
     lo, hi = SPEC['amplitude_ratio_band']
     ratio = float(np.median([m.amplitude_ratio for m in up]))
     assert lo <= ratio <= hi, f'rig/twin amplitude ratio {ratio:.3f} outside [{lo}, {hi}]'
+
+
+@pytest.mark.parametrize('stroke', ['upstroke', 'downstroke'])
+def test_rig_raw_currents_swing_as_the_twins(ref, stroke) -> None:
+    """The raw (unfiltered) currents after the start-up: the rig's swing is the twin's within the
+    amplitude band (the rig's plant loads its crank with the twin's wing model), its mean within
+    a few ADC counts' worth of the twin's plus the gearbox loss, and it never leaves the sensor's
+    range (an independent check of the recorded samples, not the live analysis)."""
+    _, _, bag = ref
+    since = bag.flapping_since_s()
+    swing = {}
+    for source, topic in (('rig', '/batwing/motor_currents'),
+                          ('twin', '/batwing/sim/motor_currents')):
+        t = bag.stamps(topic)
+        x = np.array([getattr(m, f'{stroke}_raw_a') for _, m in bag.msgs[topic]])[t > since]
+        assert len(x) > 1000, f'{source}: too few samples after the start-up'
+        lo, hi = np.percentile(x, [1.0, 99.0])   # robust to the rig's sensor noise
+        swing[source] = (hi - lo, float(np.mean(x)))
+    lo_band, hi_band = SPEC['amplitude_ratio_band']
+    ratio = swing['rig'][0] / swing['twin'][0]
+    assert lo_band <= ratio <= hi_band, f'{stroke}: raw swing ratio {ratio:.3f}'
+    assert abs(swing['rig'][1] - swing['twin'][1]) < 0.15, f'{stroke}: means {swing}'
+    assert swing['rig'][0] < 5.0        # A: the ACS712-5A's range
 
 
 def self_intersections(y: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
