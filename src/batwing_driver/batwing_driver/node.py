@@ -70,6 +70,10 @@ PARAMS = (
               'batwing_common.qos.SAMPLES depth; about rate x 0.5 s rides out subscriber stalls '
               'at high rates)', min=0, max=100000),
     ParamSpec('frame_id', 'rig', 'header.frame_id of MotorCurrents (the source, "rig")'),
+    ParamSpec('rig_backend', 'python', 'hardware-free rig used when port is empty: "python" '
+              '(the firmware emulation) or "simavr" (the real firmware image in simavr on the '
+              'same plant: batwing-fake-rig --firmware-in-the-loop)',
+              choices=('python', 'simavr')),
     ParamSpec('fake_rig_args', '', 'extra command-line arguments of the hardware-free rig '
               '(batwing-fake-rig --help), used when port is empty'),
 )
@@ -95,6 +99,7 @@ class DriverConfig:
     status_rate_hz: float
     frame_id: str
     fake_rig_args: tuple[str, ...]
+    rig_backend: str = 'python'
 
     @classmethod
     def from_params(cls, v: dict[str, object]) -> DriverConfig:
@@ -125,7 +130,8 @@ class DriverConfig:
             realtime_priority=int(v['realtime_priority']),  # type: ignore[call-overload]
             samples_qos_depth=int(v['samples_qos_depth']),  # type: ignore[call-overload]
             status_rate_hz=float(v['status_rate_hz']),  # type: ignore[arg-type]
-            frame_id=str(v['frame_id']), fake_rig_args=rig_args)
+            frame_id=str(v['frame_id']), fake_rig_args=rig_args,
+            rig_backend=str(v['rig_backend']))
 
 
 class DriverNode(Node):
@@ -192,8 +198,13 @@ class DriverNode(Node):
         args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent',
                 '--max-rate', str(max(2000, cfg.sample_rate_hz)),
                 '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args]
+        fil = cfg.rig_backend == 'simavr'
+        if fil:
+            args.insert(0, '--firmware-in-the-loop')
         try:
-            self._rig = RigProcess(args, directory=self._rig_dir,
+            # The simavr backend may first build the firmware and the harness (cached).
+            self._rig = RigProcess(args, directory=self._rig_dir, timeout_s=120.0 if fil else
+                                   10.0,
                                    executable=[sys.executable, '-m',
                                                'batwing_driver.rig.server'])
         except RigControlError as exc:

@@ -18,4 +18,5 @@ driver_node:
     samples_qos_depth: 0         # history of /batwing/motor_currents (0: batwing_common SAMPLES)
     status_rate_hz: 10.0         # /batwing/rig_status rate [Hz]
     frame_id: rig
+    rig_backend: python          # hardware-free rig: python (emulation) | simavr (real firmware)
     fake_rig_args: ""            # extra arguments of batwing-fake-rig when port is ""

@@ -19,6 +19,9 @@ out; see :func:`_control`) for fault injection:
     talk                   transmit again
     quit                   exit
 
+``--firmware-in-the-loop`` runs the real firmware image in simavr on the same plant instead
+(:mod:`.fil_backend`: same link, same control socket, faults state/unplug/replug/reset/quit).
+
 SIGUSR1 resets the firmware; SIGTERM / SIGINT exit cleanly (link, socket and info file removed).
 The first line on stdout is ``BATWING_RIG port=<link> control=<socket> pid=<pid>``; the same,
 as JSON, goes to ``--info-file`` if given.
@@ -355,6 +358,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--no-wing', action='store_true', help='no wing load (motors only)')
     ap.add_argument('--seed', type=int, default=1, help='noise seed')
     ap.add_argument('--info-file', default='', help='write the port and socket here (JSON)')
+    fil = ap.add_argument_group('firmware in the loop (rig/fil_backend.py)')
+    fil.add_argument('--firmware-in-the-loop', action='store_true',
+                     help='run the real Uno firmware in simavr on the plant instead of the '
+                     'Python emulation (builds or reuses a cached ELF; control: state, unplug, '
+                     'replug, reset, quit)')
+    fil.add_argument('--elf', default='', help='firmware ELF (default: built from the sources '
+                     'into the cache)')
+    fil.add_argument('--harness', default='', help='bw_fil executable (default: built)')
+    fil.add_argument('--fil-cache', default='', help='build cache directory (default: '
+                     '$BATWING_FIL_CACHE or ~/.cache/batwing/fil)')
+    fil.add_argument('--fil-step-us', type=int, default=2000,
+                     help='lock-step period between simavr and the plant [us of sim time]')
     return ap
 
 
@@ -362,6 +377,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
     os.makedirs(directory, exist_ok=True)
+    if args.firmware_in_the_loop:
+        from batwing_driver.rig import fil_backend
+        return fil_backend.run(args, directory)
     try:
         fw_cfg = FirmwareConfig(sample_rate_hz=args.rate, max_sample_rate_hz=args.max_rate,
                                 max_frequency_hz=args.max_frequency,

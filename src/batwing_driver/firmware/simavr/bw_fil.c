@@ -14,6 +14,9 @@
  *   k <hz>                        or: a crank turning at hz in simulated time, one 1 ms hall
  *                                 pulse per turn (0 stops); exact even when the host lags
  *   t                             print the simulated time now ("bw time")
+ *   u                             unplug: close the pty (the host's open device gets EIO)
+ *   r                             replug: a new pty (printed again as "bw pty <path>")
+ *   R                             reset the MCU (like the reset pin: the firmware reboots)
  *   q                             quit (EOF on stdin quits too)
  * stdout, one event per line, each starting with "bw " (simavr prints a few lines of its own):
  *   bw pty <path>                              the device path (the pty's slave side)
@@ -21,6 +24,7 @@
  *   bw stat <sim_us> <wall_us> <tx_bytes> <tx_dropped>   once a second: simulated and wall
  *                                time, bytes the USART sent, bytes dropped (nobody read the pty)
  *   bw time <sim_us>                           answer to "t"
+ *   bw reset <sim_us>                          the MCU was reset ("R")
  *   bw exit <reason>
  * --fast: do not pace the simulation to the wall clock.
  * --step-us N: lock-step with a plant: every N us of simulated time print
@@ -95,6 +99,10 @@ static void uart_xoff_hook(struct avr_irq_t* irq, uint32_t value, void* param) {
 
 /* Moves bytes between the pty master and the simulated USART (called between slices). */
 static void pump_pty(avr_t* avr, int master, avr_irq_t* uart_in) {
+  if (master < 0) { /* unplugged: the USART's bytes go nowhere */
+    g_out_len = 0;
+    return;
+  }
   while (g_out_len > 0) {
     const ssize_t w = write(master, g_out, g_out_len);
     if (w <= 0) {
@@ -112,6 +120,44 @@ static void pump_pty(avr_t* avr, int master, avr_irq_t* uart_in) {
   while (g_xon && g_in_pos < g_in_len) avr_raise_irq(uart_in, g_in[g_in_pos++]);
   (void)avr;
 }
+/* The pty pair (-1 while unplugged). */
+static int g_master = -1, g_slave = -1;
+
+static int open_pty(void) {
+  char name[128];
+  if (openpty(&g_master, &g_slave, name, NULL, NULL) < 0) {
+    fprintf(stderr, "bw_fil: openpty: %s\n", strerror(errno));
+    return -1;
+  }
+  struct termios tio;
+  tcgetattr(g_slave, &tio);
+  cfmakeraw(&tio);
+  tcsetattr(g_slave, TCSANOW, &tio);
+  /* The slave stays open here too, so output queues in the pty until the host opens it by
+   * name (like a USB serial adapter's buffer) instead of failing with EIO. */
+  fcntl(g_master, F_SETFL, fcntl(g_master, F_GETFL) | O_NONBLOCK);
+  printf("bw pty %s\n", name);
+  fflush(stdout);
+  return 0;
+}
+
+static void close_pty(void) {
+  if (g_master >= 0) close(g_master);
+  if (g_slave >= 0) close(g_slave);
+  g_master = g_slave = -1;
+  g_out_len = 0; /* what was on its way to the host is lost with the cable */
+  g_in_len = g_in_pos = 0;
+}
+
+/* USART0 flags: binary data, no stdio echo of the UART, and no "poll sleep" (simavr
+ * usleep()s on UCSR0A reads while the UART is idle; pacing is done here instead). */
+static void set_uart_flags(avr_t* avr) {
+  uint32_t uart_flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &uart_flags);
+  uart_flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POOL_SLEEP);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &uart_flags);
+}
+
 static const uint32_t kAdcRefMv = 5000; /* the firmware uses the AVcc reference */
 static volatile sig_atomic_t g_stop = 0;
 
@@ -204,6 +250,15 @@ static int handle_line(avr_t* avr, const char* line) {
   } else if (line[0] == 't') {
     printf("bw time %llu\n", (unsigned long long)(avr->cycle / (kFreq / 1000000UL)));
     fflush(stdout);
+  } else if (line[0] == 'u') {
+    close_pty();
+  } else if (line[0] == 'r') {
+    if (g_master < 0 && open_pty() != 0) return 0;
+  } else if (line[0] == 'R') {
+    avr_reset(avr);
+    set_uart_flags(avr);
+    printf("bw reset %llu\n", (unsigned long long)(avr->cycle / (kFreq / 1000000UL)));
+    fflush(stdout);
   } else if (line[0] == 'q') {
     return 0;
   } else if (line[0] != '\0') {
@@ -253,25 +308,7 @@ int main(int argc, char** argv) {
   avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0), 0);
   avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC1), 0);
 
-  int master = -1, slave = -1;
-  char slave_name[128];
-  if (openpty(&master, &slave, slave_name, NULL, NULL) < 0) {
-    fprintf(stderr, "bw_fil: openpty: %s\n", strerror(errno));
-    return 2;
-  }
-  struct termios tio;
-  tcgetattr(slave, &tio);
-  cfmakeraw(&tio);
-  tcsetattr(slave, TCSANOW, &tio);
-  /* The slave stays open here too, so output queues in the pty until the host opens it by
-   * name (like a USB serial adapter's buffer) instead of failing with EIO. */
-  fcntl(master, F_SETFL, fcntl(master, F_GETFL) | O_NONBLOCK);
-  /* Binary data: no stdio echo of the UART. And no "poll sleep": simavr usleep()s on UCSR0A
-   * reads while the UART is idle; pacing is done here instead. */
-  uint32_t uart_flags = 0;
-  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &uart_flags);
-  uart_flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POOL_SLEEP);
-  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &uart_flags);
+  set_uart_flags(avr);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
                           uart_out_hook, NULL);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
@@ -279,8 +316,7 @@ int main(int argc, char** argv) {
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
                           uart_xoff_hook, NULL);
   avr_irq_t* uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
-  printf("bw pty %s\n", slave_name);
-  fflush(stdout);
+  if (open_pty() != 0) return 2;
 
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
@@ -325,7 +361,7 @@ int main(int argc, char** argv) {
       reason = state == cpu_Crashed ? "crashed" : "done";
       break;
     }
-    pump_pty(avr, master, uart_in);
+    pump_pty(avr, g_master, uart_in);
     const uint64_t sim_us = avr->cycle / (kFreq / 1000000UL);
     int up, down;
     read_drive(avr, &up, &down);
@@ -394,8 +430,7 @@ int main(int argc, char** argv) {
   }
   printf("bw exit %s\n", reason);
   fflush(stdout);
-  pump_pty(avr, master, uart_in);
-  close(master);
-  close(slave);
+  pump_pty(avr, g_master, uart_in);
+  close_pty();
   return state == cpu_Crashed ? 1 : 0;
 }

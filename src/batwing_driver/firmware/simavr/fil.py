@@ -7,6 +7,7 @@ simavr, get its serial device (a pty), feed its ADC and crank hall input, watch 
         fil.set_hall(False)              # magnet at the sensor (active low)
         fil.set_crank(2.0)               # or a crank at 2 Hz, timed in simulated time
         fil.drive                        # latest (sim_time_us, up_permille, down_permille)
+        fil.unplug(); fil.replug()       # close the pty / open a new one; fil.reset(): MCU reset
 
 A plant model (e.g. the driver's hardware-free rig) either reads ``drive`` (or passes
 ``on_drive``) and writes currents with ``set_adc`` in wall time, or runs in lock-step in
@@ -63,6 +64,8 @@ class FirmwareInTheLoop:
         self.tx_bytes = 0  # bytes the simulated USART sent (at the last stat)
         self.tx_dropped = 0  # device bytes the harness dropped (nobody read the pty)
         self.exit_reason = ''
+        self.resets = 0  # MCU resets done by reset()
+        self.ptys = 0  # ptys opened (the first, then one per replug)
         self._proc: subprocess.Popen[str] | None = None
         self._reader: threading.Thread | None = None
         self._ready = threading.Event()
@@ -100,6 +103,7 @@ class FirmwareInTheLoop:
                 continue
             if parts[1] == 'pty':
                 self.port = parts[2]
+                self.ptys += 1
                 self._ready.set()
             elif parts[1] == 'pwm':
                 d = (int(parts[2]), int(parts[3]), int(parts[4]))
@@ -125,6 +129,8 @@ class FirmwareInTheLoop:
             elif parts[1] == 'time':
                 self._time_us = int(parts[2])
                 self._time_event.set()
+            elif parts[1] == 'reset':
+                self.resets += 1
             elif parts[1] == 'exit':
                 self.exit_reason = parts[2]
         self._ready.set()
@@ -156,6 +162,23 @@ class FirmwareInTheLoop:
 
         Timed by the simulator, so exact even when this process or the simulation lags."""
         self._send(f'k {float(frequency_hz):.6f}')
+
+    def unplug(self) -> None:
+        """Close the pty, like pulling the USB cable: the host's open device gets EIO."""
+        self._send('u')
+
+    def replug(self, timeout_s: float = 5.0) -> str:
+        """A new pty (another /dev/pts/N); returns its path (also in ``port``)."""
+        before = self.ptys
+        self._ready.clear()
+        self._send('r')
+        if not self._ready.wait(timeout_s) or self.ptys == before:
+            raise FilError(f'bw_fil gave no new pty within {timeout_s} s')
+        return self.port
+
+    def reset(self) -> None:
+        """Reset the MCU (the reset pin): the firmware reboots and sends its Hello."""
+        self._send('R')
 
     def sim_time_us(self, timeout_s: float = 5.0) -> int:
         """The simulated time now [us] (asks the harness and waits for its answer)."""

@@ -1,0 +1,378 @@
+"""``batwing-fake-rig --firmware-in-the-loop``: the real Uno firmware behind the rig's pty.
+
+Instead of the Python firmware emulation (:mod:`.firmware`), the firmware image built from
+``firmware/batwing_fw`` runs in simavr (``firmware/simavr/bw_fil.c``, driven by
+``firmware/simavr/fil.py``) in lock-step with :class:`~.plant.RigPlant` in simulated time:
+every ``step_us`` of simulated time the harness hands the plant the firmware's L298N drive and
+takes back the two ADC inputs (the plant's ACS712 counts) and the crank hall level. The
+firmware's USART is a pty; as with the Python rig, a stable symlink (``<dir>/ttyBATWING0``)
+points at it, so driver_node opens it exactly like a board.
+
+The ELF and the harness are built once per source version into a cache
+(``$BATWING_FIL_CACHE`` or ``~/.cache/batwing/fil/<hash of the sources>``), under a file lock
+so that concurrent rigs build once.
+
+Control socket (``<dir>/control.sock``, one text line in, one JSON line out):
+
+    state          harness, plant and drive state (JSON)
+    unplug [S]     close the pty (the host's device gets EIO) and remove the link
+    replug         a new pty, link back
+    reset          MCU reset (the firmware reboots and sends Hello)
+    quit           exit
+
+The Python emulation's line faults (garbage, noise, truncate, silent) are not offered: they
+would need a relay between the harness's pty and the host.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import hashlib
+import importlib.util
+import json
+import os
+from pathlib import Path
+import select
+import socket
+import subprocess
+import sys
+import time
+from types import ModuleType
+from typing import Any
+
+from batwing_driver.rig.plant import PlantConfig, RigPlant
+
+FIRMWARE_DIR = Path(__file__).resolve().parents[2] / 'firmware'
+SIMAVR_DIR = FIRMWARE_DIR / 'simavr'
+
+
+class FilBackendError(RuntimeError):
+    """The firmware-in-the-loop rig could not be built or started."""
+
+
+def _load(name: str, path: Path) -> ModuleType:
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None or not path.is_file():
+        raise FilBackendError(f'{path} not found (the batwing_driver source tree is needed)')
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def fil_module() -> ModuleType:
+    """firmware/simavr/fil.py (FirmwareInTheLoop)."""
+    return _load('batwing_fil', SIMAVR_DIR / 'fil.py')
+
+
+def source_hash() -> str:
+    """Hash of everything the ELF and the harness are built from."""
+    h = hashlib.sha256()
+    files = sorted(p for p in (FIRMWARE_DIR / 'batwing_fw').iterdir()
+                   if p.is_file() and not p.name.startswith('.'))
+    files += [FIRMWARE_DIR / 'build.sh', SIMAVR_DIR / 'bw_fil.c', SIMAVR_DIR / 'build.sh']
+    for p in files:
+        h.update(p.name.encode() + b'\0' + p.read_bytes() + b'\0')
+    h.update(os.environ.get('BW_EXTRA_CPPFLAGS', '').encode())
+    return h.hexdigest()[:16]
+
+
+def ensure_images(cache: str | None = None) -> tuple[Path, Path, bool]:
+    """The firmware ELF and bw_fil for the current sources: (elf, harness, built_now)."""
+    root = Path(cache or os.environ.get('BATWING_FIL_CACHE') or
+                Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache')) / 'batwing'
+                / 'fil')
+    out = root / source_hash()
+    elf, harness = out / 'fw' / 'batwing_fw.elf', out / 'fil' / 'bw_fil'
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / '.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)       # one build per version, concurrent rigs wait
+        if elf.is_file() and harness.is_file():
+            return elf, harness, False
+        for cmd in ([str(FIRMWARE_DIR / 'build.sh'), str(out / 'fw')],
+                    [str(SIMAVR_DIR / 'build.sh'), str(out / 'fil')]):
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+            if r.returncode != 0:
+                raise FilBackendError(f'{" ".join(cmd)} failed ({r.returncode}):\n'
+                                      f'{r.stderr[-2000:]}')
+        return elf, harness, True
+
+
+class PlantBridge:
+    """The lock-step plant callback: firmware drive in, ADC counts and hall level out.
+
+    Both motors get the same drive from the firmware; the plant takes their mean duty. The hall
+    output is low for one step when the crank passes theta = 0 (the magnet). Runs in the
+    harness reader's thread; the attributes read by ``state`` are plain values."""
+
+    def __init__(self, plant: RigPlant) -> None:
+        self.plant = plant
+        self.prev_theta = 0.0
+        self.pulses = 0
+        self.sim_us = 0
+        self.drive = (0, 0)
+        self.driving_since_us: int | None = None
+        self.stopped_at_us: int | None = None   # sim time the drive last went to zero
+
+    def __call__(self, sim_us: int, up_permille: int, down_permille: int) -> tuple[int, int,
+                                                                                   bool]:
+        duty = 0.5 * (up_permille + down_permille) / 1000.0
+        enabled = up_permille != 0 or down_permille != 0
+        if enabled and self.driving_since_us is None:
+            self.driving_since_us = sim_us
+        elif not enabled and self.driving_since_us is not None:
+            self.driving_since_us = None
+            self.stopped_at_us = sim_us
+        self.sim_us = sim_us
+        self.drive = (up_permille, down_permille)
+        out = self.plant.step_to(sim_us / 1e6, None, duty, enabled)
+        theta = out.phase_rad
+        wrapped = theta < self.prev_theta - 3.14159   # passed 2 pi -> 0 going forward
+        self.prev_theta = theta
+        if wrapped:
+            self.pulses += 1
+        return out.adc_up, out.adc_down, not wrapped
+
+
+class FilRigServer:
+    """The control loop of the firmware-in-the-loop rig (the harness runs in its own process)."""
+
+    def __init__(self, directory: str, link_name: str, plant_config: PlantConfig,
+                 elf: Path, harness: Path, step_us: int = 2000) -> None:
+        fil = fil_module()
+        self.directory = directory
+        self.link_path = os.path.join(directory, link_name)
+        self.control_path = os.path.join(directory, 'control.sock')
+        self.plant = RigPlant(config=plant_config)
+        self.bridge = PlantBridge(self.plant)
+        self.sim = fil.FirmwareInTheLoop(elf, harness, plant=self.bridge, step_us=step_us,
+                                         start_timeout_s=20.0)
+        self.elf, self.harness, self.step_us = elf, harness, step_us
+        self.running = True
+        self.reset_requested = False
+        self.parent_pid: int | None = None
+        self._orphaned_at: float | None = None
+        self.replug_at: float | None = None
+        self.plugged = False
+        self.counters = {'unplugs': 0, 'replugs': 0, 'resets': 0}
+        self.t_start = time.monotonic()
+        if os.path.exists(self.control_path):
+            os.unlink(self.control_path)
+        self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.ctl.bind(self.control_path)
+        self.ctl.listen(8)
+        self.ctl.setblocking(False)
+        try:
+            self.sim.start()
+        except Exception:
+            self.ctl.close()
+            os.unlink(self.control_path)
+            raise
+        self._link()
+
+    # ------------------------------------------------------------------ link
+    def _link(self) -> None:
+        tmp = f'{self.link_path}.tmp{os.getpid()}'
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(self.sim.port, tmp)
+        os.replace(tmp, self.link_path)
+        self.plugged = True
+
+    def _unlink(self) -> None:
+        try:
+            os.unlink(self.link_path)
+        except OSError:
+            pass
+        self.plugged = False
+
+    def unplug(self) -> None:
+        if self.plugged:
+            self._unlink()
+            self.sim.unplug()
+            self.counters['unplugs'] += 1
+
+    def replug(self) -> None:
+        if not self.plugged:
+            self.sim.replug()
+            self._link()
+            self.counters['replugs'] += 1
+
+    def reset(self) -> None:
+        self.sim.reset()
+        self.counters['resets'] += 1
+
+    # ------------------------------------------------------------------ control
+    def state(self) -> dict[str, Any]:
+        b, sim = self.bridge, self.sim
+        sim_s, wall_s = sim.sim_wall[0] * 1e-6, sim.sim_wall[1] * 1e-6
+        return {
+            'backend': 'simavr', 'port': self.link_path, 'pts': sim.port if self.plugged
+            else None, 'plugged': self.plugged, 'alive': sim.alive(),
+            'elf': str(self.elf), 'step_us': self.step_us,
+            'sim_time_s': b.sim_us * 1e-6, 'steps': sim.steps,
+            'sim_per_wall': sim_s / wall_s if wall_s > 0 else None,
+            'drive_permille': list(b.drive), 'driving': b.driving_since_us is not None,
+            'stopped_at_sim_s': None if b.stopped_at_us is None else b.stopped_at_us * 1e-6,
+            'hall_pulses': b.pulses, 'crank_frequency_hz': self.plant.crank_frequency_hz(),
+            'current_up_a': self.plant.current_up_a,
+            'current_down_a': self.plant.current_down_a,
+            'counters': {**self.counters, 'tx_bytes': sim.tx_bytes,
+                         'tx_dropped': sim.tx_dropped},
+        }
+
+    def _control(self, line: str, now: float) -> dict[str, Any]:
+        words = line.split()
+        if not words:
+            return {'ok': False, 'error': 'empty command'}
+        cmd, args = words[0], words[1:]
+        try:
+            if cmd == 'state':
+                pass
+            elif cmd == 'unplug':
+                self.unplug()
+                self.replug_at = now + float(args[0]) if args else None
+            elif cmd == 'replug':
+                self.replug_at = None
+                self.replug()
+            elif cmd == 'reset':
+                self.reset()
+            elif cmd == 'quit':
+                self.running = False
+            else:
+                return {'ok': False, 'error': f'unknown command {cmd!r} (the firmware-in-the-'
+                        'loop rig takes state, unplug [S], replug, reset, quit)'}
+        except (ValueError, IndexError) as exc:
+            return {'ok': False, 'error': f'bad arguments for {cmd!r}: {exc}'}
+        except RuntimeError as exc:
+            return {'ok': False, 'error': str(exc)}
+        return {'ok': True, **self.state()}
+
+    def _serve_client(self, conn: socket.socket, now: float) -> None:
+        try:
+            conn.settimeout(0.5)
+            buf = b''
+            while not buf.endswith(b'\n') and len(buf) < 4096:
+                chunk = conn.recv(4096)
+                if not chunk:
+                    break
+                buf += chunk
+            reply = self._control(buf.decode('utf-8', 'replace').strip(), now)
+            conn.sendall((json.dumps(reply) + '\n').encode())
+        except OSError:
+            pass
+        finally:
+            conn.close()
+
+    def serve(self) -> int:
+        """Run until quit, a signal, the harness's death or (with parent_pid) the parent's."""
+        while self.running:
+            now = time.monotonic()
+            if self.reset_requested:
+                self.reset_requested = False
+                self.reset()
+            if self.parent_pid is not None:
+                if self._orphaned_at is None and os.getppid() != self.parent_pid:
+                    self._orphaned_at = now
+                if self._orphaned_at is not None and now - self._orphaned_at > 1.0:
+                    break     # the firmware's watchdog has long stopped the motors
+            if self.replug_at is not None and now >= self.replug_at:
+                self.replug_at = None
+                self.replug()
+            if not self.sim.alive():
+                print(f'batwing-fake-rig: the simavr harness exited '
+                      f'({self.sim.exit_reason or "?"})', file=sys.stderr)
+                return 1
+            with self.sim._lock:            # every drive change is logged: keep the tail
+                if len(self.sim.drive_log) > 4096:
+                    del self.sim.drive_log[:-1024]
+            try:
+                readable, _, _ = select.select([self.ctl], [], [], 0.05)
+            except InterruptedError:
+                continue
+            if readable:
+                try:
+                    conn, _ = self.ctl.accept()
+                except (BlockingIOError, InterruptedError):
+                    continue
+                except OSError as exc:
+                    if exc.errno != errno.EINTR:
+                        raise
+                    continue
+                self._serve_client(conn, time.monotonic())
+        return 0
+
+    def close(self) -> None:
+        self._unlink()
+        self.sim.stop()
+        try:
+            self.ctl.close()
+            os.unlink(self.control_path)
+        except OSError:
+            pass
+
+
+def run(args: Any, directory: str) -> int:
+    """batwing-fake-rig's main() for --firmware-in-the-loop (args: its argparse namespace)."""
+    import signal
+
+    ignored = [name for name, default in (('drift_ppm', 0.0), ('clock_start_us', 0),
+                                          ('watchdog', 0.3), ('max_frequency', 6.0))
+               if getattr(args, name) != default]
+    if ignored:
+        print(f'batwing-fake-rig: --firmware-in-the-loop runs the real firmware; its own '
+              f'values replace {", ".join("--" + n.replace("_", "-") for n in ignored)}',
+              file=sys.stderr)
+    try:
+        plant_cfg = PlantConfig(plant_dt_s=args.plant_dt, noise_counts=args.noise_counts,
+                                wing=not args.no_wing, seed=args.seed)
+        if args.elf and args.harness:
+            elf, harness = Path(args.elf), Path(args.harness)
+        else:
+            elf, harness, _ = ensure_images(args.fil_cache or None)
+            elf = Path(args.elf) if args.elf else elf
+            harness = Path(args.harness) if args.harness else harness
+        server = FilRigServer(directory, args.link_name, plant_cfg, elf, harness,
+                              step_us=args.fil_step_us)
+    except (ValueError, RuntimeError, OSError) as exc:
+        print(f'batwing-fake-rig: {exc}', file=sys.stderr)
+        return 2
+    if args.exit_with_parent:
+        server.parent_pid = os.getppid()
+
+    def stop(signum: int, frame: object) -> None:
+        server.running = False
+
+    def reset(signum: int, frame: object) -> None:
+        server.reset_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, reset)
+    info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
+            'dir': directory, 'realtime': 'off', 'backend': 'simavr', 'elf': str(elf),
+            'harness_pid': server.sim.pid}
+    if args.info_file:
+        tmp = args.info_file + '.tmp'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            json.dump(info, fh)
+        os.replace(tmp, args.info_file)
+    print(f'BATWING_RIG port={server.link_path} control={server.control_path} '
+          f'pid={os.getpid()} realtime=off backend=simavr', flush=True)
+    try:
+        rc = server.serve()
+    finally:
+        server.close()
+        if args.info_file:
+            try:
+                os.unlink(args.info_file)
+            except OSError:
+                pass
+    return rc
+
+
+__all__ = ['FIRMWARE_DIR', 'FilBackendError', 'FilRigServer', 'PlantBridge', 'ensure_images',
+           'fil_module', 'run', 'source_hash']
