@@ -112,6 +112,7 @@ class PlantBridge:
         self.plant = plant
         self.prev_theta = 0.0
         self.pulses = 0
+        self.pulse_us: list[int] = []           # sim times of the latest hall pulses
         self.sim_us = 0
         self.drive = (0, 0)
         self.driving_since_us: int | None = None
@@ -134,6 +135,7 @@ class PlantBridge:
         self.prev_theta = theta
         if wrapped:
             self.pulses += 1
+            self.pulse_us = self.pulse_us[-7:] + [sim_us]
         return out.adc_up, out.adc_down, not wrapped
 
 
@@ -217,7 +219,8 @@ class FilRigServer:
             'sim_per_wall': sim_s / wall_s if wall_s > 0 else None,
             'drive_permille': list(b.drive), 'driving': b.driving_since_us is not None,
             'stopped_at_sim_s': None if b.stopped_at_us is None else b.stopped_at_us * 1e-6,
-            'hall_pulses': b.pulses, 'crank_frequency_hz': self.plant.crank_frequency_hz(),
+            'hall_pulses': b.pulses, 'pulse_times_s': [t * 1e-6 for t in b.pulse_us],
+            'crank_frequency_hz': self.plant.crank_frequency_hz(),
             'current_up_a': self.plant.current_up_a,
             'current_down_a': self.plant.current_down_a,
             'counters': {**self.counters, 'tx_bytes': sim.tx_bytes,
