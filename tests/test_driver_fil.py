@@ -7,7 +7,7 @@ with the rig plant) and opens its pty link exactly like a board. The test is a R
 and commander; the plant side is seen through the rig's control socket (the drive the firmware
 puts on the L298N pins, the plant's crank speed, simulated time).
 
-Domain id: $BATWING_DRIVER_FIL_TEST_DOMAIN (default 85). About 35 s.
+Domain id: $BATWING_DRIVER_FIL_TEST_DOMAIN (default 85). About 25 s.
 """
 
 from __future__ import annotations
@@ -223,14 +223,40 @@ def test_a_bad_command_is_rejected_by_the_driver_and_by_the_firmware(fil_graph):
     probe.wait_status(lambda s: not s.motors_enabled, 2.0, 'RigStatus: motors off')
 
 
+def test_unplug_replug_and_reset_of_the_simulated_board(fil_graph):
+    probe, proc, rig = fil_graph
+    before = probe.latest()
+    assert rig.command('unplug')['ok']
+    probe.wait_status(lambda s: s.link_state == 0, 3.0, 'LINK_DOWN after unplug')
+    assert not os.path.lexists(before.port)
+    t_replug = time.monotonic()
+    assert rig.command('replug')['ok']
+    st = probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after replug')
+    assert time.monotonic() - t_replug < 1.5
+    assert st.reconnects == before.reconnects + 1
+    sim_before_reset = rig.state()['sim_time_s']
+    assert rig.command('reset')['ok']
+    st = probe.wait_status(lambda s: s.device_resets == before.device_resets + 1, 3.0,
+                           'the firmware reboot seen by the driver')
+    probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after the reset')
+    assert rig.state()['sim_time_s'] > sim_before_reset      # the simulation carried on
+    assert not rig.state()['driving']                         # a rebooted board: motors off
+    assert proc.alive()
+
+
 def test_the_firmware_watchdog_stops_the_motors_when_the_driver_is_killed(fil_graph):
     probe, proc, rig = fil_graph
-    probe.command(True, 2.0, 1.0)
-    wait_until(lambda: rig.state()['driving'], 5.0, what='the firmware driving the motors')
-    wait_until(lambda: probe.latest().motors_enabled, 3.0, what='RigStatus motors on')
-    time.sleep(0.3)              # flapping for a while: several heartbeats through
-    state = rig.state()
-    assert state['driving']
+    # Right after the reset of the previous test, the link may still resend its post-reset
+    # SetEnable(false) (lost while the board rebooted) over a new command: repeat until the
+    # motors have been driven for 0.3 s of firmware time.
+    def flapping():
+        st = rig.state()
+        if not st['driving']:
+            probe.command(True, 2.0, 1.0)
+            return None
+        since = st['sim_time_s'] - st['driving_since_sim_s']
+        return st if since > 0.3 and probe.latest().motors_enabled else None
+    state = wait_until(flapping, 8.0, interval_s=0.25, what='the firmware driving the motors')
     os.kill(proc.proc.pid, signal.SIGKILL)   # the driver only: no close(), no SetEnable(0)
     sim_kill = state['sim_time_s']
     # The rig outlives its parent by 1 s; the watchdog trips 300 ms of firmware time after

@@ -218,6 +218,8 @@ class FilRigServer:
             'sim_time_s': b.sim_us * 1e-6, 'steps': sim.steps,
             'sim_per_wall': sim_s / wall_s if wall_s > 0 else None,
             'drive_permille': list(b.drive), 'driving': b.driving_since_us is not None,
+            'driving_since_sim_s': None if b.driving_since_us is None
+            else b.driving_since_us * 1e-6,
             'stopped_at_sim_s': None if b.stopped_at_us is None else b.stopped_at_us * 1e-6,
             'hall_pulses': b.pulses, 'pulse_times_s': [t * 1e-6 for t in b.pulse_us],
             'crank_frequency_hz': self.plant.crank_frequency_hz(),
