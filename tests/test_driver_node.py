@@ -217,7 +217,10 @@ def test_a_ramped_stop_ramps_down_then_disarms(soak):
     st = probe.wait_status(lambda s: s.motors_enabled and s.commanded_frequency_hz == 2.0, 5.0,
                            'flapping commanded at 2.0 Hz')
     rig = _rig_control(st.port)
-    wait_until(lambda: rig.state()['firmware']['frequency_setpoint_hz'] >= 1.99, 3.0,
+    # The ramp runs in host time in the emulated firmware (0.4 s); the deadline only covers a
+    # loaded machine. (A resent SetEnable(true) - the link resends commands unanswered within
+    # 0.1 s - once reset the set-point to 0 Hz for good in the emulation, unlike the firmware.)
+    wait_until(lambda: rig.state()['firmware']['frequency_setpoint_hz'] >= 1.99, 10.0,
                what='set-point at 2 Hz')
     t0 = time.monotonic()
     probe.command(False, 0.0, 1.0)
@@ -372,3 +375,23 @@ def test_watchdog_stops_the_motors_when_the_driver_is_killed(faults, tmp_path):
     finally:
         if proc.alive():
             proc.kill()
+
+
+def test_the_emulated_firmware_keeps_its_ramp_on_a_resent_enable():
+    """Like bw_controller.cpp: SetEnable(true) while armed (the link resends a command left
+    unanswered for 0.1 s, after the SetFrequency that followed it) keeps the set-point ramp;
+    only a clean start from disarmed resets it to 0 Hz."""
+    from batwing_driver import protocol as proto
+    from batwing_driver.rig.firmware import FakeFirmware
+    from batwing_driver.rig.plant import RigPlant
+
+    fw = FakeFirmware(RigPlant())
+    fw.boot(0.0)
+    fw.receive(proto.SetEnable(cmd_seq=1, enable=True), 0.0)
+    fw.receive(proto.SetFrequency(cmd_seq=2, frequency_hz=2.0, ramp_s=0.4), 0.01)
+    fw.receive(proto.SetEnable(cmd_seq=1, enable=True), 0.11)     # the resent one
+    assert fw.state(0.21)['frequency_setpoint_hz'] == pytest.approx(1.0)
+    assert fw.state(0.5)['frequency_setpoint_hz'] == pytest.approx(2.0)
+    fw.receive(proto.SetEnable(cmd_seq=3, enable=False), 0.6)
+    fw.receive(proto.SetEnable(cmd_seq=4, enable=True), 0.7)      # a clean start: 0 Hz
+    assert fw.state(0.8)['frequency_setpoint_hz'] == 0.0

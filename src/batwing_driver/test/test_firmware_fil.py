@@ -62,6 +62,30 @@ def images(tmp_path_factory: pytest.TempPathFactory, harness: Path) -> tuple[Pat
     return _build_firmware(tmp_path_factory.mktemp('fw')), harness
 
 
+#: What the firmware guarantees for SAMPLE device_time (PROTOCOL.md: ``micros()`` in the Timer1
+#: compare-match interrupt, 4 us resolution). The compare matches are exact in simulated AVR
+#: cycles, but the interrupt's entry waits for whatever runs when the match fires: another
+#: interrupt (the longest, ADC_vect, is 141 instructions, about 12 us at 16 MHz) or a main-loop
+#: ATOMIC_BLOCK. What runs then is not deterministic in the loop: bw_fil.c paces the simulation
+#: to the wall clock and injects the host's bytes (heartbeats, commands) when they arrive, so on
+#: a loaded machine the RX interrupt and the command handling land at other simulated times
+#: (seen: +-8 us). So each timestamp lies within this bound of the exact sample grid; the grid
+#: itself (the period, and hence the mean interval) is exact: no drift is allowed.
+ISR_JITTER_US = 12 + 4
+
+
+def _assert_on_sample_grid(s: list[p.Sample], period_us: int) -> None:
+    """Each device_time within ISR_JITTER_US of t0 + k * period (t0 the first sample's)."""
+    t0 = s[0].device_time_us
+    dev = [x.device_time_us - t0 - period_us * (x.seq - s[0].seq) for x in s]
+    assert all(abs(d) <= ISR_JITTER_US for d in dev), (min(dev), max(dev))
+    assert all(d % 4 == 0 for d in dev)  # micros() resolution: the grid is in 4 us steps
+    # exact on average: the mean deviation over the second half equals the first half's
+    half = len(dev) // 2
+    drift = sum(dev[half:]) / (len(dev) - half) - sum(dev[:half]) / half
+    assert abs(drift) <= 4.0, drift
+
+
 class Host:
     """The test's end of the pty: write commands, collect decoded frames."""
 
@@ -143,7 +167,7 @@ def _run(sim: fil.FirmwareInTheLoop, host: Host) -> None:
     host.wait_for(lambda f: False if len(host.samples(mark)) < 250 else True, 3.0, mark)
     s = host.samples(mark)
     assert [x.seq for x in s] == list(range(s[0].seq, s[0].seq + len(s)))
-    assert {x.device_time_us - y.device_time_us for x, y in zip(s[1:], s)} <= {1996, 2000, 2004}
+    _assert_on_sample_grid(s, 2000)
     assert all((x.adc_up, x.adc_down, x.duty, x.phase) == (300, 700, 0.0, None) for x in s)
     sim.set_adc(512, 5)
     host.wait_for(lambda f: isinstance(f, p.Sample) and (f.adc_up, f.adc_down) == (512, 5), 1.0,
@@ -263,7 +287,7 @@ def test_firmware_holds_2khz_in_the_loop(tmp_path: Path, harness: Path) -> None:
         s = host.samples(mark)
         assert s[0].device_time_us > hello.device_time_us
         assert [x.seq for x in s] == list(range(s[0].seq, s[0].seq + len(s))), 'samples lost'
-        assert {x.device_time_us - y.device_time_us for x, y in zip(s[1:], s)} <= {496, 500, 504}
+        _assert_on_sample_grid(s, 500)
         statuses = [f for f in host.frames[mark:] if isinstance(f, p.Status)]
         assert len(statuses) >= 10  # status, acks and commands are not starved at full rate
         assert not any(f.flags & p.StatusFlags.SAMPLE_OVERRUN for f in statuses)

@@ -151,11 +151,15 @@ class FakeFirmware:
         if isinstance(frame, proto.SetEnable):
             if frame.enable:
                 changed = not self.enabled or self.watchdog_tripped
+                if not self.enabled:
+                    # A clean start: frequency mode, set-point and target 0 Hz. Already armed
+                    # (e.g. the host resent an unanswered SetEnable after its SetFrequency),
+                    # the set-point ramp carries on, as in bw_controller.cpp.
+                    self.duty_mode = False
+                    self.ramp.stop(t)
                 self.enabled = True
                 self.watchdog_tripped = False
                 self.invalid_command = False
-                self.duty_mode = False
-                self.ramp.stop(t)          # armed: set-point and target 0 Hz
                 if not changed:
                     return [proto.Ack(seq, ftype)]
             else:
