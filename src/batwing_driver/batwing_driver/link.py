@@ -115,6 +115,7 @@ class LinkStats:
     heartbeats_sent: int = 0
     commands_retried: int = 0
     commands_lost: int = 0
+    commands_superseded: int = 0       # unanswered motor commands dropped for a newer one
     watchdog_trips: int = 0            # device watchdog trips seen in status frames (total)
     sample_rate_hz: float = 0.0
     hello: proto.Hello | None = None
@@ -218,12 +219,38 @@ class SerialLink:
             return self._cmd_seq
 
     def send(self, frame: proto.Frame, drain: bool = False) -> bool:
-        """Encode and write one host->device frame; False if no port is open or it failed."""
+        """Encode and write one host->device frame; False if no port is open or it failed.
+
+        A motor command (SetEnable, SetFrequency, SetDuty) supersedes every older one still
+        waiting for its Ack: those are never resent after it (a stale SetEnable(false)
+        retried after a newer SetEnable(true) would stop the motors the host just armed).
+        """
+        return self._send(frame, drain, retry=False)
+
+    def _send(self, frame: proto.Frame, drain: bool, retry: bool) -> bool:
         data = proto.encode(frame)
+        retried = isinstance(frame, _RETRIED)
         with self._lock:
             port = self._port
             if port is None:
                 return False
+            if retried:
+                # Registered before the write: the reader thread may see the Ack before
+                # write() returns, and an Ack for an unregistered command leaves a stale entry
+                # behind that would be resent.
+                with self._stats_lock:
+                    if retry and frame.cmd_seq not in self._pending:
+                        return False      # answered or superseded meanwhile: not resent
+                    if not retry and isinstance(frame, _MOTOR):
+                        for seq in [q for q, p in self._pending.items()
+                                    if isinstance(p.frame, _MOTOR)]:
+                            del self._pending[seq]
+                            self._stats.commands_superseded += 1
+                    old = self._pending.get(frame.cmd_seq)
+                    self._pending[frame.cmd_seq] = _Pending(
+                        frame, self._now(), old.tries + 1 if old is not None else 1)
+                    if len(self._pending) > 64:
+                        self._pending.pop(next(iter(self._pending)))
             try:
                 port.write(data)
                 if drain:
@@ -231,15 +258,10 @@ class SerialLink:
             except (serial.SerialException, OSError) as exc:
                 with self._stats_lock:
                     self._stats.write_errors += 1
+                    if retried and not retry:
+                        self._pending.pop(frame.cmd_seq, None)
                 self._error(f'write failed on {self.config.port}: {exc}')
                 return False
-        if isinstance(frame, _RETRIED):
-            with self._stats_lock:
-                old = self._pending.get(frame.cmd_seq)
-                self._pending[frame.cmd_seq] = _Pending(
-                    frame, self._now(), old.tries + 1 if old is not None else 1)
-                if len(self._pending) > 64:
-                    self._pending.pop(next(iter(self._pending)))
         return True
 
     def is_up(self) -> bool:
@@ -399,9 +421,9 @@ class SerialLink:
                     self._stats.commands_lost += 1
                 self._error(f'command {p.frame!r} got no reply after {p.tries} tries')
                 continue
-            with self._stats_lock:
-                self._stats.commands_retried += 1
-            self.send(p.frame)
+            if self._send(p.frame, False, retry=True):
+                with self._stats_lock:
+                    self._stats.commands_retried += 1
 
     def _handle_bytes(self, data: bytes, now: float) -> None:
         with self._stats_lock:
@@ -498,9 +520,10 @@ class SerialLink:
             self._device_clock.reset()
         self._ever_up = True
         self._last_heartbeat_at = -1e9
-        self._set_state(LinkState.UP)
-        # Motors off until the host sends a new command.
+        # Motors off until the host sends a new command: written before the state is UP, so
+        # that no command accepted once UP is overtaken by it.
         self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False))
+        self._set_state(LinkState.UP)
         self._request_rate(hello, now)
         self._on_event('connected', f'connected to {self.config.port}: firmware '
                        f'{hello.firmware_version!r}, protocol {hello.protocol_version}, '
@@ -515,15 +538,18 @@ class SerialLink:
 
     def _device_reset(self, message: str, reset_clock: bool = True) -> None:
         with self._stats_lock:
-            self._stats.device_resets += 1
-            self._stats.last_error = message
             self._last_seq = None
             self._last_trips = None
             self._pending.clear()     # the board forgot them: motors off until a new command
             if reset_clock:
                 self._device_clock.reset()
-        self._on_event('reset', message)
+        # The disarm goes out before the reset is visible (counter, event): a command sent by
+        # another thread in answer to the reset is written after it and is never overtaken.
         self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False))
+        with self._stats_lock:
+            self._stats.device_resets += 1
+            self._stats.last_error = message
+        self._on_event('reset', message)
 
     # ---------------------------------------------------------------- helpers
     def _set_state(self, state: LinkState) -> None:
@@ -552,6 +578,8 @@ ACK_TIMEOUT_S = 0.1
 MAX_RETRIES = 2
 #: Commands that are resent when unanswered (heartbeats and identifies repeat anyway).
 _RETRIED = (proto.SetEnable, proto.SetFrequency, proto.SetDuty, proto.SetSampleRate)
+#: Commands that set the motors' state: a newer one supersedes an unanswered older one.
+_MOTOR = (proto.SetEnable, proto.SetFrequency, proto.SetDuty)
 
 
 @dataclass

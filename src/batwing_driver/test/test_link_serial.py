@@ -172,6 +172,41 @@ def test_board_reset_is_counted_and_the_stream_resumes(link, rig):
     assert not rig.state()['firmware']['enabled']
 
 
+def test_a_command_sent_in_answer_to_a_reset_is_not_overtaken_by_the_disarm(link, rig):
+    """After a board reset the link disarms the motors (SetEnable false); a command the host
+    sends as soon as it learns of the reset (here: from the reset event itself, the earliest
+    moment any other thread can react) must reach the device after that disarm, so that the
+    motors it arms stay on and its SetFrequency is acked, not NACKed NOT_ENABLED."""
+    _up(link)
+    _enable(link)
+    wait_for(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
+    before = link.stats()
+    sent: list[int] = []
+    original = link._on_event
+
+    def on_event(kind: str, message: str) -> None:
+        original(kind, message)
+        if kind == 'reset' and not sent:
+            sent.append(link.stats().device_resets)
+            _enable(link, 1.5)
+    link._on_event = on_event
+    try:
+        rig.command('reset')
+        wait_for(lambda: sent, 2.0, what='the reset event')
+    finally:
+        link._on_event = original
+    assert sent == [before.device_resets + 1]      # the reset was visible when it was sent
+    _samples_after(link, 250)                       # 0.5 s: past every retry (3 x 100 ms)
+    fw = rig.state()['firmware']
+    assert fw['enabled'], fw                        # the disarm did not overtake the command
+    after = link.stats()
+    assert after.nacks == before.nacks              # no SetFrequency NACKed NOT_ENABLED
+    assert after.commands_lost == before.commands_lost
+    assert after.device_resets == before.device_resets + 1
+    assert link.send(proto.SetEnable(link.next_cmd_seq(), False))
+    wait_for(lambda: not rig.state()['firmware']['enabled'], 2.0, what='rig disabled')
+
+
 def test_silent_device_times_out_then_reconnects(link, rig):
     _up(link)
     before = link.stats()
