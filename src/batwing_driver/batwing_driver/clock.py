@@ -26,6 +26,8 @@ import math
 
 #: The device counter is 32-bit microseconds.
 DEVICE_US_MODULUS = 1 << 32
+#: Least host step between frames of increasing device time [s] (the counter's resolution).
+MIN_STEP_S = 1e-6
 
 
 class DeviceClockUnwrapper:
@@ -103,6 +105,7 @@ class DeviceClock:
         self._drift = 0.0
         self._ref = 0.0
         self._fit_windows = 0
+        self._last_mapped: tuple[float, float] | None = None   # (device_s, host_s) last out
 
     def reset(self) -> None:
         """Start over: the device was reset (its counter restarted) or reconnected."""
@@ -132,7 +135,18 @@ class DeviceClock:
             ext = self.unwrapper.unwrap(device_us)
             assert ext is not None
         device_s = ext * 1e-6
-        return self._observe(device_s, host_rx_s), device_s
+        host = self._observe(device_s, host_rx_s)
+        # Host time follows device time: strictly increasing, never standing still or going
+        # back when the fit moves (a lowered offset, a new slope) or when frames share one
+        # receive time (a burst read at once, each clamped to that same arrival). The floor is
+        # the previous stamp plus the least step (1 us, the counter's resolution, or less): on
+        # a serial line frames arrive in order, so that stays at or before the arrival unless
+        # the receive times passed in do not increase (frames of one read given the same one).
+        last = self._last_mapped
+        if last is not None and device_s > last[0]:
+            host = max(host, last[1] + min(device_s - last[0], MIN_STEP_S))
+        self._last_mapped = (device_s, host)
+        return host, device_s
 
     @property
     def last_device_us(self) -> int | None:
@@ -160,7 +174,8 @@ class DeviceClock:
             self._offset = diff
             self._ref = device_s
             return host_rx_s
-        # A frame is never stamped after it arrived.
+        # A frame is never stamped after it arrived (unless the previous stamp, bounded by its
+        # own arrival, leaves no room: see observe()).
         return min(self.to_host(device_s), host_rx_s)
 
     def to_host(self, device_s: float) -> float:

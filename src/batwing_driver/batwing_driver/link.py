@@ -39,7 +39,7 @@ from typing import Callable
 import serial
 
 from batwing_driver import protocol as proto
-from batwing_driver.clock import DeviceClock
+from batwing_driver.clock import DEVICE_US_MODULUS, DeviceClock
 
 
 class LinkState(enum.IntEnum):
@@ -431,12 +431,13 @@ class SerialLink:
         if not frames:
             return
         self._last_frame_at = now
+        arrivals = _burst_arrivals(frames, now)
         samples: list[TimedSample] = []
-        for frame in frames:
+        for i, frame in enumerate(frames):
             if isinstance(frame, proto.Sample):
                 if self._stats.state != LinkState.UP:
                     continue   # before the hello: not yet trusted (and motors are off)
-                ts = self._timed_sample(frame, now)
+                ts = self._timed_sample(frame, now, arrivals[i])
                 if ts is not None:
                     samples.append(ts)
             elif isinstance(frame, proto.Status):
@@ -473,10 +474,11 @@ class SerialLink:
             self._rate_window_count += len(samples)
             self._on_samples(samples)
 
-    def _timed_sample(self, frame: proto.Sample, now: float) -> TimedSample | None:
+    def _timed_sample(self, frame: proto.Sample, now: float,
+                      arrival: float) -> TimedSample | None:
         clock = self._device_clock
         step_backs = clock.step_backs
-        host, device_s = clock.observe(frame.device_time_us, now)
+        host, device_s = clock.observe(frame.device_time_us, arrival)
         if clock.step_backs != step_backs:
             # The device clock stepped back without a hello: the board restarted.
             self._device_reset(f'device clock stepped back to {frame.device_time_us} us',
@@ -566,6 +568,34 @@ class SerialLink:
         self._on_event('error', message)
 
 
+def _burst_arrivals(frames: list[proto.Frame], now: float) -> list[float]:
+    """Latest possible arrival of each frame of one read (all received by ``now``).
+
+    A sample stamped ``d`` by the device was taken no later than ``(d_last - d)`` before the
+    burst's last sample ``d_last``, which had arrived by ``now``: its arrival bound is
+    ``now - (d_last - d)`` (a bound the clock mapping may use like a receive time), taken
+    at the fastest plausible crystal (``_BURST_RATE``) so that it is never too early. A Hello
+    or a counter step of 1 s or more (a reset) breaks the burst.
+    """
+    out = [now] * len(frames)
+    last_us: int | None = None
+    for i in range(len(frames) - 1, -1, -1):
+        frame = frames[i]
+        if not isinstance(frame, proto.Sample):
+            if isinstance(frame, proto.Hello):
+                last_us = None
+            continue
+        if last_us is None:
+            last_us = frame.device_time_us
+            continue
+        step_us = (last_us - frame.device_time_us) % DEVICE_US_MODULUS
+        if step_us >= 1_000_000:
+            last_us = frame.device_time_us     # not one burst: start a new one here
+            continue
+        out[i] = now - step_us * 1e-6 * _BURST_RATE
+    return out
+
+
 def _error_name(code: object) -> str:
     name = getattr(code, 'name', None)
     return name if isinstance(name, str) else str(code)
@@ -576,6 +606,8 @@ CMD_SEQ_MODULUS = 1 << 16
 #: A command without Ack/Nack after this long is resent (the device answers within ~2 ms).
 ACK_TIMEOUT_S = 0.1
 MAX_RETRIES = 2
+#: Host seconds per device second at the fastest plausible crystal (DeviceClock.max_drift).
+_BURST_RATE = 1.0 - 2e-3
 #: Commands that are resent when unanswered (heartbeats and identifies repeat anyway).
 _RETRIED = (proto.SetEnable, proto.SetFrequency, proto.SetDuty, proto.SetSampleRate)
 #: Commands that set the motors' state: a newer one supersedes an unanswered older one.

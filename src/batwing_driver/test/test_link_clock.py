@@ -85,3 +85,53 @@ def test_bad_configuration_is_refused():
         DeviceClock(window_s=0.0)
     with pytest.raises(ValueError, match='history'):
         DeviceClock(history=1)
+
+
+def _bursty_reads(seconds: float, rate_hz: float, drift: float, seed: int = 5):
+    """A reader that wakes late (2 ms period, heavy-tailed latency up to 80 ms, like this
+    loaded VM): each read returns every frame that arrived by then, all at one read time."""
+    rng = random.Random(seed)
+    n = int(seconds * rate_hz)
+    arrivals = [k / rate_hz + 150e-6 + rng.expovariate(1.0 / 300e-6) for k in range(n)]
+    for k in range(1, n):
+        arrivals[k] = max(arrivals[k], arrivals[k - 1])   # a serial line keeps the order
+    devices = [int(round(k / rate_hz * (1.0 + drift) * 1e6)) for k in range(n)]
+    reads, k, t = [], 0, 0.0
+    while k < n:
+        t += 2e-3 + (rng.uniform(5e-3, 80e-3) if rng.random() < 0.05 else 0.0)
+        burst = []
+        while k < n and arrivals[k] <= t:
+            burst.append(devices[k])
+            k += 1
+        if burst:
+            reads.append((t, burst))
+    return reads
+
+
+@pytest.mark.parametrize('drift_ppm', [0.0, 300.0, -250.0])
+def test_host_stamps_strictly_increase_when_frames_come_in_bursts(drift_ppm):
+    """Frames read at once share a receive time: mapping each against that same time used to
+    clamp them all to it (equal stamps). Host stamps must keep increasing with device time,
+    and, given the link's arrival bounds within a burst, never lie after the read."""
+    from batwing_driver import protocol as proto
+    from batwing_driver.link import _burst_arrivals
+
+    reads = _bursty_reads(20.0, 500.0, drift_ppm * 1e-6)
+    assert max(len(b) for _, b in reads) >= 10           # there are real bursts
+    same_rx, bounded = DeviceClock(), DeviceClock()
+    stamps_same, stamps_bounded, late = [], [], []
+    for t, burst in reads:
+        frames = [proto.Sample(seq, d, 512, 512, 0.0, None) for seq, d in enumerate(burst)]
+        for d, rx in zip(burst, _burst_arrivals(frames, t)):
+            stamps_same.append(same_rx.observe(d, t)[0])
+            host, _ = bounded.observe(d, rx)
+            stamps_bounded.append(host)
+            late.append(host - t)
+    for stamps in (stamps_same, stamps_bounded):
+        steps = [b - a for a, b in zip(stamps, stamps[1:])]
+        assert min(steps) > 0.0
+    assert max(late) <= 0.0
+    # The rate is still followed: after 5 s the bounded mapping's steps average the 2 ms of
+    # host time between samples (the device counts 2 ms * (1 + drift) for each).
+    steps = [b - a for a, b in zip(stamps_bounded[2500:], stamps_bounded[2501:])]
+    assert sum(steps) / len(steps) == pytest.approx(2e-3, rel=1e-4)

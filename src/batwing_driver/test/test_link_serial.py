@@ -235,16 +235,22 @@ def test_a_missing_device_path_is_link_down_and_close_is_prompt(tmp_path):
 
 
 def test_device_clock_wrap_and_drift_through_the_pty(tmp_path):
-    """A board whose micros() wraps 1 s after boot and whose crystal runs 300 ppm fast."""
+    """A board whose micros() wraps 1 s after boot and whose crystal runs 300 ppm fast.
+
+    On a loaded machine the reader wakes late (p99 ~60 ms here) and reads many samples at
+    once: their host stamps must still strictly increase (mapped from device time, each
+    bounded by the burst's arrival) and never lie after the read that brought them."""
     start = (1 << 32) - 1_000_000
     with RigProcess(['--rate', '500', '--clock-start-us', str(start), '--drift-ppm', '300'],
                     directory=str(tmp_path)) as rig:
         rec = Recorder()
         device_s: list[float] = []
+        late: list[float] = []
 
         def on_samples(samples) -> None:
             rec.on_samples(samples)
             device_s.extend(s.device_time_s for s in samples)
+            late.extend(s.host_time_s - s.receive_time_s for s in samples)
         lnk = SerialLink(LinkConfig(port=rig.port), on_samples, rec.on_event)
         lnk.start()
         try:
@@ -260,6 +266,7 @@ def test_device_clock_wrap_and_drift_through_the_pty(tmp_path):
         stamps = list(rec.stamps)
     host_steps = [b - a for a, b in zip(stamps, stamps[1:])]
     assert min(host_steps) > 0.0                        # host stamps keep increasing
+    assert max(late) <= 0.0                             # never stamped after the read
 
 
 def test_a_device_speaking_another_protocol_version_is_named(tmp_path):
