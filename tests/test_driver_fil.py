@@ -246,17 +246,17 @@ def test_unplug_replug_and_reset_of_the_simulated_board(fil_graph):
 
 def test_the_firmware_watchdog_stops_the_motors_when_the_driver_is_killed(fil_graph):
     probe, proc, rig = fil_graph
-    # Right after the reset of the previous test, the link may still resend its post-reset
-    # SetEnable(false) (lost while the board rebooted) over a new command: repeat until the
-    # motors have been driven for 0.3 s of firmware time.
+    # One command, right after the reset of the previous test: the motors it arms stay on
+    # (the link's post-reset disarm never overtakes it) for 0.3 s of firmware time.
+    probe.command(True, 2.0, 1.0)
+
     def flapping():
         st = rig.state()
         if not st['driving']:
-            probe.command(True, 2.0, 1.0)
             return None
         since = st['sim_time_s'] - st['driving_since_sim_s']
         return st if since > 0.3 and probe.latest().motors_enabled else None
-    state = wait_until(flapping, 8.0, interval_s=0.25, what='the firmware driving the motors')
+    state = wait_until(flapping, 8.0, interval_s=0.05, what='the firmware driving the motors')
     os.kill(proc.proc.pid, signal.SIGKILL)   # the driver only: no close(), no SetEnable(0)
     sim_kill = state['sim_time_s']
     # The rig outlives its parent by 1 s; the watchdog trips 300 ms of firmware time after
