@@ -7,7 +7,7 @@ import socket
 import subprocess
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 
 class RigControlError(RuntimeError):
@@ -119,3 +119,23 @@ def wait_for(predicate: Any, timeout_s: float, interval_s: float = 0.02,
 
 
 __all__ = ['RigControl', 'RigControlError', 'RigProcess', 'wait_for']
+
+
+def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, Any]]) -> None:
+    """Rig side of the control socket: read one command line, answer with one JSON line, close.
+
+    Shared by both rig backends (the Python firmware and the firmware in simavr)."""
+    try:
+        conn.settimeout(0.5)
+        buf = b''
+        while not buf.endswith(b'\n') and len(buf) < 4096:
+            chunk = conn.recv(4096)
+            if not chunk:
+                break
+            buf += chunk
+        reply = handle(buf.decode('utf-8', 'replace').strip())
+        conn.sendall((json.dumps(reply) + '\n').encode())
+    except OSError:
+        pass
+    finally:
+        conn.close()

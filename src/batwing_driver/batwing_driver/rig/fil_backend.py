@@ -42,6 +42,7 @@ from types import ModuleType
 from typing import Any
 
 from batwing_driver.rig.plant import PlantConfig, RigPlant
+from batwing_driver.rig.control import serve_control_client
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / 'firmware'
 SIMAVR_DIR = FIRMWARE_DIR / 'simavr'
@@ -257,20 +258,7 @@ class FilRigServer:
         return {'ok': True, **self.state()}
 
     def _serve_client(self, conn: socket.socket, now: float) -> None:
-        try:
-            conn.settimeout(0.5)
-            buf = b''
-            while not buf.endswith(b'\n') and len(buf) < 4096:
-                chunk = conn.recv(4096)
-                if not chunk:
-                    break
-                buf += chunk
-            reply = self._control(buf.decode('utf-8', 'replace').strip(), now)
-            conn.sendall((json.dumps(reply) + '\n').encode())
-        except OSError:
-            pass
-        finally:
-            conn.close()
+        serve_control_client(conn, lambda line: self._control(line, now))
 
     def serve(self) -> int:
         """Run until quit, a signal, the harness's death or (with parent_pid) the parent's."""

@@ -43,6 +43,7 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
+from batwing_driver.rig.control import serve_control_client
 from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_driver.rig.plant import PlantConfig, RigPlant
 
@@ -264,20 +265,7 @@ class RigServer:
         }
 
     def _serve_client(self, conn: socket.socket, now: float) -> None:
-        try:
-            conn.settimeout(0.5)
-            buf = b''
-            while not buf.endswith(b'\n') and len(buf) < 4096:
-                chunk = conn.recv(4096)
-                if not chunk:
-                    break
-                buf += chunk
-            reply = self._control(buf.decode('utf-8', 'replace').strip(), now)
-            conn.sendall((json.dumps(reply) + '\n').encode())
-        except OSError:
-            pass
-        finally:
-            conn.close()
+        serve_control_client(conn, lambda line: self._control(line, now))
 
     # ------------------------------------------------------------------ loop
     def serve(self) -> None:
