@@ -136,8 +136,8 @@ class Twin:
             u, ud = fast.rk4_step(self._pv, u, ud, h, st, s)
         return u, ud
 
-    def _advance_state(self, t_s: float) -> None:
-        """Commit steps up to exactly t_s (grid steps, then a last partial step)."""
+    def _commit_grid_steps(self, t_s: float) -> None:
+        """Commit the whole dt grid steps that end at or before t_s."""
         dt = self.dt_s
         while True:
             k = math.floor((self._t - self._t0) / dt + 1e-9) + 1
@@ -146,6 +146,10 @@ class Twin:
                 break
             self._u, self._ud = self._step(self._u, self._ud, self._t, t_next)
             self._t = t_next
+
+    def _advance_state(self, t_s: float) -> None:
+        """Commit steps up to exactly t_s (grid steps, then a last partial step)."""
+        self._commit_grid_steps(t_s)
         if t_s > self._t + 1e-12:
             self._u, self._ud = self._step(self._u, self._ud, self._t, t_s)
             self._t = t_s
@@ -154,14 +158,7 @@ class Twin:
         """Integrate to t_s and return the sample there (grid steps committed, the rest not)."""
         if not math.isfinite(t_s) or t_s < self._t:
             raise TwinError(f't_s {t_s!r} must be finite and >= the twin time {self._t}')
-        dt = self.dt_s
-        while True:
-            k = math.floor((self._t - self._t0) / dt + 1e-9) + 1
-            t_next = self._t0 + k * dt
-            if t_next > t_s + 1e-12:
-                break
-            self._u, self._ud = self._step(self._u, self._ud, self._t, t_next)
-            self._t = t_next
+        self._commit_grid_steps(t_s)
         u, ud = self._u, self._ud
         if t_s > self._t + 1e-12:
             u, ud = self._step(u, ud, self._t, t_s)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -139,3 +140,16 @@ def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, 
         pass
     finally:
         conn.close()
+
+
+def install_rig_signals(server: Any) -> None:
+    """SIGTERM/SIGINT end ``server``'s loop; SIGUSR1 asks it for a board reset (both backends)."""
+    def stop(signum: int, frame: object) -> None:
+        server.running = False
+
+    def reset(signum: int, frame: object) -> None:
+        server.reset_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, reset)

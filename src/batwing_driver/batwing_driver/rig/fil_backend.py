@@ -42,7 +42,7 @@ from types import ModuleType
 from typing import Any
 
 from batwing_driver.rig.plant import PlantConfig, RigPlant
-from batwing_driver.rig.control import serve_control_client
+from batwing_driver.rig.control import install_rig_signals, serve_control_client
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / 'firmware'
 SIMAVR_DIR = FIRMWARE_DIR / 'simavr'
@@ -310,7 +310,6 @@ class FilRigServer:
 
 def run(args: Any, directory: str) -> int:
     """batwing-fake-rig's main() for --firmware-in-the-loop (args: its argparse namespace)."""
-    import signal
 
     ignored = [name for name, default in (('drift_ppm', 0.0), ('clock_start_us', 0),
                                           ('watchdog', 0.3), ('max_frequency', 6.0))
@@ -335,16 +334,7 @@ def run(args: Any, directory: str) -> int:
         return 2
     if args.exit_with_parent:
         server.parent_pid = os.getppid()
-
-    def stop(signum: int, frame: object) -> None:
-        server.running = False
-
-    def reset(signum: int, frame: object) -> None:
-        server.reset_requested = True
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGUSR1, reset)
+    install_rig_signals(server)
     info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
             'dir': directory, 'realtime': 'off', 'backend': 'simavr', 'elf': str(elf),
             'harness_pid': server.sim.pid}

@@ -35,7 +35,6 @@ import json
 import os
 import random
 import select
-import signal
 import socket
 import sys
 import tempfile
@@ -43,7 +42,7 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_driver.rig.control import serve_control_client
+from batwing_driver.rig.control import install_rig_signals, serve_control_client
 from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_driver.rig.plant import PlantConfig, RigPlant
 
@@ -393,16 +392,7 @@ def main(argv: list[str] | None = None) -> int:
     server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed)
     if args.exit_with_parent:
         server.parent_pid = os.getppid()
-
-    def stop(signum: int, frame: object) -> None:
-        server.running = False
-
-    def reset(signum: int, frame: object) -> None:
-        server.reset_requested = True
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGUSR1, reset)
+    install_rig_signals(server)
     info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
             'dir': directory, 'realtime': realtime}
     if args.info_file:
