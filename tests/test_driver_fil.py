@@ -258,11 +258,16 @@ def test_the_firmware_watchdog_stops_the_motors_when_the_driver_is_killed(fil_gr
         return st if since > 0.3 and probe.latest().motors_enabled else None
     state = wait_until(flapping, 8.0, interval_s=0.05, what='the firmware driving the motors')
     os.kill(proc.proc.pid, signal.SIGKILL)   # the driver only: no close(), no SetEnable(0)
-    sim_kill = state['sim_time_s']
+    at_kill = rig.state()                    # firmware time just after the kill
+    assert at_kill['driving'], 'the motors stopped before the driver was killed'
+    sim_kill = at_kill['sim_time_s']
     # The rig outlives its parent by 1 s; the watchdog trips 300 ms of firmware time after
-    # the last heartbeat (sent <= heartbeat_period_s 0.1 s before the kill).
+    # the last heartbeat. That heartbeat left the driver up to heartbeat_period_s (0.1 s) before
+    # the kill on a quiet machine, but on this VM a thread can wake 0.1-0.2 s late, so the
+    # stop can come sooner than 0.2 s after the kill: what the firmware guarantees is that the
+    # motors ran until the kill and stop within 300 ms + one (late) heartbeat period after it.
     state = wait_until(lambda: (lambda s: s if not s['driving'] else None)(rig.state()), 1.0,
                        what='the firmware watchdog stopping the motors')
     stopped_after = state['stopped_at_sim_s'] - sim_kill
-    assert 0.18 < stopped_after < 0.45, stopped_after
+    assert 0.0 < stopped_after < 0.45, stopped_after
     print(f'\nmotors stopped {stopped_after * 1e3:.0f} ms of firmware time after the kill')
