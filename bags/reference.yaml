@@ -17,5 +17,5 @@ amplitude_ratio_band: [0.5, 2.0]    # rig peak-to-peak over twin peak-to-peak: t
                                     # (measured 0.90-1.04, bags/README.md)
 bags:
   ref_low:  {frequency_hz: 1.5, figure_eight: false}
-  ref_mid:  {frequency_hz: 2.5, figure_eight: null}   # the paper's 5 pi rad/s; not asserted
+  ref_mid:  {frequency_hz: 2.5, figure_eight: true}   # the paper's 5 pi rad/s (Table I)
   ref_high: {frequency_hz: 3.5, figure_eight: true}

@@ -5,9 +5,9 @@ Each bag is a batwing-run of the hardware-free rig with the twin at one flapping
 nodes ran with (their parameters, recorded in the bag's custom_data) within 2 %, from the
 sources' own stamps; no sequence gaps; the live analysis figures recorded in the bag (peaks per
 cycle, comparison cycle frequency, rig/twin amplitude ratio) within the stated bands; the raw
-currents' swing, rig against twin; and the
-twin's tip path over one cycle crossing itself (an 8) at the high frequency and not at the low
-one, by an independent polyline self-intersection count.
+currents' swing, rig against twin; and the twin's tip path over one cycle crossing itself (an
+8) at 2.5 and 3.5 Hz and not at 1.5 Hz, by a polyline self-intersection count independent of
+the twin's own detector.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+
+from batwing_sim.analysis import figure_eight_crossings, polyline_self_intersections
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 SPEC = yaml.safe_load((BAGS / 'reference.yaml').read_text())
@@ -171,31 +173,6 @@ def test_rig_raw_currents_swing_as_the_twins(ref, stroke) -> None:
     assert swing['rig'][0] < 5.0        # A: the ACS712-5A's range
 
 
-def self_intersections(y: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
-    """Points where the closed polyline (y, z) crosses itself (non-adjacent segments)."""
-    p = np.column_stack([y, z])
-    a, b = p, np.roll(p, -1, axis=0)
-    n = len(p)
-    d = b - a
-    hits = []
-    for i in range(n):
-        j = np.arange(i + 2, n)
-        if i == 0:
-            j = j[j != n - 1]  # the closing segment touches segment 0
-        if not len(j):
-            continue
-        r, s = d[i], d[j]
-        denom = r[0] * s[:, 1] - r[1] * s[:, 0]
-        qp = a[j] - a[i]
-        with np.errstate(divide='ignore', invalid='ignore'):
-            t = (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / denom
-            u = (qp[:, 0] * r[1] - qp[:, 1] * r[0]) / denom
-        ok = (np.abs(denom) > 0) & (t > 0) & (t < 1) & (u > 0) & (u < 1)
-        for k in np.flatnonzero(ok):
-            hits.append(tuple(a[i] + t[k] * r))
-    return hits
-
-
 def _last_cycle_tip(bag: Bag, f0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tip y, z over the last full cycle of the twin, from one top reversal of q1 to the next."""
     js = bag.msgs['/batwing/sim/joint_states']
@@ -216,7 +193,7 @@ def _last_cycle_tip(bag: Bag, f0: float) -> tuple[np.ndarray, np.ndarray, np.nda
     return y[sel], z[sel], q1_tip
 
 
-def test_tip_path_is_an_eight_only_at_high_frequency(ref) -> None:
+def test_tip_path_is_an_eight_only_above_the_minimum_frequency(ref) -> None:
     name, spec, bag = ref
     if spec['figure_eight'] is None:
         pytest.skip(f'{name}: the shape is not asserted at {spec["frequency_hz"]} Hz')
@@ -229,7 +206,7 @@ def test_tip_path_is_an_eight_only_at_high_frequency(ref) -> None:
     margin = 0.03 * (hi - lo)
     size = float(np.hypot(np.ptp(y), np.ptp(z)))
     inner: list[tuple[float, float]] = []
-    for py, pz in self_intersections(y, z):
+    for py, pz in polyline_self_intersections(y, z):
         if lo + margin < np.arctan2(pz, py) < hi - margin and \
                 all(np.hypot(py - a, pz - b) > 0.01 * size for a, b in inner):
             inner.append((py, pz))
@@ -237,6 +214,6 @@ def test_tip_path_is_an_eight_only_at_high_frequency(ref) -> None:
         assert inner, f'{name}: the tip path does not cross itself (no 8)'
     else:
         assert not inner, f'{name}: the tip path crosses itself at {inner}'
-    from batwing_sim.analysis import figure_eight_crossings  # the twin's own detector agrees
+    # the twin's own detector (strokes' spans compared at equal shoulder angles) agrees
     q1d = np.gradient(q1)
     assert (figure_eight_crossings(q1, q1d, y, z) > 0) == bool(inner)

@@ -38,3 +38,32 @@ def fold_figures(q: np.ndarray, span_m: np.ndarray) -> dict[str, float]:
     """Range of the joint angles and of the span (folding amplitude)."""
     return {'q2_range_rad': float(np.ptp(q[:, 1])), 'span_range_m': float(np.ptp(span_m)),
             'span_min_m': float(np.min(span_m)), 'span_max_m': float(np.max(span_m))}
+
+
+def polyline_self_intersections(y: np.ndarray, z: np.ndarray) -> list[tuple[float, float]]:
+    """Points where the closed polyline (y, z) crosses itself (non-adjacent segments).
+
+    Plain segment-segment intersection: independent of ``figure_eight_crossings``, which
+    compares the two strokes' spans at equal shoulder angles.
+    """
+    p = np.column_stack([y, z])
+    a, b = p, np.roll(p, -1, axis=0)
+    n = len(p)
+    d = b - a
+    hits = []
+    for i in range(n):
+        j = np.arange(i + 2, n)
+        if i == 0:
+            j = j[j != n - 1]  # the closing segment touches segment 0
+        if not len(j):
+            continue
+        r, s = d[i], d[j]
+        denom = r[0] * s[:, 1] - r[1] * s[:, 0]
+        qp = a[j] - a[i]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            t = (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / denom
+            u = (qp[:, 0] * r[1] - qp[:, 1] * r[0]) / denom
+        ok = (np.abs(denom) > 0) & (t > 0) & (t < 1) & (u > 0) & (u < 1)
+        for k in np.flatnonzero(ok):
+            hits.append(tuple(a[i] + t[k] * r))
+    return hits

@@ -223,11 +223,8 @@ def _final(rhs, a, b, y, method, rtol, atol) -> np.ndarray:
     return sol.y[:, -1]
 
 
-def periodic_orbit(p: WingParams, u_guess: float = 0.0, ud_guess: float = 0.0, dt: float = 1e-4,
-                   tol: float = 1e-12, max_iter: int = 30) -> tuple[float, float]:
-    """(u, ud) at t = 0 of the periodic solution of the cosine-driven wing (Newton shooting)."""
-    if p.omega_rad_s <= 0.0:
-        raise ValueError(f'periodic_orbit needs omega_rad_s > 0, got {p.omega_rad_s}')
+def _period_map(p: WingParams, dt: float):
+    """The state (u, ud) after one flapping period from (u, ud) at t = 0 (the Poincare map)."""
     period = 2 * math.pi / p.omega_rad_s
     n = max(1, int(round(period / dt)))
     h = period / n
@@ -237,19 +234,43 @@ def periodic_orbit(p: WingParams, u_guess: float = 0.0, ud_guess: float = 0.0, d
         us, uds = fast.cosine_run(pv, p.amplitude_rad, p.omega_rad_s, p.q1_mean_rad,
                                   float(x[0]), float(x[1]), 0.0, h, n, n)
         return np.array([us[-1], uds[-1]])
+    return flow
 
+
+def _map_jacobian(flow, x: np.ndarray, eps: float = 1e-7) -> np.ndarray:
+    J = np.empty((2, 2))
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = eps
+        J[:, j] = (flow(x + e) - flow(x - e)) / (2 * eps)
+    return J
+
+
+def periodic_orbit(p: WingParams, u_guess: float = 0.0, ud_guess: float = 0.0, dt: float = 1e-4,
+                   tol: float = 1e-12, max_iter: int = 30) -> tuple[float, float]:
+    """(u, ud) at t = 0 of the periodic solution of the cosine-driven wing (Newton shooting)."""
+    if p.omega_rad_s <= 0.0:
+        raise ValueError(f'periodic_orbit needs omega_rad_s > 0, got {p.omega_rad_s}')
+    flow = _period_map(p, dt)
     x = np.array([u_guess, ud_guess], float)
     for _ in range(max_iter):
         r = flow(x) - x
         if np.max(np.abs(r)) < tol:
             return float(x[0]), float(x[1])
-        J = np.empty((2, 2))
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = 1e-7
-            J[:, j] = (flow(x + e) - flow(x - e)) / 2e-7
-        x = x - np.linalg.solve(J - np.eye(2), r)
+        x = x - np.linalg.solve(_map_jacobian(flow, x) - np.eye(2), r)
     raise RuntimeError(f'periodic orbit not found (residual {np.max(np.abs(r)):.3g})')
+
+
+def floquet_multipliers(p: WingParams, u0: float, ud0: float, dt: float = 1e-4) -> np.ndarray:
+    """Eigenvalues of the period map's Jacobian at (u0, ud0), largest modulus first.
+
+    On a periodic orbit: all moduli < 1, an attractor; one > 1, a saddle; on the unit circle
+    (no dissipation), elliptic: perturbations neither grow nor decay.
+    """
+    if p.omega_rad_s <= 0.0:
+        raise ValueError(f'floquet_multipliers needs omega_rad_s > 0, got {p.omega_rad_s}')
+    mult = np.linalg.eigvals(_map_jacobian(_period_map(p, dt), np.array([u0, ud0], float)))
+    return mult[np.argsort(-np.abs(mult))]
 
 
 def default_dt_search(p: WingParams, candidates: Sequence[float] = (

@@ -25,12 +25,14 @@ from batwing_sim.twin import DEFAULT_DT_S
 
 
 def simulate(params_path: str | None = None, cycles: float = 2.0, dt_s: float = DEFAULT_DT_S,
-             output_dt_s: float = 1e-3, overrides: dict | None = None) -> dict[str, Any]:
-    """Run Table I from the periodic orbit; return arrays and figures."""
+             output_dt_s: float = 1e-3, overrides: dict | None = None,
+             orbit_guess: tuple[float, float] = (0.0, 0.0)) -> dict[str, Any]:
+    """Run Table I from the periodic orbit (Newton shooting from ``orbit_guess``, (q2, q2_dot)
+    at t = 0); return arrays and figures."""
     p = load_params(params_path, overrides)
     period = 2 * math.pi / p.omega_rad_s
     try:
-        u0, ud0 = integrate.periodic_orbit(p)
+        u0, ud0 = integrate.periodic_orbit(p, *orbit_guess)
         periodic_start = True
     except RuntimeError:
         u0, ud0, periodic_start = 0.0, 0.0, False
@@ -105,23 +107,34 @@ def write_figures(run: dict[str, Any], out_dir: str) -> list[str]:
 
     one = t <= run['period'] + 1e-12
     tip = run['tip']
-    fig, axs = plt.subplots(1, 2, figsize=(9, 4.2))
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4.2))
     axs[0].plot(1e3 * tip[one, 1], 1e3 * tip[one, 2])
     axs[0].set_xlabel('y [mm]')
     axs[0].set_ylabel('z [mm]')
     axs[0].set_aspect('equal')
     axs[0].set_title('hand tip, y-z plane, one cycle')
     axs[0].grid(alpha=0.3)
+    # the paper's Fig. 4 (middle) enlarges the crossing: the same path with the tip's distance
+    # from the shoulder axis magnified about its mean
+    rr = np.hypot(tip[one, 1], tip[one, 2])
+    ang = np.arctan2(tip[one, 2], tip[one, 1])
+    mag = rr.mean() + 10.0 * (rr - rr.mean())
+    axs[1].plot(1e3 * mag * np.cos(ang), 1e3 * mag * np.sin(ang))
+    axs[1].set_xlabel('y [mm]')
+    axs[1].set_ylabel('z [mm]')
+    axs[1].set_aspect('equal')
+    axs[1].set_title('the same, radial deviation x10')
+    axs[1].grid(alpha=0.3)
     down = run['qd'][one, 0] < 0
     r = 1e3 * np.hypot(tip[one, 1], tip[one, 2])
     q1 = np.degrees(q[one, 0])
-    axs[1].plot(q1[down], r[down], '.', ms=2, label='downstroke')
-    axs[1].plot(q1[~down], r[~down], '.', ms=2, label='upstroke')
-    axs[1].set_xlabel('q1 [deg]')
-    axs[1].set_ylabel('tip distance from the shoulder axis [mm]')
-    axs[1].legend(fontsize=8)
-    axs[1].grid(alpha=0.3)
-    axs[1].set_title(f"self-crossings: {run['figures']['tip_path_self_crossings']}")
+    axs[2].plot(q1[down], r[down], '.', ms=2, label='downstroke')
+    axs[2].plot(q1[~down], r[~down], '.', ms=2, label='upstroke')
+    axs[2].set_xlabel('q1 [deg]')
+    axs[2].set_ylabel('tip distance from the shoulder axis [mm]')
+    axs[2].legend(fontsize=8)
+    axs[2].grid(alpha=0.3)
+    axs[2].set_title(f"self-crossings: {run['figures']['tip_path_self_crossings']}")
     paths.append(os.path.join(out_dir, 'tip_path.png'))
     fig.tight_layout()
     fig.savefig(paths[-1], dpi=110)

@@ -123,8 +123,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--n', type=int, default=23, help='number of frequencies')
     ap.add_argument('--cycles', type=int, default=30, help='cycles simulated per frequency')
     ap.add_argument('--measure', type=int, default=5, help='last cycles measured')
-    ap.add_argument('--damping', type=float, default=0.002,
-                    help='joint damping c_v [N m s/rad] (Table I: 0; default: the node\'s)')
+    ap.add_argument('--damping', type=float, default=None,
+                    help='joint damping c_v [N m s/rad] (default: the parameter file\'s, 2e-3 for '
+                         'Table I as read in MODEL.md; Table I prints 0.0)')
     ap.add_argument('--dt', type=float, default=DEFAULT_DT_S, help='largest RK4 step [s]')
     args = ap.parse_args(argv)
     if not (0 < args.fmin <= args.fmax) or args.n < 1:
@@ -132,13 +133,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (1 <= args.measure <= args.cycles):
         ap.error('need 1 <= measure <= cycles')
     try:
-        p = load_params(args.params, {'c_v_n_m_s': args.damping})
+        p = load_params(args.params, None if args.damping is None
+                        else {'c_v_n_m_s': args.damping})
     except ParamsError as exc:
         print(f'batwing-sim-sweep: {exc}', file=sys.stderr)
         return 2
     freqs = np.linspace(args.fmin, args.fmax, args.n)
     rows = sweep(p, freqs, args.cycles, args.measure, args.dt)
-    csv_path, png = write(rows, args.out, f'Folding vs frequency (Table I, c_v = {args.damping} '
+    csv_path, png = write(rows, args.out, f'Folding vs frequency (Table I, c_v = {p.c_v_n_m_s:g} '
                           f'N m s/rad, last {args.measure} of {args.cycles} cycles)')
     print(csv_path)
     print(png)

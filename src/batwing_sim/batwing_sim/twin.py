@@ -22,7 +22,7 @@ from batwing_sim.schedule import FlapSchedule
 
 #: largest RK4 step within 1e-6 rad of a fine reference over two Table I cycles
 #: (integrate.default_dt_search; MODEL.md, "Step size")
-DEFAULT_DT_S = 0.0025
+DEFAULT_DT_S = 0.005
 
 
 class TwinError(ValueError):

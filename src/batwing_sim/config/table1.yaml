@@ -13,7 +13,7 @@ l_h_m: 94.0e-3             # hand length, wrist to hand tip [m]
 I_a_kg_m2: [3.3e-5, 0.017e-5, 3.3e-5]   # arm inertia about its COM, link frame (x, y along link, z) [kg m^2]
 I_f_kg_m2: [6.2e-5, 0.076e-5, 6.3e-5]   # forearm inertia about its COM, link frame [kg m^2]
 I_h_kg_m2: [1.0e-5, 0.079e-5, 1.1e-5]   # hand inertia about its COM, link frame [kg m^2]
-c_v_n_m_s: 0.0             # viscous damping of every joint, Q_damp = -c_v * qdot [N m s/rad]
+c_v_n_m_s: 2.0e-3           # viscous damping of every joint, Q_damp = -c_v * qdot [N m s/rad]; Table I prints 0.0 (one decimal): read as a small value, since the paper reports an attractor (MODEL.md); 0.0 = as printed
 
 # --- constraints (eq. 1): q3 = ratio_3 * q2, q4 = ratio_4 * q3 - q4_offset
 ratio_3: 2.0               # q3 / q2 (elastic coupling, eq. 1 row 2)
