@@ -10,7 +10,9 @@ the driver's clock-mapped stamp) is reported too.
 
 Baselines, same run: the link alone (SerialLink, no ROS) in this process, reading the same rig
 (the floor that the pty, the rig and the decoder set), and the machine's own scheduling floor (a
-timestamp through a plain pipe between two SCHED_FIFO processes). The driver is measured with
+timestamp through a plain pipe between two SCHED_FIFO processes; and a bare Python loop, normal
+scheduling, no I/O, sleeping to each sample time: its wake-up delay, the floor of any Python
+thread that waits for something here). The driver is measured with
 normal scheduling and with its reader thread at SCHED_FIFO (parameter realtime_priority).
 Target: p99 < 2 ms. On a virtual machine whose vCPUs the host deschedules, the pipe floor's own
 p99 can be tens of milliseconds; compare against it.
@@ -107,6 +109,27 @@ def os_floor(rate_hz: int, seconds: float) -> dict[str, object]:
         os.waitpid(pid, 0)
     out = _percentiles(lat)
     out['policy'] = policy
+    return out
+
+
+def sleep_floor(rate_hz: int, seconds: float) -> dict[str, object]:
+    """A bare Python loop (normal scheduling, no I/O, no ROS) sleeping to each sample time:
+    delay of each wake-up after its sample time, in a process of its own."""
+    code = (
+        'import json, sys, time\n'
+        'rate, seconds = float(sys.argv[1]), float(sys.argv[2])\n'
+        't0 = time.monotonic(); k = 1; late = []\n'
+        'while True:\n'
+        '    target = t0 + k / rate; now = time.monotonic()\n'
+        '    if now < target:\n'
+        '        time.sleep(target - now); continue\n'
+        '    if now - t0 > seconds: break\n'
+        '    late.append(now - target); k += 1\n'
+        'print(json.dumps(late))\n')
+    res = subprocess.run([sys.executable, '-c', code, str(rate_hz), str(seconds)],
+                         capture_output=True, text=True, timeout=seconds + 30.0, check=True)
+    out = _percentiles(json.loads(res.stdout.strip().splitlines()[-1]))
+    out['policy'] = 'normal'
     return out
 
 
@@ -217,6 +240,7 @@ def main() -> int:
         drv = driver(rate, args.seconds)
         drv['baseline_link_only'] = base
         drv['baseline_os_pipe_floor'] = floor = os_floor(rate, min(args.seconds, 10.0))
+        drv['baseline_sleep_loop_floor'] = sfl = sleep_floor(rate, min(args.seconds, 10.0))
         drv['reader_sched_fifo_20'] = driver(rate, args.seconds, realtime_priority=20)
         if base.get('p99_ms'):
             drv['p99_ratio_to_baseline'] = drv['p99_ms'] / base['p99_ms']
@@ -228,8 +252,9 @@ def main() -> int:
               f'{drv.get("p99_ms", 0):.3f} ms; link-only p50 {base.get("p50_ms", 0):.3f} ms '
               f'p99 {base.get("p99_ms", 0):.3f} ms; driver with a SCHED_FIFO reader p50 '
               f'{rt.get("p50_ms", 0):.3f} ms p99 {rt.get("p99_ms", 0):.3f} ms; OS pipe floor '
-              f'p50 {floor.get("p50_ms", 0):.3f} ms p99 {floor.get("p99_ms", 0):.3f} ms',
-              file=sys.stderr)
+              f'p50 {floor.get("p50_ms", 0):.3f} ms p99 {floor.get("p99_ms", 0):.3f} ms; '
+              f'sleep-loop floor p50 {sfl.get("p50_ms", 0):.3f} ms '
+              f'p99 {sfl.get("p99_ms", 0):.3f} ms', file=sys.stderr)
     results['meets_target'] = ok
     results['loadavg'] = os.getloadavg()
     print(json.dumps(results))

@@ -5,10 +5,21 @@ one line and exit with status 2. SIGINT and SIGTERM make it exit with status 0 a
 ``close()`` (stop motors, close files, join threads) and ``destroy_node()``, whenever they
 arrive: a signal that comes while the node is still being built is held until the node exists,
 so that nothing it started (threads, child processes, open ports) is left behind.
+
+Garbage collector (``BATWING_GC``, read when the node has been built): ``freeze`` (the default)
+collects once and then moves every object alive at that point (the node, rclpy, numpy, numba,
+...: some 140,000 in sim_node) to the permanent generation with :func:`gc.freeze`, so that a
+later full collection no longer scans them: in sim_node a full collection takes 35-60 ms
+before the freeze and under 0.01 ms after it (it would hold the GIL, and so stall the publisher
+or reader thread, that long). Young collections are left as they are (in sim_node at 500 Hz
+about one every 10 s, well under 1 ms). ``default`` leaves the collector untouched. Any other
+value is refused like a bad parameter (exit status 2, one line naming it).
 """
 
 from __future__ import annotations
 
+import gc
+import os
 import signal
 import sys
 from typing import Callable, Sequence
@@ -17,6 +28,28 @@ from batwing_common.params import ParameterError
 
 EXIT_BAD_PARAMETER = 2
 _STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+GC_ENV = 'BATWING_GC'
+GC_MODES = ('freeze', 'default')
+
+
+def gc_mode(environ: dict[str, str] | None = None) -> str:
+    """The collector mode asked for by ``$BATWING_GC`` (empty or unset: ``freeze``)."""
+    value = (os.environ if environ is None else environ).get(GC_ENV, '').strip().lower()
+    if not value:
+        return 'freeze'
+    if value not in GC_MODES:
+        raise ValueError(f'{GC_ENV}={value!r}: expected one of {", ".join(GC_MODES)}')
+    return value
+
+
+def apply_gc_mode(mode: str) -> int:
+    """Apply a :func:`gc_mode` (after the node is built); return the number of frozen objects."""
+    if mode == 'freeze':
+        gc.collect()      # garbage of the construction is freed, not frozen for good
+        gc.freeze()
+    elif mode != 'default':
+        raise ValueError(f'unknown gc mode {mode!r}: expected one of {", ".join(GC_MODES)}')
+    return gc.get_freeze_count()
 
 
 def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
@@ -39,6 +72,11 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         else:
             raise KeyboardInterrupt
 
+    try:
+        mode = gc_mode()
+    except ValueError as exc:
+        print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
+        return EXIT_BAD_PARAMETER
     previous = {sig: signal.signal(sig, on_signal) for sig in _STOP_SIGNALS}
     rclpy.init(args=list(args) if args is not None else None,
                signal_handler_options=SignalHandlerOptions.NO)
@@ -49,6 +87,9 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         except ParameterError as exc:
             print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
             return EXIT_BAD_PARAMETER
+        if interrupted:
+            return 0
+        apply_gc_mode(mode)
         starting = False
         if interrupted:
             return 0

@@ -108,6 +108,7 @@ class SimNode(Node):
         self._period_ns = int(round(1e9 / p['publish_rate_hz']))
         self._k = 1
         self._wall_periods: list[float] = []
+        self._delays: list[float] = []   # sample time -> its last publish returned [s]
         self._last_wall = None
         self._running = True
         self._thread = threading.Thread(target=self._loop, name='sim_publisher', daemon=True)
@@ -199,7 +200,10 @@ class SimNode(Node):
         if self._last_wall is not None and len(self._wall_periods) < 100000:
             self._wall_periods.append(wall - self._last_wall)
         self._last_wall = wall
-        self.max_tick_s = max(self.max_tick_s, time.perf_counter() - start)
+        tick_s = time.perf_counter() - start
+        if len(self._delays) < 100000:
+            self._delays.append((now_ns - target_ns) * 1e-9 + tick_s)
+        self.max_tick_s = max(self.max_tick_s, tick_s)
 
     def _on_diagnostics(self) -> None:
         s = self.last_sample
@@ -223,6 +227,10 @@ class SimNode(Node):
             jit = sorted(abs(d - self._period_ns * 1e-9) for d in periods)
             values['publish_jitter_p99_ms'] = f'{1e3 * jit[int(0.99 * (len(jit) - 1))]:.3f}'
             values['publish_jitter_max_ms'] = f'{1e3 * jit[-1]:.3f}'
+        delays, self._delays = sorted(self._delays), []
+        if delays:   # how late each sample went out after its sample time (wake-up + tick)
+            values['publish_delay_p50_ms'] = f'{1e3 * delays[len(delays) // 2]:.3f}'
+            values['publish_delay_p99_ms'] = f'{1e3 * delays[int(0.99 * (len(delays) - 1))]:.3f}'
         values['samples_skipped'] = str(self.skipped)
         if s is not None:
             values.update({'frequency_hz': f'{s.frequency_hz:.4f}',
