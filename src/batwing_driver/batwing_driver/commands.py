@@ -1,18 +1,20 @@
 """Flap commands: validation against the driver's limits, and the frames that carry them.
 
 ROS-free. :func:`check_command` says why a command is refused (``None`` if it is fine);
-:func:`command_frames` turns an accepted command into protocol frames. The semantics are those
-of ``batwing_msgs/FlapCommand`` and PROTOCOL.md: SetEnable(true) arms the motors at 0 Hz (only
-sent when they are not armed, since it resets the set-point), SetFrequency ramps the set-point
-linearly from where it is to the target over ramp_s; a stop with ramp_s > 0 ramps to 0 Hz and
-then disarms (the caller sends SetEnable(false) at ``disarm_after_s``); ramp_s = 0 disarms at
-once.
+:func:`command_frames` turns an accepted command into protocol frames; :func:`parse_nack_event`
+reads the link's one-line report of a device NACK, :func:`describe_frame` names a command.
+The semantics are those of ``batwing_msgs/FlapCommand`` and PROTOCOL.md: SetEnable(true) arms
+the motors at 0 Hz (only sent when they are not armed, since it resets the set-point),
+SetFrequency ramps the set-point linearly from where it is to the target over ramp_s; a stop
+with ramp_s > 0 ramps to 0 Hz and then disarms (the caller sends SetEnable(false) at
+``disarm_after_s``); ramp_s = 0 disarms at once.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import re
 from typing import Callable
 
 from batwing_driver import protocol as proto
@@ -104,3 +106,50 @@ def command_frames(req: CommandRequest, armed: bool, seq: Callable[[], int]) -> 
                            req.ramp_s, 0.0)
     return CommandPlan((proto.SetEnable(cmd_seq=seq(), enable=False),),
                        None, 0.0)
+
+
+#: cmd_seq wraps at 2^16 (uint16 on the wire, ``link.CMD_SEQ_MODULUS``).
+CMD_SEQ_MODULUS = 1 << 16
+
+# SerialLink's 'nack' event: "device refused command #<seq> (<frame or type N>): <ERROR>".
+_NACK_EVENT = re.compile(r'^device refused command #(\d+) \((.*)\): (\w+)$')
+
+
+@dataclass(frozen=True)
+class NackReport:
+    """A device NACK as the link reports it."""
+
+    cmd_seq: int
+    command: str          # the link's text for the refused frame (its repr, or "type N")
+    error: str            # the ErrorCode name (or the number if unknown)
+
+    @property
+    def not_enabled(self) -> bool:
+        return self.error == proto.ErrorCode.NOT_ENABLED.name
+
+
+def parse_nack_event(message: str) -> NackReport | None:
+    """The NACK in a SerialLink 'nack' event message, or None if it is not in that form."""
+    m = _NACK_EVENT.match(message.strip())
+    if m is None:
+        return None
+    return NackReport(int(m.group(1)), m.group(2), m.group(3))
+
+
+def seq_after(a: int, b: int) -> bool:
+    """True if cmd_seq ``a`` was issued after ``b`` (modulo the 16-bit wrap)."""
+    d = (a - b) % CMD_SEQ_MODULUS
+    return 0 < d < CMD_SEQ_MODULUS // 2
+
+
+def describe_frame(frame: proto.Frame) -> str:
+    """A command in a few words for a log line: 'SetFrequency(3.0 Hz, ramp 1.0 s)'."""
+    if isinstance(frame, proto.SetFrequency):
+        return f'SetFrequency({frame.frequency_hz:g} Hz, ramp {frame.ramp_s:g} s)'
+    if isinstance(frame, proto.SetDuty):
+        return f'SetDuty({frame.duty:g})'
+    if isinstance(frame, proto.SetEnable):
+        return f'SetEnable({str(frame.enable).lower()})'
+    if isinstance(frame, proto.SetSampleRate):
+        return f'SetSampleRate({frame.sample_rate_hz} Hz)'
+    return type(frame).__name__

@@ -8,7 +8,9 @@ Wires :class:`batwing_driver.link.SerialLink` (its own reader thread) to the top
   ``/batwing/rig_status`` (batwing_msgs/RigStatus, ``status_rate_hz``) and ``/diagnostics``;
 - subscribes ``/batwing/flap_command``: a command that is NaN, infinite, negative, over a limit
   or arrives while the link is not up is rejected (never forwarded, counted, one log line,
-  ``RigStatus.rejected_commands`` and ``last_error``);
+  ``RigStatus.rejected_commands`` and ``last_error``); a command the device NACKs is counted
+  and logged the same way, and the driver then counts the motors disarmed (NOT_ENABLED: they
+  were off; any other code: the firmware stopped them) until a flap command with enable=true;
 - serves ``/batwing/stop`` (std_srvs/Trigger): SetEnable(false) at once.
 
 ``port`` empty starts the hardware-free rig (``batwing-fake-rig``) as a child process and uses
@@ -17,6 +19,7 @@ its pseudo-terminal. ``close()`` stops the motors, the reader thread and the chi
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 import math
 import os
@@ -34,9 +37,14 @@ from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS
 from batwing_driver import protocol as proto
-from batwing_driver.commands import CommandLimits, check_command, command_frames
+from batwing_driver.commands import (CommandLimits, check_command, command_frames,
+                                     describe_frame, parse_nack_event, seq_after)
 from batwing_driver.link import LinkConfig, LinkState, SerialLink, TimedSample
 from batwing_driver.lowpass import SampleLowPass
+
+#: How long a cmd_seq is remembered (NACK de-duplication, naming the refused command): far
+#: longer than the link's retries (0.3 s), far shorter than the 16-bit wrap (~1.8 h).
+_SEQ_MEMORY_S = 10.0
 
 PARAMS = (
     ParamSpec('port', '', 'serial device of the rig (e.g. /dev/serial/by-id/...); empty: start '
@@ -154,6 +162,12 @@ class DriverNode(Node):
         self._armed_at = 0.0
         self._disarm_at: float | None = None
         self._duty_over = 0
+        self._duty_stops = 0                   # motors stopped for a device duty > max_duty
+        self._device_rejected = 0              # commands the device nacked (each cmd_seq once)
+        self._nacked: dict[int, float] = {}    # cmd_seq -> when its first NACK came (dedup)
+        self._sent: OrderedDict[int, tuple[proto.Frame, float]] = OrderedDict()
+        self._enable_seq: int | None = None    # cmd_seq of the latest SetEnable(true) sent
+        self._enable_at = 0.0                  # and when
         self._filter: SampleLowPass | None = None
         self._filter_rate = 0
         self._rig = None
@@ -269,7 +283,10 @@ class DriverNode(Node):
 
     def _on_link_event(self, kind: str, message: str) -> None:
         log = self.get_logger()
-        if kind in ('error', 'fault', 'reset', 'nack'):
+        if kind == 'nack':
+            self._on_nack(message)
+            return
+        if kind in ('error', 'fault', 'reset'):
             with self._lock:
                 self._last_error = message      # RigStatus.last_error: the latest fault
         if kind in ('connected', 'reset'):
@@ -295,10 +312,71 @@ class DriverNode(Node):
             log.error(message)
         elif kind == 'info':
             log.info(message)
-        elif kind == 'nack':
-            log.warning(message)
         else:
             log.warning(message, throttle_duration_sec=1.0)
+
+    def _on_nack(self, message: str) -> None:
+        """A command the device refused (reader thread): counted, one line, motors disarmed.
+
+        Every NACK leaves the motors off: NOT_ENABLED (SetFrequency/SetDuty while disarmed:
+        a watchdog trip, a board reset or a lost SetEnable the driver did not see yet) changes
+        nothing on the device, any other code makes the firmware stop them (PROTOCOL.md). So
+        the driver's view becomes "disarmed, 0 Hz" at once, and the next flap command with
+        enable=true sends SetEnable(true) first; the refused command is never resent. Only a
+        SetEnable(true) sent after the refused command (the device may be armed by it) keeps
+        the present view.
+        """
+        rep = parse_nack_event(message)
+        now = time.monotonic()
+        with self._lock:
+            for seq in [q for q, t in self._nacked.items() if now - t > _SEQ_MEMORY_S]:
+                del self._nacked[seq]
+            if rep is not None:
+                if rep.cmd_seq in self._nacked:
+                    return      # a resent copy of a command already refused: counted once
+                self._nacked[rep.cmd_seq] = now
+            self._device_rejected += 1
+            count = self._rejected + self._device_rejected
+            if rep is None:
+                # Not the link's usual wording: still a NACK, so still motors off.
+                line = f'device refused a command: {message}'
+                rearmed = False
+            else:
+                sent = self._sent.get(rep.cmd_seq)
+                what = (describe_frame(sent[0]) if sent is not None and
+                        now - sent[1] <= _SEQ_MEMORY_S else rep.command)
+                line = f'device refused {what} (command #{rep.cmd_seq}): {rep.error}'
+                # (An enable older than _SEQ_MEMORY_S cannot be newer than a command whose
+                # reply comes now, and the 16-bit comparison is only good for ~30 min.)
+                rearmed = (self._enable_seq is not None and
+                           now - self._enable_at <= _SEQ_MEMORY_S and
+                           seq_after(self._enable_seq, rep.cmd_seq))
+            if rearmed:
+                line += f' (SetEnable(true) #{self._enable_seq}, sent after it, re-arms them)'
+            else:
+                self._armed = False
+                self._commanded_hz = 0.0
+                self._disarm_at = None
+                line += (', the motors were not armed (watchdog trip, board reset or a lost '
+                         'SetEnable)' if rep is not None and rep.not_enabled else
+                         ', the firmware stopped the motors')
+                line += ('; driver now counts them disarmed at 0 Hz: send a flap command '
+                         'with enable=true to arm them')
+            self._last_error = line
+        self.get_logger().warning(f'{line} ({count} commands rejected so far)')
+
+    def _remember_locked(self, frames: tuple[proto.Frame, ...], now: float) -> None:
+        """Note the motor commands about to be sent (for the NACK line and its re-arm check)."""
+        for f in frames:
+            seq = getattr(f, 'cmd_seq', None)
+            if seq is None:
+                continue
+            self._sent.pop(seq, None)
+            self._sent[seq] = (f, now)
+            if isinstance(f, proto.SetEnable) and f.enable:
+                self._enable_seq, self._enable_at = seq, now
+        while len(self._sent) > 64:
+            self._sent.popitem(last=False)
 
     # ---------------------------------------------------------------- executor callbacks
     def _reject(self, reason: str) -> None:
@@ -313,30 +391,39 @@ class DriverNode(Node):
         req = command_request(msg)  # type: ignore[arg-type]
         stats = self.link.stats()
         status = stats.status
+        now = time.monotonic()
         with self._lock:
             armed, commanded = self._armed, self._commanded_hz
-        # Where the new ramp starts: the device's ramped set-point (<= 100 ms old) if armed.
-        setpoint = 0.0
-        if armed:
-            setpoint = status.frequency_setpoint_hz if status is not None else commanded
-        reason = check_command(req, self.cfg.limits, setpoint)
-        if reason is None and stats.state != LinkState.UP:
-            reason = f'link {stats.state.name} on {self.port} (commands need LINK_UP)'
+            # Where the new ramp starts: the device's ramped set-point (<= 100 ms old) if armed.
+            setpoint = 0.0
+            if armed:
+                setpoint = status.frequency_setpoint_hz if status is not None else commanded
+            reason = check_command(req, self.cfg.limits, setpoint)
+            if reason is None and stats.state != LinkState.UP:
+                reason = f'link {stats.state.name} on {self.port} (commands need LINK_UP)'
+            if reason is None:
+                plan = command_frames(req, armed, self.link.next_cmd_seq)
+                before = (self._armed, self._armed_at, self._commanded_hz, self._disarm_at,
+                          self._enable_seq, self._enable_at)
+                # The new state is in place before the write: the device's NACK may be read
+                # (and disarm the driver, _on_nack) before send() returns.
+                self._remember_locked(plan.frames, now)
+                self._armed = req.enable or plan.disarm_after_s is not None
+                if req.enable and not armed:
+                    self._armed_at = now
+                self._commanded_hz = plan.target_hz
+                self._disarm_at = (now + plan.disarm_after_s
+                                   if plan.disarm_after_s is not None else None)
         if reason is not None:
             self._reject(reason)
             return
-        plan = command_frames(req, armed, self.link.next_cmd_seq)
         ok = all(self.link.send(f) for f in plan.frames)
         if not ok:
+            with self._lock:
+                (self._armed, self._armed_at, self._commanded_hz, self._disarm_at,
+                 self._enable_seq, self._enable_at) = before
             self._reject(f'write to {self.port} failed')
             return
-        with self._lock:
-            self._armed = req.enable or plan.disarm_after_s is not None
-            if req.enable and not armed:
-                self._armed_at = time.monotonic()
-            self._commanded_hz = plan.target_hz
-            self._disarm_at = (time.monotonic() + plan.disarm_after_s
-                               if plan.disarm_after_s is not None else None)
         self.get_logger().info(
             f'flap command: enable={req.enable} frequency {req.frequency_hz} Hz '
             f'ramp {req.ramp_s} s -> {", ".join(type(f).__name__ for f in plan.frames)}')
@@ -382,15 +469,16 @@ class DriverNode(Node):
                 self._duty_over += 1
                 if self._duty_over == 2:
                     with self._lock:
+                        self._duty_stops += 1
                         self._last_error = (f'device duty {st.duty} above max_duty '
                                             f'{self.cfg.max_duty}: motors stopped')
                     self._stop_motors(f'duty {st.duty} above max_duty {self.cfg.max_duty}')
             else:
                 self._duty_over = 0
         with self._lock:
-            commanded, rejected = self._commanded_hz, self._rejected
+            commanded = self._commanded_hz
+            rejected = self._rejected + self._device_rejected
             last_error = self._last_error or stats.last_error
-        rejected += stats.nacks
         self.pub_status.publish(rig_status(stats, time.time(), self.port, self._rig is not None,
                                            commanded, rejected, last_error))
 
@@ -398,8 +486,13 @@ class DriverNode(Node):
         from batwing_driver.conversions import diagnostics
         stats = self.link.stats()
         with self._lock:
-            extra = {'rejected_commands': self._rejected, 'commanded_frequency_hz':
-                     self._commanded_hz, 'hardware_free': self._rig is not None}
+            extra = {'rejected_commands': self._rejected,
+                     'commands_nacked': self._device_rejected,
+                     # unanswered motor commands dropped for a newer one (never resent)
+                     'commands_superseded': stats.commands_superseded,
+                     'duty_limit_stops': self._duty_stops,
+                     'commanded_frequency_hz': self._commanded_hz,
+                     'hardware_free': self._rig is not None}
         self.pub_diag.publish(diagnostics(stats, time.time(), 'batwing_driver: rig link',
                                           self.port, extra))
         if self._rig is not None and not self._rig.alive():

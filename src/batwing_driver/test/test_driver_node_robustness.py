@@ -1,0 +1,440 @@
+"""driver_node as a real process on the hardware-free rig's pty: device NACKs, superseded
+commands, the bad flap commands tests/test_driver_node.py does not cover, the duty guard.
+
+- NOT_ENABLED: the rig's firmware watchdog is set to 50 ms while the driver's heartbeat is
+  250 ms, so the firmware disarms itself right after each arming, behind the driver's back
+  (RigStatus ignores a disabled status for 0.5 s after arming). A flap command sent then goes
+  out as SetFrequency alone and the firmware answers NOT_ENABLED: the test repeats until the
+  driver has sent such a command (seen in its log line), then checks the reaction.
+- commands_superseded: the rig goes silent (it still obeys, its replies are dropped), so two
+  flap commands in a row leave unanswered motor commands that the next one supersedes.
+- The parser of the link's NACK report is pinned against a real SerialLink on a pty.
+
+Domains: BATWING_TEST_DOMAIN_BASE + BATWING_TEST_DOMAIN_SPAN - 1, - 2, - 3 (the top of the
+range; conftest's ``domain_id`` counts up from the base).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import sys
+import tempfile
+import threading
+import time
+
+import pytest
+
+from batwing_driver import protocol as proto
+from batwing_driver.commands import (CMD_SEQ_MODULUS, describe_frame, parse_nack_event,
+                                     seq_after)
+from batwing_driver.link import LinkConfig, SerialLink
+from batwing_driver.rig.control import RigProcess
+
+try:
+    from batwing_testing import NodeProcess, ros_env, wait_until
+except ImportError:  # pragma: no cover - without the root conftest on sys.path
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..',
+                                    '..', 'tests'))
+    from batwing_testing import NodeProcess, ros_env, wait_until
+
+RATE_HZ = 500
+DIAG_NAME = 'batwing_driver: rig link'
+
+
+def _domain(k: int) -> int:
+    base = int(os.environ.get('BATWING_TEST_DOMAIN_BASE', '100'))
+    span = int(os.environ.get('BATWING_TEST_DOMAIN_SPAN', '100'))
+    return base + span - k
+
+
+# ------------------------------------------------------------------------- ROS-free parts
+def test_seq_after_wraps_at_16_bits():
+    assert seq_after(5, 4) and not seq_after(4, 5) and not seq_after(7, 7)
+    assert seq_after(2, CMD_SEQ_MODULUS - 3)          # issued after the wrap
+    assert not seq_after(CMD_SEQ_MODULUS - 3, 2)
+
+
+def test_describe_frame_names_the_command_and_its_values():
+    assert describe_frame(proto.SetFrequency(3, 2.5, 1.0)) == 'SetFrequency(2.5 Hz, ramp 1 s)'
+    assert describe_frame(proto.SetDuty(4, -0.25)) == 'SetDuty(-0.25)'
+    assert describe_frame(proto.SetEnable(5, True)) == 'SetEnable(true)'
+    assert parse_nack_event('link UP -> DOWN') is None
+
+
+def test_the_links_nack_report_is_parsed(tmp_path):
+    """The node reads the link's 'nack' event text: pinned here against a real link."""
+    events: list[str] = []
+    lock = threading.Lock()
+
+    def on_event(kind: str, message: str) -> None:
+        if kind == 'nack':
+            with lock:
+                events.append(message)
+    with RigProcess(['--rate', '100'], directory=str(tmp_path)) as rig:
+        link = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=100), lambda s: None,
+                          on_event)
+        link.start()
+        try:
+            wait_until(link.is_up, 5.0, what='link UP')
+            freq = proto.SetFrequency(link.next_cmd_seq(), 2.0, 0.5)   # motors are disarmed
+            assert link.send(freq)
+            wait_until(lambda: events, 3.0, what='the NOT_ENABLED nack')
+            rate = proto.SetSampleRate(link.next_cmd_seq(), 5)      # below the 10 Hz floor
+            assert link.send(rate)
+            wait_until(lambda: len(events) >= 2, 3.0, what='the OUT_OF_RANGE nack')
+        finally:
+            link.close()
+    first, second = (parse_nack_event(m) for m in events[:2])
+    assert first is not None and second is not None, events
+    assert first.cmd_seq == freq.cmd_seq and first.not_enabled and 'SetFrequency' in first.command
+    assert second.error == 'OUT_OF_RANGE' and not second.not_enabled
+    assert second.cmd_seq == rate.cmd_seq and 'SetSampleRate' in second.command
+
+
+# ----------------------------------------------------------------------------- the graphs
+class Probe:
+    """RigStatus, /diagnostics, flap commands: an rclpy node of the test, spun in a thread."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from batwing_common.qos import COMMANDS, STATUS
+        from batwing_msgs.msg import FlapCommand, RigStatus
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('driver_robustness_probe', context=self.context)
+        self.lock = threading.Lock()
+        self.status: object = None
+        self.n_status = 0
+        self.diag: dict[str, str] = {}
+        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status,
+                                      STATUS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.pub = self.node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        self._FlapCommand = FlapCommand
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - shutdown races end the thread
+            pass
+
+    def _on_status(self, msg: object) -> None:
+        with self.lock:
+            self.status = msg
+            self.n_status += 1
+
+    def _on_diag(self, msg: object) -> None:
+        for st in msg.status:  # type: ignore[attr-defined]
+            if st.name == DIAG_NAME:
+                with self.lock:
+                    self.diag = {kv.key: kv.value for kv in st.values}
+
+    def latest(self):
+        with self.lock:
+            return self.status
+
+    def diagnostics(self) -> dict[str, str]:
+        with self.lock:
+            return dict(self.diag)
+
+    def wait_status(self, predicate, timeout_s: float, what: str):
+        def check():
+            st = self.latest()
+            return st if st is not None and predicate(st) else None
+        try:
+            return wait_until(check, timeout_s, what=what)
+        except TimeoutError as exc:
+            raise TimeoutError(f'{exc}; last RigStatus: {self.latest()}') from None
+
+    def wait_diag(self, predicate, timeout_s: float, what: str) -> dict[str, str]:
+        def check():
+            d = self.diagnostics()
+            return d if d and predicate(d) else None
+        try:
+            return wait_until(check, timeout_s, what=what)
+        except TimeoutError as exc:
+            raise TimeoutError(f'{exc}; last diagnostics: {self.diagnostics()}') from None
+
+    def command(self, enable: bool, frequency_hz: float, ramp_s: float) -> None:
+        msg = self._FlapCommand()
+        msg.enable = enable
+        msg.frequency_hz = frequency_hz
+        msg.ramp_s = ramp_s
+        wait_until(lambda: self.pub.get_subscription_count() > 0, 10.0,
+                   what='driver subscribed to /batwing/flap_command')
+        self.pub.publish(msg)
+
+    def close(self) -> None:
+        import rclpy
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(2.0)
+
+
+class Graph:
+    """A rig started by the test, driver_node on its port, a probe."""
+
+    def __init__(self, domain_id: int, log_dir, rig_args: list[str],
+                 params: dict[str, object]) -> None:
+        self.rig = RigProcess(['--rate', str(RATE_HZ), *rig_args],
+                              directory=tempfile.mkdtemp(prefix='bw-rig-'))
+        self.probe = Probe(domain_id)
+        self.proc = NodeProcess('batwing_driver', 'driver_node', ros_env(domain_id), log_dir,
+                                params={'port': self.rig.port, 'sample_rate_hz': RATE_HZ,
+                                        **params})
+        try:
+            self.probe.wait_status(lambda s: s.link_state == 2, 20.0, 'driver link UP')
+        except BaseException:
+            self.close()
+            raise
+
+    def lines(self, *words: str) -> list[str]:
+        return [ln for ln in self.proc.output().splitlines() if all(w in ln for w in words)]
+
+    def flap_lines(self) -> list[str]:
+        return self.lines('flap command: enable=')
+
+    def next_flap_line(self, n_before: int, timeout_s: float = 5.0) -> str:
+        lines = wait_until(lambda: self.flap_lines()[n_before:], timeout_s,
+                           what='the driver logging the flap command')
+        assert len(lines) == 1, lines
+        return lines[0]
+
+    def firmware(self) -> dict:
+        return self.rig.state()['firmware']
+
+    def close(self) -> None:
+        if self.proc.alive():
+            self.proc.stop()
+        self.probe.close()
+        self.rig.stop()
+
+
+@pytest.fixture(scope='module')
+def lapsing(tmp_path_factory):
+    """Firmware watchdog 50 ms, driver heartbeat 250 ms: the rig disarms itself at once.
+    Firmware frequency limit 3 Hz, under the driver's max_frequency_hz 5 Hz."""
+    g = Graph(_domain(1), tmp_path_factory.mktemp('driver-lapsing'),
+              ['--watchdog', '0.05', '--max-frequency', '3.0'], {'heartbeat_period_s': 0.25})
+    yield g
+    g.close()
+
+
+@pytest.fixture(scope='module')
+def graph(tmp_path_factory):
+    """An ordinary rig; the driver tolerates 5 s of silence (the rig's 'silent' fault)."""
+    g = Graph(_domain(2), tmp_path_factory.mktemp('driver-robust'), [],
+              {'silence_timeout_s': 5.0})
+    yield g
+    g.close()
+
+
+@pytest.mark.ros
+def test_a_not_enabled_nack_disarms_the_driver_at_once_and_needs_a_new_enable(lapsing):
+    g = lapsing
+    probe = g.probe
+    before = probe.latest().rejected_commands
+    # Repeat until the driver, still counting the motors armed, sends SetFrequency alone.
+    line = ''
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:
+        trips = g.firmware()['watchdog_trips_total']
+        n = len(g.flap_lines())
+        probe.command(True, 2.0, 0.5)
+        line = g.next_flap_line(n)
+        if line.endswith('-> SetFrequency'):
+            break
+        assert line.endswith('-> SetEnable, SetFrequency'), line
+        # Armed: the firmware's 50 ms watchdog disarms it before the next heartbeat.
+        wait_until(lambda t=trips: g.firmware()['watchdog_trips_total'] > t, 3.0,
+                   what='the rig disarming itself')
+    else:
+        pytest.fail(f'the driver never sent SetFrequency alone; last: {line}')
+    st = probe.wait_status(lambda s: 'NOT_ENABLED' in s.last_error, 3.0,
+                           'RigStatus naming the NOT_ENABLED refusal')
+    # The same RigStatus already shows the driver's view disarmed: set together, at once.
+    assert st.commanded_frequency_hz == 0.0 and not st.motors_enabled, st
+    assert 'device refused SetFrequency(2 Hz, ramp 0.5 s)' in st.last_error, st.last_error
+    assert 'enable=true' in st.last_error
+    assert st.rejected_commands == before + 1
+    nack_lines = wait_until(lambda: g.lines('device refused', 'NOT_ENABLED'), 3.0,
+                            what='the log line')
+    assert len(nack_lines) == 1, nack_lines
+    assert 'SetFrequency(2 Hz, ramp 0.5 s)' in nack_lines[0]
+    assert 'device refused command #' not in g.proc.output()      # not the link's raw line
+    diag = probe.wait_diag(lambda d: int(d['commands_nacked']) >= 1, 3.0, 'nack counted')
+    assert int(diag['commands_nacked']) == 1
+    # Nothing re-arms the motors on its own (the refused command is not resent) ...
+    n_status = probe.n_status
+    wait_until(lambda: probe.n_status >= n_status + 5, 3.0, what='five more RigStatus')
+    assert not g.firmware()['enabled'] and len(g.lines('NOT_ENABLED')) == 1
+    # ... and the next flap command arms them first.
+    trips = g.firmware()['watchdog_trips_total']
+    n = len(g.flap_lines())
+    probe.command(True, 2.0, 0.5)
+    assert g.next_flap_line(n).endswith('-> SetEnable, SetFrequency')
+    wait_until(lambda: g.firmware()['watchdog_trips_total'] > trips, 3.0,
+               what='the rig armed (and its watchdog tripping)')
+    assert g.proc.alive()
+
+
+@pytest.mark.ros
+def test_an_out_of_range_nack_disarms_the_driver_at_once(lapsing):
+    """4 Hz passes the driver (5 Hz) but not the firmware (3 Hz): NACK OUT_OF_RANGE, and the
+    firmware stops the motors; the driver's view follows in the same RigStatus."""
+    g = lapsing
+    probe = g.probe
+    n = len(g.flap_lines())
+    probe.command(False, 0.0, 0.0)                 # disarmed in the driver's view too
+    assert g.next_flap_line(n).endswith('-> SetEnable')
+    st0 = probe.latest()
+    n = len(g.flap_lines())
+    n_nack = len(g.lines('device refused'))
+    probe.command(True, 4.0, 1.0)
+    assert g.next_flap_line(n).endswith('-> SetEnable, SetFrequency')
+    st = probe.wait_status(lambda s: 'OUT_OF_RANGE' in s.last_error, 3.0,
+                           'RigStatus naming the OUT_OF_RANGE refusal')
+    assert st.commanded_frequency_hz == 0.0 and not st.motors_enabled, st
+    assert 'device refused SetFrequency(4 Hz, ramp 1 s)' in st.last_error, st.last_error
+    assert 'firmware stopped the motors' in st.last_error
+    assert st.rejected_commands == st0.rejected_commands + 1
+    lines = g.lines('device refused')[n_nack:]
+    assert len(lines) == 1 and 'OUT_OF_RANGE' in lines[0], lines
+    fw = g.firmware()
+    assert not fw['enabled'] and fw['invalid_command']
+
+
+@pytest.mark.ros
+def test_diagnostics_report_superseded_commands(graph):
+    g = graph
+    probe = g.probe
+    d0 = probe.wait_diag(lambda d: 'commands_superseded' in d, 5.0, 'commands_superseded')
+    sup0, lost0 = int(d0['commands_superseded']), int(d0['commands_lost'])
+    acks0 = int(d0['acks'])
+    g.rig.command('silent')            # obeys, answers nothing: no Ack reaches the driver
+    try:
+        n = len(g.flap_lines())
+        probe.command(True, 2.0, 0.5)   # SetEnable(true), then SetFrequency supersedes it
+        assert g.next_flap_line(n).endswith('-> SetEnable, SetFrequency')
+        probe.command(True, 2.5, 1.0)   # SetFrequency: supersedes the first one
+        assert g.next_flap_line(n + 1).endswith('-> SetFrequency')
+    finally:
+        g.rig.command('talk')
+    d = probe.wait_diag(lambda d: int(d['acks']) > acks0 and
+                        int(d['commands_superseded']) >= sup0 + 1, 5.0,
+                        'replies again, superseded commands counted')
+    sup, lost = int(d['commands_superseded']) - sup0, int(d['commands_lost']) - lost0
+    # The first SetFrequency is superseded by the second, unless the link gave it up first
+    # (3 tries over 0.3 s of silence before the second command came).
+    assert sup == 2 or (sup == 1 and lost >= 1), (sup, lost)
+    fw = g.firmware()
+    assert fw['enabled'] and fw['frequency_cmd_hz'] == pytest.approx(2.5)   # the newest won
+    n = len(g.flap_lines())
+    probe.command(False, 0.0, 0.0)
+    g.next_flap_line(n)
+    wait_until(lambda: not g.firmware()['enabled'], 3.0, what='motors stopped')
+
+
+# Bad commands that tests/test_driver_node.py does not send (it covers NaN, inf and negative
+# frequency and ramp, a negative stop ramp, 6 Hz over max_frequency_hz 5, a 40 Hz/s ramp and
+# enabling at 0 Hz).
+MORE_BAD_COMMANDS = [
+    (True, -math.inf, 1.0, 'not finite'),
+    (False, math.nan, 0.0, 'not finite'),                  # a stop is checked too
+    (False, 0.0, math.inf, 'not finite'),
+    (True, 5.001, 1.0, 'max_frequency_hz'),                # just over the limit
+    (True, 2.0, 66.0, 'longest ramp'),                     # over what the wire carries
+    (True, 2.0, 0.19, 'max_ramp_rate_hz_per_s'),          # 10.5 Hz/s from 0 Hz
+]
+
+
+@pytest.mark.ros
+def test_more_bad_commands_are_rejected_counted_logged_and_never_forwarded(graph):
+    g = graph
+    probe = g.probe
+    st0 = probe.wait_status(lambda s: s.link_state == 2 and not s.motors_enabled, 5.0,
+                            'link UP, motors off')
+    before = st0.rejected_commands
+    diag0 = probe.wait_diag(lambda d: 'rejected_commands' in d, 3.0, 'diagnostics')
+    n_flap = len(g.flap_lines())
+    n_rejected = len(g.lines('flap command rejected'))
+    for k, (enable, f, ramp, words) in enumerate(MORE_BAD_COMMANDS, start=1):
+        probe.command(enable, f, ramp)
+        st = probe.wait_status(lambda s, k=k: s.rejected_commands >= before + k, 3.0,
+                               f'rejection of {(enable, f, ramp)}')
+        assert st.rejected_commands == before + k
+        assert words in st.last_error and 'flap command rejected' in st.last_error, \
+            (words, st.last_error)
+    lines = g.lines('flap command rejected')[n_rejected:]
+    assert len(lines) == len(MORE_BAD_COMMANDS), '\n'.join(lines)
+    for line, (_, _, _, words) in zip(lines, MORE_BAD_COMMANDS):
+        assert words in line, (words, line)
+    assert len(g.flap_lines()) == n_flap                     # none was sent
+    fw = g.firmware()
+    assert not fw['enabled'] and fw['frequency_cmd_hz'] == 0.0
+    r0 = int(diag0['rejected_commands'])
+    diag = probe.wait_diag(lambda d: int(d['rejected_commands']) >= r0 + 6, 3.0,
+                           'diagnostics rejected_commands')
+    assert int(diag['rejected_commands']) == r0 + len(MORE_BAD_COMMANDS)
+    assert int(diag['commands_nacked']) == int(diag0['commands_nacked'])
+
+
+@pytest.mark.ros
+def test_a_command_while_the_link_is_down_is_rejected_in_one_line(graph):
+    g = graph
+    probe = g.probe
+    before = probe.latest()
+    n_rejected = len(g.lines('flap command rejected'))
+    n_flap = len(g.flap_lines())
+    g.rig.command('unplug')
+    try:
+        probe.wait_status(lambda s: s.link_state == 0, 3.0, 'LINK_DOWN after unplug')
+        probe.command(True, 2.0, 0.5)
+        st = probe.wait_status(lambda s: s.rejected_commands == before.rejected_commands + 1,
+                               3.0, 'the command sent while down rejected')
+    finally:
+        g.rig.command('replug')
+    assert 'link DOWN' in st.last_error and 'commands need LINK_UP' in st.last_error
+    lines = g.lines('flap command rejected')[n_rejected:]
+    assert len(lines) == 1 and 'link DOWN' in lines[0], lines
+    assert len(g.flap_lines()) == n_flap
+    probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after replug')
+    assert not g.firmware()['enabled'] and not probe.latest().motors_enabled
+
+
+@pytest.mark.ros
+def test_a_device_duty_over_max_duty_stops_the_motors(tmp_path):
+    """The rig's PWM clamp (1.0) above the driver's max_duty (0.05): the driver stops it."""
+    g = Graph(_domain(3), tmp_path, ['--max-duty', '1.0'], {'max_duty': 0.05})
+    try:
+        n = len(g.flap_lines())
+        g.probe.command(True, 2.0, 0.5)
+        g.next_flap_line(n)
+        st = g.probe.wait_status(lambda s: 'above max_duty' in s.last_error, 5.0,
+                                 'RigStatus naming the duty stop')
+        assert 'motors stopped' in st.last_error
+        wait_until(lambda: not g.firmware()['enabled'], 2.0, what='the rig disarmed')
+        fw = g.firmware()
+        assert not fw['watchdog_tripped'] and not fw['invalid_command']   # by SetEnable(false)
+        lines = g.lines('motors stopped: duty')
+        assert len(lines) == 1, lines
+        assert re.search(r'above max_duty 0\.05', lines[0]), lines[0]
+        d = g.probe.wait_diag(lambda d: d.get('duty_limit_stops') == '1', 3.0,
+                              'duty_limit_stops 1')
+        assert d['rejected_commands'] == '0'
+        g.probe.wait_status(lambda s: s.commanded_frequency_hz == 0.0 and
+                            not s.motors_enabled, 3.0, 'RigStatus: stopped')
+    finally:
+        g.close()
