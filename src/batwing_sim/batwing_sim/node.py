@@ -47,8 +47,8 @@ SPECS = (
               1e-6, 0.05),
     ParamSpec('params_file', '', 'wing parameter YAML (empty: the installed Table I)'),
     ParamSpec('joint_damping_n_m_s', 0.002,
-              'viscous damping of the passive joints [N m s/rad] (Table I: 0; a little lets '
-              'start-up transients decay, MODEL.md); negative: keep the parameter file value',
+              'viscous damping of the passive joints [N m s/rad] (Table I prints 0.0, read as '
+              '2e-3: MODEL.md); negative: keep the parameter file value',
               -1.0, 10.0),
     ParamSpec('max_frequency_hz', 10.0, 'flap commands above this are refused [Hz]', 0.1,
               100.0),

@@ -1,6 +1,6 @@
 """sim_node in-process over DDS: topics, names, rate, flap commands, use_sim_time, bad params.
 
-Domain: $BATWING_SIM_TEST_DOMAIN (default 13), discovery on localhost only.
+Domain: the test's own (conftest.py's domain_id), discovery on localhost only.
 """
 
 from __future__ import annotations
@@ -9,29 +9,24 @@ import os
 import threading
 import time
 
+from batwing_testing import wait_until
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-DOMAIN = int(os.environ.get('BATWING_SIM_TEST_DOMAIN', '13'))
-
 
 def _wait(pred, timeout_s, what):
-    deadline = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > deadline:
-            raise TimeoutError(f'timed out after {timeout_s} s waiting for {what}')
-        time.sleep(0.01)
+    wait_until(pred, timeout_s, interval_s=0.01, what=what)
 
 
 @pytest.fixture()
-def graph():
+def graph(domain_id):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN)
+    rclpy.init(context=ctx, domain_id=domain_id)
     ex = SingleThreadedExecutor(context=ctx)
     nodes = []
     stop = threading.Event()
