@@ -11,6 +11,7 @@ from pathlib import Path
 import re
 import signal
 import subprocess
+import threading
 import time
 from typing import Callable, Sequence
 
@@ -134,6 +135,116 @@ class NodeProcess:
                 pass
         if not self._log.closed:
             self._log.close()
+
+
+class GraphProbe:
+    """An rclpy node of the test process, in an rclpy context of its own on ``domain_id``.
+
+    It keeps the latest /batwing/rig_status (``status``, under ``lock``) and publishes flap
+    commands; ``subscribe_diagnostics`` adds the key/values of one /diagnostics status. A
+    subclass adds its own subscriptions after ``__init__`` and then calls ``spin_in_thread()``
+    (a SingleThreadedExecutor in a daemon thread); ``close()`` ends it all.
+    """
+
+    def __init__(self, domain_id: int, node_name: str) -> None:
+        import rclpy
+
+        from batwing_common.qos import COMMANDS, STATUS
+        from batwing_msgs.msg import FlapCommand, RigStatus
+
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node(node_name, context=self.context)
+        self.lock = threading.Lock()
+        self.status: object = None
+        self.diag: dict[str, str] = {}
+        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status,
+                                      STATUS)
+        self.pub = self.node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        self._FlapCommand = FlapCommand
+        self.executor: object = None
+        self.thread: threading.Thread | None = None
+
+    def subscribe_diagnostics(self, accept: Callable[[str], bool]) -> None:
+        """Keep in ``diag`` the key/values of the last /diagnostics status whose name passes."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        def on_diag(msg: object) -> None:
+            for st in msg.status:  # type: ignore[attr-defined]
+                if accept(st.name):
+                    with self.lock:
+                        self.diag = {kv.key: kv.value for kv in st.values}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+
+    def spin_in_thread(self) -> None:
+        """Spin the node in a daemon thread (call once every entity is created)."""
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001 - shutdown races end the thread
+            pass
+
+    def _on_status(self, msg: object) -> None:
+        with self.lock:
+            self.status = msg
+            self._record_status(msg)
+
+    def _record_status(self, msg: object) -> None:
+        """For subclasses: called with ``lock`` held for every RigStatus, after ``status``."""
+
+    def latest(self):
+        with self.lock:
+            return self.status
+
+    def diagnostics(self) -> dict[str, str]:
+        with self.lock:
+            return dict(self.diag)
+
+    def wait_status(self, predicate: Callable, timeout_s: float, what: str):
+        def check():
+            st = self.latest()
+            return st if st is not None and predicate(st) else None
+        try:
+            return wait_until(check, timeout_s, what=what)
+        except TimeoutError as exc:
+            raise TimeoutError(f'{exc}; last RigStatus: {self.latest()}') from None
+
+    def wait_diag(self, predicate: Callable[[dict[str, str]], object], timeout_s: float,
+                  what: str) -> dict[str, str]:
+        def check():
+            d = self.diagnostics()
+            return d if d and predicate(d) else None
+        try:
+            return wait_until(check, timeout_s, what=what)  # type: ignore[return-value]
+        except TimeoutError as exc:
+            raise TimeoutError(f'{exc}; last diagnostics: {self.diagnostics()}') from None
+
+    def command(self, enable: bool, frequency_hz: float, ramp_s: float) -> None:
+        """Publish one FlapCommand once the driver subscribes to /batwing/flap_command."""
+        msg = self._FlapCommand()
+        msg.enable = enable
+        msg.frequency_hz = frequency_hz
+        msg.ramp_s = ramp_s
+        wait_until(lambda: self.pub.get_subscription_count() > 0, 10.0,
+                   what='driver subscribed to /batwing/flap_command')
+        self.pub.publish(msg)
+
+    def close(self) -> None:
+        import rclpy
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=1.0)  # type: ignore[attr-defined]
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        if self.thread is not None:
+            self.thread.join(2.0)
 
 
 def _param_text(value: object) -> str:

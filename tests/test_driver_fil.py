@@ -16,16 +16,15 @@ import math
 import os
 import signal
 import sys
-import threading
 import time
 
 import pytest
 
 try:
-    from batwing_testing import NodeProcess, ros_env, wait_until
+    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 except ImportError:  # pragma: no cover - without the lead's conftest on sys.path
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from batwing_testing import NodeProcess, ros_env, wait_until
+    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -33,85 +32,26 @@ RATE_HZ = 500
 SOAK_S = 10.0
 
 
-class Probe:
+class Probe(GraphProbe):
     """Subscriber to samples, status and diagnostics; publisher of flap commands."""
 
     def __init__(self, domain_id: int) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from batwing_common.qos import SAMPLES
+        from batwing_msgs.msg import MotorCurrents
 
-        from batwing_common.qos import COMMANDS, SAMPLES, STATUS
-        from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('driver_fil_probe', context=self.context)
-        self.lock = threading.Lock()
+        super().__init__(domain_id, 'driver_fil_probe')
         self.samples: list[tuple[int, float, float, float]] = []  # seq, device t, up, wall
         self.recording = False
-        self.status: object = None
-        self.diag: dict[str, str] = {}
         self.node.create_subscription(MotorCurrents, '/batwing/motor_currents', self._on_sample,
                                       SAMPLES)
-        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status, STATUS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.pub = self.node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
-        self._FlapCommand = FlapCommand
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the thread
-            pass
+        self.subscribe_diagnostics(lambda name: name.startswith('batwing_driver'))
+        self.spin_in_thread()
 
     def _on_sample(self, msg: object) -> None:
         if self.recording:
             with self.lock:
                 self.samples.append((msg.seq, msg.device_time_s,  # type: ignore[attr-defined]
                                      msg.upstroke_raw_a, time.monotonic()))  # type: ignore
-
-    def _on_status(self, msg: object) -> None:
-        with self.lock:
-            self.status = msg
-
-    def _on_diag(self, msg: object) -> None:
-        for st in msg.status:  # type: ignore[attr-defined]
-            if st.name.startswith('batwing_driver'):
-                with self.lock:
-                    self.diag = {kv.key: kv.value for kv in st.values}
-
-    def latest(self):
-        with self.lock:
-            return self.status
-
-    def wait_status(self, predicate, timeout_s: float, what: str):
-        def check():
-            st = self.latest()
-            return st if st is not None and predicate(st) else None
-        try:
-            return wait_until(check, timeout_s, what=what)
-        except TimeoutError as exc:
-            raise TimeoutError(f'{exc}; last RigStatus: {self.latest()}') from None
-
-    def command(self, enable: bool, frequency_hz: float, ramp_s: float) -> None:
-        msg = self._FlapCommand()
-        msg.enable, msg.frequency_hz, msg.ramp_s = enable, frequency_hz, ramp_s
-        wait_until(lambda: self.pub.get_subscription_count() > 0, 10.0,
-                   what='driver subscribed to /batwing/flap_command')
-        self.pub.publish(msg)
-
-    def close(self) -> None:
-        import rclpy
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self.thread.join(2.0)
 
 
 @pytest.fixture(scope='module')

@@ -18,16 +18,15 @@ import os
 import signal
 import sys
 import tempfile
-import threading
 import time
 
 import pytest
 
 try:
-    from batwing_testing import NodeProcess, ros_env, wait_until
+    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 except ImportError:  # pragma: no cover - without the lead's conftest on sys.path
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from batwing_testing import NodeProcess, ros_env, wait_until
+    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -40,46 +39,25 @@ def _domain(offset: int) -> int:
     return base + offset
 
 
-class Probe:
+class Probe(GraphProbe):
     """An rclpy node in the test process (own context and domain), spun in a thread."""
 
     def __init__(self, domain_id: int, record_samples: bool = True) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from batwing_common.qos import COMMANDS, SAMPLES, STATUS
-        from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
+        from batwing_common.qos import SAMPLES
+        from batwing_msgs.msg import MotorCurrents
         from std_srvs.srv import Trigger
 
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('driver_test_probe', context=self.context)
-        self.lock = threading.Lock()
+        super().__init__(domain_id, 'driver_test_probe')
         self.seqs: list[int] = []
         self.first_sample: object = None
         self.last_sample: object = None
-        self.status: object = None
         self.statuses: list[object] = []
         if record_samples:
             self.node.create_subscription(MotorCurrents, '/batwing/motor_currents',
                                           self._on_sample, SAMPLES)
-        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status,
-                                      STATUS)
-        self.pub = self.node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
         self.stop_client = self.node.create_client(Trigger, '/batwing/stop')
-        self._FlapCommand = FlapCommand
         self._Trigger = Trigger
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the thread
-            pass
+        self.spin_in_thread()
 
     def _on_sample(self, msg: object) -> None:
         with self.lock:
@@ -88,45 +66,14 @@ class Probe:
                 self.first_sample = msg
             self.last_sample = msg
 
-    def _on_status(self, msg: object) -> None:
-        with self.lock:
-            self.status = msg
-            self.statuses.append(msg)
-
-    def latest(self):
-        with self.lock:
-            return self.status
-
-    def wait_status(self, predicate, timeout_s: float, what: str):
-        def check():
-            st = self.latest()
-            return st if st is not None and predicate(st) else None
-        try:
-            return wait_until(check, timeout_s, what=what)
-        except TimeoutError as exc:
-            raise TimeoutError(f'{exc}; last RigStatus: {self.latest()}') from None
-
-    def command(self, enable: bool, frequency_hz: float, ramp_s: float) -> None:
-        msg = self._FlapCommand()
-        msg.enable = enable
-        msg.frequency_hz = frequency_hz
-        msg.ramp_s = ramp_s
-        wait_until(lambda: self.pub.get_subscription_count() > 0, 10.0,
-                   what='driver subscribed to /batwing/flap_command')
-        self.pub.publish(msg)
+    def _record_status(self, msg: object) -> None:
+        self.statuses.append(msg)
 
     def stop(self, timeout_s: float = 5.0):
         assert self.stop_client.wait_for_service(timeout_sec=10.0), '/batwing/stop missing'
         future = self.stop_client.call_async(self._Trigger.Request())
         wait_until(future.done, timeout_s, what='/batwing/stop reply')
         return future.result()
-
-    def close(self) -> None:
-        import rclpy
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self.thread.join(2.0)
 
 
 def _start_driver(domain_id: int, log_dir, params: dict[str, object]) -> NodeProcess:

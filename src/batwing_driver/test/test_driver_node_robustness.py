@@ -33,11 +33,11 @@ from batwing_driver.link import LinkConfig, SerialLink
 from batwing_driver.rig.control import RigProcess
 
 try:
-    from batwing_testing import NodeProcess, ros_env, wait_until
+    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 except ImportError:  # pragma: no cover - without the root conftest on sys.path
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..',
                                     '..', 'tests'))
-    from batwing_testing import NodeProcess, ros_env, wait_until
+    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 
 RATE_HZ = 500
 DIAG_NAME = 'batwing_driver: rig link'
@@ -94,93 +94,17 @@ def test_the_links_nack_report_is_parsed(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the graphs
-class Probe:
+class Probe(GraphProbe):
     """RigStatus, /diagnostics, flap commands: an rclpy node of the test, spun in a thread."""
 
     def __init__(self, domain_id: int) -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-
-        from batwing_common.qos import COMMANDS, STATUS
-        from batwing_msgs.msg import FlapCommand, RigStatus
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('driver_robustness_probe', context=self.context)
-        self.lock = threading.Lock()
-        self.status: object = None
+        super().__init__(domain_id, 'driver_robustness_probe')
         self.n_status = 0
-        self.diag: dict[str, str] = {}
-        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status,
-                                      STATUS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.pub = self.node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
-        self._FlapCommand = FlapCommand
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.thread = threading.Thread(target=self._spin, daemon=True)
-        self.thread.start()
+        self.subscribe_diagnostics(lambda name: name == DIAG_NAME)
+        self.spin_in_thread()
 
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except Exception:  # noqa: BLE001 - shutdown races end the thread
-            pass
-
-    def _on_status(self, msg: object) -> None:
-        with self.lock:
-            self.status = msg
-            self.n_status += 1
-
-    def _on_diag(self, msg: object) -> None:
-        for st in msg.status:  # type: ignore[attr-defined]
-            if st.name == DIAG_NAME:
-                with self.lock:
-                    self.diag = {kv.key: kv.value for kv in st.values}
-
-    def latest(self):
-        with self.lock:
-            return self.status
-
-    def diagnostics(self) -> dict[str, str]:
-        with self.lock:
-            return dict(self.diag)
-
-    def wait_status(self, predicate, timeout_s: float, what: str):
-        def check():
-            st = self.latest()
-            return st if st is not None and predicate(st) else None
-        try:
-            return wait_until(check, timeout_s, what=what)
-        except TimeoutError as exc:
-            raise TimeoutError(f'{exc}; last RigStatus: {self.latest()}') from None
-
-    def wait_diag(self, predicate, timeout_s: float, what: str) -> dict[str, str]:
-        def check():
-            d = self.diagnostics()
-            return d if d and predicate(d) else None
-        try:
-            return wait_until(check, timeout_s, what=what)
-        except TimeoutError as exc:
-            raise TimeoutError(f'{exc}; last diagnostics: {self.diagnostics()}') from None
-
-    def command(self, enable: bool, frequency_hz: float, ramp_s: float) -> None:
-        msg = self._FlapCommand()
-        msg.enable = enable
-        msg.frequency_hz = frequency_hz
-        msg.ramp_s = ramp_s
-        wait_until(lambda: self.pub.get_subscription_count() > 0, 10.0,
-                   what='driver subscribed to /batwing/flap_command')
-        self.pub.publish(msg)
-
-    def close(self) -> None:
-        import rclpy
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-        self.thread.join(2.0)
+    def _record_status(self, msg: object) -> None:
+        self.n_status += 1
 
 
 class Graph:
