@@ -241,6 +241,8 @@ class GraphProbe:
         import rclpy
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=1.0)  # type: ignore[attr-defined]
+        if self.thread is not None:
+            self.thread.join(2.0)      # the spin thread off the node before it is destroyed
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
         if self.thread is not None:
