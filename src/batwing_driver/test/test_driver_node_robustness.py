@@ -77,7 +77,7 @@ def test_the_links_nack_report_is_parsed(tmp_path):
                           on_event)
         link.start()
         try:
-            wait_until(link.is_up, 5.0, what='link UP')
+            wait_until(link.is_up, 20.0, what='link UP')  # first rig of a run: numba compiles
             freq = proto.SetFrequency(link.next_cmd_seq(), 2.0, 0.5)   # motors are disarmed
             assert link.send(freq)
             wait_until(lambda: events, 3.0, what='the NOT_ENABLED nack')
