@@ -35,6 +35,9 @@ import threading
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'tests'))
+
+from batwing_testing import wait_until  # noqa: E402
 DOMAIN_ID = int(os.environ.get('BATWING_BENCH_DOMAIN', '37'))
 
 
@@ -136,7 +139,7 @@ def sleep_floor(rate_hz: int, seconds: float) -> dict[str, object]:
 def baseline(rate_hz: int, seconds: float) -> dict[str, object]:
     """The link alone: device time -> SerialLink callback in this process."""
     from batwing_driver.link import LinkConfig, SerialLink
-    from batwing_driver.rig.control import RigProcess, wait_for
+    from batwing_driver.rig.control import RigProcess
     lat: list[float] = []
     with RigProcess(['--rate', str(rate_hz), '--realtime'],
                     directory=tempfile.mkdtemp(prefix='bw-bl-')) as rig:
@@ -148,7 +151,7 @@ def baseline(rate_hz: int, seconds: float) -> dict[str, object]:
                 lat.append(now - (t_boot + s.device_time_s))
         link = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=rate_hz), on_samples)
         link.start()
-        wait_for(link.is_up, 5.0, what='link up')
+        wait_until(link.is_up, 5.0, what='link up')
         _enable(link)
         time.sleep(1.0)
         lat.clear()
@@ -165,7 +168,7 @@ def driver(rate_hz: int, seconds: float, realtime_priority: int = 0) -> dict[str
     from rclpy.executors import SingleThreadedExecutor
 
     from batwing_common.qos import COMMANDS, SAMPLES
-    from batwing_driver.rig.control import RigProcess, wait_for
+    from batwing_driver.rig.control import RigProcess
     from batwing_msgs.msg import FlapCommand, MotorCurrents
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -199,12 +202,12 @@ def driver(rate_hz: int, seconds: float, realtime_priority: int = 0) -> dict[str
         th = threading.Thread(target=ex.spin, daemon=True)
         th.start()
         try:
-            wait_for(lambda: len(seqs) > 100, 30.0, what='samples from driver_node')
-            wait_for(lambda: pub.get_subscription_count() > 0, 10.0, what='command subscriber')
+            wait_until(lambda: len(seqs) > 100, 30.0, what='samples from driver_node')
+            wait_until(lambda: pub.get_subscription_count() > 0, 10.0, what='command subscriber')
             cmd = FlapCommand()
             cmd.enable, cmd.frequency_hz, cmd.ramp_s = True, 2.5, 0.5
             pub.publish(cmd)
-            wait_for(lambda: rig.state()['firmware']['enabled'], 5.0, what='rig flapping')
+            wait_until(lambda: rig.state()['firmware']['enabled'], 5.0, what='rig flapping')
             time.sleep(1.0)
             with lock:
                 lat.clear()

@@ -32,6 +32,9 @@ import tempfile
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'tests'))
+
+from batwing_testing import wait_until  # noqa: E402
 DOMAIN_ID = int(os.environ.get('BATWING_BENCH_DOMAIN', '38'))
 RIG_ARGS = ['--max-rate', '20000', '--realtime']
 
@@ -49,14 +52,13 @@ def _rig_losses(rig) -> int:
 
 def link_only(rate_hz: int, seconds: float) -> dict[str, object]:
     from batwing_driver.link import LinkConfig, SerialLink
-    from batwing_driver.rig.control import wait_for
     seqs: list[int] = []
     with _rig(rate_hz) as rig:
         link = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=rate_hz),
                           lambda ss: seqs.extend(s.sample.seq for s in ss))
         link.start()
-        wait_for(link.is_up, 5.0, what='link up')
-        wait_for(lambda: len(seqs) > rate_hz // 2, 5.0, what='samples')
+        wait_until(link.is_up, 5.0, what='link up')
+        wait_until(lambda: len(seqs) > rate_hz // 2, 5.0, what='samples')
         losses0 = _rig_losses(rig)
         n0 = len(seqs)
         time.sleep(seconds)

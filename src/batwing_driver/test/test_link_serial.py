@@ -13,7 +13,8 @@ import pytest
 
 from batwing_driver import protocol as proto
 from batwing_driver.link import LinkConfig, LinkState, SerialLink
-from batwing_driver.rig.control import RigProcess, wait_for
+from batwing_driver.rig.control import RigProcess
+from batwing_testing import wait_until
 
 
 class Recorder:
@@ -57,18 +58,18 @@ def link(rig):
                      rec.on_event)
     lnk.rec = rec
     lnk.start()
-    wait_for(lnk.is_up, 5.0, what='link UP')
+    wait_until(lnk.is_up, 5.0, what='link UP')
     yield lnk
     lnk.close()
 
 
 def _up(link, timeout_s: float = 3.0) -> None:
-    wait_for(link.is_up, timeout_s, what='link UP')
+    wait_until(link.is_up, timeout_s, what='link UP')
 
 
 def _samples_after(link, n: int, timeout_s: float = 3.0) -> None:
     start = link.rec.count()
-    wait_for(lambda: link.rec.count() >= start + n, timeout_s, what=f'{n} more samples')
+    wait_until(lambda: link.rec.count() >= start + n, timeout_s, what=f'{n} more samples')
 
 
 def _enable(link, frequency_hz: float = 2.0) -> None:
@@ -80,7 +81,7 @@ def test_samples_flow_without_gaps_and_the_heartbeat_keeps_the_motors_on(link, r
     _up(link)
     before = link.stats()
     _enable(link)
-    wait_for(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
+    wait_until(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
     _samples_after(link, 750)            # 1.5 s at 500 Hz: longer than the 300 ms watchdog
     after = link.stats()
     assert after.sequence_gaps == before.sequence_gaps
@@ -131,17 +132,17 @@ def test_truncated_frames_lose_exactly_the_samples_the_rig_destroyed(link, rig):
 def test_unplug_and_replug_reconnects_within_a_second_with_motors_off(link, rig):
     _up(link)
     _enable(link, 2.5)
-    wait_for(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
+    wait_until(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
     before = link.stats()
     rig.command('unplug')
-    wait_for(lambda: link.state == LinkState.DOWN, 2.0, what='link DOWN after unplug')
+    wait_until(lambda: link.state == LinkState.DOWN, 2.0, what='link DOWN after unplug')
     # Without heartbeats the rig's watchdog stops the motors.
-    wait_for(lambda: rig.state()['firmware']['watchdog_tripped'], 1.0, what='watchdog trip')
+    wait_until(lambda: rig.state()['firmware']['watchdog_tripped'], 1.0, what='watchdog trip')
     time.sleep(0.3)                                   # stays unplugged a while
     assert link.state == LinkState.DOWN
     t_replug = time.monotonic()
     rig.command('replug')
-    wait_for(link.is_up, 1.0, what='link UP within 1 s of the replug')
+    wait_until(link.is_up, 1.0, what='link UP within 1 s of the replug')
     assert time.monotonic() - t_replug < 1.0
     after = link.stats()
     assert after.reconnects == before.reconnects + 1
@@ -150,7 +151,7 @@ def test_unplug_and_replug_reconnects_within_a_second_with_motors_off(link, rig)
     _samples_after(link, 250)
     fw = rig.state()['firmware']
     assert not fw['enabled']                          # motors off until a new command
-    wait_for(lambda: link.stats().watchdog_trips > before.watchdog_trips, 1.0,
+    wait_until(lambda: link.stats().watchdog_trips > before.watchdog_trips, 1.0,
              what='the trip reported in a status frame')
 
 
@@ -159,7 +160,7 @@ def test_board_reset_is_counted_and_the_stream_resumes(link, rig):
     _enable(link)
     before = link.stats()
     rig.command('reset')
-    wait_for(lambda: link.stats().device_resets == before.device_resets + 1, 2.0,
+    wait_until(lambda: link.stats().device_resets == before.device_resets + 1, 2.0,
              what='device reset counted')
     _samples_after(link, 200)
     after = link.stats()
@@ -179,7 +180,7 @@ def test_a_command_sent_in_answer_to_a_reset_is_not_overtaken_by_the_disarm(link
     motors it arms stay on and its SetFrequency is acked, not NACKed NOT_ENABLED."""
     _up(link)
     _enable(link)
-    wait_for(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
+    wait_until(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
     before = link.stats()
     sent: list[int] = []
     original = link._on_event
@@ -192,7 +193,7 @@ def test_a_command_sent_in_answer_to_a_reset_is_not_overtaken_by_the_disarm(link
     link._on_event = on_event
     try:
         rig.command('reset')
-        wait_for(lambda: sent, 2.0, what='the reset event')
+        wait_until(lambda: sent, 2.0, what='the reset event')
     finally:
         link._on_event = original
     assert sent == [before.device_resets + 1]      # the reset was visible when it was sent
@@ -204,17 +205,17 @@ def test_a_command_sent_in_answer_to_a_reset_is_not_overtaken_by_the_disarm(link
     assert after.commands_lost == before.commands_lost
     assert after.device_resets == before.device_resets + 1
     assert link.send(proto.SetEnable(link.next_cmd_seq(), False))
-    wait_for(lambda: not rig.state()['firmware']['enabled'], 2.0, what='rig disabled')
+    wait_until(lambda: not rig.state()['firmware']['enabled'], 2.0, what='rig disabled')
 
 
 def test_silent_device_times_out_then_reconnects(link, rig):
     _up(link)
     before = link.stats()
     rig.command('silent 1.5')
-    wait_for(lambda: link.state == LinkState.TIMEOUT, 1.5, what='LINK_TIMEOUT')
+    wait_until(lambda: link.state == LinkState.TIMEOUT, 1.5, what='LINK_TIMEOUT')
     t_timeout = time.monotonic()
     assert link.stats().timeouts == before.timeouts + 1
-    wait_for(link.is_up, 3.0, what='link UP after the device talks again')
+    wait_until(link.is_up, 3.0, what='link UP after the device talks again')
     assert time.monotonic() - t_timeout > 0.5        # it was silent, not a glitch
     after = link.stats()
     assert after.reconnects == before.reconnects + 1
@@ -254,7 +255,7 @@ def test_device_clock_wrap_and_drift_through_the_pty(tmp_path):
         lnk = SerialLink(LinkConfig(port=rig.port), on_samples, rec.on_event)
         lnk.start()
         try:
-            wait_for(lambda: rec.count() >= 1500, 6.0, what='3 s of samples')
+            wait_until(lambda: rec.count() >= 1500, 6.0, what='3 s of samples')
             stats = lnk.stats()
         finally:
             lnk.close()
@@ -292,7 +293,7 @@ def test_a_device_speaking_another_protocol_version_is_named(tmp_path):
             os.write(master, frame)
             time.sleep(0.05)
             return 'protocol version 2' in lnk.stats().last_error
-        wait_for(answered, 3.0, what='the version named in last_error')
+        wait_until(answered, 3.0, what='the version named in last_error')
         stats = lnk.stats()
         assert stats.reconnects == 0 and stats.hello is None
         assert stats.state in (LinkState.CONNECTING, LinkState.TIMEOUT)

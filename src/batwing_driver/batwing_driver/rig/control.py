@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
@@ -106,20 +107,44 @@ class RigProcess:
         self.stop()
 
 
-def wait_for(predicate: Any, timeout_s: float, interval_s: float = 0.02,
-             what: str = 'condition') -> Any:
-    """Poll until predicate() is truthy; raise TimeoutError naming ``what`` after timeout_s."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            raise TimeoutError(f'timed out after {timeout_s:.1f} s waiting for {what}')
-        time.sleep(interval_s)
+def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with_parent: bool,
+                   realtime: str = 'off', backend: str | None = None, **info_extra: Any) -> int:
+    """Serve a rig backend as ``batwing-fake-rig`` does (both backends); its exit status.
+
+    Signals (``install_rig_signals``), the info file (JSON, written atomically, removed at the
+    end) and the one-line ``BATWING_RIG port=... control=...`` banner that RigProcess reads.
+    """
+    if exit_with_parent:
+        server.parent_pid = os.getppid()
+    install_rig_signals(server)
+    info: dict[str, Any] = {'port': server.link_path, 'control': server.control_path,
+                            'pid': os.getpid(), 'dir': directory, 'realtime': realtime}
+    banner = (f'BATWING_RIG port={server.link_path} control={server.control_path} '
+              f'pid={os.getpid()} realtime={realtime.replace(" ", "_")}')
+    if backend is not None:
+        info['backend'] = backend
+        banner += f' backend={backend}'
+    info.update(info_extra)
+    if info_file:
+        tmp = info_file + '.tmp'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            json.dump(info, fh)
+        os.replace(tmp, info_file)
+    print(banner, flush=True)
+    try:
+        rc = server.serve()
+    finally:
+        server.close()
+        if info_file:
+            try:
+                os.unlink(info_file)
+            except OSError:
+                pass
+    return int(rc or 0)
 
 
-__all__ = ['RigControl', 'RigControlError', 'RigProcess', 'wait_for']
+__all__ = ['RigControl', 'RigControlError', 'RigProcess', 'install_rig_signals', 'run_rig_server',
+           'serve_control_client']
 
 
 def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, Any]]) -> None:

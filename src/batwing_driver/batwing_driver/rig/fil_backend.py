@@ -30,7 +30,6 @@ import errno
 import fcntl
 import hashlib
 import importlib.util
-import json
 import os
 from pathlib import Path
 import select
@@ -42,7 +41,7 @@ from types import ModuleType
 from typing import Any
 
 from batwing_driver.rig.plant import PlantConfig, RigPlant
-from batwing_driver.rig.control import install_rig_signals, serve_control_client
+from batwing_driver.rig.control import run_rig_server, serve_control_client
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / 'firmware'
 SIMAVR_DIR = FIRMWARE_DIR / 'simavr'
@@ -332,29 +331,8 @@ def run(args: Any, directory: str) -> int:
     except (ValueError, RuntimeError, OSError) as exc:
         print(f'batwing-fake-rig: {exc}', file=sys.stderr)
         return 2
-    if args.exit_with_parent:
-        server.parent_pid = os.getppid()
-    install_rig_signals(server)
-    info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
-            'dir': directory, 'realtime': 'off', 'backend': 'simavr', 'elf': str(elf),
-            'harness_pid': server.sim.pid}
-    if args.info_file:
-        tmp = args.info_file + '.tmp'
-        with open(tmp, 'w', encoding='utf-8') as fh:
-            json.dump(info, fh)
-        os.replace(tmp, args.info_file)
-    print(f'BATWING_RIG port={server.link_path} control={server.control_path} '
-          f'pid={os.getpid()} realtime=off backend=simavr', flush=True)
-    try:
-        rc = server.serve()
-    finally:
-        server.close()
-        if args.info_file:
-            try:
-                os.unlink(args.info_file)
-            except OSError:
-                pass
-    return rc
+    return run_rig_server(server, directory, args.info_file, args.exit_with_parent,
+                          backend='simavr', elf=str(elf), harness_pid=server.sim.pid)
 
 
 __all__ = ['FIRMWARE_DIR', 'FilBackendError', 'FilRigServer', 'PlantBridge', 'ensure_images',

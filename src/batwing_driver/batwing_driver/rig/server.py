@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import json
 import os
 import random
 import select
@@ -42,7 +41,7 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_driver.rig.control import install_rig_signals, serve_control_client
+from batwing_driver.rig.control import run_rig_server, serve_control_client
 from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_driver.rig.plant import PlantConfig, RigPlant
 
@@ -390,28 +389,8 @@ def main(argv: list[str] | None = None) -> int:
             except OSError:
                 realtime = 'refused'
     server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed)
-    if args.exit_with_parent:
-        server.parent_pid = os.getppid()
-    install_rig_signals(server)
-    info = {'port': server.link_path, 'control': server.control_path, 'pid': os.getpid(),
-            'dir': directory, 'realtime': realtime}
-    if args.info_file:
-        tmp = args.info_file + '.tmp'
-        with open(tmp, 'w', encoding='utf-8') as fh:
-            json.dump(info, fh)
-        os.replace(tmp, args.info_file)
-    print(f'BATWING_RIG port={server.link_path} control={server.control_path} '
-          f'pid={os.getpid()} realtime={realtime.replace(" ", "_")}', flush=True)
-    try:
-        server.serve()
-    finally:
-        server.close()
-        if args.info_file:
-            try:
-                os.unlink(args.info_file)
-            except OSError:
-                pass
-    return 0
+    return run_rig_server(server, directory, args.info_file, args.exit_with_parent,
+                          realtime=realtime)
 
 
 if __name__ == '__main__':
