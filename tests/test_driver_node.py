@@ -16,17 +16,12 @@ from __future__ import annotations
 import math
 import os
 import signal
-import sys
 import tempfile
 import time
 
 import pytest
 
-try:
-    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
-except ImportError:  # pragma: no cover - without the lead's conftest on sys.path
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
+from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
 
