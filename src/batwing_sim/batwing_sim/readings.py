@@ -22,7 +22,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from batwing_sim import integrate, report, twin
-from batwing_sim.params import load_params
+from batwing_sim.params import WingParams, load_params
 
 READINGS: dict[str, dict[str, Any]] = {
     'printed (c_v 0, no gyroscopic term)': {'c_v_n_m_s': 0.0},
@@ -41,25 +41,35 @@ def _with_frequency(overrides: dict[str, Any], frequency_hz: float | None) -> di
     return ov
 
 
+def cycles_from_rest(p: WingParams, n_cycles: int) -> tuple[integrate.Trajectory, int]:
+    """n_cycles of the cosine drive from rest in the static equilibrium (as sim_node starts),
+    at the largest step <= the default dt that divides the period; and the steps per cycle."""
+    u0 = twin.static_equilibrium(p, integrate.cosine_path_fn(p)(0.0)[0])
+    period = 2 * math.pi / p.omega_rad_s
+    per = math.ceil(period / twin.DEFAULT_DT_S - 1e-9)
+    return integrate.rk4_cosine(p, u0, 0.0, n_cycles * period, period / per), per
+
+
+def cycle_change(q: np.ndarray, per: int, k: int) -> float:
+    """Largest joint-angle difference between cycle k and cycle k - 1 (0: periodic)."""
+    return float(np.max(np.abs(q[k * per:(k + 1) * per + 1] - q[(k - 1) * per:k * per + 1])))
+
+
 def from_rest(overrides: dict[str, Any], cycles: int = 20,
               frequency_hz: float | None = None) -> dict[str, Any]:
     """Start at rest in the static equilibrium (as sim_node does); how far it winds up, how
     much its last cycle still differs from the one before (0: settled), and its end state."""
     p = load_params(overrides=_with_frequency(overrides, frequency_hz))
-    u0 = twin.static_equilibrium(p, integrate.cosine_path_fn(p)(0.0)[0])
-    period = 2 * math.pi / p.omega_rad_s
-    per = math.ceil(period / twin.DEFAULT_DT_S - 1e-9)    # steps per cycle, dt <= the default
-    tr = integrate.rk4_cosine(p, u0, 0.0, cycles * period, period / per)
+    tr, per = cycles_from_rest(p, cycles)
     q = tr.q
-    change = np.max(np.abs(q[(cycles - 1) * per:cycles * per + 1]
-                           - q[(cycles - 2) * per:(cycles - 1) * per + 1]))
     return {'max_abs_q2_deg': float(np.degrees(np.max(np.abs(q[:, 1])))),
-            'last_cycle_change_rad': float(change),
+            'last_cycle_change_rad': cycle_change(q, per, cycles - 1),
             'end_state': (float(q[cycles * per, 1]), float(tr.qd[cycles * per, 1]))}
 
 
 def at_frequency(overrides: dict[str, Any], frequency_hz: float | None = None) -> dict[str, Any]:
-    """The periodic orbit's figures (report.simulate) at one frequency; Newton shooting starts
+    """The periodic orbit's figures (report.simulate) at one frequency, and what a wing started
+    at rest does (``from_rest``, without its end state); Newton shooting starts
     from where a wing started at rest is after 20 cycles when it has settled (the orbit the
     twin reaches), from the outstretched wing at rest otherwise."""
     ov = _with_frequency(overrides, frequency_hz)
@@ -73,6 +83,7 @@ def at_frequency(overrides: dict[str, Any], frequency_hz: float | None = None) -
         mult = integrate.floquet_multipliers(run['params'], f['initial_q2_rad'],
                                              f['initial_q2_dot_rad_s'])
         out['floquet_moduli'] = [round(float(m), 3) for m in np.abs(mult)]
+    out['from_rest'] = {k: v for k, v in rest.items() if k != 'end_state'}
     return out
 
 
@@ -101,10 +112,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print('|---|---|---|---|---|---|')
     for name, ov in READINGS.items():
         base = at_frequency(ov)
-        rest = from_rest(ov)
+        rest = base['from_rest']
         band = [f for f in freqs if at_frequency(ov, f)['eight']]
-        rest.pop('end_state')
-        results['readings'][name] = {'overrides': ov, **base, 'from_rest': rest, 'eight_hz': band}
+        results['readings'][name] = {'overrides': ov, **base, 'eight_hz': band}
         settled = ('settles' if rest['last_cycle_change_rad'] < 1e-3
                    else f'does not settle (max |q2| {rest["max_abs_q2_deg"]:.0f} deg)')
         print(f'| {name} | {_stability(base.get("floquet_moduli"))} | '

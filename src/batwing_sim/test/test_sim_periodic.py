@@ -7,17 +7,9 @@ And why it is the default (MODEL.md, "The default reading"): with the damping Ta
 import numpy as np
 
 from batwing_sim import integrate, report, twin
+from batwing_sim.readings import cycle_change, cycles_from_rest
 from batwing_sim.analysis import figure_eight_crossings, polyline_self_intersections
 from batwing_sim.params import load_params
-
-
-def _cycles_from_rest(p, n_cycles: int, dt: float):
-    """The wing started at rest in its static equilibrium (as sim_node starts it)."""
-    u0 = twin.static_equilibrium(p, integrate.cosine_path_fn(p)(0.0)[0])
-    period = 2 * np.pi / p.omega_rad_s
-    per = int(round(period / dt))
-    tr = integrate.rk4_cosine(p, u0, 0.0, n_cycles * period, dt)
-    return tr.q, per
 
 
 def test_bounded_and_periodic_over_20_cycles():
@@ -43,12 +35,11 @@ def test_bounded_and_periodic_over_20_cycles():
 def test_default_is_an_attractor_reached_from_rest():
     """A wing started at rest settles onto the periodic orbit: the paper's steady state."""
     p = load_params()
-    q, per = _cycles_from_rest(p, 20, twin.DEFAULT_DT_S)
+    tr, per = cycles_from_rest(p, 20)
+    q = tr.q
     assert np.max(np.abs(np.degrees(q[:, 1]))) < 15.0
-    def change(k):  # largest joint-angle difference between cycle k and cycle k - 1
-        return np.max(np.abs(q[k * per:(k + 1) * per + 1] - q[(k - 1) * per:k * per + 1]))
-    assert change(19) < 1e-3                      # settled to well under 0.1 deg
-    assert change(19) < 1e-2 * change(1)          # and still contracting (an attractor)
+    assert cycle_change(q, per, 19) < 1e-3                     # settled to well under 0.1 deg
+    assert cycle_change(q, per, 19) < 1e-2 * cycle_change(q, per, 1)   # still contracting
     u0, _ = integrate.periodic_orbit(p)
     assert abs(q[20 * per, 1] - u0) < 1e-4        # onto the periodic orbit
 
@@ -56,9 +47,8 @@ def test_default_is_an_attractor_reached_from_rest():
 def test_printed_zero_damping_has_no_attractor():
     """Table I's c_v = 0.0 as printed: nothing settles; the wing from rest never repeats."""
     p = load_params(overrides={'c_v_n_m_s': 0.0})
-    q, per = _cycles_from_rest(p, 20, twin.DEFAULT_DT_S)
-    last, before = q[19 * per:20 * per + 1], q[18 * per:19 * per + 1]
-    assert np.max(np.abs(last - before)) > np.radians(1.0)
+    tr, per = cycles_from_rest(p, 20)
+    assert cycle_change(tr.q, per, 19) > np.radians(1.0)
 
 
 def test_default_tip_path_is_a_small_fold_eight():
