@@ -1,8 +1,8 @@
 """Flap commands: validation against the driver's limits, and the frames that carry them.
 
 ROS-free. :func:`check_command` says why a command is refused (``None`` if it is fine);
-:func:`command_frames` turns an accepted command into protocol frames; :func:`parse_nack_event`
-reads the link's one-line report of a device NACK, :func:`describe_frame` names a command.
+:func:`command_frames` turns an accepted command into protocol frames; :func:`nack_report`
+reports a device NACK and the command it refused, :func:`describe_frame` names a command.
 The semantics are those of ``batwing_msgs/FlapCommand`` and PROTOCOL.md: SetEnable(true) arms
 the motors at 0 Hz (only sent when they are not armed, since it resets the set-point),
 SetFrequency ramps the set-point linearly from where it is to the target over ramp_s; a stop
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-import re
 from typing import Callable
 
 from batwing_driver import protocol as proto
@@ -111,16 +110,12 @@ def command_frames(req: CommandRequest, armed: bool, seq: Callable[[], int]) -> 
 #: cmd_seq wraps at 2^16 (uint16 on the wire, ``link.CMD_SEQ_MODULUS``).
 CMD_SEQ_MODULUS = 1 << 16
 
-# SerialLink's 'nack' event: "device refused command #<seq> (<frame or type N>): <ERROR>".
-_NACK_EVENT = re.compile(r'^device refused command #(\d+) \((.*)\): (\w+)$')
-
-
 @dataclass(frozen=True)
 class NackReport:
-    """A device NACK as the link reports it."""
+    """A device NACK, with the refused command (SerialLink's ``on_nack``)."""
 
     cmd_seq: int
-    command: str          # the link's text for the refused frame (its repr, or "type N")
+    command: str          # the refused frame's repr, or "type N" if no longer pending
     error: str            # the ErrorCode name (or the number if unknown)
 
     @property
@@ -128,12 +123,11 @@ class NackReport:
         return self.error == proto.ErrorCode.NOT_ENABLED.name
 
 
-def parse_nack_event(message: str) -> NackReport | None:
-    """The NACK in a SerialLink 'nack' event message, or None if it is not in that form."""
-    m = _NACK_EVENT.match(message.strip())
-    if m is None:
-        return None
-    return NackReport(int(m.group(1)), m.group(2), m.group(3))
+def nack_report(nack: proto.Nack, refused: proto.Frame | None) -> NackReport:
+    """The report of a device Nack and the command it refused (None: no longer pending)."""
+    name = getattr(nack.error, 'name', None)
+    return NackReport(nack.cmd_seq, repr(refused) if refused is not None else
+                      f'type {nack.cmd_type}', name if isinstance(name, str) else str(nack.error))
 
 
 def seq_after(a: int, b: int) -> bool:

@@ -127,6 +127,8 @@ class LinkStats:
 
 
 SampleCallback = Callable[[list[TimedSample]], None]
+#: (the device's Nack, the refused command as sent or None if no longer pending)
+NackCallback = Callable[[proto.Nack, 'proto.Frame | None'], None]
 EventCallback = Callable[[str, str], None]   # (kind, one-line message)
 
 
@@ -135,16 +137,20 @@ class SerialLink:
 
     ``on_samples`` gets each read's samples (in order) in the reader thread; ``on_event`` gets
     ``(kind, message)`` for state changes and faults (kinds: ``state``, ``connected``,
-    ``reset``, ``nack``, ``error``, ``fault``, ``info``). ``clock`` is the host time source
-    (seconds), injectable for tests.
+    ``reset``, ``nack``, ``error``, ``fault``, ``info``). ``on_nack`` gets each device Nack
+    with the refused command frame (None when it was no longer pending), in the reader thread,
+    before the ``nack`` event. ``clock`` is the host time source (seconds), injectable for
+    tests.
     """
 
     def __init__(self, config: LinkConfig, on_samples: SampleCallback,
                  on_event: EventCallback | None = None,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time,
+                 on_nack: NackCallback | None = None) -> None:
         self.config = config
         self._on_samples = on_samples
         self._on_event = on_event or (lambda kind, msg: None)
+        self._on_nack = on_nack or (lambda nack, refused: None)
         self._now = clock
         self._lock = threading.Lock()        # guards the port for writes, open and close
         self._stats_lock = threading.Lock()
@@ -459,6 +465,7 @@ class SerialLink:
                 with self._stats_lock:
                     self._stats.nacks += 1
                     pending = self._pending.pop(frame.cmd_seq, None)
+                self._on_nack(frame, pending.frame if pending is not None else None)
                 cmd = pending.frame if pending is not None else f'type {frame.cmd_type}'
                 self._on_event('nack', f'device refused command #{frame.cmd_seq} '
                                f'({cmd!r}): {_error_name(frame.error)}')

@@ -38,7 +38,7 @@ from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS
 from batwing_driver import protocol as proto
 from batwing_driver.commands import (CommandLimits, check_command, command_frames,
-                                     describe_frame, parse_nack_event, seq_after)
+                                     describe_frame, nack_report, NackReport, seq_after)
 from batwing_driver.link import LinkConfig, LinkState, SerialLink, TimedSample
 from batwing_driver.lowpass import SampleLowPass
 
@@ -194,7 +194,8 @@ class DriverNode(Node):
                        silence_timeout_s=cfg.silence_timeout_s,
                        sample_rate_hz=cfg.sample_rate_hz,
                        realtime_priority=cfg.realtime_priority),
-            on_samples=self._on_samples, on_event=self._on_link_event)
+            on_samples=self._on_samples, on_event=self._on_link_event,
+            on_nack=lambda nack, refused: self._on_nack(nack_report(nack, refused)))
         self.create_timer(1.0 / cfg.status_rate_hz, self._on_status_timer)
         self.create_timer(1.0, self._on_diag_timer)
         self.link.start()
@@ -284,8 +285,7 @@ class DriverNode(Node):
     def _on_link_event(self, kind: str, message: str) -> None:
         log = self.get_logger()
         if kind == 'nack':
-            self._on_nack(message)
-            return
+            return      # reported by _on_nack (on_nack), with the command named
         if kind in ('error', 'fault', 'reset'):
             with self._lock:
                 self._last_error = message      # RigStatus.last_error: the latest fault
@@ -315,7 +315,7 @@ class DriverNode(Node):
         else:
             log.warning(message, throttle_duration_sec=1.0)
 
-    def _on_nack(self, message: str) -> None:
+    def _on_nack(self, rep: NackReport) -> None:
         """A command the device refused (reader thread): counted, one line, motors disarmed.
 
         Every NACK leaves the motors off: NOT_ENABLED (SetFrequency/SetDuty while disarmed:
@@ -326,31 +326,24 @@ class DriverNode(Node):
         SetEnable(true) sent after the refused command (the device may be armed by it) keeps
         the present view.
         """
-        rep = parse_nack_event(message)
         now = time.monotonic()
         with self._lock:
             for seq in [q for q, t in self._nacked.items() if now - t > _SEQ_MEMORY_S]:
                 del self._nacked[seq]
-            if rep is not None:
-                if rep.cmd_seq in self._nacked:
-                    return      # a resent copy of a command already refused: counted once
-                self._nacked[rep.cmd_seq] = now
+            if rep.cmd_seq in self._nacked:
+                return      # a resent copy of a command already refused: counted once
+            self._nacked[rep.cmd_seq] = now
             self._device_rejected += 1
             count = self._rejected + self._device_rejected
-            if rep is None:
-                # Not the link's usual wording: still a NACK, so still motors off.
-                line = f'device refused a command: {message}'
-                rearmed = False
-            else:
-                sent = self._sent.get(rep.cmd_seq)
-                what = (describe_frame(sent[0]) if sent is not None and
-                        now - sent[1] <= _SEQ_MEMORY_S else rep.command)
-                line = f'device refused {what} (command #{rep.cmd_seq}): {rep.error}'
-                # (An enable older than _SEQ_MEMORY_S cannot be newer than a command whose
-                # reply comes now, and the 16-bit comparison is only good for ~30 min.)
-                rearmed = (self._enable_seq is not None and
-                           now - self._enable_at <= _SEQ_MEMORY_S and
-                           seq_after(self._enable_seq, rep.cmd_seq))
+            sent = self._sent.get(rep.cmd_seq)
+            what = (describe_frame(sent[0]) if sent is not None and
+                    now - sent[1] <= _SEQ_MEMORY_S else rep.command)
+            line = f'device refused {what} (command #{rep.cmd_seq}): {rep.error}'
+            # (An enable older than _SEQ_MEMORY_S cannot be newer than a command whose
+            # reply comes now, and the 16-bit comparison is only good for ~30 min.)
+            rearmed = (self._enable_seq is not None and
+                       now - self._enable_at <= _SEQ_MEMORY_S and
+                       seq_after(self._enable_seq, rep.cmd_seq))
             if rearmed:
                 line += f' (SetEnable(true) #{self._enable_seq}, sent after it, re-arms them)'
             else:
@@ -358,7 +351,7 @@ class DriverNode(Node):
                 self._commanded_hz = 0.0
                 self._disarm_at = None
                 line += (', the motors were not armed (watchdog trip, board reset or a lost '
-                         'SetEnable)' if rep is not None and rep.not_enabled else
+                         'SetEnable)' if rep.not_enabled else
                          ', the firmware stopped the motors')
                 line += ('; driver now counts them disarmed at 0 Hz: send a flap command '
                          'with enable=true to arm them')

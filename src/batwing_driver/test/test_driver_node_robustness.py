@@ -27,7 +27,7 @@ import time
 import pytest
 
 from batwing_driver import protocol as proto
-from batwing_driver.commands import (CMD_SEQ_MODULUS, describe_frame, parse_nack_event,
+from batwing_driver.commands import (CMD_SEQ_MODULUS, describe_frame, nack_report,
                                      seq_after)
 from batwing_driver.link import LinkConfig, SerialLink
 from batwing_driver.rig.control import RigProcess
@@ -60,21 +60,19 @@ def test_describe_frame_names_the_command_and_its_values():
     assert describe_frame(proto.SetFrequency(3, 2.5, 1.0)) == 'SetFrequency(2.5 Hz, ramp 1 s)'
     assert describe_frame(proto.SetDuty(4, -0.25)) == 'SetDuty(-0.25)'
     assert describe_frame(proto.SetEnable(5, True)) == 'SetEnable(true)'
-    assert parse_nack_event('link UP -> DOWN') is None
 
 
-def test_the_links_nack_report_is_parsed(tmp_path):
-    """The node reads the link's 'nack' event text: pinned here against a real link."""
-    events: list[str] = []
+def test_the_links_nack_report_names_the_refused_command(tmp_path):
+    """The link hands each device Nack and the refused frame to on_nack (a real link)."""
+    events: list[object] = []
     lock = threading.Lock()
 
-    def on_event(kind: str, message: str) -> None:
-        if kind == 'nack':
-            with lock:
-                events.append(message)
+    def on_nack(nack: proto.Nack, refused: proto.Frame | None) -> None:
+        with lock:
+            events.append(nack_report(nack, refused))
     with RigProcess(['--rate', '100'], directory=str(tmp_path)) as rig:
         link = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=100), lambda s: None,
-                          on_event)
+                          on_nack=on_nack)
         link.start()
         try:
             wait_until(link.is_up, 20.0, what='link UP')  # first rig of a run: numba compiles
@@ -86,7 +84,7 @@ def test_the_links_nack_report_is_parsed(tmp_path):
             wait_until(lambda: len(events) >= 2, 3.0, what='the OUT_OF_RANGE nack')
         finally:
             link.close()
-    first, second = (parse_nack_event(m) for m in events[:2])
+    first, second = events[:2]
     assert first is not None and second is not None, events
     assert first.cmd_seq == freq.cmd_seq and first.not_enabled and 'SetFrequency' in first.command
     assert second.error == 'OUT_OF_RANGE' and not second.not_enabled
