@@ -58,6 +58,16 @@ def ros_env(domain_id: int, extra: dict[str, str] | None = None) -> dict[str, st
     return env
 
 
+def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout_s: float = 5.0) -> None:
+    """Send ``sig`` to a plain child process and wait; SIGKILL it if it outlives timeout_s."""
+    proc.send_signal(sig)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 class NodeProcess:
     """An installed executable run as its own process, its output captured to a file."""
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import re
-import signal
 import subprocess
 import sys
 import textwrap
@@ -13,7 +12,7 @@ import textwrap
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, ros_env  # noqa: E402
+from batwing_testing import executable, ros_env, stop_process  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -48,12 +47,7 @@ def env():
     try:
         yield env
     finally:
-        pub.send_signal(signal.SIGINT)
-        try:
-            pub.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            pub.kill()
-            pub.wait()
+        stop_process(pub)
 
 
 def _run(env, *args: str) -> str:

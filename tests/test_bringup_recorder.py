@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import NodeProcess, executable, ros_env, wait_until  # noqa: E402
+from batwing_testing import NodeProcess, executable, ros_env, stop_process, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -86,12 +86,7 @@ def graph(tmp_path):
         for rec in started:
             if rec.alive():
                 rec.kill()
-        pub.send_signal(signal.SIGINT)
-        try:
-            pub.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            pub.kill()
-            pub.wait()
+        stop_process(pub)
 
 
 def _flushed_counts(bag: Path) -> dict[str, int]:
