@@ -38,6 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
 from batwing_testing import wait_until  # noqa: E402
+from _floor import sleep_loop  # noqa: E402
 DOMAIN_ID = int(os.environ.get('BATWING_BENCH_DOMAIN', '37'))
 
 
@@ -116,22 +117,9 @@ def os_floor(rate_hz: int, seconds: float) -> dict[str, object]:
 
 
 def sleep_floor(rate_hz: int, seconds: float) -> dict[str, object]:
-    """A bare Python loop (normal scheduling, no I/O, no ROS) sleeping to each sample time:
-    delay of each wake-up after its sample time, in a process of its own."""
-    code = (
-        'import json, sys, time\n'
-        'rate, seconds = float(sys.argv[1]), float(sys.argv[2])\n'
-        't0 = time.monotonic(); k = 1; late = []\n'
-        'while True:\n'
-        '    target = t0 + k / rate; now = time.monotonic()\n'
-        '    if now < target:\n'
-        '        time.sleep(target - now); continue\n'
-        '    if now - t0 > seconds: break\n'
-        '    late.append(now - target); k += 1\n'
-        'print(json.dumps(late))\n')
-    res = subprocess.run([sys.executable, '-c', code, str(rate_hz), str(seconds)],
-                         capture_output=True, text=True, timeout=seconds + 30.0, check=True)
-    out = _percentiles(json.loads(res.stdout.strip().splitlines()[-1]))
+    """The bare sleep loop of ``_floor`` (normal scheduling, no I/O, no ROS): delay of each
+    wake-up after its sample time, in a process of its own."""
+    out = _percentiles([1e-9 * x for x in sleep_loop(rate_hz, seconds)['late_ns']])
     out['policy'] = 'normal'
     return out
 

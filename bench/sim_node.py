@@ -37,6 +37,8 @@ import time
 
 import numpy as np
 
+from _floor import collect_sleep_loop, start_sleep_loop
+
 BASELINE = r'''
 import sys, rclpy
 from rclpy.node import Node
@@ -58,30 +60,6 @@ except BaseException:
     pass
 '''
 
-FLOOR = r'''
-import json, sys, time
-rate, seconds = float(sys.argv[1]), float(sys.argv[2])
-period = int(round(1e9 / rate))
-t0 = time.monotonic_ns()
-k, late, walls = 1, [], []
-end = t0 + int(seconds * 1e9)
-c0 = time.process_time()
-while True:
-    target = t0 + k * period
-    now = time.monotonic_ns()
-    if now < target:
-        time.sleep(min((target - now) * 1e-9, 0.05))
-        continue
-    if now > end:
-        break
-    late.append(now - target)
-    walls.append(time.monotonic_ns())
-    k += 1
-print(json.dumps({'late_ns': late, 'wall_ns': walls,
-                  'cpu_s': time.process_time() - c0, 'wall_s': seconds}))
-'''
-
-
 def _window_p99s(walls_s: np.ndarray, period_s: float,
                  delays_s: np.ndarray) -> tuple[list[float], list[float]]:
     # p99 of |T - period| and of the delay after the sample time per 1 s window, the way
@@ -99,19 +77,9 @@ def _window_p99s(walls_s: np.ndarray, period_s: float,
     return jits, dels
 
 
-def _start_floor(rate: float, seconds: float) -> subprocess.Popen:
-    # The bare time.sleep pacing loop in a process of its own (no ROS)
-    return subprocess.Popen([sys.executable, '-c', FLOOR, str(rate), str(seconds)],
-                            stdout=subprocess.PIPE, text=True)
-
-
 def floor(rate: float, seconds: float, proc: subprocess.Popen | None = None) -> dict:
-    # Run the floor loop (or collect one started with _start_floor) and summarise it
-    proc = proc or _start_floor(rate, seconds)
-    stdout, _ = proc.communicate(timeout=seconds + 30.0)
-    if proc.returncode != 0:
-        raise RuntimeError(f'floor loop failed with status {proc.returncode}')
-    r = json.loads(stdout.strip().splitlines()[-1])
+    # Run the floor loop (or collect one started with start_sleep_loop) and summarise it
+    r = collect_sleep_loop(proc or start_sleep_loop(rate, seconds), seconds)
     late = 1e-6 * np.array(r['late_ns'])
     walls = 1e-9 * np.array(r['wall_ns'])
     jit = np.abs(np.diff(walls) - 1.0 / rate)
@@ -185,7 +153,7 @@ def _measure(cmd: list[str], rate: float, seconds: float, warm_s: float,
         stamps.clear()
         arrivals.clear()
         measuring[0] = True
-        floor_proc = _start_floor(rate, seconds) if with_floor else None
+        floor_proc = start_sleep_loop(rate, seconds) if with_floor else None
         c0, w0 = _cpu_s(proc.pid), time.monotonic()
         while time.monotonic() < w0 + seconds:
             rclpy.spin_once(node, timeout_sec=0.01)
