@@ -20,9 +20,15 @@ from batwing_sim.integrate import qd1_zeros
 from batwing_sim.params import WingParams
 from batwing_sim.schedule import FlapSchedule
 
-#: largest RK4 step within 1e-6 rad of a fine reference over two Table I cycles
-#: (integrate.default_dt_search; MODEL.md, "Step size")
-DEFAULT_DT_S = 0.005
+#: largest RK4 step within 1e-6 rad of a fine reference over two Table I cycles that also keeps
+#: the recorded start-up transient stable (default_dt_search below; MODEL.md, "Step size")
+DEFAULT_DT_S = 0.0025
+
+#: A flap command time [s after the twin's start] recorded from a main-job run (1.5 Hz, 1 s
+#: ramp) in which sim_node's twin at dt 5 ms wound its wing round the joints: the start-up
+#: transient passes a fold (q2 near 21 deg, shoulder near the top) where the fold mode stiffens
+#: for a few ms to |lambda| ~ 700 1/s, outside RK4's stability region at 4 and 5 ms.
+STARTUP_COMMAND_S = 1.5376799840000002
 
 
 class TwinError(ValueError):
@@ -184,3 +190,41 @@ class Twin:
             residual=math.sqrt(float(c @ c)), frequency_hz=f, phase_rad=phase,
             running=self.schedule.running(t),
             upstroke_current_a=cur.upstroke_a, downstroke_current_a=cur.downstroke_a)
+
+
+def startup_error(p: WingParams, dt_s: float, frequency_hz: float = 1.5, ramp_s: float = 1.0,
+                  command_s: float = STARTUP_COMMAND_S, t_end_s: float = 3.0,
+                  sample_dt_s: float = 0.002, reference_dt_s: float = 3.125e-4) -> float:
+    """Largest joint-angle difference [rad] between a Twin at dt_s and one at reference_dt_s,
+    sampled as sim_node samples it, over a start from rest with one flap command at
+    command_s (the case the node met, STARTUP_COMMAND_S)."""
+    def run(dt: float) -> np.ndarray:
+        tw = Twin(p, dt_s=dt)
+        out, sent = [], False
+        for k in range(1, int(round(t_end_s / sample_dt_s)) + 1):
+            t = k * sample_dt_s
+            if not sent and t >= command_s:
+                tw.command(True, frequency_hz, ramp_s, command_s)
+                sent = True
+            out.append(tw.advance_to(t).q)
+        return np.array(out)
+    return float(np.max(np.abs(run(dt_s) - run(reference_dt_s))))
+
+
+def default_dt_search(p: WingParams, u0: float, ud0: float, startup_tol_rad: float = 0.05
+                      ) -> tuple[float, dict[float, tuple[float, float | None]]]:
+    """The default RK4 step: the largest candidate of :func:`integrate.default_dt_search`
+    (within 1e-6 rad over two Table I cycles from (u0, ud0)) whose start-up transient
+    (:func:`startup_error`) stays within startup_tol_rad: accurate on the orbit, stable on the
+    way there. Returns it and {dt: (orbit error, start-up error or None if not run)}."""
+    from batwing_sim import integrate
+    _, errors = integrate.default_dt_search(p, u0=u0, ud0=ud0)
+    table: dict[float, tuple[float, float | None]] = {dt: (e, None) for dt, e in errors.items()}
+    for dt in sorted(errors, reverse=True):
+        if errors[dt] > 1e-6:
+            continue
+        start = startup_error(p, dt)
+        table[dt] = (errors[dt], start)
+        if start <= startup_tol_rad:
+            return dt, table
+    return min(errors), table

@@ -3,7 +3,7 @@
 sim_node:
   ros__parameters:
     publish_rate_hz: 500.0        # [Hz] every /batwing/sim topic; = driver_node sample_rate_hz
-    dt_s: 0.005                   # [s] RK4 step (largest within 1e-6 rad over two Table I cycles)
+    dt_s: 0.0025                  # [s] RK4 step (largest within 1e-6 rad over two Table I cycles)
     params_file: ''               # wing parameter YAML; '' = the installed config/table1.yaml
     joint_damping_n_m_s: 0.002    # [N m s/rad] passive-joint damping (= table1.yaml's c_v, MODEL.md); < 0 keeps the file's
     max_frequency_hz: 10.0        # [Hz] flap commands above this are refused

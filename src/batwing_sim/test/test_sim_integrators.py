@@ -75,8 +75,18 @@ def test_rk4_agrees_with_adaptive_over_two_cycles(p, orbit):
 
 
 def test_default_dt_is_the_largest_within_tolerance(p, orbit):
-    best, errors = integrate.default_dt_search(p, u0=orbit[0], ud0=orbit[1])
+    best, table = twin.default_dt_search(p, *orbit)
     assert best == twin.DEFAULT_DT_S
-    assert errors[best] <= 1e-6
-    larger = [dt for dt in errors if dt > best]
-    assert all(errors[dt] > 1e-6 for dt in larger)
+    orbit_err, start_err = table[best]
+    assert orbit_err <= 1e-6 and start_err is not None and start_err <= 0.05
+    larger = [dt for dt in table if dt > best]
+    assert larger and all(table[dt][0] > 1e-6 or table[dt][1] > 0.05 for dt in larger)
+
+
+def test_larger_steps_wind_the_wing_round_on_the_recorded_start_up(p):
+    """5 ms passes the Table I accuracy test but not the start-up sim_node met (MODEL.md)."""
+    u0, ud0 = integrate.periodic_orbit(p)
+    _, errors = integrate.default_dt_search(p, u0=u0, ud0=ud0)
+    assert errors[5e-3] <= 1e-6                           # accurate on the orbit ...
+    assert twin.startup_error(p, 5e-3) > 0.5              # ... unstable on the way there
+    assert twin.startup_error(p, twin.DEFAULT_DT_S) < 0.05

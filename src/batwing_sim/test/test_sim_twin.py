@@ -66,5 +66,5 @@ def test_reversal_on_a_step_end_is_handled():
     p = load_params()
     tw = twin.Twin(p, u0=0.06, ud0=0.0)
     tw.command(True, p.frequency_hz, 0.0, 0.0)
-    s = tw.advance_to(4.0)            # 0.2 s half period = 40 steps of 5 ms exactly
+    s = tw.advance_to(4.0)            # 0.2 s half period = 80 steps of 2.5 ms exactly
     assert np.isfinite(s.q).all() and s.time_s == 4.0

@@ -12,7 +12,7 @@ The load: the twin's wing (:class:`WingLoad`: the same model, integrator and dam
 ``(q1, q1_dot, q1_ddot)`` the crank makes, constant crank acceleration within a plant step. Its
 free coordinate (q2, with q3, q4 tied to it by the constraints) is integrated by
 :func:`batwing_sim.fast.rk4_step` at the plant step (``plant_dt_s``, 2 ms; the twin's RK4 step is
-5 ms), split at the reversals of q1 as the twin splits them, with the passive-joint damping
+2.5 ms), split at the reversals of q1 as the twin splits them, with the passive-joint damping
 ``joint_damping_n_m_s`` of sim_node (0.002 N m s/rad, batwing_sim config/sim.yaml, = Table I's c_v
 as read in MODEL.md). The
 shoulder torque ``lambda_1`` comes from the full KKT system (:func:`batwing_sim.fast.solve_full`).
