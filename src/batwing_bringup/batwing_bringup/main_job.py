@@ -1,27 +1,31 @@
 """batwing-run: the whole graph for a set time, then the bag and its offline analysis report.
 
-    batwing-run [--duration S] [--port DEV] [--out DIR] [--no-report]
+    batwing-run [--duration S] [--port DEV] [--out DIR] [--domain N] [--no-report]
 
 starts, each as its own process (the installed executables, as ``ros2 run`` would, each with
 ``--ros-args --params-file <share>/config/<file>.yaml``): recorder_node, driver_node (the
 hardware-free rig unless ``--port`` names a board), sim_node, analysis_node and flap_profile
-(the flap-command profile of config/main_job.yaml). It prints a progress line every second
-(time, commanded and measured frequency, rig samples, rig link state, messages recorded), stops
-``--duration`` seconds after the graph is ready (the first flap command, sent once the driver's
-link is up and the twin listens) or on Ctrl-C (SIGINT to every child, a wait, SIGKILL for
-stragglers), and leaves ``<out>/<timestamp>/bag`` (rosbag2, MCAP) and
-``<out>/<timestamp>/report`` (batwing-analyze figures and analysis.json, plus
-summary.txt/summary.json; the summary is also printed).
+(the flap-command profile of config/main_job.yaml). Before starting anything it listens on its
+ROS domain for ``domain_probe_s`` and refuses (one line) if another batwing graph is there. It
+prints a progress line every second (time, commanded and measured frequency, rig samples, rig
+link state, messages recorded), stops ``--duration`` seconds after the graph is ready (the
+first flap command, sent once the driver's link is up and the twin listens), on Ctrl-C, SIGTERM
+or SIGHUP (SIGINT to every child, a wait, SIGKILL for stragglers), or at a fault: a node exits,
+the rig link never comes up, the recorder reports ERROR. It leaves ``<out>/<timestamp>/bag``
+(rosbag2, MCAP) and ``<out>/<timestamp>/report`` (batwing-analyze figures and analysis.json,
+plus summary.txt/summary.json; the summary is also printed). Every node is tied to batwing-run
+(:mod:`batwing_common.lifeline`): killed by SIGKILL, it takes them with it (SIGTERM each: the
+driver stops the motors, the recorder closes the bag).
 
-Exit status: 0 on a complete run, 1 if a node failed or the bag is missing, 2 on bad arguments.
+Exit status: 0 on a complete run, 1 on a problem (a PROBLEM line each) or a refused start,
+2 on bad arguments (``--out`` unusable included).
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from datetime import datetime
-import json
 import os
 from pathlib import Path
 import signal
@@ -31,143 +35,14 @@ import threading
 import time
 from typing import Any, Sequence
 
-import yaml
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
-
-
-class JobError(RuntimeError):
-    """The job cannot start or complete (names the missing executable, file or node)."""
+from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tests, tools)
+    EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, Child, JobConfig, JobError, NodeSpec,
+    bag_summary, default_domain_id, find_executable, find_params_file, find_share,
+    format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,
+    refusal, stop_children, summary_files, write_files)
 
 
-# --- locating installed things (AMENT_PREFIX_PATH, as ros2 run does) -----------------------
-def prefixes() -> list[Path]:
-    return [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-
-
-def find_executable(package: str, name: str) -> Path:
-    """``<prefix>/lib/<package>/<name>`` for the first prefix that has it."""
-    for prefix in prefixes():
-        path = prefix / 'lib' / package / name
-        if path.is_file() and os.access(path, os.X_OK):
-            return path
-    raise JobError(f'executable {package}/{name} not found under AMENT_PREFIX_PATH '
-                   f'(build the workspace and source scripts/env.sh)')
-
-
-def find_share(package: str) -> Path | None:
-    for prefix in prefixes():
-        path = prefix / 'share' / package
-        if path.is_dir():
-            return path
-    return None
-
-
-def find_params_file(package: str, node: str) -> Path | None:
-    """The YAML file in ``share/<package>/config`` with a section for ``node``."""
-    share = find_share(package)
-    if share is None or not (share / 'config').is_dir():
-        return None
-    candidates = sorted((share / 'config').glob('*.yaml'))
-    short = node.removesuffix('_node')
-    candidates.sort(key=lambda p: (p.stem not in (node, short), p.name))
-    for path in candidates:
-        try:
-            doc = yaml.safe_load(path.read_text()) or {}
-        except (OSError, yaml.YAMLError):
-            continue
-        if isinstance(doc, dict) and (node in doc or f'/{node}' in doc):
-            section = doc.get(node, doc.get(f'/{node}'))
-            if isinstance(section, dict) and 'ros__parameters' in section:
-                return path
-    return None
-
-
-# --- configuration ----------------------------------------------------------------------
-@dataclass(frozen=True)
-class NodeSpec:
-    package: str
-    executable: str
-    name: str
-
-
-@dataclass(frozen=True)
-class JobConfig:
-    duration_s: float = 15.0
-    stop_timeout_s: float = 10.0
-    progress_period_s: float = 1.0
-    startup_timeout_s: float = 120.0
-    nodes: tuple[NodeSpec, ...] = ()
-    config_file: Path | None = None
-
-    @classmethod
-    def load(cls, path: Path | None) -> JobConfig:
-        if path is None:
-            share = find_share('batwing_bringup')
-            path = share / 'config' / 'main_job.yaml' if share else None
-        if path is None or not path.is_file():
-            raise JobError(f'main job configuration {path} not found')
-        doc = yaml.safe_load(path.read_text()) or {}
-        job = (doc.get('batwing_run') or {}).get('ros__parameters') or {}
-        nodes = []
-        for entry in job.get('nodes', []):
-            pkg, _, exe = str(entry).partition('/')
-            if not pkg or not exe:
-                raise JobError(f'{path}: batwing_run.nodes entry {entry!r} is not '
-                               f'package/executable')
-            nodes.append(NodeSpec(pkg, exe, exe))
-        if not nodes:
-            raise JobError(f'{path}: batwing_run.nodes is empty')
-        return cls(float(job.get('duration_s', 15.0)), float(job.get('stop_timeout_s', 10.0)),
-                   float(job.get('progress_period_s', 1.0)),
-                   float(job.get('startup_timeout_s', 120.0)), tuple(nodes), path)
-
-
-# --- child processes ------------------------------------------------------------------------
-@dataclass
-class Child:
-    spec: NodeSpec
-    cmd: list[str]
-    log_path: Path
-    proc: subprocess.Popen | None = None
-    params_file: Path | None = None
-    returncode: int | None = None
-    killed: bool = False
-    _log: Any = field(default=None, repr=False)
-
-    def start(self, env: dict[str, str]) -> None:
-        self._log = self.log_path.open('wb')
-        self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def signal(self, sig: int) -> None:
-        """SIGINT/SIGTERM to the node only (it stops what it started, e.g. the driver its
-        hardware-free rig, as under ros2 launch); SIGKILL to its whole process group."""
-        if not self.alive():
-            return
-        try:
-            if sig == signal.SIGKILL:
-                os.killpg(self.proc.pid, sig)
-            else:
-                self.proc.send_signal(sig)
-        except ProcessLookupError:
-            pass
-
-    def finish(self) -> None:
-        if self.proc is not None:
-            self.returncode = self.proc.poll()
-        if self._log is not None:
-            self._log.close()
-
-    def tail(self, n: int = 15) -> str:
-        try:
-            return '\n'.join(self.log_path.read_text(errors='replace').splitlines()[-n:])
-        except OSError:
-            return ''
+LINK_GRACE_S = 3.0    # [s] after the first flap command for a RigStatus with the link UP
 
 
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
@@ -206,28 +81,6 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
     return children
 
 
-def stop_children(children: Sequence[Child], timeout_s: float,
-                  first: Sequence[str] = ('flap_profile',)) -> None:
-    """SIGINT every child (the command source first), wait, SIGKILL stragglers."""
-    for c in children:
-        if c.spec.name in first:
-            c.signal(signal.SIGINT)
-    for c in children:
-        if c.spec.name not in first:
-            c.signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout_s
-    for c in children:
-        if c.proc is None:
-            continue
-        try:
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            c.signal(signal.SIGKILL)
-            c.killed = True
-            c.proc.wait(timeout=5)
-        c.finish()
-
-
 # --- progress (the job's own node) ---------------------------------------------------------
 class Progress:
     """Subscribes to rig status, flap commands and diagnostics; formats one line."""
@@ -244,11 +97,13 @@ class Progress:
         self.node = Node('batwing_run')
         self.expected = list(expected_nodes)
         self.rig: Any = None
+        self.link_up_seen = False
         self.command: Any = None
         self.command_at: float | None = None
         self.recorder: dict[str, str] = {}
-        self.node.create_subscription(RigStatus, '/batwing/rig_status',
-                                      lambda m: setattr(self, 'rig', m), STATUS)
+        self.recorder_level: int | None = None
+        self.recorder_message = ''
+        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status, STATUS)
         self.node.create_subscription(FlapCommand, '/batwing/flap_command', self._on_command,
                                       COMMANDS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
@@ -256,6 +111,7 @@ class Progress:
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self._stop = threading.Event()
+        self.spin_error: str | None = None
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
@@ -263,17 +119,40 @@ class Progress:
         while not self._stop.is_set():
             try:
                 self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 (shutting down)
-                break
+            except Exception as exc:  # noqa: BLE001
+                if self._stop.is_set() or not self.node.context.ok():
+                    break                      # shutting down
+                if self.spin_error is None:    # a callback's bug: say it once, go on
+                    self.spin_error = repr(exc)
+                    print(f'batwing-run: progress callback failed: {exc!r}', file=sys.stderr,
+                          flush=True)
+
+    def _on_status(self, msg: Any) -> None:
+        self.rig = msg
+        if msg.link_state == LINK_UP:
+            self.link_up_seen = True
 
     def _on_command(self, msg: Any) -> None:
         self.command = msg
         if self.command_at is None:
             self.command_at = time.monotonic()
 
+    def node_names(self) -> list[str]:
+        """Every node name on the domain (this job's own batwing_run included)."""
+        return list(self.node.get_node_names())
+
+    def other_graph(self, window_s: float, stop: threading.Event) -> list[str]:
+        """Listen ``window_s`` for discovery; the batwing nodes of another graph (as soon as
+        one is seen), or an empty list."""
+        deadline = time.monotonic() + window_s
+        while True:
+            others = other_graph(self.node_names())
+            if others or time.monotonic() >= deadline or stop.wait(0.1):
+                return others
+
     def nodes_seen(self) -> str:
         try:
-            names = set(self.node.get_node_names())
+            names = set(self.node_names())
         except Exception:  # noqa: BLE001
             return '?'
         return ', '.join(f'{n}{"" if n in names else " (not yet)"}' for n in self.expected)
@@ -282,6 +161,9 @@ class Progress:
         for st in msg.status:
             if st.name == 'recorder_node':
                 self.recorder = {kv.key: kv.value for kv in st.values}
+                level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
+                if self.recorder_level is None or level >= self.recorder_level:
+                    self.recorder_level, self.recorder_message = level, st.message
 
     def line(self, t_s: float, duration_s: float) -> str:
         cmd = self.command
@@ -308,36 +190,6 @@ class Progress:
         rclpy.try_shutdown()
 
 
-# --- the bag, the report, the summary ----------------------------------------------------------
-def topic_rates(bag: Path) -> dict[str, tuple[int, float | None]]:
-    """Per topic: message count and mean rate over its own span (first to last message)."""
-    from rosbags.rosbag2 import Reader
-    spans: dict[str, list[int]] = {}
-    with Reader(bag) as reader:
-        for conn, t_ns, _ in reader.messages():
-            s = spans.setdefault(conn.topic, [t_ns, t_ns, 0])
-            s[0], s[1], s[2] = min(s[0], t_ns), max(s[1], t_ns), s[2] + 1
-    return {name: (n, (n - 1) / ((t1 - t0) / 1e9) if n > 1 and t1 > t0 else None)
-            for name, (t0, t1, n) in spans.items()}
-
-
-def bag_summary(bag: Path) -> dict[str, Any]:
-    """Counts, rates (over each topic's span) and size of the bag."""
-    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-    duration = meta['duration']['nanoseconds'] / 1e9
-    rates = topic_rates(bag)
-    topics = {}
-    for t in meta['topics_with_message_count']:
-        name = t['topic_metadata']['name']
-        rate = rates.get(name, (0, None))[1]
-        topics[name] = {'type': t['topic_metadata']['type'], 'count': t['message_count'],
-                        'rate_hz': round(rate, 2) if rate else None}
-    size = sum(f.stat().st_size for f in bag.iterdir() if f.is_file())
-    return {'path': str(bag), 'duration_s': round(duration, 3),
-            'message_count': meta['message_count'], 'size_bytes': size, 'topics': topics,
-            'custom_data_keys': sorted((meta.get('custom_data') or {}).keys())}
-
-
 def run_report(bag: Path, report: Path, env: dict[str, str]) -> tuple[int, str]:
     """batwing-analyze BAG --out REPORT; (exit status, output)."""
     try:
@@ -352,26 +204,20 @@ def run_report(bag: Path, report: Path, env: dict[str, str]) -> tuple[int, str]:
     return out.returncode, (out.stdout + out.stderr).strip()
 
 
-def format_summary(doc: dict[str, Any]) -> str:
-    lines = [f"batwing-run {doc['status']}: {doc['run_dir']}",
-             f"  ran {doc['ran_s']:.1f} s (asked {doc['duration_s']:.1f} s), stopped in "
-             f"{doc['stop_s']:.2f} s; nodes: " + ', '.join(
-                 f"{n['name']}={n['returncode']}" + (' (killed)' if n['killed'] else '')
-                 for n in doc['nodes'])]
-    bag = doc.get('bag')
-    if bag:
-        lines.append(f"  bag {bag['path']}: {bag['message_count']} messages, "
-                     f"{bag['duration_s']:.1f} s, {bag['size_bytes'] / 1e6:.2f} MB")
-        for name, t in sorted(bag['topics'].items()):
-            lines.append(f"    {name:38s} {t['count']:7d}  {t['rate_hz'] or 0:8.2f} Hz  "
-                         f"{t['type']}")
-    if doc.get('report'):
-        lines.append(f"  report {doc['report']} (batwing-analyze exit {doc['report_status']})")
-        for ln in (doc.get('report_output') or '').splitlines()[-8:]:
-            lines.append(f'    {ln}')
-    for problem in doc.get('problems', []):
-        lines.append(f'  PROBLEM: {problem}')
-    return '\n'.join(lines)
+class Console:
+    """stdout/stderr that outlive their terminal: after a hang-up (SIGHUP, EIO on write) or a
+    closed pipe the job goes on silently and its summary still lands in the report folder."""
+
+    def __init__(self) -> None:
+        self.gone = False
+
+    def say(self, text: str, err: bool = False) -> None:
+        if self.gone:
+            return
+        try:
+            print(text, file=sys.stderr if err else sys.stdout, flush=True)
+        except OSError:
+            self.gone = True
 
 
 # --- main ---------------------------------------------------------------------------------
@@ -383,6 +229,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='serial device of a board (default: the hardware-free rig)')
     ap.add_argument('--out', type=Path, default=Path('runs'),
                     help='directory for the run folders (default: ./runs)')
+    ap.add_argument('--domain', default=None, metavar='N',
+                    help='ROS_DOMAIN_ID for the job and its nodes (default: $ROS_DOMAIN_ID, '
+                    'else (42 + uid) %% 102, one per user of the machine)')
     ap.add_argument('--config', type=Path, default=None,
                     help='main job YAML (default: the installed config/main_job.yaml)')
     ap.add_argument('--frequency', type=float, default=None, metavar='HZ',
@@ -398,108 +247,104 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ap.error(f'--duration must be > 0, got {args.duration}')
     if args.frequency is not None and not 0 < args.frequency <= 50:
         ap.error(f'--frequency must be in (0, 50] Hz, got {args.frequency}')
+    try:
+        if args.domain is not None:
+            args.domain = parse_domain_id(args.domain, '--domain')
+        elif os.environ.get('ROS_DOMAIN_ID', '').strip():
+            args.domain = parse_domain_id(os.environ['ROS_DOMAIN_ID'].strip(), 'ROS_DOMAIN_ID')
+        else:
+            args.domain = default_domain_id()
+    except JobError as exc:
+        ap.error(str(exc))
     return args
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = parse_args(argv)
+def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
+    """The configuration, the run folder (created) and the children (not started)."""
+    cfg = JobConfig.load(args.config)
+    unknown = set(args.skip) - {n.name for n in cfg.nodes}
+    if unknown:
+        raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
+                       f'({[n.name for n in cfg.nodes]})')
+    cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
+    for spec in cfg.nodes:                       # a missing executable before any folder
+        find_executable(spec.package, spec.executable)
     try:
-        cfg = JobConfig.load(args.config)
-        duration = args.duration if args.duration is not None else cfg.duration_s
-        run_dir = (args.out / datetime.now().strftime('%Y%m%d-%H%M%S')).resolve()
-        suffix = 1
-        while run_dir.exists():
-            run_dir = run_dir.with_name(run_dir.name.split('.')[0] + f'.{suffix}')
-            suffix += 1
-        unknown = set(args.skip) - {n.name for n in cfg.nodes}
-        if unknown:
-            raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
-                           f'({[n.name for n in cfg.nodes]})')
-        cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
-        children = build_children(cfg, run_dir, args.port, args.frequency,
-                                  args.record_exclude)
+        run_dir = make_run_dir(args.out, datetime.now().strftime('%Y%m%d-%H%M%S'))
     except JobError as exc:
-        print(f'batwing-run: {exc}', file=sys.stderr)
-        return EXIT_FAILED
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env['PYTHONUNBUFFERED'] = '1'
-    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+        raise _UsageError(str(exc)) from None
+    children = build_children(cfg, run_dir, args.port, args.frequency, args.record_exclude)
+    return cfg, children, run_dir
 
-    stop = threading.Event()
 
-    def on_signal(signum: int, _frame: Any) -> None:
-        stop.set()
+class _UsageError(JobError):
+    """A bad argument found while planning (exit status 2)."""
 
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    problems: list[str] = []
-    print(f'batwing-run: {run_dir} (ROS_DOMAIN_ID={env.get("ROS_DOMAIN_ID", "0")}, '
-          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; rig: {args.port or "hardware-free"}; '
-          f'{duration:.0f} s; Ctrl-C stops)', flush=True)
-    progress = Progress([c.spec.name for c in children])
-    t_start: float | None = None
-    try:
-        for c in children:
-            c.start(env)
-            print(f'  started {c.spec.name} (pid {c.proc.pid})'
-                  + (f' with {c.params_file}' if c.params_file else ' (no params file)'),
-                  flush=True)
-        t_launch = time.monotonic()
-        t_start = None  # the run's clock starts with the first flap command (graph ready)
-        has_profile = any(c.spec.name == 'flap_profile' for c in children)
-        next_line = t_launch + cfg.progress_period_s
-        while not stop.is_set():
-            now = time.monotonic()
-            if t_start is None:
-                ready = (progress.command_at is not None if has_profile
-                         else now - t_launch >= 5.0)
-                if ready:
-                    t_start = now
-                    print(f'batwing-run: graph ready after {now - t_launch:.1f} s; running '
-                          f'{duration:.0f} s', flush=True)
-                elif now - t_launch > cfg.startup_timeout_s:
-                    problems.append(f'graph not ready (no flap command) after '
-                                    f'{cfg.startup_timeout_s:.0f} s; nodes seen: '
-                                    f'{progress.nodes_seen()}')
-                    break
-            elif now - t_start >= duration:
+
+def _remove_empty_run_dir(run_dir: Path) -> None:
+    for d in (run_dir / 'logs', run_dir):
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
+def _supervise(children: Sequence[Child], progress: Progress, cfg: JobConfig,
+               args: argparse.Namespace, duration: float, stop: threading.Event,
+               console: Console, problems: list[str]) -> float | None:
+    """Run the graph until the duration, a stop signal or a fault; the run's start time."""
+    t_launch = time.monotonic()
+    t_start = None  # the run's clock starts with the first flap command (graph ready)
+    has_profile = any(c.spec.name == 'flap_profile' for c in children)
+    has_driver = any(c.spec.name == 'driver_node' for c in children)
+    next_line = t_launch + cfg.progress_period_s
+    while not stop.is_set():
+        now = time.monotonic()
+        if t_start is None:
+            ready = (progress.command_at is not None if has_profile
+                     else now - t_launch >= 5.0)
+            if ready:
+                t_start = now
+                console.say(f'batwing-run: graph ready after {now - t_launch:.1f} s; running '
+                            f'{duration:.0f} s')
+            elif now - t_launch > cfg.startup_timeout_s:
+                problems.append(f'graph not ready (no flap command) after '
+                                f'{cfg.startup_timeout_s:.0f} s; nodes seen: '
+                                f'{progress.nodes_seen()}')
                 break
-            dead = [c for c in children if not c.alive()]
-            if dead:
-                for c in dead:
-                    problems.append(f'{c.spec.name} exited early with {c.proc.returncode}:\n'
-                                    f'{c.tail()}')
-                break
-            if now >= next_line:
-                if not args.quiet:
-                    if t_start is None:
-                        print(f'starting {now - t_launch:5.1f} s: nodes up '
-                              f'{progress.nodes_seen()}', flush=True)
-                    else:
-                        print(progress.line(now - t_start, duration), flush=True)
-                next_line += cfg.progress_period_s
-            stop.wait(min(0.1, max(0.0, next_line - now)))
-    finally:
-        ran = time.monotonic() - t_start if t_start is not None else 0.0
-        t_stop = time.monotonic()
-        print('batwing-run: stopping the graph', flush=True)
-        stop_children(children, cfg.stop_timeout_s)
-        stop_s = time.monotonic() - t_stop
-        progress.close()
-        for s, h in old.items():
-            signal.signal(s, h)
+        elif now - t_start >= duration:
+            break
+        if has_driver and not progress.link_up_seen and (
+                (t_start is not None and now - t_start > LINK_GRACE_S)
+                or now - t_launch > cfg.link_timeout_s):
+            # flap_profile starts once the link is up (or after its wait_timeout_s); the
+            # RigStatus that showed it the link UP may reach this node a little later
+            problems.append(link_problem(args.port, False, progress.rig))
+            break
+        rec = recorder_problem(progress.recorder_level, progress.recorder_message)
+        if rec:
+            problems.append(rec)
+            break
+        dead = [c for c in children if not c.alive()]
+        if dead:
+            for c in dead:
+                problems.append(f'{c.spec.name} exited early with {c.proc.returncode}:\n'
+                                f'{c.tail()}')
+            break
+        if now >= next_line:
+            if not args.quiet:
+                if t_start is None:
+                    console.say(f'starting {now - t_launch:5.1f} s: nodes up '
+                                f'{progress.nodes_seen()}')
+                else:
+                    console.say(progress.line(now - t_start, duration))
+            next_line += cfg.progress_period_s
+        stop.wait(min(0.1, max(0.0, next_line - now)))
+    return t_start
 
-    for c in children:
-        if c.killed:
-            problems.append(f'{c.spec.name} did not stop within {cfg.stop_timeout_s} s '
-                            f'(killed)')
-        elif c.returncode not in (0, None) and not any(c.spec.name in p for p in problems):
-            problems.append(f'{c.spec.name} exited with {c.returncode}:\n{c.tail()}')
-    doc: dict[str, Any] = {
-        'run_dir': str(run_dir), 'duration_s': duration, 'ran_s': round(ran, 2),
-        'stop_s': round(stop_s, 2), 'port': args.port or '',
-        'nodes': [{'name': c.spec.name, 'returncode': c.returncode, 'killed': c.killed,
-                   'log': str(c.log_path)} for c in children]}
+
+def _bag_and_report(run_dir: Path, args: argparse.Namespace, env: dict[str, str],
+                    doc: dict[str, Any], problems: list[str], link_up: bool) -> None:
     bag = run_dir / 'bag'
     if bag.is_dir() and not (bag / 'metadata.yaml').exists():
         from batwing_bringup.recover import recover_bag
@@ -508,25 +353,113 @@ def main(argv: Sequence[str] | None = None) -> int:
             problems.append('the recorder did not close the bag; recovered it')
         except Exception as exc:  # noqa: BLE001
             problems.append(f'bag not recoverable: {exc}')
-    if (bag / 'metadata.yaml').exists():
-        doc['bag'] = bag_summary(bag)
-        if not args.no_report:
-            report = run_dir / 'report'
-            status, output = run_report(bag, report, env)
-            doc.update(report=str(report), report_status=status, report_output=output)
-            if status != 0:
-                problems.append(f'batwing-analyze failed ({status})')
-    else:
+    if not (bag / 'metadata.yaml').exists():
         problems.append(f'no bag at {bag}')
+        return
+    try:
+        doc['bag'] = bag_summary(bag)
+    except Exception as exc:  # noqa: BLE001 (a bag cut short by a full disk)
+        problems.append(f'bag {bag} not readable: {exc}')
+        return
+    if args.no_report:
+        return
+    if not link_up:
+        doc.setdefault('notes', []).append('no offline report: no rig data')
+        return
+    report = run_dir / 'report'
+    status, output = run_report(bag, report, env)
+    doc.update(report=str(report), report_status=status, report_output=output)
+    if status != 0:
+        problems.append(f'batwing-analyze failed ({status})')
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parse_args(argv)
+    console = Console()
+    try:
+        cfg, children, run_dir = _plan(args)
+    except _UsageError as exc:
+        console.say(f'batwing-run: {exc}', err=True)
+        return EXIT_USAGE
+    except JobError as exc:
+        console.say(f'batwing-run: {exc}', err=True)
+        return EXIT_FAILED
+    duration = args.duration if args.duration is not None else cfg.duration_s
+    os.environ['ROS_DOMAIN_ID'] = str(args.domain)      # this job's node and its children
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env = dict(os.environ)
+    env['PYTHONUNBUFFERED'] = '1'
+    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
+
+    stop = threading.Event()
+    stopped_by: list[str] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if not stopped_by:
+            stopped_by.append(signal.Signals(signum).name)
+        stop.set()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM,
+                                                     signal.SIGHUP)}
+    problems: list[str] = []
+    console.say(f'batwing-run: {run_dir} (ROS_DOMAIN_ID={args.domain}, '
+                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; rig: {args.port or "hardware-free"}; '
+                f'{duration:.0f} s; Ctrl-C stops)')
+    progress = Progress([c.spec.name for c in children])
+    others = progress.other_graph(cfg.domain_probe_s, stop)
+    if others or stop.is_set():
+        progress.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+        _remove_empty_run_dir(run_dir)
+        if others:
+            console.say(f'batwing-run: {refusal(args.domain, others)}', err=True)
+        return EXIT_FAILED
+    t_start: float | None = None
+    try:
+        for c in children:
+            c.start(env)
+            console.say(f'  started {c.spec.name} (pid {c.proc.pid})'
+                        + (f' with {c.params_file}' if c.params_file else ' (no params file)'))
+        t_start = _supervise(children, progress, cfg, args, duration, stop, console, problems)
+    finally:
+        ran = time.monotonic() - t_start if t_start is not None else 0.0
+        t_stop = time.monotonic()
+        console.say('batwing-run: stopping the graph')
+        stop_children(children, cfg.stop_timeout_s)
+        stop_s = time.monotonic() - t_stop
+        link_up = progress.link_up_seen or not any(c.spec.name == 'driver_node'
+                                                   for c in children)
+        rec = recorder_problem(progress.recorder_level, progress.recorder_message)
+        progress.close()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    if rec and rec not in problems:
+        problems.append(rec)
+    if not link_up and not any('rig link never came up' in p for p in problems):
+        problems.append(link_problem(args.port, False, None))
+    for c in children:
+        if c.killed:
+            problems.append(f'{c.spec.name} did not stop within {cfg.stop_timeout_s} s '
+                            f'(killed)')
+        elif c.returncode not in (0, None) and not any(c.spec.name in p for p in problems):
+            problems.append(f'{c.spec.name} exited with {c.returncode}:\n{c.tail()}')
+    doc: dict[str, Any] = {
+        'run_dir': str(run_dir), 'duration_s': duration, 'ran_s': round(ran, 2),
+        'stop_s': round(stop_s, 2), 'port': args.port or '', 'domain_id': args.domain,
+        'stopped_by': stopped_by[0] if stopped_by else '',
+        'nodes': [{'name': c.spec.name, 'returncode': c.returncode, 'killed': c.killed,
+                   'log': str(c.log_path)} for c in children]}
+    _bag_and_report(run_dir, args, env, doc, problems, link_up)
     doc['problems'] = problems
     doc['status'] = 'complete' if not problems else 'with problems'
     text = format_summary(doc)
-    report_dir = run_dir / 'report'
-    report_dir.mkdir(parents=True, exist_ok=True)
-    (report_dir / 'summary.txt').write_text(text + '\n')
-    (report_dir / 'summary.json').write_text(json.dumps(doc, indent=1))
-    print(text, flush=True)
-    return EXIT_OK if not problems else EXIT_FAILED
+    unsaved = write_files(run_dir / 'report', summary_files(doc, text))
+    for line in unsaved:
+        text += f'\n  PROBLEM: {line}'
+    console.say(text)
+    return EXIT_OK if not problems and not unsaved else EXIT_FAILED
 
 
 if __name__ == '__main__':

@@ -1,0 +1,358 @@
+"""The main job's graph without ROS: where things are installed, the job's configuration, the
+child processes and their supervision, the job's domain, its verdicts and its summary.
+
+batwing-run (:mod:`batwing_bringup.main_job`) wires these to its rclpy node; the launch file
+reads the same :class:`JobConfig` and :func:`find_params_file`. Everything here is plain Python
+with plain tests (src/batwing_bringup/test/test_bringup_graph.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import errno
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import time
+from typing import Any, Sequence
+
+import yaml
+
+from batwing_common import lifeline
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
+LINK_UP = 2
+DIAG_ERROR = 2      # diagnostic_msgs/DiagnosticStatus.ERROR
+
+# Node names of a batwing graph (the job's, the launch file's, the player's): another graph on
+# the job's domain is one where any of these already runs.
+BATWING_NODE_NAMES = frozenset({'batwing_run', 'recorder_node', 'driver_node', 'sim_node',
+                                'analysis_node', 'flap_profile', 'player_node'})
+DOMAIN_ID_MAX = 101       # Fast DDS on Linux: 0-101 (higher ones clash with ephemeral ports)
+
+
+class JobError(RuntimeError):
+    """The job cannot start or complete (names the missing executable, file or node)."""
+
+
+# --- locating installed things (AMENT_PREFIX_PATH, as ros2 run does) -----------------------
+def prefixes() -> list[Path]:
+    return [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+
+
+def find_executable(package: str, name: str) -> Path:
+    """``<prefix>/lib/<package>/<name>`` for the first prefix that has it."""
+    for prefix in prefixes():
+        path = prefix / 'lib' / package / name
+        if path.is_file() and os.access(path, os.X_OK):
+            return path
+    raise JobError(f'executable {package}/{name} not found under AMENT_PREFIX_PATH '
+                   f'(build the workspace and source scripts/env.sh)')
+
+
+def find_share(package: str) -> Path | None:
+    for prefix in prefixes():
+        path = prefix / 'share' / package
+        if path.is_dir():
+            return path
+    return None
+
+
+def find_params_file(package: str, node: str) -> Path | None:
+    """The YAML file in ``share/<package>/config`` with a section for ``node``."""
+    share = find_share(package)
+    if share is None or not (share / 'config').is_dir():
+        return None
+    candidates = sorted((share / 'config').glob('*.yaml'))
+    short = node.removesuffix('_node')
+    candidates.sort(key=lambda p: (p.stem not in (node, short), p.name))
+    for path in candidates:
+        try:
+            doc = yaml.safe_load(path.read_text()) or {}
+        except (OSError, yaml.YAMLError):
+            continue
+        if isinstance(doc, dict) and (node in doc or f'/{node}' in doc):
+            section = doc.get(node, doc.get(f'/{node}'))
+            if isinstance(section, dict) and 'ros__parameters' in section:
+                return path
+    return None
+
+
+# --- configuration ----------------------------------------------------------------------
+@dataclass(frozen=True)
+class NodeSpec:
+    package: str
+    executable: str
+    name: str
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    duration_s: float = 15.0
+    stop_timeout_s: float = 10.0
+    progress_period_s: float = 1.0
+    startup_timeout_s: float = 120.0
+    nodes: tuple[NodeSpec, ...] = ()
+    config_file: Path | None = None
+    domain_probe_s: float = 2.0
+    link_timeout_s: float = 60.0
+
+    @classmethod
+    def load(cls, path: Path | None) -> JobConfig:
+        if path is None:
+            share = find_share('batwing_bringup')
+            path = share / 'config' / 'main_job.yaml' if share else None
+        if path is None or not path.is_file():
+            raise JobError(f'main job configuration {path} not found')
+        doc = yaml.safe_load(path.read_text()) or {}
+        job = (doc.get('batwing_run') or {}).get('ros__parameters') or {}
+        nodes = []
+        for entry in job.get('nodes', []):
+            pkg, _, exe = str(entry).partition('/')
+            if not pkg or not exe:
+                raise JobError(f'{path}: batwing_run.nodes entry {entry!r} is not '
+                               f'package/executable')
+            nodes.append(NodeSpec(pkg, exe, exe))
+        if not nodes:
+            raise JobError(f'{path}: batwing_run.nodes is empty')
+        return cls(float(job.get('duration_s', 15.0)), float(job.get('stop_timeout_s', 10.0)),
+                   float(job.get('progress_period_s', 1.0)),
+                   float(job.get('startup_timeout_s', 120.0)), tuple(nodes), path,
+                   float(job.get('domain_probe_s', 2.0)),
+                   float(job.get('link_timeout_s', 60.0)))
+
+
+# --- the domain ---------------------------------------------------------------------------
+def default_domain_id(uid: int | None = None) -> int:
+    """The job's ROS_DOMAIN_ID when none is set: ``(42 + uid) % 102``, one per user of a machine
+    (root: 42 as before; uids 1000, 1001, ...: 22, 23, ...; two uids share one only when
+    they are a multiple of 102 apart)."""
+    return (42 + (os.getuid() if uid is None else uid)) % (DOMAIN_ID_MAX + 1)
+
+
+def parse_domain_id(text: str, what: str) -> int:
+    """A ROS_DOMAIN_ID from ``text``; JobError naming ``what`` and the value if it is none."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= DOMAIN_ID_MAX:
+        raise JobError(f'{what}={text!r}: a ROS domain id is an integer in 0..{DOMAIN_ID_MAX}')
+    return value
+
+
+def other_graph(node_names: Sequence[str], own: str = 'batwing_run') -> list[str]:
+    """The batwing nodes in ``node_names`` (a domain's node list, with this job's own ``own``
+    node in it once) that belong to another graph; empty if there is none."""
+    others = sorted({n for n in node_names if n in BATWING_NODE_NAMES and n != own})
+    if list(node_names).count(own) > 1:
+        others.insert(0, own)
+    return others
+
+
+def refusal(domain: int, others: Sequence[str]) -> str:
+    """The one line batwing-run refuses to start with when ``others`` run on ``domain``."""
+    alt = (domain + 1) % (DOMAIN_ID_MAX + 1)
+    return (f'another batwing graph is on ROS_DOMAIN_ID={domain} ({", ".join(others)}): its '
+            f'driver would follow this job\'s commands; stop it, or pick another domain: '
+            f'ROS_DOMAIN_ID={alt} ./run.sh or batwing-run --domain {alt}')
+
+
+# --- the output folder ---------------------------------------------------------------------
+def make_run_dir(out: Path, stamp: str) -> Path:
+    """Create ``out/<stamp>`` (``.1``, ``.2``, ... if taken); JobError naming the path if
+    ``out`` is a file, read-only or otherwise unusable."""
+    out = Path(out)
+    run_dir = (out / stamp).absolute()
+    suffix = 1
+    while run_dir.exists():
+        run_dir = run_dir.with_name(f'{stamp}.{suffix}')
+        suffix += 1
+    try:
+        run_dir.mkdir(parents=True)
+        (run_dir / 'logs').mkdir()
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if exc.errno in (errno.EEXIST, errno.ENOTDIR) or (out.exists() and not out.is_dir()):
+            reason = 'not a directory'
+        raise JobError(f'--out {out}: cannot create {run_dir} ({reason})') from None
+    return run_dir
+
+
+# --- child processes ------------------------------------------------------------------------
+@dataclass
+class Child:
+    spec: NodeSpec
+    cmd: list[str]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    params_file: Path | None = None
+    returncode: int | None = None
+    killed: bool = False
+    _log: Any = field(default=None, repr=False)
+
+    def start(self, env: dict[str, str]) -> None:
+        """Start the node in its own session, tied to this process (call from the main thread:
+        the kernel sends SIGTERM to the child when the thread that started it exits, so a
+        batwing-run killed by SIGKILL takes its nodes with it and the driver stops the motors)."""
+        self._log = self.log_path.open('wb')
+        self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._log,
+                                     stderr=subprocess.STDOUT, start_new_session=True,
+                                     preexec_fn=lifeline.preexec(signal.SIGTERM))
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        """SIGINT/SIGTERM to the node only (it stops what it started, e.g. the driver its
+        hardware-free rig, as under ros2 launch); SIGKILL to its whole process group."""
+        if not self.alive():
+            return
+        try:
+            if sig == signal.SIGKILL:
+                os.killpg(self.proc.pid, sig)
+            else:
+                self.proc.send_signal(sig)
+        except ProcessLookupError:
+            pass
+
+    def finish(self) -> None:
+        if self.proc is not None:
+            self.returncode = self.proc.poll()
+        if self._log is not None:
+            try:
+                self._log.close()
+            except OSError:      # a full disk: what could not be flushed is lost
+                pass
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            return '\n'.join(self.log_path.read_text(errors='replace').splitlines()[-n:])
+        except OSError:
+            return ''
+
+
+def stop_children(children: Sequence[Child], timeout_s: float,
+                  first: Sequence[str] = ('flap_profile',)) -> None:
+    """SIGINT every child (the command source first), wait, SIGKILL stragglers."""
+    for c in children:
+        if c.spec.name in first:
+            c.signal(signal.SIGINT)
+    for c in children:
+        if c.spec.name not in first:
+            c.signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    for c in children:
+        if c.proc is None:
+            continue
+        try:
+            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.signal(signal.SIGKILL)
+            c.killed = True
+            c.proc.wait(timeout=5)
+        c.finish()
+
+
+# --- verdicts: what the job saw, judged (one PROBLEM line each) ------------------------------
+def link_problem(port: str | None, link_up_seen: bool, last_status: Any) -> str | None:
+    """A problem when the rig link never came up (a wrong ``--port``: no rig data)."""
+    if link_up_seen:
+        return None
+    where = port or 'the hardware-free rig'
+    if last_status is None:
+        seen = 'no RigStatus from driver_node'
+    else:
+        seen = f'link {LINK_NAMES.get(last_status.link_state, last_status.link_state)}'
+        if getattr(last_status, 'last_error', ''):
+            seen += f": {last_status.last_error}"
+    return f'the rig link never came up on {where} ({seen}); no rig data recorded'
+
+
+def recorder_problem(level: int | None, message: str) -> str | None:
+    """A problem when recorder_node reports ERROR on /diagnostics (e.g. 'write failed: ...')."""
+    if level is None or level < DIAG_ERROR:
+        return None
+    return f'recorder_node reports ERROR: {message or "(no message)"}'
+
+
+# --- the bag, the summary ---------------------------------------------------------------------
+def topic_rates(bag: Path) -> dict[str, tuple[int, float | None]]:
+    """Per topic: message count and mean rate over its own span (first to last message)."""
+    from rosbags.rosbag2 import Reader
+    spans: dict[str, list[int]] = {}
+    with Reader(bag) as reader:
+        for conn, t_ns, _ in reader.messages():
+            s = spans.setdefault(conn.topic, [t_ns, t_ns, 0])
+            s[0], s[1], s[2] = min(s[0], t_ns), max(s[1], t_ns), s[2] + 1
+    return {name: (n, (n - 1) / ((t1 - t0) / 1e9) if n > 1 and t1 > t0 else None)
+            for name, (t0, t1, n) in spans.items()}
+
+
+def bag_summary(bag: Path) -> dict[str, Any]:
+    """Counts, rates (over each topic's span) and size of the bag."""
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    duration = meta['duration']['nanoseconds'] / 1e9
+    rates = topic_rates(bag)
+    topics = {}
+    for t in meta['topics_with_message_count']:
+        name = t['topic_metadata']['name']
+        rate = rates.get(name, (0, None))[1]
+        topics[name] = {'type': t['topic_metadata']['type'], 'count': t['message_count'],
+                        'rate_hz': round(rate, 2) if rate else None}
+    size = sum(f.stat().st_size for f in bag.iterdir() if f.is_file())
+    return {'path': str(bag), 'duration_s': round(duration, 3),
+            'message_count': meta['message_count'], 'size_bytes': size, 'topics': topics,
+            'custom_data_keys': sorted((meta.get('custom_data') or {}).keys())}
+
+
+def format_summary(doc: dict[str, Any]) -> str:
+    lines = [f"batwing-run {doc['status']}: {doc['run_dir']}",
+             f"  ran {doc['ran_s']:.1f} s (asked {doc['duration_s']:.1f} s), stopped in "
+             f"{doc['stop_s']:.2f} s; nodes: " + ', '.join(
+                 f"{n['name']}={n['returncode']}" + (' (killed)' if n['killed'] else '')
+                 for n in doc['nodes'])]
+    if doc.get('stopped_by'):
+        lines.append(f"  stopped early by {doc['stopped_by']}")
+    bag = doc.get('bag')
+    if bag:
+        lines.append(f"  bag {bag['path']}: {bag['message_count']} messages, "
+                     f"{bag['duration_s']:.1f} s, {bag['size_bytes'] / 1e6:.2f} MB")
+        for name, t in sorted(bag['topics'].items()):
+            lines.append(f"    {name:38s} {t['count']:7d}  {t['rate_hz'] or 0:8.2f} Hz  "
+                         f"{t['type']}")
+    if doc.get('report'):
+        lines.append(f"  report {doc['report']} (batwing-analyze exit {doc['report_status']})")
+        for ln in (doc.get('report_output') or '').splitlines()[-8:]:
+            lines.append(f'    {ln}')
+    for note in doc.get('notes', []):
+        lines.append(f'  note: {note}')
+    for problem in doc.get('problems', []):
+        lines.append(f'  PROBLEM: {problem}')
+    return '\n'.join(lines)
+
+
+def write_files(directory: Path, files: dict[str, str]) -> list[str]:
+    """Write each ``name -> text`` into ``directory``; one line per file that could not be
+    written (a full disk, a read-only folder), never an exception."""
+    failed = []
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return [f'could not write {directory} ({exc.strerror or exc}): '
+                f'{", ".join(files)} not saved']
+    for name, text in files.items():
+        path = directory / name
+        try:
+            with path.open('w', encoding='utf-8') as fh:
+                fh.write(text)
+        except OSError as exc:
+            failed.append(f'could not write {path} ({exc.strerror or exc})')
+    return failed
+
+
+def summary_files(doc: dict[str, Any], text: str) -> dict[str, str]:
+    return {'summary.txt': text + '\n', 'summary.json': json.dumps(doc, indent=1)}
