@@ -36,11 +36,72 @@ def test_launch_file_compiles_and_uses_only_launch_and_batwing_bringup() -> None
     assert 'JobConfig.load' in src and 'find_params_file' in src
     args = {n.args[0].value for n in ast.walk(tree) if isinstance(n, ast.Call)
             and getattr(n.func, 'id', '') == 'DeclareLaunchArgument'}
-    assert {'port', 'bag', 'record', 'use_sim'} <= args
+    assert {'port', 'bag', 'record', 'use_sim', 'profile'} <= args
+
+
+class _Stub:
+    """Stands in for a launch / launch_ros class: keeps its arguments."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        self.args, self.kwargs = args, kwargs
+
+
+class _LaunchConfiguration(_Stub):
+    def perform(self, context: dict[str, str]) -> str:
+        return context[self.args[0]]
+
+
+def _launch_nodes(monkeypatch, **overrides: str) -> list[dict]:
+    """Run the launch file's own code against stand-ins of the launch API (launch is not
+    installed here): the Node actions it returns for the given launch arguments."""
+    import importlib.util
+    import types
+    mods = {'launch': {'LaunchDescription': _Stub},
+            'launch.actions': {'DeclareLaunchArgument': _Stub, 'OpaqueFunction': _Stub},
+            'launch.substitutions': {'LaunchConfiguration': _LaunchConfiguration},
+            'launch_ros': {}, 'launch_ros.actions': {'Node': _Stub}}
+    for name, attrs in mods.items():
+        mod = types.ModuleType(name)
+        mod.__dict__.update(attrs)
+        monkeypatch.setitem(sys.modules, name, mod)
+    spec = importlib.util.spec_from_file_location('batwing_launch_under_test', LAUNCH)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    entities = module.generate_launch_description().args[0]
+    context = {e.args[0]: e.kwargs['default_value'] for e in entities if 'default_value'
+               in e.kwargs}
+    unknown = set(overrides) - set(context)
+    assert not unknown, f'no launch arguments {unknown}'
+    context.update(overrides)
+    opaque = [e for e in entities if 'function' in e.kwargs]
+    assert len(opaque) == 1
+    return [node.kwargs for node in opaque[0].kwargs['function'](context)]
+
+
+def test_launch_starts_flap_profile_only_when_asked(monkeypatch) -> None:
+    default = _launch_nodes(monkeypatch)
+    assert [n['executable'] for n in default] == ['recorder_node', 'driver_node', 'sim_node',
+                                                  'analysis_node']
+    asked = _launch_nodes(monkeypatch, profile='true')
+    assert [n['executable'] for n in asked][-1] == 'flap_profile'
+    waited = [p for p in asked[-1]['parameters'] if isinstance(p, dict)]
+    assert waited == [{'wait_for_nodes': ['driver_node', 'sim_node']}]
+    assert [n['executable'] for n in _launch_nodes(monkeypatch, profile='true', use_sim='false',
+                                                   record='false')] == \
+        ['driver_node', 'analysis_node', 'flap_profile']
+
+
+def test_launch_passes_the_port_and_gives_no_node_a_name_remap(monkeypatch) -> None:
+    """name= becomes a __node:= remap that renames every node of a process: recorder_node's
+    drain node would show up as a second /recorder_node (issue 10, item 13)."""
+    nodes = _launch_nodes(monkeypatch, port='/dev/ttyACM0', profile='true')
+    assert all('name' not in n for n in nodes)
+    driver = next(n for n in nodes if n['executable'] == 'driver_node')
+    assert {'port': '/dev/ttyACM0'} in driver['parameters']
 
 
 def test_main_job_nodes_are_installed_with_their_params_files() -> None:
-    from batwing_bringup.main_job import JobConfig, find_params_file
+    from batwing_bringup.graph import JobConfig, find_params_file
     job = JobConfig.load(None)
     names = [n.name for n in job.nodes]
     assert names == ['recorder_node', 'driver_node', 'sim_node', 'analysis_node',

@@ -31,7 +31,8 @@ DIAG_ERROR = 2      # diagnostic_msgs/DiagnosticStatus.ERROR
 # the job's domain is one where any of these already runs.
 BATWING_NODE_NAMES = frozenset({'batwing_run', 'recorder_node', 'driver_node', 'sim_node',
                                 'analysis_node', 'flap_profile', 'player_node'})
-DOMAIN_ID_MAX = 101       # Fast DDS on Linux: 0-101 (higher ones clash with ephemeral ports)
+DOMAIN_ID_MAX = 101       # defaults stay in 0-101 (above, Fast DDS's ports may meet the
+DOMAIN_ID_LIMIT = 232     # ephemeral ones on Linux); 232: the highest its port scheme allows
 
 
 class JobError(RuntimeError):
@@ -139,8 +140,9 @@ def parse_domain_id(text: str, what: str) -> int:
         value = int(text)
     except ValueError:
         value = -1
-    if not 0 <= value <= DOMAIN_ID_MAX:
-        raise JobError(f'{what}={text!r}: a ROS domain id is an integer in 0..{DOMAIN_ID_MAX}')
+    if not 0 <= value <= DOMAIN_ID_LIMIT:
+        raise JobError(f'{what}={text!r}: a ROS domain id is an integer in '
+                       f'0..{DOMAIN_ID_LIMIT} (0..{DOMAIN_ID_MAX} on every host)')
     return value
 
 

@@ -1,11 +1,17 @@
 """The batwing graph on a ROS 2 Jazzy install: ``ros2 launch batwing_bringup batwing.launch.py``.
 
 The same nodes and the same YAML parameter files as ``batwing-run`` (share/<pkg>/config/*.yaml,
-found the same way, see batwing_bringup.main_job.find_params_file): driver_node (the hardware-
+found the same way, see batwing_bringup.graph.find_params_file): driver_node (the hardware-
 free rig unless ``port:=/dev/ttyACM0``), sim_node, analysis_node, recorder_node (``bag:=DIR``;
 default rosbag2_<date>_<time> in the working directory) and flap_profile (the flap-command
-profile of config/main_job.yaml). ``record:=false`` leaves the recorder out; ``use_sim:=false``
-the twin. The offline report is then ``batwing-analyze <bag>``.
+profile of config/main_job.yaml) only with ``profile:=true``: by default nothing commands the
+rig until someone publishes /batwing/flap_command (batwing-run always starts the profile).
+``record:=false`` leaves the recorder out; ``use_sim:=false`` the twin. The offline report is
+then ``batwing-analyze <bag>``.
+
+The nodes keep the names their executables give them (no ``name=``): launch_ros turns ``name=``
+into a ``__node:=`` remap, which renames every node of the process, and recorder_node has two
+(its drain node would appear as a second /recorder_node).
 """
 
 from launch import LaunchDescription
@@ -15,15 +21,18 @@ from launch_ros.actions import Node
 
 
 def _nodes(context, *args, **kwargs):
-    from batwing_bringup.main_job import JobConfig, find_params_file
+    from batwing_bringup.graph import JobConfig, find_params_file
 
     job = JobConfig.load(None)
     port = LaunchConfiguration('port').perform(context)
     bag = LaunchConfiguration('bag').perform(context)
     record = LaunchConfiguration('record').perform(context).lower() in ('true', '1', 'yes')
     use_sim = LaunchConfiguration('use_sim').perform(context).lower() in ('true', '1', 'yes')
+    profile = LaunchConfiguration('profile').perform(context).lower() in ('true', '1', 'yes')
     actions = []
     for spec in job.nodes:
+        if spec.name == 'flap_profile' and not profile:
+            continue
         if spec.name == 'recorder_node' and not record:
             continue
         if spec.name == 'sim_node' and not use_sim:
@@ -46,7 +55,7 @@ def _nodes(context, *args, **kwargs):
             if bag:
                 extra['output'] = bag
             params.append(extra)
-        actions.append(Node(package=spec.package, executable=spec.executable, name=spec.name,
+        actions.append(Node(package=spec.package, executable=spec.executable,
                             parameters=params, output='screen', emulate_tty=True))
     return actions
 
@@ -60,5 +69,9 @@ def generate_launch_description():
                               description='bag directory to record into'),
         DeclareLaunchArgument('record', default_value='true', description='run recorder_node'),
         DeclareLaunchArgument('use_sim', default_value='true', description='run sim_node'),
+        DeclareLaunchArgument('profile', default_value='false',
+                              description='run flap_profile (the flap-command profile of '
+                                          'config/main_job.yaml); false: the rig stays still '
+                                          'until commanded'),
         OpaqueFunction(function=_nodes),
     ])

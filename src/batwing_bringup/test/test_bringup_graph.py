@@ -1,0 +1,93 @@
+"""batwing_bringup.graph: the main job's ROS-free parts (domain, refusal, verdicts, output)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from batwing_bringup import graph
+
+
+def test_default_domain_differs_per_user_and_stays_in_range() -> None:
+    ids = [graph.default_domain_id(uid) for uid in [0, *range(1000, 1101)]]
+    assert ids[0] == 42                               # root: the domain run.sh used to set
+    assert len(set(ids[1:])) == len(ids[1:])          # 101 consecutive users: no two share one
+    assert all(0 <= i <= graph.DOMAIN_ID_MAX for i in ids)
+    assert graph.default_domain_id(1000) != graph.default_domain_id(0)
+
+
+@pytest.mark.parametrize('text', ['x', '-1', '233', '1.5', ''])
+def test_bad_domain_ids_are_refused_naming_the_value(text: str) -> None:
+    with pytest.raises(graph.JobError, match=rf"--domain='{text}'.*0\.\.232"):
+        graph.parse_domain_id(text, '--domain')
+
+
+def test_good_domain_ids() -> None:
+    assert graph.parse_domain_id('0', 'x') == 0 and graph.parse_domain_id('232', 'x') == 232
+
+
+def test_other_graph_ignores_this_job_and_strangers() -> None:
+    assert graph.other_graph(['batwing_run', 'test_probe', '_batwing_topic']) == []
+    assert graph.other_graph(['batwing_run', 'driver_node', 'sim_node']) == \
+        ['driver_node', 'sim_node']
+    # another job still starting: its own batwing_run node is all there is
+    assert graph.other_graph(['batwing_run', 'batwing_run']) == ['batwing_run']
+
+
+def test_refusal_is_one_line_naming_the_domain_and_how_to_pick_another() -> None:
+    text = graph.refusal(42, ['driver_node', 'recorder_node'])
+    assert '\n' not in text
+    assert 'ROS_DOMAIN_ID=42 (driver_node, recorder_node)' in text
+    assert 'ROS_DOMAIN_ID=43 ./run.sh' in text and '--domain 43' in text
+    assert 'ROS_DOMAIN_ID=0 ' in graph.refusal(graph.DOMAIN_ID_MAX, ['sim_node'])
+
+
+def test_link_problem_only_when_the_link_never_came_up() -> None:
+    assert graph.link_problem('/dev/ttyACM0', True, None) is None
+    text = graph.link_problem('/dev/ttyACM9', False, SimpleNamespace(
+        link_state=0, last_error='cannot open /dev/ttyACM9: No such file or directory'))
+    assert text.startswith('the rig link never came up on /dev/ttyACM9 (link DOWN: cannot')
+    assert 'no RigStatus' in graph.link_problem(None, False, None)
+
+
+def test_recorder_problem_only_at_error() -> None:
+    assert graph.recorder_problem(None, '') is None
+    assert graph.recorder_problem(1, 'slow') is None
+    assert graph.recorder_problem(2, 'write failed: ENOSPC') == \
+        'recorder_node reports ERROR: write failed: ENOSPC'
+
+
+def test_make_run_dir_numbers_taken_names_and_names_bad_paths(tmp_path: Path) -> None:
+    first = graph.make_run_dir(tmp_path / 'runs', 'stamp')
+    second = graph.make_run_dir(tmp_path / 'runs', 'stamp')
+    assert first.name == 'stamp' and second.name == 'stamp.1' and (second / 'logs').is_dir()
+    a_file = tmp_path / 'f'
+    a_file.write_text('')
+    for bad in (a_file, a_file / 'sub'):
+        with pytest.raises(graph.JobError, match=rf'--out {bad}: cannot create .*not a direc'):
+            graph.make_run_dir(bad, 'stamp')
+
+
+def test_write_files_reports_instead_of_raising(tmp_path: Path) -> None:
+    assert graph.write_files(tmp_path / 'r', {'a.txt': 'x'}) == []
+    assert (tmp_path / 'r' / 'a.txt').read_text() == 'x'
+    blocker = tmp_path / 'blocker'
+    blocker.write_text('')
+    failed = graph.write_files(blocker, {'a.txt': 'x', 'b.json': '{}'})
+    assert len(failed) == 1 and 'could not write' in failed[0] and 'a.txt, b.json' in failed[0]
+    (tmp_path / 'r' / 'b.json').mkdir()            # a name taken by a folder: that file fails
+    failed = graph.write_files(tmp_path / 'r', {'a.txt': 'y', 'b.json': '{}'})
+    assert failed == [f'could not write {tmp_path / "r" / "b.json"} (Is a directory)']
+
+
+def test_format_summary_lists_problems_and_notes() -> None:
+    doc = {'status': 'with problems', 'run_dir': '/r', 'ran_s': 1.0, 'duration_s': 5.0,
+           'stop_s': 0.1, 'nodes': [{'name': 'driver_node', 'returncode': 0, 'killed': False}],
+           'stopped_by': 'SIGHUP', 'notes': ['no offline report: no rig data'],
+           'problems': ['the rig link never came up on /dev/x (link DOWN)']}
+    text = graph.format_summary(doc)
+    assert 'stopped early by SIGHUP' in text and 'note: no offline report' in text
+    assert [ln for ln in text.splitlines() if 'PROBLEM' in ln] == \
+        ['  PROBLEM: the rig link never came up on /dev/x (link DOWN)']
