@@ -8,5 +8,6 @@ set +u
 # shellcheck source=scripts/env.sh
 source scripts/env.sh
 set -u
-export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-42}"
+# ROS_DOMAIN_ID: yours if exported; else batwing-run takes one per user of the machine
+# ((42 + uid) % 102, printed in its first line) and refuses a domain with another batwing graph.
 exec batwing-run "$@"
