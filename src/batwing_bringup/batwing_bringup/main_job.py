@@ -200,7 +200,10 @@ def run_report(bag: Path, report: Path, env: dict[str, str]) -> tuple[int, str]:
     cmd = [str(exe), str(bag), '--out', str(report)]
     if params is not None:
         cmd += ['--params', str(params)]
-    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    try:
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return EXIT_FAILED, str(exc)
     return out.returncode, (out.stdout + out.stderr).strip()
 
 
@@ -412,16 +415,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         _remove_empty_run_dir(run_dir)
-        if others:
-            console.say(f'batwing-run: {refusal(args.domain, others)}', err=True)
+        console.say(f'batwing-run: {refusal(args.domain, others)}' if others else
+                    f'batwing-run: stopped by {stopped_by[0]} before starting', err=True)
         return EXIT_FAILED
     t_start: float | None = None
     try:
         for c in children:
-            c.start(env)
+            try:
+                c.start(env)
+            except OSError as exc:       # its log file on a full disk, an unusable executable
+                problems.append(f'cannot start {c.spec.name}: {exc}')
+                break
             console.say(f'  started {c.spec.name} (pid {c.proc.pid})'
                         + (f' with {c.params_file}' if c.params_file else ' (no params file)'))
-        t_start = _supervise(children, progress, cfg, args, duration, stop, console, problems)
+        if not problems:
+            t_start = _supervise(children, progress, cfg, args, duration, stop, console,
+                                 problems)
     finally:
         ran = time.monotonic() - t_start if t_start is not None else 0.0
         t_stop = time.monotonic()
