@@ -173,6 +173,37 @@ def test_sigkill_of_the_job_ends_every_node_and_the_motors_stop(jobs, rig, node_
                what='the rig reporting the motors off')
 
 
+def _descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (from /proc/<pid>/task/<tid>/children)."""
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        for task in Path(f'/proc/{p}/task').glob('*'):
+            try:
+                kids = {int(k) for k in (task / 'children').read_text().split()}
+            except OSError:
+                continue
+            todo += list(kids - found)
+            found |= kids
+    return found
+
+
+def test_sigkill_of_the_job_also_ends_the_drivers_own_rig(jobs, node_env, tmp_path):
+    """Without --port the driver starts the hardware-free rig itself: it goes too (the driver
+    first stops the motors, then its rig, so 3 s for the whole tree)."""
+    job = _start(jobs, ['--duration', '60', '--out', str(tmp_path / 'runs'), *LIGHT],
+                 node_env, tmp_path)
+    job.wait_for(r'graph ready after', 120.0)
+    tree = _descendants(job.proc.pid)
+    driver = job.child_pids()['driver_node']
+    assert _descendants(driver), 'the driver has no rig process'
+    os.kill(job.proc.pid, signal.SIGKILL)
+    job.proc.wait(5)
+    wait_until(lambda: not any(_alive(p) for p in tree) or None, 3.0,
+               what=f'every process of the killed job gone ({sorted(tree)})')
+
+
 def test_sighup_stops_the_graph_cleanly_with_the_terminal_gone(jobs, rig, node_env, tmp_path):
     job = _start(jobs, ['--port', rig.port, '--duration', '60', '--out', str(tmp_path / 'runs'),
                         *LIGHT], node_env, tmp_path, pty=True)
