@@ -295,6 +295,11 @@ def test_a_recorder_error_stops_the_job(jobs, rig, node_env, domain_id, tmp_path
     rclpy.init(context=context, domain_id=domain_id)
     node = rclpy.create_node('fault_injector', context=context)
     try:
+        # one node per name (issue 10, item 13: batwing-run passes no __node remap)
+        wanted = {'batwing_run', 'recorder_node', 'driver_node', 'flap_profile'}
+        names = wait_until(lambda: (lambda n: n if wanted <= set(n) else None)(
+            node.get_node_names()), 10.0, what=f'{wanted} on the domain')
+        assert sorted(n for n in names if names.count(n) > 1) == [], names
         pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
         msg = DiagnosticArray()
         msg.status = [DiagnosticStatus(level=DiagnosticStatus.ERROR, name='recorder_node',
