@@ -241,7 +241,7 @@ def test_a_second_job_on_the_domain_refuses_to_start(jobs, rig, node_env, domain
     assert first.wait(30.0) == 0, first.stdout()[-3000:]
 
 
-def test_domain_option_moves_the_job_and_its_nodes(jobs, node_env, domain_id, tmp_path):
+def test_domain_option_moves_the_job_and_its_nodes(jobs, rig, node_env, domain_id, tmp_path):
     """--domain N wins over $ROS_DOMAIN_ID (here not even a number) for the job and its nodes;
     a bad ROS_DOMAIN_ID without --domain is one line, exit 2."""
     env = dict(node_env, ROS_DOMAIN_ID='not-a-domain')
@@ -249,14 +249,13 @@ def test_domain_option_moves_the_job_and_its_nodes(jobs, node_env, domain_id, tm
     proc = subprocess.run([exe, '--duration', '1'], env=env, capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2 and "ROS_DOMAIN_ID='not-a-domain'" in proc.stderr
-    job = _start(jobs, ['--port', str(tmp_path / 'nothing'), '--domain', str(domain_id),
-                        '--duration', '1', '--out', str(tmp_path / 'runs'), *LIGHT],
-                 env, tmp_path)
-    job.wait_for(rf'ROS_DOMAIN_ID={domain_id},', 20.0)
-    # the job's own node sees its children: they are on its domain
-    job.wait_for(r'nodes up recorder_node, driver_node, flap_profile\n', 60.0)
-    job.proc.send_signal(signal.SIGINT)
-    job.wait(30.0)
+    job = _start(jobs, ['--port', rig.port, '--domain', str(domain_id), '--duration', '2',
+                        '--out', str(tmp_path / 'runs'), *LIGHT], env, tmp_path)
+    # complete: the job's node saw the profile's command and the driver's link UP, so the
+    # nodes are on its domain
+    assert job.wait(120.0) == 0, job.stdout()[-3000:] + job.stderr()
+    assert f'ROS_DOMAIN_ID={domain_id},' in job.stdout()
+    assert 'batwing-run complete' in job.stdout()
 
 
 def _fast_config(tmp_path: Path) -> Path:
