@@ -367,7 +367,7 @@ def _bag_and_report(run_dir: Path, args: argparse.Namespace, env: dict[str, str]
     if args.no_report:
         return
     if not link_up:
-        doc.setdefault('notes', []).append('no offline report: no rig data')
+        doc['notes'].append('no offline report: no rig data')
         return
     report = run_dir / 'report'
     status, output = run_report(bag, report, env)
@@ -444,10 +444,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         for s, h in old.items():
             signal.signal(s, h)
 
+    notes: list[str] = []
     if rec and rec not in problems:
         problems.append(rec)
     if not link_up and not any('rig link never came up' in p for p in problems):
-        problems.append(link_problem(args.port, False, None))
+        # stopped by hand during the start-up: said, but no fault of the rig
+        (notes if stopped_by and t_start is None else problems).append(
+            link_problem(args.port, False, None))
     for c in children:
         if c.killed:
             problems.append(f'{c.spec.name} did not stop within {cfg.stop_timeout_s} s '
@@ -457,7 +460,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     doc: dict[str, Any] = {
         'run_dir': str(run_dir), 'duration_s': duration, 'ran_s': round(ran, 2),
         'stop_s': round(stop_s, 2), 'port': args.port or '', 'domain_id': args.domain,
-        'stopped_by': stopped_by[0] if stopped_by else '',
+        'stopped_by': stopped_by[0] if stopped_by else '', 'notes': notes,
         'nodes': [{'name': c.spec.name, 'returncode': c.returncode, 'killed': c.killed,
                    'log': str(c.log_path)} for c in children]}
     _bag_and_report(run_dir, args, env, doc, problems, link_up)
