@@ -3,7 +3,7 @@
 # Extra arguments go to pytest, e.g. ./test.sh -k driver -x
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
-scripts/bootstrap.sh --firmware
+scripts/bootstrap.sh --firmware --clients
 set +u
 # shellcheck source=scripts/env.sh
 source scripts/env.sh

@@ -4,19 +4,25 @@
 #   - .venv with every Python dependency pinned in requirements.txt (ROS 2 Jazzy from PyPI wheels,
 #     or /opt/ros/jazzy when it is sourced: ROS_DISTRO=jazzy),
 #   - the fix for the wheels' exported CMake paths (see CONTRIBUTING.md / the shared note),
-#   - colcon build of src/ into install/.
-# A second run changes nothing and takes seconds. Usage: scripts/bootstrap.sh [--firmware] [--quiet]
+#   - colcon build of src/ into install/,
+#   - with --clients: the npm packages of the tests' Foxglove client (tests/foxglove_client,
+#     `npm ci` from its package-lock.json; Node.js from Debian if missing, root or sudo).
+# A second run changes nothing and takes seconds.
+# Usage: scripts/bootstrap.sh [--firmware] [--clients] [--quiet]
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
 FIRMWARE=0
+CLIENTS=0
 QUIET=0
 for arg in "$@"; do
   case "$arg" in
     --firmware) FIRMWARE=1 ;;
+    --clients) CLIENTS=1 ;;
     --quiet) QUIET=1 ;;
-    *) echo "bootstrap: unknown argument '$arg' (known: --firmware --quiet)" >&2; exit 2 ;;
+    *) echo "bootstrap: unknown argument '$arg' (known: --firmware --clients --quiet)" >&2
+       exit 2 ;;
   esac
 done
 say() { [ "$QUIET" = 1 ] || echo "bootstrap: $*"; }
@@ -24,9 +30,12 @@ say() { [ "$QUIET" = 1 ] || echo "bootstrap: $*"; }
 APT_PACKAGES=(gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libsimavrparts1
               socat g++ make cmake)
 
-if [ "$FIRMWARE" = 1 ]; then
+if [ "$FIRMWARE" = 1 ] || [ "$CLIENTS" = 1 ]; then
   missing=()
-  for p in "${APT_PACKAGES[@]}"; do
+  wanted=()
+  [ "$FIRMWARE" = 1 ] && wanted=("${APT_PACKAGES[@]}")
+  [ "$CLIENTS" = 1 ] && ! command -v npm >/dev/null 2>&1 && wanted+=(nodejs npm)
+  for p in "${wanted[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   if [ "${#missing[@]}" -gt 0 ]; then
@@ -123,5 +132,15 @@ if [ ! -f "$BUILD_STAMP" ] || [ -n "$(find "$ROOT/src" -newer "$BUILD_STAMP" -pr
     exit 1
   fi
   touch "$BUILD_STAMP"
+fi
+# --- the npm packages of the tests' Foxglove client, when their lock file changed ---
+if [ "$CLIENTS" = 1 ]; then
+  CLIENT_DIR="$ROOT/tests/foxglove_client"
+  CLIENT_STAMP="$CLIENT_DIR/node_modules/.batwing-installed"
+  if [ ! -f "$CLIENT_STAMP" ] || [ "$CLIENT_DIR/package-lock.json" -nt "$CLIENT_STAMP" ]; then
+    say "npm ci (tests/foxglove_client: Foxglove's ws-protocol, rosmsg, rosmsg2-serialization)"
+    (cd "$CLIENT_DIR" && npm ci --no-audit --no-fund --loglevel=error >/dev/null)
+    touch "$CLIENT_STAMP"
+  fi
 fi
 say "ready ($MODE mode): source scripts/env.sh"

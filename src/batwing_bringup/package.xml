@@ -16,6 +16,8 @@
   <exec_depend>batwing_driver</exec_depend>
   <exec_depend>batwing_analysis</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <!-- foxglove_node: the foxglove-sdk Python package (PyPI; pinned in requirements.txt) -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -40,6 +40,7 @@ setup(
             'batwing-run = batwing_bringup.main_job:main',
             'batwing-bag-recover = batwing_bringup.recover:main',
             'flap_profile = batwing_bringup.profile_node:main',
+            'foxglove_node = batwing_bringup.foxglove_node:main',
             'batwing-make-reference-bags = batwing_bringup.reference_bags:main',
         ],
     },
