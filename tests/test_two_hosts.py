@@ -22,15 +22,12 @@ import sys
 
 import pytest
 
-from batwing_testing import executable, ros_env, stop_process
+from batwing_testing import executable, ros_env, stop_process, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RATE_HZ = 500
 DURATION_S = 30.0
-# over UDP a lost datagram is resent after the next heartbeat (Fast DDS: every 3 s), so the
-# writer keeps ~10 s of samples (README: the two-host recipe)
-SAMPLES_DEPTH = 10 * RATE_HZ
 PROBE = Path(__file__).resolve().parent / 'two_host_probe.py'
 
 
@@ -103,14 +100,17 @@ def test_driver_on_the_rig_host_rest_on_the_workstation(hosts, domain_id, tmp_pa
     rx0 = hosts.counter(hosts.ws, hosts.ws_if, 'rx_bytes')
     bag = tmp_path / 'bag'
     driver = hosts.popen(hosts.rig, [str(executable('batwing_driver', 'driver_node')),
-                                     '--ros-args', '-p', f'sample_rate_hz:={RATE_HZ}',
-                                     '-p', f'samples_qos_depth:={SAMPLES_DEPTH}'],
+                                     '--ros-args', '-p', f'sample_rate_hz:={RATE_HZ}'],
                          env, tmp_path / 'driver.log')
     recorder = hosts.popen(hosts.ws, [str(executable('batwing_bringup', 'recorder_node')),
                                       '--ros-args', '-p', f'output:={bag}',
                                       '-p', 'metadata_nodes:=[""]'],
                            env, tmp_path / 'recorder.log')
     try:
+        # the probe's window opens once the workstation's recorder records the samples
+        wait_until(lambda: 'recording /batwing/motor_currents' in
+                   (tmp_path / 'recorder.log').read_text(errors='replace'), 60.0,
+                   what='the recorder to subscribe to /batwing/motor_currents')
         probe = subprocess.run(['ip', 'netns', 'exec', hosts.ws, sys.executable, str(PROBE),
                                 '--duration', str(DURATION_S)], env=env, capture_output=True,
                                text=True, timeout=DURATION_S + 120)

@@ -12,6 +12,8 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>batwing_msgs</exec_depend>
   <exec_depend>batwing_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -35,6 +35,7 @@ setup(
     entry_points={
         'console_scripts': [
             'sim_node = batwing_sim.node:main',
+            'wing_tf_node = batwing_sim.tf_node:main',
             'batwing-sim-report = batwing_sim.report:main',
             'batwing-sim-sweep = batwing_sim.sweep:main',
         ],

@@ -1,4 +1,6 @@
-"""The installed URDF: joint names match the JointState names, geometry matches Table I."""
+"""The installed URDF: joint names match the JointState names, geometry matches Table I, and its
+forward kinematics (batwing_sim.urdf_kinematics, what wing_tf_node publishes on /tf) puts the hand
+tip where the model does."""
 
 import os
 import xml.etree.ElementTree as ET
@@ -9,6 +11,8 @@ import pytest
 from batwing_sim import _generated as gen
 from batwing_sim.model import JOINT_NAMES
 from batwing_sim.params import load_params
+from batwing_sim.urdf_kinematics import (axis_angle_matrix, quaternion_xyzw, rpy_matrix,
+                                         UrdfError, UrdfTree)
 
 URDF = os.path.join(os.path.dirname(__file__), '..', 'urdf', 'batwing_wing.urdf')
 
@@ -32,30 +36,55 @@ def test_joint_names_and_chain():
     assert axes == {'shoulder': '1 0 0', 'arm': '0 0 1', 'elbow': '0 0 1', 'wrist': '0 0 1'}
 
 
-def _fk(joints, qq):
-    """Forward kinematics of the URDF chain to hand_tip (origins are pure translations)."""
-    def rot(axis, a):
-        c, s = np.cos(a), np.sin(a)
-        if axis == '1 0 0':
-            return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-        return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    R, p = np.eye(3), np.zeros(3)
-    order = ['shoulder', 'arm', 'elbow', 'wrist', 'hand_tip']
-    for i, name in enumerate(order):
-        j = joints[name]
-        p = p + R @ np.array([float(v) for v in j.find('origin').get('xyz').split()])
-        if j.get('type') != 'fixed':
-            R = R @ rot(j.find('axis').get('xyz'), qq[i])
-    return p
-
-
-@pytest.mark.parametrize('seed', range(3))
+@pytest.mark.parametrize('seed', range(5))
 def test_urdf_tip_matches_model_tip(seed):
     p = load_params()
-    _, joints = _parse()
-    qq = np.random.default_rng(seed).uniform(-1, 1, 4)
+    tree = UrdfTree(open(URDF).read())
+    assert tree.root == 'batwing_base' and tree.moving_joints == list(JOINT_NAMES)
+    qq = np.random.default_rng(seed).uniform(-1.5, 1.5, 4)
     tip = np.array(gen.outputs(*qq, 0, 0, 0, 0, 0.0, p.vector())[8:11])
-    np.testing.assert_allclose(_fk(joints, qq), tip, atol=1e-12)
+    pose = tree.link_pose('hand_tip', dict(zip(JOINT_NAMES, qq)))
+    np.testing.assert_allclose(pose[:3, 3], tip, atol=1e-12)
+    np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-12)
+
+
+def _quat_matrix(q):
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+@pytest.mark.parametrize('seed', range(20))
+def test_rotations_quaternions_round_trip(seed):
+    rng = np.random.default_rng(seed)
+    rpy = tuple(rng.uniform(-np.pi, np.pi, 3))
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    rot = rpy_matrix(rpy) @ axis_angle_matrix(axis, rng.uniform(-np.pi, np.pi))
+    q = quaternion_xyzw(rot)
+    assert np.linalg.norm(q) == pytest.approx(1.0) and q[3] >= 0.0
+    np.testing.assert_allclose(_quat_matrix(q), rot, atol=1e-12)
+    # rpy is fixed-axis roll about x, then pitch about y, then yaw about z
+    r, pch, y = rpy
+    np.testing.assert_allclose(
+        rpy_matrix(rpy), axis_angle_matrix(np.array([0, 0, 1.0]), y)
+        @ axis_angle_matrix(np.array([0, 1.0, 0]), pch)
+        @ axis_angle_matrix(np.array([1.0, 0, 0]), r), atol=1e-12)
+
+
+@pytest.mark.parametrize('text, match', [
+    ('<robot', 'not XML'),
+    ('<model/>', 'expected <robot>'),
+    ('<robot><link name="a"/><link name="b"/></robot>', 'one root link'),
+    ('<robot><link name="a"/><link name="b"/><joint name="j" type="ball"><parent link="a"/>'
+     '<child link="b"/></joint></robot>', 'type'),
+    ('<robot><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/>'
+     '<child link="b"/><axis xyz="0 0 2"/></joint></robot>', 'unit vector'),
+])
+def test_bad_urdf_is_named(text, match):
+    with pytest.raises(UrdfError, match=match):
+        UrdfTree(text)
 
 
 def test_urdf_masses_and_inertias_are_table1():
