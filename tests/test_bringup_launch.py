@@ -138,3 +138,13 @@ def test_bad_arguments_are_refused() -> None:
     out = subprocess.run([str(exe), '--skip', 'nope_node'], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 1 and "--skip ['nope_node']" in out.stderr
+
+
+def test_launch_starts_the_viewer_only_when_asked(monkeypatch) -> None:
+    assert not {'foxglove_node', 'wing_tf_node'} & {
+        n['executable'] for n in _launch_nodes(monkeypatch)}
+    nodes = _launch_nodes(monkeypatch, viewer='true', profile='true')
+    names = [n['executable'] for n in nodes]
+    assert names[-3:] == ['wing_tf_node', 'foxglove_node', 'flap_profile']
+    fox = nodes[names.index('foxglove_node')]
+    assert any(str(p).endswith('config/foxglove.yaml') for p in fox['parameters'])

@@ -25,7 +25,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml'] + glob('*.md')),
-    ] + share_tree('config', 'launch'),
+    ] + share_tree('config', 'launch', 'layouts'),
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='batwing lab',
@@ -41,6 +41,7 @@ setup(
             'batwing-bag-recover = batwing_bringup.recover:main',
             'flap_profile = batwing_bringup.profile_node:main',
             'foxglove_node = batwing_bringup.foxglove_node:main',
+            'batwing-layout-preview = batwing_bringup.layouts:main',
             'batwing-make-reference-bags = batwing_bringup.reference_bags:main',
         ],
     },

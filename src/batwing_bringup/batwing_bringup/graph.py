@@ -8,7 +8,7 @@ with plain tests (src/batwing_bringup/test/test_bringup_graph.py).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import errno
 import json
 import os
@@ -30,7 +30,8 @@ DIAG_ERROR = 2      # diagnostic_msgs/DiagnosticStatus.ERROR
 # Node names of a batwing graph (the job's, the launch file's, the player's): another graph on
 # the job's domain is one where any of these already runs.
 BATWING_NODE_NAMES = frozenset({'batwing_run', 'recorder_node', 'driver_node', 'sim_node',
-                                'analysis_node', 'flap_profile', 'player_node'})
+                                'analysis_node', 'flap_profile', 'player_node',
+                                'foxglove_node', 'wing_tf_node'})
 DOMAIN_ID_MAX = 101       # defaults stay in 0-101 (above, Fast DDS's ports may meet the
 DOMAIN_ID_LIMIT = 232     # ephemeral ones on Linux); 232: the highest its port scheme allows
 
@@ -100,6 +101,14 @@ class JobConfig:
     config_file: Path | None = None
     domain_probe_s: float = 2.0
     link_timeout_s: float = 60.0
+    viewer_nodes: tuple[NodeSpec, ...] = ()   # started with --viewer (launch: viewer:=true)
+
+    def with_viewer(self) -> JobConfig:
+        """The graph with the viewer's nodes, started before flap_profile."""
+        nodes = [n for n in self.nodes if n.name != 'flap_profile']
+        nodes += [v for v in self.viewer_nodes if v not in nodes]
+        nodes += [n for n in self.nodes if n.name == 'flap_profile']
+        return replace(self, nodes=tuple(nodes))
 
     @classmethod
     def load(cls, path: Path | None) -> JobConfig:
@@ -110,20 +119,39 @@ class JobConfig:
             raise JobError(f'main job configuration {path} not found')
         doc = yaml.safe_load(path.read_text()) or {}
         job = (doc.get('batwing_run') or {}).get('ros__parameters') or {}
-        nodes = []
-        for entry in job.get('nodes', []):
-            pkg, _, exe = str(entry).partition('/')
-            if not pkg or not exe:
-                raise JobError(f'{path}: batwing_run.nodes entry {entry!r} is not '
-                               f'package/executable')
-            nodes.append(NodeSpec(pkg, exe, exe))
+        nodes = _node_specs(path, job, 'nodes')
         if not nodes:
             raise JobError(f'{path}: batwing_run.nodes is empty')
         return cls(float(job.get('duration_s', 15.0)), float(job.get('stop_timeout_s', 10.0)),
                    float(job.get('progress_period_s', 1.0)),
                    float(job.get('startup_timeout_s', 120.0)), tuple(nodes), path,
                    float(job.get('domain_probe_s', 2.0)),
-                   float(job.get('link_timeout_s', 60.0)))
+                   float(job.get('link_timeout_s', 60.0)),
+                   _node_specs(path, job, 'viewer_nodes'))
+
+
+def _node_specs(path: Path, job: dict, key: str) -> tuple[NodeSpec, ...]:
+    specs = []
+    for entry in job.get(key) or []:
+        pkg, _, exe = str(entry).partition('/')
+        if not pkg or not exe:
+            raise JobError(f'{path}: batwing_run.{key} entry {entry!r} is not '
+                           f'package/executable')
+        specs.append(NodeSpec(pkg, exe, exe))
+    return tuple(specs)
+
+
+def viewer_url() -> str:
+    """``ws://host:port`` of foxglove_node as its installed parameter file configures it."""
+    host, port = '127.0.0.1', 8765
+    path = find_params_file('batwing_bringup', 'foxglove_node')
+    if path is not None:
+        try:
+            p = (yaml.safe_load(path.read_text()) or {})['foxglove_node']['ros__parameters']
+            host, port = str(p.get('host', host)), int(p.get('port', port))
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
+            pass
+    return f'ws://{host}:{port}'
 
 
 # --- the domain ---------------------------------------------------------------------------

@@ -39,7 +39,7 @@ from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tes
     EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, Child, JobConfig, JobError, NodeSpec,
     bag_summary, default_domain_id, find_executable, find_params_file, find_share,
     format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,
-    refusal, stop_children, summary_files, write_files)
+    refusal, stop_children, summary_files, viewer_url, write_files)
 
 
 LINK_GRACE_S = 3.0    # [s] after the first flap command for a RigStatus with the link UP
@@ -243,6 +243,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='topics the recorder leaves out (its exclude_regex)')
     ap.add_argument('--skip', nargs='+', default=[], metavar='NODE',
                     help='do not start these nodes (e.g. sim_node for a rig-only run)')
+    ap.add_argument('--viewer', action='store_true',
+                    help='also start foxglove_node and wing_tf_node: watch it live in Foxglove '
+                    'or Lichtblick at the ws:// address printed')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
@@ -265,6 +268,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
     """The configuration, the run folder (created) and the children (not started)."""
     cfg = JobConfig.load(args.config)
+    if args.viewer:
+        cfg = cfg.with_viewer()
     unknown = set(args.skip) - {n.name for n in cfg.nodes}
     if unknown:
         raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
@@ -408,6 +413,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     console.say(f'batwing-run: {run_dir} (ROS_DOMAIN_ID={args.domain}, '
                 f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; rig: {args.port or "hardware-free"}; '
                 f'{duration:.0f} s; Ctrl-C stops)')
+    if any(c.spec.name == 'foxglove_node' for c in children):
+        console.say(f'batwing-run: viewer at {viewer_url()} (Foxglove or Lichtblick: Open '
+                    'connection -> Foxglove WebSocket; layouts in share/batwing_bringup/layouts)')
     progress = Progress([c.spec.name for c in children])
     others = progress.other_graph(cfg.domain_probe_s, stop)
     if others or stop.is_set():

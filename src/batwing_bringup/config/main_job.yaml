@@ -33,3 +33,6 @@ batwing_run:
       - batwing_sim/sim_node
       - batwing_analysis/analysis_node
       - batwing_bringup/flap_profile
+    viewer_nodes:                    # added by --viewer (launch file: viewer:=true)
+      - batwing_sim/wing_tf_node     # /tf of the twin's wing (robot_state_publisher's job)
+      - batwing_bringup/foxglove_node  # Foxglove WebSocket server (config/foxglove.yaml)

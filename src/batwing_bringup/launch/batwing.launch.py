@@ -6,7 +6,8 @@ free rig unless ``port:=/dev/ttyACM0``), sim_node, analysis_node, recorder_node 
 default rosbag2_<date>_<time> in the working directory) and flap_profile (the flap-command
 profile of config/main_job.yaml) only with ``profile:=true``: by default nothing commands the
 rig until someone publishes /batwing/flap_command (batwing-run always starts the profile).
-``record:=false`` leaves the recorder out; ``use_sim:=false`` the twin. The offline report is
+``record:=false`` leaves the recorder out; ``use_sim:=false`` the twin; ``viewer:=true`` adds
+foxglove_node and wing_tf_node (watch it live in Foxglove). The offline report is
 then ``batwing-analyze <bag>``.
 
 The nodes keep the names their executables give them (no ``name=``): launch_ros turns ``name=``
@@ -24,6 +25,8 @@ def _nodes(context, *args, **kwargs):
     from batwing_bringup.graph import JobConfig, find_params_file
 
     job = JobConfig.load(None)
+    if LaunchConfiguration('viewer').perform(context).lower() in ('true', '1', 'yes'):
+        job = job.with_viewer()
     port = LaunchConfiguration('port').perform(context)
     bag = LaunchConfiguration('bag').perform(context)
     record = LaunchConfiguration('record').perform(context).lower() in ('true', '1', 'yes')
@@ -73,5 +76,8 @@ def generate_launch_description():
                               description='run flap_profile (the flap-command profile of '
                                           'config/main_job.yaml); false: the rig stays still '
                                           'until commanded'),
+        DeclareLaunchArgument('viewer', default_value='false',
+                              description='run foxglove_node (Foxglove WebSocket, '
+                                          'config/foxglove.yaml) and wing_tf_node (/tf)'),
         OpaqueFunction(function=_nodes),
     ])

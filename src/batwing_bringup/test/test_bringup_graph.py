@@ -91,3 +91,15 @@ def test_format_summary_lists_problems_and_notes() -> None:
     assert 'stopped early by SIGHUP' in text and 'note: no offline report' in text
     assert [ln for ln in text.splitlines() if 'PROBLEM' in ln] == \
         ['  PROBLEM: the rig link never came up on /dev/x (link DOWN)']
+
+
+def test_with_viewer_adds_the_viewer_nodes_before_the_profile() -> None:
+    from batwing_bringup.graph import JobConfig, NodeSpec
+    nodes = tuple(NodeSpec('p', n, n) for n in ('recorder_node', 'driver_node', 'flap_profile'))
+    viewer = (NodeSpec('s', 'wing_tf_node', 'wing_tf_node'),
+              NodeSpec('b', 'foxglove_node', 'foxglove_node'))
+    cfg = JobConfig(nodes=nodes, viewer_nodes=viewer)
+    assert [n.name for n in cfg.with_viewer().nodes] == [
+        'recorder_node', 'driver_node', 'wing_tf_node', 'foxglove_node', 'flap_profile']
+    assert cfg.with_viewer().with_viewer() == cfg.with_viewer()
+    assert JobConfig(nodes=nodes).with_viewer().nodes == nodes
