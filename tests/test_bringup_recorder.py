@@ -7,7 +7,6 @@ outside the selection. The bag is then read back with rosbags, no ROS runtime ne
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 import signal
 import subprocess
@@ -22,8 +21,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from batwing_testing import NodeProcess, executable, ros_env, stop_process, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
-
-DOMAIN_ID = int(os.environ.get('BATWING_BRINGUP_DOMAIN_ID', '53'))
 
 PUBLISHER = textwrap.dedent('''
     import time
@@ -65,16 +62,18 @@ PUBLISHER = textwrap.dedent('''
 
 
 @pytest.fixture
-def graph(tmp_path):
-    env = ros_env(DOMAIN_ID)
+def graph(tmp_path, domain_id):
+    env = ros_env(domain_id)
     pub = subprocess.Popen([sys.executable, '-c', PUBLISHER], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, start_new_session=True)
     started: list[NodeProcess] = []
 
-    def start(bag: Path) -> NodeProcess:
-        rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs', params={
-            'output': str(bag), 'flush_interval_s': 0.2, 'graph_scan_period_s': 0.2,
-            'metadata_nodes': ['/test_publisher']})
+    def start(bag: Path, ros_args: tuple[str, ...] = (), **params: object) -> NodeProcess:
+        rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs',
+                          ros_args=ros_args, params={
+                              'output': str(bag), 'flush_interval_s': 0.2,
+                              'graph_scan_period_s': 0.2, 'metadata_nodes': ['/test_publisher'],
+                              **params})
         started.append(rec)
         rec.wait_for_output(r'recording /batwing/test/late', timeout_s=30)
         rec.wait_for_output(r'parameters of /test_publisher recorded', timeout_s=30)
@@ -188,3 +187,20 @@ def test_recovery_after_sigkill(graph) -> None:
     # everything up to the last flush (every 0.2 s here, at most 1 s by the parameter's range)
     assert kill_ns - last_ns < 1.0e9, f'lost {(kill_ns - last_ns) / 1e9:.2f} s before the kill'
     assert custom['batwing.firmware_version'] == 'test-fw-9.9'
+
+
+def test_one_node_per_name(graph, rclpy_node) -> None:
+    """Started as the launch file starts it (``-r __node:=recorder_node``): no name twice."""
+    from collections import Counter
+    start, _, tmp = graph
+    start(tmp / 'bag', ros_args=('-r', '__node:=recorder_node'))
+    ours = {rclpy_node.get_name(), 'test_publisher'}
+
+    def recorder_nodes() -> list[str]:
+        return [f'{ns.rstrip("/")}/{n}' for n, ns in rclpy_node.get_node_names_and_namespaces()
+                if n not in ours]
+    # the recorder process has two nodes (the second drains the subscriptions)
+    wait_until(lambda: len(recorder_nodes()) >= 2, 20, what='both nodes of the recorder')
+    names = Counter(recorder_nodes())
+    assert names['/recorder_node'] == 1, names
+    assert all(n == 1 for n in names.values()), f'nodes sharing a name: {names}'

@@ -148,8 +148,12 @@ class RecorderNode(Node):
         # (as rosbag2 records it: the MCAP channel, written then, and metadata.yaml must agree)
         self._subscribed: dict[str, int] = {}
         self._refused: set[str] = set()
-        self._drain = Node('_recorder_drain', context=self.context,
-                           start_parameter_services=False)
+        # its own name, hidden (leading '_'), and no global arguments: a launch file's
+        # `-r __node:=recorder_node` would otherwise rename it too (two nodes of one name)
+        self._drain_name = f'_{self.get_name()}_drain'
+        self._drain = Node(self._drain_name, namespace=self.get_namespace(),
+                           context=self.context, use_global_arguments=False,
+                           start_parameter_services=False, enable_rosout=False)
         self._stop = threading.Event()
         self._written = 0
         self._status_last = (time.monotonic(), 0)
@@ -195,7 +199,7 @@ class RecorderNode(Node):
             if name in self._subscribed or name in self._refused or not self._wanted(name):
                 continue
             infos = self.get_publishers_info_by_topic(name)
-            infos = [i for i in infos if i.node_name != '_recorder_drain']
+            infos = [i for i in infos if i.node_name != self._drain_name]
             if not infos:
                 continue  # no publisher yet: its offered QoS is unknown
             msgtype = types[0]
