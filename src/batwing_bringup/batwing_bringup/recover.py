@@ -12,6 +12,10 @@ the last flush is on disk. This tool
 * writes ``metadata.yaml`` (version 9) from what the files contain, including the run's
   custom data noted while recording.
 
+A file that does not open as its format (empty, random bytes, cut inside the MCAP header, not
+a rosbag2 sqlite3 database) is never rewritten: the tool names it in one line, exits 1 and
+leaves every file of the bag as it was (all files are checked before any is rewritten).
+
 On a Jazzy install ``ros2 bag reindex BAG`` rebuilds ``metadata.yaml`` too (but not a
 truncated MCAP file's index).
 """
@@ -21,6 +25,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 import sqlite3
+import struct
 import sys
 from typing import Any, Sequence
 
@@ -62,6 +67,60 @@ def mcap_is_complete(path: Path) -> bool:
         return f.read() == MCAP_MAGIC
 
 
+def check_mcap_readable(path: Path) -> None:
+    """BagError unless ``path`` opens as MCAP: the magic, then a whole Header record.
+
+    Only a file that passes is ever rewritten: an empty file, random bytes or another format
+    are left as they are (byte for byte), whatever else the bag holds.
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Header
+    from mcap.stream_reader import StreamReader
+    try:
+        with path.open('rb') as f:
+            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                size = path.stat().st_size
+                what = 'an empty file' if size == 0 else f'{size} bytes without the MCAP magic'
+                raise BagError(f'{path}: not an MCAP file ({what}); left untouched')
+            f.seek(0)
+            first = next(iter(StreamReader(f, validate_crcs=True).records), None)
+    except (McapError, EOFError, ValueError, struct.error) as exc:
+        raise BagError(f'{path}: MCAP header unreadable ({exc}); left untouched') from None
+    except OSError as exc:
+        raise BagError(f'{path}: cannot be read ({exc.strerror}); left untouched') from None
+    if not isinstance(first, Header):
+        raise BagError(f'{path}: MCAP header unreadable (file cut inside it); left untouched')
+
+
+SQLITE_MAGIC = b'SQLite format 3\x00'
+
+
+def check_sqlite3_readable(path: Path) -> None:
+    """BagError unless ``path`` is a sqlite3 database holding a rosbag2 ``messages`` table."""
+    try:
+        with path.open('rb') as f:
+            magic = f.read(len(SQLITE_MAGIC))
+    except OSError as exc:
+        raise BagError(f'{path}: cannot be read ({exc.strerror}); left untouched') from None
+    if magic != SQLITE_MAGIC:
+        size = path.stat().st_size
+        what = 'an empty file' if size == 0 else f'{size} bytes without the sqlite3 header'
+        raise BagError(f'{path}: not a sqlite3 file ({what}); left untouched')
+    try:
+        db = sqlite3.connect(f'{path.resolve().as_uri()}?mode=ro', uri=True)
+        try:
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master "
+                                                "WHERE type = 'table'")}
+        finally:
+            db.close()
+    except sqlite3.Error as exc:
+        raise BagError(f'{path}: sqlite3 file unreadable ({exc}); left untouched') from None
+    missing = {'topics', 'messages', 'message_definitions', 'metadata'} - tables
+    if missing:
+        raise BagError(f'{path}: not a rosbag2 sqlite3 file (no table '
+                       f'{", ".join(sorted(missing))}); left untouched')
+
+
 def read_mcap_records(path: Path) -> tuple[list[Any], bool]:
     """All records up to the first incomplete one, and whether the end was reached cleanly."""
     from mcap.exceptions import McapError
@@ -72,8 +131,8 @@ def read_mcap_records(path: Path) -> tuple[list[Any], bool]:
         try:
             for rec in reader.records:
                 records.append(rec)
-        except (McapError, EOFError, ValueError, OSError):
-            return records, False
+        except (McapError, EOFError, ValueError, struct.error, OSError):
+            return records, False  # a record cut short (struct.error) or corrupt
     return records, True
 
 
@@ -82,6 +141,7 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
     from mcap.records import Channel, Message, Metadata, Schema
     from mcap.writer import CompressionType, Writer
 
+    check_mcap_readable(path)
     complete = mcap_is_complete(path)
     records, _ = read_mcap_records(path)
     schemas: dict[int, Schema] = {}
@@ -139,6 +199,13 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
 
 def recover_sqlite3_file(path: Path, contents: _BagContents) -> int:
     """Replay the WAL of one sqlite3 file into it; return its messages count."""
+    try:
+        return _recover_sqlite3_file(path, contents)
+    except sqlite3.Error as exc:
+        raise BagError(f'{path}: sqlite3 file unreadable ({exc})') from None
+
+
+def _recover_sqlite3_file(path: Path, contents: _BagContents) -> int:
     db = sqlite3.connect(str(path), isolation_level=None)
     try:
         db.execute('PRAGMA wal_checkpoint(TRUNCATE)')
@@ -188,6 +255,10 @@ def recover_bag(bag: str | Path, keep: bool = False) -> dict[str, Any]:
         raise BagError(f'{bag}: holds both .mcap and .db3 files; recover them apart')
     if not mcaps and not dbs:
         raise BagError(f'{bag}: no .mcap or .db3 file to recover')
+    for path in mcaps:  # every file checked before any is rewritten
+        check_mcap_readable(path)
+    for path in dbs:
+        check_sqlite3_readable(path)
     contents = _BagContents()
     if mcaps:
         for path in mcaps:
