@@ -61,6 +61,31 @@ PUBLISHER = textwrap.dedent('''
 ''')
 
 
+# round-robin bursts over several topics: one pass over the subscriptions takes each topic's
+# burst in turn, so a later topic's first message was received before an earlier one's last
+BURSTS = textwrap.dedent('''
+    import sys
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import String
+    rclpy.init()
+    node = Node('test_bursts')
+    pubs = [node.create_publisher(String, f'/batwing/test/burst_{k}', 100) for k in range(4)]
+
+    def tick():
+        for i in range(4):
+            for pub in pubs:
+                pub.publish(String(data=str(i)))
+
+    node.create_timer(0.005, tick)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+''')
+
+
 @pytest.fixture
 def graph(tmp_path, domain_id):
     env = ros_env(domain_id)
@@ -204,3 +229,43 @@ def test_one_node_per_name(graph, rclpy_node) -> None:
     names = Counter(recorder_nodes())
     assert names['/recorder_node'] == 1, names
     assert all(n == 1 for n in names.values()), f'nodes sharing a name: {names}'
+
+
+def _log_times_in_file_order(path: Path) -> list[int]:
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    with path.open('rb') as f:
+        return [r.log_time for r in StreamReader(f).records if isinstance(r, Message)]
+
+
+def test_each_file_is_in_log_time_order(graph) -> None:
+    """Several publishers at once; every file's messages non-decreasing in log time (as
+    `mcap doctor --strict-message-order` wants), split files included."""
+    start, env, tmp = graph
+    bursts = subprocess.Popen([sys.executable, '-c', BURSTS], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        bag = tmp / 'bag'
+        rec = start(bag, max_bag_duration_s=1.0)
+        rec.wait_for_output(r'recording /batwing/test/burst_3', timeout_s=30)
+
+        def bursts_flushed() -> bool:
+            counts = _flushed_counts(bag)
+            return all(counts.get(f'/batwing/test/burst_{k}', 0) >= 1000 for k in range(4))
+        wait_until(bursts_flushed, 30, interval_s=0.2, what='1000 messages of each burst topic')
+        assert rec.stop(signal.SIGINT, timeout_s=10) == 0, rec.output()[-2000:]
+    finally:
+        stop_process(bursts)
+    files = sorted(bag.glob('*.mcap'))
+    assert len(files) >= 2, files  # split every second of messages
+    previous_end = 0
+    for path in files:
+        times = _log_times_in_file_order(path)
+        assert times, path
+        disorder = sum(1 for a, b in zip(times, times[1:]) if b < a)
+        assert disorder == 0, f'{path.name}: {disorder} of {len(times)} messages earlier ' \
+            'than the one before'
+        assert times[0] >= previous_end, f'{path.name} starts before the previous file ends'
+        previous_end = times[-1]
+    msgs, _, _ = _read(bag)
+    _assert_contiguous(msgs['/batwing/test/motor_currents'])  # nothing lost by the reordering

@@ -16,6 +16,7 @@ so a recorder killed with SIGKILL loses at most the last second; ``batwing-bag-r
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import heapq
 import os
 from pathlib import Path
 import sqlite3
@@ -101,6 +102,46 @@ class FileStats:
             self.start_ns = t_ns
         if t_ns > self.end_ns:
             self.end_ns = t_ns
+
+
+class LogTimeOrder:
+    """A bounded reorder buffer: messages in, the same messages out in log-time order.
+
+    The recorder takes messages from several subscriptions in turn, so one pass can hand over
+    a message received after one it hands over later. Each message waits here until the
+    *watermark* passes its log time: the caller's promise that every message received before
+    the watermark has been pushed (:meth:`release`). What comes out is non-decreasing in log
+    time. A message pushed with a log time below one already released (it broke the promise:
+    its receiving thread was held up longer than the caller's margin) is given the last
+    released time instead, and counted in ``late``; so a file is ordered in any case.
+    """
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[int, int, Any]] = []
+        self._n = 0
+        self.last_ns = 0
+        self.late = 0
+
+    def push(self, log_ns: int, item: Any) -> None:
+        if log_ns < self.last_ns:
+            log_ns = self.last_ns
+            self.late += 1
+        self._n += 1
+        heapq.heappush(self._heap, (log_ns, self._n, item))
+
+    def release(self, watermark_ns: int | None = None) -> list[tuple[int, Any]]:
+        """Pop every message with log time <= ``watermark_ns`` (None: all), in order."""
+        out: list[tuple[int, Any]] = []
+        heap = self._heap
+        while heap and (watermark_ns is None or heap[0][0] <= watermark_ns):
+            log_ns, _, item = heapq.heappop(heap)
+            out.append((log_ns, item))
+        if out:
+            self.last_ns = out[-1][0]
+        return out
+
+    def __len__(self) -> int:
+        return len(self._heap)
 
 
 class StorageFile(Protocol):

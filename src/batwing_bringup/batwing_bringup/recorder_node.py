@@ -11,6 +11,12 @@ Throughput: the subscriptions belong to a second, never-spun node and are draine
 that takes messages straight from them (``take_message``) and writes them to the bag; rclpy's
 executor would saturate near 4,000 messages/s. The same thread flushes the bag every
 ``flush_interval_s`` (<= 1 s), so SIGKILL loses at most that much (``batwing-bag-recover``).
+The drain node has a hidden name of its own (``_<name>_drain``) and ignores the global
+arguments, so ``-r __node:=...`` renames only this node.
+
+Order: messages pass through a :class:`~batwing_bringup.recorder.LogTimeOrder` buffer, released
+up to a watermark (the pass's start less ``reorder_window_s``), so each file is in log-time
+(receive-time) order, as a single-threaded ``ros2 bag record`` writes it.
 
 Run metadata (the bag's custom_data): git revision of the workspace, the firmware version from
 the first /batwing/rig_status that names it, the parameters of ``metadata_nodes`` read through
@@ -34,8 +40,8 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
-from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriter, QosDict, SplitPolicy,
-                                      TopicSpec)
+from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriter, LogTimeOrder, QosDict,
+                                      SplitPolicy, TopicSpec)
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -56,6 +62,9 @@ SPECS = (
               '(0 = never)', min=0.0, max=1e7),
     ParamSpec('flush_interval_s', 0.5, 'make written messages durable this often [s]',
               min=0.01, max=1.0),
+    ParamSpec('reorder_window_s', 0.1, 'messages wait this long to be written in receive-time '
+              'order across topics [s] (a later one is stamped with the last time written)',
+              min=0.0, max=1.0),
     ParamSpec('graph_scan_period_s', 0.5, 'look for new topics this often [s]',
               min=0.05, max=60.0),
     ParamSpec('queue_depth', 2000, 'subscription history depth (messages buffered in DDS)',
@@ -155,6 +164,8 @@ class RecorderNode(Node):
                            context=self.context, use_global_arguments=False,
                            start_parameter_services=False, enable_rosout=False)
         self._stop = threading.Event()
+        self._order = LogTimeOrder()
+        self._window_ns = int(p['reorder_window_s'] * 1e9)
         self._written = 0
         self._status_last = (time.monotonic(), 0)
 
@@ -302,22 +313,33 @@ class RecorderNode(Node):
                 time.sleep(0.0005)
 
     def _drain_once(self, batch: int = 500) -> int:
+        """One pass over the subscriptions; write what the reorder buffer releases."""
         got = 0
         with self._lock:
-            subs = list(self._subs)
-            for sub, tid in subs:
+            # every message stamped before this instant, less the margin for a receiving thread
+            # between stamping it and queueing it, is taken in this pass ...
+            watermark = time.time_ns() - self._window_ns
+            for sub, tid in self._subs:
+                last = 0
                 for _ in range(batch):
                     with sub.handle:
                         taken = sub.handle.take_message(sub.msg_type, True)
                     if taken is None:
                         break
                     data, info = taken
-                    self._bag.write(tid, info['received_timestamp'], data,
-                                    info['source_timestamp'],
-                                    info.get('publication_sequence_number') or 0)
+                    last = info['received_timestamp'] or time.time_ns()
+                    self._order.push(last, (tid, data, info['source_timestamp'],
+                                            info.get('publication_sequence_number') or 0))
                     got += 1
-        self._written += got
+                else:  # ... unless its queue holds more: the rest of it is later than `last`
+                    watermark = min(watermark, last)
+            self._write_released(watermark)
         return got
+
+    def _write_released(self, watermark_ns: int | None) -> None:
+        for log_ns, (tid, data, pub_ns, seq) in self._order.release(watermark_ns):
+            self._bag.write(tid, log_ns, data, pub_ns, seq)
+            self._written += 1
 
     def _status(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -331,6 +353,7 @@ class RecorderNode(Node):
         st.values = [KeyValue(key='messages', value=str(self._written)),
                      KeyValue(key='rate_msg_per_s', value=f'{rate:.1f}'),
                      KeyValue(key='files', value=str(len(self._bag.files))),
+                     KeyValue(key='late_restamped', value=str(self._order.late)),
                      KeyValue(key='topics', value=','.join(sorted(self._subscribed)))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -346,6 +369,7 @@ class RecorderNode(Node):
         except Exception as exc:  # noqa: BLE001 (context gone: close what we have)
             self.get_logger().warning(f'final drain stopped: {exc}')
         with self._lock:
+            self._write_released(None)
             self._bag.close()
         print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
               flush=True)

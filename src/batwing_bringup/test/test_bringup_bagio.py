@@ -170,3 +170,32 @@ def test_recovery_after_sigkill_keeps_everything_flushed(tmp_path, typestore, st
         assert mcap_is_complete(bag / 'killed_0.mcap')
     again = recover_bag(bag)  # idempotent on a complete bag
     assert again['message_count'] == info['message_count']
+
+
+def test_log_time_order_releases_sorted_up_to_the_watermark() -> None:
+    import random
+
+    from batwing_bringup.recorder import LogTimeOrder
+    rng = random.Random(3)
+    order = LogTimeOrder()
+    times = sorted(rng.randrange(10**6) for _ in range(2000))
+    # pushed out of order within a bounded window (as one pass over several queues does)
+    shuffled = [t for _, t in sorted((t + rng.randrange(5000), t) for t in times)]
+    out: list[int] = []
+    for i, t in enumerate(shuffled):
+        order.push(t, i)
+        if i % 50 == 49:
+            out += [ns for ns, _ in order.release(t - 5000)]
+    out += [ns for ns, _ in order.release()]
+    assert out == times and order.late == 0 and len(order) == 0
+
+
+def test_log_time_order_restamps_and_counts_a_late_message() -> None:
+    from batwing_bringup.recorder import LogTimeOrder
+    order = LogTimeOrder()
+    for t in (10, 30, 20):
+        order.push(t, str(t))
+    assert order.release(25) == [(10, '10'), (20, '20')]
+    order.push(15, 'late')  # below the last time released
+    assert order.release() == [(20, 'late'), (30, '30')]
+    assert order.late == 1
