@@ -7,6 +7,11 @@ the publishers' offered QoS profiles, and the run's ``custom_data``. Messages go
 (CDR bytes as taken from DDS), with the type definitions embedded so the bag reads without this
 workspace (see :mod:`batwing_bringup.msgdefs`).
 
+Write failures (full disk, EIO, read-only file system): the first OSError closes the bag as of
+its last flush, readable, with its metadata.yaml, and raises :class:`BagWriteError` (see
+:meth:`BagWriter._fail`); a small reserve file (``.batwing-reserve``, 256 KiB) held in the bag
+directory while recording is freed then, so that the end of the file and metadata.yaml fit.
+
 Durability: :meth:`BagWriter.flush` ends the MCAP chunk in progress and flushes it to the file,
 or commits the sqlite3 transaction (WAL journal). The recorder calls it at least every second,
 so a recorder killed with SIGKILL loses at most the last second; ``batwing-bag-recover`` (see
@@ -15,7 +20,8 @@ so a recorder killed with SIGKILL loses at most the last second; ``batwing-bag-r
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+import errno
 import heapq
 import os
 from pathlib import Path
@@ -33,6 +39,10 @@ ROS_DISTRO = 'jazzy'
 LIBRARY = 'batwing_bringup recorder'
 #: MCAP metadata record holding the run metadata while recording (for the recovery)
 CUSTOM_DATA_RECORD = 'batwing_custom_data'
+MCAP_MAGIC = b'\x89MCAP0\r\n'
+#: space held in the bag directory while recording, freed to close the bag on a full disk
+RESERVE_NAME = '.batwing-reserve'
+RESERVE_BYTES = 256 * 1024
 
 _TIME_MAX = {'sec': 9223372036, 'nsec': 854775807}
 
@@ -42,6 +52,25 @@ QosDict = dict[str, Any]
 
 class BagError(RuntimeError):
     """A bag that cannot be written or read as asked (the message names the path or value)."""
+
+
+class BagWriteError(BagError):
+    """Writing failed (full disk, I/O error, read-only file system); the bag was closed.
+
+    ``str()`` is ``write failed: ENOSPC (No space left on device): <file>``; ``outcome`` says
+    what was kept (the bag as of the last flush, with its metadata.yaml) or what was not.
+    """
+
+    def __init__(self, exc: BaseException, path: Path) -> None:
+        code = getattr(exc, 'errno', None)
+        if isinstance(code, int) and code in errno.errorcode:
+            what = f'{errno.errorcode[code]} ({os.strerror(code)})'
+        else:  # sqlite3 reports a full disk as "database or disk is full"
+            what = f'{type(exc).__name__} ({exc})'
+        super().__init__(f'write failed: {what}: {path}')
+        self.path = path
+        self.errno_name = errno.errorcode.get(code, '') if isinstance(code, int) else ''
+        self.outcome = ''
 
 
 def default_qos_dict(reliability: str = 'reliable', durability: str = 'volatile',
@@ -150,9 +179,12 @@ class StorageFile(Protocol):
     def add_topic(self, topic_id: int, spec: TopicSpec) -> None: ...
     def write(self, topic_id: int, log_ns: int, pub_ns: int, seq: int, data: bytes) -> None: ...
     def flush(self) -> None: ...
+    def settle(self) -> None: ...
     def note_custom_data(self, custom_data: dict[str, str]) -> None: ...
     def size(self) -> int: ...
     def close(self, metadata_text: str) -> None: ...
+    def seal(self, metadata_text: str, custom_data: dict[str, str]) -> None: ...
+    def release(self) -> None: ...
 
 
 class McapFile:
@@ -165,9 +197,13 @@ class McapFile:
                  'lz4': CompressionType.LZ4}
         if compression not in kinds:
             raise BagError(f'MCAP compression {compression!r} not one of {list(kinds)}')
+        self.path = path
         self._stream = open(path, 'xb')  # noqa: SIM115 (closed in close())
         self._writer = Writer(self._stream, chunk_size=chunk_size, compression=kinds[compression])
         self._writer.start(profile='ros2', library=LIBRARY)
+        self._stream.flush()
+        #: end of the data durable at the last flush: whole records only (see seal())
+        self._good = self._stream.tell()
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}
 
@@ -189,6 +225,10 @@ class McapFile:
     def flush(self) -> None:
         self._writer.flush()
         os.fsync(self._stream.fileno())
+        self._good = self._stream.tell()
+
+    def settle(self) -> None:
+        """Nothing more after :meth:`flush`."""
 
     def note_custom_data(self, custom_data: dict[str, str]) -> None:
         # a metadata record outside the chunks: survives a kill, read back by the recovery
@@ -201,6 +241,49 @@ class McapFile:
         self._writer.add_metadata('rosbag2', {'serialized_metadata': metadata_text})
         self._writer.finish()
         self._stream.close()
+
+    def seal(self, metadata_text: str, custom_data: dict[str, str]) -> None:
+        """After a failed write: cut the file back to the last flush and end it there.
+
+        What follows the last flush (a chunk cut short by the full disk) is truncated away,
+        which frees its space; then a few hundred bytes end the file: the run metadata, the
+        ``rosbag2`` metadata record, DataEnd and a Footer without summary (readers scan the
+        chunks; ``batwing-bag-recover`` adds the index later if wanted). If even that cannot be
+        written, the file stays cut at the last flush (recoverable) and OSError is raised.
+        """
+        from mcap.data_stream import RecordBuilder
+        from mcap.records import DataEnd, Footer, Metadata
+        try:
+            self._stream.close()  # its buffered bytes may or may not land: cut below
+        except OSError:
+            pass
+        fd = os.open(self.path, os.O_WRONLY)
+        try:
+            os.ftruncate(fd, self._good)
+            records: list[Any] = [Metadata(CUSTOM_DATA_RECORD, dict(custom_data)),
+                                  Metadata('rosbag2', {'serialized_metadata': metadata_text})]
+            error: OSError | None = None
+            for head in (records, []):  # the metadata records are dropped if they do not fit
+                out = RecordBuilder()
+                for rec in [*head, DataEnd(0), Footer(0, 0, 0)]:
+                    rec.write(out)
+                tail = out.end() + MCAP_MAGIC
+                try:
+                    if os.pwrite(fd, tail, self._good) == len(tail):
+                        error = None
+                        break
+                    error = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(self.path))
+                except OSError as exc:
+                    error = exc
+                os.ftruncate(fd, self._good)
+            if error is not None:
+                raise error
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    def release(self) -> None:
+        """Nothing left open after :meth:`seal`."""
 
 
 SQLITE_SCHEMA = """
@@ -223,12 +306,13 @@ CREATE INDEX timestamp_idx ON messages (timestamp ASC);
 
 
 class Sqlite3File:
-    """A rosbag2 sqlite3 file (schema version 4, as Jazzy), WAL journal, commit per flush."""
+    """A rosbag2 sqlite3 file (schema version 4, as Jazzy), WAL journal, commit and checkpoint
+    per flush."""
 
     def __init__(self, path: Path) -> None:
         if path.exists():
             raise BagError(f'{path} exists already, not overwriting')
-        self._path = path
+        self._path = self.path = path
         self._db = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
         self._db.executescript(SQLITE_SCHEMA)
         self._db.execute('INSERT INTO schema VALUES (4, ?)', (ROS_DISTRO,))
@@ -258,6 +342,11 @@ class Sqlite3File:
             'INSERT INTO messages (topic_id, timestamp, data) VALUES (?, ?, ?)', rows)
         self._db.execute('COMMIT')
 
+    def settle(self) -> None:
+        """The committed pages into the file itself: the file alone (as readers that ignore
+        the WAL open it) is whole at every flush, also when a later write fails."""
+        self._db.execute('PRAGMA wal_checkpoint(TRUNCATE)')
+
     def note_custom_data(self, custom_data: dict[str, str]) -> None:
         self.flush()
         interim = {'custom_data': dict(custom_data), 'interim': True}
@@ -272,6 +361,24 @@ class Sqlite3File:
             if p.exists():
                 total += p.stat().st_size
         return total + sum(len(r[2]) for r in self._pending)
+
+    def seal(self, metadata_text: str, custom_data: dict[str, str]) -> None:
+        """After a failed write: drop the uncommitted rows (metadata.yaml, written next,
+        describes the committed ones; readers need no metadata row)."""
+        self._pending = []
+        try:
+            if self._db.in_transaction:
+                self._db.execute('ROLLBACK')
+        except sqlite3.Error:
+            pass  # the committed rows are there in any case
+
+    def release(self) -> None:
+        """Close after :meth:`seal` (closing checkpoints the WAL, which may fill the disk
+        again: so after metadata.yaml)."""
+        try:
+            self._db.close()
+        except sqlite3.Error:
+            pass
 
     def close(self, metadata_text: str) -> None:
         self.flush()
@@ -347,6 +454,10 @@ class BagWriter:
         self.files: list[FileStats] = []
         self._file: StorageFile | None = None
         self._closed = False
+        #: the first write failure; the bag was closed then (see _fail)
+        self.error: BagWriteError | None = None
+        # counts and current-file stats as of the last flush: what a sealed file holds
+        self._flushed: tuple[dict[int, int], FileStats | None] = ({}, None)
 
     # --- life cycle -------------------------------------------------------------------------
     def open(self) -> BagWriter:
@@ -356,8 +467,23 @@ class BagWriter:
             self.path.mkdir()
         except FileExistsError:
             raise BagError(f'{self.path} exists already, not overwriting') from None
+        reserve = self.path / RESERVE_NAME
+        try:
+            with reserve.open('wb') as f:
+                f.write(bytes(RESERVE_BYTES))
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as exc:
+            raise BagError(f'{reserve}: cannot hold {RESERVE_BYTES} bytes in reserve '
+                           f'({exc.strerror})') from None
         self._open_file()
         return self
+
+    def _free_reserve(self) -> None:
+        try:
+            (self.path / RESERVE_NAME).unlink(missing_ok=True)
+        except OSError:
+            pass
 
     def __enter__(self) -> BagWriter:
         return self.open() if self._file is None else self
@@ -368,15 +494,74 @@ class BagWriter:
     def _open_file(self) -> None:
         ext = 'mcap' if self.storage == 'mcap' else 'db3'
         name = f'{self.path.name}_{len(self.files)}.{ext}'
-        if self.storage == 'mcap':
-            self._file = McapFile(self.path / name, self.compression, self.chunk_size)
-        else:
-            self._file = Sqlite3File(self.path / name)
+        path = self.path / name
+        try:
+            if self.storage == 'mcap':
+                self._file = McapFile(path, self.compression, self.chunk_size)
+            else:
+                self._file = Sqlite3File(path)
+        except (OSError, sqlite3.Error) as exc:
+            if path.exists() and not isinstance(exc, FileExistsError):
+                path.unlink()  # a file cut inside its header holds nothing: not left behind
+            raise self._fail(exc, path) from exc
         self.files.append(FileStats(name))
+        self._mark_flushed()
+        self._guarded(self._add_topics_and_notes)
+
+    def _add_topics_and_notes(self) -> None:
+        assert self._file is not None
         for tid, spec in self.topics.items():
             self._file.add_topic(tid, spec)
         if self.custom_data:
             self._file.note_custom_data(self.custom_data)
+
+    def _mark_flushed(self) -> None:
+        self._flushed = (dict(self.counts), replace(self.files[-1]) if self.files else None)
+
+    def _guarded(self, fn: Any, *args: Any) -> Any:
+        """Call ``fn``; on OSError (or sqlite3.Error) close the bag, raise BagWriteError."""
+        if self.error is not None:
+            raise self.error
+        try:
+            return fn(*args)
+        except (OSError, sqlite3.Error) as exc:
+            path = getattr(self._file, 'path', self.path)
+            raise self._fail(exc, Path(path)) from exc
+
+    def _fail(self, exc: BaseException, path: Path) -> BagWriteError:
+        """Close the bag as of its last flush after a failed write; return the error to raise.
+
+        The current file is cut back to its last flush and ended there (:meth:`McapFile.seal`),
+        the counts go back to that flush, and metadata.yaml (a few kB, built in memory) is
+        written. The bag is then closed: later writes raise the same error.
+        """
+        error = BagWriteError(exc, path)
+        self._free_reserve()  # room for the end of the file and metadata.yaml
+        counts, stats = self._flushed
+        self.counts = {tid: counts.get(tid, 0) for tid in self.topics}
+        if stats is not None and self.files and stats.path == self.files[-1].path:
+            self.files[-1] = stats
+        kept = f'bag closed as of the last flush ({sum(self.counts.values())} messages)'
+        failed, self._file = self._file, None
+        if failed is not None:
+            try:
+                failed.seal(yaml.safe_dump(self._metadata(), sort_keys=False).strip(),
+                            self.custom_data)
+            except (OSError, sqlite3.Error) as exc2:
+                kept = (f'{self.files[-1].path} cut at the last flush but not ended ({exc2}); '
+                        f'batwing-bag-recover {self.path} completes it')
+        try:
+            write_metadata_yaml(self.path, self._metadata())
+        except OSError as exc2:
+            kept += f'; metadata.yaml not written ({exc2.strerror}): batwing-bag-recover ' \
+                f'{self.path} writes it'
+            (self.path / 'metadata.yaml.tmp').unlink(missing_ok=True)
+        if failed is not None:
+            failed.release()
+        error.outcome = kept
+        self.error = error
+        self._closed = True
+        return error
 
     def _metadata(self) -> dict[str, Any]:
         return metadata_dict(self.storage, self.files, self.topics, self.counts,
@@ -388,11 +573,13 @@ class BagWriter:
         self._file = None
 
     def close(self) -> None:
-        """Close the current file and write metadata.yaml; idempotent."""
+        """Close the current file and write metadata.yaml; idempotent (a no-op after a
+        failed write, which closed the bag already)."""
         if self._closed or self._file is None:
             return
-        self._close_file()
-        write_metadata_yaml(self.path, self._metadata())
+        self._free_reserve()
+        self._guarded(self._close_file)
+        self._guarded(write_metadata_yaml, self.path, self._metadata())
         self._closed = True
 
     # --- writing ----------------------------------------------------------------------------
@@ -402,7 +589,7 @@ class BagWriter:
             raise BagError(f'custom_data {key!r}: value must be a string, got {value!r}')
         self.custom_data[key] = value
         if self._file is not None:
-            self._file.note_custom_data(self.custom_data)
+            self._guarded(self._file.note_custom_data, self.custom_data)
 
     def update_custom_data(self, entries: dict[str, str]) -> None:
         """Several custom_data entries at once (one record in the file)."""
@@ -411,7 +598,7 @@ class BagWriter:
                 raise BagError(f'custom_data {key!r}: value must be a string, got {value!r}')
         self.custom_data.update(entries)
         if self._file is not None:
-            self._file.note_custom_data(self.custom_data)
+            self._guarded(self._file.note_custom_data, self.custom_data)
 
     def add_topic(self, spec: TopicSpec) -> int:
         """Register a topic (once per name); return its id."""
@@ -426,25 +613,33 @@ class BagWriter:
         tid = len(self.topics) + 1
         self.topics[tid] = spec
         self.counts[tid] = 0
-        self._file.add_topic(tid, spec)
+        self._guarded(self._file.add_topic, tid, spec)
         return tid
 
     def write(self, topic_id: int, log_ns: int, data: bytes, pub_ns: int | None = None,
               seq: int = 0) -> None:
         """Append one serialized message received at ``log_ns`` (ns since the epoch)."""
         if self._file is None:
-            raise BagError(f'bag {self.path} is not open')
-        self._file.write(topic_id, log_ns, log_ns if pub_ns is None else pub_ns, seq, data)
+            raise self.error or BagError(f'bag {self.path} is not open')
+        self._guarded(self._file.write, topic_id, log_ns,
+                      log_ns if pub_ns is None else pub_ns, seq, data)
         self.counts[topic_id] += 1
         self.files[-1].add(log_ns)
 
     def flush(self) -> None:
-        """Make everything written so far durable; split if a limit is reached."""
+        """Make everything written so far durable; split if a limit is reached.
+
+        A failed write (here or in :meth:`write`) raises :class:`BagWriteError` once the bag
+        is closed as of the last flush."""
+        if self.error is not None:
+            raise self.error
         if self._file is None:
             return
-        self._file.flush()
+        self._guarded(self._file.flush)
+        self._mark_flushed()
+        self._guarded(self._file.settle)
         if self._split_due():
-            self._close_file()
+            self._guarded(self._close_file)
             self._open_file()
 
     def _split_due(self) -> bool:

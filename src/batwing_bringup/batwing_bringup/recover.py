@@ -31,8 +31,9 @@ from typing import Any, Sequence
 
 import yaml
 
-from batwing_bringup.recorder import (CUSTOM_DATA_RECORD, LIBRARY, BagError, FileStats,
-                                      TopicSpec, metadata_dict, write_metadata_yaml)
+from batwing_bringup.recorder import (CUSTOM_DATA_RECORD, LIBRARY, RESERVE_NAME, BagError,
+                                      FileStats, TopicSpec, metadata_dict,
+                                      write_metadata_yaml)
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -271,6 +272,7 @@ def recover_bag(bag: str | Path, keep: bool = False) -> dict[str, Any]:
     info = metadata_dict(storage, contents.files, contents.topics, contents.counts,
                          contents.custom_data)
     write_metadata_yaml(bag, info)
+    (bag / RESERVE_NAME).unlink(missing_ok=True)  # the killed recorder's reserve
     return info
 
 

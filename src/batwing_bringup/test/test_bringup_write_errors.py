@@ -1,0 +1,99 @@
+"""A failed write (full disk) closes the bag as of its last flush, readable, with metadata.yaml.
+
+On a real full file system: a small tmpfs mounted for the test (needs root; skipped otherwise).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from batwing_bringup.msgdefs import MessageDefinitions
+from batwing_bringup.recorder import BagError, BagWriteError, BagWriter, TopicSpec
+from batwing_bringup.recover import mcap_is_complete
+
+SHARE_DIRS = [Path(sys.prefix) / 'share']
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 1 MiB tmpfs at tmp_path/disk."""
+    if os.geteuid() != 0:
+        pytest.skip('mounting a small tmpfs needs root')
+    disk = tmp_path / 'disk'
+    disk.mkdir()
+    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=1m', 'tmpfs', str(disk)],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs: {out.stderr.strip()}')
+    try:
+        yield disk
+    finally:
+        subprocess.run(['umount', '-l', str(disk)], check=False)
+
+
+def _fill(bag: Path, storage: str) -> tuple[BagWriter, BagWriteError, int]:
+    """Write incompressible 8 kB messages, a flush every 10, until a write fails."""
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    S = ts.types['std_msgs/msg/String']
+    d, h = MessageDefinitions(SHARE_DIRS).get('std_msgs/msg/String')
+    w = BagWriter(bag, storage=storage, compression='none').open()
+    tid = w.add_topic(TopicSpec('/big', 'std_msgs/msg/String', d, h))
+    w.update_custom_data({'batwing.firmware_version': 'fw-1'})
+    flushed = 0
+    for i in range(10_000):
+        data = bytes(ts.serialize_cdr(S(data=f'{i:06d}' + os.urandom(4000).hex()),
+                                      S.__msgtype__))
+        try:
+            w.write(tid, 10**9 + i * 10**6, data)
+            if i % 10 == 9:
+                w.flush()
+                flushed = i + 1
+        except BagWriteError as exc:
+            return w, exc, flushed
+    raise AssertionError('1 MiB never filled')
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_full_disk_keeps_the_bag_up_to_the_last_flush(small_disk, storage) -> None:
+    from rosbags.rosbag2 import Reader
+    bag = small_disk / 'bag'
+    w, exc, flushed = _fill(bag, storage)
+    assert flushed > 0
+    assert str(exc).startswith('write failed: ENOSPC' if storage == 'mcap'
+                               else 'write failed: '), exc
+    assert str(bag) in str(exc) and 'last flush' in exc.outcome, (exc, exc.outcome)
+    assert w.error is exc
+    with pytest.raises(BagError, match='write failed'):
+        w.write(1, 5 * 10**9, b'')
+    w.close()  # a no-op now
+
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    kept = meta['message_count']
+    # everything flushed; sqlite3 also the rows of a commit whose checkpoint then failed
+    assert kept == flushed if storage == 'mcap' else flushed <= kept <= flushed + 10
+    assert meta['custom_data'] == {'batwing.firmware_version': 'fw-1'}
+    if storage == 'mcap':
+        assert mcap_is_complete(bag / 'bag_0.mcap')
+    from rosbags.typesys import Stores, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as reader:
+        heads = [ts.deserialize_cdr(raw, c.msgtype).data[:6] for c, _, raw in reader.messages()]
+    assert heads == [f'{i:06d}' for i in range(kept)]
+
+
+def test_full_disk_mcap_reads_with_the_mcap_library(small_disk) -> None:
+    from mcap.reader import make_reader
+    bag = small_disk / 'bag'
+    _, _, flushed = _fill(bag, 'mcap')
+    with (bag / 'bag_0.mcap').open('rb') as f:
+        reader = make_reader(f)
+        assert sum(1 for _ in reader.iter_messages()) == flushed
+        meta = {m.name for m in reader.iter_metadata()}
+    assert 'rosbag2' in meta
