@@ -7,7 +7,9 @@ outside the selection. The bag is then read back with rosbags, no ROS runtime ne
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -269,3 +271,93 @@ def test_each_file_is_in_log_time_order(graph) -> None:
         previous_end = times[-1]
     msgs, _, _ = _read(bag)
     _assert_contiguous(msgs['/batwing/test/motor_currents'])  # nothing lost by the reordering
+
+
+FILLER = textwrap.dedent('''
+    import os
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import String
+    rclpy.init()
+    node = Node('test_filler')
+    pub = node.create_publisher(String, '/batwing/test/filler', 10)
+    node.create_timer(0.01, lambda: pub.publish(String(data=os.urandom(10000).hex())))
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+''')
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MiB tmpfs at tmp_path/disk (mounted as root; the test is skipped otherwise)."""
+    if os.geteuid() != 0:
+        pytest.skip('mounting a small tmpfs needs root')
+    disk = tmp_path / 'disk'
+    disk.mkdir()
+    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(disk)],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs: {out.stderr.strip()}')
+    try:
+        yield disk
+    finally:
+        subprocess.run(['umount', '-l', str(disk)], check=False)
+
+
+def test_full_disk_is_reported_and_the_bag_kept(graph, small_disk, rclpy_node) -> None:
+    """The disk fills while recording: one ERROR line and /diagnostics ERROR at once, the bag
+    closed as of the last flush with metadata.yaml, the node up; SIGINT then exits 1, cleanly."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+
+    from batwing_bringup.recover import mcap_is_complete
+    start, env, _ = graph
+    errors: list = []
+    rclpy_node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: errors.extend(s for s in m.status if s.name == 'recorder_node'
+                                and s.level == DiagnosticStatus.ERROR), 50)
+    executor = SingleThreadedExecutor(context=rclpy_node.context)
+    executor.add_node(rclpy_node)
+
+    def error_count(n: int):
+        def check() -> bool:
+            executor.spin_once(timeout_sec=0.05)
+            return len(errors) >= n
+        return check
+
+    bag = small_disk / 'bag'
+    rec = start(bag, compression='none')
+    filler = subprocess.Popen([sys.executable, '-c', FILLER], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_until(error_count(1), 60, what='recorder_node status ERROR')
+        first = errors[0]
+        assert first.message.startswith('write failed: ENOSPC'), first.message
+        assert str(bag) in first.message
+        values = {kv.key: kv.value for kv in first.values}
+        assert values['write_error'] == first.message
+        wait_until(error_count(len(errors) + 1), 10, what='a second ERROR status')
+        assert rec.alive()  # stays up, reporting
+        log = rec.output()
+        assert len(re.findall(r'\[ERROR\].*write failed', log)) == 1, log[-3000:]
+        assert (bag / 'metadata.yaml').exists()  # at the failure, not only at the exit
+        code = rec.stop(signal.SIGINT, timeout_s=10)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        stop_process(filler)
+    out = rec.output()
+    assert code == 1, out[-3000:]
+    assert 'Traceback' not in out, out[-3000:]
+    assert all(mcap_is_complete(f) for f in bag.glob('*.mcap'))
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    msgs, _, custom = _read(bag)
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert {k: len(v) for k, v in msgs.items()} == {k: v for k, v in counts.items() if v}
+    assert len(msgs['/batwing/test/filler']) > 10
+    _assert_contiguous(msgs['/batwing/test/motor_currents'])
+    assert custom['batwing.firmware_version'] == 'test-fw-9.9'

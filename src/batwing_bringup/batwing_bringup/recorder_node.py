@@ -40,8 +40,8 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
-from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriter, LogTimeOrder, QosDict,
-                                      SplitPolicy, TopicSpec)
+from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriteError, BagWriter,
+                                      LogTimeOrder, QosDict, SplitPolicy, TopicSpec)
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -178,6 +178,7 @@ class RecorderNode(Node):
                 meta[f'batwing.config.{Path(f).name}'] = Path(f).read_text(encoding='utf-8')
             except OSError as exc:
                 self.get_logger().warning(f'metadata file {f} not read: {exc}')
+        self._write_error: BagWriteError | None = None
         self._bag.update_custom_data(meta)
         self._pending_nodes = [n for n in p['metadata_nodes'] if n]
         self._param_requests: dict[str, Any] = {}
@@ -206,6 +207,8 @@ class RecorderNode(Node):
         return self._regex.search(name) is not None
 
     def _scan(self) -> None:
+        if self._write_error is not None:
+            return
         for name, types in self.get_topic_names_and_types():
             if name in self._subscribed or name in self._refused or not self._wanted(name):
                 continue
@@ -230,7 +233,11 @@ class RecorderNode(Node):
             spec = TopicSpec(name, msgtype, definition, type_hash,
                              tuple(_qos_dict(q) for q in offered))
             with self._lock:
-                tid = self._bag.add_topic(spec)
+                try:
+                    tid = self._bag.add_topic(spec)
+                except BagWriteError as exc:
+                    self._on_write_error(exc)
+                    return
             sub = self._drain.create_subscription(
                 cls, name, _never_called, subscription_qos(offered, self._depth), raw=True)
             with self._lock:
@@ -243,12 +250,19 @@ class RecorderNode(Node):
     def _on_rig_status(self, msg: Any) -> None:
         if not self._firmware_seen and msg.firmware_version:
             self._firmware_seen = True
-            with self._lock:
-                self._bag.update_custom_data({
-                    'batwing.firmware_version': msg.firmware_version,
-                    'batwing.protocol_version': str(msg.protocol_version),
-                    'batwing.rig_port': msg.port,
-                    'batwing.hardware_free': str(bool(msg.hardware_free)).lower()})
+            self._note({'batwing.firmware_version': msg.firmware_version,
+                        'batwing.protocol_version': str(msg.protocol_version),
+                        'batwing.rig_port': msg.port,
+                        'batwing.hardware_free': str(bool(msg.hardware_free)).lower()})
+
+    def _note(self, entries: dict[str, str]) -> None:
+        """Run metadata into the bag's custom_data (nothing after a write failure)."""
+        with self._lock:
+            if self._write_error is None:
+                try:
+                    self._bag.update_custom_data(entries)
+                except BagWriteError as exc:
+                    self._on_write_error(exc)
 
     def _request_parameters(self) -> None:
         from rcl_interfaces.srv import GetParameters, ListParameters
@@ -285,10 +299,8 @@ class RecorderNode(Node):
             state['busy'] = False
             return
         params = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
-        with self._lock:
-            self._bag.update_custom_data(
-                {f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
-                                                                     default=str)})
+        self._note({f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
+                                                                        default=str)})
         self._pending_nodes.remove(node)
         self.destroy_client(state['list'])
         self.destroy_client(state['get'])
@@ -300,17 +312,31 @@ class RecorderNode(Node):
         while not self._stop.is_set():
             try:
                 got = self._drain_once()
+                now = time.monotonic()
+                if now - last_flush >= self._flush_s:
+                    with self._lock:
+                        self._bag.flush()
+                    last_flush = now
+            except BagWriteError as exc:  # the bag is closed as of its last flush
+                self._on_write_error(exc)
+                break
             except Exception as exc:  # noqa: BLE001 (context shut down under us: stop)
                 if not self._stop.is_set() and self.context.ok():
                     self.get_logger().error(f'drain failed: {exc!r}')
                 break
-            now = time.monotonic()
-            if now - last_flush >= self._flush_s:
-                with self._lock:
-                    self._bag.flush()
-                last_flush = now
             if not got:
                 time.sleep(0.0005)
+
+    def _on_write_error(self, exc: BagWriteError) -> None:
+        """The first failed write: one ERROR line, status ERROR at once; the node stays up."""
+        if self._write_error is not None:
+            return
+        self._write_error = exc
+        self.get_logger().error(f'{exc}; {exc.outcome}; recording stopped')
+        try:
+            self._status()
+        except Exception:  # noqa: BLE001 (shutting down: the log line says it)
+            pass
 
     def _drain_once(self, batch: int = 500) -> int:
         """One pass over the subscriptions; write what the reorder buffer releases."""
@@ -350,11 +376,17 @@ class RecorderNode(Node):
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name='recorder_node',
                               message=f'recording {len(self._subs)} topics',
                               hardware_id=str(self._bag.path))
+        error = self._write_error
+        if error is not None:  # message 'write failed: ENOSPC (...): <file>'
+            st.level, st.message = DiagnosticStatus.ERROR, str(error)
         st.values = [KeyValue(key='messages', value=str(self._written)),
                      KeyValue(key='rate_msg_per_s', value=f'{rate:.1f}'),
                      KeyValue(key='files', value=str(len(self._bag.files))),
                      KeyValue(key='late_restamped', value=str(self._order.late)),
                      KeyValue(key='topics', value=','.join(sorted(self._subscribed)))]
+        if error is not None:
+            st.values += [KeyValue(key='write_error', value=str(error)),
+                          KeyValue(key='bag_state', value=error.outcome)]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(arr)
@@ -364,16 +396,30 @@ class RecorderNode(Node):
         self._stop.set()
         self._thread.join(timeout=5.0)
         try:
-            while self._drain_once():
+            while self._write_error is None and self._drain_once():
                 pass
+        except BagWriteError as exc:
+            self._on_write_error(exc)
         except Exception as exc:  # noqa: BLE001 (context gone: close what we have)
             self.get_logger().warning(f'final drain stopped: {exc}')
-        with self._lock:
-            self._write_released(None)
-            self._bag.close()
-        print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
-              flush=True)
+        try:
+            with self._lock:
+                if self._write_error is None:
+                    self._write_released(None)
+                    self._bag.close()
+        except BagWriteError as exc:
+            self._on_write_error(exc)
+        if self._write_error is None:
+            print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
+                  flush=True)
+        else:
+            print(f'[recorder_node] {self._write_error}; {self._write_error.outcome}',
+                  flush=True)
         self._drain.destroy_node()
+
+    @property
+    def write_failed(self) -> bool:
+        return self._write_error is not None
 
 
 def _hash_str(type_hash: Any) -> str:
@@ -387,7 +433,14 @@ def _never_called(_msg: Any) -> None:  # the drain node is never spun
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(RecorderNode, args)
+    """Exit 0, or 1 when a write failed (the bag was closed as of its last flush then)."""
+    built: list[RecorderNode] = []
+
+    def build() -> RecorderNode:
+        built.append(RecorderNode())
+        return built[0]
+    code = run_node(build, args)
+    return 1 if code == 0 and built and built[0].write_failed else code
 
 
 if __name__ == '__main__':
