@@ -18,6 +18,10 @@ Order: messages pass through a :class:`~batwing_bringup.recorder.LogTimeOrder` b
 up to a watermark (the pass's start less ``reorder_window_s``), so each file is in log-time
 (receive-time) order, as a single-threaded ``ros2 bag record`` writes it.
 
+A failed write (:class:`~batwing_bringup.recorder.BagWriteError`: the bag is closed as of its
+last flush, with metadata.yaml): one ERROR line, /diagnostics ERROR ``write failed: ...``; the
+node stays up reporting it and exits 1 at SIGINT / SIGTERM.
+
 Run metadata (the bag's custom_data): git revision of the workspace, the firmware version from
 the first /batwing/rig_status that names it, the parameters of ``metadata_nodes`` read through
 their parameter services, and the text of ``metadata_files`` (the YAML parameter files).
