@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from batwing_bringup.msgdefs import MessageDefinitions
-from batwing_bringup.recorder import BagError, BagWriteError, BagWriter, TopicSpec
+from batwing_bringup.recorder import BagError, BagWriteError, BagWriter, SplitPolicy, TopicSpec
 from batwing_bringup.recover import mcap_is_complete
 
 SHARE_DIRS = [Path(sys.prefix) / 'share']
@@ -37,13 +37,14 @@ def small_disk(tmp_path):
         subprocess.run(['umount', '-l', str(disk)], check=False)
 
 
-def _fill(bag: Path, storage: str) -> tuple[BagWriter, BagWriteError, int]:
+def _fill(bag: Path, storage: str,
+          split: SplitPolicy | None = None) -> tuple[BagWriter, BagWriteError, int]:
     """Write incompressible 8 kB messages, a flush every 10, until a write fails."""
     from rosbags.typesys import Stores, get_typestore
     ts = get_typestore(Stores.ROS2_JAZZY)
     S = ts.types['std_msgs/msg/String']
     d, h = MessageDefinitions(SHARE_DIRS).get('std_msgs/msg/String')
-    w = BagWriter(bag, storage=storage, compression='none').open()
+    w = BagWriter(bag, storage=storage, compression='none', split=split).open()
     tid = w.add_topic(TopicSpec('/big', 'std_msgs/msg/String', d, h))
     w.update_custom_data({'batwing.firmware_version': 'fw-1'})
     flushed = 0
@@ -97,3 +98,17 @@ def test_full_disk_mcap_reads_with_the_mcap_library(small_disk) -> None:
         assert sum(1 for _ in reader.iter_messages()) == flushed
         meta = {m.name for m in reader.iter_metadata()}
     assert 'rosbag2' in meta
+
+
+def test_full_disk_after_splits_keeps_every_file(small_disk) -> None:
+    from rosbags.rosbag2 import Reader
+    bag = small_disk / 'bag'
+    _, exc, flushed = _fill(bag, 'mcap', SplitPolicy(max_bytes=150_000))
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    files = sorted(bag.glob('*.mcap'), key=lambda p: int(p.stem.rsplit('_', 1)[1]))
+    assert len(files) >= 3 and [f['path'] for f in meta['files']] == [p.name for p in files]
+    assert files[-1].name in str(exc)
+    assert all(mcap_is_complete(p) for p in files)
+    assert meta['message_count'] == flushed == sum(f['message_count'] for f in meta['files'])
+    with Reader(bag) as reader:
+        assert sum(1 for _ in reader.messages()) == flushed
