@@ -26,8 +26,9 @@ import heapq
 import os
 from pathlib import Path
 import sqlite3
+import subprocess
 import time
-from typing import Any, Literal, Protocol
+from typing import Any, Callable, Literal, Protocol, Sequence
 
 import yaml
 
@@ -171,6 +172,54 @@ class LogTimeOrder:
 
     def __len__(self) -> int:
         return len(self._heap)
+
+
+#: one message as rclpy's ``take_message(..., raw=True)`` gives it: CDR bytes and message info
+Taken = tuple[bytes, dict[str, Any]]
+
+
+def drain_pass(queues: Sequence[tuple[Callable[[], Taken | None], int]], order: LogTimeOrder,
+               window_ns: int, batch: int = 500,
+               clock_ns: Callable[[], int] = time.time_ns) -> tuple[int, int]:
+    """Take what each queue holds (up to ``batch`` each) into ``order``; return (taken, watermark).
+
+    ``queues``: (take, topic id) pairs, ``take()`` returning the next message or None. The log
+    time is the message's ``received_timestamp`` (the DDS reception stamp, system clock), or the
+    clock now if the middleware gives none. Every message stamped before the pass began, less
+    ``window_ns`` (a receiving thread between stamping and queueing it), has been taken once
+    the pass ends, unless a queue held more than ``batch``: the rest of that queue is later than
+    its last message taken. Release from ``order`` up to the watermark returned.
+    Items pushed: ``(topic id, data, source_timestamp, publication sequence number)``.
+    """
+    got = 0
+    watermark = clock_ns() - window_ns
+    for take, tid in queues:
+        last = 0
+        for _ in range(batch):
+            taken = take()
+            if taken is None:
+                break
+            data, info = taken
+            last = info.get('received_timestamp') or clock_ns()
+            order.push(last, (tid, data, info.get('source_timestamp') or last,
+                              info.get('publication_sequence_number') or 0))
+            got += 1
+        else:
+            watermark = min(watermark, last)
+    return got, watermark
+
+
+def git_revision(start: Path) -> str:
+    """``<sha>`` (``-dirty`` appended if the tree has changes), or "" outside a repository."""
+    try:
+        sha = subprocess.run(['git', '-C', str(start), 'rev-parse', 'HEAD'], check=True,
+                             capture_output=True, text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(['git', '-C', str(start), 'status', '--porcelain',
+                                '--untracked-files=no'], check=True, capture_output=True,
+                               text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ''
+    return sha + ('-dirty' if dirty else '')
 
 
 class StorageFile(Protocol):

@@ -35,7 +35,6 @@ import json
 import os
 from pathlib import Path
 import re
-import subprocess
 import threading
 import time
 from typing import Any
@@ -45,7 +44,8 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityP
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
 from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriteError, BagWriter,
-                                      LogTimeOrder, QosDict, SplitPolicy, TopicSpec)
+                                      LogTimeOrder, QosDict, SplitPolicy, TopicSpec, drain_pass,
+                                      git_revision)
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -118,19 +118,6 @@ def message_class(msgtype: str) -> type:
         raise DefinitionError(f'message type {msgtype} is not importable: {exc}') from exc
 
 
-def git_revision(start: Path) -> str:
-    """``<sha>`` (``-dirty`` appended if the tree has changes), or "" outside a repository."""
-    try:
-        sha = subprocess.run(['git', '-C', str(start), 'rev-parse', 'HEAD'], check=True,
-                             capture_output=True, text=True, timeout=5).stdout.strip()
-        dirty = subprocess.run(['git', '-C', str(start), 'status', '--porcelain',
-                                '--untracked-files=no'], check=True, capture_output=True,
-                               text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ''
-    return sha + ('-dirty' if dirty else '')
-
-
 class RecorderNode(Node):
     """Subscribes raw to the selected topics and hands the bytes to a BagWriter."""
 
@@ -156,7 +143,7 @@ class RecorderNode(Node):
                               split=SplitPolicy(p['max_bag_size_bytes'],
                                                 p['max_bag_duration_s'])).open()
         self._lock = threading.Lock()
-        self._subs: list[tuple[Any, int]] = []
+        self._subs: list[tuple[Any, int]] = []  # (take function, topic id)
         # name -> topic id; the offered QoS is that of the publishers present at subscription
         # (as rosbag2 records it: the MCAP channel, written then, and metadata.yaml must agree)
         self._subscribed: dict[str, int] = {}
@@ -245,7 +232,7 @@ class RecorderNode(Node):
             sub = self._drain.create_subscription(
                 cls, name, _never_called, subscription_qos(offered, self._depth), raw=True)
             with self._lock:
-                self._subs.append((sub, tid))
+                self._subs.append((_taker(sub), tid))
             self._subscribed[name] = tid
             self.get_logger().info(f'recording {name} [{msgtype}]')
         self._request_parameters()
@@ -342,27 +329,10 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001 (shutting down: the log line says it)
             pass
 
-    def _drain_once(self, batch: int = 500) -> int:
+    def _drain_once(self) -> int:
         """One pass over the subscriptions; write what the reorder buffer releases."""
-        got = 0
         with self._lock:
-            # every message stamped before this instant, less the margin for a receiving thread
-            # between stamping it and queueing it, is taken in this pass ...
-            watermark = time.time_ns() - self._window_ns
-            for sub, tid in self._subs:
-                last = 0
-                for _ in range(batch):
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                    if taken is None:
-                        break
-                    data, info = taken
-                    last = info['received_timestamp'] or time.time_ns()
-                    self._order.push(last, (tid, data, info['source_timestamp'],
-                                            info.get('publication_sequence_number') or 0))
-                    got += 1
-                else:  # ... unless its queue holds more: the rest of it is later than `last`
-                    watermark = min(watermark, last)
+            got, watermark = drain_pass(self._subs, self._order, self._window_ns)
             self._write_released(watermark)
         return got
 
@@ -430,6 +400,16 @@ def _hash_str(type_hash: Any) -> str:
     if type_hash is None or getattr(type_hash, 'version', -1) != 1:
         return ''
     return 'RIHS01_' + bytes(type_hash.value).hex()
+
+
+def _taker(sub: Any) -> Any:
+    """The next raw message of ``sub`` (bytes, info) or None, straight from its handle."""
+    handle, msg_type = sub.handle, sub.msg_type
+
+    def take() -> Any:
+        with handle:
+            return handle.take_message(msg_type, True)
+    return take
 
 
 def _never_called(_msg: Any) -> None:  # the drain node is never spun

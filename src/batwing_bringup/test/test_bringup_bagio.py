@@ -199,3 +199,37 @@ def test_log_time_order_restamps_and_counts_a_late_message() -> None:
     order.push(15, 'late')  # below the last time released
     assert order.release() == [(20, 'late'), (30, '30')]
     assert order.late == 1
+
+
+def test_drain_pass_writes_interleaved_queues_in_order() -> None:
+    """Three queues filled at once at uneven rates, drained in turn, 4 messages each a pass:
+    the busy queue falls behind, and what the others hold must wait for its backlog."""
+    import random
+    from collections import deque
+
+    from batwing_bringup.recorder import LogTimeOrder, drain_pass
+    rng = random.Random(7)
+    now = [0]
+    queues: list[deque] = [deque(), deque(), deque()]
+
+    def taker(q: deque):
+        return lambda: q.popleft() if q else None
+    takes = [(taker(q), tid) for tid, q in enumerate(queues)]
+    order = LogTimeOrder()
+    out: list[int] = []
+    stamp = 0
+    for _ in range(30):
+        for _ in range(10):  # ~6 a pass to the first queue: more than it gives per pass
+            stamp += 1
+            q = rng.choices(queues, weights=(0.6, 0.2, 0.2))[0]
+            q.append((b'', {'received_timestamp': stamp, 'source_timestamp': stamp - 1}))
+        now[0] = stamp
+        got, watermark = drain_pass(takes, order, window_ns=2, batch=4, clock_ns=lambda: now[0])
+        assert watermark <= now[0] - 2
+        out += [t for t, _ in order.release(watermark)]
+    assert len(queues[0]) > 10  # the backlog this test is about
+    while any(queues):
+        drain_pass(takes, order, window_ns=0, batch=4, clock_ns=lambda: now[0])
+    out += [t for t, _ in order.release()]
+    assert order.late == 0
+    assert out == list(range(1, stamp + 1))
