@@ -297,7 +297,7 @@ class McapFile:
         What follows the last flush (a chunk cut short by the full disk) is truncated away,
         which frees its space; then a few hundred bytes end the file: the run metadata, the
         ``rosbag2`` metadata record, DataEnd and a Footer without summary (readers scan the
-        chunks; ``batwing-bag-recover`` adds the index later if wanted). If even that cannot be
+        chunks; ``batwing-bag-recover`` rewrites it with an index). If even that cannot be
         written, the file stays cut at the last flush (recoverable) and OSError is raised.
         """
         from mcap.data_stream import RecordBuilder

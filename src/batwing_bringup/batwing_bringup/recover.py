@@ -7,7 +7,8 @@ the last flush is on disk. This tool
 
 * MCAP: reads each file sequentially up to the last complete chunk and rewrites it as a
   complete MCAP file (summary, indexes, footer; the original is kept as ``*.mcap.incomplete``
-  with ``--keep``); files already complete are only read;
+  with ``--keep``); files already complete with an index are only read (a file the recorder
+  ended after a write failure has no index: it is rewritten with one);
 * sqlite3: opens each file (sqlite replays the WAL), checkpoints the WAL into the file;
 * writes ``metadata.yaml`` (version 9) from what the files contain, including the run's
   custom data noted while recording.
@@ -66,6 +67,16 @@ def mcap_is_complete(path: Path) -> bool:
     with path.open('rb') as f:
         f.seek(-len(MCAP_MAGIC), 2)
         return f.read() == MCAP_MAGIC
+
+
+def mcap_has_index(path: Path) -> bool:
+    """True if the file is complete and its footer points to a summary (the index)."""
+    if not mcap_is_complete(path) or path.stat().st_size < 8 + 37:
+        return False
+    with path.open('rb') as f:
+        f.seek(-37, 2)  # Footer record (opcode, length, 8+8+4 bytes) and the magic
+        footer = f.read(29)
+    return footer[:1] == b'\x02' and int.from_bytes(footer[9:17], 'little') != 0
 
 
 def check_mcap_readable(path: Path) -> None:
@@ -140,10 +151,9 @@ def read_mcap_records(path: Path) -> tuple[list[Any], bool]:
 def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) -> int:
     """Read (and rewrite if incomplete) one MCAP file; return its messages count."""
     from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.writer import CompressionType, Writer
 
     check_mcap_readable(path)
-    complete = mcap_is_complete(path)
+    complete = mcap_has_index(path)  # a recorder's file ended after a write failure has none
     records, _ = read_mcap_records(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -177,6 +187,20 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
         return stats.count
 
     tmp = path.with_name(path.name + '.recovering')
+    try:
+        _rewrite(tmp, schemas, channels, messages, contents.custom_data)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+    if keep:
+        path.replace(path.with_name(path.name + '.incomplete'))
+    tmp.replace(path)
+    return stats.count
+
+
+def _rewrite(tmp: Path, schemas: dict[int, Any], channels: dict[int, Any],
+             messages: list[Any], custom_data: dict[str, str]) -> None:
+    from mcap.writer import CompressionType, Writer
     with tmp.open('wb') as out:
         writer = Writer(out, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library=LIBRARY + ' (recovered)')
@@ -189,13 +213,9 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
         for m in messages:
             writer.add_message(channel_ids[m.channel_id], log_time=m.log_time, data=m.data,
                                publish_time=m.publish_time, sequence=m.sequence)
-        if contents.custom_data:
-            writer.add_metadata(CUSTOM_DATA_RECORD, dict(contents.custom_data))
+        if custom_data:
+            writer.add_metadata(CUSTOM_DATA_RECORD, dict(custom_data))
         writer.finish()
-    if keep:
-        path.replace(path.with_name(path.name + '.incomplete'))
-    tmp.replace(path)
-    return stats.count
 
 
 def recover_sqlite3_file(path: Path, contents: _BagContents) -> int:
@@ -290,6 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         info = recover_bag(args.bag, keep=args.keep)
     except BagError as exc:
         print(f'batwing-bag-recover: {exc}', file=sys.stderr)
+        return 1
+    except OSError as exc:  # e.g. no room for the rewritten file: the original is kept
+        print(f'batwing-bag-recover: {exc.filename or args.bag}: {exc.strerror}; files not '
+              f'rewritten are as they were', file=sys.stderr)
         return 1
     print(f'{args.bag}: {info["message_count"]} messages on '
           f'{len(info["topics_with_message_count"])} topics in {len(info["files"])} file(s), '

@@ -112,3 +112,18 @@ def test_full_disk_after_splits_keeps_every_file(small_disk) -> None:
     assert meta['message_count'] == flushed == sum(f['message_count'] for f in meta['files'])
     with Reader(bag) as reader:
         assert sum(1 for _ in reader.messages()) == flushed
+
+
+def test_a_bag_ended_at_a_write_failure_gets_its_index_from_the_recovery(small_disk,
+                                                                          tmp_path) -> None:
+    import shutil
+
+    from batwing_bringup.recover import mcap_has_index, recover_bag
+    _, _, flushed = _fill(small_disk / 'bag', 'mcap')
+    bag = tmp_path / 'copied'
+    shutil.copytree(small_disk / 'bag', bag)  # somewhere with room
+    assert not mcap_has_index(bag / 'bag_0.mcap')
+    info = recover_bag(bag)
+    assert mcap_has_index(bag / 'bag_0.mcap')
+    assert info['message_count'] == flushed
+    assert info['custom_data'] == {'batwing.firmware_version': 'fw-1'}
