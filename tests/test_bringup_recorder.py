@@ -361,3 +361,15 @@ def test_full_disk_is_reported_and_the_bag_kept(graph, small_disk, rclpy_node) -
     assert len(msgs['/batwing/test/filler']) > 10
     _assert_contiguous(msgs['/batwing/test/motor_currents'])
     assert custom['batwing.firmware_version'] == 'test-fw-9.9'
+
+
+def test_an_output_that_cannot_be_created_is_one_line_exit_2(start_node, tmp_path) -> None:
+    existing = tmp_path / 'exists'
+    existing.mkdir()
+    (existing / 'keep.txt').write_text('mine')
+    rec = start_node('batwing_bringup', 'recorder_node', params={'output': str(existing)})
+    assert rec.proc.wait(timeout=30) == 2
+    out = rec.output()
+    assert 'Traceback' not in out, out
+    assert re.search(r"parameter 'output'.*exists already", out), out
+    assert sorted(p.name for p in existing.iterdir()) == ['keep.txt']

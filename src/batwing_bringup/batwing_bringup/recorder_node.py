@@ -43,7 +43,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
-from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriteError, BagWriter,
+from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagError, BagWriteError, BagWriter,
                                       LogTimeOrder, QosDict, SplitPolicy, TopicSpec, drain_pass,
                                       git_revision)
 from batwing_common.node_main import run_node
@@ -139,9 +139,13 @@ class RecorderNode(Node):
         self._depth = p['queue_depth']
         self._flush_s = p['flush_interval_s']
         self._defs = MessageDefinitions()
-        self._bag = BagWriter(output, storage=p['storage'], compression=p['compression'],
-                              split=SplitPolicy(p['max_bag_size_bytes'],
-                                                p['max_bag_duration_s'])).open()
+        try:  # a bag that cannot be started: one line, exit 2 (as a bad parameter)
+            self._bag = BagWriter(output, storage=p['storage'], compression=p['compression'],
+                                  split=SplitPolicy(p['max_bag_size_bytes'],
+                                                    p['max_bag_duration_s'])).open()
+        except (BagError, OSError) as exc:
+            raise ParameterError('output', output, f'a new bag directory that can be written '
+                                 f'({exc})') from None
         self._lock = threading.Lock()
         self._subs: list[tuple[Any, int]] = []  # (take function, topic id)
         # name -> topic id; the offered QoS is that of the publishers present at subscription
@@ -170,7 +174,11 @@ class RecorderNode(Node):
             except OSError as exc:
                 self.get_logger().warning(f'metadata file {f} not read: {exc}')
         self._write_error: BagWriteError | None = None
-        self._bag.update_custom_data(meta)
+        try:
+            self._bag.update_custom_data(meta)
+        except BagWriteError as exc:
+            raise ParameterError('output', output, f'a place with room for the bag ({exc}; '
+                                 f'{exc.outcome})') from None
         self._pending_nodes = [n for n in p['metadata_nodes'] if n]
         self._param_requests: dict[str, Any] = {}
 
