@@ -9,6 +9,7 @@ recorder_node:
     max_bag_size_bytes: 0            # [B] 0 = one file
     max_bag_duration_s: 0.0          # [s] 0 = one file
     flush_interval_s: 0.5            # [s] at most this much is lost on SIGKILL
+    reorder_window_s: 0.1            # [s] files in receive-time order: messages wait this long
     graph_scan_period_s: 0.5         # [s]
     queue_depth: 2000
     metadata_nodes: ['/driver_node', '/sim_node', '/analysis_node', '/flap_profile']
