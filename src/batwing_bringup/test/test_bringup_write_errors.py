@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 import subprocess
 import sys
+import textwrap
 
 import pytest
 import yaml
@@ -127,3 +128,35 @@ def test_a_bag_ended_at_a_write_failure_gets_its_index_from_the_recovery(small_d
     assert mcap_has_index(bag / 'bag_0.mcap')
     assert info['message_count'] == flushed
     assert info['custom_data'] == {'batwing.firmware_version': 'fw-1'}
+
+
+FILE_SIZE_LIMITED = textwrap.dedent('''
+    import json, resource, signal, sys
+    sys.path.insert(0, sys.argv[2])
+    from test_bringup_write_errors import _fill
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit: EFBIG, no signal
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (600_000, hard))
+    w, exc, flushed = _fill(__import__('pathlib').Path(sys.argv[1]), 'mcap')
+    print(json.dumps({'error': str(exc), 'outcome': exc.outcome, 'flushed': flushed}))
+''')
+
+
+def test_any_os_error_closes_the_bag_too(tmp_path) -> None:
+    """EFBIG (a file size limit, no root needed): the same as a full disk."""
+    import json
+
+    from rosbags.rosbag2 import Reader
+    bag = tmp_path / 'bag'
+    out = subprocess.run([sys.executable, '-c', FILE_SIZE_LIMITED, str(bag),
+                          str(Path(__file__).parent)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got['error'].startswith('write failed: EFBIG (File too large): '), got
+    assert got['error'].endswith('bag_0.mcap') and 'last flush' in got['outcome'], got
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == got['flushed'] > 0
+    assert mcap_is_complete(bag / 'bag_0.mcap')
+    with Reader(bag) as reader:
+        assert sum(1 for _ in reader.messages()) == got['flushed']
