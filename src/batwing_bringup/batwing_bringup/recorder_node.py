@@ -30,7 +30,6 @@ their parameter services, and the text of ``metadata_files`` (the YAML parameter
 from __future__ import annotations
 
 from datetime import datetime
-import importlib
 import json
 import os
 from pathlib import Path
@@ -40,12 +39,14 @@ import time
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
 from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagError, BagWriteError, BagWriter,
-                                      LogTimeOrder, QosDict, SplitPolicy, TopicSpec, drain_pass,
+                                      LogTimeOrder, SplitPolicy, TopicSpec, drain_pass,
                                       git_revision)
+# message_class and subscription_qos are imported from here by the player and the inspector
+from batwing_bringup.recorder_ros import (message_class, never_called, qos_dict, raw_taker,
+                                          subscription_qos, type_hash_str)
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -79,43 +80,6 @@ SPECS = (
     ParamSpec('status_period_s', 1.0, 'period of the /diagnostics status [s]',
               min=0.1, max=60.0),
 )
-
-
-def _qos_dict(qos: QoSProfile) -> QosDict:
-    """An rclpy QoS profile in the rosbag2 metadata v9 layout."""
-    def t(d: Any) -> dict[str, int]:
-        ns = d.nanoseconds
-        return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
-    return {
-        'history': qos.history.name.lower(), 'depth': int(qos.depth),
-        'reliability': qos.reliability.name.lower(), 'durability': qos.durability.name.lower(),
-        'deadline': t(qos.deadline), 'lifespan': t(qos.lifespan),
-        'liveliness': qos.liveliness.name.lower(),
-        'liveliness_lease_duration': t(qos.liveliness_lease_duration),
-        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
-    }
-
-
-def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
-    """The QoS that receives from all ``offered`` publishers (rosbag2's adaptation)."""
-    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE
-                                     for q in offered)
-    transient = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                                      for q in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
-                    else DurabilityPolicy.VOLATILE))
-
-
-def message_class(msgtype: str) -> type:
-    """The Python class of ``pkg/msg/Name``; DefinitionError if the package is not installed."""
-    pkg, kind, name = msgtype.split('/')
-    try:
-        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-    except (ImportError, AttributeError) as exc:
-        raise DefinitionError(f'message type {msgtype} is not importable: {exc}') from exc
 
 
 class RecorderNode(Node):
@@ -226,11 +190,11 @@ class RecorderNode(Node):
                 self.get_logger().error(f'not recording {name}: {exc}')
                 self._refused.add(name)
                 continue
-            hashes = {_hash_str(i.topic_type_hash) for i in infos} - {''}
+            hashes = {type_hash_str(i.topic_type_hash) for i in infos} - {''}
             type_hash = hashes.pop() if len(hashes) == 1 else rihs01
             offered = [i.qos_profile for i in infos]
             spec = TopicSpec(name, msgtype, definition, type_hash,
-                             tuple(_qos_dict(q) for q in offered))
+                             tuple(qos_dict(q) for q in offered))
             with self._lock:
                 try:
                     tid = self._bag.add_topic(spec)
@@ -238,9 +202,9 @@ class RecorderNode(Node):
                     self._on_write_error(exc)
                     return
             sub = self._drain.create_subscription(
-                cls, name, _never_called, subscription_qos(offered, self._depth), raw=True)
+                cls, name, never_called, subscription_qos(offered, self._depth), raw=True)
             with self._lock:
-                self._subs.append((_taker(sub), tid))
+                self._subs.append((raw_taker(sub), tid))
             self._subscribed[name] = tid
             self.get_logger().info(f'recording {name} [{msgtype}]')
         self._request_parameters()
@@ -402,26 +366,6 @@ class RecorderNode(Node):
     @property
     def write_failed(self) -> bool:
         return self._write_error is not None
-
-
-def _hash_str(type_hash: Any) -> str:
-    if type_hash is None or getattr(type_hash, 'version', -1) != 1:
-        return ''
-    return 'RIHS01_' + bytes(type_hash.value).hex()
-
-
-def _taker(sub: Any) -> Any:
-    """The next raw message of ``sub`` (bytes, info) or None, straight from its handle."""
-    handle, msg_type = sub.handle, sub.msg_type
-
-    def take() -> Any:
-        with handle:
-            return handle.take_message(msg_type, True)
-    return take
-
-
-def _never_called(_msg: Any) -> None:  # the drain node is never spun
-    raise AssertionError('recorder subscriptions are drained, not spun')
 
 
 def main(args: list[str] | None = None) -> int:
