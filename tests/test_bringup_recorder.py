@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -22,8 +23,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from batwing_testing import NodeProcess, executable, ros_env, stop_process, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
-
-DOMAIN_ID = int(os.environ.get('BATWING_BRINGUP_DOMAIN_ID', '53'))
 
 PUBLISHER = textwrap.dedent('''
     import time
@@ -64,17 +63,44 @@ PUBLISHER = textwrap.dedent('''
 ''')
 
 
+# round-robin bursts over several topics: one pass over the subscriptions takes each topic's
+# burst in turn, so a later topic's first message was received before an earlier one's last
+BURSTS = textwrap.dedent('''
+    import sys
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import String
+    rclpy.init()
+    node = Node('test_bursts')
+    pubs = [node.create_publisher(String, f'/batwing/test/burst_{k}', 100) for k in range(4)]
+
+    def tick():
+        for i in range(4):
+            for pub in pubs:
+                pub.publish(String(data=str(i)))
+
+    node.create_timer(0.005, tick)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+''')
+
+
 @pytest.fixture
-def graph(tmp_path):
-    env = ros_env(DOMAIN_ID)
+def graph(tmp_path, domain_id):
+    env = ros_env(domain_id)
     pub = subprocess.Popen([sys.executable, '-c', PUBLISHER], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, start_new_session=True)
     started: list[NodeProcess] = []
 
-    def start(bag: Path) -> NodeProcess:
-        rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs', params={
-            'output': str(bag), 'flush_interval_s': 0.2, 'graph_scan_period_s': 0.2,
-            'metadata_nodes': ['/test_publisher']})
+    def start(bag: Path, ros_args: tuple[str, ...] = (), **params: object) -> NodeProcess:
+        rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs',
+                          ros_args=ros_args, params={
+                              'output': str(bag), 'flush_interval_s': 0.2,
+                              'graph_scan_period_s': 0.2, 'metadata_nodes': ['/test_publisher'],
+                              **params})
         started.append(rec)
         rec.wait_for_output(r'recording /batwing/test/late', timeout_s=30)
         rec.wait_for_output(r'parameters of /test_publisher recorded', timeout_s=30)
@@ -188,3 +214,163 @@ def test_recovery_after_sigkill(graph) -> None:
     # everything up to the last flush (every 0.2 s here, at most 1 s by the parameter's range)
     assert kill_ns - last_ns < 1.0e9, f'lost {(kill_ns - last_ns) / 1e9:.2f} s before the kill'
     assert custom['batwing.firmware_version'] == 'test-fw-9.9'
+
+
+def test_one_node_per_name(graph, rclpy_node) -> None:
+    """Started as the launch file starts it (``-r __node:=recorder_node``): no name twice."""
+    from collections import Counter
+    start, _, tmp = graph
+    start(tmp / 'bag', ros_args=('-r', '__node:=recorder_node'))
+    ours = {rclpy_node.get_name(), 'test_publisher'}
+
+    def recorder_nodes() -> list[str]:
+        return [f'{ns.rstrip("/")}/{n}' for n, ns in rclpy_node.get_node_names_and_namespaces()
+                if n not in ours]
+    # the recorder process has two nodes (the second drains the subscriptions)
+    wait_until(lambda: len(recorder_nodes()) >= 2, 20, what='both nodes of the recorder')
+    names = Counter(recorder_nodes())
+    assert names['/recorder_node'] == 1, names
+    assert all(n == 1 for n in names.values()), f'nodes sharing a name: {names}'
+
+
+def _log_times_in_file_order(path: Path) -> list[int]:
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    with path.open('rb') as f:
+        return [r.log_time for r in StreamReader(f).records if isinstance(r, Message)]
+
+
+def test_each_file_is_in_log_time_order(graph) -> None:
+    """Several publishers at once; every file's messages non-decreasing in log time (as
+    `mcap doctor --strict-message-order` wants), split files included."""
+    start, env, tmp = graph
+    bursts = subprocess.Popen([sys.executable, '-c', BURSTS], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        bag = tmp / 'bag'
+        rec = start(bag, max_bag_duration_s=1.0)
+        rec.wait_for_output(r'recording /batwing/test/burst_3', timeout_s=30)
+
+        def bursts_flushed() -> bool:
+            counts = _flushed_counts(bag)
+            return all(counts.get(f'/batwing/test/burst_{k}', 0) >= 1000 for k in range(4))
+        wait_until(bursts_flushed, 30, interval_s=0.2, what='1000 messages of each burst topic')
+        assert rec.stop(signal.SIGINT, timeout_s=10) == 0, rec.output()[-2000:]
+    finally:
+        stop_process(bursts)
+    files = sorted(bag.glob('*.mcap'))
+    assert len(files) >= 2, files  # split every second of messages
+    previous_end = 0
+    for path in files:
+        times = _log_times_in_file_order(path)
+        if not times:  # a split just before the stop may leave the last file empty
+            continue
+        disorder = sum(1 for a, b in zip(times, times[1:]) if b < a)
+        assert disorder == 0, f'{path.name}: {disorder} of {len(times)} messages earlier ' \
+            'than the one before'
+        assert times[0] >= previous_end, f'{path.name} starts before the previous file ends'
+        previous_end = times[-1]
+    msgs, _, _ = _read(bag)
+    _assert_contiguous(msgs['/batwing/test/motor_currents'])  # nothing lost by the reordering
+
+
+FILLER = textwrap.dedent('''
+    import os
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import String
+    rclpy.init()
+    node = Node('test_filler')
+    pub = node.create_publisher(String, '/batwing/test/filler', 10)
+    node.create_timer(0.01, lambda: pub.publish(String(data=os.urandom(10000).hex())))
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+''')
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 2 MiB tmpfs at tmp_path/disk (mounted as root; the test is skipped otherwise)."""
+    if os.geteuid() != 0:
+        pytest.skip('mounting a small tmpfs needs root')
+    disk = tmp_path / 'disk'
+    disk.mkdir()
+    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(disk)],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs: {out.stderr.strip()}')
+    try:
+        yield disk
+    finally:
+        subprocess.run(['umount', '-l', str(disk)], check=False)
+
+
+def test_full_disk_is_reported_and_the_bag_kept(graph, small_disk, rclpy_node) -> None:
+    """The disk fills while recording: one ERROR line and /diagnostics ERROR at once, the bag
+    closed as of the last flush with metadata.yaml, the node up; SIGINT then exits 1, cleanly."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.executors import SingleThreadedExecutor
+
+    from batwing_bringup.recover import mcap_is_complete
+    start, env, _ = graph
+    errors: list = []
+    rclpy_node.create_subscription(
+        DiagnosticArray, '/diagnostics',
+        lambda m: errors.extend(s for s in m.status if s.name == 'recorder_node'
+                                and s.level == DiagnosticStatus.ERROR), 50)
+    executor = SingleThreadedExecutor(context=rclpy_node.context)
+    executor.add_node(rclpy_node)
+
+    def error_count(n: int):
+        def check() -> bool:
+            executor.spin_once(timeout_sec=0.05)
+            return len(errors) >= n
+        return check
+
+    bag = small_disk / 'bag'
+    rec = start(bag, compression='none')
+    filler = subprocess.Popen([sys.executable, '-c', FILLER], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        wait_until(error_count(1), 60, what='recorder_node status ERROR')
+        first = errors[0]
+        assert first.message.startswith('write failed: ENOSPC'), first.message
+        assert str(bag) in first.message
+        values = {kv.key: kv.value for kv in first.values}
+        assert values['write_error'] == first.message
+        wait_until(error_count(len(errors) + 1), 10, what='a second ERROR status')
+        assert rec.alive()  # stays up, reporting
+        log = rec.output()
+        assert len(re.findall(r'\[ERROR\].*write failed', log)) == 1, log[-3000:]
+        assert (bag / 'metadata.yaml').exists()  # at the failure, not only at the exit
+        code = rec.stop(signal.SIGINT, timeout_s=10)
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        stop_process(filler)
+    out = rec.output()
+    assert code == 1, out[-3000:]
+    assert 'Traceback' not in out, out[-3000:]
+    assert all(mcap_is_complete(f) for f in bag.glob('*.mcap'))
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    msgs, _, custom = _read(bag)
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert {k: len(v) for k, v in msgs.items()} == {k: v for k, v in counts.items() if v}
+    assert len(msgs['/batwing/test/filler']) > 10
+    _assert_contiguous(msgs['/batwing/test/motor_currents'])
+    assert custom['batwing.firmware_version'] == 'test-fw-9.9'
+
+
+def test_an_output_that_cannot_be_created_is_one_line_exit_2(start_node, tmp_path) -> None:
+    existing = tmp_path / 'exists'
+    existing.mkdir()
+    (existing / 'keep.txt').write_text('mine')
+    rec = start_node('batwing_bringup', 'recorder_node', params={'output': str(existing)})
+    assert rec.proc.wait(timeout=30) == 2
+    out = rec.output()
+    assert 'Traceback' not in out, out
+    assert re.search(r"parameter 'output'.*exists already", out), out
+    assert sorted(p.name for p in existing.iterdir()) == ['keep.txt']

@@ -11,6 +11,16 @@ Throughput: the subscriptions belong to a second, never-spun node and are draine
 that takes messages straight from them (``take_message``) and writes them to the bag; rclpy's
 executor would saturate near 4,000 messages/s. The same thread flushes the bag every
 ``flush_interval_s`` (<= 1 s), so SIGKILL loses at most that much (``batwing-bag-recover``).
+The drain node has a hidden name of its own (``_<name>_drain``) and ignores the global
+arguments, so ``-r __node:=...`` renames only this node.
+
+Order: messages pass through a :class:`~batwing_bringup.recorder.LogTimeOrder` buffer, released
+up to a watermark (the pass's start less ``reorder_window_s``), so each file is in log-time
+(receive-time) order, as a single-threaded ``ros2 bag record`` writes it.
+
+A failed write (:class:`~batwing_bringup.recorder.BagWriteError`: the bag is closed as of its
+last flush, with metadata.yaml): one ERROR line, /diagnostics ERROR ``write failed: ...``; the
+node stays up reporting it and exits 1 at SIGINT / SIGTERM.
 
 Run metadata (the bag's custom_data): git revision of the workspace, the firmware version from
 the first /batwing/rig_status that names it, the parameters of ``metadata_nodes`` read through
@@ -20,22 +30,23 @@ their parameter services, and the text of ``metadata_files`` (the YAML parameter
 from __future__ import annotations
 
 from datetime import datetime
-import importlib
 import json
 import os
 from pathlib import Path
 import re
-import subprocess
 import threading
 import time
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
-from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagWriter, QosDict, SplitPolicy,
-                                      TopicSpec)
+from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagError, BagWriteError, BagWriter,
+                                      LogTimeOrder, SplitPolicy, TopicSpec, drain_pass,
+                                      git_revision)
+# message_class and subscription_qos are imported from here by the player and the inspector
+from batwing_bringup.recorder_ros import (message_class, never_called, qos_dict, raw_taker,
+                                          subscription_qos, type_hash_str)
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -56,6 +67,9 @@ SPECS = (
               '(0 = never)', min=0.0, max=1e7),
     ParamSpec('flush_interval_s', 0.5, 'make written messages durable this often [s]',
               min=0.01, max=1.0),
+    ParamSpec('reorder_window_s', 0.1, 'messages wait this long to be written in receive-time '
+              'order across topics [s] (a later one is stamped with the last time written)',
+              min=0.0, max=1.0),
     ParamSpec('graph_scan_period_s', 0.5, 'look for new topics this often [s]',
               min=0.05, max=60.0),
     ParamSpec('queue_depth', 2000, 'subscription history depth (messages buffered in DDS)',
@@ -66,56 +80,6 @@ SPECS = (
     ParamSpec('status_period_s', 1.0, 'period of the /diagnostics status [s]',
               min=0.1, max=60.0),
 )
-
-
-def _qos_dict(qos: QoSProfile) -> QosDict:
-    """An rclpy QoS profile in the rosbag2 metadata v9 layout."""
-    def t(d: Any) -> dict[str, int]:
-        ns = d.nanoseconds
-        return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
-    return {
-        'history': qos.history.name.lower(), 'depth': int(qos.depth),
-        'reliability': qos.reliability.name.lower(), 'durability': qos.durability.name.lower(),
-        'deadline': t(qos.deadline), 'lifespan': t(qos.lifespan),
-        'liveliness': qos.liveliness.name.lower(),
-        'liveliness_lease_duration': t(qos.liveliness_lease_duration),
-        'avoid_ros_namespace_conventions': bool(qos.avoid_ros_namespace_conventions),
-    }
-
-
-def subscription_qos(offered: list[QoSProfile], depth: int) -> QoSProfile:
-    """The QoS that receives from all ``offered`` publishers (rosbag2's adaptation)."""
-    reliable = bool(offered) and all(q.reliability == ReliabilityPolicy.RELIABLE
-                                     for q in offered)
-    transient = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL
-                                      for q in offered)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
-                    else DurabilityPolicy.VOLATILE))
-
-
-def message_class(msgtype: str) -> type:
-    """The Python class of ``pkg/msg/Name``; DefinitionError if the package is not installed."""
-    pkg, kind, name = msgtype.split('/')
-    try:
-        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
-    except (ImportError, AttributeError) as exc:
-        raise DefinitionError(f'message type {msgtype} is not importable: {exc}') from exc
-
-
-def git_revision(start: Path) -> str:
-    """``<sha>`` (``-dirty`` appended if the tree has changes), or "" outside a repository."""
-    try:
-        sha = subprocess.run(['git', '-C', str(start), 'rev-parse', 'HEAD'], check=True,
-                             capture_output=True, text=True, timeout=5).stdout.strip()
-        dirty = subprocess.run(['git', '-C', str(start), 'status', '--porcelain',
-                                '--untracked-files=no'], check=True, capture_output=True,
-                               text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return ''
-    return sha + ('-dirty' if dirty else '')
 
 
 class RecorderNode(Node):
@@ -139,18 +103,28 @@ class RecorderNode(Node):
         self._depth = p['queue_depth']
         self._flush_s = p['flush_interval_s']
         self._defs = MessageDefinitions()
-        self._bag = BagWriter(output, storage=p['storage'], compression=p['compression'],
-                              split=SplitPolicy(p['max_bag_size_bytes'],
-                                                p['max_bag_duration_s'])).open()
+        try:  # a bag that cannot be started: one line, exit 2 (as a bad parameter)
+            self._bag = BagWriter(output, storage=p['storage'], compression=p['compression'],
+                                  split=SplitPolicy(p['max_bag_size_bytes'],
+                                                    p['max_bag_duration_s'])).open()
+        except (BagError, OSError) as exc:
+            raise ParameterError('output', output, f'a new bag directory that can be written '
+                                 f'({exc})') from None
         self._lock = threading.Lock()
-        self._subs: list[tuple[Any, int]] = []
+        self._subs: list[tuple[Any, int]] = []  # (take function, topic id)
         # name -> topic id; the offered QoS is that of the publishers present at subscription
         # (as rosbag2 records it: the MCAP channel, written then, and metadata.yaml must agree)
         self._subscribed: dict[str, int] = {}
         self._refused: set[str] = set()
-        self._drain = Node('_recorder_drain', context=self.context,
-                           start_parameter_services=False)
+        # its own name, hidden (leading '_'), and no global arguments: a launch file's
+        # `-r __node:=recorder_node` would otherwise rename it too (two nodes of one name)
+        self._drain_name = f'_{self.get_name()}_drain'
+        self._drain = Node(self._drain_name, namespace=self.get_namespace(),
+                           context=self.context, use_global_arguments=False,
+                           start_parameter_services=False, enable_rosout=False)
         self._stop = threading.Event()
+        self._order = LogTimeOrder()
+        self._window_ns = int(p['reorder_window_s'] * 1e9)
         self._written = 0
         self._status_last = (time.monotonic(), 0)
 
@@ -163,7 +137,12 @@ class RecorderNode(Node):
                 meta[f'batwing.config.{Path(f).name}'] = Path(f).read_text(encoding='utf-8')
             except OSError as exc:
                 self.get_logger().warning(f'metadata file {f} not read: {exc}')
-        self._bag.update_custom_data(meta)
+        self._write_error: BagWriteError | None = None
+        try:
+            self._bag.update_custom_data(meta)
+        except BagWriteError as exc:
+            raise ParameterError('output', output, f'a place with room for the bag ({exc}; '
+                                 f'{exc.outcome})') from None
         self._pending_nodes = [n for n in p['metadata_nodes'] if n]
         self._param_requests: dict[str, Any] = {}
 
@@ -191,11 +170,13 @@ class RecorderNode(Node):
         return self._regex.search(name) is not None
 
     def _scan(self) -> None:
+        if self._write_error is not None:
+            return
         for name, types in self.get_topic_names_and_types():
             if name in self._subscribed or name in self._refused or not self._wanted(name):
                 continue
             infos = self.get_publishers_info_by_topic(name)
-            infos = [i for i in infos if i.node_name != '_recorder_drain']
+            infos = [i for i in infos if i.node_name != self._drain_name]
             if not infos:
                 continue  # no publisher yet: its offered QoS is unknown
             msgtype = types[0]
@@ -209,17 +190,21 @@ class RecorderNode(Node):
                 self.get_logger().error(f'not recording {name}: {exc}')
                 self._refused.add(name)
                 continue
-            hashes = {_hash_str(i.topic_type_hash) for i in infos} - {''}
+            hashes = {type_hash_str(i.topic_type_hash) for i in infos} - {''}
             type_hash = hashes.pop() if len(hashes) == 1 else rihs01
             offered = [i.qos_profile for i in infos]
             spec = TopicSpec(name, msgtype, definition, type_hash,
-                             tuple(_qos_dict(q) for q in offered))
+                             tuple(qos_dict(q) for q in offered))
             with self._lock:
-                tid = self._bag.add_topic(spec)
+                try:
+                    tid = self._bag.add_topic(spec)
+                except BagWriteError as exc:
+                    self._on_write_error(exc)
+                    return
             sub = self._drain.create_subscription(
-                cls, name, _never_called, subscription_qos(offered, self._depth), raw=True)
+                cls, name, never_called, subscription_qos(offered, self._depth), raw=True)
             with self._lock:
-                self._subs.append((sub, tid))
+                self._subs.append((raw_taker(sub), tid))
             self._subscribed[name] = tid
             self.get_logger().info(f'recording {name} [{msgtype}]')
         self._request_parameters()
@@ -228,12 +213,19 @@ class RecorderNode(Node):
     def _on_rig_status(self, msg: Any) -> None:
         if not self._firmware_seen and msg.firmware_version:
             self._firmware_seen = True
-            with self._lock:
-                self._bag.update_custom_data({
-                    'batwing.firmware_version': msg.firmware_version,
-                    'batwing.protocol_version': str(msg.protocol_version),
-                    'batwing.rig_port': msg.port,
-                    'batwing.hardware_free': str(bool(msg.hardware_free)).lower()})
+            self._note({'batwing.firmware_version': msg.firmware_version,
+                        'batwing.protocol_version': str(msg.protocol_version),
+                        'batwing.rig_port': msg.port,
+                        'batwing.hardware_free': str(bool(msg.hardware_free)).lower()})
+
+    def _note(self, entries: dict[str, str]) -> None:
+        """Run metadata into the bag's custom_data (nothing after a write failure)."""
+        with self._lock:
+            if self._write_error is None:
+                try:
+                    self._bag.update_custom_data(entries)
+                except BagWriteError as exc:
+                    self._on_write_error(exc)
 
     def _request_parameters(self) -> None:
         from rcl_interfaces.srv import GetParameters, ListParameters
@@ -270,10 +262,8 @@ class RecorderNode(Node):
             state['busy'] = False
             return
         params = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
-        with self._lock:
-            self._bag.update_custom_data(
-                {f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
-                                                                     default=str)})
+        self._note({f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
+                                                                        default=str)})
         self._pending_nodes.remove(node)
         self.destroy_client(state['list'])
         self.destroy_client(state['get'])
@@ -285,35 +275,43 @@ class RecorderNode(Node):
         while not self._stop.is_set():
             try:
                 got = self._drain_once()
+                now = time.monotonic()
+                if now - last_flush >= self._flush_s:
+                    with self._lock:
+                        self._bag.flush()
+                    last_flush = now
+            except BagWriteError as exc:  # the bag is closed as of its last flush
+                self._on_write_error(exc)
+                break
             except Exception as exc:  # noqa: BLE001 (context shut down under us: stop)
                 if not self._stop.is_set() and self.context.ok():
                     self.get_logger().error(f'drain failed: {exc!r}')
                 break
-            now = time.monotonic()
-            if now - last_flush >= self._flush_s:
-                with self._lock:
-                    self._bag.flush()
-                last_flush = now
             if not got:
                 time.sleep(0.0005)
 
-    def _drain_once(self, batch: int = 500) -> int:
-        got = 0
+    def _on_write_error(self, exc: BagWriteError) -> None:
+        """The first failed write: one ERROR line, status ERROR at once; the node stays up."""
+        if self._write_error is not None:
+            return
+        self._write_error = exc
+        self.get_logger().error(f'{exc}; {exc.outcome}; recording stopped')
+        try:
+            self._status()
+        except Exception:  # noqa: BLE001 (shutting down: the log line says it)
+            pass
+
+    def _drain_once(self) -> int:
+        """One pass over the subscriptions; write what the reorder buffer releases."""
         with self._lock:
-            subs = list(self._subs)
-            for sub, tid in subs:
-                for _ in range(batch):
-                    with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                    if taken is None:
-                        break
-                    data, info = taken
-                    self._bag.write(tid, info['received_timestamp'], data,
-                                    info['source_timestamp'],
-                                    info.get('publication_sequence_number') or 0)
-                    got += 1
-        self._written += got
+            got, watermark = drain_pass(self._subs, self._order, self._window_ns)
+            self._write_released(watermark)
         return got
+
+    def _write_released(self, watermark_ns: int | None) -> None:
+        for log_ns, (tid, data, pub_ns, seq) in self._order.release(watermark_ns):
+            self._bag.write(tid, log_ns, data, pub_ns, seq)
+            self._written += 1
 
     def _status(self) -> None:
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -324,10 +322,17 @@ class RecorderNode(Node):
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name='recorder_node',
                               message=f'recording {len(self._subs)} topics',
                               hardware_id=str(self._bag.path))
+        error = self._write_error
+        if error is not None:  # message 'write failed: ENOSPC (...): <file>'
+            st.level, st.message = DiagnosticStatus.ERROR, str(error)
         st.values = [KeyValue(key='messages', value=str(self._written)),
                      KeyValue(key='rate_msg_per_s', value=f'{rate:.1f}'),
                      KeyValue(key='files', value=str(len(self._bag.files))),
+                     KeyValue(key='late_restamped', value=str(self._order.late)),
                      KeyValue(key='topics', value=','.join(sorted(self._subscribed)))]
+        if error is not None:
+            st.values += [KeyValue(key='write_error', value=str(error)),
+                          KeyValue(key='bag_state', value=error.outcome)]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(arr)
@@ -337,29 +342,41 @@ class RecorderNode(Node):
         self._stop.set()
         self._thread.join(timeout=5.0)
         try:
-            while self._drain_once():
+            while self._write_error is None and self._drain_once():
                 pass
+        except BagWriteError as exc:
+            self._on_write_error(exc)
         except Exception as exc:  # noqa: BLE001 (context gone: close what we have)
             self.get_logger().warning(f'final drain stopped: {exc}')
-        with self._lock:
-            self._bag.close()
-        print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
-              flush=True)
+        try:
+            with self._lock:
+                if self._write_error is None:
+                    self._write_released(None)
+                    self._bag.close()
+        except BagWriteError as exc:
+            self._on_write_error(exc)
+        if self._write_error is None:
+            print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
+                  flush=True)
+        else:
+            print(f'[recorder_node] {self._write_error}; {self._write_error.outcome}',
+                  flush=True)
         self._drain.destroy_node()
 
-
-def _hash_str(type_hash: Any) -> str:
-    if type_hash is None or getattr(type_hash, 'version', -1) != 1:
-        return ''
-    return 'RIHS01_' + bytes(type_hash.value).hex()
-
-
-def _never_called(_msg: Any) -> None:  # the drain node is never spun
-    raise AssertionError('recorder subscriptions are drained, not spun')
+    @property
+    def write_failed(self) -> bool:
+        return self._write_error is not None
 
 
 def main(args: list[str] | None = None) -> int:
-    return run_node(RecorderNode, args)
+    """Exit 0, or 1 when a write failed (the bag was closed as of its last flush then)."""
+    built: list[RecorderNode] = []
+
+    def build() -> RecorderNode:
+        built.append(RecorderNode())
+        return built[0]
+    code = run_node(build, args)
+    return 1 if code == 0 and built and built[0].write_failed else code
 
 
 if __name__ == '__main__':

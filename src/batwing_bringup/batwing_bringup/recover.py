@@ -7,10 +7,15 @@ the last flush is on disk. This tool
 
 * MCAP: reads each file sequentially up to the last complete chunk and rewrites it as a
   complete MCAP file (summary, indexes, footer; the original is kept as ``*.mcap.incomplete``
-  with ``--keep``); files already complete are only read;
+  with ``--keep``); files already complete with an index are only read (a file the recorder
+  ended after a write failure has no index: it is rewritten with one);
 * sqlite3: opens each file (sqlite replays the WAL), checkpoints the WAL into the file;
 * writes ``metadata.yaml`` (version 9) from what the files contain, including the run's
   custom data noted while recording.
+
+A file that does not open as its format (empty, random bytes, cut inside the MCAP header, not
+a rosbag2 sqlite3 database) is never rewritten: the tool names it in one line, exits 1 and
+leaves every file of the bag as it was (all files are checked before any is rewritten).
 
 On a Jazzy install ``ros2 bag reindex BAG`` rebuilds ``metadata.yaml`` too (but not a
 truncated MCAP file's index).
@@ -21,13 +26,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 import sqlite3
+import struct
 import sys
 from typing import Any, Sequence
 
 import yaml
 
-from batwing_bringup.recorder import (CUSTOM_DATA_RECORD, LIBRARY, BagError, FileStats,
-                                      TopicSpec, metadata_dict, write_metadata_yaml)
+from batwing_bringup.recorder import (CUSTOM_DATA_RECORD, LIBRARY, RESERVE_NAME, BagError,
+                                      FileStats, TopicSpec, metadata_dict,
+                                      write_metadata_yaml)
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -62,6 +69,70 @@ def mcap_is_complete(path: Path) -> bool:
         return f.read() == MCAP_MAGIC
 
 
+def mcap_has_index(path: Path) -> bool:
+    """True if the file is complete and its footer points to a summary (the index)."""
+    if not mcap_is_complete(path) or path.stat().st_size < 8 + 37:
+        return False
+    with path.open('rb') as f:
+        f.seek(-37, 2)  # Footer record (opcode, length, 8+8+4 bytes) and the magic
+        footer = f.read(29)
+    return footer[:1] == b'\x02' and int.from_bytes(footer[9:17], 'little') != 0
+
+
+def check_mcap_readable(path: Path) -> None:
+    """BagError unless ``path`` opens as MCAP: the magic, then a whole Header record.
+
+    Only a file that passes is ever rewritten: an empty file, random bytes or another format
+    are left as they are (byte for byte), whatever else the bag holds.
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Header
+    from mcap.stream_reader import StreamReader
+    try:
+        with path.open('rb') as f:
+            if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                size = path.stat().st_size
+                what = 'an empty file' if size == 0 else f'{size} bytes without the MCAP magic'
+                raise BagError(f'{path}: not an MCAP file ({what}); left untouched')
+            f.seek(0)
+            first = next(iter(StreamReader(f, validate_crcs=True).records), None)
+    except (McapError, EOFError, ValueError, struct.error) as exc:
+        raise BagError(f'{path}: MCAP header unreadable ({exc}); left untouched') from None
+    except OSError as exc:
+        raise BagError(f'{path}: cannot be read ({exc.strerror}); left untouched') from None
+    if not isinstance(first, Header):
+        raise BagError(f'{path}: MCAP header unreadable (file cut inside it); left untouched')
+
+
+SQLITE_MAGIC = b'SQLite format 3\x00'
+
+
+def check_sqlite3_readable(path: Path) -> None:
+    """BagError unless ``path`` is a sqlite3 database holding a rosbag2 ``messages`` table."""
+    try:
+        with path.open('rb') as f:
+            magic = f.read(len(SQLITE_MAGIC))
+    except OSError as exc:
+        raise BagError(f'{path}: cannot be read ({exc.strerror}); left untouched') from None
+    if magic != SQLITE_MAGIC:
+        size = path.stat().st_size
+        what = 'an empty file' if size == 0 else f'{size} bytes without the sqlite3 header'
+        raise BagError(f'{path}: not a sqlite3 file ({what}); left untouched')
+    try:
+        db = sqlite3.connect(f'{path.resolve().as_uri()}?mode=ro', uri=True)
+        try:
+            tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master "
+                                                "WHERE type = 'table'")}
+        finally:
+            db.close()
+    except sqlite3.Error as exc:
+        raise BagError(f'{path}: sqlite3 file unreadable ({exc}); left untouched') from None
+    missing = {'topics', 'messages', 'message_definitions', 'metadata'} - tables
+    if missing:
+        raise BagError(f'{path}: not a rosbag2 sqlite3 file (no table '
+                       f'{", ".join(sorted(missing))}); left untouched')
+
+
 def read_mcap_records(path: Path) -> tuple[list[Any], bool]:
     """All records up to the first incomplete one, and whether the end was reached cleanly."""
     from mcap.exceptions import McapError
@@ -72,17 +143,17 @@ def read_mcap_records(path: Path) -> tuple[list[Any], bool]:
         try:
             for rec in reader.records:
                 records.append(rec)
-        except (McapError, EOFError, ValueError, OSError):
-            return records, False
+        except (McapError, EOFError, ValueError, struct.error, OSError):
+            return records, False  # a record cut short (struct.error) or corrupt
     return records, True
 
 
 def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) -> int:
     """Read (and rewrite if incomplete) one MCAP file; return its messages count."""
     from mcap.records import Channel, Message, Metadata, Schema
-    from mcap.writer import CompressionType, Writer
 
-    complete = mcap_is_complete(path)
+    check_mcap_readable(path)
+    complete = mcap_has_index(path)  # a recorder's file ended after a write failure has none
     records, _ = read_mcap_records(path)
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -116,6 +187,20 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
         return stats.count
 
     tmp = path.with_name(path.name + '.recovering')
+    try:
+        _rewrite(tmp, schemas, channels, messages, contents.custom_data)
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
+    if keep:
+        path.replace(path.with_name(path.name + '.incomplete'))
+    tmp.replace(path)
+    return stats.count
+
+
+def _rewrite(tmp: Path, schemas: dict[int, Any], channels: dict[int, Any],
+             messages: list[Any], custom_data: dict[str, str]) -> None:
+    from mcap.writer import CompressionType, Writer
     with tmp.open('wb') as out:
         writer = Writer(out, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library=LIBRARY + ' (recovered)')
@@ -128,17 +213,20 @@ def recover_mcap_file(path: Path, contents: _BagContents, keep: bool = False) ->
         for m in messages:
             writer.add_message(channel_ids[m.channel_id], log_time=m.log_time, data=m.data,
                                publish_time=m.publish_time, sequence=m.sequence)
-        if contents.custom_data:
-            writer.add_metadata(CUSTOM_DATA_RECORD, dict(contents.custom_data))
+        if custom_data:
+            writer.add_metadata(CUSTOM_DATA_RECORD, dict(custom_data))
         writer.finish()
-    if keep:
-        path.replace(path.with_name(path.name + '.incomplete'))
-    tmp.replace(path)
-    return stats.count
 
 
 def recover_sqlite3_file(path: Path, contents: _BagContents) -> int:
     """Replay the WAL of one sqlite3 file into it; return its messages count."""
+    try:
+        return _recover_sqlite3_file(path, contents)
+    except sqlite3.Error as exc:
+        raise BagError(f'{path}: sqlite3 file unreadable ({exc})') from None
+
+
+def _recover_sqlite3_file(path: Path, contents: _BagContents) -> int:
     db = sqlite3.connect(str(path), isolation_level=None)
     try:
         db.execute('PRAGMA wal_checkpoint(TRUNCATE)')
@@ -188,6 +276,10 @@ def recover_bag(bag: str | Path, keep: bool = False) -> dict[str, Any]:
         raise BagError(f'{bag}: holds both .mcap and .db3 files; recover them apart')
     if not mcaps and not dbs:
         raise BagError(f'{bag}: no .mcap or .db3 file to recover')
+    for path in mcaps:  # every file checked before any is rewritten
+        check_mcap_readable(path)
+    for path in dbs:
+        check_sqlite3_readable(path)
     contents = _BagContents()
     if mcaps:
         for path in mcaps:
@@ -200,6 +292,7 @@ def recover_bag(bag: str | Path, keep: bool = False) -> dict[str, Any]:
     info = metadata_dict(storage, contents.files, contents.topics, contents.counts,
                          contents.custom_data)
     write_metadata_yaml(bag, info)
+    (bag / RESERVE_NAME).unlink(missing_ok=True)  # the killed recorder's reserve
     return info
 
 
@@ -217,6 +310,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         info = recover_bag(args.bag, keep=args.keep)
     except BagError as exc:
         print(f'batwing-bag-recover: {exc}', file=sys.stderr)
+        return 1
+    except OSError as exc:  # e.g. no room for the rewritten file: the original is kept
+        print(f'batwing-bag-recover: {exc.filename or args.bag}: {exc.strerror}; files not '
+              f'rewritten are as they were', file=sys.stderr)
         return 1
     print(f'{args.bag}: {info["message_count"]} messages on '
           f'{len(info["topics_with_message_count"])} topics in {len(info["files"])} file(s), '

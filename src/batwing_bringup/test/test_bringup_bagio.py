@@ -170,3 +170,66 @@ def test_recovery_after_sigkill_keeps_everything_flushed(tmp_path, typestore, st
         assert mcap_is_complete(bag / 'killed_0.mcap')
     again = recover_bag(bag)  # idempotent on a complete bag
     assert again['message_count'] == info['message_count']
+
+
+def test_log_time_order_releases_sorted_up_to_the_watermark() -> None:
+    import random
+
+    from batwing_bringup.recorder import LogTimeOrder
+    rng = random.Random(3)
+    order = LogTimeOrder()
+    times = sorted(rng.randrange(10**6) for _ in range(2000))
+    # pushed out of order within a bounded window (as one pass over several queues does)
+    shuffled = [t for _, t in sorted((t + rng.randrange(5000), t) for t in times)]
+    out: list[int] = []
+    for i, t in enumerate(shuffled):
+        order.push(t, i)
+        if i % 50 == 49:
+            out += [ns for ns, _ in order.release(t - 5000)]
+    out += [ns for ns, _ in order.release()]
+    assert out == times and order.late == 0 and len(order) == 0
+
+
+def test_log_time_order_restamps_and_counts_a_late_message() -> None:
+    from batwing_bringup.recorder import LogTimeOrder
+    order = LogTimeOrder()
+    for t in (10, 30, 20):
+        order.push(t, str(t))
+    assert order.release(25) == [(10, '10'), (20, '20')]
+    order.push(15, 'late')  # below the last time released
+    assert order.release() == [(20, 'late'), (30, '30')]
+    assert order.late == 1
+
+
+def test_drain_pass_writes_interleaved_queues_in_order() -> None:
+    """Three queues filled at once at uneven rates, drained in turn, 4 messages each a pass:
+    the busy queue falls behind, and what the others hold must wait for its backlog."""
+    import random
+    from collections import deque
+
+    from batwing_bringup.recorder import LogTimeOrder, drain_pass
+    rng = random.Random(7)
+    now = [0]
+    queues: list[deque] = [deque(), deque(), deque()]
+
+    def taker(q: deque):
+        return lambda: q.popleft() if q else None
+    takes = [(taker(q), tid) for tid, q in enumerate(queues)]
+    order = LogTimeOrder()
+    out: list[int] = []
+    stamp = 0
+    for _ in range(30):
+        for _ in range(10):  # ~6 a pass to the first queue: more than it gives per pass
+            stamp += 1
+            q = rng.choices(queues, weights=(0.6, 0.2, 0.2))[0]
+            q.append((b'', {'received_timestamp': stamp, 'source_timestamp': stamp - 1}))
+        now[0] = stamp
+        got, watermark = drain_pass(takes, order, window_ns=2, batch=4, clock_ns=lambda: now[0])
+        assert watermark <= now[0] - 2
+        out += [t for t, _ in order.release(watermark)]
+    assert len(queues[0]) > 10  # the backlog this test is about
+    while any(queues):
+        drain_pass(takes, order, window_ns=0, batch=4, clock_ns=lambda: now[0])
+    out += [t for t, _ in order.release()]
+    assert order.late == 0
+    assert out == list(range(1, stamp + 1))
