@@ -4,6 +4,7 @@
 // with foxglove_bridge's channels).
 //
 //   node client.mjs URL COUNT TIMEOUT_S TOPIC [TOPIC ...]
+//   node client.mjs URL for:SECONDS TIMEOUT_S TOPIC [TOPIC ...]   (bench: count, decode all)
 //
 // Prints one JSON object per line: {"channels": [{topic, encoding, schemaName, schemaEncoding}]}
 // once the server has advertised every TOPIC, then {"topic", "logTime", "message"} for the first
@@ -20,7 +21,8 @@ const { parse } = rosmsg;
 const { MessageReader } = rosmsg2;
 
 const [url, countArg, timeoutArg, ...topics] = process.argv.slice(2);
-const count = Number(countArg);
+const countFor = countArg?.startsWith("for:") ? Number(countArg.slice(4)) : null;
+const count = countFor === null ? Number(countArg) : Infinity;
 const timeoutMs = Number(timeoutArg) * 1000;
 if (!url || !(count > 0) || !(timeoutMs > 0) || topics.length === 0) {
   console.error("usage: node client.mjs URL COUNT TIMEOUT_S TOPIC [TOPIC ...]");
@@ -75,13 +77,26 @@ client.on("advertise", (newChannels) => {
     const reader = new MessageReader(parse(ch.schema, { ros2: true }));
     readers.set(client.subscribe(ch.id), { topic: t, reader });
   }
+  if (countFor !== null) {
+    const t0 = Date.now();
+    const start = new Map(received);
+    setTimeout(() => {
+      const s = (Date.now() - t0) / 1000;
+      out({ seconds: s, received: Object.fromEntries([...received].map(
+        ([t, n]) => [t, n - start.get(t)])) });
+      clearTimeout(timer);
+      client.close();
+      process.exit(0);
+    }, countFor * 1000);
+  }
 });
 
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const sub = readers.get(subscriptionId);
   if (!sub || received.get(sub.topic) >= count) return;
   const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
-  out({ topic: sub.topic, logTime: timestamp, message: sub.reader.readMessage(bytes) });
+  const message = sub.reader.readMessage(bytes);
+  if (countFor === null) out({ topic: sub.topic, logTime: timestamp, message });
   received.set(sub.topic, received.get(sub.topic) + 1);
   if ([...received.values()].every((n) => n >= count)) {
     out({ done: true });
