@@ -148,3 +148,17 @@ def test_launch_starts_the_viewer_only_when_asked(monkeypatch) -> None:
     assert names[-3:] == ['wing_tf_node', 'foxglove_node', 'flap_profile']
     fox = nodes[names.index('foxglove_node')]
     assert any(str(p).endswith('config/foxglove.yaml') for p in fox['parameters'])
+
+
+def test_remote_driver_leaves_the_driver_out_and_the_profile_waits_for_it(tmp_path) -> None:
+    from batwing_bringup.main_job import _plan, parse_args
+    args = parse_args(['--remote-driver', '--out', str(tmp_path), '--domain', '7'])
+    cfg, children, _ = _plan(args)
+    names = [c.spec.name for c in children]
+    assert 'driver_node' not in names and 'sim_node' in names
+    profile = next(c for c in children if c.spec.name == 'flap_profile').cmd
+    assert 'wait_for_nodes:=[driver_node,sim_node]' in profile
+    assert 'wait_for_rig_link:=false' not in profile
+    local = _plan(parse_args(['--skip', 'driver_node', '--out', str(tmp_path), '--domain', '7']))
+    assert 'wait_for_rig_link:=false' in next(
+        c for c in local[1] if c.spec.name == 'flap_profile').cmd

@@ -174,10 +174,13 @@ def parse_domain_id(text: str, what: str) -> int:
     return value
 
 
-def other_graph(node_names: Sequence[str], own: str = 'batwing_run') -> list[str]:
+def other_graph(node_names: Sequence[str], own: str = 'batwing_run',
+                allowed: frozenset[str] = frozenset()) -> list[str]:
     """The batwing nodes in ``node_names`` (a domain's node list, with this job's own ``own``
-    node in it once) that belong to another graph; empty if there is none."""
-    others = sorted({n for n in node_names if n in BATWING_NODE_NAMES and n != own})
+    node in it once) that belong to another graph; empty if there is none. ``allowed``: nodes
+    this job expects on another host (``--remote-driver``: driver_node, once)."""
+    others = sorted({n for n in node_names if n in BATWING_NODE_NAMES and n != own
+                     and not (n in allowed and list(node_names).count(n) == 1)})
     if list(node_names).count(own) > 1:
         others.insert(0, own)
     return others

@@ -47,7 +47,8 @@ LINK_GRACE_S = 3.0    # [s] after the first flap command for a RigStatus with th
 
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                    frequency_hz: float | None = None,
-                   record_exclude: str | None = None) -> list[Child]:
+                   record_exclude: str | None = None,
+                   remote_driver: bool = False) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -71,6 +72,8 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             cmd += ['-p', f'port:={port}']
         if spec.executable == 'flap_profile':
             names = [s.name for s in cfg.nodes if s.name in ('driver_node', 'sim_node')]
+            if remote_driver:
+                names.insert(0, 'driver_node')
             cmd += ['-p', f'wait_for_nodes:=[{",".join(names) or chr(39) * 2}]']
             if 'driver_node' not in names:
                 cmd += ['-p', 'wait_for_rig_link:=false']
@@ -141,12 +144,13 @@ class Progress:
         """Every node name on the domain (this job's own batwing_run included)."""
         return list(self.node.get_node_names())
 
-    def other_graph(self, window_s: float, stop: threading.Event) -> list[str]:
+    def other_graph(self, window_s: float, stop: threading.Event,
+                    allowed: frozenset[str] = frozenset()) -> list[str]:
         """Listen ``window_s`` for discovery; the batwing nodes of another graph (as soon as
-        one is seen), or an empty list."""
+        one is seen; ``allowed`` ones expected on another host excepted), or an empty list."""
         deadline = time.monotonic() + window_s
         while True:
-            others = other_graph(self.node_names())
+            others = other_graph(self.node_names(), allowed=allowed)
             if others or time.monotonic() >= deadline or stop.wait(0.1):
                 return others
 
@@ -246,6 +250,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--viewer', action='store_true',
                     help='also start foxglove_node and wing_tf_node: watch it live in Foxglove '
                     'or Lichtblick at the ws:// address printed')
+    ap.add_argument('--remote-driver', action='store_true',
+                    help='driver_node runs on another host (the rig PC, same ROS_DOMAIN_ID and '
+                    'SUBNET discovery): not started here, expected on the domain')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
@@ -274,14 +281,16 @@ def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
     if unknown:
         raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
                        f'({[n.name for n in cfg.nodes]})')
-    cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
+    skip = set(args.skip) | ({'driver_node'} if args.remote_driver else set())
+    cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in skip))
     for spec in cfg.nodes:                       # a missing executable before any folder
         find_executable(spec.package, spec.executable)
     try:
         run_dir = make_run_dir(args.out, datetime.now().strftime('%Y%m%d-%H%M%S'))
     except JobError as exc:
         raise _UsageError(str(exc)) from None
-    children = build_children(cfg, run_dir, args.port, args.frequency, args.record_exclude)
+    children = build_children(cfg, run_dir, args.port, args.frequency, args.record_exclude,
+                              args.remote_driver)
     return cfg, children, run_dir
 
 
@@ -417,7 +426,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         console.say(f'batwing-run: viewer at {viewer_url()} (Foxglove or Lichtblick: Open '
                     'connection -> Foxglove WebSocket; layouts in share/batwing_bringup/layouts)')
     progress = Progress([c.spec.name for c in children])
-    others = progress.other_graph(cfg.domain_probe_s, stop)
+    others = progress.other_graph(
+        cfg.domain_probe_s, stop,
+        frozenset({'driver_node'}) if args.remote_driver else frozenset())
     if others or stop.is_set():
         progress.close()
         for s, h in old.items():

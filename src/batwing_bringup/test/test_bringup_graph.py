@@ -103,3 +103,15 @@ def test_with_viewer_adds_the_viewer_nodes_before_the_profile() -> None:
         'recorder_node', 'driver_node', 'wing_tf_node', 'foxglove_node', 'flap_profile']
     assert cfg.with_viewer().with_viewer() == cfg.with_viewer()
     assert JobConfig(nodes=nodes).with_viewer().nodes == nodes
+
+
+def test_a_remote_driver_is_expected_once_not_another_graph() -> None:
+    from batwing_bringup.graph import other_graph
+    allowed = frozenset({'driver_node'})
+    assert other_graph(['batwing_run', 'driver_node'], allowed=allowed) == []
+    assert other_graph(['batwing_run', 'driver_node']) == ['driver_node']
+    # two drivers on the domain: one is somebody else's
+    assert other_graph(['batwing_run', 'driver_node', 'driver_node'],
+                       allowed=allowed) == ['driver_node']
+    assert other_graph(['batwing_run', 'driver_node', 'sim_node'],
+                       allowed=allowed) == ['sim_node']
