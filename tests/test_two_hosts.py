@@ -143,3 +143,33 @@ def test_driver_on_the_rig_host_rest_on_the_workstation(hosts, domain_id, tmp_pa
     # ... and they crossed the veth: at least the sample payloads' bytes arrived on it
     assert rx > result['samples'] * 100, result
     assert recorder.returncode == 0 and driver.returncode == 0
+
+
+def test_the_main_job_on_the_workstation_drives_the_rig_host(hosts, domain_id, tmp_path):
+    """The README's recipe: driver_node on the rig host, ``batwing-run --remote-driver`` (twin,
+    analysis, recorder, flap profile) on the workstation; the job completes and its bag holds
+    the rig's samples, none lost while it flapped, and the twin's."""
+    env = ros_env(domain_id, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+                              'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
+    driver = hosts.popen(hosts.rig, [str(executable('batwing_driver', 'driver_node')),
+                                     '--ros-args', '-p', f'sample_rate_hz:={RATE_HZ}'],
+                         env, tmp_path / 'driver.log')
+    try:
+        job = subprocess.run(
+            ['ip', 'netns', 'exec', hosts.ws, str(executable('batwing_bringup', 'batwing-run')),
+             '--remote-driver', '--domain', str(domain_id), '--frequency', '2.0',
+             '--duration', '15', '--out', str(tmp_path / 'runs'), '--no-report', '--quiet'],
+            env=env, capture_output=True, text=True, timeout=240)
+    finally:
+        stop_process(driver, signal.SIGINT, timeout_s=10.0)
+    assert job.returncode == 0, f'{job.stdout[-3000:]}\n{job.stderr[-2000:]}'
+    assert 'PROBLEM' not in job.stdout
+    from batwing_analysis.bagio import read_bag
+    bag = next((tmp_path / 'runs').glob('*/bag'))
+    data = read_bag(bag)
+    assert {'rig', 'twin'} <= set(data.currents), f'{data.topics}\n{job.stdout[-3000:]}'
+    rig, twin = data.currents['rig'], data.currents['twin']
+    assert len(rig) >= 0.9 * RATE_HZ * 15 and len(twin) >= 0.9 * RATE_HZ * 15
+    seq = [int(s) for s in rig.seq]
+    assert seq == list(range(seq[0], seq[0] + len(seq))), 'rig samples lost across the link'
+    assert driver.returncode == 0

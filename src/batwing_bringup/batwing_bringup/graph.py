@@ -295,7 +295,7 @@ def link_problem(port: str | None, link_up_seen: bool, last_status: Any) -> str 
     """A problem when the rig link never came up (a wrong ``--port``: no rig data)."""
     if link_up_seen:
         return None
-    where = port or 'the hardware-free rig'
+    where = 'the hardware-free rig' if port in (None, '', 'hardware-free') else port
     if last_status is None:
         seen = 'no RigStatus from driver_node'
     else:

@@ -272,6 +272,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
+def _rig_name(args: argparse.Namespace) -> str:
+    if args.remote_driver:
+        return 'driver_node on another host'
+    return args.port or 'hardware-free'
+
+
 def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
     """The configuration, the run folder (created) and the children (not started)."""
     cfg = JobConfig.load(args.config)
@@ -313,7 +319,7 @@ def _supervise(children: Sequence[Child], progress: Progress, cfg: JobConfig,
     t_launch = time.monotonic()
     t_start = None  # the run's clock starts with the first flap command (graph ready)
     has_profile = any(c.spec.name == 'flap_profile' for c in children)
-    has_driver = any(c.spec.name == 'driver_node' for c in children)
+    has_driver = args.remote_driver or any(c.spec.name == 'driver_node' for c in children)
     next_line = t_launch + cfg.progress_period_s
     while not stop.is_set():
         now = time.monotonic()
@@ -336,7 +342,7 @@ def _supervise(children: Sequence[Child], progress: Progress, cfg: JobConfig,
                 or now - t_launch > cfg.link_timeout_s):
             # flap_profile starts once the link is up (or after its wait_timeout_s); the
             # RigStatus that showed it the link UP may reach this node a little later
-            problems.append(link_problem(args.port, False, progress.rig))
+            problems.append(link_problem(_rig_name(args), False, progress.rig))
             break
         rec = recorder_problem(progress.recorder_level, progress.recorder_message)
         if rec:
@@ -420,7 +426,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                      signal.SIGHUP)}
     problems: list[str] = []
     console.say(f'batwing-run: {run_dir} (ROS_DOMAIN_ID={args.domain}, '
-                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; rig: {args.port or "hardware-free"}; '
+                f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; rig: {_rig_name(args)}; '
                 f'{duration:.0f} s; Ctrl-C stops)')
     if any(c.spec.name == 'foxglove_node' for c in children):
         console.say(f'batwing-run: viewer at {viewer_url()} (Foxglove or Lichtblick: Open '
@@ -456,8 +462,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         console.say('batwing-run: stopping the graph')
         stop_children(children, cfg.stop_timeout_s)
         stop_s = time.monotonic() - t_stop
-        link_up = progress.link_up_seen or not any(c.spec.name == 'driver_node'
-                                                   for c in children)
+        link_up = progress.link_up_seen or not (args.remote_driver or any(
+            c.spec.name == 'driver_node' for c in children))
         rec = recorder_problem(progress.recorder_level, progress.recorder_message)
         progress.close()
         for s, h in old.items():
@@ -469,7 +475,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not link_up and not any('rig link never came up' in p for p in problems):
         # stopped by hand during the start-up: said, but no fault of the rig
         (notes if stopped_by and t_start is None else problems).append(
-            link_problem(args.port, False, None))
+            link_problem(_rig_name(args), False, None))
     for c in children:
         if c.killed:
             problems.append(f'{c.spec.name} did not stop within {cfg.stop_timeout_s} s '
