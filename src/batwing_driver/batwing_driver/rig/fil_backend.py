@@ -318,8 +318,8 @@ def run(args: Any, directory: str) -> int:
               f'values replace {", ".join("--" + n.replace("_", "-") for n in ignored)}',
               file=sys.stderr)
     try:
-        plant_cfg = PlantConfig(plant_dt_s=args.plant_dt, noise_counts=args.noise_counts,
-                                wing=not args.no_wing, seed=args.seed)
+        from batwing_driver.rig.server import plant_config
+        plant_cfg = plant_config(args)
         if args.elf and args.harness:
             elf, harness = Path(args.elf), Path(args.harness)
         else:

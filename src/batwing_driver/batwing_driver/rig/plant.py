@@ -45,6 +45,7 @@ import random
 import numpy as np
 
 from batwing_sim import motor
+from batwing_sim.params import MotorParams
 
 A_PER_COUNT_ACS712_5A = 5.0 / 1024.0 / 0.185   # 5 V / 10 bit / 185 mV per A = 0.0264 A/count
 ADC_OFFSET_COUNTS = 512.0                       # sensor output at 0 A (Vcc / 2)
@@ -52,11 +53,17 @@ ADC_OFFSET_COUNTS = 512.0                       # sensor output at 0 A (Vcc / 2)
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Rig hardware values not in the wing parameters (estimates for the lab's bench)."""
+    """Rig hardware values not in the wing parameters (estimates for the lab's bench).
+
+    The defaults are the *ideal* plant: the twin's own wing and motor, no unmodelled effect.
+    The hardware-free rig (batwing-fake-rig, both backends) runs the virtual rig's truth
+    instead: :func:`load_plant` (``config/plant.yaml``, PLANT.md) fills every field below and
+    ``wing_overrides`` / ``motor`` from that file.
+    """
 
     plant_dt_s: float = 0.002            # physics step; samples in between hold the last step
     speed_loop_tau_s: float = 0.08       # crank speed follows the set-point with this lag [s]
-    supply_v: float = 6.0                # motor driver supply [V]
+    supply_v: float = 6.0                # motor driver supply, open circuit [V]
     rotor_inertia_kg_m2: float = 5.0e-8  # one motor's rotor + pinion inertia [kg m^2]
     gearbox_viscous_n_m_s: float = 2.0e-4  # output-shaft viscous loss [N m s/rad]
     adc_offset_counts: float = ADC_OFFSET_COUNTS
@@ -67,14 +74,35 @@ class PlantConfig:
     #: (batwing_sim config/sim.yaml), so the rig's wing is the twin's; < 0 keeps the file's c_v
     joint_damping_n_m_s: float = 0.002
     seed: int = 1
+    # --- what the twin does not model (0 / 1 = absent: the ideal plant)
+    electrical_tau_s: float = 0.0        # motor armature L/R: current lags its steady value [s]
+    gearbox_coulomb_n_m: float = 0.0     # output-shaft Coulomb friction [N m]
+    supply_internal_ohm: float = 0.0     # supply sag: V = V0 - R_int |duty| (|i_up| + |i_down|)
+    sensor_offset_up_a: float = 0.0      # current-sensor zero error, upstroke channel [A]
+    sensor_offset_down_a: float = 0.0    # ... downstroke channel [A]
+    sensor_gain_up: float = 1.0          # current-sensor sensitivity error (1 = exact) [-]
+    sensor_gain_down: float = 1.0
+    sensor_filter_hz: float = 0.0        # first-order anti-alias RC before the ADC (0: none)
+    sensor_delay_s: float = 0.0          # sensor + conversion delay [s]
+    #: wing parameter overrides of the default Table I wing (Table I keys, e.g.
+    #: (('c_v_n_m_s', 2.6e-3),)) when RigPlant gets no params; joint_damping_n_m_s >= 0 still
+    #: replaces c_v (load_plant sets it to -1 so that the file's c_v_n_m_s holds)
+    wing_overrides: tuple = ()
+    motor: MotorParams | None = None     # None: the wing file's (Table I) motor
 
     def __post_init__(self) -> None:
         for name in ('plant_dt_s', 'speed_loop_tau_s', 'supply_v', 'a_per_count'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f'{name} must be finite and > 0, got {value!r}')
-        if not (math.isfinite(self.noise_counts) and self.noise_counts >= 0.0):
-            raise ValueError(f'noise_counts must be >= 0, got {self.noise_counts!r}')
+        for name in ('noise_counts', 'electrical_tau_s', 'gearbox_coulomb_n_m',
+                     'supply_internal_ohm', 'sensor_filter_hz', 'sensor_delay_s',
+                     'rotor_inertia_kg_m2', 'gearbox_viscous_n_m_s'):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f'{name} must be finite and >= 0, got {value!r}')
+        if self.sensor_delay_s > 0.05:
+            raise ValueError(f'sensor_delay_s must be <= 0.05 s, got {self.sensor_delay_s!r}')
 
 
 @dataclass(frozen=True)
@@ -199,9 +227,9 @@ class RigPlant:
                  ) -> None:
         if params is None:
             from batwing_sim.params import load_params
-            params = load_params()
+            params = load_params(overrides=dict(config.wing_overrides))
         self.params = params
-        self.motor = params.motor  # type: ignore[attr-defined]
+        self.motor = config.motor or params.motor  # type: ignore[attr-defined]
         self.config = config
         if config.joint_damping_n_m_s >= 0.0:
             params = params.with_(c_v_n_m_s=config.joint_damping_n_m_s)  # type: ignore
@@ -220,6 +248,10 @@ class RigPlant:
         self.torque_n_m = 0.0
         self.current_up_a = 0.0
         self.current_down_a = 0.0
+        self.supply_now_v = self.config.supply_v
+        # the sensor chain: RC state per channel and a short history for the delay
+        self._sensed = (0.0, 0.0)
+        self._history: list[tuple[float, float, float]] = [(t, 0.0, 0.0)]
         if self.wing is not None:
             self.wing.reset()
 
@@ -233,6 +265,7 @@ class RigPlant:
         while self.t + dt <= t:
             self._step(dt, setpoint_hz, open_duty, enabled, max_duty)
             self.t += dt
+            self._sense(dt)
         return self._read()
 
     def _step(self, dt: float, setpoint_hz: float | None, open_duty: float, enabled: bool,
@@ -240,12 +273,17 @@ class RigPlant:
         cfg = self.config
         m = self.motor
         N, kt, R = m.gear_ratio, m.torque_constant_n_m_per_a, m.resistance_ohm
+        # Supply sag: the source's internal resistance carries |duty| x the motor currents.
+        supply = cfg.supply_v - cfg.supply_internal_ohm * abs(self.duty) * (
+            abs(self.current_up_a) + abs(self.current_down_a))
+        supply = max(supply, 0.05 * cfg.supply_v)
+        self.supply_now_v = supply
         if not enabled:
             target = 0.0
             tau = cfg.speed_loop_tau_s * 0.5     # motors off: the load and friction stop it
         elif setpoint_hz is None:
             # Open-loop duty: the speed the duty sustains against the present load.
-            v = open_duty * cfg.supply_v
+            v = open_duty * supply
             i_total = self.current_up_a + self.current_down_a
             target = (v - R * 0.5 * i_total) / (kt * N)
             tau = cfg.speed_loop_tau_s
@@ -254,7 +292,7 @@ class RigPlant:
             tau = cfg.speed_loop_tau_s
             # Duty saturation: no faster than the clamped voltage sustains at this load.
             i_motor = 0.5 * (self.current_up_a + self.current_down_a)
-            limit = (max_duty * cfg.supply_v - R * max(i_motor, 0.0)) / (kt * N)
+            limit = (max_duty * supply - R * max(i_motor, 0.0)) / (kt * N)
             target = min(target, max(limit, 0.0))
         alpha = (target - self.omega_rad_s) / tau
         # Constant crank acceleration over the step (the wing sees the same motion).
@@ -268,13 +306,20 @@ class RigPlant:
         # Output-shaft torque the motors supply: wing, gearbox loss, reflected rotor inertia.
         torque = load + cfg.gearbox_viscous_n_m_s * omega + \
             2.0 * cfg.rotor_inertia_kg_m2 * N * N * alpha
+        if cfg.gearbox_coulomb_n_m and omega != 0.0:
+            torque += math.copysign(cfg.gearbox_coulomb_n_m, omega)
         q1_dot = math.sin(theta) * omega      # sign of the shoulder rate: which stroke
         if enabled:
             # batwing_sim.motor with the crank torque as the "shoulder torque" at dq1/dtheta 1.
             mc = motor.currents(m, torque, 1.0, omega, q1_dot)
             up, down = mc.upstroke_a, mc.downstroke_a
+            if cfg.electrical_tau_s > 0.0:
+                # armature L/R: the current approaches its steady value exponentially
+                k = 1.0 - math.exp(-dt / cfg.electrical_tau_s)
+                up = self.current_up_a + k * (up - self.current_up_a)
+                down = self.current_down_a + k * (down - self.current_down_a)
             v = motor.voltage(m, 0.5 * (up + down), omega)
-            duty = max(-max_duty, min(max_duty, v / cfg.supply_v))
+            duty = max(-max_duty, min(max_duty, v / supply))
         else:
             up = down = 0.0      # driver off: no current flows (the H-bridge is open)
             duty = 0.0
@@ -285,14 +330,49 @@ class RigPlant:
         self.current_up_a, self.current_down_a = up, down
         self.duty = duty
 
+    def _sense(self, dt: float) -> None:
+        """The sensor chain after a step: gain and zero error, the RC, the delay history."""
+        cfg = self.config
+        x_up = cfg.sensor_gain_up * self.current_up_a + cfg.sensor_offset_up_a
+        x_down = cfg.sensor_gain_down * self.current_down_a + cfg.sensor_offset_down_a
+        if cfg.sensor_filter_hz > 0.0:
+            k = 1.0 - math.exp(-2.0 * math.pi * cfg.sensor_filter_hz * dt)
+            y_up, y_down = self._sensed
+            x_up, x_down = y_up + k * (x_up - y_up), y_down + k * (x_down - y_down)
+        self._sensed = (x_up, x_down)
+        hist = self._history
+        hist.append((self.t, x_up, x_down))
+        keep = int(cfg.sensor_delay_s / dt) + 3
+        if len(hist) > keep:
+            del hist[:len(hist) - keep]
+
+    def sensed_a(self) -> tuple[float, float]:
+        """What the sensors present to the ADC now [A]: the chain's output at t - delay."""
+        delay = self.config.sensor_delay_s
+        hist = self._history
+        if delay <= 0.0 or len(hist) < 2:
+            return hist[-1][1], hist[-1][2]
+        t = hist[-1][0] - delay
+        for (ta, ua, da), (tb, ub, db) in zip(hist[-2::-1], hist[::-1]):
+            if ta <= t:
+                w = (t - ta) / (tb - ta) if tb > ta else 1.0
+                return ua + w * (ub - ua), da + w * (db - da)
+        return hist[0][1], hist[0][2]
+
     def _read(self) -> PlantOutput:
         cfg = self.config
         gauss = self._rng.gauss
         sd = cfg.noise_counts
+        if cfg.sensor_filter_hz == 0.0 and cfg.sensor_delay_s == 0.0:
+            s_up = cfg.sensor_gain_up * self.current_up_a + cfg.sensor_offset_up_a
+            s_down = cfg.sensor_gain_down * self.current_down_a + cfg.sensor_offset_down_a
+        else:
+            s_up, s_down = self.sensed_a()
 
         def adc(i: float) -> int:
             x = cfg.adc_offset_counts + i / cfg.a_per_count + (gauss(0.0, sd) if sd else 0.0)
             return min(1023, max(0, int(round(x))))
 
-        return PlantOutput(adc(self.current_up_a), adc(self.current_down_a), self.current_up_a,
+        return PlantOutput(adc(s_up), adc(s_down), self.current_up_a,
                            self.current_down_a, self.duty, self.theta_rad % (2.0 * math.pi))
+

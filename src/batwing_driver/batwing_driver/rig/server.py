@@ -340,7 +340,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--clock-start-us', type=int, default=0,
                     help='device clock at boot [us] (near 2^32 to exercise the wrap)')
     ap.add_argument('--plant-dt', type=float, default=0.002, help='physics step [s]')
-    ap.add_argument('--noise-counts', type=float, default=1.2, help='sensor noise [counts]')
+    ap.add_argument('--noise-counts', type=float, default=None,
+                    help='sensor noise [counts] (default: the plant file\'s sensor.noise_counts)')
+    ap.add_argument('--plant', default='', help='plant (truth) file (default: the installed '
+                    'config/plant.yaml, PLANT.md)')
+    ap.add_argument('--plant-set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override one plant value (repeatable; keys as in the plant file, '
+                    'e.g. c_v_n_m_s, motor.efficiency); $BATWING_PLANT_SET adds more')
     ap.add_argument('--no-wing', action='store_true', help='no wing load (motors only)')
     ap.add_argument('--seed', type=int, default=1, help='noise seed')
     ap.add_argument('--info-file', default='', help='write the port and socket here (JSON)')
@@ -359,6 +365,15 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def plant_config(args: argparse.Namespace) -> PlantConfig:
+    """The plant (truth) of the command line: file, $BATWING_PLANT_SET, --plant-set."""
+    from batwing_driver.rig import truth
+    extra = {} if args.noise_counts is None else {'noise_counts': args.noise_counts}
+    return truth.load_plant(args.plant or None, truth.env_sets() + list(args.plant_set),
+                            plant_dt_s=args.plant_dt, wing=not args.no_wing, seed=args.seed,
+                            **extra)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
@@ -372,8 +387,7 @@ def main(argv: list[str] | None = None) -> int:
                                 max_duty=args.max_duty, watchdog_s=args.watchdog,
                                 clock_drift=args.drift_ppm * 1e-6,
                                 clock_start_us=args.clock_start_us)
-        plant_cfg = PlantConfig(plant_dt_s=args.plant_dt, noise_counts=args.noise_counts,
-                                wing=not args.no_wing, seed=args.seed)
+        plant_cfg = plant_config(args)
     except ValueError as exc:
         print(f'batwing-fake-rig: {exc}', file=sys.stderr)
         return 2
