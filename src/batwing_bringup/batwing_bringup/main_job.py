@@ -172,7 +172,8 @@ class Child:
 
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                    frequency_hz: float | None = None,
-                   record_exclude: str | None = None) -> list[Child]:
+                   record_exclude: str | None = None, profile_file: Path | None = None,
+                   twin_params: Path | None = None) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -194,6 +195,10 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                 cmd += ['-p', f'exclude_regex:={record_exclude}']
         if spec.executable == 'driver_node' and port:
             cmd += ['-p', f'port:={port}']
+        if spec.executable == 'flap_profile' and profile_file is not None:
+            cmd += ['--params-file', str(profile_file)]     # batwing-run --profile NAME
+        if spec.executable == 'sim_node' and twin_params is not None:
+            cmd += ['-p', f'params_file:={twin_params}', '-p', 'joint_damping_n_m_s:=-1.0']
         if spec.executable == 'flap_profile':
             names = [s.name for s in cfg.nodes if s.name in ('driver_node', 'sim_node')]
             cmd += ['-p', f'wait_for_nodes:=[{",".join(names) or chr(39) * 2}]']
@@ -391,6 +396,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='topics the recorder leaves out (its exclude_regex)')
     ap.add_argument('--skip', nargs='+', default=[], metavar='NODE',
                     help='do not start these nodes (e.g. sim_node for a rig-only run)')
+    ap.add_argument('--profile', default='default', metavar='NAME',
+                    help='flap profile: default (config/main_job.yaml) or an installed '
+                    'config/profiles/NAME.yaml, e.g. identification (sets the default '
+                    '--duration to its length + 2 s)')
+    ap.add_argument('--plant-set', action='append', default=[], metavar='KEY=VALUE',
+                    help='hardware-free rig: override one value of its plant (PLANT.md; '
+                    'repeatable); handed over in $BATWING_PLANT_SET, not recorded')
+    ap.add_argument('--twin-params', type=Path, default=None, metavar='FILE',
+                    help='wing parameter file for sim_node (e.g. batwing-fit\'s params.yaml)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
@@ -399,6 +413,27 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     if args.frequency is not None and not 0 < args.frequency <= 50:
         ap.error(f'--frequency must be in (0, 50] Hz, got {args.frequency}')
     return args
+
+
+def job_options(args: argparse.Namespace) -> tuple[Path | None, str]:
+    """--profile's file and --plant-set's checked entries (JobError: one line)."""
+    from batwing_bringup.profile import ProfileError, profile_file
+    try:
+        path = profile_file(args.profile, find_share('batwing_bringup'))
+    except ProfileError as exc:
+        raise JobError(f'--profile: {exc}') from None
+    if args.twin_params is not None and not args.twin_params.is_file():
+        raise JobError(f'--twin-params {args.twin_params}: no such file')
+    if not args.plant_set:
+        return path, ''
+    if args.port:
+        raise JobError('--plant-set is for the hardware-free rig, not --port')
+    from batwing_driver.rig import truth
+    try:
+        truth.load_plant(sets=args.plant_set)
+    except truth.PlantSetError as exc:
+        raise JobError(str(exc)) from None
+    return path, ';'.join(args.plant_set)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -416,12 +451,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise JobError(f'--skip {sorted(unknown)}: not nodes of the job '
                            f'({[n.name for n in cfg.nodes]})')
         cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
+        try:
+            profile_path, plant_env = job_options(args)
+        except JobError as exc:          # a bad option value: usage error
+            print(f'batwing-run: {exc}', file=sys.stderr)
+            return EXIT_USAGE
+        if profile_path is not None and args.duration is None:
+            from batwing_bringup.profile import profile_file_length_s
+            duration = profile_file_length_s(profile_path) + 2.0
         children = build_children(cfg, run_dir, args.port, args.frequency,
-                                  args.record_exclude)
+                                  args.record_exclude, profile_path, args.twin_params)
     except JobError as exc:
         print(f'batwing-run: {exc}', file=sys.stderr)
         return EXIT_FAILED
     env = dict(os.environ)
+    if plant_env:
+        env['BATWING_PLANT_SET'] = plant_env
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'

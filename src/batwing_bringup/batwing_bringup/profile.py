@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from pathlib import Path
 from typing import Sequence
 
 
@@ -99,3 +100,38 @@ class FlapProfile:
         """Time of the last step plus its ramp."""
         last = self.all_steps()[-1]
         return last.t_s + last.ramp_s
+
+
+#: installed profiles: config/profiles/<name>.yaml (flap_profile's parameters); 'default' is
+#: config/main_job.yaml's own flap_profile section
+DEFAULT_PROFILE = 'default'
+
+
+def profile_names(share: Path | None) -> list[str]:
+    """The names ``batwing-run --profile`` accepts."""
+    names = [DEFAULT_PROFILE]
+    if share is not None and (share / 'config' / 'profiles').is_dir():
+        names += sorted(p.stem for p in (share / 'config' / 'profiles').glob('*.yaml'))
+    return names
+
+
+def profile_file(name: str, share: Path | None) -> Path | None:
+    """The params file of a named profile (None for the default); ProfileError if unknown."""
+    if name == DEFAULT_PROFILE:
+        return None
+    if share is not None:
+        path = share / 'config' / 'profiles' / f'{name}.yaml'
+        if path.is_file():
+            return path
+    raise ProfileError(f'profile {name!r} unknown; known: {profile_names(share)}')
+
+
+def profile_file_length_s(path: Path) -> float:
+    """Length of a profile file's flap_profile section (its last step or stop plus ramp)."""
+    import yaml
+    doc = yaml.safe_load(path.read_text()) or {}
+    p = (doc.get('flap_profile') or {}).get('ros__parameters') or {}
+    prof = FlapProfile.from_lists(p.get('t_s', []), p.get('frequency_hz', []),
+                                  p.get('ramp_s', []), float(p.get('stop_after_s', 0.0)),
+                                  float(p.get('stop_ramp_s', 1.0)))
+    return prof.length_s

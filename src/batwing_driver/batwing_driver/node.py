@@ -84,6 +84,8 @@ PARAMS = (
               choices=('python', 'simavr')),
     ParamSpec('fake_rig_args', '', 'extra command-line arguments of the hardware-free rig '
               '(batwing-fake-rig --help), used when port is empty'),
+    ParamSpec('plant_set', [''], 'hardware-free rig plant values KEY=VALUE (batwing-fake-rig '
+              '--plant-set; PLANT.md; note: node parameters are recorded in bags)'),
 )
 
 
@@ -212,7 +214,9 @@ class DriverNode(Node):
         self._rig_dir = tempfile.mkdtemp(prefix='batwing-rig-')
         args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent',
                 '--max-rate', str(max(2000, cfg.sample_rate_hz)),
-                '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args]
+                '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args,
+                *(a for e in self.get_parameter('plant_set').value if e
+                  for a in ('--plant-set', e))]
         fil = cfg.rig_backend == 'simavr'
         if fil:
             args.insert(0, '--firmware-in-the-loop')

@@ -127,9 +127,12 @@ def parse_sets(entries: Iterable[str]) -> list[tuple[str, Any]]:
             raise PlantSetError(f'--plant-set {entry!r}: not KEY=VALUE; known keys: '
                                 f'{", ".join(known_keys())}')
         try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            value = text
+            value: Any = float(text)        # YAML 1.1 reads 1e-3 as a string
+        except ValueError:
+            try:
+                value = yaml.safe_load(text)
+            except yaml.YAMLError:
+                value = text
         out.append((key, value))
     return out
 

@@ -1,0 +1,19 @@
+# Identification profile (batwing-run --profile identification): a frequency staircase over
+# the band where the twin describes the rig, each dwell long enough for the wing to settle and
+# leave steady cycles for batwing-fit (which skips max(1.5 s, 10 cycles) after each ramp,
+# twice that after a start from rest). Read on top of config/main_job.yaml's flap_profile
+# section (same keys).
+#   band 1.75-2.75 Hz: below ~1.6 Hz the wing's fold mode is parametrically excited (the
+#   orbit there hardly settles and depends on c_v sharply: a damping 20 % under the twin's
+#   has no settled orbit at 1.25-1.5 Hz); above ~2.75 Hz the virtual rig's drive saturates
+#   at driver_node's max_duty 0.95 (6 V supply with sag) and the crank no longer holds the
+#   twin's cosine shoulder path (batwing-fit drops saturated samples).
+#   the 2 s before the first step and after the stop: motors-off samples, the sensor zero.
+flap_profile:
+  ros__parameters:
+    t_s: [2.0, 16.0, 25.0, 34.0, 43.0]               # [s]: 14 s from rest, then 9 s dwells
+    frequency_hz: [1.75, 2.0, 2.25, 2.5, 2.75]       # [Hz]
+    ramp_s: [1.0, 0.5, 0.5, 0.5, 0.5]                # [s]
+    stop_after_s: 52.0               # [s]
+    stop_ramp_s: 1.0                 # [s]
+    max_frequency_hz: 6.0            # [Hz]

@@ -1,0 +1,1 @@
+"""batwing_fit: the twin's parameters identified from rig bags (README.md)."""

@@ -1,0 +1,424 @@
+"""Least squares of the twin's per-cycle current waveforms against a rig record.
+
+1. **Sensor zero** (:func:`sensor_offsets`): the mean current of each channel while the motors
+   are off (before the first command, after a stop; RigStatus says disarmed) is the sensor's
+   zero error; it is subtracted from every sample (what a lab does before a run).
+2. **Steady windows** (:func:`windows`): each enabled flap command's dwell, from the end of its
+   ramp plus ``settle`` (max(settle_min_s, settle_cycles periods), twice that for a start
+   from rest: the wing's transient decays by 0.5-0.7 per cycle, MODEL.md) to the next
+   command, less the stretches where the stream has gaps or the crank does not turn at the
+   commanded speed (:func:`steady_samples`). Each sample gets the crank phase the
+   rig reports (``flap_phase_rad``) or, where the rig senses none, the flap schedule's phase.
+   Samples are averaged in ``bins`` phase bins: the measured **per-cycle waveform** of each
+   motor at that frequency (noise averaged out over the window's cycles).
+3. **Model** (:class:`~.twin_model.TwinModel`): the twin's steady cycle at the same frequency
+   (its fast path), its currents evaluated at every sample's phase shifted by the **time
+   offset** between the streams (phase - 2 pi f delta), averaged into the same bins.
+4. **scipy.optimize.least_squares** (trf, bounds) over the chosen parameters (relative to
+   their start values) and the time offset; residual = measured - predicted bin means, both
+   motors, every window. Covariance s^2 (J^T J)^-1 at the optimum gives the 95 % intervals
+   (normal approximation; the residuals are not white, so read them as a lower bound) and the
+   correlations. A pair correlated beyond :data:`NON_IDENTIFIABLE_CORR` cannot be separated by
+   the data: the second is fixed at its start value, the fit is repeated, and the pair is
+   reported as its product (negative correlation) or ratio (positive), not as two numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import itertools
+import math
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from batwing_fit.record import FitInputError, RigRecord
+from batwing_fit.twin_model import TwinModel
+
+TWO_PI = 2.0 * math.pi
+TIME_OFFSET = 'time_offset_s'
+DEFAULT_FIT = ('c_v_n_m_s', 'motor.efficiency', 'motor.torque_constant_n_m_per_a',
+               'motor.no_load_current_a', 'motor.stroke_share')
+#: |correlation| above which two parameters count as not separable by the data
+NON_IDENTIFIABLE_CORR = 0.98
+#: of a non-separable pair, the one kept at its start value (the other absorbs the product)
+FIX_PREFERENCE = ('motor.efficiency', 'motor.stroke_share', 'motor.torque_constant_n_m_per_a')
+#: |duty| at which the drive counts as saturated (driver_node's max_duty 0.95, less a step)
+SATURATED_DUTY = 0.94
+BOUNDS = {'motor.efficiency': (0.05, 1.0), 'motor.stroke_share': (0.0, 1.0),
+          'c_v_n_m_s': (0.0, 0.05), 'motor.no_load_current_a': (0.0, 5.0)}
+
+
+@dataclass
+class Window:
+    """The measured per-cycle waveform of one steady dwell."""
+
+    frequency_hz: float
+    t0_s: float
+    t1_s: float
+    phase_rad: np.ndarray       # per sample
+    bin_index: np.ndarray       # per sample
+    bins: int
+    counts: np.ndarray          # samples per bin
+    up_a: np.ndarray            # bin means [A] (sensor zero removed)
+    down_a: np.ndarray
+    phase_source: str           # 'rig' or 'schedule'
+    path: tuple = ()            # dwell frequencies before this one since the last rest
+
+    @property
+    def cycles(self) -> float:
+        return (self.t1_s - self.t0_s) * self.frequency_hz
+
+    def bin_mean(self, x: np.ndarray) -> np.ndarray:
+        return np.bincount(self.bin_index, x, self.bins)[self.counts > 0] / \
+            self.counts[self.counts > 0]
+
+
+@dataclass
+class FitResult:
+    names: list[str]                         # fitted, in order (time offset last)
+    values: dict[str, float]                 # every model value used (fitted and fixed)
+    start: dict[str, float]
+    ci95: dict[str, tuple[float, float]]
+    correlations: dict[str, float]
+    not_identifiable: dict[str, dict]        # 'a*b' or 'a/b' -> value, ci95, correlation
+    time_offset_s: float
+    residual_nominal_a: float
+    residual_fitted_a: float
+    nominal_time_offset_s: float
+    per_window: list[dict] = field(default_factory=list)
+    iterations: int = 0
+    sensor_offsets_a: tuple[float, float] = (0.0, 0.0)
+
+
+def sensor_offsets(rec: RigRecord, margin_s: float = 0.3) -> tuple[float, float, int]:
+    """Mean current of each channel while the motors are off: (up, down, samples)."""
+    off = np.ones(rec.t_s.size, dtype=bool)
+    cmds = _dedupe(rec.commands)
+    for c, nxt in zip(cmds, cmds[1:] + [None]):
+        end = nxt.t_s if nxt is not None else math.inf
+        if c.enable:
+            off &= ~((rec.t_s >= c.t_s - margin_s) & (rec.t_s < end + margin_s))
+        else:   # motors turn during the stop ramp
+            off &= ~((rec.t_s >= c.t_s - margin_s) & (rec.t_s < c.t_s + c.ramp_s + 0.5))
+    if rec.status_t_s.size:
+        idx = np.clip(np.searchsorted(rec.status_t_s, rec.t_s), 0, rec.status_t_s.size - 1)
+        off &= ~rec.status_enabled[idx]
+    n = int(off.sum())
+    if n < 50:
+        return 0.0, 0.0, n
+    return float(rec.up_a[off].mean()), float(rec.down_a[off].mean()), n
+
+
+def _dedupe(commands):
+    """Commands that change something (the profile resends its last command)."""
+    out = []
+    for c in sorted(commands, key=lambda c: c.t_s):
+        if out and c.enable == out[-1].enable and c.frequency_hz == out[-1].frequency_hz:
+            continue
+        out.append(c)
+    return out
+
+
+def _schedule_phase(commands, t: np.ndarray) -> np.ndarray:
+    from batwing_sim.schedule import FlapSchedule
+    sched = FlapSchedule(max_frequency_hz=1e3, t0=min([t[0]] + [c.t_s for c in commands]))
+    out = np.full(t.size, np.nan)
+    cmds = list(commands)
+    k = 0
+    for i, ti in enumerate(t):
+        while k < len(cmds) and cmds[k].t_s <= ti:
+            c = cmds[k]
+            sched.command(c.enable, c.frequency_hz, c.ramp_s, c.t_s)
+            k += 1
+        if sched.running(ti):
+            out[i] = sched.phase(ti) % TWO_PI
+    return out
+
+
+def windows(rec: RigRecord, settle_cycles: float = 10.0, settle_min_s: float = 1.5,
+            bins: int = 60, min_cycles: float = 2.0,
+            offsets: tuple[float, float] = (0.0, 0.0),
+            max_duty: float = 0.0) -> list[Window]:
+    """The steady dwells of a record (FitInputError if the record has none)."""
+    max_duty = max_duty or SATURATED_DUTY
+    if rec.t_s.size < 10:
+        raise FitInputError(f'{rec.source}: {rec.t_s.size} current samples: too short to fit')
+    cmds = _dedupe(rec.commands)
+    if not any(c.enable for c in cmds):
+        raise FitInputError(f'{rec.source}: no flap command with enable=true: nothing to fit')
+    sched_phase = None
+    out = []
+    prev_on = False
+    path: list[float] = []
+    for c, nxt in zip(cmds, cmds[1:] + [None]):
+        from_rest, prev_on = not prev_on, c.enable
+        if not c.enable or c.frequency_hz <= 0.0:
+            path = []
+            continue
+        before = tuple(path)
+        path.append(c.frequency_hz)
+        f = c.frequency_hz
+        settle = max(settle_min_s, settle_cycles / f) * (2.0 if from_rest else 1.0)
+        t0 = c.t_s + c.ramp_s + settle
+        t1 = nxt.t_s if nxt is not None else float(rec.t_s[-1])
+        if (t1 - t0) * f < min_cycles:
+            continue
+        sel = (rec.t_s >= t0) & (rec.t_s < t1)
+        if sel.sum() < bins:
+            continue
+        ph = rec.phase_rad[sel]
+        source = 'rig'
+        if not np.all(np.isfinite(ph)):
+            if sched_phase is None:
+                sched_phase = _schedule_phase(cmds, rec.t_s)
+            ph = sched_phase[sel]
+            source = 'schedule'
+            if not np.all(np.isfinite(ph)):
+                continue
+        duty = rec.duty[sel] if rec.duty.size == rec.t_s.size else None
+        keep = steady_samples(rec.t_s[sel], ph, f, max(settle_min_s, settle_cycles / f),
+                              check_speed=source == 'rig', span=max(10, int(0.1 * rec_rate(rec))),
+                              duty=duty, max_duty=max_duty)
+        sel[np.flatnonzero(sel)[~keep]] = False
+        ph = ph[keep]
+        if sel.sum() < bins or sel.sum() / rec_rate(rec) * f < min_cycles:
+            continue
+        idx = np.minimum((ph / TWO_PI * bins).astype(np.int64), bins - 1)
+        counts = np.bincount(idx, minlength=bins).astype(float)
+        w = Window(f, t0, t1, ph, idx, bins, counts, np.zeros(0), np.zeros(0), source, before)
+        w.up_a = w.bin_mean(rec.up_a[sel] - offsets[0])
+        w.down_a = w.bin_mean(rec.down_a[sel] - offsets[1])
+        out.append(w)
+    if not out:
+        raise FitInputError(f'{rec.source}: no steady dwell of at least {min_cycles:g} cycles '
+                            f'after {settle_cycles:g} settling cycles: too short to fit')
+    return out
+
+
+def rec_rate(rec: RigRecord) -> float:
+    """Sample rate [Hz] from the median interval."""
+    return 1.0 / float(np.median(np.diff(rec.t_s)))
+
+
+def steady_samples(t: np.ndarray, ph: np.ndarray, f: float, settle_s: float,
+                   check_speed: bool = True, tol: float = 0.05, gap_s: float = 0.05,
+                   span: int = 50, duty: np.ndarray | None = None,
+                   max_duty: float = SATURATED_DUTY) -> np.ndarray:
+    """Mask of the samples of a dwell where the crank really turns steadily at f.
+
+    A sample is disturbed where the stream has a gap (> gap_s: lost samples, a stalled host)
+    or the crank speed over ``span`` samples is off f by more than ``tol`` (a watchdog stop),
+    or the drive is saturated (|duty| >= max_duty: the crank cannot follow the load, the
+    shoulder path is no longer the twin's cosine). Samples from 0.1 s before a disturbance to
+    settle_s after it are dropped: the wing needs that long to return to its orbit.
+    """
+    n = t.size
+    bad = np.zeros(n, dtype=bool)
+    if n > 1:
+        bad[1:] |= np.diff(t) > gap_s
+    if duty is not None:
+        bad |= np.abs(duty) >= max_duty
+    if check_speed and n > span:
+        phu = np.unwrap(ph)
+        sp = np.empty(n)
+        sp[:-span] = (phu[span:] - phu[:-span]) / (t[span:] - t[:-span]) / TWO_PI
+        sp[-span:] = sp[-span - 1]
+        bad |= np.abs(sp / f - 1.0) > tol
+    if not bad.any():
+        return np.ones(n, dtype=bool)
+    last = np.maximum.accumulate(np.where(bad, t, -np.inf))
+    nxt = np.minimum.accumulate(np.where(bad, t, np.inf)[::-1])[::-1]
+    return (t - last > settle_s) & (nxt - t > 0.1)
+
+
+class Problem:
+    """Residuals of a set of windows for parameter values (names relative to start)."""
+
+    def __init__(self, model: TwinModel, wins: Sequence[Window], start: Mapping[str, float],
+                 names: Sequence[str]) -> None:
+        self.model = model
+        self.wins = list(wins)
+        self.start = dict(start)
+        self.names = list(names)          # fitted model names (time offset handled apart)
+        self.evaluations = 0
+
+    def values(self, x: np.ndarray) -> tuple[dict[str, float], float]:
+        vals = dict(self.start)
+        for name, xi in zip(self.names, x[:-1]):
+            vals[name] = self.start[name] * xi if self.start[name] != 0.0 else xi
+        return vals, float(x[-1]) * 1e-3
+
+    def predict(self, w: Window, values: Mapping[str, float], delta_s: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+        ph, up, down = self.model.currents(values, w.frequency_hz, w.path)
+        at = (w.phase_rad - TWO_PI * w.frequency_hz * delta_s) % TWO_PI
+        pu = np.interp(at, ph, up, period=TWO_PI)
+        pd = np.interp(at, ph, down, period=TWO_PI)
+        return w.bin_mean(pu), w.bin_mean(pd)
+
+    def residuals_at(self, values: Mapping[str, float], delta_s: float) -> np.ndarray:
+        parts = []
+        for w in self.wins:
+            pu, pd = self.predict(w, values, delta_s)
+            parts += [w.up_a - pu, w.down_a - pd]
+        return np.concatenate(parts)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        self.evaluations += 1
+        vals, delta = self.values(x)
+        return self.residuals_at(vals, delta)
+
+
+def _rms(r: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(r * r)))
+
+
+def _solve(prob: Problem, x0: np.ndarray, progress: Callable[[str], None], label: str):
+    from scipy.optimize import least_squares
+    lo, hi = [], []
+    for name in prob.names:
+        b = BOUNDS.get(name, (0.0, math.inf) if prob.start[name] > 0 else (-math.inf, math.inf))
+        s = prob.start[name] if prob.start[name] != 0.0 else 1.0
+        lo.append(b[0] / s)
+        hi.append(b[1] / s)
+    lo.append(-200.0)            # time offset [ms]
+    hi.append(200.0)
+    x0 = np.clip(x0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
+    calls = [0]
+
+    def fun(x):
+        r = prob(x)
+        calls[0] += 1
+        if calls[0] % 10 == 0:
+            progress(f'{label}: {calls[0]} evaluations, residual RMS {_rms(r) * 1e3:.1f} mA')
+        return r
+    res = least_squares(fun, x0, bounds=(lo, hi), method='trf', diff_step=1e-3,
+                        x_scale='jac', xtol=1e-10, ftol=1e-10, max_nfev=200)
+    return res
+
+
+def _covariance(res) -> np.ndarray:
+    J = res.jac
+    m, n = J.shape
+    s2 = float(res.fun @ res.fun) / max(m - n, 1)
+    JtJ = J.T @ J
+    # A tiny ridge keeps an exactly degenerate pair invertible: its inverse is then dominated
+    # by the valley direction (correlation -1 for a product, +1 for a ratio), as it should.
+    ridge = 1e-12 * max(float(np.trace(JtJ)) / n, 1e-300)
+    return s2 * np.linalg.inv(JtJ + ridge * np.eye(n))
+
+
+def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | None = None,
+        start: Mapping[str, float] | None = None, bins: int = 60, settle_cycles: float = 10.0,
+        model: TwinModel | None = None,
+        progress: Callable[[str], None] = lambda _msg: None) -> FitResult:
+    """Identify ``names`` (table1.yaml keys, motor ones as 'motor.x') from a rig record."""
+    model = model or TwinModel(params_path)
+    p0 = model.params({})
+    nominal = {}
+    for name in names:
+        if name.startswith('motor.'):
+            key = name.split('.', 1)[1]
+            if not hasattr(p0.motor, key):
+                raise FitInputError(f'--fit {name}: not a motor parameter of the wing file')
+            nominal[name] = float(getattr(p0.motor, key))
+        else:
+            if name not in model.raw or isinstance(model.raw[name], (bool, str, list)):
+                raise FitInputError(f'--fit {name}: not a numeric parameter of the wing file')
+            nominal[name] = float(model.raw[name])
+    nominal.update(start or {})
+    off_up, off_down, n_rest = sensor_offsets(rec)
+    progress(f'sensor zero from {n_rest} motors-off samples: up {off_up * 1e3:+.1f} mA, '
+             f'down {off_down * 1e3:+.1f} mA')
+    wins = windows(rec, settle_cycles=settle_cycles, bins=bins, offsets=(off_up, off_down))
+    if len(wins) < 2 and len(names) > 1:
+        raise FitInputError(f'{rec.source}: {len(wins)} steady dwell(s); fitting {len(names)} '
+                            f'parameters needs at least 2 frequencies: too short to fit')
+    progress(f'{len(wins)} steady windows at {", ".join(f"{w.frequency_hz:g}" for w in wins)} '
+             f'Hz ({sum(w.cycles for w in wins):.0f} cycles, phase from the '
+             f'{wins[0].phase_source})')
+    # Nominal twin: only the time offset fitted.
+    nom = Problem(model, wins, nominal, [])
+    r0 = _solve(nom, np.array([0.0]), progress, 'nominal')
+    delta_nom = float(r0.x[-1]) * 1e-3
+    resid_nom = _rms(r0.fun)
+    progress(f'nominal twin: residual RMS {resid_nom * 1e3:.1f} mA (time offset '
+             f'{delta_nom * 1e3:.2f} ms)')
+    fitted = [n for n in names]
+    fixed: dict[str, tuple[str, float]] = {}
+    while True:
+        prob = Problem(model, wins, nominal, fitted)
+        x0 = np.array([1.0 if nominal[n] != 0.0 else 0.0 for n in fitted] + [delta_nom * 1e3])
+        res = _solve(prob, x0, progress, f'fit {len(fitted)} parameters')
+        cov = _covariance(res)
+        sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        with np.errstate(invalid='ignore', divide='ignore'):
+            corr = cov / np.outer(sd, sd)
+        pair = None
+        for i, j in itertools.combinations(range(len(fitted)), 2):
+            if abs(corr[i, j]) > NON_IDENTIFIABLE_CORR:
+                pair = (i, j)
+                break
+        if pair is None:
+            break
+        a, b = fitted[pair[0]], fitted[pair[1]]
+        drop = next((n for n in FIX_PREFERENCE if n in (a, b)), b)
+        keep = a if drop == b else b
+        fixed[drop] = (keep, float(corr[pair]))
+        progress(f'{a} and {b} not separable (correlation {corr[pair]:+.3f}): {drop} kept at '
+                 f'{nominal[drop]:g}, refitting')
+        fitted.remove(drop)
+    values, delta = prob.values(res.x)
+    ci = {}
+    for i, name in enumerate(fitted):
+        scale = nominal[name] if nominal[name] != 0.0 else 1.0
+        ci[name] = (values[name] - 1.96 * sd[i] * scale, values[name] + 1.96 * sd[i] * scale)
+    ci[TIME_OFFSET] = (delta - 1.96 * sd[-1] * 1e-3, delta + 1.96 * sd[-1] * 1e-3)
+    correlations = {}
+    labels = fitted + [TIME_OFFSET]
+    for i, j in itertools.combinations(range(len(labels)), 2):
+        correlations[f'{labels[i]}|{labels[j]}'] = float(corr[i, j])
+    combos = {}
+    for drop, (keep, rho) in fixed.items():
+        correlations[f'{drop}|{keep}'] = rho
+        if rho < 0:
+            name, v = f'{keep}*{drop}', values[keep] * values[drop]
+            lo, hi = ci[keep][0] * values[drop], ci[keep][1] * values[drop]
+        else:
+            name, v = f'{keep}/{drop}', values[keep] / values[drop]
+            lo, hi = ci[keep][0] / values[drop], ci[keep][1] / values[drop]
+        combos[name] = {'value': v, 'ci95': [lo, hi], 'correlation': rho,
+                        'members': [keep, drop]}
+    per = []
+    for w in wins:
+        rn = Problem(model, [w], nominal, []).residuals_at(nominal, delta_nom)
+        rf = Problem(model, [w], values, []).residuals_at(values, delta)
+        per.append({'frequency_hz': w.frequency_hz, 't0_s': w.t0_s, 't1_s': w.t1_s,
+                    'cycles': w.cycles, 'residual_rms_a': {'nominal': _rms(rn),
+                                                           'fitted': _rms(rf)}})
+    result = FitResult(
+        names=fitted, values=values, start=dict(nominal), ci95=ci,
+        correlations=correlations, not_identifiable=combos, time_offset_s=delta,
+        residual_nominal_a=resid_nom, residual_fitted_a=_rms(res.fun),
+        nominal_time_offset_s=delta_nom, per_window=per, iterations=int(res.nfev),
+        sensor_offsets_a=(off_up, off_down))
+    result.windows = wins           # type: ignore[attr-defined]
+    progress(f'fitted: residual RMS {result.residual_fitted_a * 1e3:.1f} mA '
+             f'(nominal {resid_nom * 1e3:.1f} mA), {res.nfev} evaluations')
+    return result
+
+
+def evaluate(rec: RigRecord, values: Mapping[str, float], time_offset_s: float | None = None,
+             params_path: str | None = None, bins: int = 60, settle_cycles: float = 10.0,
+             model: TwinModel | None = None) -> tuple[float, float]:
+    """Residual RMS [A] of the twin with ``values`` on a record, and the time offset used
+    (fitted alone when None). The held-out check of a fit."""
+    model = model or TwinModel(params_path)
+    off = sensor_offsets(rec)
+    wins = windows(rec, settle_cycles=settle_cycles, bins=bins, offsets=off[:2])
+    prob = Problem(model, wins, dict(values), [])
+    if time_offset_s is None:
+        res = _solve(prob, np.array([0.0]), lambda _m: None, 'evaluate')
+        return _rms(res.fun), float(res.x[-1]) * 1e-3
+    return _rms(prob.residuals_at(values, time_offset_s)), time_offset_s

@@ -1,0 +1,188 @@
+"""What a fit reads: the rig's currents, its flap commands and its status (ROS-free).
+
+:func:`read_rig_bag` takes exactly what a real rig's bag holds (``/batwing/motor_currents``,
+``/batwing/flap_command``, ``/batwing/rig_status``; nothing of the twin, nothing of the
+virtual rig's truth) through batwing_analysis.bagio's reader and type store.
+:func:`simulate` makes the same record straight from the virtual rig's plant library (no
+processes, no DDS), for unit tests and the benchmark.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import sqlite3
+from typing import Any, Sequence
+
+import numpy as np
+
+from batwing_analysis.errors import BagError, MissingTopicError, TruncatedBagError
+
+CURRENTS_TOPIC = '/batwing/motor_currents'
+COMMAND_TOPIC = '/batwing/flap_command'
+STATUS_TOPIC = '/batwing/rig_status'
+
+
+class FitInputError(ValueError):
+    """A record the fit cannot use (one line naming why)."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """One flap command as the rig received it."""
+
+    t_s: float
+    enable: bool
+    frequency_hz: float
+    ramp_s: float
+
+
+@dataclass
+class RigRecord:
+    """The rig's side of a run: currents [A] at their stamps [s], crank phase, commands."""
+
+    t_s: np.ndarray
+    up_a: np.ndarray
+    down_a: np.ndarray
+    phase_rad: np.ndarray                  # the rig's crank phase, NaN where not sensed
+    commands: list[Command]
+    duty: np.ndarray = field(default_factory=lambda: np.zeros(0))   # per sample, [-1, 1]
+    status_t_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    status_enabled: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    source: str = ''
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0]) if self.t_s.size > 1 else 0.0
+
+
+def _stamp(st: Any) -> float:
+    return st.sec + st.nanosec * 1e-9
+
+
+def read_rig_bag(path: str | Path) -> RigRecord:
+    """The rig record of a bag (BagError subclasses: missing, truncated, lacking topics)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.rosbag2.errors import ReaderError
+
+    from batwing_analysis import bagio
+    bag = Path(path)
+    bagio._check_path(bag)
+    try:
+        reader = Reader(bag)
+        reader.open()
+    except ReaderError as exc:
+        raise TruncatedBagError(f"bag '{bag}' is truncated or corrupt (cannot be opened): "
+                                f"{exc}; try batwing-bag-recover '{bag}'") from None
+    except (sqlite3.DatabaseError, OSError, EOFError, ValueError) as exc:
+        raise TruncatedBagError(f"bag '{bag}' is truncated or corrupt: "
+                                f"{type(exc).__name__}: {exc}") from None
+    rows: dict[str, list[Any]] = {CURRENTS_TOPIC: [], COMMAND_TOPIC: [], STATUS_TOPIC: []}
+    try:
+        topics = {c.topic for c in reader.connections}
+        missing = [t for t in (CURRENTS_TOPIC, COMMAND_TOPIC) if t not in topics]
+        if missing:
+            raise MissingTopicError(str(bag), missing, sorted(topics))
+        store = bagio.typestore()
+        bagio._register_bag_definitions(store, reader.connections)
+        conns = [c for c in reader.connections if c.topic in rows]
+        read = 0
+        try:
+            for conn, ts, raw in reader.messages(connections=conns):
+                rows[conn.topic].append((ts * 1e-9, bagio.deserialize(store, raw,
+                                                                      conn.msgtype)))
+                read += 1
+        except Exception as exc:  # noqa: BLE001 - any failure mid-file: a broken file
+            raise TruncatedBagError(f"bag '{bag}' is truncated or corrupt after {read} "
+                                    f"messages: {type(exc).__name__}: {exc}") from None
+    finally:
+        try:
+            reader.close()
+        except Exception:  # noqa: BLE001
+            pass
+    cur = rows[CURRENTS_TOPIC]
+    if not cur:
+        raise FitInputError(f"bag '{bag}': no messages on {CURRENTS_TOPIC}")
+    t = np.array([_stamp(m.header.stamp) for _, m in cur])
+    order = np.argsort(t, kind='stable')
+    rec = RigRecord(
+        t_s=t[order],
+        up_a=np.array([m.upstroke_raw_a for _, m in cur])[order],
+        down_a=np.array([m.downstroke_raw_a for _, m in cur])[order],
+        phase_rad=np.array([m.flap_phase_rad for _, m in cur], dtype=float)[order],
+        commands=[],
+        duty=np.array([m.motor_duty for _, m in cur], dtype=float)[order],
+        source=str(bag))
+    for ts, m in rows[COMMAND_TOPIC]:
+        stamp = _stamp(m.header.stamp)
+        rec.commands.append(Command(stamp if stamp > 0.0 else ts, bool(m.enable),
+                                    float(m.frequency_hz), float(m.ramp_s)))
+    rec.commands.sort(key=lambda c: c.t_s)
+    st = rows[STATUS_TOPIC]
+    if st:
+        rec.status_t_s = np.array([_stamp(m.header.stamp) for _, m in st])
+        rec.status_enabled = np.array([bool(m.motors_enabled) for _, m in st])
+    return rec
+
+
+def staircase(frequencies_hz: Sequence[float], dwell_s: float | Sequence[float],
+              rest_s: float = 2.0, ramp_s: float = 0.5, first_ramp_s: float = 1.0,
+              stop_ramp_s: float = 1.0) -> tuple[list[Command], float]:
+    """Commands of a frequency staircase (as the identification profile) and its length."""
+    dwells = [dwell_s] * len(frequencies_hz) if isinstance(dwell_s, (int, float)) \
+        else list(dwell_s)
+    t = rest_s
+    out = []
+    for i, (f, d) in enumerate(zip(frequencies_hz, dwells)):
+        out.append(Command(t, True, float(f), first_ramp_s if i == 0 else ramp_s))
+        t += d
+    out.append(Command(t, False, 0.0, stop_ramp_s))
+    return out, t + stop_ramp_s + 1.0
+
+
+def simulate(commands: Sequence[Command], duration_s: float, plant_sets: Sequence[str] = (),
+             seed: int = 1, rate_hz: float = 500.0, max_duty: float = 0.95,
+             a_per_count: float = 5.0 / 1024.0 / 0.185, offset_counts: float = 512.0
+             ) -> RigRecord:
+    """The record the driver would publish from the virtual rig (plant library, no I/O).
+
+    The crank set-point follows the flap schedule (the firmware's ramp semantics); currents
+    are the ADC counts the plant's sensors give, converted as driver_node converts them
+    (nominal offset and gain: the sensor's own errors stay in), the phase is the plant's.
+    """
+    from batwing_driver.rig import truth
+    from batwing_driver.rig.plant import RigPlant
+    from batwing_sim.schedule import FlapSchedule
+
+    plant = RigPlant(config=truth.load_plant(sets=plant_sets, seed=seed))
+    sched = FlapSchedule(max_frequency_hz=10.0)
+    pending = sorted(commands, key=lambda c: c.t_s)
+    n = int(math.floor(duration_s * rate_hz))
+    t_s = np.arange(1, n + 1) / rate_hz
+    up = np.empty(n)
+    down = np.empty(n)
+    phase = np.empty(n)
+    duty = np.empty(n)
+    k = 0
+    st_t, st_en = [], []
+    for i, t in enumerate(t_s):
+        while k < len(pending) and pending[k].t_s <= t:
+            c = pending[k]
+            sched.command(c.enable, c.frequency_hz, c.ramp_s, c.t_s)
+            k += 1
+        enabled = sched.running(t)      # the firmware disarms at the end of a stop ramp
+        out = plant.step_to(t, sched.frequency(t), 0.0, enabled, max_duty)
+        up[i] = (out.adc_up - offset_counts) * a_per_count
+        down[i] = (out.adc_down - offset_counts) * a_per_count
+        phase[i] = out.phase_rad if enabled else math.nan
+        duty[i] = round(out.duty, 3)
+        if i % int(rate_hz / 10) == 0:
+            st_t.append(t)
+            st_en.append(enabled)
+    return RigRecord(t_s, up, down, phase, list(pending), duty, np.array(st_t),
+                     np.array(st_en, dtype=bool), source='simulate')
+
+
+__all__ = ['BagError', 'Command', 'FitInputError', 'RigRecord', 'read_rig_bag', 'simulate',
+           'staircase']

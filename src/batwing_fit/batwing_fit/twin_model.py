@@ -1,0 +1,142 @@
+"""The twin's steady per-cycle motor currents at a flapping frequency, on its fast path.
+
+At a constant crank frequency f the twin's wing settles onto a periodic orbit (MODEL.md: an
+attractor). :meth:`TwinModel.cycle` integrates the free coordinate from the static equilibrium
+with :func:`batwing_sim.fast.cosine_run` (numba RK4, the same kernel and reversal splitting as
+the twin) for ``cycles`` periods and keeps the last one, ``points`` steps per period, with the
+shoulder torque lambda_1 at each step from the full KKT system (:func:`batwing_sim.fast.
+solve_full`). :func:`motor_currents` is :func:`batwing_sim.motor.currents` vectorised over a
+cycle (the same equations: motoring / back-driven efficiency, stroke share, no-load current).
+Changing only motor parameters reuses the cached orbits: only wing parameters integrate again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from batwing_sim import fast, model
+from batwing_sim.params import MotorParams, WingParams, from_dict, load_raw
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """One steady period of the twin at frequency_hz: phase grid and lambda_1 on it."""
+
+    frequency_hz: float
+    phase_rad: np.ndarray      # 0, 2 pi / n, ...
+    lambda1_n_m: np.ndarray    # shoulder torque along the cycle [N m]
+    q2_range_rad: float        # the fold on the orbit (for reports)
+    settled_rad: float         # |q2| change over the last cycle (how settled the orbit is)
+    u_end: float = 0.0         # q2 and its rate at the end (crank phase 0): the next start
+    ud_end: float = 0.0
+
+
+def motor_currents(m: MotorParams, cycle: Cycle, amplitude_rad: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The two motor currents along a cycle (batwing_sim.motor.currents, vectorised)."""
+    ph = cycle.phase_rad
+    omega = TWO_PI * cycle.frequency_hz
+    sin = np.sin(ph)
+    tau_c = cycle.lambda1_n_m * amplitude_rad * sin
+    motoring = tau_c * omega >= 0.0
+    tau_m = np.where(motoring, tau_c / (m.gear_ratio * m.efficiency),
+                     tau_c * m.efficiency / m.gear_ratio)
+    q1_dot = amplitude_rad * omega * sin
+    up_share = np.where(q1_dot > 0.0, m.stroke_share, 1.0 - m.stroke_share)
+    i0 = m.no_load_current_a if omega != 0.0 else 0.0
+    k = m.torque_constant_n_m_per_a
+    return up_share * tau_m / k + i0, (1.0 - up_share) * tau_m / k + i0
+
+
+def split_values(values: Mapping[str, float]) -> tuple[dict[str, Any], dict[str, float]]:
+    """{'c_v_n_m_s': .., 'motor.efficiency': ..} -> (wing overrides, motor overrides)."""
+    wing = {k: v for k, v in values.items() if not k.startswith('motor.')}
+    motor = {k.split('.', 1)[1]: v for k, v in values.items() if k.startswith('motor.')}
+    return wing, motor
+
+
+class TwinModel:
+    """The twin of a parameter file (Table I by default) with parameter values changed."""
+
+    def __init__(self, params_path: str | None = None, points: int = 400, cycles: int = 30
+                 ) -> None:
+        self.raw = load_raw(params_path)
+        self.points = points
+        self.cycles = cycles
+        self._cache: dict[tuple, dict[float, Cycle]] = {}
+        self.integrations = 0
+
+    def params(self, values: Mapping[str, float]) -> WingParams:
+        """The wing parameters of the file with ``values`` (table1.yaml keys) applied."""
+        raw = dict(self.raw)
+        wing, motor = split_values(values)
+        for key, value in wing.items():
+            if key not in raw:
+                raise KeyError(key)
+            raw[key] = value
+        if motor:
+            raw['motor'] = {**raw.get('motor', {}), **motor}
+        return from_dict(raw)
+
+    def cycle(self, values: Mapping[str, float], frequency_hz: float,
+              path: Sequence[float] = ()) -> Cycle:
+        """The steady cycle at frequency_hz for these (wing) values (cached).
+
+        ``path``: the dwell frequencies the wing went through before this one since it last
+        started from rest (oldest first). The wing can have more than one attractor at a
+        frequency (with little damping: MODEL.md's fold mode); which one it settles on depends
+        on where it comes from, so the orbit is continued along the same path as the rig's:
+        each dwell starts from the previous one's orbit at crank phase 0, the first from the
+        static equilibrium.
+        """
+        wing, _ = split_values(values)
+        key = tuple(sorted(wing.items()))
+        per = self._cache.setdefault(key, {})
+        chain = tuple(float(f) for f in path) + (float(frequency_hz),)
+        if chain not in per:
+            p = self.params(wing)
+            start = None
+            if len(chain) > 1:
+                prev = self.cycle(values, chain[-2], chain[:-2])
+                start = (prev.u_end, prev.ud_end)
+            per[chain] = self._integrate(p, chain[-1], start)
+            self.integrations += 1
+            if len(self._cache) > 64:
+                self._cache.pop(next(iter(self._cache)))
+        return per[chain]
+
+    def _integrate(self, p: WingParams, f: float,
+                   start: tuple[float, float] | None = None) -> Cycle:
+        from batwing_sim.twin import static_equilibrium
+        n = self.points
+        w = TWO_PI * f
+        dt = 1.0 / (f * n)
+        A, qm = p.amplitude_rad, p.q1_mean_rad
+        pv = p.vector()
+        u0, ud0 = (static_equilibrium(p, -A + qm), 0.0) if start is None else start
+        us, uds = fast.cosine_run(pv, A, w, qm, u0, ud0, 0.0, dt, n * self.cycles, 1)
+        u, ud = us[-n - 1:-1], uds[-n - 1:-1]
+        ph = TWO_PI * np.arange(n) / n
+        lam = np.empty(n)
+        for i in range(n):
+            c, s = math.cos(ph[i]), math.sin(ph[i])
+            path = (-A * c + qm, A * w * s, A * w * w * c)
+            q, qd = model.on_manifold(p, float(u[i]), float(ud[i]), path)
+            sg = 1.0 if path[1] > 0.0 else (-1.0 if path[1] < 0.0 else 0.0)
+            lam[i] = fast.solve_full(q, qd, path[2], sg, pv)[1][0]
+        return Cycle(f, ph, lam, float(np.ptp(u)), float(abs(us[-1] - us[-n - 1])),
+                     float(us[-1]), float(uds[-1]))
+
+    def currents(self, values: Mapping[str, float], frequency_hz: float,
+                 path: Sequence[float] = ()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(phase grid, upstroke, downstroke current) of the steady cycle."""
+        cyc = self.cycle(values, frequency_hz, path)
+        p = self.params(values)
+        up, down = motor_currents(p.motor, cyc, p.amplitude_rad)
+        return cyc.phase_rad, up, down

@@ -1,0 +1,26 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'batwing_fit'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml'] + glob('*.md')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='batwing lab',
+    maintainer_email='batwing@example.com',
+    description='batwing-fit: the twin parameters identified from rig bags.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'batwing-fit = batwing_fit.cli:main',
+        ],
+    },
+)
