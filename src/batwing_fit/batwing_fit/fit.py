@@ -42,7 +42,8 @@ DEFAULT_FIT = ('c_v_n_m_s', 'motor.efficiency', 'motor.torque_constant_n_m_per_a
 #: |correlation| above which two parameters count as not separable by the data
 NON_IDENTIFIABLE_CORR = 0.98
 #: of a non-separable pair, the one kept at its start value (the other absorbs the product)
-FIX_PREFERENCE = ('motor.efficiency', 'motor.stroke_share', 'motor.torque_constant_n_m_per_a')
+FIX_PREFERENCE = ('motor.gear_ratio', 'motor.efficiency', 'motor.stroke_share',
+                  'motor.torque_constant_n_m_per_a')
 #: |duty| at which the drive counts as saturated (driver_node's max_duty 0.95, less a step)
 SATURATED_DUTY = 0.94
 BOUNDS = {'motor.efficiency': (0.05, 1.0), 'motor.stroke_share': (0.0, 1.0),

@@ -1,0 +1,200 @@
+"""batwing-fit on virtual-rig records made straight from the plant library (no processes).
+
+The virtual rig's truth (batwing_driver config/plant.yaml, --plant-set) is set away from the
+twin's nominal Table I reading in both directions; the plant adds what the twin lacks (gearbox
+Coulomb and viscous loss, armature L/R, sensor RC + delay, sensor zero and gain errors, supply
+sag, noise, the ADC). Tolerances (README.md, "What the fit recovers"):
+
+* c_v within 15 %: it is seen through the wing's orbit and the shoulder damping torque; the
+  time offset (sensor RC + delay, correlated with c_v at -0.9) takes up part of its signature.
+* efficiency and K_t within 5 % each, their product within 3 %: the back-driven part of the
+  stroke (current ~ eta / K_t) separates them from the motoring part (~ 1 / (eta K_t)); the
+  sensor gain errors (+1.2 %, -1 %) bias both.
+* no-load current within 10 % of the rig's *equivalent* no-load current: the twin has no
+  gearbox loss, so the fitted I_0 also carries the gearbox's Coulomb + viscous torque referred
+  to one motor, (tau_C + b omega_mean) / (2 N eta K_t), as a lab's measured no-load current
+  does.
+* stroke share within 0.02 (absolute).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from batwing_fit import cli, fit, record
+from batwing_fit.twin_model import TwinModel
+
+FIT_F = [1.75, 2.25, 2.75]          # fitted dwells
+FIT_DWELL = [16.0, 8.0, 8.0]
+HELD_F = [2.0, 2.5]                 # held out (other frequencies)
+HELD_DWELL = [16.0, 8.0]
+
+DRAWS = {
+    # name: plant overrides (the default truth is config/plant.yaml: c_v +30 %, eta -8 %,
+    # K_t +6.5 %, I_0 +13 %, share 0.64 against 0.6)
+    'file_default': [],
+    'below_nominal': ['c_v_n_m_s=1.7e-3', 'motor.efficiency=0.66',
+                      'motor.torque_constant_n_m_per_a=2.15e-3',
+                      'motor.no_load_current_a=0.13', 'motor.stroke_share=0.56'],
+    'mixed': ['c_v_n_m_s=2.3e-3', 'motor.efficiency=0.52',
+              'motor.torque_constant_n_m_per_a=2.2e-3', 'motor.no_load_current_a=0.19',
+              'motor.stroke_share=0.62', 'sensor.delay_s=2e-3'],
+}
+
+
+@pytest.fixture(scope='module')
+def model():
+    return TwinModel()
+
+
+def _record(sets, freqs=FIT_F, dwell=FIT_DWELL, seed=1):
+    cmds, length = record.staircase(freqs, dwell)
+    return record.simulate(cmds, length, plant_sets=sets, seed=seed)
+
+
+def _truth(sets):
+    from batwing_driver.rig import truth
+    cfg = truth.load_plant(sets=sets)
+    m = cfg.motor
+    return cfg, {'c_v_n_m_s': dict(cfg.wing_overrides)['c_v_n_m_s'],
+                 'motor.efficiency': m.efficiency,
+                 'motor.torque_constant_n_m_per_a': m.torque_constant_n_m_per_a,
+                 'motor.no_load_current_a': m.no_load_current_a,
+                 'motor.stroke_share': m.stroke_share}
+
+
+@pytest.fixture(scope='module')
+def default_fit(model):
+    rec = _record([])
+    return rec, fit.fit(rec, model=model)
+
+
+@pytest.mark.parametrize('draw', list(DRAWS))
+def test_the_fit_recovers_the_virtual_rigs_truth(draw, model, default_fit):
+    sets = DRAWS[draw]
+    rec, res = default_fit if draw == 'file_default' else (None, None)
+    if res is None:
+        rec = _record(sets, seed=7)
+        res = fit.fit(rec, model=model)
+    cfg, truth = _truth(sets)
+    assert res.not_identifiable == {}, res.correlations
+    v = res.values
+    nominal = TwinModel().params({})
+    # the draws are away from the nominal reading: the check below is not trivially met
+    assert abs(truth['c_v_n_m_s'] / nominal.c_v_n_m_s - 1) > 0.1
+    assert v['c_v_n_m_s'] == pytest.approx(truth['c_v_n_m_s'], rel=0.15)
+    assert v['motor.efficiency'] == pytest.approx(truth['motor.efficiency'], rel=0.05)
+    assert v['motor.torque_constant_n_m_per_a'] == pytest.approx(
+        truth['motor.torque_constant_n_m_per_a'], rel=0.05)
+    assert v['motor.efficiency'] * v['motor.torque_constant_n_m_per_a'] == pytest.approx(
+        truth['motor.efficiency'] * truth['motor.torque_constant_n_m_per_a'], rel=0.03)
+    f_mean = np.mean([w['frequency_hz'] for w in res.per_window])
+    m = cfg.motor
+    loss = (cfg.gearbox_coulomb_n_m + cfg.gearbox_viscous_n_m_s * 2 * math.pi * f_mean) / (
+        2 * m.gear_ratio * m.efficiency * m.torque_constant_n_m_per_a)
+    assert v['motor.no_load_current_a'] == pytest.approx(m.no_load_current_a + loss, rel=0.10)
+    assert v['motor.stroke_share'] == pytest.approx(truth['motor.stroke_share'], abs=0.02)
+    # the sensor zero the fit measured while the motors were off is the plant's
+    assert res.sensor_offsets_a[0] == pytest.approx(cfg.sensor_offset_up_a, abs=0.005)
+    assert res.sensor_offsets_a[1] == pytest.approx(cfg.sensor_offset_down_a, abs=0.005)
+    assert res.residual_fitted_a < 0.25 * res.residual_nominal_a
+    for name in fit.DEFAULT_FIT:      # each interval is a real interval around the value
+        lo, hi = res.ci95[name]
+        assert lo < v[name] < hi
+
+
+def test_held_out_the_fitted_twin_predicts_other_frequencies_three_times_better(
+        model, default_fit):
+    _, res = default_fit
+    held = _record([], freqs=HELD_F, dwell=HELD_DWELL, seed=11)
+    nominal_rms, _ = fit.evaluate(held, res.start, None, model=model)
+    fitted_rms, _ = fit.evaluate(held, res.values, res.time_offset_s, model=model)
+    freqs = {w.frequency_hz for w in fit.windows(held)}
+    assert freqs == set(HELD_F) and not freqs & set(FIT_F)
+    assert fitted_rms <= nominal_rms / 3.0, (fitted_rms, nominal_rms)
+
+
+def test_a_pair_the_data_cannot_separate_is_reported_as_its_product(model, default_fit):
+    """K_t and the gear ratio only ever appear as N K_t in the currents."""
+    rec, _ = default_fit
+    names = list(fit.DEFAULT_FIT) + ['motor.gear_ratio']
+    res = fit.fit(rec, names, model=model)
+    key = 'motor.torque_constant_n_m_per_a*motor.gear_ratio'
+    assert list(res.not_identifiable) == [key]
+    combo = res.not_identifiable[key]
+    assert combo['correlation'] < -fit.NON_IDENTIFIABLE_CORR
+    assert combo['value'] == pytest.approx(58.0 * 2.45e-3, rel=0.05)
+    doc = cli.fit_json(res)
+    for name in ('motor.torque_constant_n_m_per_a', 'motor.gear_ratio'):
+        assert doc['parameters'][name]['value'] is None
+        assert doc['parameters'][name]['identifiable'] is False
+    assert doc['not_identifiable'][key]['ci95'][0] < combo['value'] < \
+        doc['not_identifiable'][key]['ci95'][1]
+    json.dumps(doc)
+
+
+def test_outputs_follow_the_schema_and_params_yaml_is_a_wing_file(default_fit, tmp_path,
+                                                                  model):
+    from batwing_sim.params import load_params
+    _, res = default_fit
+    doc = cli.fit_json(res)
+    assert set(doc) >= {'parameters', 'residual_rms_a', 'frequencies_hz', 'correlations'}
+    for name in fit.DEFAULT_FIT:
+        entry = doc['parameters'][name]
+        assert set(entry) >= {'value', 'ci95', 'nominal'}
+        assert len(entry['ci95']) == 2
+    assert set(doc['residual_rms_a']) == {'nominal', 'fitted'}
+    assert doc['frequencies_hz'] == FIT_F
+    assert 'c_v_n_m_s|motor.efficiency' in doc['correlations']
+    path = tmp_path / 'params.yaml'
+    path.write_text(cli.params_yaml(res, None, 'test'))
+    p = load_params(str(path))
+    assert p.c_v_n_m_s == pytest.approx(res.values['c_v_n_m_s'])
+    assert p.motor.efficiency == pytest.approx(res.values['motor.efficiency'])
+    names = cli.figures(res, model, tmp_path)
+    assert all((tmp_path / n).stat().st_size > 1000 for n in names)
+
+
+def test_a_record_too_short_to_fit_is_refused_in_one_line():
+    cmds, _ = record.staircase([2.0], [3.0])
+    rec = record.simulate(cmds, 5.0)
+    with pytest.raises(record.FitInputError) as info:
+        fit.fit(rec)
+    assert 'too short' in str(info.value) and '\n' not in str(info.value)
+
+
+def test_steady_samples_drop_gaps_stops_and_saturation():
+    f = 2.0
+    t = np.arange(0, 10, 0.002)
+    ph = (2 * math.pi * f * t) % (2 * math.pi)
+    ph[(t > 4.0) & (t < 4.3)] = ph[np.searchsorted(t, 4.0)]      # the crank stood (watchdog)
+    keep = fit.steady_samples(t, ph, f, settle_s=1.0)
+    assert keep[t < 3.8].all() and not keep[(t > 3.95) & (t < 5.3)].any() and keep[t > 5.4].all()
+    duty = np.where((t > 7) & (t < 7.1), 0.95, 0.5)
+    keep = fit.steady_samples(t, (2 * math.pi * f * t) % (2 * math.pi), f, 1.0, duty=duty)
+    assert not keep[(t > 7) & (t < 8.05)].any() and keep[t > 8.2].all()
+
+
+@pytest.mark.parametrize('bag, words', [
+    ('/nonexistent/bag', ['/nonexistent/bag']),
+    ('@refbag', ['too short']),          # a reference bag flaps at one frequency only
+])
+def test_batwing_fit_refuses_a_bad_or_short_bag_in_one_line(bag, words, tmp_path):
+    from pathlib import Path
+    if bag == '@refbag':
+        bag = str(Path(__file__).resolve().parents[3] / 'bags' / 'ref_mid')
+        if not Path(bag, 'metadata.yaml').exists():
+            pytest.skip('no reference bag in this tree')
+    r = subprocess.run([sys.executable, '-m', 'batwing_fit.cli', bag, '--out',
+                        str(tmp_path / 'out')], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 1, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    for w in words:
+        assert w in last
+    assert not (tmp_path / 'out' / 'fit.json').exists()
