@@ -43,9 +43,11 @@ def run(tmp_path_factory):
     doc = yaml.safe_load((find_share('batwing_bringup') / 'config' / 'main_job.yaml')
                          .read_text())
     prof = doc['flap_profile']['ros__parameters']
-    prof.update(t_s=[2.0, 16.0], frequency_hz=[2.0, 2.5], ramp_s=[1.0, 0.5],
-                stop_after_s=25.0, stop_ramp_s=1.0)
-    doc['batwing_run']['ros__parameters']['duration_s'] = 28.0
+    # a long first dwell: on a loaded host the recorder has been seen to catch the currents
+    # only ~12 s after the first command
+    prof.update(t_s=[2.0, 22.0], frequency_hz=[2.0, 2.5], ramp_s=[1.0, 0.5],
+                stop_after_s=32.0, stop_ramp_s=1.0)
+    doc['batwing_run']['ros__parameters']['duration_s'] = 35.0
     cfg = out / 'main_job.yaml'
     cfg.write_text(yaml.safe_dump(doc))
     cmd = [str(executable('batwing_bringup', 'batwing-run')), '--config', str(cfg),
