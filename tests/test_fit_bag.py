@@ -6,7 +6,7 @@ environment and is nowhere in the bag (topics, metadata, custom_data); the bag h
 real rig's would; batwing-fit reads it, writes fit.json / params.yaml / figures, and moves c_v
 toward the truth. The precise recovery tolerances are checked on library-made records
 (src/batwing_fit/test/test_fit.py): on this shared 2-core machine the processes stall now and
-then (watchdog stops, gaps), which the fit drops, so the tolerances here are loose. ~70 s.
+then (watchdog stops, gaps), which the fit drops, so the tolerances here are loose. ~80 s.
 """
 
 from __future__ import annotations
