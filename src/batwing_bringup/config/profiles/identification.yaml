@@ -11,9 +11,9 @@
 #   the 2 s before the first step and after the stop: motors-off samples, the sensor zero.
 flap_profile:
   ros__parameters:
-    t_s: [2.0, 16.0, 25.0, 34.0, 43.0]               # [s]: 14 s from rest, then 9 s dwells
+    t_s: [2.0, 18.0, 27.0, 36.0, 45.0]               # [s]: 16 s from rest, then 9 s dwells
     frequency_hz: [1.75, 2.0, 2.25, 2.5, 2.75]       # [Hz]
     ramp_s: [1.0, 0.5, 0.5, 0.5, 0.5]                # [s]
-    stop_after_s: 52.0               # [s]
+    stop_after_s: 54.0               # [s]
     stop_ramp_s: 1.0                 # [s]
     max_frequency_hz: 6.0            # [Hz]
