@@ -85,7 +85,7 @@ def figures(res: fitlib.FitResult, model: Any, out: Path) -> list[str]:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     import numpy as np
-    wins = res.windows             # type: ignore[attr-defined]
+    wins = res.windows
     names = []
     n = len(wins)
     fig, axes = plt.subplots(2, n, figsize=(3.2 * n, 5.5), squeeze=False, sharey='row')

@@ -90,6 +90,7 @@ class FitResult:
     per_window: list[dict] = field(default_factory=list)
     iterations: int = 0
     sensor_offsets_a: tuple[float, float] = (0.0, 0.0)
+    windows: list = field(default_factory=list)     # the measured Window of each dwell
 
 
 def sensor_offsets(rec: RigRecord, margin_s: float = 0.3) -> tuple[float, float, int]:
@@ -403,8 +404,7 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
         correlations=correlations, not_identifiable=combos, time_offset_s=delta,
         residual_nominal_a=resid_nom, residual_fitted_a=_rms(res.fun),
         nominal_time_offset_s=delta_nom, per_window=per, iterations=int(res.nfev),
-        sensor_offsets_a=(off_up, off_down))
-    result.windows = wins           # type: ignore[attr-defined]
+        sensor_offsets_a=(off_up, off_down), windows=wins)
     progress(f'fitted: residual RMS {result.residual_fitted_a * 1e3:.1f} mA '
              f'(nominal {resid_nom * 1e3:.1f} mA), {res.nfev} evaluations')
     return result
