@@ -48,7 +48,8 @@ LINK_GRACE_S = 3.0    # [s] after the first flap command for a RigStatus with th
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                    frequency_hz: float | None = None,
                    record_exclude: str | None = None,
-                   remote_driver: bool = False) -> list[Child]:
+                   remote_driver: bool = False, profile_file: Path | None = None,
+                   twin_params: Path | None = None) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -70,6 +71,10 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                 cmd += ['-p', f'exclude_regex:={record_exclude}']
         if spec.executable == 'driver_node' and port:
             cmd += ['-p', f'port:={port}']
+        if spec.executable == 'flap_profile' and profile_file is not None:
+            cmd += ['--params-file', str(profile_file)]     # batwing-run --profile NAME
+        if spec.executable == 'sim_node' and twin_params is not None:
+            cmd += ['-p', f'params_file:={twin_params}', '-p', 'joint_damping_n_m_s:=-1.0']
         if spec.executable == 'flap_profile':
             names = [s.name for s in cfg.nodes if s.name in ('driver_node', 'sim_node')]
             if remote_driver:
@@ -253,6 +258,15 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ap.add_argument('--remote-driver', action='store_true',
                     help='driver_node runs on another host (the rig PC, same ROS_DOMAIN_ID and '
                     'SUBNET discovery): not started here, expected on the domain')
+    ap.add_argument('--profile', default='default', metavar='NAME',
+                    help='flap profile: default (config/main_job.yaml) or an installed '
+                    'config/profiles/NAME.yaml, e.g. identification (sets the default '
+                    '--duration to its length + 2 s)')
+    ap.add_argument('--plant-set', action='append', default=[], metavar='KEY=VALUE',
+                    help='hardware-free rig: override one value of its plant (PLANT.md; '
+                    'repeatable); handed over in $BATWING_PLANT_SET, not recorded')
+    ap.add_argument('--twin-params', type=Path, default=None, metavar='FILE',
+                    help='wing parameter file for sim_node (e.g. batwing-fit\'s params.yaml)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
@@ -270,6 +284,27 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     except JobError as exc:
         ap.error(str(exc))
     return args
+
+
+def job_options(args: argparse.Namespace) -> tuple[Path | None, str]:
+    """--profile's file and --plant-set's checked entries (JobError: one line)."""
+    from batwing_bringup.profile import ProfileError, profile_file
+    try:
+        path = profile_file(args.profile, find_share('batwing_bringup'))
+    except ProfileError as exc:
+        raise JobError(f'--profile: {exc}') from None
+    if args.twin_params is not None and not args.twin_params.is_file():
+        raise JobError(f'--twin-params {args.twin_params}: no such file')
+    if not args.plant_set:
+        return path, ''
+    if args.port:
+        raise JobError('--plant-set is for the hardware-free rig, not --port')
+    from batwing_driver.rig import truth
+    try:
+        truth.load_plant(sets=args.plant_set)
+    except truth.PlantSetError as exc:
+        raise JobError(str(exc)) from None
+    return path, ';'.join(args.plant_set)
 
 
 def _rig_name(args: argparse.Namespace) -> str:
@@ -292,11 +327,18 @@ def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
     for spec in cfg.nodes:                       # a missing executable before any folder
         find_executable(spec.package, spec.executable)
     try:
+        profile_path, args.plant_env = job_options(args)
+    except JobError as exc:                      # a bad option value: usage error
+        raise _UsageError(str(exc)) from None
+    if profile_path is not None and args.duration is None:
+        from batwing_bringup.profile import profile_file_length_s
+        args.duration = profile_file_length_s(profile_path) + 2.0
+    try:
         run_dir = make_run_dir(args.out, datetime.now().strftime('%Y%m%d-%H%M%S'))
     except JobError as exc:
         raise _UsageError(str(exc)) from None
     children = build_children(cfg, run_dir, args.port, args.frequency, args.record_exclude,
-                              args.remote_driver)
+                              args.remote_driver, profile_path, args.twin_params)
     return cfg, children, run_dir
 
 
@@ -411,6 +453,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ['ROS_DOMAIN_ID'] = str(args.domain)      # this job's node and its children
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env = dict(os.environ)
+    if args.plant_env:                  # the hardware-free rig's plant overrides (--plant-set)
+        env['BATWING_PLANT_SET'] = args.plant_env
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'
 
