@@ -17,16 +17,27 @@ import numpy as np
 from numpy.typing import NDArray
 
 from batwing_analysis.errors import BagError, BagNotFoundError, MissingTopicError, \
-    TruncatedBagError
+    TruncatedBagError, WrongTypeError
 
 CURRENT_TOPICS = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
 LOWPASS_TOPICS = {'rig': '/batwing/analysis/lowpass/rig',
                   'twin': '/batwing/analysis/lowpass/twin'}
 RETURN_MAP_TOPIC = '/batwing/analysis/return_map'
 COMPARISON_TOPIC = '/batwing/analysis/comparison'
+FLAP_COMMAND_TOPIC = '/batwing/flap_command'
 TIP_TOPIC = '/batwing/sim/tip'
 JOINT_STATES_TOPIC = '/batwing/sim/joint_states'
 MSGS_PACKAGE = 'batwing_msgs'
+#: the type each topic read here must have
+EXPECTED_TYPES = {
+    **{t: 'batwing_msgs/msg/MotorCurrents' for t in CURRENT_TOPICS.values()},
+    **{t: 'batwing_msgs/msg/MotorCurrents' for t in LOWPASS_TOPICS.values()},
+    RETURN_MAP_TOPIC: 'batwing_msgs/msg/ReturnMap',
+    COMPARISON_TOPIC: 'batwing_msgs/msg/CycleComparison',
+    FLAP_COMMAND_TOPIC: 'batwing_msgs/msg/FlapCommand',
+    TIP_TOPIC: 'geometry_msgs/msg/PointStamped',
+    JOINT_STATES_TOPIC: 'sensor_msgs/msg/JointState',
+}
 
 
 @dataclass
@@ -42,6 +53,7 @@ class CurrentSeries:
     downstroke_filtered: NDArray[np.float64]
     filter_cutoff_hz: float
     filter_order: int
+    phase: NDArray[np.float64] | None = None     # flap_phase_rad [rad], NaN where unknown
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -62,6 +74,7 @@ class PublishedPeak:
     time_s: float
     value: float
     peak_count: int
+    stroke: str = ''     # ReturnMap.stroke ('' in bags recorded before the field existed)
 
 
 @dataclass
@@ -73,6 +86,7 @@ class BagData:
     lowpass: dict[str, CurrentSeries] = field(default_factory=dict)
     published_peaks: list[PublishedPeak] = field(default_factory=list)
     comparisons: list[dict[str, Any]] = field(default_factory=list)
+    flap_commands: list[tuple[float, bool, float]] = field(default_factory=list)  # t, on, Hz
     tip: NDArray[np.float64] | None = None          # (n, 4): t, x, y, z
     joint_t: NDArray[np.float64] | None = None
     joint_names: list[str] = field(default_factory=list)
@@ -183,7 +197,13 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
             f"bag '{bag}' is truncated or corrupt: {type(exc).__name__}: {exc}; "
             f"try batwing-bag-recover '{bag}'") from None
     try:
-        topics = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        topics: dict[str, tuple[str, int]] = {}
+        for c in reader.connections:
+            n = topics.get(c.topic, (c.msgtype, 0))[1] + c.msgcount
+            want = EXPECTED_TYPES.get(c.topic)
+            if want is not None and c.msgtype != want:
+                raise WrongTypeError(str(bag), c.topic, c.msgtype, want)
+            topics[c.topic] = (c.msgtype, n)
         wanted_currents = [t for t in CURRENT_TOPICS.values() if t in topics]
         if require_currents and not wanted_currents:
             raise MissingTopicError(str(bag), list(CURRENT_TOPICS.values()), sorted(topics))
@@ -192,14 +212,17 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
         data = BagData(path=bag, storage=_storage_of(bag), topics=topics)
         wanted = set(wanted_currents) | {t for t in LOWPASS_TOPICS.values() if t in topics}
         wanted |= {t for t in (RETURN_MAP_TOPIC, COMPARISON_TOPIC, TIP_TOPIC,
-                               JOINT_STATES_TOPIC) if t in topics}
+                               JOINT_STATES_TOPIC, FLAP_COMMAND_TOPIC) if t in topics}
         conns = [c for c in reader.connections if c.topic in wanted]
         rows: dict[str, list[Any]] = {t: [] for t in wanted}
+        log_times: list[float] = []      # of the flap commands [s]
         read = 0
         try:
-            for conn, _ts, raw in reader.messages(connections=conns):
+            for conn, ts, raw in reader.messages(connections=conns):
                 msg = deserialize(store, raw, conn.msgtype)
                 rows[conn.topic].append(msg)
+                if conn.topic == FLAP_COMMAND_TOPIC:
+                    log_times.append(ts * 1e-9)
                 read += 1
         except Exception as exc:  # noqa: BLE001 - any failure mid-file means a broken file
             raise TruncatedBagError(
@@ -219,7 +242,11 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
     for m in rows.get(RETURN_MAP_TOPIC, []):
         if len(m.peak_values):
             data.published_peaks.append(PublishedPeak(
-                m.signal, _stamp(m.peak_times[-1]), float(m.peak_values[-1]), m.peak_count))
+                m.signal, _stamp(m.peak_times[-1]), float(m.peak_values[-1]), m.peak_count,
+                str(getattr(m, 'stroke', ''))))
+    for m, t_log in zip(rows.get(FLAP_COMMAND_TOPIC, []), log_times):
+        t_cmd = _stamp(m.header.stamp) or t_log     # an unstamped command: when it was logged
+        data.flap_commands.append((t_cmd, bool(m.enable), float(m.frequency_hz)))
     for m in rows.get(COMPARISON_TOPIC, []):
         data.comparisons.append({k: getattr(m, k) for k in (
             'signal', 'cycle_start_s', 'cycle_period_s', 'phase_lag_s', 'phase_lag_rad',
@@ -263,10 +290,11 @@ def _currents(topic: str, msgs: list[Any]) -> CurrentSeries:
         cols[2, i] = m.downstroke_raw_a
         cols[3, i] = m.upstroke_filtered_a
         cols[4, i] = m.downstroke_filtered_a
+        cols[5, i] = m.flap_phase_rad
         seq[i] = m.seq
     last = msgs[-1]
     return CurrentSeries(topic, cols[0], seq, cols[1], cols[2], cols[3], cols[4],
-                         float(last.filter_cutoff_hz), int(last.filter_order))
+                         float(last.filter_cutoff_hz), int(last.filter_order), cols[5])
 
 
 def require_topics(data: BagData, topics: Iterable[str]) -> None:

@@ -28,19 +28,21 @@ def time_msg(t_s: float) -> Time:
 
 
 def currents_arrays(msgs: Sequence[MotorCurrents]) -> dict[str, NDArray[np.float64]]:
-    """Arrays of stamps [s], seq and raw currents [A] of a batch of MotorCurrents."""
+    """Arrays of stamps [s], seq, raw currents [A] and flap phase [rad] of MotorCurrents."""
     n = len(msgs)
     t = np.empty(n)
     up = np.empty(n)
     down = np.empty(n)
     seq = np.empty(n)
+    phase = np.empty(n)
     for i, m in enumerate(msgs):
         st = m.header.stamp
         t[i] = st.sec + st.nanosec * 1e-9
         up[i] = m.upstroke_raw_a
         down[i] = m.downstroke_raw_a
         seq[i] = m.seq
-    return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq}
+        phase[i] = m.flap_phase_rad
+    return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq, 'phase': phase}
 
 
 def lowpass_message(src: MotorCurrents, up_f: float, down_f: float, cutoff_hz: float,
@@ -63,13 +65,16 @@ def lowpass_message(src: MotorCurrents, up_f: float, down_f: float, cutoff_hz: f
 
 def return_map_message(signal: str, unit: str, times_s: NDArray[np.float64],
                        values: NDArray[np.float64], fig: ReturnMapFigures,
-                       recent: int) -> ReturnMap:
-    """ReturnMap of one signal: the recent peaks, their pairs and the figures."""
+                       recent: int, stroke: str = '',
+                       section_phase_rad: float = math.nan) -> ReturnMap:
+    """ReturnMap of one signal and stroke: the recent peaks, their pairs and the figures."""
     t = times_s[-recent:]
     v = values[-recent:]
     msg = ReturnMap()
     msg.signal = signal
     msg.unit = unit
+    msg.stroke = stroke
+    msg.section_phase_rad = float(section_phase_rad) if stroke == 'section' else math.nan
     msg.peak_values = v.tolist()
     msg.peak_times = [time_msg(x) for x in t]
     msg.peak_n = v[:-1].tolist()
@@ -81,6 +86,10 @@ def return_map_message(signal: str, unit: str, times_s: NDArray[np.float64],
     msg.fixed_point_slope = _f(fig.fixed_point_slope)
     msg.settled = fig.settled
     msg.settling_time_s = _f(fig.settling_time_s)
+    msg.period = int(fig.period)
+    msg.branch_means = [float(x) for x in fig.branch_means]
+    msg.branch_spreads = [float(x) for x in fig.branch_spreads]
+    msg.branch_slopes = [float(x) for x in fig.branch_slopes]
     msg.first_half_mean = _f(fig.first_half_mean)
     msg.second_half_mean = _f(fig.second_half_mean)
     msg.first_half_spread = _f(fig.first_half_spread)
@@ -102,11 +111,12 @@ def comparison_message(signal: str, c: CycleFigures) -> CycleComparison:
     return msg
 
 
-def return_map_peaks(msg: ReturnMap) -> tuple[str, float, float, int]:
-    """(signal, time [s], value, peak_count) of the newest peak a ReturnMap announces."""
+def return_map_peaks(msg: ReturnMap) -> tuple[str, str, float, float, int]:
+    """(signal, stroke, time [s], value, peak_count) of the newest peak a ReturnMap announces."""
     if not msg.peak_values:
-        return msg.signal, math.nan, math.nan, msg.peak_count
-    return (msg.signal, stamp_s(msg.peak_times[-1]), msg.peak_values[-1], msg.peak_count)
+        return msg.signal, msg.stroke, math.nan, math.nan, msg.peak_count
+    return (msg.signal, msg.stroke, stamp_s(msg.peak_times[-1]), msg.peak_values[-1],
+            msg.peak_count)
 
 
 def _f(x: float) -> float:

@@ -44,3 +44,14 @@ class MissingTopicError(BagError):
 
 class TruncatedBagError(BagError):
     """A bag whose files are cut short or corrupt (e.g. the recorder was killed)."""
+
+
+class WrongTypeError(BagError):
+    """A topic of the bag has another message type than the analysis reads."""
+
+    def __init__(self, bag: str, topic: str, found: str, expected: str) -> None:
+        super().__init__(f"bag '{bag}': topic {topic} has type {found}, expected {expected}")
+        self.bag = bag
+        self.topic = topic
+        self.found = found
+        self.expected = expected

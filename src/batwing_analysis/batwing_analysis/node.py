@@ -29,7 +29,7 @@ from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
 from batwing_analysis.conversions import (comparison_message, currents_arrays,
                                           lowpass_message, return_map_message)
 from batwing_analysis.errors import AnalysisError
-from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
+from batwing_analysis.pipeline import MOTORS, AnalysisConfig, SignalAnalysis, SourceAnalysis
 from batwing_analysis.return_map import CycleComparator
 
 SOURCES = ('rig', 'twin')
@@ -40,8 +40,6 @@ INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES
 #: STATUS with a deeper history, so that a burst of peaks never overwrites an undelivered map.
 RESULTS_QOS = QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
                          durability=STATUS.durability)
-MOTORS = ('upstroke', 'downstroke')
-
 SPECS = (
     ParamSpec('rig_topic', '/batwing/motor_currents', 'rig MotorCurrents input topic'),
     ParamSpec('twin_topic', '/batwing/sim/motor_currents', 'twin MotorCurrents input topic'),
@@ -77,6 +75,8 @@ SPECS = (
               'settled when the peak spread stays under this fraction of the mean |peak|',
               1e-6, 10.0),
     ParamSpec('settle_window', 5, 'peaks per spread window of the settling test', 2, 1000),
+    ParamSpec('section_phase_rad', 0.0,
+              'flap phase of the stroboscopic section (one value per cycle) [rad]', -6.3, 6.3),
     ParamSpec('lowpass_decimation', 1, 'publish every n-th low-pass sample', 1, 10000),
     ParamSpec('intake_period_s', 0.01,
               'how often the worker thread drains the subscriptions [s]', 0.0002, 0.5),
@@ -101,16 +101,6 @@ def _never_called(_msg: Any) -> None:  # pragma: no cover - the executor never r
     raise AssertionError('drained subscriptions are not executed by the executor')
 
 
-class _Source:
-    def __init__(self, name: str) -> None:
-        self.name = name
-        self.messages = 0
-        self.seq_gaps = 0
-        self.last_seq: int | None = None
-        self.last_rx = math.nan
-        self.decimation_phase = 0
-
-
 class AnalysisNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('analysis_node', **kwargs)
@@ -123,11 +113,13 @@ class AnalysisNode(Node):
                                  f'float in (0, {nyquist!r}), below the Nyquist frequency of '
                                  f"sample_rate_hz {p['sample_rate_hz']!r}")
         try:
-            self.signals = {f'{s}/{m}': SignalAnalysis(f'{s}/{m}', 'A', self.config)
-                            for s in SOURCES for m in MOTORS}
+            self.sources = {s: SourceAnalysis(s, self.config) for s in SOURCES}
+            self.signals = {sig.name: sig for src in self.sources.values()
+                            for sig in src.signals.values()}
             joints = [j.strip() for j in p['joint_signals'].split(',') if j.strip()]
-            for j in joints:
-                self.signals[f'twin/{j}'] = SignalAnalysis(f'twin/{j}', 'rad', self.config)
+            for j in joints:   # the twin's joints take their flap phase from its currents
+                self.signals[f'twin/{j}'] = SignalAnalysis(
+                    f'twin/{j}', 'rad', self.config, track=self.sources['twin'].track)
         except AnalysisError as exc:
             raise ParameterError('peak_window_s/cutoff_hz', p['peak_window_s'], str(exc)) \
                 from None
@@ -139,7 +131,8 @@ class AnalysisNode(Node):
         decision_lag = (stages * (any_sig.settings.wlen // 2) / p['sample_rate_hz']
                         + any_sig.design.group_delay_s)
         self.comparators = {m: CycleComparator(decision_lag) for m in MOTORS}
-        self.sources = {s: _Source(s) for s in SOURCES}
+        self.last_rx = {s: math.nan for s in SOURCES}
+        self.decimation_phase = {s: 0 for s in SOURCES}
         self.joint_messages = 0
         self.errors = 0
         self.last_error = ''
@@ -210,29 +203,17 @@ class AnalysisNode(Node):
             self._stop.wait(period)
 
     def _process_currents(self, source: str, msgs: list[MotorCurrents]) -> None:
-        src = self.sources[source]
         arr = currents_arrays(msgs)
-        src.messages += len(msgs)
-        src.last_rx = time.monotonic()
-        seq = arr['seq'].astype(np.int64)
-        if src.last_seq is not None:
-            seq = np.concatenate(([src.last_seq], seq))
-        if seq.size > 1:
-            src.seq_gaps += int(np.count_nonzero(((np.diff(seq) - 1) % (1 << 32)) != 0))
-        src.last_seq = int(seq[-1])
+        self.last_rx[source] = time.monotonic()
         t = arr['t']
-        filtered = {}
-        for motor in MOTORS:
+        out = self.sources[source].process(t, arr['seq'], arr['upstroke'], arr['downstroke'],
+                                           arr['phase'])
+        for motor, (y, new) in out.items():
             sig = self.signals[f'{source}/{motor}']
-            y, peaks = sig.process(t, arr[motor])
-            filtered[motor] = y
-            if peaks.index.size:
-                self._publish_return_maps(sig, peaks.index.size)
+            self._publish_return_maps(sig, new)
             cmp = self.comparators[motor]
-            if source == 'rig':
-                cmp.add_rig(t, y, peaks.time_s)
-            else:
-                cmp.add_twin(t, y, peaks.time_s)
+            add = cmp.add_rig if source == 'rig' else cmp.add_twin
+            add(t, y, sig.comparison_times(new))
             for c in cmp.ready():
                 msg = comparison_message(motor, c)
                 msg.header.stamp = self.get_clock().now().to_msg()
@@ -241,31 +222,25 @@ class AnalysisNode(Node):
         dec = self.params['lowpass_decimation']
         pub = self._pub_lowpass[source]
         cutoff, order = self.params['cutoff_hz'], self.params['filter_order']
-        up, down = filtered['upstroke'], filtered['downstroke']
-        start = (-src.decimation_phase) % dec
+        up, down = out['upstroke'][0], out['downstroke'][0]
+        start = (-self.decimation_phase[source]) % dec
         for i in range(start, len(msgs), dec):
             pub.publish(lowpass_message(msgs[i], float(up[i]), float(down[i]), cutoff, order))
-        src.decimation_phase = (src.decimation_phase + len(msgs)) % dec
+        self.decimation_phase[source] = (self.decimation_phase[source] + len(msgs)) % dec
 
     def _process_joints(self, msgs: list[JointState]) -> None:
         self.joint_messages += len(msgs)
         t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
         for j in self.joints:
-            x = np.array([_position(m, j) for m in msgs])
             sig = self.signals[f'twin/{j}']
-            _, peaks = sig.process(t, x)
-            if peaks.index.size:
-                self._publish_return_maps(sig, peaks.index.size)
+            _, new = sig.process(t, np.array([_position(m, j) for m in msgs]))
+            self._publish_return_maps(sig, new)
 
-    def _publish_return_maps(self, sig: SignalAnalysis, new: int) -> None:
-        kept = sig.history.values.size
-        for k in range(new):
-            upto = kept - (new - 1 - k)
-            fig = sig.figures(upto)
-            if fig is None:
-                continue
-            msg = return_map_message(sig.name, sig.unit, sig.history.times_s[:upto],
-                                     sig.history.values[:upto], fig, self.config.recent_peaks)
+    def _publish_return_maps(self, sig: SignalAnalysis, new: dict) -> None:
+        for kind, times, values, fig in sig.maps_of(new):
+            msg = return_map_message(sig.name, sig.unit, times, values, fig,
+                                     self.config.recent_peaks, kind,
+                                     self.config.section_phase_rad)
             msg.header.stamp = self.get_clock().now().to_msg()
             self._pub_map.publish(msg)
             self.return_maps_published += 1
@@ -278,8 +253,8 @@ class AnalysisNode(Node):
         with self._lock:
             for s, src in self.sources.items():
                 st = DiagnosticStatus(name=f'analysis_node: {s}', hardware_id=s)
-                stale = not (now - src.last_rx < 2.0)
-                nan = sum(self.signals[f'{s}/{m}'].nan_skipped for m in MOTORS)
+                stale = not (now - self.last_rx[s] < 2.0)
+                nan = src.nan_skipped
                 if src.messages == 0:
                     st.level, st.message = DiagnosticStatus.WARN, 'no samples yet'
                 elif stale:
@@ -291,11 +266,11 @@ class AnalysisNode(Node):
                 else:
                     st.level, st.message = DiagnosticStatus.OK, 'analysing'
                 values = {'messages': src.messages, 'sequence_gaps': src.seq_gaps,
-                          'nan_skipped': nan, 'errors': self.errors,
+                          'nan_skipped': nan, 'flap_phase_known': src.track.known,
+                          'errors': self.errors,
                           'return_maps_published': self.return_maps_published,
                           'comparisons_published': self.comparisons_published}
-                for m in MOTORS:
-                    sig = self.signals[f'{s}/{m}']
+                for m, sig in src.signals.items():
                     values[f'{m}_peaks'] = sig.history.count
                     values[f'{m}_nan_skipped'] = sig.nan_skipped
                 st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]

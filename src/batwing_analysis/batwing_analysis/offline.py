@@ -19,14 +19,15 @@ import sys
 from typing import Any, Sequence
 
 import numpy as np
+import yaml
 
 from batwing_analysis.bagio import CURRENT_TOPICS, BagData, read_bag
 from batwing_analysis.errors import AnalysisError, EmptySignalError
 from batwing_analysis.filters import zero_phase_lowpass
-from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
+from batwing_analysis.pipeline import MOTORS, AnalysisConfig, NewPoints, SignalAnalysis, \
+    SourceAnalysis
 from batwing_analysis.return_map import CycleComparator, CycleFigures
-
-MOTORS = ('upstroke', 'downstroke')
+from batwing_analysis.strokes import KINDS
 EXIT_BAD_INPUT = 1
 
 
@@ -59,16 +60,47 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def _map_doc(sig: SignalAnalysis, kind: str, before_end: int) -> dict[str, Any]:
+    h = sig.histories[kind]
+    fig = sig.figures(kind=kind)
+    return {'peaks': {'time_s': h.times_s.tolist(), 'value': h.values.tolist()},
+            'figures': fig.as_dict() if fig is not None else None,
+            'peaks_before_end': before_end, 'peaks_decided_at_end': h.count - before_end}
+
+
+def _signal_doc(sig: SignalAnalysis, t: np.ndarray, first: NewPoints) -> dict[str, Any]:
+    """The JSON of one signal: every map with points, and the primary map's at top level."""
+    maps = {k: _map_doc(sig, k, int(first[k][0].size) if k in first else 0)
+            for k in KINDS if sig.histories[k].count}
+    primary = sig.primary_kind()
+    main_map = maps.get(primary) or _map_doc(sig, primary, 0)
+    phased = sig.track is not None and sig.track.known
+    return {
+        'unit': sig.unit, 'samples': sig.samples, 'nan_skipped': sig.nan_skipped,
+        'sample_rate_hz_measured': _rate(t),
+        'flap_phase_known': phased,
+        'peak_picking': ('one peak per stroke per cycle, by flap phase' if phased else
+                         'flap phase unknown: dominance rule (relative_prominence)'),
+        'primary': primary,
+        'peaks_before_end': main_map['peaks_before_end'],
+        'peaks': main_map['peaks'], 'figures': main_map['figures'],
+        'peaks_decided_at_end': main_map['peaks_decided_at_end'],
+        'section_phase_rad': sig.config.section_phase_rad,
+        'maps': maps,
+    }
+
+
+def _check_finite(name: str, x: np.ndarray) -> None:
+    if x.size == 0 or not np.isfinite(x).any():
+        raise EmptySignalError(f"signal '{name}' has no finite samples")
+
+
 def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
             ) -> dict[str, Any]:
     """Run the analysis over the bag's series; return figures, peaks and series for plots."""
     signals: dict[str, Any] = {}
     series: dict[str, dict[str, Any]] = {}
     analyses: dict[str, SignalAnalysis] = {}
-    inputs: list[tuple[str, str, np.ndarray, np.ndarray]] = []
-    for source, cs in data.currents.items():
-        for motor in MOTORS:
-            inputs.append((f'{source}/{motor}', 'A', cs.t, getattr(cs, motor)))
     if joints:
         if data.joint_positions is None:
             raise AnalysisError(f'joint signals {list(joints)} asked for but the bag has no '
@@ -77,43 +109,57 @@ def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
             if j not in data.joint_names:
                 raise AnalysisError(f"joint '{j}' is not in the bag's joint states "
                                     f'{data.joint_names}')
-            inputs.append((f'twin/{j}', 'rad', data.joint_t,
-                           data.joint_positions[:, data.joint_names.index(j)]))
-    for name, unit, t, x in inputs:
-        if x.size == 0 or not np.isfinite(x).any():
-            raise EmptySignalError(f"signal '{name}' has no finite samples")
-        sig = SignalAnalysis(name, unit, config)
-        y, first = sig.process(t, x)
-        last = sig.flush()
-        analyses[name] = sig
-        fig = sig.figures()
-        ok = np.isfinite(y)
-        try:
-            zp = np.full(y.shape, np.nan)
-            zp[ok] = zero_phase_lowpass(x[ok], sig.design)
-        except EmptySignalError:
-            zp = y
-        series[name] = {'t': t, 'raw': x, 'filtered': zp, 'causal': y}
-        signals[name] = {
-            'unit': unit, 'samples': int(x.size), 'nan_skipped': sig.nan_skipped,
-            'sample_rate_hz_measured': _rate(t),
-            'peaks_before_end': int(first.index.size),
-            'peaks': {'time_s': sig.history.times_s.tolist(),
-                      'value': sig.history.values.tolist()},
-            'figures': fig.as_dict() if fig is not None else None,
-            'peaks_decided_at_end': int(last.index.size),
-        }
+    sources: dict[str, SourceAnalysis] = {}
+    for source, cs in data.currents.items():
+        for motor in MOTORS:
+            _check_finite(f'{source}/{motor}', getattr(cs, motor))
+        src = sources[source] = SourceAnalysis(source, config)
+        phase = cs.phase if cs.phase is not None else np.full(len(cs), math.nan)
+        out = src.process(cs.t, cs.seq, cs.upstroke, cs.downstroke, phase)
+        for motor, (y, first) in out.items():
+            sig = src.signals[motor]
+            sig.flush()
+            _record(sig, cs.t, getattr(cs, motor), y, first, signals, series, analyses)
+    for j in joints:
+        assert data.joint_positions is not None and data.joint_t is not None
+        name = f'twin/{j}'
+        x = data.joint_positions[:, data.joint_names.index(j)]
+        _check_finite(name, x)
+        track = sources['twin'].track if 'twin' in sources else None
+        sig = SignalAnalysis(name, 'rad', config, track=track)
+        y, first = sig.process(data.joint_t, x)
+        sig.flush()
+        _record(sig, data.joint_t, x, y, first, signals, series, analyses)
     comparisons: dict[str, list[CycleFigures]] = {}
     if {'rig', 'twin'} <= set(data.currents):
         for motor in MOTORS:
             rig, twin = analyses[f'rig/{motor}'], analyses[f'twin/{motor}']
             cmp = CycleComparator(rig_decision_lag_s=0.0, keep_s=math.inf)
             cmp.add_twin(series[f'twin/{motor}']['t'], series[f'twin/{motor}']['causal'],
-                         twin.history.times_s)
+                         twin.comparison_times(_all_points(twin)))
             cmp.add_rig(series[f'rig/{motor}']['t'], series[f'rig/{motor}']['causal'],
-                        rig.history.times_s)
+                        rig.comparison_times(_all_points(rig)))
             comparisons[motor] = cmp.ready()
-    return {'signals': signals, 'series': series, 'comparisons': comparisons}
+    return {'signals': signals, 'series': series, 'comparisons': comparisons,
+            'analyses': analyses, 'config': config}
+
+
+def _all_points(sig: SignalAnalysis) -> NewPoints:
+    return {k: (h.times_s, h.values) for k, h in sig.histories.items() if h.count}
+
+
+def _record(sig: SignalAnalysis, t: np.ndarray, x: np.ndarray, y: np.ndarray,
+            first: NewPoints, signals: dict[str, Any], series: dict[str, Any],
+            analyses: dict[str, SignalAnalysis]) -> None:
+    analyses[sig.name] = sig
+    ok = np.isfinite(y)
+    try:
+        zp = np.full(y.shape, np.nan)
+        zp[ok] = zero_phase_lowpass(x[ok], sig.design)
+    except EmptySignalError:
+        zp = y
+    series[sig.name] = {'t': t, 'raw': x, 'filtered': zp, 'causal': y}
+    signals[sig.name] = _signal_doc(sig, t, first)
 
 
 def _rate(t: np.ndarray) -> float:
@@ -124,20 +170,21 @@ def _rate(t: np.ndarray) -> float:
 
 
 def compare_published(data: BagData, signals: dict[str, Any]) -> dict[str, Any]:
-    """Peaks the node published live (ReturnMap) against the offline peaks of the same signal."""
+    """Peaks the node published live (ReturnMap) against the offline points of the same
+    signal and stroke (keys "signal" or "signal stroke")."""
     out: dict[str, Any] = {}
-    by_signal: dict[str, list[tuple[float, float]]] = {}
+    by_map: dict[tuple[str, str], list[float]] = {}
     for p in data.published_peaks:
-        by_signal.setdefault(p.signal, []).append((p.time_s, p.value))
-    for name, live in by_signal.items():
-        off = signals.get(name)
+        by_map.setdefault((p.signal, p.stroke), []).append(p.time_s)
+    for (name, stroke), live in by_map.items():
+        key = f'{name} {stroke}' if stroke else name
+        off = (signals.get(name) or {}).get('maps', {}).get(stroke)
         if off is None:
-            out[name] = {'published': len(live), 'offline': None}
+            out[key] = {'published': len(live), 'offline': None}
             continue
         ot = np.asarray(off['peaks']['time_s'])
-        lt = np.asarray([p[0] for p in live])
-        matched = int(sum(bool(np.any(np.abs(ot - x) < 1e-6)) for x in lt))
-        out[name] = {'published': len(live), 'offline': int(ot.size), 'matched': matched}
+        matched = int(sum(bool(np.any(np.abs(ot - x) < 1e-6)) for x in live))
+        out[key] = {'published': len(live), 'offline': int(ot.size), 'matched': matched}
     return out
 
 
@@ -182,20 +229,42 @@ def run(bag: Path, out_dir: Path, config: AnalysisConfig, joints: Sequence[str] 
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures:
-        from batwing_analysis import report
-        files = [report.timeseries_figure(out_dir / 'lowpass_timeseries.png',
-                                          result['series'], f'{bag.name}: motor currents'),
-                 report.return_map_figure(out_dir / 'return_map.png', {
-                     n: (np.asarray(s['peaks']['value']), s['unit'])
-                     for n, s in result['signals'].items()})]
-        if data.tip is not None and len(data.tip) > 1:
-            files.append(report.tip_path_figure(out_dir / 'tip_path.png', data.tip))
-        if result['comparisons']:
-            files.append(report.overlay_figure(out_dir / 'rig_vs_twin.png', result['series'],
-                                               result['comparisons']))
-        doc['figures'] = [f.name for f in files]
+        doc['figures'] = [f.name for f in write_figures(out_dir, bag.name, data, result)]
     (out_dir / 'analysis.json').write_text(json.dumps(_clean(doc), indent=1))
     return doc
+
+
+def write_figures(out_dir: Path, title: str, data: BagData, result: dict[str, Any]
+                  ) -> list[Path]:
+    """The report's PNGs (report.py)."""
+    from batwing_analysis import report
+    series, signals = result['series'], result['signals']
+    currents = {n: s for n, s in series.items() if signals[n]['unit'] == 'A'}
+    t0 = report._t0(series)
+    steps = report.frequency_steps(data.flap_commands, t0)
+    maps = {n: s['maps'] for n, s in signals.items()}
+    by_kind = {n: ({k: np.asarray(m['peaks']['value']) for k, m in s['maps'].items()
+                    if k != 'section'}, s['unit']) for n, s in signals.items()}
+    sections = {n: ({'section': np.asarray(s['maps']['section']['peaks']['value'])}, s['unit'])
+                for n, s in signals.items() if 'section' in s['maps']}
+    files = [report.timeseries_figure(out_dir / 'lowpass_timeseries.png', currents,
+                                      f'{title}: motor currents'),
+             report.settling_figure(out_dir / 'settling.png', currents, steps),
+             report.envelope_figure(out_dir / 'peak_envelope.png', maps, steps, t0),
+             report.return_map_figure(out_dir / 'return_map.png', by_kind)]
+    if sections:
+        files.append(report.return_map_figure(
+            out_dir / 'section_map.png', sections,
+            f'stroboscopic section: value at flap phase '
+            f"{result['config'].section_phase_rad:g} rad, once per cycle"))
+    if data.tip is not None and len(data.tip) > 1:
+        files.append(report.tip_path_figure(out_dir / 'tip_path.png', data.tip))
+    if result['comparisons']:
+        f_last = next((f for _, f in reversed(steps) if np.isfinite(f) and f > 0), None)
+        seconds = 4.0 / f_last if f_last else 3.0     # the last four cycles
+        files.append(report.overlay_figure(out_dir / 'rig_vs_twin.png', series,
+                                           result['comparisons'], seconds))
+    return files
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -224,7 +293,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = AnalysisConfig.from_params_file(params) if params else AnalysisConfig()
         joints_text = ''
         if params:
-            import yaml
             raw = yaml.safe_load(Path(params).read_text()) or {}
             joints_text = str(raw.get('analysis_node', {}).get('ros__parameters', {})
                               .get('joint_signals', ''))
@@ -238,8 +306,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         bag = args.bag.resolve() if args.bag.exists() else args.bag
         out = args.out or bag.parent / f'{bag.name}_analysis'
         doc = run(bag, out, config, joints, figures=not args.no_figures)
-    except (AnalysisError, OSError) as exc:
-        print(f'batwing-analyze: error: {exc}', file=sys.stderr)
+    except (AnalysisError, OSError, yaml.YAMLError) as exc:
+        print(f'batwing-analyze: error: {_one_line(exc)}', file=sys.stderr)
         return EXIT_BAD_INPUT
     for t in doc['missing_topics']:
         print(f'batwing-analyze: warning: bag has no {t}; analysed without it', file=sys.stderr)
@@ -253,18 +321,47 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"batwing-analyze: warning: {source} has {s['sequence_gaps']} sequence gaps "
                   f'in the bag', file=sys.stderr)
     for name, s in doc['signals'].items():
-        f = s['figures'] or {}
-        unit = s.get('unit', '')
-        settled = (f"settled after {_num(f.get('settling_time_s'))} s" if f.get('settled')
-                   else 'not settled')
-        print(f"{name}: {len(s['peaks']['value'])} peaks, mean {_num(f.get('mean'))} {unit}, "
-              f"spread {_num(f.get('spread'))} {unit}, "
-              f"fixed-point slope {_num(f.get('fixed_point_slope'))}, {settled}, "
-              f"cycle {_num(f.get('mean_cycle_frequency_hz'))} Hz"
-              + (f", {s['nan_skipped']} NaN skipped" if s['nan_skipped'] else ''))
+        for line in summary_lines(name, s):
+            print(line)
     print(f'wrote {out}/analysis.json' + (f" and {', '.join(doc['figures'])}"
                                           if doc['figures'] else ''))
     return 0
+
+
+def summary_lines(name: str, s: dict[str, Any]) -> list[str]:
+    """One line per map of a signal of analysis.json (the primary map first)."""
+    unit = s.get('unit', '')
+    out = []
+    if not s.get('flap_phase_known'):
+        out.append(f'{name}: flap phase unknown: peaks by the dominance rule, not per stroke')
+    maps = s.get('maps') or {}
+    order = [s.get('primary', '')] + [k for k in maps if k != s.get('primary', '')]
+    for kind in order:
+        m = maps.get(kind)
+        if m is None:
+            continue
+        f = m['figures'] or {}
+        period = f.get('period') or 0
+        if f.get('settled'):
+            state = f"period {period}, settled after {_num(f.get('settling_time_s'))} s"
+        else:
+            state = 'not periodic (not settled)'
+        spread = f"spread {_num(f.get('spread'))} {unit}"
+        if period > 1:
+            spread = 'branch spreads ' + '/'.join(_num(x) for x in f['branch_spreads']) + \
+                f' {unit}'
+        label = {'': 'peaks', 'section': 'section'}.get(kind, f'{kind} peaks')
+        out.append(f"{name} {label}: {len(m['peaks']['value'])}, mean {_num(f.get('mean'))} "
+                   f"{unit}, {spread}, fixed-point slope {_num(f.get('fixed_point_slope'))}, "
+                   f"{state}, cycle {_num(f.get('mean_cycle_frequency_hz'))} Hz"
+                   + (f", {s['nan_skipped']} NaN skipped" if s['nan_skipped'] else ''))
+    return out
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error as one line (a YAML error's message spans several)."""
+    text = str(exc) or type(exc).__name__
+    return ' '.join(part.strip() for part in text.splitlines() if part.strip())
 
 
 def _num(value: object) -> str:

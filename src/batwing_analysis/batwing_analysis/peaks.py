@@ -97,10 +97,12 @@ class StreamingPeakDetector:
         self._t = np.empty(0)
         self._off = 0            # global index of self._x[0]
         self._next = 0           # peaks at global index < _next are decided
-        self._stage1 = Peaks.empty()  # first-stage peaks kept for the dominance rule
-        self._next2 = 0          # first-stage peaks at index < _next2 passed the second stage
+        self.dominance = (DominanceStage(self._half, settings.relative_prominence)
+                          if settings.relative_prominence > 0.0 else None)
         self.samples_in = 0
         self.peak_count = 0
+        #: every local maximum up to this (delay-corrected) time has been decided [s]
+        self.decided_until_s = -math.inf
 
     def process(self, t: ArrayLike, x: ArrayLike) -> Peaks:
         """Append a chunk (times [s], finite values) and return the peaks it decided."""
@@ -150,8 +152,18 @@ class StreamingPeakDetector:
             out = Peaks(sel + self._off, self._t[sel] - self.delay_s, buf[sel].copy(),
                         prom[keep])
             self._next = int(chosen[-1]) + self._off + 1
-        if self.settings.relative_prominence > 0.0:
-            out = self._dominant(out, n_total, final)
+        # every local maximum at or before local index `upto` is decided (a rise still
+        # waiting for its fall, a flat top, may end in a peak anywhere after it)
+        upto = buf.size - 1 - self._half
+        if nz.size and rising[-1]:
+            upto = min(upto, int(nz[-1]))
+        if final:
+            self.decided_until_s = math.inf
+        elif upto >= 0:
+            self.decided_until_s = max(self.decided_until_s,
+                                       float(self._t[upto]) - self.delay_s)
+        if self.dominance is not None:
+            out = self.dominance.process(out, n_total, final)
         self.peak_count += out.index.size
         # Trim what no future decision needs: the left window of the earliest possible peak.
         waiting = rise[~ready]
@@ -170,18 +182,31 @@ class StreamingPeakDetector:
         return out
 
 
-    def _dominant(self, new: Peaks, n_total: int, final: bool) -> Peaks:
-        """Second stage: keep the first-stage peaks that dominate their neighbourhood."""
+class DominanceStage:
+    """Second stage: keep the first-stage peaks that dominate their neighbourhood.
+
+    A peak is kept when its prominence is at least ``relative`` times the largest prominence
+    of the first-stage peaks within ``half`` samples of it (:func:`select_dominant` is the
+    whole-series rule). Fed the first-stage peaks in order with the detector's sample count, it
+    decides a peak once ``2 * half`` samples have followed it.
+    """
+
+    def __init__(self, half: int, relative: float) -> None:
+        self.half = int(half)
+        self.relative = float(relative)
+        self._stage1 = Peaks.empty()  # first-stage peaks kept for the rule
+        self._next2 = 0          # first-stage peaks at index < _next2 passed the stage
+
+    def process(self, new: Peaks, n_total: int, final: bool = False) -> Peaks:
         st = Peaks.concat([self._stage1, new]) if new.index.size else self._stage1
-        half = self._half
+        half = self.half
         horizon = math.inf if final else n_total - 1 - 2 * half
         undecided = st.index >= self._next2
         ready = undecided & (st.index <= horizon)
-        r = self.settings.relative_prominence
         keep = np.flatnonzero(ready)
         if keep.size:
             ref = neighbourhood_max(st.index, st.prominence, half)
-            keep = keep[st.prominence[keep] >= r * ref[keep]]
+            keep = keep[st.prominence[keep] >= self.relative * ref[keep]]
         if ready.any():
             self._next2 = int(st.index[np.flatnonzero(ready)[-1]]) + 1
         first_needed = st.index[undecided & ~ready]

@@ -2,6 +2,11 @@
 
 The node feeds it message batches; the offline analysis feeds it a whole recorded series in
 one chunk. Both run exactly this code, so they find the same peaks.
+
+Where the source reports its flap phase (:class:`~batwing_analysis.strokes.PhaseTrack`), the
+detector's peaks are assigned to strokes (one per stroke per cycle, maps "upstroke" and
+"downstroke") and the filtered signal is sampled once per cycle at the section phase (map
+"section"); peaks at times of unknown phase go through the dominance rule (map "").
 """
 
 from __future__ import annotations
@@ -9,15 +14,20 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from batwing_analysis.errors import AnalysisError
 from batwing_analysis.filters import StreamingLowPass, design_lowpass
-from batwing_analysis.peaks import Peaks, PeakSettings, StreamingPeakDetector
+from batwing_analysis.peaks import DominanceStage, Peaks, PeakSettings, StreamingPeakDetector
 from batwing_analysis.return_map import PeakHistory, ReturnMapFigures, return_map_figures
+from batwing_analysis.strokes import (DOWNSTROKE, KINDS, SECTION, STROKES, UNPHASED, UPSTROKE,
+                                      PhaseTrack, SectionSampler, StrokePicker)
+
+#: new points of a chunk: {kind: (times [s], values)}, kind one of strokes.KINDS
+NewPoints = dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]
 
 
 @dataclass(frozen=True)
@@ -34,6 +44,7 @@ class AnalysisConfig:
     recent_peaks: int = 50             # peaks the steady-state figures use
     settle_spread_rel: float = 0.02    # settled: spread under this fraction of mean |peak|
     settle_window: int = 5             # peaks per spread window for settling
+    section_phase_rad: float = 0.0     # flap phase of the stroboscopic section [rad]
 
     @classmethod
     def from_mapping(cls, values: Mapping[str, Any]) -> AnalysisConfig:
@@ -67,28 +78,63 @@ class AnalysisConfig:
 
 
 class SignalAnalysis:
-    """Streaming analysis of one named scalar signal (e.g. "rig/upstroke", unit "A")."""
+    """Streaming analysis of one named scalar signal (e.g. "rig/upstroke", unit "A").
+
+    ``track``: the flap phase of the signal's source (None: unknown, peaks by dominance).
+    The track is fed by the caller, before (or with) the samples of the same times.
+    """
 
     def __init__(self, name: str, unit: str, config: AnalysisConfig,
-                 sample_rate_hz: float | None = None) -> None:
+                 sample_rate_hz: float | None = None, track: PhaseTrack | None = None) -> None:
         self.name = name
         self.unit = unit
         self.config = config
+        self.track = track
         fs = sample_rate_hz or config.sample_rate_hz
         self.design = design_lowpass(config.cutoff_hz, fs, config.filter_order)
         self.lowpass = StreamingLowPass(self.design)
         self.settings = PeakSettings.from_seconds(
             config.prominence_for(unit), config.peak_window_s, fs,
             relative_prominence=config.relative_prominence)
-        self.detector = StreamingPeakDetector(self.settings, delay_s=self.design.group_delay_s)
-        self.history = PeakHistory()
+        # first stage only: the dominance rule applies to the peaks of unknown phase
+        self.detector = StreamingPeakDetector(replace(self.settings, relative_prominence=0.0),
+                                              delay_s=self.design.group_delay_s)
+        half = self.settings.wlen // 2
+        self.dominance = (DominanceStage(half, self.settings.relative_prominence)
+                          if self.settings.relative_prominence > 0.0 else None)
+        self.picker = StrokePicker()
+        self.sampler = SectionSampler(self.design.group_delay_s,
+                                      keep_samples=max(4096, 4 * self.settings.wlen))
+        self.histories = {k: PeakHistory() for k in KINDS}
         self.nan_skipped = 0
         self.samples = 0
 
-    def process(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray[np.float64], Peaks]:
+    @property
+    def own_stroke(self) -> str | None:
+        """The stroke a motor is named for ("rig/upstroke" -> "upstroke"), else None."""
+        m = self.name.rsplit('/', 1)[-1]
+        return m if m in STROKES else None
+
+    @property
+    def history(self) -> PeakHistory:
+        """The primary map's points (:meth:`primary_kind`)."""
+        return self.histories[self.primary_kind()]
+
+    def primary_kind(self) -> str:
+        """The map that stands for the signal: without a known phase the dominance peaks;
+        with one, a motor's own stroke, else the stroke with more peaks."""
+        if not self.histories[UPSTROKE].count and not self.histories[DOWNSTROKE].count:
+            return UNPHASED
+        own = self.own_stroke
+        if own is not None:
+            return own
+        up, down = (self.histories[k].count for k in STROKES)
+        return STROKES[0] if up >= down else STROKES[1]
+
+    def process(self, t: ArrayLike, x: ArrayLike) -> tuple[NDArray[np.float64], NewPoints]:
         """Filter a chunk; return the filtered chunk (NaN where the sample was skipped) and
-        the peaks it decided. Non-finite samples are counted and skipped: the filter state and
-        the peak detector never see them."""
+        the new points it decided, by map. Non-finite samples are counted and skipped: the
+        filter state and the peak detector never see them."""
         ts = np.asarray(t, dtype=np.float64)
         xs = np.asarray(x, dtype=np.float64)
         ok = np.isfinite(xs) & np.isfinite(ts)
@@ -102,25 +148,105 @@ class SignalAnalysis:
             y = np.full(xs.shape, math.nan)
             y[ok] = self.lowpass.process(xs[ok])
             peaks = self.detector.process(ts[ok], y[ok])
-        if peaks.index.size:
-            self.history.extend(peaks.time_s, peaks.value)
-        return y, peaks
+        return y, self._route(peaks, ts, y, final=False)
 
-    def flush(self) -> Peaks:
-        """End of the record: decide the last peaks (offline only)."""
-        peaks = self.detector.flush()
-        if peaks.index.size:
-            self.history.extend(peaks.time_s, peaks.value)
-        return peaks
+    def flush(self) -> NewPoints:
+        """End of the record: decide the last points (offline only)."""
+        return self._route(self.detector.flush(), np.empty(0), np.empty(0), final=True)
 
-    def figures(self, upto: int | None = None) -> ReturnMapFigures | None:
-        """Return-map figures of the peaks so far (the first ``upto`` of those kept); None
-        before the first peak."""
-        v = self.history.values[:upto]
+    def _route(self, peaks: Peaks, t: NDArray[np.float64], y: NDArray[np.float64],
+               final: bool) -> NewPoints:
+        new: NewPoints = {}
+        unphased = peaks
+        if self.track is not None:
+            stroke, run = self.track.lookup(peaks.time_s)
+            self.picker.add(peaks, stroke, run)
+            known = stroke >= 0
+            unphased = Peaks(*(f[~known] for f in peaks))
+            got = (self.picker.flush() if final else
+                   self.picker.ready(self.track, self.detector.decided_until_s))
+            new.update(got)
+            tc, vc = self.sampler.process(self.track, t, y, final)
+            if tc.size:
+                new[SECTION] = (tc, vc)
+        if self.dominance is not None:
+            unphased = self.dominance.process(unphased, self.detector.samples_in, final)
+        if unphased.index.size:
+            new[UNPHASED] = (unphased.time_s, unphased.value)
+        for kind, (tk, vk) in new.items():
+            self.histories[kind].extend(tk, vk)
+        return new
+
+    def figures(self, upto: int | None = None, kind: str | None = None
+                ) -> ReturnMapFigures | None:
+        """Return-map figures of one map's points so far (the first ``upto`` of those kept;
+        default map: :meth:`primary_kind`); None before the first point."""
+        h = self.histories[self.primary_kind() if kind is None else kind]
+        v = h.values[:upto]
         if v.size == 0:
             return None
         threshold = self.config.settle_spread_rel * float(np.mean(np.abs(v)))
-        t = self.history.times_s[:upto]
+        t = h.times_s[:upto]
+        count = h.count - (h.values.size - v.size)
         return return_map_figures(t, v, recent=self.config.recent_peaks,
                                   settle_threshold=threshold,
-                                  settle_window=self.config.settle_window)
+                                  settle_window=self.config.settle_window, count=count)
+
+
+    def maps_of(self, new: NewPoints) -> Iterator[tuple[str, NDArray[np.float64],
+                                                        NDArray[np.float64], ReturnMapFigures]]:
+        """For each new point of ``new`` (as :meth:`process` returned it, oldest first per
+        map): (kind, the map's times and values up to it, its figures) - one ReturnMap each."""
+        for kind, (tk, _) in new.items():
+            h = self.histories[kind]
+            kept = h.values.size
+            for k in range(tk.size):
+                upto = kept - (tk.size - 1 - k)
+                fig = self.figures(upto, kind)
+                if fig is not None:
+                    yield kind, h.times_s[:upto], h.values[:upto], fig
+
+    def comparison_times(self, new: NewPoints) -> NDArray[np.float64]:
+        """Times of the new peaks that mark the signal's cycles for the rig/twin comparison:
+        those of a motor's own stroke, and the peaks of unknown phase."""
+        kinds = [k for k in (self.own_stroke, UNPHASED) if k is not None and k in new]
+        if not kinds:
+            return np.empty(0)
+        return np.sort(np.concatenate([new[k][0] for k in kinds]))
+
+
+MOTORS = (UPSTROKE, DOWNSTROKE)
+
+
+class SourceAnalysis:
+    """The two motor currents of one source ("rig" or "twin"), its flap phase and sequence."""
+
+    def __init__(self, source: str, config: AnalysisConfig,
+                 sample_rate_hz: float | None = None) -> None:
+        self.name = source
+        self.track = PhaseTrack(config.section_phase_rad)
+        self.signals = {m: SignalAnalysis(f'{source}/{m}', 'A', config, sample_rate_hz,
+                                          self.track) for m in MOTORS}
+        self.messages = 0
+        self.seq_gaps = 0
+        self.last_seq: int | None = None
+
+    def process(self, t: ArrayLike, seq: ArrayLike, up: ArrayLike, down: ArrayLike,
+                phase_rad: ArrayLike) -> dict[str, tuple[NDArray[np.float64], NewPoints]]:
+        """A batch of samples: stamps [s], sequence numbers (uint32, wrapping), currents [A],
+        flap phase [rad] (NaN: unknown). Returns {motor: (filtered, new points)}."""
+        ts = np.asarray(t, dtype=np.float64)
+        s = np.asarray(seq).astype(np.int64)
+        self.messages += ts.size
+        if self.last_seq is not None:
+            s = np.concatenate(([self.last_seq], s))
+        if s.size > 1:
+            self.seq_gaps += int(np.count_nonzero(((np.diff(s) - 1) % (1 << 32)) != 0))
+        if s.size:
+            self.last_seq = int(s[-1])
+        self.track.add(ts, phase_rad)
+        return {m: self.signals[m].process(ts, x) for m, x in zip(MOTORS, (up, down))}
+
+    @property
+    def nan_skipped(self) -> int:
+        return sum(sig.nan_skipped for sig in self.signals.values())

@@ -3,6 +3,11 @@
 A return map pairs each peak with the next one, (p_n, p_n+1). A steady limit cycle is a fixed
 point on the diagonal; the slope of the map there (a least-squares line through the recent
 pairs) estimates the cycle's Floquet multiplier: |slope| < 1 means the cycle attracts.
+
+A period-k orbit (k flap cycles before the sequence repeats) shows as k clusters visited in
+turn: :func:`recognise_period` finds the smallest k <= MAX_PERIOD for which every branch
+(the points n, n+k, n+2k, ...) stays within the threshold; the fixed-point slope is then that of
+the k-th iterate, p_n+k against p_n, per branch.
 """
 
 from __future__ import annotations
@@ -32,7 +37,12 @@ class ReturnMapFigures:
     first_half_spread: float
     second_half_spread: float
     cycle_frequency_hz: float    # from the last peak interval
-    mean_cycle_frequency_hz: float  # recent peaks: intervals over their total duration
+    mean_cycle_frequency_hz: float  # recent peaks (those since settling if settled):
+    #                                 intervals over their total duration
+    period: int = 0              # k of the period-k orbit of the last peaks, 0: none
+    branch_means: tuple[float, ...] = ()    # per branch (points n = j mod k), recent, settled
+    branch_spreads: tuple[float, ...] = ()  # standard deviation per branch (same peaks)
+    branch_slopes: tuple[float, ...] = ()   # slope of p_n+k on p_n per branch (NaN: no spread)
 
     def as_dict(self) -> dict[str, float | int | bool]:
         return asdict(self)
@@ -64,14 +74,28 @@ def diagonal_distance(values: ArrayLike) -> float:
     return float(np.sqrt(np.mean((y - x) ** 2) / 2.0))
 
 
-def settling_index(values: ArrayLike, threshold: float, window: int) -> int | None:
+def settling_index(values: ArrayLike, threshold: float, window: int,
+                   period: int = 1) -> int | None:
     """First peak k after which the spread (std over ``window`` peaks) stays under threshold.
 
-    Returns None when the record never settles (or is shorter than one window).
+    With ``period`` k > 1 the spread is taken per branch (the points n, n+k, ...; windows of
+    ``window`` points of one branch) and the record is settled from the first peak after
+    which every branch's windows stay under the threshold. Returns None when the record
+    never settles (or a branch is shorter than one window).
     """
     v = np.asarray(values, dtype=np.float64)
     if window < 2:
         raise AnalysisError(f'settling window {window!r} must be >= 2 peaks')
+    if period < 1:
+        raise AnalysisError(f'period {period!r} must be >= 1')
+    if period > 1:
+        start = 0
+        for j in range(period):
+            kj = settling_index(v[j::period], threshold, window)
+            if kj is None:
+                return None
+            start = max(start, j + period * kj)
+        return start if start < v.size else None
     if v.size < window:
         return None
     w = np.lib.stride_tricks.sliding_window_view(v, window)
@@ -104,16 +128,48 @@ def _mean_std(v: NDArray[np.float64]) -> tuple[float, float]:
     return float(v.mean()), float(v.std())
 
 
+MAX_PERIOD = 4
+
+
+def branches(values: ArrayLike, k: int, first_index: int = 0) -> list[NDArray[np.float64]]:
+    """The k branches of a sequence whose first element has number ``first_index``: branch j
+    holds the elements numbered n = j (mod k), so a branch keeps its number as points come."""
+    v = np.asarray(values, dtype=np.float64)
+    return [v[(j - first_index) % k::k] for j in range(k)]
+
+
+def recognise_period(values: ArrayLike, threshold: float, window: int = 5,
+                     max_period: int = MAX_PERIOD, first_index: int = 0) -> int:
+    """The smallest k in 1..max_period for which the last ``window`` points of every branch
+    (:func:`branches` of the last k * window values) have a standard deviation under
+    ``threshold``; 0 if none (or too few points)."""
+    v = np.asarray(values, dtype=np.float64)
+    for k in range(1, max_period + 1):
+        n = k * window
+        if v.size < n:
+            break
+        tail = v[-n:]
+        if all(b.std() < threshold for b in branches(tail, k, first_index + v.size - n)):
+            return k
+    return 0
+
+
 def return_map_figures(times_s: ArrayLike, values: ArrayLike, recent: int = 50,
                        settle_threshold: float | None = None,
-                       settle_window: int = 5) -> ReturnMapFigures:
+                       settle_window: int = 5, count: int | None = None) -> ReturnMapFigures:
     """Figures of the return map of the peaks (times [s], values) of one signal.
 
     ``recent``: how many of the latest peaks the mean, spread, diagonal distance, slope and
     mean frequency use. ``settle_threshold``: spread (std over ``settle_window`` peaks) under
     which the signal counts as settled, in signal units; None uses 2 % of the mean |peak|.
     The first/second halves split the peaks of the whole record by count, as the paper colours
-    its Fig. 7.
+    its Fig. 7. Settled means periodic: the last peaks form a period-k orbit
+    (:func:`recognise_period` over ``settle_window`` peaks per branch, k <= MAX_PERIOD) and the
+    record has stayed on it (per branch) since the settling time. Branch means and spreads are
+    those of the recent peaks since then; branch slopes (p_n+k on p_n) use all recent peaks.
+    For k > 1 the fixed-point slope is the mean of the branch slopes. ``count``: how many
+    peaks the signal has had in all (numbers the branches when older peaks are no longer
+    kept; default: the peaks given).
     """
     t = np.asarray(times_s, dtype=np.float64)
     v = np.asarray(values, dtype=np.float64)
@@ -127,19 +183,40 @@ def return_map_figures(times_s: ArrayLike, values: ArrayLike, recent: int = 50,
     mean, spread = _mean_std(r)
     if settle_threshold is None:
         settle_threshold = 0.02 * float(np.mean(np.abs(v)))
-    k = settling_index(v, settle_threshold, settle_window)
+    first_v = count - v.size if count is not None else 0     # number of v[0]
+    period = recognise_period(v, settle_threshold, settle_window, first_index=first_v)
+    k = settling_index(v, settle_threshold, settle_window, period) if period else None
+    slope = fixed_point_slope(r)
+    bm: tuple[float, ...] = ()
+    bs: tuple[float, ...] = ()
+    bl: tuple[float, ...] = ()
+    if period and k is not None:
+        start = max(k, v.size - r.size)          # the recent peaks on the orbit
+        orbit = branches(v[start:], period, first_v + start)
+        bm = tuple(float(b.mean()) for b in orbit)
+        bs = tuple(float(b.std()) for b in orbit)
+        bl = tuple(fixed_point_slope(b)
+                   for b in branches(r, period, first_v + v.size - r.size))
+        if period > 1:
+            finite = [x for x in bl if math.isfinite(x)]
+            slope = float(np.mean(finite)) if finite else math.nan
+    elif period:
+        period = 0      # the tail looked periodic but a branch is shorter than one window
     half = v.size // 2
     m1, s1 = _mean_std(v[:half])
     m2, s2 = _mean_std(v[half:])
     f = cycle_frequencies(t[-recent:])
     return ReturnMapFigures(
-        peak_count=int(v.size), mean=mean, spread=spread,
-        diagonal_distance=diagonal_distance(r), fixed_point_slope=fixed_point_slope(r),
+        peak_count=int(v.size if count is None else count), mean=mean, spread=spread,
+        diagonal_distance=diagonal_distance(r), fixed_point_slope=slope,
         settled=k is not None,
         settling_time_s=float(t[k] - t[0]) if k is not None else math.nan,
         first_half_mean=m1, second_half_mean=m2, first_half_spread=s1, second_half_spread=s2,
         cycle_frequency_hz=float(f[-1]) if f.size else math.nan,
-        mean_cycle_frequency_hz=_mean_frequency(t[-recent:]))
+        mean_cycle_frequency_hz=_mean_frequency(t[-recent:] if k is None else
+                                                t[max(k, t.size - recent):]),
+        period=period,
+        branch_means=bm, branch_spreads=bs, branch_slopes=bl)
 
 
 class PeakHistory:
