@@ -76,12 +76,13 @@ def diagonal_distance(values: ArrayLike) -> float:
 
 def settling_index(values: ArrayLike, threshold: float, window: int,
                    period: int = 1) -> int | None:
-    """First peak k after which the spread (std over ``window`` peaks) stays under threshold.
+    """First peak k from which every peak stays within ``threshold`` of the final value (the
+    mean of the last ``window`` peaks, whose spread must be under the threshold): the classic
+    settling time, in peaks.
 
-    With ``period`` k > 1 the spread is taken per branch (the points n, n+k, ...; windows of
-    ``window`` points of one branch) and the record is settled from the first peak after
-    which every branch's windows stay under the threshold. Returns None when the record
-    never settles (or a branch is shorter than one window).
+    With ``period`` k > 1 each branch (the points n, n+k, ...) is taken on its own and the
+    record is settled from the first peak after which every branch has settled. Returns None
+    when the record never settles (or a branch is shorter than one window).
     """
     v = np.asarray(values, dtype=np.float64)
     if window < 2:
@@ -98,13 +99,14 @@ def settling_index(values: ArrayLike, threshold: float, window: int,
         return start if start < v.size else None
     if v.size < window:
         return None
-    w = np.lib.stride_tricks.sliding_window_view(v, window)
-    s = w.std(axis=1)
-    bad = np.flatnonzero(s >= threshold)
+    tail = v[-window:]
+    if not tail.std() < threshold:
+        return None
+    bad = np.flatnonzero(np.abs(v - tail.mean()) >= threshold)
     if bad.size == 0:
         return 0
     k = int(bad[-1]) + 1
-    return k if k < s.size else None
+    return k if k <= v.size - window else None
 
 
 def cycle_frequencies(times_s: ArrayLike) -> NDArray[np.float64]:
