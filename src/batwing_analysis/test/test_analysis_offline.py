@@ -188,3 +188,76 @@ def test_joint_angle_poincare_section_and_tip_path(tmp_path, streams):
     np.testing.assert_allclose(q['peaks']['value'][2:], 0.7, atol=2e-3)
     assert abs(q['figures']['mean_cycle_frequency_hz'] - 2.0) < 0.01
     assert main([str(bag), '--out', str(out), '--joints', 'q9', '--no-figures']) == 1
+
+
+def _string_bag(path, topic, storage='mcap'):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        c = w.add_connection(topic, 'std_msgs/msg/String', typestore=store)
+        w.write(c, 1, store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
+                                          'std_msgs/msg/String'))
+    return path
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.parametrize('topic', ['/batwing/motor_currents', '/batwing/sim/joint_states'])
+def test_topic_of_another_type_is_one_line_naming_both_types(tmp_path, streams, capsys,
+                                                             storage, topic):
+    """Issue 10 item 9: a topic the analysis reads, recorded with another type."""
+    if topic == '/batwing/motor_currents':
+        bag = _string_bag(tmp_path / 'wrong', topic, storage)
+    else:   # a good current stream beside it
+        from batwing_analysis.bagio import typestore
+        store = typestore()
+        raw = store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
+                                  'std_msgs/msg/String')
+        bag = write_currents_bag(tmp_path / 'wrong', {'twin': streams['twin']}, storage,
+                                 extra={topic: [(1, raw)]},
+                                 extra_types={topic: 'std_msgs/msg/String'})
+    assert main([str(bag), '--no-figures']) == 1
+    line = _one_error_line(capsys)
+    assert topic in line and 'std_msgs/msg/String' in line, line
+    expected = ('batwing_msgs/msg/MotorCurrents' if 'motor' in topic
+                else 'sensor_msgs/msg/JointState')
+    assert expected in line, line
+
+
+@pytest.mark.parametrize('case', ['directory', 'plain_file', 'storage_file', 'bad_yaml',
+                                  'bad_metadata', 'junk_storage'])
+def test_bad_bag_paths_are_one_line(tmp_path, streams, capsys, case):
+    if case == 'directory':
+        path = tmp_path / 'notabag'
+        path.mkdir()
+        (path / 'notes.txt').write_text('hello')
+        want = 'not a rosbag2 bag'
+    elif case == 'plain_file':
+        path = tmp_path / 'notes.txt'
+        path.write_text('hello')
+        want = 'not a rosbag2 bag directory'
+    elif case == 'storage_file':
+        bag = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+        path = next(bag.glob('*.mcap'))
+        want = 'pass the bag directory'
+    elif case in ('bad_yaml', 'bad_metadata'):
+        path = tmp_path / case
+        path.mkdir()
+        (path / 'metadata.yaml').write_text(': : [\n' if case == 'bad_yaml' else 'a: 1\n')
+        want = 'cannot be opened'
+    else:
+        path = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+        next(path.glob('*.mcap')).write_bytes(b'not an mcap file at all' * 10)
+        want = 'truncated or corrupt'
+    assert main([str(path), '--no-figures']) == 1
+    line = _one_error_line(capsys)
+    assert want in line and str(path) in line, line
+
+
+def test_output_path_that_is_a_file_is_one_line(tmp_path, streams, capsys):
+    bag = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+    out = tmp_path / 'taken'
+    out.write_text('x')
+    assert main([str(bag), '--out', str(out), '--no-figures']) == 1
+    assert str(out) in _one_error_line(capsys)
