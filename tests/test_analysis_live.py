@@ -1,9 +1,12 @@
 """analysis_node as a real process: the peaks it publishes live are the offline peaks of the
 bag recorded meanwhile; NaN samples are skipped and counted; a bad cutoff exits 2.
 
-The test publishes a synthetic settling current stream for the rig and the twin, records the
-inputs (serialized exactly as sent) and the node's ReturnMap messages (raw bytes as received)
-into a rosbag2 bag with rosbags, then runs the installed ``batwing-analyze`` on that bag.
+The test publishes a synthetic settling current stream for the rig (flap phase unknown: peaks
+by the dominance rule) and the twin (with its flap phase: peaks per stroke and the
+stroboscopic section, also for the twin's joint q2), records the inputs (serialized exactly as
+sent) and the node's ReturnMap messages (raw bytes as received) into a rosbag2 bag with
+rosbags, then runs the installed ``batwing-analyze`` on that bag: one code path, the same
+points in every map.
 """
 
 from __future__ import annotations
@@ -86,7 +89,9 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
             return (all(p.get_subscription_count() >= 1 for p in pubs.values())
                     and joint_pub.get_subscription_count() >= 1
                     and map_sub.get_publisher_count() >= 1)
-        wait_until(matched, 20.0, what='analysis_node matched to the test topics')
+        # start-up (imports) and discovery are slow on a loaded machine: wait for each
+        proc.wait_for_output(r'analysing /batwing/motor_currents', timeout_s=60.0)
+        wait_until(matched, 30.0, what='analysis_node matched to the test topics')
 
         streams = {'rig': settling_currents(8.0, RATE_HZ, lag_s=0.025, gain=1.1, seed=3),
                    'twin': settling_currents(8.0, RATE_HZ, seed=4, noise_a=0.0)}
@@ -95,6 +100,8 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
         inputs: dict[str, list[tuple[int, bytes]]] = {'rig': [], 'twin': [], 'joints': []}
         t_twin = streams['twin']['t']
         q2 = 0.4 + 0.3 * np.sin(2 * np.pi * 2.0 * (t_twin - t_twin[0]))
+        # settling_currents' flap phase (2 Hz from t0 = 100 s); the rig's stays unknown
+        twin_phase = np.mod(2 * np.pi * 2.0 * (t_twin - 100.0), 2 * np.pi)
         wall0 = time.perf_counter()
         speed = 2.0  # twice real time: 1000 messages/s per source
         for i in range(n):
@@ -108,7 +115,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
                 m.upstroke_raw_a = float(st['upstroke'][i])
                 m.downstroke_raw_a = float(st['downstroke'][i])
                 m.upstroke_filtered_a = m.downstroke_filtered_a = math.nan
-                m.flap_phase_rad = math.nan
+                m.flap_phase_rad = float(twin_phase[i]) if s == 'twin' else math.nan
                 pub.publish(m)
                 inputs[s].append((ns, serialize_message(m)))
             js = JointState(name=['q1', 'q2'], position=[0.0, float(q2[i])])
@@ -179,22 +186,38 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     assert run.returncode == 0, run.stderr
     doc = json.loads((out / 'analysis.json').read_text())
     from batwing_analysis.bagio import read_bag
-    live: dict[str, list] = {}
+    live: dict[tuple[str, str], list] = {}
     for p in read_bag(bag).published_peaks:
-        live.setdefault(p.signal, []).append(p)
-    assert set(live) == {'rig/upstroke', 'rig/downstroke', 'twin/upstroke', 'twin/downstroke',
-                         'twin/q2'}
+        live.setdefault((p.signal, p.stroke), []).append(p)
+    # the rig without a phase: dominance peaks only; the twin and its joint: per stroke and
+    # the section, never a peak of unknown phase
+    assert {k for k in live if k[0].startswith('rig/')} == {('rig/upstroke', ''),
+                                                           ('rig/downstroke', '')}
+    assert {('twin/upstroke', 'upstroke'), ('twin/downstroke', 'downstroke'),
+            ('twin/upstroke', 'section'), ('twin/downstroke', 'section'),
+            ('twin/q2', 'upstroke'), ('twin/q2', 'section')} <= set(live)
+    assert not [k for k in live if k[0].startswith('twin/') and k[1] == '']
     assert doc['signals']['twin/q2']['unit'] == 'rad'
-    for name, peaks in live.items():
-        off = doc['signals'][name]['peaks']
+    assert not doc['signals']['rig/upstroke']['flap_phase_known']
+    assert doc['signals']['twin/upstroke']['flap_phase_known']
+    main_maps = {('rig/upstroke', ''), ('rig/downstroke', ''), ('twin/upstroke', 'upstroke'),
+                 ('twin/downstroke', 'downstroke'), ('twin/q2', 'section')}
+    for (name, stroke), peaks in live.items():
+        m = doc['signals'][name]['maps'][stroke]
+        off = m['peaks']
         k = len(peaks)
-        assert k >= 10, name
+        if (name, stroke) in main_maps:
+            assert k >= 10, (name, stroke)
         # Live, the last peaks wait for their prominence window; offline they are decided at
         # the end of the record. Everything the node published is offline, in order.
-        assert len(off['value']) - k == doc['signals'][name]['peaks_decided_at_end'], name
+        assert len(off['value']) - k == m['peaks_decided_at_end'], (name, stroke)
         np.testing.assert_allclose([p.time_s for p in peaks], off['time_s'][:k], atol=2e-9)
         np.testing.assert_array_equal([p.value for p in peaks], off['value'][:k])
         assert [p.peak_count for p in peaks] == list(range(1, k + 1))
+    # one twin peak per stroke per cycle at the flapping frequency (2 Hz)
+    f = doc['signals']['twin/upstroke']['maps']['upstroke']['figures']
+    assert f['settled'] and f['period'] == 1
+    assert f['mean_cycle_frequency_hz'] == pytest.approx(2.0, rel=0.01)
     assert doc['signals']['rig/upstroke']['nan_skipped'] == len(NAN_AT)
 
 

@@ -4,10 +4,11 @@ Each bag is a batwing-run of the hardware-free rig with the twin at one flapping
 (bags/reference.yaml). Checked: topics and types; the sample streams at the nominal rates the
 nodes ran with (their parameters, recorded in the bag's custom_data) within 2 %, from the
 sources' own stamps; no sequence gaps; the live analysis figures recorded in the bag (peaks per
-cycle, comparison cycle frequency, rig/twin amplitude ratio) within the stated bands; the raw
-currents' swing, rig against twin; and the twin's tip path over one cycle crossing itself (an
-8) at 2.5 and 3.5 Hz and not at 1.5 Hz, by a polyline self-intersection count independent of
-the twin's own detector.
+cycle, comparison cycle frequency, rig/twin amplitude ratio) within the stated bands; the
+offline analysis of the recorded currents by today's batwing_analysis (one peak per stroke per
+cycle, settled, at the flapping frequency); the raw currents' swing, rig against twin; and the
+twin's tip path over one cycle crossing itself (an 8) at 2.5 and 3.5 Hz and not at 1.5 Hz, by a
+polyline self-intersection count independent of the twin's own detector.
 """
 
 from __future__ import annotations
@@ -117,21 +118,67 @@ def test_whole_number_of_current_peaks_per_cycle(ref, source) -> None:
     since = bag.flapping_since_s()
     tol = SPEC['frequency_tolerance']
     # peaks per flapping cycle, from the return maps' peak counts over the steady part: the
-    # currents repeat every cycle, so each signal has the same whole number of peaks per cycle
-    counts: dict[str, list[tuple[float, int]]] = {}
+    # currents repeat every cycle, so each map has the same whole number of peaks per cycle;
+    # one exactly where the map is a stroke's (ReturnMap.stroke, issue 16: one peak per stroke
+    # per cycle); bags recorded before the field existed have one map per signal, whose peaks
+    # the dominance rule picked (one or two per cycle)
+    counts: dict[tuple[str, str], list[tuple[float, int]]] = {}
     for _, m in bag.msgs['/batwing/analysis/return_map']:
         t_peak = m.peak_times[-1].sec + m.peak_times[-1].nanosec * 1e-9 if m.peak_times else 0
         if t_peak > since:
-            counts.setdefault(m.signal, []).append((t_peak, m.peak_count))
+            counts.setdefault((m.signal, getattr(m, 'stroke', '')), []).append(
+                (t_peak, m.peak_count))
     per_cycle = {}
     for signal in (f'{source}/upstroke', f'{source}/downstroke'):
-        c = counts.get(signal, [])
-        assert len(c) >= 3, f'too few return maps of {signal} after the start-up'
-        (t0, n0), (t1, n1) = c[0], c[-1]
-        per_cycle[signal] = (n1 - n0) / (t1 - t0) / f0
+        maps = {k: c for k, c in counts.items() if k[0] == signal}
+        assert maps, f'no return maps of {signal} after the start-up'
+        for key, c in maps.items():
+            assert len(c) >= 3, f'too few return maps of {key} after the start-up'
+            (t0, n0), (t1, n1) = c[0], c[-1]
+            per_cycle[key] = (n1 - n0) / (t1 - t0) / f0
     off = {k: v for k, v in per_cycle.items()
-           if round(v) < 1 or abs(v - round(v)) > tol * round(v)}
+           if round(v) < 1 or abs(v - round(v)) > tol * round(v)
+           or (k[1] in ('upstroke', 'downstroke', 'section') and round(v) != 1)}
     assert not off, f'peaks per cycle not a whole number (within {tol:.0%}): {off}'
+
+
+_OFFLINE: dict[str, dict] = {}
+
+
+def _offline(name: str) -> dict:
+    """batwing-analyze's analysis of a reference bag (the installed analysis.yaml)."""
+    if name not in _OFFLINE:
+        from batwing_analysis.bagio import read_bag
+        from batwing_analysis.offline import analyze, default_params_file
+        from batwing_analysis.pipeline import AnalysisConfig
+        cfg = AnalysisConfig.from_params_file(default_params_file())
+        _OFFLINE[name] = analyze(read_bag(BAGS / name), cfg)['signals']
+    return _OFFLINE[name]
+
+
+@pytest.mark.parametrize('source', ['twin', 'rig'])
+def test_offline_one_peak_per_stroke_per_cycle_settled(ref, source) -> None:
+    """Issue 16: the recorded currents carry the flap phase, so each motor's peaks are
+    assigned to strokes: per stroke one peak per flapping cycle after the start-up, the map
+    settled onto one cluster (period 1) at the flapping frequency within 1 %."""
+    name, spec, bag = ref
+    f0 = spec['frequency_hz']
+    since = bag.flapping_since_s()
+    t_end = bag.stamps('/batwing/motor_currents')[-1]
+    signals = _offline(name)
+    for motor in ('upstroke', 'downstroke'):
+        s = signals[f'{source}/{motor}']
+        assert s['flap_phase_known'] and s['primary'] == motor
+        assert '' not in s['maps'], f'{source}/{motor}: peaks of unknown phase'
+        for stroke in ('upstroke', 'downstroke'):
+            m = s['maps'][stroke]
+            t = np.asarray(m['peaks']['time_s'])
+            late = int(np.count_nonzero(t > since))
+            cycles = (t_end - since) * f0
+            assert abs(late - cycles) <= 1.5, (motor, stroke, late, cycles)
+            fig = m['figures']
+            assert fig['settled'] and fig['period'] == 1, (motor, stroke, fig)
+            assert fig['mean_cycle_frequency_hz'] == pytest.approx(f0, rel=0.01), (motor, stroke)
 
 
 def test_rig_twin_comparison_within_bands(ref) -> None:

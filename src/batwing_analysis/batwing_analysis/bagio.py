@@ -106,16 +106,23 @@ def msg_dirs() -> list[Path]:
     return [d for d in dirs if d.is_dir()]
 
 
-def typestore() -> Any:
-    """rosbags type store: ROS 2 Jazzy types plus batwing_msgs from its .msg files."""
+def typestore(connections: Iterable[Any] = ()) -> Any:
+    """rosbags type store: ROS 2 Jazzy types plus batwing_msgs from its .msg files.
+
+    ``connections``: a bag's; the definitions it embeds come first, so a bag recorded before
+    a batwing message gained fields (e.g. ReturnMap.stroke) is read with its own definition.
+    """
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
+    _register_bag_definitions(store, connections)
     dirs = msg_dirs()
     if dirs:
         types: dict[str, Any] = {}
         for f in sorted(dirs[0].glob('*.msg')):
-            types.update(get_types_from_msg(f.read_text(), f'{MSGS_PACKAGE}/msg/{f.stem}'))
-        store.register(types)
+            name = f'{MSGS_PACKAGE}/msg/{f.stem}'
+            if name not in store.fielddefs:
+                types.update(get_types_from_msg(f.read_text(), name))
+        store.register({k: v for k, v in types.items() if k not in store.fielddefs})
     return store
 
 
@@ -124,7 +131,8 @@ def _register_bag_definitions(store: Any, connections: Iterable[Any]) -> None:
     from rosbags.interfaces import MessageDefinitionFormat
     from rosbags.typesys import get_types_from_idl, get_types_from_msg
     for c in connections:
-        if c.msgtype in store.fielddefs or c.msgdef is None:
+        if (c.msgtype in store.fielddefs or c.msgdef is None
+                or not str(c.msgdef.data or '').strip()):
             continue
         try:
             if c.msgdef.format == MessageDefinitionFormat.MSG:
@@ -207,8 +215,7 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
         wanted_currents = [t for t in CURRENT_TOPICS.values() if t in topics]
         if require_currents and not wanted_currents:
             raise MissingTopicError(str(bag), list(CURRENT_TOPICS.values()), sorted(topics))
-        store = typestore()
-        _register_bag_definitions(store, reader.connections)
+        store = typestore(reader.connections)
         data = BagData(path=bag, storage=_storage_of(bag), topics=topics)
         wanted = set(wanted_currents) | {t for t in LOWPASS_TOPICS.values() if t in topics}
         wanted |= {t for t in (RETURN_MAP_TOPIC, COMPARISON_TOPIC, TIP_TOPIC,

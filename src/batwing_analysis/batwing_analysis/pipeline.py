@@ -185,13 +185,25 @@ class SignalAnalysis:
         v = h.values[:upto]
         if v.size == 0:
             return None
-        threshold = self.config.settle_spread_rel * float(np.mean(np.abs(v)))
         t = h.times_s[:upto]
+        threshold = self.config.settle_spread_rel * self._scale(v, float(t[-1]))
         count = h.count - (h.values.size - v.size)
         return return_map_figures(t, v, recent=self.config.recent_peaks,
                                   settle_threshold=threshold,
                                   settle_window=self.config.settle_window, count=count)
 
+
+    def _scale(self, v: NDArray[np.float64], t_last: float) -> float:
+        """The signal's size for the settling band: the largest mean |peak| of its maps up to
+        t_last (so a section through a small value, or a stroke's small hump, is held to the
+        band of the signal's cycle, not to a tighter one)."""
+        scale = float(np.mean(np.abs(v)))
+        for k in STROKES:
+            h = self.histories[k]
+            n = int(np.searchsorted(h.times_s, t_last, side='right'))
+            if n:
+                scale = max(scale, float(np.mean(np.abs(h.values[:n]))))
+        return scale
 
     def maps_of(self, new: NewPoints) -> Iterator[tuple[str, NDArray[np.float64],
                                                         NDArray[np.float64], ReturnMapFigures]]:

@@ -55,6 +55,23 @@ def test_return_map_message_carries_recent_pairs_and_figures():
     assert msg.peak_count == 10
     assert msg.fixed_point_slope == pytest.approx(0.5)
     assert msg.cycle_frequency_hz == pytest.approx(2.0)
+    assert msg.stroke == '' and math.isnan(msg.section_phase_rad)
+
+
+def test_return_map_message_of_a_period_two_stroke_map():
+    n = np.arange(40)
+    t = n * 0.4
+    v = np.where(n % 2 == 0, 1.2, 0.9) + 0.1 * 0.5 ** n
+    fig = return_map_figures(t, v, recent=20, settle_threshold=0.01)
+    msg = return_map_message('rig/upstroke', 'A', t, v, fig, recent=20, stroke='upstroke')
+    assert msg.stroke == 'upstroke' and math.isnan(msg.section_phase_rad)
+    assert msg.period == 2 and msg.settled
+    assert list(msg.branch_means) == pytest.approx([1.2, 0.9], abs=1e-6)
+    assert len(msg.branch_spreads) == 2 and max(msg.branch_spreads) < 1e-6
+    assert list(msg.branch_slopes) == pytest.approx([0.25, 0.25])
+    sec = return_map_message('twin/q2', 'rad', t, v, fig, recent=20, stroke='section',
+                             section_phase_rad=1.5)
+    assert sec.section_phase_rad == 1.5
 
 
 def test_comparison_message():
