@@ -65,9 +65,9 @@ def library_cost_per_message(n_msgs: int = 20000, batch: int = 5) -> float:
     from batwing_msgs.msg import MotorCurrents
 
     from batwing_analysis.conversions import currents_arrays, lowpass_message
-    from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
+    from batwing_analysis.pipeline import AnalysisConfig, SourceAnalysis
     cfg = AnalysisConfig()
-    sigs = [SignalAnalysis(f'rig/{m}', 'A', cfg) for m in ('upstroke', 'downstroke')]
+    src = SourceAnalysis('rig', cfg)     # the node's path: both motors, flap phase, peaks
     msgs = []
     for i in range(n_msgs):
         m = MotorCurrents()
@@ -75,12 +75,14 @@ def library_cost_per_message(n_msgs: int = 20000, batch: int = 5) -> float:
         m.header.stamp.sec, m.header.stamp.nanosec = int(t), int((t % 1) * 1e9)
         m.upstroke_raw_a = 0.3 + 0.2 * math.sin(2 * math.pi * 2 * t)
         m.downstroke_raw_a = 0.3 + 0.2 * math.cos(2 * math.pi * 2 * t)
+        m.flap_phase_rad = (2 * math.pi * 2 * t) % (2 * math.pi)
         msgs.append(m)
     t0 = time.perf_counter()
     for i in range(0, n_msgs, batch):
         chunk = msgs[i:i + batch]
         a = currents_arrays(chunk)
-        ys = [s.process(a['t'], a[s.name.split('/')[1]])[0] for s in sigs]
+        out = src.process(a['t'], a['seq'], a['upstroke'], a['downstroke'], a['phase'])
+        ys = [out['upstroke'][0], out['downstroke'][0]]
         for j, m in enumerate(chunk):
             lowpass_message(m, float(ys[0][j]), float(ys[1][j]), 20.0, 4)
     return (time.perf_counter() - t0) / n_msgs * 1e6

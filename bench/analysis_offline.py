@@ -2,7 +2,8 @@
 
 Measures samples per second per signal for the library path batwing-analyze uses
 (SignalAnalysis: NaN check, streaming SOS low-pass in one chunk, streaming peak detector,
-flush, return-map figures), and as baseline, in the same run, bare scipy on the same series
+flush, return-map figures; without a flap phase, and with one: phase track, peaks per stroke,
+section), and as baseline, in the same run, bare scipy on the same series
 (sosfilt with steady-state zi, then find_peaks with the equivalent settings; the dominance
 rule's reference is applied untimed to check the peaks are the same). Target: >= 5 M
 samples/s per signal. Prints one JSON object as its last line.
@@ -21,6 +22,7 @@ from scipy import signal as sps
 
 from batwing_analysis.peaks import select_dominant
 from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis
+from batwing_analysis.strokes import PhaseTrack
 from batwing_analysis.synthetic import settling_currents
 
 
@@ -58,14 +60,25 @@ def main() -> None:
 
     stages['lowpass_s'], y = best_of(filter_only, args.repeats)
 
-    def peaks_only():
+    def peaks_only():   # the first stage and the dominance rule (no flap phase)
         sig = SignalAnalysis('rig/upstroke', 'A', cfg)
-        a = sig.detector.process(t, y)
-        b = sig.detector.flush()
+        a = sig.dominance.process(sig.detector.process(t, y), n)
+        b = sig.dominance.process(sig.detector.flush(), n, final=True)
         return a.index.size + b.index.size
 
     stages['peaks_s'], _ = best_of(peaks_only, args.repeats)
     total_s, (sig, fig) = best_of(ours, args.repeats)
+    phase = np.mod(2 * np.pi * 2.0 * (t - t[0]), 2 * np.pi)   # settling_currents' 2 Hz
+
+    def ours_phased():   # with the flap phase: peaks per stroke and the section
+        track = PhaseTrack(cfg.section_phase_rad)
+        track.add(t, phase)
+        sp = SignalAnalysis('rig/upstroke', 'A', cfg, track=track)
+        sp.process(t, x)
+        sp.flush()
+        return sp.figures()
+
+    phased_s, _ = best_of(ours_phased, args.repeats)
     t0 = time.perf_counter()
     sig.figures()
     stages['return_map_s'] = time.perf_counter() - t0
@@ -88,6 +101,7 @@ def main() -> None:
     print(json.dumps({
         'benchmark': 'analysis_offline', 'samples': n, 'peaks': fig.peak_count,
         'samples_per_s': rate, 'target_samples_per_s': 5e6, 'meets_target': rate >= 5e6,
+        'phased_samples_per_s': n / phased_s,
         'stage_seconds': stages, 'total_s': total_s,
         'baseline_scipy_samples_per_s': n / base_s, 'ratio_vs_scipy': rate / (n / base_s),
         'peaks_equal_scipy': same}))

@@ -19,10 +19,12 @@ analysis_node:
     current_prominence_a: 0.05
     angle_prominence_rad: 0.05   # [rad]
     peak_window_s: 1.0           # [s]
-    relative_prominence: 0.6     # one peak per cycle when a stroke's current has two humps
+    relative_prominence: 0.6     # flap phase unknown only: one peak per cycle when a current
+                                 # has two humps (with the phase: one peak per stroke per cycle)
     recent_peaks: 50
     settle_spread_rel: 0.02
-    settle_window: 5
+    settle_window: 5             # points per branch: period-k test and settling's final value
+    section_phase_rad: 0.0       # [rad] flap phase of the stroboscopic section (0: stroke bottom)
     lowpass_decimation: 1
     intake_period_s: 0.01        # [s]; shorter costs CPU (bench/analysis_live.py)
     diagnostics_period_s: 1.0    # [s]
