@@ -113,7 +113,7 @@ def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
     for source, cs in data.currents.items():
         for motor in MOTORS:
             _check_finite(f'{source}/{motor}', getattr(cs, motor))
-        src = sources[source] = SourceAnalysis(source, config)
+        src = sources[source] = SourceAnalysis(source, config, keep_s=math.inf)
         phase = cs.phase if cs.phase is not None else np.full(len(cs), math.nan)
         out = src.process(cs.t, cs.seq, cs.upstroke, cs.downstroke, phase)
         for motor, (y, first) in out.items():

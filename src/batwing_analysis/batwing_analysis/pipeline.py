@@ -234,9 +234,12 @@ class SourceAnalysis:
     """The two motor currents of one source ("rig" or "twin"), its flap phase and sequence."""
 
     def __init__(self, source: str, config: AnalysisConfig,
-                 sample_rate_hz: float | None = None) -> None:
+                 sample_rate_hz: float | None = None, keep_s: float = 60.0) -> None:
+        """``keep_s``: how long the flap phase is kept behind the newest sample (live: the
+        peaks and joints looked up lag by about a window; offline: math.inf, the whole
+        record is handed over before its peaks are looked up)."""
         self.name = source
-        self.track = PhaseTrack(config.section_phase_rad)
+        self.track = PhaseTrack(config.section_phase_rad, keep_s=keep_s)
         self.signals = {m: SignalAnalysis(f'{source}/{m}', 'A', config, sample_rate_hz,
                                           self.track) for m in MOTORS}
         self.messages = 0

@@ -94,6 +94,9 @@ def test_twin_currents_one_cluster_per_stroke_at_the_flap_frequency(twin_run):
     for motor, sig in src.signals.items():
         sig.flush()
         assert sig.histories[''].count == 0, motor
+        # the settling band of every map of a signal: 2 % of its largest stroke peaks
+        band = cfg.settle_spread_rel * max(abs(sig.figures(kind=k).mean)
+                                           for k in ('upstroke', 'downstroke'))
         for kind in ('upstroke', 'downstroke', 'section'):
             h = sig.histories[kind]
             fig = sig.figures(kind=kind)
@@ -101,7 +104,7 @@ def test_twin_currents_one_cluster_per_stroke_at_the_flap_frequency(twin_run):
             late = np.count_nonzero(h.times_s > 3.0)
             assert abs(late - steady_cycles) <= 1.5, (motor, kind, late, steady_cycles)
             assert fig.settled and fig.period == 1, (f, motor, kind, fig)
-            assert fig.branch_spreads[0] < cfg.settle_spread_rel * abs(fig.mean)
+            assert fig.branch_spreads[0] < band, (motor, kind)
             assert fig.cycle_frequency_hz == pytest.approx(f, rel=0.01), (motor, kind)
             assert fig.mean_cycle_frequency_hz == pytest.approx(f, rel=0.01), (motor, kind)
     # the twin's joint angle through the section of the twin's phase
@@ -217,3 +220,30 @@ def test_no_period_without_a_cycle():
     assert recognise_period(v, threshold=0.02) == 0
     fig = return_map_figures(np.arange(60.0), v, settle_threshold=0.02)
     assert not fig.settled and fig.period == 0 and fig.branch_spreads == ()
+
+
+def test_record_longer_than_the_kept_phase_in_one_chunk_keeps_every_stroke():
+    """batwing-analyze hands a whole record over at once: the phase of all of it is kept
+    (live, the node keeps the last minute, which its lookups never reach behind)."""
+    from pathlib import Path
+
+    from batwing_analysis.bagio import BagData, CurrentSeries
+    from batwing_analysis.offline import analyze
+    t, x, ph = _two_humps(2.0, 90.0)
+    nan = np.full(t.size, np.nan)
+    data = BagData(path=Path('long'), storage='mcap', topics={}, currents={
+        'twin': CurrentSeries('/batwing/sim/motor_currents', t, np.arange(t.size), x, x,
+                              nan, nan, 0.0, 0, ph)})
+    signals = analyze(data, _config())['signals']
+    live = SourceAnalysis('twin', _config())        # live: the last 60 s of phase kept
+    for i in range(0, t.size, 500):
+        live.process(t[i:i + 500], np.arange(i, min(t.size, i + 500)), x[i:i + 500],
+                     x[i:i + 500], ph[i:i + 500])
+    for motor in ('upstroke', 'downstroke'):
+        maps = signals[f'twin/{motor}']['maps']
+        assert '' not in maps
+        for stroke in ('upstroke', 'downstroke'):
+            assert abs(len(maps[stroke]['peaks']['value']) - 180) <= 1, (motor, stroke)
+            got = live.signals[motor].histories[stroke].values
+            np.testing.assert_array_equal(got, maps[stroke]['peaks']['value'][:got.size])
+        assert live.signals[motor].histories[''].count == 0
