@@ -37,8 +37,8 @@ def test_cli_writes_figures_and_json_with_scipy_peaks(tmp_path, streams):
     out = tmp_path / 'out'
     assert main([str(bag), '--out', str(out)]) == 0
     doc = json.loads((out / 'analysis.json').read_text())
-    assert {'lowpass_timeseries.png', 'return_map.png', 'rig_vs_twin.png'} <= set(
-        doc['figures'])
+    assert {'lowpass_timeseries.png', 'return_map.png', 'rig_vs_twin.png', 'settling.png',
+            'peak_envelope.png'} <= set(doc['figures'])
     for f in doc['figures']:
         assert (out / f).stat().st_size > 10_000
     cfg = AnalysisConfig()
@@ -261,3 +261,22 @@ def test_output_path_that_is_a_file_is_one_line(tmp_path, streams, capsys):
     out.write_text('x')
     assert main([str(bag), '--out', str(out), '--no-figures']) == 1
     assert str(out) in _one_error_line(capsys)
+
+
+def test_envelope_is_min_and_max_per_column_and_steps_from_commands():
+    from batwing_analysis.report import envelope, frequency_steps
+    rng = np.random.default_rng(0)
+    t = np.sort(rng.uniform(0.0, 3600.0, 20000))
+    x = np.sin(2 * np.pi * 3.5 * t) + 0.1 * rng.standard_normal(t.size)
+    x[::97] = np.nan
+    tc, lo, hi = envelope(t, x, bins=200)
+    assert tc.size == lo.size == hi.size == 200
+    ok = np.isfinite(x)
+    edges = np.linspace(t[ok][0], t[ok][-1], 201)
+    for k in (0, 57, 199):
+        sel = ok & (t >= edges[k]) & ((t < edges[k + 1]) if k < 199 else (t <= edges[k + 1]))
+        assert lo[k] == x[sel].min() and hi[k] == x[sel].max()
+    cmds = [(3.0, True, 3.0), (1.0, True, 2.0), (2.0, True, 2.0), (4.0, False, 3.0)]
+    assert frequency_steps(cmds, 0.0) == [(1.0, 2.0), (3.0, 3.0), (4.0, 0.0)]
+    (t0, f0), = frequency_steps([], 5.0)
+    assert t0 == 5.0 and np.isnan(f0)
