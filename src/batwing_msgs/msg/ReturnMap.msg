@@ -1,6 +1,10 @@
 # Return map of the peaks of one scalar signal (the paper's Fig. 7), published by analysis_node
 # on /batwing/analysis/return_map each time a new point of that signal's map is found.
 #
+# Units: those of the signal, named in `unit` ("A" for currents, "rad" for joint angles);
+# times on the ROS clock; durations in seconds. Peak times are corrected for the group delay of
+# the causal low-pass that preceded peak detection.
+#
 # Points ("peaks" below) by `stroke`, from the flap phase the source reports
 # (MotorCurrents.flap_phase_rad; the upstroke is phase [0, pi), the downstroke [pi, 2 pi)):
 #   "upstroke" / "downstroke": the largest peak of the signal within that stroke, one per flap
@@ -8,10 +12,6 @@
 #   "section":    the signal at flap phase `section_phase_rad` once per cycle (stroboscopic
 #                 Poincare section);
 #   "":           flap phase unknown: peaks picked by the dominance rule (relative_prominence).
-#
-# Units: those of the signal, named in `unit` ("A" for currents, "rad" for joint angles);
-# times on the ROS clock; durations in seconds. Peak times are corrected for the group delay of
-# the causal low-pass that preceded peak detection.
 
 std_msgs/Header header
 
