@@ -329,33 +329,39 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def summary_lines(name: str, s: dict[str, Any]) -> list[str]:
-    """One line per map of a signal of analysis.json (the primary map first)."""
+    """One line per signal of analysis.json: its primary map in full, the others in brief."""
     unit = s.get('unit', '')
-    out = []
-    if not s.get('flap_phase_known'):
-        out.append(f'{name}: flap phase unknown: peaks by the dominance rule, not per stroke')
     maps = s.get('maps') or {}
-    order = [s.get('primary', '')] + [k for k in maps if k != s.get('primary', '')]
-    for kind in order:
-        m = maps.get(kind)
-        if m is None:
-            continue
-        f = m['figures'] or {}
-        period = f.get('period') or 0
+    primary = s.get('primary', '')
+    labels = {'': 'peaks', 'section': 'section'}
+
+    def state(f: dict[str, Any]) -> str:
         if f.get('settled'):
-            state = f"period {period}, settled after {_num(f.get('settling_time_s'))} s"
-        else:
-            state = 'not periodic (not settled)'
-        spread = f"spread {_num(f.get('spread'))} {unit}"
-        if period > 1:
-            spread = 'branch spreads ' + '/'.join(_num(x) for x in f['branch_spreads']) + \
-                f' {unit}'
-        label = {'': 'peaks', 'section': 'section'}.get(kind, f'{kind} peaks')
-        out.append(f"{name} {label}: {len(m['peaks']['value'])}, mean {_num(f.get('mean'))} "
-                   f"{unit}, {spread}, fixed-point slope {_num(f.get('fixed_point_slope'))}, "
-                   f"{state}, cycle {_num(f.get('mean_cycle_frequency_hz'))} Hz"
-                   + (f", {s['nan_skipped']} NaN skipped" if s['nan_skipped'] else ''))
-    return out
+            return f"period {f.get('period')}, settled after {_num(f.get('settling_time_s'))} s"
+        return 'not periodic (not settled)'
+
+    m = maps.get(primary)
+    if m is None:
+        return [f'{name}: no peaks']
+    f = m['figures'] or {}
+    period = f.get('period') or 0
+    spread = f"spread {_num(f.get('spread'))} {unit}"       # of the recent peaks
+    if period and f.get('branch_spreads'):                  # on the orbit, per branch
+        spread = ('spread on the orbit ' + '/'.join(_num(x) for x in f['branch_spreads'])
+                  + f' {unit}')
+    label = labels.get(primary, f'{primary} peaks')
+    line = (f"{name} {label}: {len(m['peaks']['value'])}, mean {_num(f.get('mean'))} {unit}, "
+            f"{spread}, fixed-point slope {_num(f.get('fixed_point_slope'))}, {state(f)}, "
+            f"cycle {_num(f.get('mean_cycle_frequency_hz'))} Hz")
+    others = [f"{labels.get(k, k)} {state(o['figures'] or {})}"
+              for k, o in maps.items() if k != primary]
+    if others:
+        line += '; ' + '; '.join(others)
+    if not s.get('flap_phase_known'):
+        line += '; flap phase unknown: peaks by the dominance rule, not per stroke'
+    if s['nan_skipped']:
+        line += f", {s['nan_skipped']} NaN skipped"
+    return [line]
 
 
 def _one_line(exc: BaseException) -> str:
