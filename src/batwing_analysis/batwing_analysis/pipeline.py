@@ -81,8 +81,12 @@ class SignalAnalysis:
     """Streaming analysis of one named scalar signal (e.g. "rig/upstroke", unit "A").
 
     ``track``: the flap phase of the signal's source (None: unknown, peaks by dominance).
-    The track is fed by the caller, before (or with) the samples of the same times.
+    The track is fed by the caller, before (or with) the samples of the same times; a peak
+    later than the track has reached waits for it (another stream's track, as the twin's
+    joints use the twin's currents' phase), up to MAX_PHASE_WAIT_S behind the signal.
     """
+
+    MAX_PHASE_WAIT_S = 5.0
 
     def __init__(self, name: str, unit: str, config: AnalysisConfig,
                  sample_rate_hz: float | None = None, track: PhaseTrack | None = None) -> None:
@@ -108,6 +112,8 @@ class SignalAnalysis:
         self.histories = {k: PeakHistory() for k in KINDS}
         self.nan_skipped = 0
         self.samples = 0
+        self._held = Peaks.empty()     # peaks later than the phase track has reached
+        self._newest_t = -math.inf
 
     @property
     def own_stroke(self) -> str | None:
@@ -159,6 +165,15 @@ class SignalAnalysis:
         new: NewPoints = {}
         unphased = peaks
         if self.track is not None:
+            if np.isfinite(t).any():
+                self._newest_t = max(self._newest_t, float(np.nanmax(t)))
+            if self._held.index.size:
+                peaks = Peaks.concat([self._held, peaks])
+            wait = (np.zeros(peaks.index.size, dtype=bool) if final else
+                    (peaks.time_s > self.track.last_t)
+                    & (peaks.time_s > self._newest_t - self.MAX_PHASE_WAIT_S))
+            self._held = Peaks(*(f[wait] for f in peaks))
+            peaks = Peaks(*(f[~wait] for f in peaks))
             stroke, run = self.track.lookup(peaks.time_s)
             self.picker.add(peaks, stroke, run)
             known = stroke >= 0

@@ -247,3 +247,30 @@ def test_record_longer_than_the_kept_phase_in_one_chunk_keeps_every_stroke():
             got = live.signals[motor].histories[stroke].values
             np.testing.assert_array_equal(got, maps[stroke]['peaks']['value'][:got.size])
         assert live.signals[motor].histories[''].count == 0
+
+
+def test_joint_peaks_wait_for_a_phase_track_that_lags(twin_run):
+    """Live, the twin's joint states may arrive ahead of the twin's currents (whose phase
+    they use): their peaks wait for the track, and come out as the offline analysis has
+    them, never as peaks of unknown phase."""
+    f, a = twin_run
+    cfg = _config()
+    t, q2 = a[:, 0], a[:, 4]
+    whole_track = PhaseTrack(cfg.section_phase_rad)
+    whole_track.add(t, a[:, 3])
+    whole = SignalAnalysis('twin/q2', 'rad', cfg, track=whole_track)
+    whole.process(t, q2)
+    whole.flush()
+    track = PhaseTrack(cfg.section_phase_rad)
+    live = SignalAnalysis('twin/q2', 'rad', cfg, track=track)
+    lag = int(1.5 * FS)            # the currents (and their phase) 1.5 s behind the joints
+    step = 50
+    for i in range(0, t.size + lag, step):
+        live.process(t[i:i + step], q2[i:i + step])
+        j = i - lag
+        if j + step > 0:
+            track.add(t[max(0, j):j + step], a[max(0, j):j + step, 3])
+    live.flush()
+    assert live.histories[''].count == 0
+    for kind in ('upstroke', 'downstroke', 'section'):
+        np.testing.assert_array_equal(live.histories[kind].values, whole.histories[kind].values)
