@@ -37,8 +37,8 @@ def test_cli_writes_figures_and_json_with_scipy_peaks(tmp_path, streams):
     out = tmp_path / 'out'
     assert main([str(bag), '--out', str(out)]) == 0
     doc = json.loads((out / 'analysis.json').read_text())
-    assert {'lowpass_timeseries.png', 'return_map.png', 'rig_vs_twin.png'} <= set(
-        doc['figures'])
+    assert {'lowpass_timeseries.png', 'return_map.png', 'rig_vs_twin.png', 'settling.png',
+            'peak_envelope.png'} <= set(doc['figures'])
     for f in doc['figures']:
         assert (out / f).stat().st_size > 10_000
     cfg = AnalysisConfig()
@@ -188,3 +188,95 @@ def test_joint_angle_poincare_section_and_tip_path(tmp_path, streams):
     np.testing.assert_allclose(q['peaks']['value'][2:], 0.7, atol=2e-3)
     assert abs(q['figures']['mean_cycle_frequency_hz'] - 2.0) < 0.01
     assert main([str(bag), '--out', str(out), '--joints', 'q9', '--no-figures']) == 1
+
+
+def _string_bag(path, topic, storage='mcap'):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        c = w.add_connection(topic, 'std_msgs/msg/String', typestore=store)
+        w.write(c, 1, store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
+                                          'std_msgs/msg/String'))
+    return path
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+@pytest.mark.parametrize('topic', ['/batwing/motor_currents', '/batwing/sim/joint_states'])
+def test_topic_of_another_type_is_one_line_naming_both_types(tmp_path, streams, capsys,
+                                                             storage, topic):
+    """Issue 10 item 9: a topic the analysis reads, recorded with another type."""
+    if topic == '/batwing/motor_currents':
+        bag = _string_bag(tmp_path / 'wrong', topic, storage)
+    else:   # a good current stream beside it
+        from batwing_analysis.bagio import typestore
+        store = typestore()
+        raw = store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
+                                  'std_msgs/msg/String')
+        bag = write_currents_bag(tmp_path / 'wrong', {'twin': streams['twin']}, storage,
+                                 extra={topic: [(1, raw)]},
+                                 extra_types={topic: 'std_msgs/msg/String'})
+    assert main([str(bag), '--no-figures']) == 1
+    line = _one_error_line(capsys)
+    assert topic in line and 'std_msgs/msg/String' in line, line
+    expected = ('batwing_msgs/msg/MotorCurrents' if 'motor' in topic
+                else 'sensor_msgs/msg/JointState')
+    assert expected in line, line
+
+
+@pytest.mark.parametrize('case', ['directory', 'plain_file', 'storage_file', 'bad_yaml',
+                                  'bad_metadata', 'junk_storage'])
+def test_bad_bag_paths_are_one_line(tmp_path, streams, capsys, case):
+    if case == 'directory':
+        path = tmp_path / 'notabag'
+        path.mkdir()
+        (path / 'notes.txt').write_text('hello')
+        want = 'not a rosbag2 bag'
+    elif case == 'plain_file':
+        path = tmp_path / 'notes.txt'
+        path.write_text('hello')
+        want = 'not a rosbag2 bag directory'
+    elif case == 'storage_file':
+        bag = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+        path = next(bag.glob('*.mcap'))
+        want = 'pass the bag directory'
+    elif case in ('bad_yaml', 'bad_metadata'):
+        path = tmp_path / case
+        path.mkdir()
+        (path / 'metadata.yaml').write_text(': : [\n' if case == 'bad_yaml' else 'a: 1\n')
+        want = 'cannot be opened'
+    else:
+        path = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+        next(path.glob('*.mcap')).write_bytes(b'not an mcap file at all' * 10)
+        want = 'truncated or corrupt'
+    assert main([str(path), '--no-figures']) == 1
+    line = _one_error_line(capsys)
+    assert want in line and str(path) in line, line
+
+
+def test_output_path_that_is_a_file_is_one_line(tmp_path, streams, capsys):
+    bag = write_currents_bag(tmp_path / 'run', {'twin': streams['twin']})
+    out = tmp_path / 'taken'
+    out.write_text('x')
+    assert main([str(bag), '--out', str(out), '--no-figures']) == 1
+    assert str(out) in _one_error_line(capsys)
+
+
+def test_envelope_is_min_and_max_per_column_and_steps_from_commands():
+    from batwing_analysis.report import envelope, frequency_steps
+    rng = np.random.default_rng(0)
+    t = np.sort(rng.uniform(0.0, 3600.0, 20000))
+    x = np.sin(2 * np.pi * 3.5 * t) + 0.1 * rng.standard_normal(t.size)
+    x[::97] = np.nan
+    tc, lo, hi = envelope(t, x, bins=200)
+    assert tc.size == lo.size == hi.size == 200
+    ok = np.isfinite(x)
+    edges = np.linspace(t[ok][0], t[ok][-1], 201)
+    for k in (0, 57, 199):
+        sel = ok & (t >= edges[k]) & ((t < edges[k + 1]) if k < 199 else (t <= edges[k + 1]))
+        assert lo[k] == x[sel].min() and hi[k] == x[sel].max()
+    cmds = [(3.0, True, 3.0), (1.0, True, 2.0), (2.0, True, 2.0), (4.0, False, 3.0)]
+    assert frequency_steps(cmds, 0.0) == [(1.0, 2.0), (3.0, 3.0), (4.0, 0.0)]
+    (t0, f0), = frequency_steps([], 5.0)
+    assert t0 == 5.0 and np.isnan(f0)
