@@ -158,11 +158,10 @@ def _value(msg: Any, fields: Sequence[str]) -> Any:
 def _messages(bag: Path, topics: set[str]) -> dict[str, list[tuple[float, Any]]]:
     from rosbags.rosbag2 import Reader
 
-    from batwing_analysis.bagio import _register_bag_definitions, deserialize, typestore
-    store = typestore()
+    from batwing_analysis.bagio import deserialize, typestore
     out: dict[str, list[tuple[float, Any]]] = {t: [] for t in topics}
     with Reader(bag) as reader:
-        _register_bag_definitions(store, reader.connections)
+        store = typestore(reader.connections)   # the bag's own definitions first
         conns = [c for c in reader.connections if c.topic in topics]
         for conn, t_ns, raw in reader.messages(connections=conns):
             out[conn.topic].append((t_ns * 1e-9, deserialize(store, raw, conn.msgtype)))
