@@ -6,6 +6,15 @@ one line and exit with status 2. SIGINT and SIGTERM make it exit with status 0 a
 arrive: a signal that comes while the node is still being built is held until the node exists,
 so that nothing it started (threads, child processes, open ports) is left behind.
 
+A signal must also reach a spinning executor that waits without a timeout. Python runs a signal
+handler in the main thread only between bytecodes, and an executor blocked in ``rcl_wait`` is in
+C: with ``use_sim_time`` and no /clock every timer is on a ROS time that does not advance, so
+``rcl_wait`` gets no timeout from them and never returns. The handler would run at the next
+message, which may never come. So the process's wakeup fd (:func:`signal.set_wakeup_fd`) is a
+socket: the C-level handler writes the signal's number to it at once, a thread reading it wakes
+the executor (:meth:`Executor.wake`), ``rcl_wait`` returns, and the Python handler runs. Idle,
+this costs nothing (no polling timeout).
+
 Garbage collector (``BATWING_GC``, read when the node has been built): ``freeze`` (the default)
 collects once and then moves every object alive at that point (the node, rclpy, numpy, numba,
 ...: some 140,000 in sim_node) to the permanent generation with :func:`gc.freeze`, so that a
@@ -21,7 +30,9 @@ from __future__ import annotations
 import gc
 import os
 import signal
+import socket
 import sys
+import threading
 from typing import Callable, Sequence
 
 from batwing_common.params import ParameterError
@@ -52,6 +63,44 @@ def apply_gc_mode(mode: str) -> int:
     return gc.get_freeze_count()
 
 
+class SignalWakeup:
+    """While open, every signal with a Python handler calls ``target`` (if set) from a thread.
+
+    The C-level signal handler writes to this wakeup fd at once, whatever the main thread is
+    blocked in; ``target`` (e.g. an executor's ``wake``) makes that blocking call return so that
+    the Python handler can run. Open and close it in the main thread.
+    """
+
+    def __init__(self) -> None:
+        self.target: Callable[[], object] | None = None
+        self._rx, self._tx = socket.socketpair()
+        self._tx.setblocking(False)
+        self._previous = signal.set_wakeup_fd(self._tx.fileno(), warn_on_full_buffer=False)
+        self._thread = threading.Thread(target=self._run, name='signal_wakeup', daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                if not self._rx.recv(64):
+                    return       # the write end was closed
+            except OSError:
+                return
+            target = self.target
+            if target is not None:
+                try:
+                    target()
+                except Exception:  # noqa: BLE001 - an executor already shut down: nothing to wake
+                    pass
+
+    def close(self) -> None:
+        self.target = None
+        signal.set_wakeup_fd(self._previous)
+        self._tx.close()
+        self._thread.join(timeout=1.0)
+        self._rx.close()
+
+
 def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
              multithreaded: bool = False) -> int:
     """Create the node from ``factory`` and spin it until shutdown; return the exit code."""
@@ -78,6 +127,7 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
     previous = {sig: signal.signal(sig, on_signal) for sig in _STOP_SIGNALS}
+    wakeup = SignalWakeup()
     rclpy.init(args=list(args) if args is not None else None,
                signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -95,13 +145,17 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
             return 0
         executor = MultiThreadedExecutor() if multithreaded else SingleThreadedExecutor()
         executor.add_node(node)
+        wakeup.target = executor.wake
         try:
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             starting = True
+            wakeup.target = None
             executor.shutdown(timeout_sec=0.5)
+        return 0
+    except KeyboardInterrupt:   # a signal between the node's construction and the spin
         return 0
     finally:
         starting = True  # a second signal during clean-up must not interrupt it
@@ -111,5 +165,6 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
                 close()
             node.destroy_node()
         rclpy.try_shutdown()
+        wakeup.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -1,7 +1,8 @@
 """sim_node: the digital twin on ROS, following /batwing/flap_command like the rig does.
 
-A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` it sleeps with
-``Clock.sleep_until``, otherwise with a plain sleep on the same system time) wakes at every
+A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` it waits for the
+clock's jump callback, which fires at every /clock update, or for ``close()``; otherwise it
+sleeps plainly on the same system time; either way never unboundedly) wakes at every
 sample time t_k = t_0 + k / ``publish_rate_hz``, advances the twin to exactly t_k (RK4 at its
 own ``dt_s``) and publishes the sample, stamped t_k, on /batwing/sim/{joint_states,
 aero_wrench, tip, motor_currents, wing_state}. A late wake-up publishes the due samples at once
@@ -26,8 +27,9 @@ from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
+from rclpy.clock import JumpThreshold
+from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
@@ -111,6 +113,11 @@ class SimNode(Node):
         self._delays: list[float] = []   # sample time -> its last publish returned [s]
         self._last_wall = None
         self._running = True
+        self._wake = threading.Event()   # a /clock update, a clock change, or close()
+        self._jump = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=Duration(nanoseconds=1),
+                          min_backward=Duration(nanoseconds=-1), on_clock_change=True),
+            post_callback=lambda _jump: self._wake.set())
         self._thread = threading.Thread(target=self._loop, name='sim_publisher', daemon=True)
         self._thread.start()
         self.get_logger().info(
@@ -147,15 +154,15 @@ class SimNode(Node):
         clock = self.get_clock()
         try:
             while self._running and self.context.ok():
+                self._wake.clear()
                 target = self._origin_ns + self._k * self._period_ns
                 now = clock.now().nanoseconds
                 if now < target:
                     if getattr(clock, 'ros_time_is_active', False):
-                        clock.sleep_until(Time(nanoseconds=target, clock_type=clock.clock_type),
-                                          self.context)
+                        self._wake.wait(0.1)   # sim time may stand still (no /clock)
                     else:          # system time: a plain sleep is cheaper than a clock event
                         time.sleep(min((target - now) * 1e-9, 0.05))
-                    continue       # re-read the clock (woken by a time jump or shutdown)
+                    continue       # re-read the clock
                 self._tick(now, target)
         except Exception as exc:  # noqa: BLE001 - shutdown races end the loop, anything else logged
             if self._running and self.context.ok():
@@ -247,7 +254,9 @@ class SimNode(Node):
     def close(self) -> None:
         """Stop and join the publisher thread; print the totals (the context may be gone)."""
         self._running = False
+        self._wake.set()
         self._thread.join(timeout=1.0)
+        self._jump.unregister()
         print(f'[sim_node] twin stopped after {self.published} samples (pid {os.getpid()})',
               file=sys.stderr, flush=True)
 
