@@ -6,7 +6,11 @@ sleeps plainly on the same system time; either way never unboundedly) wakes at e
 sample time t_k = t_0 + k / ``publish_rate_hz``, advances the twin to exactly t_k (RK4 at its
 own ``dt_s``) and publishes the sample, stamped t_k, on /batwing/sim/{joint_states,
 aero_wrench, tip, motor_currents, wing_state}. A late wake-up publishes the due samples at once
-(no gaps; more than ``max_lag_s`` behind, it skips ahead and counts it). The executor runs the
+(no gaps; more than ``max_lag_s`` behind, it skips ahead and counts it; falling behind raises
+/diagnostics WARN, then ERROR: :class:`batwing_sim.monitor.LagMonitor`). A sample that has left
+the model (:func:`batwing_sim.monitor.divergence`) is not published: ERROR, the twin restarts
+from rest, counted. ``dt_s`` above the step that stays stable up to ``max_frequency_hz``
+(:func:`batwing_sim.twin.max_stable_dt_s`) is refused at start-up. The executor runs the
 flap-command subscription and the /diagnostics timer; a lock guards the twin. Flap commands act
 at their arrival time. All physics is in the ROS-free :mod:`batwing_sim.twin`. (A thread rather
 than an executor timer: the sample grid stays exact and the executor's per-callback overhead
@@ -18,6 +22,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections import deque
 import threading
 import time
 from typing import Any
@@ -34,10 +39,10 @@ from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
 
-from batwing_sim import conversions, fast
+from batwing_sim import conversions, fast, monitor
 from batwing_sim.params import ParamsError, load_params
 from batwing_sim.schedule import ScheduleError
-from batwing_sim.twin import DEFAULT_DT_S, Twin, TwinError
+from batwing_sim.twin import DEFAULT_DT_S, max_stable_dt_s, Twin, TwinDivergedError, TwinError
 
 SPECS = (
     ParamSpec('publish_rate_hz', 500.0,
@@ -45,8 +50,8 @@ SPECS = (
               1.0, 5000.0),
     ParamSpec('dt_s', DEFAULT_DT_S,
               'RK4 step of the physics [s], independent of the publish rate (default: the '
-              'largest within 1e-6 rad of a fine reference over two Table I cycles)',
-              1e-6, 0.05),
+              'largest within 1e-6 rad of a fine reference over two Table I cycles); at most '
+              'the step stable up to max_frequency_hz (MODEL.md, Step size)', 1e-6, 0.05),
     ParamSpec('params_file', '', 'wing parameter YAML (empty: the installed Table I)'),
     ParamSpec('joint_damping_n_m_s', 0.002,
               'viscous damping of the passive joints [N m s/rad] (Table I prints 0.0, read as '
@@ -63,6 +68,10 @@ SPECS = (
     ParamSpec('max_clock_jump_s', 5.0,
               'a forward clock jump larger than this restarts the twin instead of '
               'integrating through it [s]', 0.01, 3600.0),
+    ParamSpec('lag_warn_s', monitor.WARN_LAG_S, 'a sample this far behind its time, or a '
+              'skipped one, raises /diagnostics WARN [s]', 0.001, 60.0),
+    ParamSpec('lag_error_after_s', monitor.ERROR_AFTER_S, 'behind for this long: ERROR [s]',
+              0.0, 3600.0),
 )
 
 
@@ -80,6 +89,11 @@ class SimNode(Node):
         except ParamsError as exc:
             raise ParameterError('params_file', p['params_file'], str(exc)) from None
         self.params = params
+        dt_hi = max_stable_dt_s(p['max_frequency_hz'])
+        if p['dt_s'] > dt_hi:
+            raise ParameterError('dt_s', p['dt_s'], f"float in [1e-06, {dt_hi!r}]: "
+                                 f"the RK4 steps stable for flaps up to max_frequency_hz "
+                                 f"{p['max_frequency_hz']!r} Hz (MODEL.md, Step size)")
         fast.warm_up()
         self._origin_ns = self.get_clock().now().nanoseconds
         self.twin = Twin(params, dt_s=p['dt_s'], t0_s=0.0,
@@ -104,6 +118,10 @@ class SimNode(Node):
         self.last_error = ''
         self.max_tick_s = 0.0
         self.skipped = 0
+        self.divergences = 0
+        self._diverged: deque[str] = deque()   # until a /diagnostics message reports them
+        self.lag = monitor.LagMonitor(self._origin_ns * 1e-9, 1.0 / p['publish_rate_hz'],
+                                      p['lag_warn_s'], p['lag_error_after_s'])
         self.last_sample = None
         self._lock = threading.Lock()
         self._msgs = (JointState(), WrenchStamped(), PointStamped(), MotorCurrents(), WingState())
@@ -127,11 +145,13 @@ class SimNode(Node):
     def _now_s(self) -> float:
         return (self.get_clock().now().nanoseconds - self._origin_ns) * 1e-9
 
-    def _reset(self, why: str) -> None:
-        """The clock jumped (bag loop, sim restart): start the twin again from rest."""
-        self.resets += 1
+    def _reset(self, why: str, diverged: bool = False) -> None:
+        """The clock jumped (bag loop, sim restart) or the twin diverged: restart from rest."""
+        self.resets += not diverged
+        self.divergences += diverged
         self.last_error = why
-        self.get_logger().warning(why + ': twin restarted from rest')
+        log = self.get_logger().error if diverged else self.get_logger().warning
+        log(why + ': twin restarted from rest')
         self._origin_ns = self.get_clock().now().nanoseconds
         self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
                          max_frequency_hz=self.cfg['max_frequency_hz'])
@@ -181,16 +201,27 @@ class SimNode(Node):
                 self._reset(f'clock jumped back by {self.twin.time_s - t:.3f} s')
                 self._k = 1
                 return
+            skipped = 0
             if now_ns - target_ns > self.cfg['max_lag_s'] * 1e9:
-                k_now = (now_ns - self._origin_ns) // self._period_ns
-                self.skipped += int(k_now - self._k)
-                self.last_error = (f'{int(k_now - self._k)} samples skipped: '
+                skipped = int((now_ns - self._origin_ns) // self._period_ns - self._k)
+                self.skipped += skipped
+                self.last_error = (f'{skipped} samples skipped: '
                                    f'{(now_ns - target_ns) * 1e-9:.3f} s behind')
                 self.get_logger().warning(self.last_error, throttle_duration_sec=5.0)
-                self._k = int(k_now)
+                self._k += skipped
                 target_ns = self._origin_ns + self._k * self._period_ns
                 t = (target_ns - self._origin_ns) * 1e-9
-            sample = self.twin.advance_to(t)
+            self.lag.begin(target_ns * 1e-9, now_ns * 1e-9, skipped)
+            try:
+                sample = self.twin.advance_to(t)
+                why = monitor.divergence(self.params, sample.q, sample.qd)
+            except TwinDivergedError as exc:
+                why = str(exc)
+            if why is not None:
+                self._diverged.append(f'diverged at t {t:.3f} s: {why}')
+                self._reset(self._diverged[-1], diverged=True)
+                self._k = 1
+                return
         stamp = conversions.stamp(target_ns)
         efforts = conversions.joint_efforts(sample, self.params.ratio_3, self.params.ratio_4)
         m = self._msgs
@@ -218,10 +249,18 @@ class SimNode(Node):
         st.name = 'sim_node: twin'
         st.hardware_id = 'batwing_twin'
         ok = s is None or (math.isfinite(float(s.q[1])) and s.residual < 1e-6)
-        st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
+        level = monitor.OK if ok else monitor.WARN
         st.message = 'running' if ok else 'constraint residual or state out of bounds'
         if s is not None and not s.running:
             st.message = 'idle (no flap command)' if ok else st.message
+        lag_level, lag_msg = self.lag.evaluate(self.get_clock().now().nanoseconds * 1e-9)
+        if lag_level > level:
+            level, st.message = lag_level, lag_msg
+        while self._diverged:     # the publisher appends, this pops: no lock needed
+            level = monitor.ERROR
+            st.message = self._diverged.popleft() + ': twin restarted from rest'
+
+        st.level = bytes([level])
         values = {
             'sim_time_s': f'{self.twin.time_s:.6f}', 'samples_published': str(self.published),
             'commands_accepted': str(self.commands), 'commands_rejected': str(self.rejected),
@@ -230,15 +269,10 @@ class SimNode(Node):
             'max_tick_ms': f'{1e3 * self.max_tick_s:.3f}', 'last_error': self.last_error,
         }
         periods, self._wall_periods = self._wall_periods, []
-        if periods:
-            jit = sorted(abs(d - self._period_ns * 1e-9) for d in periods)
-            values['publish_jitter_p99_ms'] = f'{1e3 * jit[int(0.99 * (len(jit) - 1))]:.3f}'
-            values['publish_jitter_max_ms'] = f'{1e3 * jit[-1]:.3f}'
-        delays, self._delays = sorted(self._delays), []
-        if delays:   # how late each sample went out after its sample time (wake-up + tick)
-            values['publish_delay_p50_ms'] = f'{1e3 * delays[len(delays) // 2]:.3f}'
-            values['publish_delay_p99_ms'] = f'{1e3 * delays[int(0.99 * (len(delays) - 1))]:.3f}'
+        delays, self._delays = self._delays, []
+        values.update(monitor.timing_values(periods, delays, self._period_ns * 1e-9))
         values['samples_skipped'] = str(self.skipped)
+        values['divergences'] = str(self.divergences)
         if s is not None:
             values.update({'frequency_hz': f'{s.frequency_hz:.4f}',
                            'q2_rad': f'{float(s.q[1]):.6f}',

@@ -11,12 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Sequence
 
 import numpy as np
 from scipy.optimize import brentq
 
 from batwing_sim import fast, model, motor
 from batwing_sim.integrate import qd1_zeros
+from batwing_sim.monitor import divergence
 from batwing_sim.params import WingParams
 from batwing_sim.schedule import FlapSchedule
 
@@ -31,8 +33,25 @@ DEFAULT_DT_S = 0.0025
 STARTUP_COMMAND_S = 1.5376799840000002
 
 
+#: (frequency [Hz], the largest RK4 step [s] stable there): :func:`stable_dt_search` over its
+#: flap cases with the default parameters, candidates 10, 5, 4, 3, 2.5, 2, 1.25, 1 ms (at 50 Hz
+#: also 0.75, 0.5, 0.25 ms against a 62.5 us reference); MODEL.md, "Step size". At 75 and 100 Hz
+#: a step start or an instant stop folds even the reference through zero span: those flaps
+#: leave the model at any step, and only the ramp start bounds the step. sim_node refuses a
+#: dt_s above :func:`max_stable_dt_s` of its max_frequency_hz (a test re-checks 0.8 Hz).
+STABLE_DT_S = ((0.5, 0.01), (0.6, 0.005), (0.7, 0.003), (0.8, 0.0025), (1.0, 0.0025),
+               (1.2, 0.004), (1.4, 0.003), (1.6, 0.004), (1.8, 0.0025), (2.0, 0.005),
+               (2.5, 0.01), (3.0, 0.003), (4.0, 0.01), (5.0, 0.003), (6.0, 0.01), (8.0, 0.01),
+               (10.0, 0.01), (12.0, 0.01), (15.0, 0.0025), (20.0, 0.005), (30.0, 0.004),
+               (40.0, 0.004), (50.0, 0.00025), (75.0, 0.003), (100.0, 0.0025))
+
+
 class TwinError(ValueError):
     """A twin call refused (names the bad value)."""
+
+
+class TwinDivergedError(TwinError):
+    """The integration blew up (a state that is not finite): restart the twin."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +77,17 @@ class TwinSample:
     running: bool
     upstroke_current_a: float
     downstroke_current_a: float
+
+
+def max_stable_dt_s(max_frequency_hz: float) -> float:
+    """The largest step stable at every tabulated frequency up to max_frequency_hz (and at the
+    next one above it, since the search saw nothing in between)."""
+    limit = math.inf
+    for f, dt in STABLE_DT_S:
+        limit = min(limit, dt)
+        if f >= max_frequency_hz:
+            break
+    return limit
 
 
 def static_equilibrium(p: WingParams, q1: float) -> float:
@@ -168,6 +198,8 @@ class Twin:
         u, ud = self._u, self._ud
         if t_s > self._t + 1e-12:
             u, ud = self._step(u, ud, self._t, t_s)
+        if not (math.isfinite(u) and math.isfinite(ud)):
+            raise TwinDivergedError(f'state not finite at t {t_s!r} s (q2 {u!r}, q2_dot {ud!r})')
         return self._sample(t_s, u, ud)
 
     def _sample(self, t: float, u: float, ud: float) -> TwinSample:
@@ -228,3 +260,76 @@ def default_dt_search(p: WingParams, u0: float, ud0: float, startup_tol_rad: flo
         if start <= startup_tol_rad:
             return dt, table
     return min(errors), table
+
+
+#: flap cases of :func:`stable_dt_search` at each frequency f (commands (t_s, enable, f_hz,
+#: ramp_s) and the end of the run): from rest with a step and with a 1 s ramp (which sweeps
+#: every lower frequency on the way, where the fold reaches the stiff near-zero span), and a
+#: 1 s ramp to a stop after 2 s at f. (An instant stop from a fast flap is left out: there
+#: the fine reference itself folds through zero span, the model's domain, at any step.)
+def flap_cases(frequency_hz: float) -> dict[str, tuple[list[tuple], float]]:
+    f, settle = frequency_hz, max(5.0 / frequency_hz, 2.0)
+    return {'step start': ([(0.1, True, f, 0.0)], 0.1 + settle),
+            'ramp start': ([(0.1, True, f, 1.0)], 1.1 + settle),
+            'ramp stop': ([(0.1, True, f, 0.0), (2.1, False, 0.0, 1.0)], 4.1)}
+
+
+def flap_run(p: WingParams, dt_s: float, commands: list[tuple], t_end_s: float,
+             sample_dt_s: float = 0.002) -> tuple[np.ndarray, str | None]:
+    """Joint angles sampled as sim_node samples them over a run from rest with ``commands``,
+    up to the first :func:`monitor.divergence` met, and that (None if none)."""
+    tw = Twin(p, dt_s=dt_s, max_frequency_hz=1e3)
+    out, i, diverged = [], 0, None
+    for k in range(1, int(round(t_end_s / sample_dt_s)) + 1):
+        t = k * sample_dt_s
+        while i < len(commands) and t >= commands[i][0]:
+            tc, enable, f, ramp = commands[i]
+            tw.command(enable, f, ramp, tc)
+            i += 1
+        try:
+            s = tw.advance_to(t)
+            diverged = divergence(p, s.q, s.qd)
+        except TwinDivergedError as exc:
+            diverged = str(exc)
+        if diverged:
+            break
+        out.append(s.q)
+    return np.array(out), diverged
+
+
+def stable_dt_search(p: WingParams, frequencies: Sequence[float], candidates: Sequence[float]
+                     = (1e-2, 6.25e-3, 5e-3, 4e-3, 3e-3, 2.5e-3, 2e-3, 1.25e-3, 1e-3, 5e-4),
+                     reference_dt_s: float = 1.25e-4, tol_rad: float = 0.5
+                     ) -> dict[float, tuple[float, dict[float, tuple[float, bool]], list[str]]]:
+    """For each frequency: the largest candidate dt at which every :func:`flap_cases` run, and
+    every run at a smaller candidate, stays within tol_rad of the reference and never diverges
+    (:func:`monitor.divergence`). Returns {f: (that dt or 0.0, {dt: (error, diverged)}, the
+    cases left out because the reference itself folds through zero span)}: there the flap
+    leaves the model at any step (a step start at 100 Hz does).
+
+    tol_rad 0.5 rad is above the largest fold (0.37 rad from q2 at rest to the stiff near-zero
+    span): it does not ask accuracy (default_dt_search does), only that the run stays the
+    reference's motion; a run across zero span winds round and is off by several rad."""
+    out = {}
+    for f in frequencies:
+        table: dict[float, tuple[float, bool]] = {dt: (0.0, False) for dt in candidates}
+        outside: list[str] = []
+        for case, (commands, t_end) in flap_cases(f).items():
+            ref, ref_div = flap_run(p, reference_dt_s, commands, t_end)
+            if ref_div:
+                outside.append(case)
+                continue
+            for dt in candidates:
+                q, div = flap_run(p, dt, commands, t_end)
+                n = min(len(q), len(ref))
+                err = float(np.max(np.abs(q[:n] - ref[:n]))) if len(q) == len(ref) else math.inf
+                e0, d0 = table[dt]
+                table[dt] = (max(e0, err), d0 or div is not None)
+        best = 0.0
+        for dt in sorted(candidates):
+            err, div = table[dt]
+            if div or err > tol_rad:
+                break
+            best = dt
+        out[float(f)] = (best, table, outside)
+    return out

@@ -3,7 +3,7 @@
 sim_node:
   ros__parameters:
     publish_rate_hz: 500.0        # [Hz] every /batwing/sim topic; = driver_node sample_rate_hz
-    dt_s: 0.0025                  # [s] RK4 step (largest within 1e-6 rad over two Table I cycles)
+    dt_s: 0.0025                  # [s] RK4 step (largest within 1e-6 rad over two Table I cycles); at most the step stable up to max_frequency_hz (MODEL.md, Step size)
     params_file: ''               # wing parameter YAML; '' = the installed config/table1.yaml
     joint_damping_n_m_s: 0.002    # [N m s/rad] passive-joint damping (= table1.yaml's c_v, MODEL.md); < 0 keeps the file's
     max_frequency_hz: 10.0        # [Hz] flap commands above this are refused
@@ -13,3 +13,5 @@ sim_node:
     publish_wing_state: true      # also /batwing/sim/wing_state (batwing_msgs/WingState)
     max_lag_s: 0.5                # [s] further behind than this, skip ahead (counted) instead of catching up
     max_clock_jump_s: 5.0         # [s] larger forward clock jumps restart the twin
+    lag_warn_s: 0.1               # [s] a sample this far behind its time, or a skipped one: /diagnostics WARN
+    lag_error_after_s: 5.0        # [s] behind that long: ERROR

@@ -68,3 +68,31 @@ def test_reversal_on_a_step_end_is_handled():
     tw.command(True, p.frequency_hz, 0.0, 0.0)
     s = tw.advance_to(4.0)            # 0.2 s half period = 80 steps of 2.5 ms exactly
     assert np.isfinite(s.q).all() and s.time_s == 4.0
+
+
+def test_the_stable_step_range_up_to_max_frequency():
+    from batwing_sim.twin import DEFAULT_DT_S, max_stable_dt_s, STABLE_DT_S
+    assert max_stable_dt_s(10.0) == DEFAULT_DT_S     # the default is inside it, just
+    assert max_stable_dt_s(10.0) < 0.05              # issue #10 item 8's step is not
+    assert max_stable_dt_s(0.5) == 0.01 and max_stable_dt_s(0.1) == 0.01
+    assert max_stable_dt_s(0.65) == 0.003            # 0.7 Hz, the next tabulated, counts too
+    assert max_stable_dt_s(45.0) == 0.00025 == max_stable_dt_s(100.0)
+    limits = [max_stable_dt_s(f) for f, _ in STABLE_DT_S]
+    assert all(b <= a for a, b in zip(limits, limits[1:]))
+    freqs = [f for f, _ in STABLE_DT_S]
+    assert freqs == sorted(freqs) and freqs[-1] >= 100.0   # max_frequency_hz's whole range
+
+
+def test_the_limiting_table_entry_holds():
+    """0.8 Hz (STABLE_DT_S): from rest with a step, 2.5 ms stays the reference's motion and
+    3 ms folds the wing through zero span (flap_cases' 'step start'; stable_dt_search)."""
+    from batwing_sim.twin import flap_cases, flap_run
+    p = load_params()
+    commands, t_end = flap_cases(0.8)['step start']
+    ref, why = flap_run(p, 1.25e-4, commands, t_end)
+    assert why is None
+    q, why = flap_run(p, 0.0025, commands, t_end)
+    assert why is None and len(q) == len(ref)
+    assert np.max(np.abs(q - ref)) < 0.5
+    q, why = flap_run(p, 0.003, commands, t_end)
+    assert why is not None and 'zero span' in why
