@@ -98,8 +98,7 @@ class SimNode(Node):
         self._origin_ns = self.get_clock().now().nanoseconds
         self.twin = Twin(params, dt_s=p['dt_s'], t0_s=0.0,
                          max_frequency_hz=p['max_frequency_hz'])
-        frame = p['frame_id']
-        self._frame = frame
+        self._frame = p['frame_id']
         self.pub_joints = self.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
         self.pub_wrench = self.create_publisher(WrenchStamped, '/batwing/sim/aero_wrench',
                                                 SAMPLES)
@@ -111,14 +110,10 @@ class SimNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(FlapCommand, p['command_topic'], self._on_command, COMMANDS)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
-        self.published = 0
-        self.commands = 0
-        self.rejected = 0
-        self.resets = 0
+        self.published = self.commands = self.rejected = self.resets = 0
+        self.skipped = self.divergences = 0
         self.last_error = ''
         self.max_tick_s = 0.0
-        self.skipped = 0
-        self.divergences = 0
         self._diverged: deque[str] = deque()   # until a /diagnostics message reports them
         self.lag = monitor.LagMonitor(self._origin_ns * 1e-9, 1.0 / p['publish_rate_hz'],
                                       p['lag_warn_s'], p['lag_error_after_s'])
