@@ -127,9 +127,9 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         print(f'[FATAL] {exc}', file=sys.stderr, flush=True)
         return EXIT_BAD_PARAMETER
     previous = {sig: signal.signal(sig, on_signal) for sig in _STOP_SIGNALS}
-    wakeup = SignalWakeup()
     rclpy.init(args=list(args) if args is not None else None,
                signal_handler_options=SignalHandlerOptions.NO)
+    wakeup = SignalWakeup()
     node = None
     try:
         try:
