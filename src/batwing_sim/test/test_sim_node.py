@@ -160,3 +160,17 @@ def test_bad_parameter_is_refused(graph):
         SimNode(context=ctx, parameter_overrides=[Parameter('publish_rate_hz', value=-5.0)])
     with pytest.raises(ParameterError, match='params_file'):
         SimNode(context=ctx, parameter_overrides=[Parameter('params_file', value='/nope.yaml')])
+
+
+def test_the_step_cannot_change_at_run_time(graph):
+    """dt_s (and max_frequency_hz, which bounds it) are read-only: the range checked at
+    start-up holds for the node's life."""
+    from rclpy.parameter import Parameter
+
+    from batwing_sim.node import SimNode
+    ctx, add = graph
+    sim = add(SimNode(context=ctx))
+    for name, value in (('dt_s', 0.05), ('max_frequency_hz', 50.0)):
+        result = sim.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful, name
+    assert sim.get_parameter('dt_s').value == 0.0025
