@@ -17,7 +17,12 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <!-- *-pip keys: PyPI packages, pinned in requirements.txt -->
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>batwing_sim</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -19,7 +19,16 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <!-- foxglove_node: the foxglove-sdk Python package (PyPI; pinned in requirements.txt) -->
 
+  <!-- *-pip keys: PyPI packages, pinned in requirements.txt -->
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-mcap-ros2-support-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

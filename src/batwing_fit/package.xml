@@ -15,8 +15,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <!-- *-pip keys: PyPI packages, pinned in requirements.txt -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
-  <test_depend>batwing_driver</test_depend>
+  <exec_depend>batwing_driver</exec_depend>  <!-- record.simulate: the virtual rig's plant (tests, bench) -->
 
   <export>
     <build_type>ament_python</build_type>
