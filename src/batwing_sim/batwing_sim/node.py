@@ -12,7 +12,9 @@ the model (:func:`batwing_sim.monitor.divergence`) is not published: ERROR, the 
 from rest, counted. ``dt_s`` above the step that stays stable up to ``max_frequency_hz``
 (:func:`batwing_sim.twin.max_stable_dt_s`) is refused at start-up. The executor runs the
 flap-command subscription and the /diagnostics timer; a lock guards the twin. Flap commands act
-at their arrival time. All physics is in the ROS-free :mod:`batwing_sim.twin`. (A thread rather
+at their arrival time; the schedule's phase then follows the rig's reported crank phase where
+there is one (``follow_rig_phase``; batwing_sim.phase_follow says why).
+All physics is in the ROS-free :mod:`batwing_sim.twin`. (A thread rather
 than an executor timer: the sample grid stays exact and the executor's per-callback overhead
 stays off the 500-1000 Hz path.)
 """
@@ -27,6 +29,7 @@ import threading
 import time
 from typing import Any
 
+from batwing_common.drain import DrainedSubscriptions
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES
@@ -35,12 +38,14 @@ from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
 
 from batwing_sim import conversions, fast, monitor
 from batwing_sim.params import ParamsError, load_params
+from batwing_sim.phase_follow import PhaseFollower
 from batwing_sim.schedule import ScheduleError
 from batwing_sim.twin import DEFAULT_DT_S, max_stable_dt_s, Twin, TwinDivergedError, TwinError
 
@@ -72,6 +77,11 @@ SPECS = (
               'skipped one, raises /diagnostics WARN [s]', 0.001, 60.0),
     ParamSpec('lag_error_after_s', monitor.ERROR_AFTER_S, 'behind for this long: ERROR [s]',
               0.0, 3600.0),
+    ParamSpec('follow_rig_phase', True, 'steer the schedule onto the rig\'s crank phase '
+              '(/batwing/motor_currents flap_phase_rad) when it reports one (phase_follow.py)'),
+    ParamSpec('phase_follow_tau_s', 0.5, 'time constant of that steering [s]', 0.01, 60.0),
+    ParamSpec('rig_phase_offset_rad', 0.0, 'added to the rig\'s reported phase (an encoder '
+              'zero elsewhere than the twin\'s phase 0) [rad]', -math.pi, math.pi),
 )
 
 
@@ -109,6 +119,13 @@ class SimNode(Node):
                           if p['publish_wing_state'] else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(FlapCommand, p['command_topic'], self._on_command, COMMANDS)
+        self.follower = PhaseFollower(p['phase_follow_tau_s'], p['rig_phase_offset_rad'])
+        self._rig = None      # the rig's samples, drained by a thread (not the executor)
+        if p['follow_rig_phase']:
+            self._rig = DrainedSubscriptions(self.context, '_sim_rig_phase', self._on_rig,
+                                             idle_sleep_s=0.005)
+            self._rig.add('rig', MotorCurrents, '/batwing/motor_currents', SAMPLES)
+            self._rig.start()
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         self.published = self.commands = self.rejected = self.resets = 0
         self.skipped = self.divergences = 0
@@ -150,6 +167,7 @@ class SimNode(Node):
         self._origin_ns = self.get_clock().now().nanoseconds
         self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
                          max_frequency_hz=self.cfg['max_frequency_hz'])
+        self.follower.reset()
 
     def _on_command(self, msg: FlapCommand) -> None:
         enable, f, ramp = conversions.flap_command(msg)
@@ -164,6 +182,13 @@ class SimNode(Node):
             self.rejected += 1
             self.last_error = f'flap command refused: {exc}'
             self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
+
+    def _on_rig(self, _key: Any, data: bytes, _info: dict) -> None:
+        msg = deserialize_message(data, MotorCurrents)
+        t = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+             - self._origin_ns) * 1e-9
+        with self._lock:
+            self.twin.follow_phase(self.follower, t, msg.flap_phase_rad)
 
     def _loop(self) -> None:
         clock = self.get_clock()
@@ -262,6 +287,8 @@ class SimNode(Node):
             'clock_resets': str(self.resets), 'dt_s': repr(self.cfg['dt_s']),
             'publish_rate_hz': repr(self.cfg['publish_rate_hz']),
             'max_tick_ms': f'{1e3 * self.max_tick_s:.3f}', 'last_error': self.last_error,
+            'rig_phase_offset_rad': f'{self.twin.schedule.offset_rad:.4f}',
+            'rig_phase_error_rad': f'{self.follower.last_error_rad:.4f}',
         }
         periods, self._wall_periods = self._wall_periods, []
         delays, self._delays = self._delays, []
@@ -283,6 +310,8 @@ class SimNode(Node):
     def close(self) -> None:
         """Stop and join the publisher thread; print the totals (the context may be gone)."""
         self._running = False
+        if self._rig is not None:
+            self._rig.close()
         self._wake.set()
         self._thread.join(timeout=1.0)
         self._jump.unregister()

@@ -69,6 +69,8 @@ class FlapSchedule:
             raise ScheduleError(f'max_frequency_hz {max_frequency_hz!r} must be finite and > 0')
         self.max_frequency_hz = max_frequency_hz
         self._seg = Segment(t0, phase0 % TWO_PI, 0.0, 0.0, 0.0, False)
+        #: added to every phase: where the twin follows the rig's crank (phase_follow.py)
+        self.offset_rad = 0.0
 
     @property
     def segment(self) -> Segment:
@@ -100,8 +102,8 @@ class FlapSchedule:
         return self._seg.frequency_rate(t_s)
 
     def phase(self, t_s: float) -> float:
-        """Unwrapped phase [rad] since the last command's wrapped phase."""
-        return self._seg.phase(t_s)
+        """Unwrapped phase [rad] since the last command's wrapped phase (+ ``offset_rad``)."""
+        return self._seg.phase(t_s) + self.offset_rad
 
     def running(self, t_s: float) -> bool:
         """True while the motors turn (enabled, or still ramping down to 0)."""

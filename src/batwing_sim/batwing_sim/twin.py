@@ -20,6 +20,7 @@ from batwing_sim import fast, model, motor
 from batwing_sim.integrate import qd1_zeros
 from batwing_sim.monitor import divergence
 from batwing_sim.params import WingParams
+from batwing_sim.phase_follow import PhaseFollower
 from batwing_sim.schedule import FlapSchedule
 
 #: largest RK4 step within 1e-6 rad of a fine reference over two Table I cycles that also keeps
@@ -144,6 +145,16 @@ class Twin:
             raise TwinError(f't_s {t_s!r} is before the twin time {self._t}')
         self._advance_state(t_s)
         self.schedule.command(enable, frequency_hz, ramp_s, t_s)
+
+    def follow_phase(self, follower: PhaseFollower, t_s: float, rig_phase_rad: float) -> float:
+        """Steer the schedule's phase onto the rig's crank phase at ``t_s`` (phase_follow.py);
+        the offset change [rad] (0.0 while either is not flapping, or for a NaN phase)."""
+        if not self.schedule.running(t_s) or t_s < self.schedule.segment.t0:
+            follower.reset()
+            return 0.0
+        delta = follower.step(t_s, rig_phase_rad, self.schedule.phase(t_s))
+        self.schedule.offset_rad += delta
+        return delta
 
     def _reversals(self, ta: float, tb: float) -> list[float]:
         """Zeros of q1_dot in (ta, tb): where the phase crosses k pi (or f reaches 0)."""

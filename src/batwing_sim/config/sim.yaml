@@ -15,3 +15,6 @@ sim_node:
     max_clock_jump_s: 5.0         # [s] larger forward clock jumps restart the twin
     lag_warn_s: 0.1               # [s] a sample this far behind its time, or a skipped one: /diagnostics WARN
     lag_error_after_s: 5.0        # [s] behind that long: ERROR
+    follow_rig_phase: true        # steer the schedule onto the rig's crank phase (MotorCurrents.flap_phase_rad) when reported
+    phase_follow_tau_s: 0.5       # [s] time constant of that steering (batwing_sim/phase_follow.py)
+    rig_phase_offset_rad: 0.0     # [rad] added to the rig's phase (an encoder zero elsewhere than the twin's)

@@ -1,0 +1,68 @@
+"""The twin following the rig's crank phase (no ROS).
+
+Rig and twin each start the flap schedule when a command reaches them, and the rig's crank then
+trails its own schedule by a constant time: its speed loop is a first-order lag (PLANT.md), so
+at steady state the crank runs the loop's time constant behind the set-point (78 ms at
+tau = 0.08 s), plus the command's longer path to the firmware. Nothing removes that offset, so a
+twin on its own schedule is compared with the rig at another crank angle. With a follower the
+twin's schedule phase is steered onto the rig's reported crank phase
+(``MotorCurrents.flap_phase_rad``), so rig and twin are compared at the same crank angle; where
+the rig reports none (NaN, a board without an encoder) the schedule is the fallback.
+
+The steering is a first-order loop on the wrapped phase error, time constant ``tau_s``: the
+offset moves by ``(1 - exp(-dt / tau_s))`` of the error at each rig sample (dt since the last
+one), so it is independent of the sample rate and, for tau_s well above one flap period, slow
+against the wing's own dynamics (the prescribed shoulder path changes by a small phase step per
+sample; the twin does not see a jump).
+"""
+
+from __future__ import annotations
+
+import math
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_pi(x: float) -> float:
+    """``x`` wrapped into [-pi, pi)."""
+    return (x + math.pi) % TWO_PI - math.pi
+
+
+class PhaseFollower:
+    """Offset [rad] to add to the twin's schedule phase so that it tracks the rig's phase."""
+
+    def __init__(self, tau_s: float = 0.5, rig_phase_offset_rad: float = 0.0) -> None:
+        if not (math.isfinite(tau_s) and tau_s > 0.0):
+            raise ValueError(f'tau_s {tau_s!r} must be finite and > 0')
+        if not math.isfinite(rig_phase_offset_rad):
+            raise ValueError(f'rig_phase_offset_rad {rig_phase_offset_rad!r} must be finite')
+        self.tau_s = float(tau_s)
+        self.rig_phase_offset_rad = float(rig_phase_offset_rad)
+        self._last_t: float | None = None
+        self.updates = 0
+        self.last_error_rad = math.nan
+
+    def step(self, t_s: float, rig_phase_rad: float, twin_phase_rad: float) -> float:
+        """The change of the offset for one rig sample at ``t_s`` (0.0 if it cannot be used).
+
+        ``twin_phase_rad``: the twin's schedule phase at ``t_s``, offset included.
+        """
+        if not (math.isfinite(t_s) and math.isfinite(rig_phase_rad)
+                and math.isfinite(twin_phase_rad)):
+            return 0.0
+        error = wrap_pi(rig_phase_rad + self.rig_phase_offset_rad - twin_phase_rad)
+        self.last_error_rad = error
+        if self._last_t is None:
+            self._last_t = t_s
+            return 0.0
+        if t_s <= self._last_t:
+            return 0.0
+        alpha = 1.0 - math.exp(-min(t_s - self._last_t, self.tau_s) / self.tau_s)
+        self._last_t = t_s
+        self.updates += 1
+        return alpha * error
+
+    def reset(self) -> None:
+        """Forget the last sample time (a restart of the twin, a stop of the rig)."""
+        self._last_t = None
+        self.last_error_rad = math.nan
