@@ -1,6 +1,6 @@
 """batwing-run: the whole graph for a set time, then the bag and its offline analysis report.
 
-    batwing-run [--duration S] [--port DEV] [--out DIR] [--no-report]
+    batwing-run [--duration S] [--port DEV] [--out DIR] [--no-report] [--realtime [PRIO]]
 
 starts, each as its own process (the installed executables, as ``ros2 run`` would, each with
 ``--ros-args --params-file <share>/config/<file>.yaml``): recorder_node, driver_node (the
@@ -35,6 +35,9 @@ import yaml
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
+#: Nodes whose sample-paced thread --realtime puts at SCHED_FIFO (batwing_common.realtime)
+REALTIME_NODES = ('driver_node', 'sim_node')
+REALTIME_PRIORITY = 40     # below the IRQ threads (50) of a PREEMPT_RT kernel
 
 
 class JobError(RuntimeError):
@@ -172,7 +175,8 @@ class Child:
 
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                    frequency_hz: float | None = None,
-                   record_exclude: str | None = None) -> list[Child]:
+                   record_exclude: str | None = None,
+                   realtime_priority: int = 0) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -194,6 +198,8 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                 cmd += ['-p', f'exclude_regex:={record_exclude}']
         if spec.executable == 'driver_node' and port:
             cmd += ['-p', f'port:={port}']
+        if spec.executable in REALTIME_NODES and realtime_priority:
+            cmd += ['-p', f'realtime_priority:={realtime_priority}']
         if spec.executable == 'flap_profile':
             names = [s.name for s in cfg.nodes if s.name in ('driver_node', 'sim_node')]
             cmd += ['-p', f'wait_for_nodes:=[{",".join(names) or chr(39) * 2}]']
@@ -391,11 +397,19 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='topics the recorder leaves out (its exclude_regex)')
     ap.add_argument('--skip', nargs='+', default=[], metavar='NODE',
                     help='do not start these nodes (e.g. sim_node for a rig-only run)')
+    ap.add_argument('--realtime', type=int, nargs='?', const=REALTIME_PRIORITY, default=0,
+                    metavar='PRIO',
+                    help='real-time mode: the driver\'s serial reader and the twin\'s publisher '
+                         f'thread at SCHED_FIFO PRIO (default {REALTIME_PRIORITY}), memory '
+                         'locked, short GIL switch interval (needs CAP_SYS_NICE or an rtprio '
+                         'limit; refused: a warning and normal scheduling)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         ap.error(f'--duration must be > 0, got {args.duration}')
+    if not 0 <= args.realtime <= 99:
+        ap.error(f'--realtime priority must be in 0..99 (0: off), got {args.realtime}')
     if args.frequency is not None and not 0 < args.frequency <= 50:
         ap.error(f'--frequency must be in (0, 50] Hz, got {args.frequency}')
     return args
@@ -417,7 +431,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                            f'({[n.name for n in cfg.nodes]})')
         cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in args.skip))
         children = build_children(cfg, run_dir, args.port, args.frequency,
-                                  args.record_exclude)
+                                  args.record_exclude, args.realtime)
     except JobError as exc:
         print(f'batwing-run: {exc}', file=sys.stderr)
         return EXIT_FAILED

@@ -5,7 +5,9 @@ found the same way, see batwing_bringup.main_job.find_params_file): driver_node 
 free rig unless ``port:=/dev/ttyACM0``), sim_node, analysis_node, recorder_node (``bag:=DIR``;
 default rosbag2_<date>_<time> in the working directory) and flap_profile (the flap-command
 profile of config/main_job.yaml). ``record:=false`` leaves the recorder out; ``use_sim:=false``
-the twin. The offline report is then ``batwing-analyze <bag>``.
+the twin; ``realtime_priority:=40`` is ``batwing-run --realtime`` (the driver's serial reader
+and the twin's publisher thread at SCHED_FIFO). The offline report is then
+``batwing-analyze <bag>``.
 """
 
 from launch import LaunchDescription
@@ -15,13 +17,14 @@ from launch_ros.actions import Node
 
 
 def _nodes(context, *args, **kwargs):
-    from batwing_bringup.main_job import JobConfig, find_params_file
+    from batwing_bringup.main_job import JobConfig, find_params_file, REALTIME_NODES
 
     job = JobConfig.load(None)
     port = LaunchConfiguration('port').perform(context)
     bag = LaunchConfiguration('bag').perform(context)
     record = LaunchConfiguration('record').perform(context).lower() in ('true', '1', 'yes')
     use_sim = LaunchConfiguration('use_sim').perform(context).lower() in ('true', '1', 'yes')
+    realtime = int(LaunchConfiguration('realtime_priority').perform(context) or 0)
     actions = []
     for spec in job.nodes:
         if spec.name == 'recorder_node' and not record:
@@ -39,6 +42,8 @@ def _nodes(context, *args, **kwargs):
                 params.append(str(found))
         if spec.name == 'driver_node' and port:
             params.append({'port': port})
+        if spec.name in REALTIME_NODES and realtime:
+            params.append({'realtime_priority': realtime})
         if spec.name == 'recorder_node':
             files = [str(f) for f in (find_params_file(s.package, s.name) for s in job.nodes)
                      if f is not None] + [str(job.config_file)]
@@ -52,6 +57,7 @@ def _nodes(context, *args, **kwargs):
 
 
 def generate_launch_description():
+    from batwing_bringup.main_job import REALTIME_PRIORITY
     return LaunchDescription([
         DeclareLaunchArgument('port', default_value='',
                               description='serial device of the board; empty: hardware-free '
@@ -60,5 +66,9 @@ def generate_launch_description():
                               description='bag directory to record into'),
         DeclareLaunchArgument('record', default_value='true', description='run recorder_node'),
         DeclareLaunchArgument('use_sim', default_value='true', description='run sim_node'),
+        DeclareLaunchArgument('realtime_priority', default_value='0',
+                              description='SCHED_FIFO priority of the driver\'s reader and the '
+                                          'twin\'s publisher thread (0: off; batwing-run '
+                                          f'--realtime uses {REALTIME_PRIORITY})'),
         OpaqueFunction(function=_nodes),
     ])

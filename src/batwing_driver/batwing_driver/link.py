@@ -38,6 +38,7 @@ from typing import Callable
 
 import serial
 
+from batwing_common.realtime import enter_realtime
 from batwing_driver import protocol as proto
 from batwing_driver.clock import DEVICE_US_MODULUS, DeviceClock
 
@@ -66,6 +67,7 @@ class LinkConfig:
     seq_modulus: int = 1 << 32            # sample sequence numbers wrap here
     sample_rate_hz: int | None = None     # ask the device for this rate (None: keep its own)
     realtime_priority: int = 0            # > 0: SCHED_FIFO priority of the reader thread
+                                          # (batwing_common.realtime.enter_realtime)
 
     def __post_init__(self) -> None:
         if not self.port:
@@ -275,14 +277,11 @@ class SerialLink:
 
     # ---------------------------------------------------------------- reader thread
     def _run(self) -> None:
-        prio = self.config.realtime_priority
-        if prio > 0:
-            # Linux: pid 0 is the calling thread, so only the reader becomes real-time.
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-                self._on_event('info', f'reader thread at SCHED_FIFO priority {prio}')
-            except (OSError, AttributeError) as exc:
-                self._error(f'cannot run the reader at SCHED_FIFO {prio}: {exc}')
+        rt = enter_realtime(self.config.realtime_priority, 'serial reader thread', 'bw_reader')
+        if rt.refused:
+            self._error(rt.message)
+        elif rt.message:
+            self._on_event('info', rt.message)
         while not self._stop.is_set():
             try:
                 self._step()

@@ -24,6 +24,7 @@ from typing import Any
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES
+from batwing_common.realtime import enter_realtime
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
 from rclpy.node import Node
@@ -58,6 +59,9 @@ SPECS = (
     ParamSpec('publish_wing_state', True, 'also publish /batwing/sim/wing_state'),
     ParamSpec('max_lag_s', 0.5, 'further behind than this, skip ahead instead of catching up '
               '[s]', 0.001, 60.0),
+    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the publisher thread, memory '
+              'locked, short GIL switch interval (batwing_common.realtime; 0: off; needs '
+              'CAP_SYS_NICE or an rtprio limit)', 0, 99),
     ParamSpec('max_clock_jump_s', 5.0,
               'a forward clock jump larger than this restarts the twin instead of '
               'integrating through it [s]', 0.01, 3600.0),
@@ -144,6 +148,10 @@ class SimNode(Node):
             self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
 
     def _loop(self) -> None:
+        rt = enter_realtime(self.cfg['realtime_priority'], 'sim_node publisher thread',
+                            'sim_publisher')
+        if rt.message:
+            (self.get_logger().warning if rt.refused else self.get_logger().info)(rt.message)
         clock = self.get_clock()
         try:
             while self._running and self.context.ok():

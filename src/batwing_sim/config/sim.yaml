@@ -12,4 +12,5 @@ sim_node:
     diagnostics_period_s: 1.0     # [s]
     publish_wing_state: true      # also /batwing/sim/wing_state (batwing_msgs/WingState)
     max_lag_s: 0.5                # [s] further behind than this, skip ahead (counted) instead of catching up
+    realtime_priority: 0          # SCHED_FIFO priority of the publisher thread (0: off; batwing-run --realtime)
     max_clock_jump_s: 5.0         # [s] larger forward clock jumps restart the twin
