@@ -54,3 +54,102 @@ def collect_sleep_loop(proc: subprocess.Popen, seconds: float) -> dict:
 def sleep_loop(rate_hz: float, seconds: float) -> dict:
     """Run the loop and return its result (:func:`collect_sleep_loop`)."""
     return collect_sleep_loop(start_sleep_loop(rate_hz, seconds), seconds)
+
+
+# --- the compiled floor: a C clock_nanosleep loop, normal or SCHED_FIFO ----------------------
+#: Paced like the Python loop above (due samples at once after a late wake-up), in C: what the
+#: kernel and the machine give any thread, with no interpreter in the way. As cyclictest does:
+#: an absolute CLOCK_MONOTONIC sleep to each sample time, the delay read at once after waking,
+#: memory locked at SCHED_FIFO. Prints ``<policy> <cpu_s>`` then one delay [ns] per sample.
+C_LOOP = r'''
+#define _GNU_SOURCE
+#include <sched.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
+#include <time.h>
+
+static long long now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 4) { fprintf(stderr, "usage: floor RATE_HZ SECONDS FIFO_PRIORITY\n"); return 2; }
+    double rate = atof(argv[1]), seconds = atof(argv[2]);
+    int prio = atoi(argv[3]);
+    const char *policy = "normal";
+    long long period = (long long)(1e9 / rate + 0.5);
+    long n = (long)(seconds * rate) + 16;
+    long long *late = malloc(n * sizeof *late);
+    if (!late) return 3;
+    memset(late, 0, n * sizeof *late);            /* touched before the loop */
+    if (prio > 0) {
+        struct sched_param sp = { .sched_priority = prio };
+        policy = sched_setscheduler(0, SCHED_FIFO, &sp) == 0 ? "SCHED_FIFO" : "refused";
+        mlockall(MCL_CURRENT | MCL_FUTURE);
+    }
+    long long t0 = now_ns(), end = t0 + (long long)(seconds * 1e9);
+    long k = 1, i = 0;
+    for (;;) {
+        long long target = t0 + k * period;
+        struct timespec ts = { target / 1000000000LL, target % 1000000000LL };
+        clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
+        long long now = now_ns();
+        if (now > end || i >= n) break;
+        while (target <= now && i < n) { late[i++] = now - target; k++; target += period; }
+    }
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    printf("%s %.6f\n", policy, ru.ru_utime.tv_sec + ru.ru_stime.tv_sec
+           + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec));
+    for (long j = 0; j < i; j++) printf("%lld\n", late[j]);
+    return 0;
+}
+'''
+
+
+def compiled_loop_path() -> str | None:
+    """The C loop built with ``cc`` (cached per source in the temp directory); None: no cc."""
+    import hashlib
+    import os
+    import shutil
+    import tempfile
+    cc = shutil.which('cc') or shutil.which('gcc')
+    if cc is None:
+        return None
+    tag = hashlib.sha256(C_LOOP.encode()).hexdigest()[:12]
+    exe = os.path.join(tempfile.gettempdir(), f'batwing-floor-{tag}')
+    if not os.access(exe, os.X_OK):
+        src = exe + '.c'
+        with open(src, 'w') as fh:
+            fh.write(C_LOOP)
+        subprocess.run([cc, '-O2', '-o', exe + '.tmp', src], check=True, capture_output=True)
+        os.replace(exe + '.tmp', exe)
+    return exe
+
+
+def start_compiled_loop(rate_hz: float, seconds: float, fifo_priority: int = 0
+                        ) -> subprocess.Popen:
+    """Start the C loop (``fifo_priority`` > 0: SCHED_FIFO, memory locked); RuntimeError
+    without a C compiler."""
+    exe = compiled_loop_path()
+    if exe is None:
+        raise RuntimeError('no C compiler (cc) for the compiled floor')
+    return subprocess.Popen([exe, repr(float(rate_hz)), repr(float(seconds)),
+                             str(int(fifo_priority))], stdout=subprocess.PIPE, text=True)
+
+
+def collect_compiled_loop(proc: subprocess.Popen, seconds: float) -> dict:
+    """Its result: ``late_ns`` per sample (in sample order), ``policy`` (``normal``,
+    ``SCHED_FIFO`` or ``refused``), ``cpu_s``, ``wall_s``."""
+    stdout, _ = proc.communicate(timeout=seconds + 30.0)
+    if proc.returncode != 0:
+        raise RuntimeError(f'compiled floor failed with status {proc.returncode}')
+    lines = stdout.split('\n')
+    policy, cpu = lines[0].split()
+    return {'policy': policy, 'cpu_s': float(cpu), 'wall_s': seconds,
+            'late_ns': [int(x) for x in lines[1:] if x]}

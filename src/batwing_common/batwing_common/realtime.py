@@ -13,7 +13,12 @@ A node's sample-paced thread (sim_node's publisher, driver_node's serial reader)
 - the interpreter's GIL switch interval is shortened (``sys.setswitchinterval``, process-wide;
   default :data:`SWITCH_INTERVAL_S`, ``$BATWING_SWITCH_INTERVAL_S`` overrides it): a thread that
   wakes while another holds the GIL asks for it, and the holder lets go only after the switch
-  interval (5 ms by default in CPython), so that is how late a real-time thread can start.
+  interval (5 ms by default in CPython), so that is how late a real-time thread can start;
+- the process's main thread (where ``run_node`` spins the executor), when it is not the caller,
+  goes to SCHED_FIFO one priority below: it holds the GIL the paced thread needs, and at normal
+  priority the machine's load preempts it while it holds it, for a scheduler slice or more
+  (priority inversion: the GIL has no priority inheritance). ``$BATWING_RT_MAIN_THREAD=normal``
+  leaves it at normal priority (for measuring that share: bench/graph_timing.py).
 
 ``priority`` 0 changes nothing but the thread's name. The thread is named (``prctl
 PR_SET_NAME``, at most 15 bytes) so that ``top -H``, ``ps -L`` and the benchmarks can tell it
@@ -39,6 +44,7 @@ from typing import Callable
 #: The GIL switch interval of a real-time process [s] (CPython's default: 5 ms).
 SWITCH_INTERVAL_S = 2e-4
 SWITCH_INTERVAL_ENV = 'BATWING_SWITCH_INTERVAL_S'
+MAIN_THREAD_ENV = 'BATWING_RT_MAIN_THREAD'
 MAX_PRIORITY = 99
 
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
@@ -57,6 +63,7 @@ class RealtimeReport:
     memory_locked: bool
     switch_interval_s: float       # the process's GIL switch interval now
     refusals: tuple[str, ...] = ()
+    main_thread_priority: int = 0  # SCHED_FIFO priority given to the main thread (0: none)
 
     @property
     def refused(self) -> bool:
@@ -71,7 +78,9 @@ class RealtimeReport:
         if self.refused:
             return (f'real-time mode of the {self.what}: {"; ".join(self.refusals)}; running on'
                     f'{"" if self.scheduled else " with normal scheduling"}')
-        return (f'{self.what} at SCHED_FIFO priority {self.priority}, memory '
+        main = (f', main thread (executor) at SCHED_FIFO {self.main_thread_priority}'
+                if self.main_thread_priority else '')
+        return (f'{self.what} at SCHED_FIFO priority {self.priority}{main}, memory '
                 f'{"locked" if self.memory_locked else "not locked"}, GIL switch interval '
                 f'{1e3 * self.switch_interval_s:g} ms')
 
@@ -119,10 +128,12 @@ def name_thread(name: str) -> None:
 def enter_realtime(priority: int, what: str, thread_name: str = '', *,
                    setscheduler: Callable[[int, int, os.sched_param], None] | None = None,
                    lock_memory: Callable[[], None] | None = None,
-                   switch_interval: float | None = None) -> RealtimeReport:
+                   switch_interval: float | None = None,
+                   main_thread: bool | None = None) -> RealtimeReport:
     """Make the calling thread real-time (see the module docstring); never raises for a
     refused privilege. ``setscheduler`` and ``lock_memory`` are injectable for tests (default:
-    ``os.sched_setscheduler`` and mlockall)."""
+    ``os.sched_setscheduler`` and mlockall); ``main_thread`` None: as ``$BATWING_RT_MAIN_THREAD``
+    says (default: yes)."""
     global _memory_locked
     if not 0 <= priority <= MAX_PRIORITY:
         raise ValueError(f'realtime priority {priority!r}: expected 0 (off) .. {MAX_PRIORITY}')
@@ -138,6 +149,16 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
     except (OSError, AttributeError) as exc:
         refusals.append(f'SCHED_FIFO {priority} refused ({_why(exc)}; needs CAP_SYS_NICE or '
                         f'an rtprio limit)')
+    if main_thread is None:
+        main_thread = os.environ.get(MAIN_THREAD_ENV, '').strip().lower() != 'normal'
+    main_prio = 0
+    if scheduled and main_thread and threading.get_native_id() != os.getpid():
+        try:      # Linux: the main thread's tid is the pid
+            (setscheduler or os.sched_setscheduler)(os.getpid(), os.SCHED_FIFO,
+                                                    os.sched_param(max(1, priority - 1)))
+            main_prio = max(1, priority - 1)
+        except (OSError, AttributeError) as exc:
+            refusals.append(f'main thread not at SCHED_FIFO ({_why(exc)})')
     with _lock:
         if _memory_locked is None or lock_memory is not None:
             try:
@@ -157,7 +178,7 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
                 interval = SWITCH_INTERVAL_S
         sys.setswitchinterval(interval)
     return RealtimeReport(what, priority, scheduled, bool(locked), sys.getswitchinterval(),
-                          tuple(refusals))
+                          tuple(refusals), main_prio)
 
 
 def _why(exc: BaseException) -> str:

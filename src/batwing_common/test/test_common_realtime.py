@@ -9,6 +9,7 @@ import resource
 import subprocess
 import sys
 import textwrap
+import threading
 
 import pytest
 
@@ -46,13 +47,28 @@ def test_refused_privileges_give_one_warning_line_and_the_thread_runs_on():
 def test_granted_privileges_set_fifo_and_the_switch_interval():
     calls = []
     rep = enter_realtime(30, 'test thread', setscheduler=lambda *a: calls.append(a),
-                         lock_memory=lambda: None, switch_interval=3e-4)
+                         lock_memory=lambda: None, switch_interval=3e-4, main_thread=False)
     assert not rep.refused and rep.scheduled and rep.memory_locked
-    assert calls[0][0] == 0 and calls[0][1] == os.SCHED_FIFO
-    assert calls[0][2].sched_priority == 30
+    assert calls == [(0, os.SCHED_FIFO, os.sched_param(30))]
     assert sys.getswitchinterval() == pytest.approx(3e-4)
     assert rep.message == ('test thread at SCHED_FIFO priority 30, memory locked, GIL switch '
                            'interval 0.3 ms')
+
+
+def test_the_main_thread_goes_one_priority_below_from_another_thread():
+    # the executor's thread holds the GIL the paced thread needs (no priority inheritance)
+    calls, reps = [], []
+    t = threading.Thread(target=lambda: reps.append(enter_realtime(
+        30, 'paced thread', setscheduler=lambda *a: calls.append(a), lock_memory=lambda: None)))
+    t.start()
+    t.join()
+    assert calls == [(0, os.SCHED_FIFO, os.sched_param(30)),
+                     (os.getpid(), os.SCHED_FIFO, os.sched_param(29))]
+    assert reps[0].main_thread_priority == 29 and 'main thread (executor) at SCHED_FIFO 29' \
+        in reps[0].message
+    calls.clear()   # called from the main thread itself: nothing more to do
+    enter_realtime(30, 'x', setscheduler=lambda *a: calls.append(a), lock_memory=lambda: None)
+    assert calls == [(0, os.SCHED_FIFO, os.sched_param(30))]
 
 
 def test_priority_zero_changes_nothing():

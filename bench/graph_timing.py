@@ -1,0 +1,478 @@
+#!/usr/bin/env python3
+"""Timing inside the whole graph (#13): the main job's nodes together, default and real-time mode.
+
+For each rate (500 Hz, 1 kHz) and mode (``default``; ``realtime``: ``realtime_priority`` of
+driver_node and sim_node, as ``batwing-run --realtime`` sets it) this starts the main job's
+graph as batwing-run does (``batwing_bringup.main_job.build_children``: recorder_node,
+driver_node on the hardware-free rig, sim_node, analysis_node, flap_profile at a steady 2.5 Hz),
+and measures over ``--duration`` seconds:
+
+- ``sim_delay``: how late each sample of sim_node goes out after its sample time: the DDS
+  source timestamp of /batwing/sim/wing_state (set by the publisher's write; wing_state is the
+  last of the five topics of a sample) minus its header stamp (the sample time). Read from the
+  message info in this process, so the probe's own scheduling is not in it;
+- ``driver_latency``: frame-to-topic latency of driver_node: the source timestamp of
+  /batwing/motor_currents minus the sample's device time mapped to the host clock (the rig
+  reports its boot instant; no drift configured, so this is exact). It includes the rig's own
+  wake-up before it writes the frame; the rig stands for a board (its own CPU), so in both
+  modes it runs at SCHED_FIFO (``--realtime``, raised by the bench to :data:`RIG_PRIORITY`,
+  above the nodes' threads) where permitted;
+- ``*_delivered``: the same to the DDS receive time in this process (delivery included);
+- p50, p99, max, and per 1 s window (by sample time) the p99: median and worst window;
+- CPU of every node's process [% of one core] and, for sim_node and driver_node, per thread:
+  the executor (main thread), the sample-paced thread (``sim_publisher``, ``bw_reader``) and DDS;
+- the machine's floor, same run, during the measurement: a compiled loop (``_floor.C_LOOP``, C
+  ``clock_nanosleep`` paced like sim_node) at normal priority and at SCHED_FIFO.
+
+Keys ``<mode>.sim_delay_p99_ms``, ``<mode>.driver_latency_p99_ms``, ``<mode>.floor_p99_ms`` (the
+SCHED_FIFO floor) are the worst over the rates; per rate under ``<mode>.<rate>hz``. When a run's
+floor p99 is above 1 ms, ``floor_above_1ms`` says so and ``ratio_to_floor`` is the figure.
+``--suspects`` adds, at ``--suspect-rate`` in real-time mode, one run per suspect of the tail
+with it taken away (``suspects.<name>``, and its change against the full graph): the recorder,
+the analysis node, diagnostics and status timers, the collector freeze, the short GIL switch
+interval, the executor's thread at SCHED_FIFO (batwing_common.realtime).
+
+    source scripts/env.sh && python bench/graph_timing.py              # quiet machine: ~4 min
+    python bench/graph_timing.py --duration 10 --rates 500 --modes realtime   # a quick look
+    python bench/graph_timing.py --suspects                            # + the tail's causes
+
+Prints one JSON object as its last line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+import shutil
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'tests'))
+
+from _floor import collect_compiled_loop, start_compiled_loop  # noqa: E402
+from batwing_testing import wait_until  # noqa: E402
+
+FLAP_HZ = 2.5
+RIG_ARGS = '--realtime'   # the hardware-free rig stands for a board: SCHED_FIFO if permitted
+RIG_PRIORITY = 80         # and the bench raises it above the nodes (the board's own CPU)
+FLOOR_PRIORITY = 90       # the compiled floor's SCHED_FIFO priority
+#: A suspect of the tail, taken away: nodes skipped, extra -p per node, environment
+SUSPECTS = {
+    'no_recorder': {'skip': ['recorder_node']},
+    'no_analysis': {'skip': ['analysis_node']},
+    'slow_diagnostics': {'params': {'sim_node': ['diagnostics_period_s:=60.0'],
+                                    'driver_node': ['status_rate_hz:=1.0']}},
+    'gc_not_frozen': {'env': {'BATWING_GC': 'default'}},
+    'switch_interval_5ms': {'env': {'BATWING_SWITCH_INTERVAL_S': '0.005'}},
+    'executor_thread_normal': {'env': {'BATWING_RT_MAIN_THREAD': 'normal'}},
+    # not taken away but added: every other thread of sim_node and driver_node (DDS) at
+    # SCHED_FIFO one below the paced thread, set by the bench (a publish takes DDS locks
+    # that those threads hold)
+    'dds_threads_fifo': {'fifo_all_threads': True},
+}
+
+
+# --- statistics ------------------------------------------------------------------------------
+def _q(s: np.ndarray, p: float) -> float:
+    return float(s[min(len(s) - 1, int(p * (len(s) - 1) + 0.5))])
+
+
+def timing_stats(t_s: np.ndarray, d_ms: np.ndarray) -> dict:
+    """p50/p99/max of delays d_ms [ms] at sample times t_s [s], and the p99 per 1 s window."""
+    if len(d_ms) == 0:
+        return {'n': 0}
+    s = np.sort(d_ms)
+    win = np.floor(t_s - t_s.min()).astype(int)
+    p99s = [_q(np.sort(d_ms[win == w]), 0.99) for w in np.unique(win)
+            if np.count_nonzero(win == w) > 10]
+    return {'n': int(len(s)), 'p50_ms': round(_q(s, 0.5), 3), 'p99_ms': round(_q(s, 0.99), 3),
+            'max_ms': round(float(s[-1]), 3),
+            'p99_ms_median_window': round(float(np.median(p99s)), 3) if p99s else None,
+            'p99_ms_worst_window': round(float(max(p99s)), 3) if p99s else None,
+            'windows': len(p99s)}
+
+
+def floor_stats(r: dict, rate: float) -> dict:
+    late = 1e-6 * np.array(r['late_ns'], dtype=float)
+    out = timing_stats(np.arange(1, len(late) + 1) / rate, late)
+    out.update(policy=r['policy'], cpu_percent=round(100.0 * r['cpu_s'] / r['wall_s'], 2))
+    return out
+
+
+# --- /proc ---------------------------------------------------------------------------------
+def _stat(path: str) -> list[str]:
+    with open(path) as fh:
+        return fh.read().rsplit(')', 1)[1].split()
+
+
+def cpu_s(pid: int) -> float:
+    f = _stat(f'/proc/{pid}/stat')
+    return (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def threads(pid: int) -> dict[int, tuple[str, float, int]]:
+    """tid -> (comm, cpu_s, scheduling policy) of each thread of pid."""
+    out = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            f = _stat(f'/proc/{pid}/task/{tid}/stat')
+            with open(f'/proc/{pid}/task/{tid}/comm') as fh:
+                comm = fh.read().strip()
+        except OSError:
+            continue
+        out[int(tid)] = (comm, (int(f[11]) + int(f[12])) / os.sysconf('SC_CLK_TCK'),
+                         int(f[38]))
+    return out
+
+
+def thread_groups(pid: int, before: dict, after: dict, wall_s: float, paced: str) -> dict:
+    """CPU [% of one core] of the executor (main thread), the paced thread, DDS, the rest."""
+    groups = {'executor': 0.0, paced: 0.0, 'dds': 0.0, 'other': 0.0}
+    policy = None
+    for tid, (comm, c1, pol) in after.items():
+        c0 = before.get(tid, (comm, 0.0, pol))[1]
+        key = ('executor' if tid == pid else paced if comm == paced else
+               'dds' if comm.startswith('dds.') else 'other')
+        groups[key] += c1 - c0
+        if comm == paced:
+            policy = {0: 'normal', 1: 'SCHED_FIFO', 2: 'SCHED_RR'}.get(pol, str(pol))
+    out = {k: round(100.0 * v / wall_s, 1) for k, v in groups.items()}
+    out[f'{paced}_policy'] = policy
+    return out
+
+
+def children_of(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir('/proc'):
+        if d.isdigit():
+            try:
+                if int(_stat(f'/proc/{d}/stat')[1]) == pid:
+                    out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+# --- the probe (this process) ----------------------------------------------------------------
+class Probe:
+    """The sample topics are polled (``take_message`` in a thread every 20 ms, raw, with the
+    message info; no executor, nothing deserialised while measuring: a few % of a core at
+    2 x 1 kHz instead of ~45 % with executor callbacks); /diagnostics and the flap command go
+    through an executor."""
+
+    def __init__(self, domain_id: int) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from batwing_common.qos import COMMANDS, SAMPLES
+        from batwing_msgs.msg import FlapCommand, MotorCurrents, WingState
+        from diagnostic_msgs.msg import DiagnosticArray
+        from sensor_msgs.msg import JointState
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=domain_id)
+        self.node = rclpy.create_node('graph_timing_probe', context=self.ctx)
+        self.poll_node = rclpy.create_node('graph_timing_poll', context=self.ctx)
+        self.sim: list = []
+        self.sim_first: list = []
+        self.drv: list = []
+        self.ticks: list = []
+        self.diag: list = []
+        self.commands = 0
+        self.measuring = False
+        self._subs = [
+            (self.poll_node.create_subscription(WingState, '/batwing/sim/wing_state',
+                                                lambda m: None, SAMPLES, raw=True), self.sim),
+            (self.poll_node.create_subscription(MotorCurrents, '/batwing/motor_currents',
+                                                lambda m: None, SAMPLES, raw=True), self.drv),
+            (self.poll_node.create_subscription(JointState, '/batwing/sim/joint_states',
+                                                lambda m: None, SAMPLES, raw=True),
+             self.sim_first)]
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self.node.create_subscription(
+            FlapCommand, '/batwing/flap_command',
+            lambda m: setattr(self, 'commands', self.commands + 1), COMMANDS)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self._stop = threading.Event()
+        self.threads = [threading.Thread(target=self.ex.spin, daemon=True),
+                        threading.Thread(target=self._poll, daemon=True)]
+        for t in self.threads:
+            t.start()
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.02):
+            for sub, buf in self._subs:
+                while True:
+                    with sub.handle:
+                        got = sub.handle.take_message(sub.msg_type, True)
+                    if got is None:
+                        break
+                    info = got[1]
+                    buf.append((got[0], info['source_timestamp'], info['received_timestamp']))
+
+    def _on_diag(self, m) -> None:
+        if self.measuring:
+            for st in m.status:
+                if st.name.startswith('sim_node'):
+                    for kv in st.values:
+                        if kv.key == 'publish_delay_p99_ms':
+                            self.diag.append(float(kv.value))
+                        if kv.key == 'max_tick_ms':
+                            self.ticks.append(float(kv.value))
+
+    def clear(self) -> None:
+        for buf in (self.sim, self.sim_first, self.drv, self.diag, self.ticks):
+            buf.clear()
+
+    def close(self) -> None:
+        import rclpy
+        self._stop.set()
+        self.threads[1].join(2.0)
+        self.ex.shutdown(1.0)
+        self.node.destroy_node()
+        self.poll_node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def _mono_to_real_ns() -> int:
+    """CLOCK_REALTIME - CLOCK_MONOTONIC [ns] (the tightest of a few reads)."""
+    best = None
+    for _ in range(20):
+        a = time.monotonic_ns()
+        r = time.time_ns()
+        b = time.monotonic_ns()
+        if best is None or b - a < best[0]:
+            best = (b - a, r - (a + b) // 2)
+    return best[1]
+
+
+# --- one graph run ---------------------------------------------------------------------------
+def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id: int,
+              variant: dict | None = None, keep: bool = False) -> dict:
+    from rclpy.serialization import deserialize_message
+
+    from batwing_bringup.main_job import JobConfig, build_children, stop_children
+    from batwing_driver.rig.control import RigControl
+    from batwing_msgs.msg import MotorCurrents, WingState
+    from sensor_msgs.msg import JointState
+    variant = variant or {}
+    cfg = JobConfig.load(None)
+    from dataclasses import replace
+    cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in variant.get('skip', ())))
+    run_dir = Path(tempfile.mkdtemp(prefix='bw-graph-'))
+    info_file = run_dir / 'rig.json'
+    children = build_children(cfg, run_dir, None, FLAP_HZ, None, priority)
+    extra = {'sim_node': [f'publish_rate_hz:={float(rate)}'],
+             'driver_node': [f'sample_rate_hz:={rate}',
+                             f'fake_rig_args:={RIG_ARGS} --info-file {info_file}'],
+             'analysis_node': [f'sample_rate_hz:={float(rate)}']}
+    for name, ps in variant.get('params', {}).items():
+        extra.setdefault(name, []).extend(ps)
+    for c in children:
+        for p in extra.get(c.spec.name, []):
+            c.cmd += ['-p', p]
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0', **variant.get('env', {}))
+    probe = Probe(domain_id)
+    out: dict = {}
+    try:
+        for c in children:
+            c.start(env)
+        by_name = {c.spec.name: c for c in children}
+
+        def ready() -> bool:
+            dead = [c.spec.name for c in children if not c.alive()]
+            if dead:
+                raise RuntimeError(f'{dead} exited early: ' + ' | '.join(
+                    by_name[d].tail(5) for d in dead))
+            return bool(probe.commands and len(probe.drv) > rate and
+                        ('sim_node' not in by_name or len(probe.sim) > rate))
+        wait_until(ready, 180.0, interval_s=0.1, what='the graph flapping')
+        time.sleep(warm_s)
+        rig = RigControl(json.loads(info_file.read_text())['control'])
+        t_boot = rig.state()['t_boot_monotonic']
+        off_ns = _mono_to_real_ns()
+        rig_pid = children_of(by_name['driver_node'].proc.pid)
+        pids = {c.spec.name: c.proc.pid for c in children}
+        if rig_pid:
+            pids['rig'] = rig_pid[0]
+            try:    # the rig stands for a board: above the nodes, below the compiled floor
+                os.sched_setscheduler(rig_pid[0], os.SCHED_FIFO, os.sched_param(RIG_PRIORITY))
+            except OSError:
+                pass
+        pids['probe'] = os.getpid()
+        if variant.get('fifo_all_threads') and priority:
+            for k in ('sim_node', 'driver_node'):
+                for tid, (comm, _, pol) in threads(pids[k]).items():
+                    if pol == 0:
+                        try:
+                            os.sched_setscheduler(tid, os.SCHED_FIFO,
+                                                  os.sched_param(max(1, priority - 1)))
+                        except OSError:
+                            pass
+        floors = {'normal': start_compiled_loop(rate, seconds, 0),
+                  'fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY)}
+        probe.clear()
+        probe.measuring = True
+        c0 = {k: cpu_s(p) for k, p in pids.items()}
+        th0 = {k: threads(pids[k]) for k in ('sim_node', 'driver_node') if k in pids}
+        w0 = time.monotonic()
+        time.sleep(seconds)
+        w1 = time.monotonic()
+        c1 = {k: cpu_s(p) for k, p in pids.items()}
+        th1 = {k: threads(pids[k]) for k in th0}
+        probe.measuring = False
+        sim, drv, diag = list(probe.sim), list(probe.drv), list(probe.diag)
+        sim_first, ticks = list(probe.sim_first), list(probe.ticks)
+        boot_after = rig.state()['t_boot_monotonic']
+        for k, proc in floors.items():
+            out[f'floor_{k}'] = floor_stats(collect_compiled_loop(proc, seconds), rate)
+    finally:
+        stop_children(children, 15.0)
+        probe.close()
+        if not keep:
+            shutil.rmtree(run_dir, ignore_errors=True)
+    wall = w1 - w0
+    out['cpu_percent'] = {k: round(100.0 * (c1[k] - c0[k]) / wall, 1) for k in c0}
+    out['threads_percent'] = {
+        k: thread_groups(pids[k], th0[k], th1[k], wall,
+                         'sim_publisher' if k == 'sim_node' else 'bw_reader') for k in th0}
+    if sim:
+        stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+                          for m in (deserialize_message(r, WingState) for r, _, _ in sim)])
+        src = np.array([s for _, s, _ in sim])
+        rcv = np.array([r for _, _, r in sim])
+        t = 1e-9 * (stamp - stamp.min())
+        out['sim_delay'] = timing_stats(t, 1e-6 * (src - stamp))
+        out['sim_delay_delivered'] = timing_stats(t, 1e-6 * (rcv - stamp))
+        out['sim_samples'] = {'received': len(sim), 'expected': int(round(rate * wall))}
+        out['sim_node_reported'] = {
+            'delay_p99_ms_median_window': float(np.median(diag)) if diag else None,
+            'delay_p99_ms_worst_window': max(diag) if diag else None,
+            'max_tick_ms_median_window': float(np.median(ticks)) if ticks else None,
+            'max_tick_ms_worst_window': max(ticks) if ticks else None}
+    if sim_first:   # joint_states goes out first: wake-up + physics + one publish
+        stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+                          for m in (deserialize_message(r, JointState) for r, _, _ in
+                                    sim_first)])
+        src = np.array([s for _, s, _ in sim_first])
+        out['sim_first_topic_delay'] = timing_stats(1e-9 * (stamp - stamp.min()),
+                                                    1e-6 * (src - stamp))
+    msgs = [deserialize_message(r, MotorCurrents) for r, _, _ in drv]
+    dev_real_ns = np.array([round((t_boot + m.device_time_s) * 1e9) + off_ns for m in msgs])
+    src = np.array([s for _, s, _ in drv])
+    rcv = np.array([r for _, _, r in drv])
+    t = 1e-9 * (dev_real_ns - dev_real_ns.min())
+    out['driver_latency'] = timing_stats(t, 1e-6 * (src - dev_real_ns))
+    out['driver_latency_delivered'] = timing_stats(t, 1e-6 * (rcv - dev_real_ns))
+    seqs = [m.seq for m in msgs]
+    out['driver_samples'] = {'received': len(msgs), 'expected': int(round(rate * wall)),
+                             'seq_gaps': sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1),
+                             'rig_reset_during_run': boot_after != t_boot}
+    out['load_average_1min_after'] = round(os.getloadavg()[0], 2)
+    return out
+
+
+def headline(r: dict) -> dict:
+    """The run's figures against its SCHED_FIFO floor and the targets of #13."""
+    fl = r['floor_fifo']['p99_ms']
+    s = r.get('sim_delay', {}).get('p99_ms')
+    d = r['driver_latency'].get('p99_ms')
+    worst = max(x for x in (r.get('sim_delay', {}).get('p99_ms_worst_window'),
+                            r['driver_latency'].get('p99_ms_worst_window')) if x is not None)
+    h = {'sim_delay_p99_ms': s, 'driver_latency_p99_ms': d, 'floor_p99_ms': fl,
+         'floor_normal_p99_ms': r['floor_normal']['p99_ms'], 'floor_above_1ms': fl > 1.0,
+         'worst_window_p99_ms': worst,
+         'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
+         'driver_cpu_percent': r['cpu_percent'].get('driver_node')}
+    if fl > 1.0:
+        h['ratio_to_floor'] = {'sim': round(s / fl, 2) if s else None,
+                               'driver': round(d / fl, 2) if d else None}
+    return h
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--duration', type=float, default=30.0, help='measured seconds per run')
+    ap.add_argument('--warm', type=float, default=3.0, help='seconds flapping before measuring')
+    ap.add_argument('--rates', type=int, nargs='+', default=[500, 1000])
+    ap.add_argument('--modes', nargs='+', default=['default', 'realtime'],
+                    choices=['default', 'realtime'])
+    ap.add_argument('--priority', type=int, default=None,
+                    help='realtime_priority of the real-time mode (default: batwing-run '
+                         '--realtime\'s)')
+    ap.add_argument('--suspects', nargs='*', default=None, choices=sorted(SUSPECTS),
+                    metavar='NAME', help='also one real-time run per suspect of the tail, '
+                    f'taken away (no names: all of {", ".join(SUSPECTS)})')
+    ap.add_argument('--suspect-rate', type=int, default=1000)
+    ap.add_argument('--keep', action='store_true', help='keep the run folders (logs, bags)')
+    args = ap.parse_args()
+    from batwing_bringup.main_job import REALTIME_PRIORITY
+    prio = args.priority or REALTIME_PRIORITY
+    domain = int(os.environ.get('BATWING_BENCH_DOMAIN') or os.environ.get('ROS_DOMAIN_ID')
+                 or 39)
+    out: dict = {'bench': 'graph_timing', 'duration_s': args.duration, 'flap_hz': FLAP_HZ,
+                 'realtime_priority': prio, 'ros_domain_id': domain, 'cpus': os.cpu_count(),
+                 'load_average_1min_before': round(os.getloadavg()[0], 2)}
+    runs: dict = {}
+    for mode in args.modes:
+        out[mode] = {}
+        for rate in args.rates:
+            r = run_graph(rate, prio if mode == 'realtime' else 0, args.duration, args.warm,
+                          domain, keep=args.keep)
+            runs[(mode, rate)] = r
+            out[mode][f'{rate}hz'] = dict(headline(r), detail=r)
+            print(f'{mode} {rate} Hz: {json.dumps(headline(r))}', file=sys.stderr, flush=True)
+        hs = [headline(runs[(mode, rate)]) for rate in args.rates]
+        for key in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms',
+                    'floor_normal_p99_ms', 'worst_window_p99_ms'):
+            vals = [h[key] for h in hs if h[key] is not None]
+            out[mode][key] = max(vals) if vals else None
+        out[mode]['floor_above_1ms'] = any(h['floor_above_1ms'] for h in hs)
+    if 'realtime' in args.modes:
+        tg = {}
+        for rate in args.rates:
+            h = headline(runs[('realtime', rate)])
+            fl = h['floor_p99_ms']
+            nodes = [x for x in (h['sim_delay_p99_ms'], h['driver_latency_p99_ms'])
+                     if x is not None]
+            tg[f'{rate}hz'] = {
+                'within_1ms_of_floor': all(x <= fl + 1.0 for x in nodes),
+                'under_2ms': all(x < 2.0 for x in nodes) if fl < 1.0 else 'n/a (floor >= 1 ms)',
+                'worst_window_under_5ms': h['worst_window_p99_ms'] < 5.0}
+            if rate == 500 and h['sim_cpu_percent'] is not None:
+                tg['500hz']['sim_cpu_under_30_percent'] = h['sim_cpu_percent'] < 30.0
+        out['targets_realtime'] = tg
+    if args.suspects is not None:
+        rate = args.suspect_rate
+        base = runs.get(('realtime', rate)) or run_graph(rate, prio, args.duration, args.warm,
+                                                         domain, keep=args.keep)
+        bh = headline(base)
+        sus = {'rate_hz': rate, 'full_graph': {k: bh[k] for k in (
+            'sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms', 'worst_window_p99_ms')}}
+        for name in args.suspects or SUSPECTS:
+            variant = SUSPECTS[name]
+            h = headline(run_graph(rate, prio, args.duration, args.warm, domain, variant,
+                                   args.keep))
+            sus[name] = {k: h[k] for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms',
+                                           'floor_p99_ms', 'worst_window_p99_ms',
+                                           'sim_cpu_percent', 'driver_cpu_percent')}
+            sus[name]['change_ms'] = {
+                k: round(h[k] - bh[k], 3) if h[k] is not None and bh[k] is not None else None
+                for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms')}
+            print(f'suspect {name}: {json.dumps(sus[name])}', file=sys.stderr, flush=True)
+        out['suspects'] = sus
+    out['load_average_1min_after'] = round(os.getloadavg()[0], 2)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
