@@ -112,8 +112,8 @@ int main(int argc, char **argv) {
 '''
 
 
-def compiled_loop_path() -> str | None:
-    """The C loop built with ``cc`` (cached per source in the temp directory); None: no cc."""
+def compiled_loop_path(source: str = C_LOOP) -> str | None:
+    """A C loop built with ``cc`` (cached per source in the temp directory); None: no cc."""
     import hashlib
     import os
     import shutil
@@ -121,22 +121,22 @@ def compiled_loop_path() -> str | None:
     cc = shutil.which('cc') or shutil.which('gcc')
     if cc is None:
         return None
-    tag = hashlib.sha256(C_LOOP.encode()).hexdigest()[:12]
+    tag = hashlib.sha256(source.encode()).hexdigest()[:12]
     exe = os.path.join(tempfile.gettempdir(), f'batwing-floor-{tag}')
     if not os.access(exe, os.X_OK):
         src = exe + '.c'
         with open(src, 'w') as fh:
-            fh.write(C_LOOP)
+            fh.write(source)
         subprocess.run([cc, '-O2', '-o', exe + '.tmp', src], check=True, capture_output=True)
         os.replace(exe + '.tmp', exe)
     return exe
 
 
-def start_compiled_loop(rate_hz: float, seconds: float, fifo_priority: int = 0
-                        ) -> subprocess.Popen:
-    """Start the C loop (``fifo_priority`` > 0: SCHED_FIFO, memory locked); RuntimeError
-    without a C compiler."""
-    exe = compiled_loop_path()
+def start_compiled_loop(rate_hz: float, seconds: float, fifo_priority: int = 0,
+                        pty: bool = False) -> subprocess.Popen:
+    """Start the C loop (``fifo_priority`` > 0: SCHED_FIFO, memory locked; ``pty``: the
+    pseudo-terminal loop :data:`C_PTY_LOOP`); RuntimeError without a C compiler."""
+    exe = compiled_loop_path(C_PTY_LOOP if pty else C_LOOP)
     if exe is None:
         raise RuntimeError('no C compiler (cc) for the compiled floor')
     return subprocess.Popen([exe, repr(float(rate_hz)), repr(float(seconds)),
@@ -153,3 +153,102 @@ def collect_compiled_loop(proc: subprocess.Popen, seconds: float) -> dict:
     policy, cpu = lines[0].split()
     return {'policy': policy, 'cpu_s': float(cpu), 'wall_s': seconds,
             'late_ns': [int(x) for x in lines[1:] if x]}
+
+
+#: The pseudo-terminal's floor: the same pacing in a writer process that writes its clock (8
+#: bytes) to a pty master at each sample time, and a reader on the slave (raw mode) that
+#: reads it; both at SCHED_FIFO when asked. A pty hands written bytes to the reader through a
+#: kernel worker thread (tty_flip_buffer_push -> a kworker at normal priority), so under load
+#: this is the floor of any reader of the hardware-free rig, whatever its own priority.
+#: Prints ``<policy> <cpu_s>`` then one latency [ns] (write -> read) per sample.
+C_PTY_LOOP = r'''
+#define _GNU_SOURCE
+#include <fcntl.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+static long long now_ns(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+int main(int argc, char **argv) {
+    if (argc != 4) { fprintf(stderr, "usage: pty RATE_HZ SECONDS FIFO_PRIORITY\n"); return 2; }
+    double rate = atof(argv[1]), seconds = atof(argv[2]);
+    int prio = atoi(argv[3]);
+    const char *policy = "normal";
+    int m = posix_openpt(O_RDWR | O_NOCTTY);
+    if (m < 0 || grantpt(m) || unlockpt(m)) return 3;
+    int s = open(ptsname(m), O_RDWR | O_NOCTTY);
+    if (s < 0) return 3;
+    struct termios tio;
+    tcgetattr(s, &tio);
+    cfmakeraw(&tio);
+    tcsetattr(s, TCSANOW, &tio);
+    if (prio > 0) {
+        struct sched_param sp = { .sched_priority = prio };
+        policy = sched_setscheduler(0, SCHED_FIFO, &sp) == 0 ? "SCHED_FIFO" : "refused";
+        mlockall(MCL_CURRENT | MCL_FUTURE);
+    }
+    long long period = (long long)(1e9 / rate + 0.5);
+    long n = (long)(seconds * rate) + 16;
+    long long *lat = malloc(n * sizeof *lat);
+    if (!lat) return 3;
+    memset(lat, 0, n * sizeof *lat);
+    pid_t pid = fork();
+    if (pid == 0) {                 /* the writer (inherits the policy) */
+        long long t0 = now_ns(), end = t0 + (long long)(seconds * 1e9);
+        for (long k = 1;; k++) {
+            long long target = t0 + k * period;
+            struct timespec ts = { target / 1000000000LL, target % 1000000000LL };
+            clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
+            long long t = now_ns();
+            if (t > end) break;
+            if (write(m, &t, sizeof t) != sizeof t) break;
+        }
+        _exit(0);
+    }
+    close(m);
+    long i = 0;
+    unsigned char buf[4096];
+    size_t have = 0;
+    for (;;) {
+        struct timespec to = { 0, 0 };
+        (void)to;
+        ssize_t r = read(s, buf + have, sizeof buf - have);
+        long long t = now_ns();
+        if (r <= 0) break;
+        have += (size_t)r;
+        size_t off = 0;
+        while (have - off >= 8 && i < n) {
+            long long w;
+            memcpy(&w, buf + off, 8);
+            lat[i++] = t - w;
+            off += 8;
+        }
+        memmove(buf, buf + off, have - off);
+        have -= off;
+        if (waitpid(pid, NULL, WNOHANG) == pid && have < 8) {
+            /* the writer is done: drain what is left without blocking */
+            fcntl(s, F_SETFL, O_NONBLOCK);
+        }
+    }
+    waitpid(pid, NULL, 0);
+    struct rusage ru;
+    getrusage(RUSAGE_SELF, &ru);
+    printf("%s %.6f\n", policy, ru.ru_utime.tv_sec + ru.ru_stime.tv_sec
+           + 1e-6 * (ru.ru_utime.tv_usec + ru.ru_stime.tv_usec));
+    for (long j = 0; j < i; j++) printf("%lld\n", lat[j]);
+    return 0;
+}
+'''

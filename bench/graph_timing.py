@@ -22,7 +22,10 @@ and measures over ``--duration`` seconds:
 - CPU of every node's process [% of one core] and, for sim_node and driver_node, per thread:
   the executor (main thread), the sample-paced thread (``sim_publisher``, ``bw_reader``) and DDS;
 - the machine's floor, same run, during the measurement: a compiled loop (``_floor.C_LOOP``, C
-  ``clock_nanosleep`` paced like sim_node) at normal priority and at SCHED_FIFO.
+  ``clock_nanosleep`` paced like sim_node) at normal priority and at SCHED_FIFO, and the
+  pseudo-terminal's floor (``_floor.C_PTY_LOOP``: the same loop writing to a pty, a SCHED_FIFO
+  reader on the other end; the kernel hands pty bytes over in a normal-priority kworker, so
+  this, not the sleep floor, bounds any reader of the hardware-free rig under load).
 
 Keys ``<mode>.sim_delay_p99_ms``, ``<mode>.driver_latency_p99_ms``, ``<mode>.floor_p99_ms`` (the
 SCHED_FIFO floor) are the worst over the rates; per rate under ``<mode>.<rate>hz``. When a run's
@@ -30,7 +33,7 @@ floor p99 is above 1 ms, ``floor_above_1ms`` says so and ``ratio_to_floor`` is t
 ``--suspects`` adds, at ``--suspect-rate`` in real-time mode, one run per suspect of the tail
 with it taken away (``suspects.<name>``, and its change against the full graph): the recorder,
 the analysis node, diagnostics and status timers, the collector freeze, the short GIL switch
-interval, the executor's thread at SCHED_FIFO (batwing_common.realtime).
+interval, the DDS threads and the executor's at SCHED_FIFO (batwing_common.realtime).
 
     source scripts/env.sh && python bench/graph_timing.py              # quiet machine: ~4 min
     python bench/graph_timing.py --duration 10 --rates 500 --modes realtime   # a quick look
@@ -71,11 +74,8 @@ SUSPECTS = {
                                     'driver_node': ['status_rate_hz:=1.0']}},
     'gc_not_frozen': {'env': {'BATWING_GC': 'default'}},
     'switch_interval_5ms': {'env': {'BATWING_SWITCH_INTERVAL_S': '0.005'}},
-    'executor_thread_normal': {'env': {'BATWING_RT_MAIN_THREAD': 'normal'}},
-    # not taken away but added: every other thread of sim_node and driver_node (DDS) at
-    # SCHED_FIFO one below the paced thread, set by the bench (a publish takes DDS locks
-    # that those threads hold)
-    'dds_threads_fifo': {'fifo_all_threads': True},
+    'dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'main'}},
+    'executor_and_dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'none'}},
 }
 
 
@@ -308,27 +308,26 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             except OSError:
                 pass
         pids['probe'] = os.getpid()
-        if variant.get('fifo_all_threads') and priority:
-            for k in ('sim_node', 'driver_node'):
-                for tid, (comm, _, pol) in threads(pids[k]).items():
-                    if pol == 0:
-                        try:
-                            os.sched_setscheduler(tid, os.SCHED_FIFO,
-                                                  os.sched_param(max(1, priority - 1)))
-                        except OSError:
-                            pass
         floors = {'normal': start_compiled_loop(rate, seconds, 0),
-                  'fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY)}
+                  'fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY),
+                  'pty_fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY, pty=True)}
         probe.clear()
         probe.measuring = True
         c0 = {k: cpu_s(p) for k, p in pids.items()}
         th0 = {k: threads(pids[k]) for k in ('sim_node', 'driver_node') if k in pids}
-        w0 = time.monotonic()
+        w0, r0 = time.monotonic(), time.time_ns()
         time.sleep(seconds)
-        w1 = time.monotonic()
+        w1, r1 = time.monotonic(), time.time_ns()
         c1 = {k: cpu_s(p) for k, p in pids.items()}
         th1 = {k: threads(pids[k]) for k in th0}
         probe.measuring = False
+        # the samples of the window: those stamped in it, once the poller has caught up
+        bufs = [probe.drv] + ([probe.sim, probe.sim_first] if 'sim_node' in by_name else [])
+        try:
+            wait_until(lambda: all(b and b[-1][1] >= r1 + 50_000_000 for b in bufs), 10.0,
+                       what='the probe catching up')
+        except TimeoutError:
+            pass
         sim, drv, diag = list(probe.sim), list(probe.drv), list(probe.diag)
         sim_first, ticks = list(probe.sim_first), list(probe.ticks)
         boot_after = rig.state()['t_boot_monotonic']
@@ -347,12 +346,14 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     if sim:
         stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
                           for m in (deserialize_message(r, WingState) for r, _, _ in sim)])
-        src = np.array([s for _, s, _ in sim])
-        rcv = np.array([r for _, _, r in sim])
+        keep_ = (stamp >= r0) & (stamp < r1)
+        stamp = stamp[keep_]
+        src = np.array([s for _, s, _ in sim])[keep_]
+        rcv = np.array([r for _, _, r in sim])[keep_]
         t = 1e-9 * (stamp - stamp.min())
         out['sim_delay'] = timing_stats(t, 1e-6 * (src - stamp))
         out['sim_delay_delivered'] = timing_stats(t, 1e-6 * (rcv - stamp))
-        out['sim_samples'] = {'received': len(sim), 'expected': int(round(rate * wall))}
+        out['sim_samples'] = {'received': int(keep_.sum()), 'expected': int(round(rate * wall))}
         out['sim_node_reported'] = {
             'delay_p99_ms_median_window': float(np.median(diag)) if diag else None,
             'delay_p99_ms_worst_window': max(diag) if diag else None,
@@ -362,13 +363,18 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
                           for m in (deserialize_message(r, JointState) for r, _, _ in
                                     sim_first)])
-        src = np.array([s for _, s, _ in sim_first])
+        keep_ = (stamp >= r0) & (stamp < r1)
+        stamp = stamp[keep_]
+        src = np.array([s for _, s, _ in sim_first])[keep_]
         out['sim_first_topic_delay'] = timing_stats(1e-9 * (stamp - stamp.min()),
                                                     1e-6 * (src - stamp))
     msgs = [deserialize_message(r, MotorCurrents) for r, _, _ in drv]
     dev_real_ns = np.array([round((t_boot + m.device_time_s) * 1e9) + off_ns for m in msgs])
-    src = np.array([s for _, s, _ in drv])
-    rcv = np.array([r for _, _, r in drv])
+    keep_ = (dev_real_ns >= r0) & (dev_real_ns < r1)
+    msgs = [m for m, k in zip(msgs, keep_) if k]
+    dev_real_ns = dev_real_ns[keep_]
+    src = np.array([s for _, s, _ in drv])[keep_]
+    rcv = np.array([r for _, _, r in drv])[keep_]
     t = 1e-9 * (dev_real_ns - dev_real_ns.min())
     out['driver_latency'] = timing_stats(t, 1e-6 * (src - dev_real_ns))
     out['driver_latency_delivered'] = timing_stats(t, 1e-6 * (rcv - dev_real_ns))
@@ -388,7 +394,8 @@ def headline(r: dict) -> dict:
     worst = max(x for x in (r.get('sim_delay', {}).get('p99_ms_worst_window'),
                             r['driver_latency'].get('p99_ms_worst_window')) if x is not None)
     h = {'sim_delay_p99_ms': s, 'driver_latency_p99_ms': d, 'floor_p99_ms': fl,
-         'floor_normal_p99_ms': r['floor_normal']['p99_ms'], 'floor_above_1ms': fl > 1.0,
+         'floor_normal_p99_ms': r['floor_normal']['p99_ms'],
+         'floor_pty_p99_ms': r['floor_pty_fifo']['p99_ms'], 'floor_above_1ms': fl > 1.0,
          'worst_window_p99_ms': worst,
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
          'driver_cpu_percent': r['cpu_percent'].get('driver_node')}
@@ -432,7 +439,7 @@ def main() -> int:
             print(f'{mode} {rate} Hz: {json.dumps(headline(r))}', file=sys.stderr, flush=True)
         hs = [headline(runs[(mode, rate)]) for rate in args.rates]
         for key in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms',
-                    'floor_normal_p99_ms', 'worst_window_p99_ms'):
+                    'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms'):
             vals = [h[key] for h in hs if h[key] is not None]
             out[mode][key] = max(vals) if vals else None
         out[mode]['floor_above_1ms'] = any(h['floor_above_1ms'] for h in hs)
@@ -446,7 +453,9 @@ def main() -> int:
             tg[f'{rate}hz'] = {
                 'within_1ms_of_floor': all(x <= fl + 1.0 for x in nodes),
                 'under_2ms': all(x < 2.0 for x in nodes) if fl < 1.0 else 'n/a (floor >= 1 ms)',
-                'worst_window_under_5ms': h['worst_window_p99_ms'] < 5.0}
+                'worst_window_under_5ms': h['worst_window_p99_ms'] < 5.0,
+                'driver_within_1ms_of_pty_floor': (h['driver_latency_p99_ms'] or 1e9)
+                <= h['floor_pty_p99_ms'] + 1.0}
             if rate == 500 and h['sim_cpu_percent'] is not None:
                 tg['500hz']['sim_cpu_under_30_percent'] = h['sim_cpu_percent'] < 30.0
         out['targets_realtime'] = tg

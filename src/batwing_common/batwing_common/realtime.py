@@ -14,11 +14,14 @@ A node's sample-paced thread (sim_node's publisher, driver_node's serial reader)
   default :data:`SWITCH_INTERVAL_S`, ``$BATWING_SWITCH_INTERVAL_S`` overrides it): a thread that
   wakes while another holds the GIL asks for it, and the holder lets go only after the switch
   interval (5 ms by default in CPython), so that is how late a real-time thread can start;
-- the process's main thread (where ``run_node`` spins the executor), when it is not the caller,
-  goes to SCHED_FIFO one priority below: it holds the GIL the paced thread needs, and at normal
-  priority the machine's load preempts it while it holds it, for a scheduler slice or more
-  (priority inversion: the GIL has no priority inheritance). ``$BATWING_RT_MAIN_THREAD=normal``
-  leaves it at normal priority (for measuring that share: bench/graph_timing.py).
+- the process's other threads that exist by then (the executor's main thread, the DDS threads)
+  go to SCHED_FIFO one priority below: the executor holds the GIL the paced thread needs, and
+  the DDS threads hold the locks its publish takes; at normal priority the machine's load
+  preempts them while they hold them, for a scheduler slice or more, and the real-time thread
+  waits (priority inversion: neither the GIL nor those locks inherit priority). They wait on
+  sockets and conditions, so they use no more CPU for it. ``$BATWING_RT_OTHER_THREADS``:
+  ``all`` (the default), ``main`` (the main thread only) or ``none``, for measuring the shares
+  (bench/graph_timing.py).
 
 ``priority`` 0 changes nothing but the thread's name. The thread is named (``prctl
 PR_SET_NAME``, at most 15 bytes) so that ``top -H``, ``ps -L`` and the benchmarks can tell it
@@ -44,7 +47,8 @@ from typing import Callable
 #: The GIL switch interval of a real-time process [s] (CPython's default: 5 ms).
 SWITCH_INTERVAL_S = 2e-4
 SWITCH_INTERVAL_ENV = 'BATWING_SWITCH_INTERVAL_S'
-MAIN_THREAD_ENV = 'BATWING_RT_MAIN_THREAD'
+OTHER_THREADS_ENV = 'BATWING_RT_OTHER_THREADS'
+OTHER_THREADS = ('all', 'main', 'none')
 MAX_PRIORITY = 99
 
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
@@ -63,7 +67,8 @@ class RealtimeReport:
     memory_locked: bool
     switch_interval_s: float       # the process's GIL switch interval now
     refusals: tuple[str, ...] = ()
-    main_thread_priority: int = 0  # SCHED_FIFO priority given to the main thread (0: none)
+    others_priority: int = 0       # SCHED_FIFO priority given to the process's other threads
+    others: int = 0                # how many of them
 
     @property
     def refused(self) -> bool:
@@ -78,8 +83,8 @@ class RealtimeReport:
         if self.refused:
             return (f'real-time mode of the {self.what}: {"; ".join(self.refusals)}; running on'
                     f'{"" if self.scheduled else " with normal scheduling"}')
-        main = (f', main thread (executor) at SCHED_FIFO {self.main_thread_priority}'
-                if self.main_thread_priority else '')
+        main = (f', {self.others} other threads (executor, DDS) at SCHED_FIFO '
+                f'{self.others_priority}' if self.others else '')
         return (f'{self.what} at SCHED_FIFO priority {self.priority}{main}, memory '
                 f'{"locked" if self.memory_locked else "not locked"}, GIL switch interval '
                 f'{1e3 * self.switch_interval_s:g} ms')
@@ -129,11 +134,13 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
                    setscheduler: Callable[[int, int, os.sched_param], None] | None = None,
                    lock_memory: Callable[[], None] | None = None,
                    switch_interval: float | None = None,
-                   main_thread: bool | None = None) -> RealtimeReport:
+                   others: str | None = None,
+                   list_threads: Callable[[], dict[int, int]] | None = None
+                   ) -> RealtimeReport:
     """Make the calling thread real-time (see the module docstring); never raises for a
     refused privilege. ``setscheduler`` and ``lock_memory`` are injectable for tests (default:
-    ``os.sched_setscheduler`` and mlockall); ``main_thread`` None: as ``$BATWING_RT_MAIN_THREAD``
-    says (default: yes)."""
+    ``os.sched_setscheduler`` and mlockall, and ``list_threads``: tid -> policy of the process's
+    threads); ``others`` None: as ``$BATWING_RT_OTHER_THREADS`` says (default ``all``)."""
     global _memory_locked
     if not 0 <= priority <= MAX_PRIORITY:
         raise ValueError(f'realtime priority {priority!r}: expected 0 (off) .. {MAX_PRIORITY}')
@@ -149,16 +156,30 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
     except (OSError, AttributeError) as exc:
         refusals.append(f'SCHED_FIFO {priority} refused ({_why(exc)}; needs CAP_SYS_NICE or '
                         f'an rtprio limit)')
-    if main_thread is None:
-        main_thread = os.environ.get(MAIN_THREAD_ENV, '').strip().lower() != 'normal'
-    main_prio = 0
-    if scheduled and main_thread and threading.get_native_id() != os.getpid():
-        try:      # Linux: the main thread's tid is the pid
-            (setscheduler or os.sched_setscheduler)(os.getpid(), os.SCHED_FIFO,
-                                                    os.sched_param(max(1, priority - 1)))
-            main_prio = max(1, priority - 1)
-        except (OSError, AttributeError) as exc:
-            refusals.append(f'main thread not at SCHED_FIFO ({_why(exc)})')
+    if others is None:
+        others = os.environ.get(OTHER_THREADS_ENV, '').strip().lower() or 'all'
+        if others not in OTHER_THREADS:
+            refusals.append(f'{OTHER_THREADS_ENV}={others!r} is not one of '
+                            f'{", ".join(OTHER_THREADS)}; using all')
+            others = 'all'
+    others_prio = max(1, priority - 1)
+    moved = 0
+    if scheduled and others != 'none':
+        me = threading.get_native_id()
+        tids = [os.getpid()] if others == 'main' else [
+            t for t, pol in (list_threads or _thread_policies)().items() if pol == os.SCHED_OTHER]
+        for tid in tids:
+            if tid == me:
+                continue
+            try:      # Linux: a thread id; the main thread's is the pid
+                (setscheduler or os.sched_setscheduler)(tid, os.SCHED_FIFO,
+                                                        os.sched_param(others_prio))
+                moved += 1
+            except ProcessLookupError:
+                pass      # ended meanwhile
+            except (OSError, AttributeError) as exc:
+                refusals.append(f'thread {tid} not at SCHED_FIFO ({_why(exc)})')
+                break
     with _lock:
         if _memory_locked is None or lock_memory is not None:
             try:
@@ -178,7 +199,19 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
                 interval = SWITCH_INTERVAL_S
         sys.setswitchinterval(interval)
     return RealtimeReport(what, priority, scheduled, bool(locked), sys.getswitchinterval(),
-                          tuple(refusals), main_prio)
+                          tuple(refusals), others_prio if moved else 0, moved)
+
+
+def _thread_policies() -> dict[int, int]:
+    """tid -> scheduling policy of each thread of this process (/proc/self/task)."""
+    out = {}
+    for tid in os.listdir('/proc/self/task'):
+        try:
+            with open(f'/proc/self/task/{tid}/stat') as fh:
+                out[int(tid)] = int(fh.read().rsplit(')', 1)[1].split()[38])
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
 
 
 def _why(exc: BaseException) -> str:

@@ -47,7 +47,7 @@ def test_refused_privileges_give_one_warning_line_and_the_thread_runs_on():
 def test_granted_privileges_set_fifo_and_the_switch_interval():
     calls = []
     rep = enter_realtime(30, 'test thread', setscheduler=lambda *a: calls.append(a),
-                         lock_memory=lambda: None, switch_interval=3e-4, main_thread=False)
+                         lock_memory=lambda: None, switch_interval=3e-4, others='none')
     assert not rep.refused and rep.scheduled and rep.memory_locked
     assert calls == [(0, os.SCHED_FIFO, os.sched_param(30))]
     assert sys.getswitchinterval() == pytest.approx(3e-4)
@@ -55,20 +55,24 @@ def test_granted_privileges_set_fifo_and_the_switch_interval():
                            'interval 0.3 ms')
 
 
-def test_the_main_thread_goes_one_priority_below_from_another_thread():
-    # the executor's thread holds the GIL the paced thread needs (no priority inheritance)
-    calls, reps = [], []
-    t = threading.Thread(target=lambda: reps.append(enter_realtime(
-        30, 'paced thread', setscheduler=lambda *a: calls.append(a), lock_memory=lambda: None)))
-    t.start()
-    t.join()
+def test_the_other_threads_go_one_priority_below():
+    # the executor holds the GIL, the DDS threads the publish locks (no priority inheritance)
+    calls = []
+    me = threading.get_native_id()
+    threads = {me: os.SCHED_OTHER, 1001: os.SCHED_OTHER, 1002: os.SCHED_FIFO,
+               1003: os.SCHED_OTHER}
+    rep = enter_realtime(30, 'paced thread', setscheduler=lambda *a: calls.append(a),
+                         lock_memory=lambda: None, list_threads=lambda: threads, others='all')
     assert calls == [(0, os.SCHED_FIFO, os.sched_param(30)),
-                     (os.getpid(), os.SCHED_FIFO, os.sched_param(29))]
-    assert reps[0].main_thread_priority == 29 and 'main thread (executor) at SCHED_FIFO 29' \
-        in reps[0].message
-    calls.clear()   # called from the main thread itself: nothing more to do
-    enter_realtime(30, 'x', setscheduler=lambda *a: calls.append(a), lock_memory=lambda: None)
-    assert calls == [(0, os.SCHED_FIFO, os.sched_param(30))]
+                     (1001, os.SCHED_FIFO, os.sched_param(29)),
+                     (1003, os.SCHED_FIFO, os.sched_param(29))]
+    assert (rep.others, rep.others_priority) == (2, 29)
+    assert '2 other threads (executor, DDS) at SCHED_FIFO 29' in rep.message
+    calls.clear()   # 'main': the main thread only, never the caller itself
+    rep = enter_realtime(1, 'x', setscheduler=lambda *a: calls.append(a),
+                         lock_memory=lambda: None, others='main')
+    assert calls == [(0, os.SCHED_FIFO, os.sched_param(1))]   # the caller is the main thread
+    assert rep.others == 0
 
 
 def test_priority_zero_changes_nothing():
