@@ -1,0 +1,133 @@
+"""Real-time mode of sim_node and driver_node (batwing_common.realtime) in real processes.
+
+Refused privileges (no CAP_SYS_NICE / CAP_IPC_LOCK, rtprio and memlock limits 0): one WARN
+line and the node publishes on with normal scheduling. Granted (root or an rtprio limit): the
+sample-paced thread runs at SCHED_FIFO at the priority asked, the main thread one below.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+from pathlib import Path
+import resource
+import subprocess
+import sys
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from batwing_testing import executable, stop_process, wait_until  # noqa: E402
+
+_PR_CAPBSET_DROP = 24
+_CAP_IPC_LOCK, _CAP_SYS_NICE = 14, 23
+
+
+def _unprivileged() -> None:
+    """preexec_fn: no rtprio, no memlock; a root child loses the two capabilities at exec."""
+    resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+    resource.setrlimit(resource.RLIMIT_MEMLOCK, (0, 0))
+    libc = ctypes.CDLL(None, use_errno=True)
+    for cap in (_CAP_SYS_NICE, _CAP_IPC_LOCK):
+        libc.prctl(_PR_CAPBSET_DROP, cap, 0, 0, 0)   # EPERM when not root: the limits do it
+
+
+def _fifo_permitted() -> bool:
+    code = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run([sys.executable, '-c', code], capture_output=True).returncode == 0
+
+
+def _threads(pid: int) -> dict[str, tuple[int, int]]:
+    """comm -> (policy, rt priority) of the threads of pid (the last of a name wins)."""
+    out = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            comm = Path(f'/proc/{pid}/task/{tid}/comm').read_text().strip()
+            f = Path(f'/proc/{pid}/task/{tid}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        out['main' if int(tid) == pid else comm] = (int(f[38]), int(f[37]))
+    return out
+
+
+@pytest.fixture
+def run_node(node_env, tmp_path):
+    started = []
+
+    def run(package: str, name: str, params: dict[str, str], unprivileged: bool):
+        cmd = [str(executable(package, name)), '--ros-args']
+        for k, v in params.items():
+            cmd += ['-p', f'{k}:={v}']
+        log = tmp_path / f'{name}.log'
+        proc = subprocess.Popen(cmd, env=node_env, stdout=log.open('wb'),
+                                stderr=subprocess.STDOUT, start_new_session=True,
+                                preexec_fn=_unprivileged if unprivileged else None)
+        started.append(proc)
+        return proc, log
+    yield run
+    for proc in started:
+        stop_process(proc, timeout_s=10.0)
+
+
+def _count(rclpy_node, msg_type, topic: str) -> list[int]:
+    from batwing_common.qos import SAMPLES
+    n = [0]
+
+    def on_msg(_m) -> None:
+        n[0] += 1
+    rclpy_node.create_subscription(msg_type, topic, on_msg, SAMPLES)
+    return n
+
+
+def _spin_until(rclpy_node, predicate, timeout_s: float, what: str) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=rclpy_node.context)
+    ex.add_node(rclpy_node)
+
+    def step():
+        ex.spin_once(timeout_sec=0.05)
+        return predicate()
+    try:
+        wait_until(step, timeout_s, interval_s=0.0, what=what)
+    finally:
+        ex.remove_node(rclpy_node)
+        ex.shutdown(0.5)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('package,name,topic,what', [
+    ('batwing_sim', 'sim_node', '/batwing/sim/joint_states', 'sim_node publisher thread'),
+    ('batwing_driver', 'driver_node', '/batwing/motor_currents', 'serial reader thread'),
+])
+def test_refused_privileges_one_warning_and_the_node_publishes_on(run_node, rclpy_node, package,
+                                                                  name, topic, what):
+    from batwing_msgs.msg import MotorCurrents
+    from sensor_msgs.msg import JointState
+    n = _count(rclpy_node, JointState if name == 'sim_node' else MotorCurrents, topic)
+    proc, log = run_node(package, name, {'realtime_priority': '20'}, unprivileged=True)
+    _spin_until(rclpy_node, lambda: n[0] > 200 or proc.poll() is not None, 90.0,
+                f'{topic} from {name}')
+    assert proc.poll() is None, log.read_text()[-3000:]
+    lines = [ln for ln in log.read_text().splitlines() if 'real-time mode' in ln]
+    assert len(lines) == 1, lines
+    assert '[WARN]' in lines[0] and f'real-time mode of the {what}: SCHED_FIFO 20 refused' \
+        in lines[0] and 'memory not locked' in lines[0], lines[0]
+    policy, _ = _threads(proc.pid)['sim_publisher' if name == 'sim_node' else 'bw_reader']
+    assert policy == os.SCHED_OTHER
+
+
+@pytest.mark.ros
+@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
+def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_node):
+    from sensor_msgs.msg import JointState
+    n = _count(rclpy_node, JointState, '/batwing/sim/joint_states')
+    proc, log = run_node('batwing_sim', 'sim_node', {'realtime_priority': '20'},
+                         unprivileged=False)
+    _spin_until(rclpy_node, lambda: n[0] > 200 or proc.poll() is not None, 90.0,
+                'joint states from sim_node')
+    th = _threads(proc.pid)
+    assert th['sim_publisher'] == (os.SCHED_FIFO, 20)
+    assert th['main'] == (os.SCHED_FIFO, 19)      # the executor: it holds the GIL too
+    text = log.read_text()
+    assert 'sim_node publisher thread at SCHED_FIFO priority 20' in text
+    assert '[WARN]' not in text
