@@ -425,8 +425,12 @@ def main() -> int:
     prio = args.priority or REALTIME_PRIORITY
     domain = int(os.environ.get('BATWING_BENCH_DOMAIN') or os.environ.get('ROS_DOMAIN_ID')
                  or 39)
+    from batwing_bringup.main_job import realtime_priority_of
     out: dict = {'bench': 'graph_timing', 'duration_s': args.duration, 'flap_hz': FLAP_HZ,
-                 'realtime_priority': prio, 'ros_domain_id': domain, 'cpus': os.cpu_count(),
+                 'realtime_priority': {n: realtime_priority_of(n, prio)
+                                       for n in ('driver_node', 'sim_node')},
+                 'rig_priority': RIG_PRIORITY, 'floor_priority': FLOOR_PRIORITY,
+                 'ros_domain_id': domain, 'cpus': os.cpu_count(),
                  'load_average_1min_before': round(os.getloadavg()[0], 2)}
     runs: dict = {}
     for mode in args.modes:

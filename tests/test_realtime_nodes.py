@@ -131,3 +131,25 @@ def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_n
     text = log.read_text()
     assert 'sim_node publisher thread at SCHED_FIFO priority 20' in text
     assert '[WARN]' not in text
+
+
+def test_batwing_run_realtime_gives_the_driver_its_priority_and_the_twin_one_below(tmp_path):
+    from batwing_bringup.main_job import (build_children, JobConfig, parse_args,
+                                          REALTIME_PRIORITY)
+    assert parse_args([]).realtime == 0
+    assert parse_args(['--realtime']).realtime == REALTIME_PRIORITY
+    assert parse_args(['--realtime', '60']).realtime == 60
+    with pytest.raises(SystemExit):
+        parse_args(['--realtime', '100'])
+
+    def prio(realtime: int) -> dict[str, str | None]:
+        out = {}
+        for c in build_children(JobConfig.load(None), tmp_path, None,
+                                realtime_priority=realtime):
+            ps = [a for a in c.cmd if a.startswith('realtime_priority:=')]
+            out[c.spec.name] = ps[0].split(':=')[1] if ps else None
+        return out
+    assert set(prio(0).values()) == {None}
+    p = prio(40)
+    assert (p['driver_node'], p['sim_node']) == ('40', '30')
+    assert {k for k, v in p.items() if v} == {'driver_node', 'sim_node'}

@@ -35,9 +35,18 @@ import yaml
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
-#: Nodes whose sample-paced thread --realtime puts at SCHED_FIFO (batwing_common.realtime)
-REALTIME_NODES = ('driver_node', 'sim_node')
+#: Nodes whose sample-paced thread --realtime puts at SCHED_FIFO (batwing_common.realtime), and
+#: their priority relative to --realtime's: the rig's link above the twin, so that a twin that
+#: cannot keep up (it then takes a whole core) never delays the driver's reader
+REALTIME_NODES = {'driver_node': 0, 'sim_node': -10}
 REALTIME_PRIORITY = 40     # below the IRQ threads (50) of a PREEMPT_RT kernel
+
+
+def realtime_priority_of(node: str, priority: int) -> int:
+    """The realtime_priority parameter of ``node`` under ``--realtime priority`` (0: off)."""
+    if priority <= 0 or node not in REALTIME_NODES:
+        return 0
+    return max(1, priority + REALTIME_NODES[node])
 
 
 class JobError(RuntimeError):
@@ -198,8 +207,9 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                 cmd += ['-p', f'exclude_regex:={record_exclude}']
         if spec.executable == 'driver_node' and port:
             cmd += ['-p', f'port:={port}']
-        if spec.executable in REALTIME_NODES and realtime_priority:
-            cmd += ['-p', f'realtime_priority:={realtime_priority}']
+        prio = realtime_priority_of(spec.executable, realtime_priority)
+        if prio:
+            cmd += ['-p', f'realtime_priority:={prio}']
         if spec.executable == 'flap_profile':
             names = [s.name for s in cfg.nodes if s.name in ('driver_node', 'sim_node')]
             cmd += ['-p', f'wait_for_nodes:=[{",".join(names) or chr(39) * 2}]']
@@ -399,10 +409,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='do not start these nodes (e.g. sim_node for a rig-only run)')
     ap.add_argument('--realtime', type=int, nargs='?', const=REALTIME_PRIORITY, default=0,
                     metavar='PRIO',
-                    help='real-time mode: the driver\'s serial reader and the twin\'s publisher '
-                         f'thread at SCHED_FIFO PRIO (default {REALTIME_PRIORITY}), memory '
-                         'locked, short GIL switch interval (needs CAP_SYS_NICE or an rtprio '
-                         'limit; refused: a warning and normal scheduling)')
+                    help='real-time mode: the driver\'s serial reader at SCHED_FIFO PRIO '
+                         f'(default {REALTIME_PRIORITY}), the twin\'s publisher thread at PRIO '
+                         f'{REALTIME_NODES["sim_node"]}, their executor and DDS threads one '
+                         'below, memory locked, short GIL switch interval (needs CAP_SYS_NICE '
+                         'or an rtprio limit; refused: a warning and normal scheduling)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)

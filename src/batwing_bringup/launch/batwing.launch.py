@@ -17,7 +17,7 @@ from launch_ros.actions import Node
 
 
 def _nodes(context, *args, **kwargs):
-    from batwing_bringup.main_job import JobConfig, find_params_file, REALTIME_NODES
+    from batwing_bringup.main_job import JobConfig, find_params_file, realtime_priority_of
 
     job = JobConfig.load(None)
     port = LaunchConfiguration('port').perform(context)
@@ -42,8 +42,8 @@ def _nodes(context, *args, **kwargs):
                 params.append(str(found))
         if spec.name == 'driver_node' and port:
             params.append({'port': port})
-        if spec.name in REALTIME_NODES and realtime:
-            params.append({'realtime_priority': realtime})
+        if realtime_priority_of(spec.name, realtime):
+            params.append({'realtime_priority': realtime_priority_of(spec.name, realtime)})
         if spec.name == 'recorder_node':
             files = [str(f) for f in (find_params_file(s.package, s.name) for s in job.nodes)
                      if f is not None] + [str(job.config_file)]
@@ -67,8 +67,8 @@ def generate_launch_description():
         DeclareLaunchArgument('record', default_value='true', description='run recorder_node'),
         DeclareLaunchArgument('use_sim', default_value='true', description='run sim_node'),
         DeclareLaunchArgument('realtime_priority', default_value='0',
-                              description='SCHED_FIFO priority of the driver\'s reader and the '
-                                          'twin\'s publisher thread (0: off; batwing-run '
-                                          f'--realtime uses {REALTIME_PRIORITY})'),
+                              description='real-time mode: SCHED_FIFO priority of the driver\'s '
+                                          'reader, the twin\'s publisher thread 10 below '
+                                          f'(0: off; --realtime: {REALTIME_PRIORITY})'),
         OpaqueFunction(function=_nodes),
     ])
