@@ -60,12 +60,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
 from _floor import collect_compiled_loop, start_compiled_loop  # noqa: E402
+from batwing_common.realtime import enter_realtime  # noqa: E402
 from batwing_testing import wait_until  # noqa: E402
 
 FLAP_HZ = 2.5
 RIG_ARGS = '--realtime'   # the hardware-free rig stands for a board: SCHED_FIFO if permitted
 RIG_PRIORITY = 80         # and the bench raises it above the nodes (the board's own CPU)
 FLOOR_PRIORITY = 90       # the compiled floor's SCHED_FIFO priority
+PROBE_PRIORITY = 5        # the probe's poller (under every node thread of real-time mode)
 #: A suspect of the tail, taken away: nodes skipped, extra -p per node, environment
 SUSPECTS = {
     'no_recorder': {'skip': ['recorder_node']},
@@ -183,6 +185,8 @@ class Probe:
         self.sim_first: list = []
         self.drv: list = []
         self.ticks: list = []
+        self.skipped: list = []
+        self.realtime = ''
         self.diag: list = []
         self.commands = 0
         self.measuring = False
@@ -207,6 +211,9 @@ class Probe:
             t.start()
 
     def _poll(self) -> None:
+        # the instrument must not lose samples to the load: its poller at SCHED_FIFO 5 (the
+        # nodes' threads are above it in real-time mode), its DDS threads one below
+        self.realtime = enter_realtime(PROBE_PRIORITY, 'probe poller', 'bw_probe').message
         while not self._stop.wait(0.02):
             for sub, buf in self._subs:
                 while True:
@@ -226,9 +233,11 @@ class Probe:
                             self.diag.append(float(kv.value))
                         if kv.key == 'max_tick_ms':
                             self.ticks.append(float(kv.value))
+                        if kv.key == 'samples_skipped':
+                            self.skipped.append(int(kv.value))
 
     def clear(self) -> None:
-        for buf in (self.sim, self.sim_first, self.drv, self.diag, self.ticks):
+        for buf in (self.sim, self.sim_first, self.drv, self.diag, self.ticks, self.skipped):
             buf.clear()
 
     def close(self) -> None:
@@ -258,7 +267,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
               variant: dict | None = None, keep: bool = False) -> dict:
     from rclpy.serialization import deserialize_message
 
-    from batwing_bringup.main_job import JobConfig, build_children, stop_children
+    from batwing_bringup.main_job import bag_summary, build_children, JobConfig, stop_children
     from batwing_driver.rig.control import RigControl
     from batwing_msgs.msg import MotorCurrents, WingState
     from sensor_msgs.msg import JointState
@@ -330,12 +339,21 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             pass
         sim, drv, diag = list(probe.sim), list(probe.drv), list(probe.diag)
         sim_first, ticks = list(probe.sim_first), list(probe.ticks)
+        skipped = list(probe.skipped)
+        out['probe_realtime'] = probe.realtime
         boot_after = rig.state()['t_boot_monotonic']
         for k, proc in floors.items():
             out[f'floor_{k}'] = floor_stats(collect_compiled_loop(proc, seconds), rate)
     finally:
         stop_children(children, 15.0)
         probe.close()
+        try:    # did the recorder keep up? (a normal-priority node under real-time threads)
+            if (run_dir / 'bag' / 'metadata.yaml').exists():
+                topics = bag_summary(run_dir / 'bag')['topics']
+                out['bag_rate_hz'] = {t: topics[t]['rate_hz'] for t in (
+                    '/batwing/motor_currents', '/batwing/sim/wing_state') if t in topics}
+        except Exception as exc:  # noqa: BLE001 - a report, not the measurement
+            out['bag_rate_hz'] = f'unreadable: {exc}'
         if not keep:
             shutil.rmtree(run_dir, ignore_errors=True)
     wall = w1 - w0
@@ -358,7 +376,8 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             'delay_p99_ms_median_window': float(np.median(diag)) if diag else None,
             'delay_p99_ms_worst_window': max(diag) if diag else None,
             'max_tick_ms_median_window': float(np.median(ticks)) if ticks else None,
-            'max_tick_ms_worst_window': max(ticks) if ticks else None}
+            'max_tick_ms_worst_window': max(ticks) if ticks else None,
+            'samples_skipped': skipped[-1] - skipped[0] if len(skipped) > 1 else None}
     if sim_first:   # joint_states goes out first: wake-up + physics + one publish
         stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
                           for m in (deserialize_message(r, JointState) for r, _, _ in
