@@ -23,7 +23,8 @@ A node's sample-paced thread (sim_node's publisher, driver_node's serial reader)
   ``all`` (the default), ``main`` (the main thread only) or ``none``, for measuring the shares
   (bench/graph_timing.py).
 
-``priority`` 0 changes nothing but the thread's name. The thread is named (``prctl
+Threads made real-time carry ``SCHED_RESET_ON_FORK``: a process they start runs at normal
+priority. ``priority`` 0 changes nothing but the thread's name. The thread is named (``prctl
 PR_SET_NAME``, at most 15 bytes) so that ``top -H``, ``ps -L`` and the benchmarks can tell it
 from the executor and the DDS threads. A refused privilege (no ``CAP_SYS_NICE`` or
 ``RLIMIT_RTPRIO`` for SCHED_FIFO, no ``CAP_IPC_LOCK`` or too small ``RLIMIT_MEMLOCK`` for the
@@ -51,6 +52,9 @@ OTHER_THREADS_ENV = 'BATWING_RT_OTHER_THREADS'
 OTHER_THREADS = ('all', 'main', 'none')
 MAX_PRIORITY = 99
 
+#: SCHED_FIFO, and a process started from such a thread starts at normal priority again (a
+#: node's child process, e.g. the hardware-free rig, never inherits real-time by accident)
+_FIFO = os.SCHED_FIFO | getattr(os, 'SCHED_RESET_ON_FORK', 0)
 _MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4
 _PR_SET_NAME = 15
 _lock = threading.Lock()
@@ -151,7 +155,7 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
     refusals = []
     scheduled = False
     try:
-        (setscheduler or os.sched_setscheduler)(0, os.SCHED_FIFO, os.sched_param(priority))
+        (setscheduler or os.sched_setscheduler)(0, _FIFO, os.sched_param(priority))
         scheduled = True
     except (OSError, AttributeError) as exc:
         refusals.append(f'SCHED_FIFO {priority} refused ({_why(exc)}; needs CAP_SYS_NICE or '
@@ -172,8 +176,7 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
             if tid == me:
                 continue
             try:      # Linux: a thread id; the main thread's is the pid
-                (setscheduler or os.sched_setscheduler)(tid, os.SCHED_FIFO,
-                                                        os.sched_param(others_prio))
+                (setscheduler or os.sched_setscheduler)(tid, _FIFO, os.sched_param(others_prio))
                 moved += 1
             except ProcessLookupError:
                 pass      # ended meanwhile

@@ -17,6 +17,7 @@ from batwing_common import realtime
 from batwing_common.realtime import enter_realtime, switch_interval_s
 
 MODULE = Path(realtime.__file__)
+FIFO = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
 
 
 @pytest.fixture(autouse=True)
@@ -49,7 +50,7 @@ def test_granted_privileges_set_fifo_and_the_switch_interval():
     rep = enter_realtime(30, 'test thread', setscheduler=lambda *a: calls.append(a),
                          lock_memory=lambda: None, switch_interval=3e-4, others='none')
     assert not rep.refused and rep.scheduled and rep.memory_locked
-    assert calls == [(0, os.SCHED_FIFO, os.sched_param(30))]
+    assert calls == [(0, FIFO, os.sched_param(30))]
     assert sys.getswitchinterval() == pytest.approx(3e-4)
     assert rep.message == ('test thread at SCHED_FIFO priority 30, memory locked, GIL switch '
                            'interval 0.3 ms')
@@ -63,15 +64,15 @@ def test_the_other_threads_go_one_priority_below():
                1003: os.SCHED_OTHER}
     rep = enter_realtime(30, 'paced thread', setscheduler=lambda *a: calls.append(a),
                          lock_memory=lambda: None, list_threads=lambda: threads, others='all')
-    assert calls == [(0, os.SCHED_FIFO, os.sched_param(30)),
-                     (1001, os.SCHED_FIFO, os.sched_param(29)),
-                     (1003, os.SCHED_FIFO, os.sched_param(29))]
+    assert calls == [(0, FIFO, os.sched_param(30)),
+                     (1001, FIFO, os.sched_param(29)),
+                     (1003, FIFO, os.sched_param(29))]
     assert (rep.others, rep.others_priority) == (2, 29)
     assert '2 other threads (executor, DDS) at SCHED_FIFO 29' in rep.message
     calls.clear()   # 'main': the main thread only, never the caller itself
     rep = enter_realtime(1, 'x', setscheduler=lambda *a: calls.append(a),
                          lock_memory=lambda: None, others='main')
-    assert calls == [(0, os.SCHED_FIFO, os.sched_param(1))]   # the caller is the main thread
+    assert calls == [(0, FIFO, os.sched_param(1))]   # the caller is the main thread
     assert rep.others == 0
 
 
@@ -125,3 +126,29 @@ def test_real_refusal_in_an_unprivileged_process():
     assert out['policy'] == os.SCHED_OTHER
     assert out['name'].strip() == 'bw_probe'
     assert 'SCHED_FIFO 10 refused' in out['message'] and 'memory not locked' in out['message']
+
+
+def _fifo_permitted() -> bool:
+    code = 'import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))'
+    return subprocess.run([sys.executable, '-c', code], capture_output=True).returncode == 0
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
+def test_a_process_started_by_real_time_threads_runs_at_normal_priority():
+    # the main thread too is real-time then (one below); a child it starts is not
+    code = textwrap.dedent('''
+        import os, subprocess, sys, threading
+        from batwing_common import realtime as rt
+        t = threading.Thread(target=lambda: rt.enter_realtime(10, 'paced', others='all'))
+        t.start()
+        t.join()
+        child = subprocess.run([sys.executable, '-c',
+                                'import os; print(os.sched_getscheduler(0))'],
+                               capture_output=True, text=True).stdout.strip()
+        print(os.sched_getscheduler(0) & ~os.SCHED_RESET_ON_FORK, child)
+    ''')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=60, env=dict(os.environ, PYTHONPATH=str(MODULE.parents[1])))
+    assert proc.returncode == 0, proc.stderr
+    main, child = proc.stdout.split()
+    assert int(main) == os.SCHED_FIFO and int(child) == os.SCHED_OTHER
