@@ -135,7 +135,7 @@ def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_n
 
 def test_batwing_run_realtime_gives_the_driver_its_priority_and_the_twin_one_below(tmp_path):
     from batwing_bringup.main_job import (build_children, JobConfig, parse_args,
-                                          REALTIME_PRIORITY)
+                                          REALTIME_GRAPH_PRIORITY, REALTIME_PRIORITY)
     assert parse_args([]).realtime == 0
     assert parse_args(['--realtime']).realtime == REALTIME_PRIORITY
     assert parse_args(['--realtime', '60']).realtime == 60
@@ -153,3 +153,24 @@ def test_batwing_run_realtime_gives_the_driver_its_priority_and_the_twin_one_bel
     p = prio(40)
     assert (p['driver_node'], p['sim_node']) == ('40', '30')
     assert {k for k, v in p.items() if v} == {'driver_node', 'sim_node'}
+    # the graph's other nodes: whole process at a low SCHED_FIFO priority (the recorder keeps up)
+    fifo = {c.spec.name: c.sched_fifo for c in build_children(
+        JobConfig.load(None), tmp_path, None, realtime_priority=40)}
+    assert fifo == {'recorder_node': REALTIME_GRAPH_PRIORITY, 'driver_node': 0, 'sim_node': 0,
+                    'analysis_node': REALTIME_GRAPH_PRIORITY,
+                    'flap_profile': REALTIME_GRAPH_PRIORITY}
+    assert not any(c.sched_fifo for c in build_children(JobConfig.load(None), tmp_path, None))
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
+def test_a_graph_node_started_at_sched_fifo_has_every_thread_there(tmp_path):
+    from batwing_bringup.main_job import Child, NodeSpec
+    c = Child(NodeSpec('x', 'x', 'x'), [sys.executable, '-c', (
+        'import os, threading, time; threading.Thread(target=time.sleep, args=(0.5,)).start();'
+        'time.sleep(0.2); print(sorted({open(f"/proc/self/task/{t}/stat").read().rsplit(")", 1)'
+        '[1].split()[38] for t in os.listdir("/proc/self/task")}))')], tmp_path / 'x.log',
+        sched_fifo=3)
+    c.start(dict(os.environ))
+    assert c.proc.wait(30) == 0
+    c.finish()
+    assert (tmp_path / 'x.log').read_text().strip() == "['1']"   # SCHED_FIFO, both threads

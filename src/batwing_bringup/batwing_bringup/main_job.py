@@ -40,6 +40,11 @@ LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
 #: cannot keep up (it then takes a whole core) never delays the driver's reader
 REALTIME_NODES = {'driver_node': 0, 'sim_node': -10}
 REALTIME_PRIORITY = 40     # below the IRQ threads (50) of a PREEMPT_RT kernel
+#: Under --realtime the graph's other nodes (recorder, analysis, profile) run, whole process, at
+#: this SCHED_FIFO priority: below every paced thread, above the machine's normal load, so that
+#: the recorder keeps up (at normal priority under real-time threads and load it lost half the
+#: 1 kHz samples: bench/graph_timing.py, bag_rate_hz)
+REALTIME_GRAPH_PRIORITY = 5
 
 
 def realtime_priority_of(node: str, priority: int) -> int:
@@ -146,12 +151,23 @@ class Child:
     params_file: Path | None = None
     returncode: int | None = None
     killed: bool = False
+    sched_fifo: int = 0        # > 0: the whole process at this SCHED_FIFO priority (--realtime)
     _log: Any = field(default=None, repr=False)
 
     def start(self, env: dict[str, str]) -> None:
         self._log = self.log_path.open('wb')
         self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._log,
                                      stderr=subprocess.STDOUT, start_new_session=True)
+        if self.sched_fifo:
+            # set on the process just exec'd, before its interpreter has started a thread:
+            # every thread it starts inherits it
+            try:
+                os.sched_setscheduler(self.proc.pid, os.SCHED_FIFO,
+                                      os.sched_param(self.sched_fifo))
+            except OSError as exc:
+                print(f'batwing-run: WARNING: {self.spec.name} not at SCHED_FIFO '
+                      f'{self.sched_fifo} ({exc.strerror}); it runs at normal priority',
+                      file=sys.stderr, flush=True)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -218,7 +234,10 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             if frequency_hz is not None:
                 cmd += ['-p', 't_s:=[0.0]', '-p', f'frequency_hz:=[{frequency_hz!r}]',
                         '-p', 'ramp_s:=[1.0]', '-p', 'stop_after_s:=0.0']
-        children.append(Child(spec, cmd, logs / f'{spec.name}.log', params_file=params))
+        fifo = (REALTIME_GRAPH_PRIORITY if realtime_priority and spec.executable not in
+                REALTIME_NODES else 0)
+        children.append(Child(spec, cmd, logs / f'{spec.name}.log', params_file=params,
+                              sched_fifo=fifo))
     return children
 
 
