@@ -5,9 +5,10 @@ found the same way, see batwing_bringup.main_job.find_params_file): driver_node 
 free rig unless ``port:=/dev/ttyACM0``), sim_node, analysis_node, recorder_node (``bag:=DIR``;
 default rosbag2_<date>_<time> in the working directory) and flap_profile (the flap-command
 profile of config/main_job.yaml). ``record:=false`` leaves the recorder out; ``use_sim:=false``
-the twin; ``realtime_priority:=40`` is ``batwing-run --realtime`` (the driver's serial reader
-and the twin's publisher thread at SCHED_FIFO). The offline report is then
-``batwing-analyze <bag>``.
+the twin; ``realtime_priority:=40`` is ``batwing-run --realtime`` for the driver's serial reader
+and the twin's publisher thread (SCHED_FIFO); batwing-run also starts the other nodes at
+SCHED_FIFO 5, which here is ``chrt -f 5 ros2 launch ...`` (the nodes inherit it). The offline
+report is then ``batwing-analyze <bag>``.
 """
 
 from launch import LaunchDescription

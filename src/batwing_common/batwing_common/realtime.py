@@ -139,12 +139,13 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
                    lock_memory: Callable[[], None] | None = None,
                    switch_interval: float | None = None,
                    others: str | None = None,
-                   list_threads: Callable[[], dict[int, int]] | None = None
+                   list_threads: Callable[[], dict[int, tuple[int, int]]] | None = None
                    ) -> RealtimeReport:
     """Make the calling thread real-time (see the module docstring); never raises for a
     refused privilege. ``setscheduler`` and ``lock_memory`` are injectable for tests (default:
-    ``os.sched_setscheduler`` and mlockall, and ``list_threads``: tid -> policy of the process's
-    threads); ``others`` None: as ``$BATWING_RT_OTHER_THREADS`` says (default ``all``)."""
+    ``os.sched_setscheduler`` and mlockall, and ``list_threads``: tid -> (policy, real-time
+    priority) of the process's threads); ``others`` None: as ``$BATWING_RT_OTHER_THREADS``
+    says (default ``all``)."""
     global _memory_locked
     if not 0 <= priority <= MAX_PRIORITY:
         raise ValueError(f'realtime priority {priority!r}: expected 0 (off) .. {MAX_PRIORITY}')
@@ -170,8 +171,10 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
     moved = 0
     if scheduled and others != 'none':
         me = threading.get_native_id()
+        # normal threads, and real-time ones below (a process started under chrt -f 5)
         tids = [os.getpid()] if others == 'main' else [
-            t for t, pol in (list_threads or _thread_policies)().items() if pol == os.SCHED_OTHER]
+            t for t, (pol, prio) in (list_threads or _thread_policies)().items()
+            if pol == os.SCHED_OTHER or (pol == os.SCHED_FIFO and prio < others_prio)]
         for tid in tids:
             if tid == me:
                 continue
@@ -205,13 +208,14 @@ def enter_realtime(priority: int, what: str, thread_name: str = '', *,
                           tuple(refusals), others_prio if moved else 0, moved)
 
 
-def _thread_policies() -> dict[int, int]:
-    """tid -> scheduling policy of each thread of this process (/proc/self/task)."""
+def _thread_policies() -> dict[int, tuple[int, int]]:
+    """tid -> (scheduling policy, real-time priority) of each thread of this process."""
     out = {}
     for tid in os.listdir('/proc/self/task'):
         try:
             with open(f'/proc/self/task/{tid}/stat') as fh:
-                out[int(tid)] = int(fh.read().rsplit(')', 1)[1].split()[38])
+                f = fh.read().rsplit(')', 1)[1].split()
+            out[int(tid)] = (int(f[38]), int(f[37]))
         except (OSError, ValueError, IndexError):
             pass
     return out

@@ -60,8 +60,8 @@ def test_the_other_threads_go_one_priority_below():
     # the executor holds the GIL, the DDS threads the publish locks (no priority inheritance)
     calls = []
     me = threading.get_native_id()
-    threads = {me: os.SCHED_OTHER, 1001: os.SCHED_OTHER, 1002: os.SCHED_FIFO,
-               1003: os.SCHED_OTHER}
+    threads = {me: (os.SCHED_OTHER, 0), 1001: (os.SCHED_OTHER, 0), 1002: (os.SCHED_FIFO, 50),
+               1003: (os.SCHED_FIFO, 5), 1004: (os.SCHED_FIFO, 29)}   # 1003: under chrt -f 5
     rep = enter_realtime(30, 'paced thread', setscheduler=lambda *a: calls.append(a),
                          lock_memory=lambda: None, list_threads=lambda: threads, others='all')
     assert calls == [(0, FIFO, os.sched_param(30)),
