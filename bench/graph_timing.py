@@ -469,18 +469,22 @@ def main() -> int:
     if 'realtime' in args.modes:
         tg = {}
         for rate in args.rates:
-            h = headline(runs[('realtime', rate)])
-            fl = h['floor_p99_ms']
-            nodes = [x for x in (h['sim_delay_p99_ms'], h['driver_latency_p99_ms'])
-                     if x is not None]
-            tg[f'{rate}hz'] = {
-                'within_1ms_of_floor': all(x <= fl + 1.0 for x in nodes),
-                'under_2ms': all(x < 2.0 for x in nodes) if fl < 1.0 else 'n/a (floor >= 1 ms)',
-                'worst_window_under_5ms': h['worst_window_p99_ms'] < 5.0,
-                'driver_within_1ms_of_pty_floor': (h['driver_latency_p99_ms'] or 1e9)
-                <= h['floor_pty_p99_ms'] + 1.0}
-            if rate == 500 and h['sim_cpu_percent'] is not None:
-                tg['500hz']['sim_cpu_under_30_percent'] = h['sim_cpu_percent'] < 30.0
+            r = runs[('realtime', rate)]
+            fl = r['floor_fifo']['p99_ms']
+            t: dict = {}
+            for node, key in (('sim', 'sim_delay'), ('driver', 'driver_latency')):
+                st = r.get(key, {})
+                if not st.get('n'):
+                    continue
+                t[f'{node}_within_1ms_of_floor'] = st['p99_ms'] <= fl + 1.0
+                t[f'{node}_under_2ms'] = (st['p99_ms'] < 2.0 if fl < 1.0 else
+                                          'n/a (floor >= 1 ms)')
+                t[f'{node}_worst_window_under_5ms'] = st['p99_ms_worst_window'] < 5.0
+            t['driver_within_1ms_of_pty_floor'] = (
+                r['driver_latency'].get('p99_ms', 1e9) <= r['floor_pty_fifo']['p99_ms'] + 1.0)
+            if rate == 500 and r['cpu_percent'].get('sim_node') is not None:
+                t['sim_cpu_under_30_percent'] = r['cpu_percent']['sim_node'] < 30.0
+            tg[f'{rate}hz'] = t
         out['targets_realtime'] = tg
     if args.suspects is not None:
         rate = args.suspect_rate
