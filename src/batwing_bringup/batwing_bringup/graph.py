@@ -15,6 +15,7 @@ import os
 from pathlib import Path
 import signal
 import subprocess
+import sys
 import time
 from typing import Any, Sequence
 
@@ -34,6 +35,25 @@ BATWING_NODE_NAMES = frozenset({'batwing_run', 'recorder_node', 'driver_node', '
                                 'foxglove_node', 'wing_tf_node'})
 DOMAIN_ID_MAX = 101       # defaults stay in 0-101 (above, Fast DDS's ports may meet the
 DOMAIN_ID_LIMIT = 232     # ephemeral ones on Linux); 232: the highest its port scheme allows
+
+
+#: Nodes whose sample-paced thread --realtime puts at SCHED_FIFO (batwing_common.realtime), and
+#: their priority relative to --realtime's: the rig's link above the twin, so that a twin that
+#: cannot keep up (it then takes a whole core) never delays the driver's reader
+REALTIME_NODES = {'driver_node': 0, 'sim_node': -10}
+REALTIME_PRIORITY = 40     # below the IRQ threads (50) of a PREEMPT_RT kernel
+#: Under --realtime the graph's other nodes (recorder, analysis, profile) run, whole process, at
+#: this SCHED_FIFO priority: below every paced thread, above the machine's normal load, so that
+#: the recorder keeps up (at normal priority under real-time threads and load it lost half the
+#: 1 kHz samples: bench/graph_timing.py, bag_rate_hz)
+REALTIME_GRAPH_PRIORITY = 5
+
+
+def realtime_priority_of(node: str, priority: int) -> int:
+    """The realtime_priority parameter of ``node`` under ``--realtime priority`` (0: off)."""
+    if priority <= 0 or node not in REALTIME_NODES:
+        return 0
+    return max(1, priority + REALTIME_NODES[node])
 
 
 class JobError(RuntimeError):
@@ -225,6 +245,7 @@ class Child:
     params_file: Path | None = None
     returncode: int | None = None
     killed: bool = False
+    sched_fifo: int = 0        # > 0: the whole process at this SCHED_FIFO priority (--realtime)
     _log: Any = field(default=None, repr=False)
 
     def start(self, env: dict[str, str]) -> None:
@@ -235,6 +256,16 @@ class Child:
         self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._log,
                                      stderr=subprocess.STDOUT, start_new_session=True,
                                      preexec_fn=lifeline.preexec(signal.SIGTERM))
+        if self.sched_fifo:
+            # set on the process just exec'd, before its interpreter has started a thread:
+            # every thread it starts inherits it
+            try:
+                os.sched_setscheduler(self.proc.pid, os.SCHED_FIFO,
+                                      os.sched_param(self.sched_fifo))
+            except OSError as exc:
+                print(f'batwing-run: WARNING: {self.spec.name} not at SCHED_FIFO '
+                      f'{self.sched_fifo} ({exc.strerror}); it runs at normal priority',
+                      file=sys.stderr, flush=True)
 
     def alive(self) -> bool:
         return self.proc is not None and self.proc.poll() is None

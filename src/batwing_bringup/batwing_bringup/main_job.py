@@ -1,6 +1,7 @@
 """batwing-run: the whole graph for a set time, then the bag and its offline analysis report.
 
     batwing-run [--duration S] [--port DEV] [--out DIR] [--domain N] [--no-report]
+                [--realtime [PRIO]] [--viewer] [--profile NAME] [--plant-set KEY=VALUE]
 
 starts, each as its own process (the installed executables, as ``ros2 run`` would, each with
 ``--ros-args --params-file <share>/config/<file>.yaml``): recorder_node, driver_node (the
@@ -36,7 +37,8 @@ import time
 from typing import Any, Sequence
 
 from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tests, tools)
-    EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, Child, JobConfig, JobError, NodeSpec,
+    EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, REALTIME_GRAPH_PRIORITY,
+    REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
     bag_summary, default_domain_id, find_executable, find_params_file, find_share,
     format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,
     refusal, stop_children, summary_files, viewer_url, write_files)
@@ -49,7 +51,7 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                    frequency_hz: float | None = None,
                    record_exclude: str | None = None,
                    remote_driver: bool = False, profile_file: Path | None = None,
-                   twin_params: Path | None = None) -> list[Child]:
+                   twin_params: Path | None = None, realtime_priority: int = 0) -> list[Child]:
     logs = run_dir / 'logs'
     logs.mkdir(parents=True, exist_ok=True)
     children = []
@@ -71,6 +73,9 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                 cmd += ['-p', f'exclude_regex:={record_exclude}']
         if spec.executable == 'driver_node' and port:
             cmd += ['-p', f'port:={port}']
+        prio = realtime_priority_of(spec.executable, realtime_priority)
+        if prio:
+            cmd += ['-p', f'realtime_priority:={prio}']
         if spec.executable == 'flap_profile' and profile_file is not None:
             cmd += ['--params-file', str(profile_file)]     # batwing-run --profile NAME
         if spec.executable == 'sim_node' and twin_params is not None:
@@ -85,7 +90,10 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             if frequency_hz is not None:
                 cmd += ['-p', 't_s:=[0.0]', '-p', f'frequency_hz:=[{frequency_hz!r}]',
                         '-p', 'ramp_s:=[1.0]', '-p', 'stop_after_s:=0.0']
-        children.append(Child(spec, cmd, logs / f'{spec.name}.log', params_file=params))
+        fifo = (REALTIME_GRAPH_PRIORITY if realtime_priority and spec.executable not in
+                REALTIME_NODES else 0)
+        children.append(Child(spec, cmd, logs / f'{spec.name}.log', params_file=params,
+                              sched_fifo=fifo))
     return children
 
 
@@ -267,11 +275,20 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     'repeatable); handed over in $BATWING_PLANT_SET, not recorded')
     ap.add_argument('--twin-params', type=Path, default=None, metavar='FILE',
                     help='wing parameter file for sim_node (e.g. batwing-fit\'s params.yaml)')
+    ap.add_argument('--realtime', type=int, nargs='?', const=REALTIME_PRIORITY, default=0,
+                    metavar='PRIO',
+                    help='real-time mode: the driver\'s serial reader at SCHED_FIFO PRIO '
+                         f'(default {REALTIME_PRIORITY}), the twin\'s publisher thread at PRIO '
+                         f'{REALTIME_NODES["sim_node"]}, their executor and DDS threads one '
+                         'below, memory locked, short GIL switch interval (needs CAP_SYS_NICE '
+                         'or an rtprio limit; refused: a warning and normal scheduling)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)
     if args.duration is not None and not args.duration > 0:
         ap.error(f'--duration must be > 0, got {args.duration}')
+    if not 0 <= args.realtime <= 99:
+        ap.error(f'--realtime priority must be in 0..99 (0: off), got {args.realtime}')
     if args.frequency is not None and not 0 < args.frequency <= 50:
         ap.error(f'--frequency must be in (0, 50] Hz, got {args.frequency}')
     try:
@@ -338,7 +355,8 @@ def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
     except JobError as exc:
         raise _UsageError(str(exc)) from None
     children = build_children(cfg, run_dir, args.port, args.frequency, args.record_exclude,
-                              args.remote_driver, profile_path, args.twin_params)
+                              args.remote_driver, profile_path, args.twin_params,
+                              args.realtime)
     return cfg, children, run_dir
 
 

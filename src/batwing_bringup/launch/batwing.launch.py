@@ -7,8 +7,11 @@ default rosbag2_<date>_<time> in the working directory) and flap_profile (the fl
 profile of config/main_job.yaml) only with ``profile:=true``: by default nothing commands the
 rig until someone publishes /batwing/flap_command (batwing-run always starts the profile).
 ``record:=false`` leaves the recorder out; ``use_sim:=false`` the twin; ``viewer:=true`` adds
-foxglove_node and wing_tf_node (watch it live in Foxglove). The offline report is
-then ``batwing-analyze <bag>``.
+foxglove_node and wing_tf_node (watch it live in Foxglove); ``realtime_priority:=40`` is
+``batwing-run --realtime`` for the driver's serial reader and the twin's publisher thread
+(SCHED_FIFO); batwing-run also starts the other nodes at SCHED_FIFO 5, which here is
+``chrt -f 5 ros2 launch ...`` (the nodes inherit it). The offline report is then
+``batwing-analyze <bag>``.
 
 The nodes keep the names their executables give them (no ``name=``): launch_ros turns ``name=``
 into a ``__node:=`` remap, which renames every node of the process, and recorder_node has two
@@ -22,7 +25,7 @@ from launch_ros.actions import Node
 
 
 def _nodes(context, *args, **kwargs):
-    from batwing_bringup.graph import JobConfig, find_params_file
+    from batwing_bringup.graph import JobConfig, find_params_file, realtime_priority_of
 
     job = JobConfig.load(None)
     if LaunchConfiguration('viewer').perform(context).lower() in ('true', '1', 'yes'):
@@ -32,6 +35,7 @@ def _nodes(context, *args, **kwargs):
     record = LaunchConfiguration('record').perform(context).lower() in ('true', '1', 'yes')
     use_sim = LaunchConfiguration('use_sim').perform(context).lower() in ('true', '1', 'yes')
     profile = LaunchConfiguration('profile').perform(context).lower() in ('true', '1', 'yes')
+    realtime = int(LaunchConfiguration('realtime_priority').perform(context) or 0)
     actions = []
     for spec in job.nodes:
         if spec.name == 'flap_profile' and not profile:
@@ -51,6 +55,8 @@ def _nodes(context, *args, **kwargs):
                 params.append(str(found))
         if spec.name == 'driver_node' and port:
             params.append({'port': port})
+        if realtime_priority_of(spec.name, realtime):
+            params.append({'realtime_priority': realtime_priority_of(spec.name, realtime)})
         if spec.name == 'recorder_node':
             files = [str(f) for f in (find_params_file(s.package, s.name) for s in job.nodes)
                      if f is not None] + [str(job.config_file)]
@@ -64,6 +70,7 @@ def _nodes(context, *args, **kwargs):
 
 
 def generate_launch_description():
+    from batwing_bringup.graph import REALTIME_PRIORITY
     return LaunchDescription([
         DeclareLaunchArgument('port', default_value='',
                               description='serial device of the board; empty: hardware-free '
@@ -76,6 +83,10 @@ def generate_launch_description():
                               description='run flap_profile (the flap-command profile of '
                                           'config/main_job.yaml); false: the rig stays still '
                                           'until commanded'),
+        DeclareLaunchArgument('realtime_priority', default_value='0',
+                              description='real-time mode: SCHED_FIFO priority of the driver\'s '
+                                          'reader, the twin\'s publisher thread 10 below '
+                                          f'(0: off; --realtime: {REALTIME_PRIORITY})'),
         DeclareLaunchArgument('viewer', default_value='false',
                               description='run foxglove_node (Foxglove WebSocket, '
                                           'config/foxglove.yaml) and wing_tf_node (/tf)'),
