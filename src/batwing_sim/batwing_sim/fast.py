@@ -190,3 +190,228 @@ def warm_up() -> None:
     eom(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
     outputs(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
     solve_full(np.array([0.0, 0.1, 0.2, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 1.0, pv)
+
+
+# --- batch kernels for many wings (efficiency, design exploration, sweep) --------------------
+#
+# One wing per row of Pm. Besides the paper's wing, two variants the model can express:
+# ``hold`` = 1 holds the free coordinate at its initial value (the wing held at a fixed shape,
+# q2 fixed: no fold), and ``beta`` != 0 distributes the spanwise spring stiffness linearly along
+# the root chord, k(x) = k_w (1 + beta (x - x_c) / (c_r / 2)) about the chord's centre x_c (same
+# total stiffness; beta = +1: all toward the leading edge, -1: toward the trailing edge). With
+# eq. 6's l_k = b/2 and x-independent d rt_k / dq, Q_k depends on the distribution only through
+# the total stiffness and its centroid, so beta adds (MODEL.md, "Membrane variants")
+#   n^T dQ_k = -(r_y - l0) r_x' k_w c_r (eta - 1) (beta c_r / 6) / r_y
+# to the free coordinate's generalized force (r = r_tw, ' = d/du). beta = 0, hold = 0 runs
+# exactly the arithmetic of rk4_step/cosine_step.
+
+
+@_jit()
+def tip_wing_and_slope(u, P):
+    """(r_x, r_y, dr_x/du, dr_y/du) of the hand tip r_tw in the wing frame at q2 = u."""
+    la, lf, lh = P[3], P[4], P[5]
+    r3, r4, off = P[31], P[32], P[33]
+    ga, gf, gh = 1.0, 1.0 + r3, 1.0 + r3 + r3 * r4
+    ta, tf, th = u, gf * u, gh * u - off
+    rx = -(la * math.sin(ta) + lf * math.sin(tf) + lh * math.sin(th))
+    ry = la * math.cos(ta) + lf * math.cos(tf) + lh * math.cos(th)
+    drx = -(ga * la * math.cos(ta) + gf * lf * math.cos(tf) + gh * lh * math.cos(th))
+    dry = -(ga * la * math.sin(ta) + gf * lf * math.sin(tf) + gh * lh * math.sin(th))
+    return rx, ry, drx, dry
+
+
+@_jit()
+def chord_distribution_force(u, beta, P):
+    """n^T dQ_k of a stiffness distribution beta along the chord (see the comment above)."""
+    kw, l0, cr, ct = P[17], P[18], P[19], P[20]
+    _, ry, drx, _ = tip_wing_and_slope(u, P)
+    return -(ry - l0) * drx * kw * (ct - cr) * beta * cr / (6.0 * ry)
+
+
+@_jit()
+def free_mass(e, P):
+    """n^T M_bar n from eom's upper triangle (n = [0, 1, r3, r3 r4])."""
+    r3 = P[31]
+    r34 = P[31] * P[32]
+    return (e[4] + r3 * r3 * e[7] + r34 * r34 * e[9]
+            + 2.0 * (r3 * e[5] + r34 * e[6] + r3 * r34 * e[8]))
+
+
+@_jit()
+def variant_udd(P, u, ud, q1, qd1, qdd1, s, beta, hold):
+    """Acceleration of the free coordinate for a wing variant (0 when held)."""
+    if hold != 0.0:
+        return 0.0
+    a = reduced(u, ud, q1, qd1, qdd1, s, P)[0]
+    if beta != 0.0:
+        r3, r4, off = P[31], P[32], P[33]
+        e = eom(q1, u, r3 * u, r3 * r4 * u - off, qd1, ud, r3 * ud, r3 * r4 * ud, s, P)
+        a += chord_distribution_force(u, beta, P) / free_mass(e, P)
+    return a
+
+
+@_jit()
+def variant_rk4_step(P, u, ud, h, path, s, beta, hold):
+    """rk4_step for a wing variant (identical arithmetic when beta = 0 and hold = 0)."""
+    if hold != 0.0:
+        return u, ud
+    k1u = ud
+    k1v = variant_udd(P, u, ud, path[0, 0], path[0, 1], path[0, 2], s, beta, hold)
+    k2u = ud + 0.5 * h * k1v
+    k2v = variant_udd(P, u + 0.5 * h * k1u, k2u, path[1, 0], path[1, 1], path[1, 2], s, beta,
+                      hold)
+    k3u = ud + 0.5 * h * k2v
+    k3v = variant_udd(P, u + 0.5 * h * k2u, k3u, path[1, 0], path[1, 1], path[1, 2], s, beta,
+                      hold)
+    k4u = ud + h * k3v
+    k4v = variant_udd(P, u + h * k3u, k4u, path[2, 0], path[2, 1], path[2, 2], s, beta, hold)
+    return (u + h * (k1u + 2.0 * k2u + 2.0 * k3u + k4u) / 6.0,
+            ud + h * (k1v + 2.0 * k2v + 2.0 * k3v + k4v) / 6.0)
+
+
+@_jit()
+def _variant_substep(P, A, w, qm, u, ud, t, h, path, beta, hold):
+    _cos_path(A, w, qm, t, path, 0)
+    _cos_path(A, w, qm, t + 0.5 * h, path, 1)
+    _cos_path(A, w, qm, t + h, path, 2)
+    s = 1.0 if path[1, 1] > 0.0 else (-1.0 if path[1, 1] < 0.0 else 0.0)
+    return variant_rk4_step(P, u, ud, h, path, s, beta, hold)
+
+
+@_jit()
+def variant_cosine_step(P, A, w, qm, u, ud, t, h, path, beta, hold):
+    """cosine_step for a wing variant: split at the zero of q1_dot inside the step."""
+    if w > 0.0 and A != 0.0:
+        k = math.floor(w * t / math.pi + 1e-12) + 1.0
+        t_ev = k * math.pi / w
+        if t_ev < t + h * (1.0 - 1e-9) and t_ev > t + h * 1e-9:
+            u, ud = _variant_substep(P, A, w, qm, u, ud, t, t_ev - t, path, beta, hold)
+            return _variant_substep(P, A, w, qm, u, ud, t_ev, t + h - t_ev, path, beta, hold)
+    return _variant_substep(P, A, w, qm, u, ud, t, h, path, beta, hold)
+
+
+@_jit()
+def orbit_batch(Pm, A, w, qm, u0, ud0, beta, hold, steps, n_settle, n_record):
+    """Many wings on the cosine path, one after the other (a dask task is one batch).
+
+    Wing j steps at h_j = (2 pi / w_j) / steps from t = 0 for n_settle cycles, then records
+    (u, ud) at every step of n_record cycles: arrays (n, n_record * steps + 1). Serial over the
+    wings (the parallelism is one process per core, :mod:`batwing_sim.distributed`).
+    """
+    n = Pm.shape[0]
+    m = n_record * steps + 1
+    us = np.empty((n, m))
+    uds = np.empty((n, m))
+    path = np.empty((3, 3))
+    first = n_settle * steps
+    for j in range(n):
+        P = Pm[j]
+        h = 2.0 * math.pi / w[j] / steps
+        u, ud = u0[j], ud0[j]
+        if first == 0:
+            us[j, 0] = u
+            uds[j, 0] = ud
+        for i in range(first + m - 1):
+            u, ud = variant_cosine_step(P, A[j], w[j], qm[j], u, ud, i * h, h, path, beta[j],
+                                        hold[j])
+            if i + 1 >= first:
+                us[j, i + 1 - first] = u
+                uds[j, i + 1 - first] = ud
+    return us, uds
+
+
+#: columns of :func:`cycle_metrics`
+METRICS = ('upstroke_work_j', 'cycle_work_j', 'cycle_net_work_j', 'upstroke_drag_impulse_n_s',
+           'upstroke_normal_impulse_n_s', 'mean_lift_n', 'mean_normal_force_n',
+           'peak_shoulder_torque_n_m', 'q2_min_rad', 'q2_max_rad', 'span_min_m', 'span_max_m')
+
+
+@_jit()
+def _sample(P, A, w, qm, t, u, ud, s, beta, hold, path):
+    """(shoulder power, drag, normal force, vertical force, |lambda_1|) at one instant."""
+    _cos_path(A, w, qm, t, path, 0)
+    q1, qd1, qdd1 = path[0, 0], path[0, 1], path[0, 2]
+    r3, r4, off = P[31], P[32], P[33]
+    udd = variant_udd(P, u, ud, q1, qd1, qdd1, s, beta, hold)
+    q2, q3, q4 = u, r3 * u, r3 * r4 * u - off
+    v2, v3, v4 = ud, r3 * ud, r3 * r4 * ud
+    e = eom(q1, q2, q3, q4, qd1, v2, v3, v4, s, P)
+    # KKT row 1: (M_bar qdd)_1 - lambda_1 = d_EOM,1 (T_cn's first column is e_1)
+    mq = e[0] * qdd1 + (e[1] + r3 * e[2] + r3 * r4 * e[3]) * udd
+    lam1 = mq - (e[10] + e[14] + e[18] - P[30] * qd1)
+    o = outputs(q1, q2, q3, q4, qd1, v2, v3, v4, s, P)
+    return lam1 * qd1, -o[4], o[3], o[2], abs(lam1)
+
+
+@_jit()
+def cycle_metrics(Pm, A, w, qm, us, uds, beta, hold, steps, t_first):
+    """Figures of the last recorded cycle of each wing (columns: :data:`METRICS`).
+
+    us[:, -steps-1:] is one cycle sampled every h = period / steps, starting at cycle number
+    t_first (an integer number of periods). Every interval is integrated by the trapezoidal rule
+    with both ends evaluated on the side of the stroke the interval lies in (the normal force
+    jumps with sign(q1_dot) at the reversals). Upstroke: q1_dot > 0. Works are the positive
+    part of lambda_1 q1_dot (the power the gearbox delivers); cycle_net_work_j is its integral.
+    """
+    n = Pm.shape[0]
+    out = np.zeros((n, 12))
+    path = np.empty((3, 3))
+    m = us.shape[1]
+    for j in range(n):
+        P = Pm[j]
+        period = 2.0 * math.pi / w[j]
+        h = period / steps
+        t0 = t_first * period
+        up_w = cyc_w = net_w = up_d = up_n = fz = fn = peak = 0.0
+        for i in range(steps):
+            k = m - steps - 1 + i
+            ta, tb = t0 + i * h, t0 + (i + 1) * h
+            s = 1.0 if math.sin(w[j] * (0.5 * (ta + tb))) > 0.0 else -1.0
+            pa, da, na, za, la = _sample(P, A[j], w[j], qm[j], ta, us[j, k], uds[j, k], s,
+                                         beta[j], hold[j], path)
+            pb, db, nb, zb, lb = _sample(P, A[j], w[j], qm[j], tb, us[j, k + 1], uds[j, k + 1],
+                                         s, beta[j], hold[j], path)
+            pos = 0.5 * h * (max(pa, 0.0) + max(pb, 0.0))
+            cyc_w += pos
+            net_w += 0.5 * h * (pa + pb)
+            fz += 0.5 * h * (za + zb)
+            fn += 0.5 * h * (na + nb)
+            peak = max(peak, la, lb)
+            if s > 0.0:
+                up_w += pos
+                up_d += 0.5 * h * (da + db)
+                up_n += 0.5 * h * (na + nb)
+        last = us[j, m - steps - 1:]
+        r = np.empty(4)
+        span_min = 1e300
+        span_max = -1e300
+        for i in range(last.shape[0]):
+            _, ry, _, _ = tip_wing_and_slope(last[i], P)
+            span_min = min(span_min, ry)
+            span_max = max(span_max, ry)
+        r[0] = last.min()
+        r[1] = last.max()
+        out[j, 0] = up_w
+        out[j, 1] = cyc_w
+        out[j, 2] = net_w
+        out[j, 3] = up_d
+        out[j, 4] = up_n
+        out[j, 5] = fz / period
+        out[j, 6] = fn / period
+        out[j, 7] = peak
+        out[j, 8] = r[0]
+        out[j, 9] = r[1]
+        out[j, 10] = span_min
+        out[j, 11] = span_max
+    return out
+
+
+def warm_up_batch() -> None:
+    """Compile (or load from the cache) the batch kernels once."""
+    from batwing_sim.params import load_params
+    p = load_params()
+    Pm = p.vector()[None, :].copy()
+    one = np.ones(1)
+    args = (Pm, one * p.amplitude_rad, one * p.omega_rad_s, one * p.q1_mean_rad)
+    us, uds = orbit_batch(*args, one * 0.0, one * 0.0, one * 0.0, one * 0.0, 8, 0, 1)
+    cycle_metrics(*args, us, uds, one * 0.0, one * 0.0, 8, 0)
