@@ -54,7 +54,7 @@ class Wing:
     steps: int = 400            # RK4 steps per cycle
     settle_cycles: int = 40     # cycles before the recorded one(s)
     record_cycles: int = 1      # recorded cycles (the last one is measured)
-    keep_path: bool = False     # return the recorded u(t) too (tip paths)
+    keep_path: bool = False     # return the recorded u(t), ud(t) too (every recorded step)
 
     @property
     def key(self) -> str:
@@ -94,8 +94,8 @@ def evaluate_batch(wings: Sequence[Wing]) -> list[tuple[str, dict[str, Any]]]:
             res['finite'] = bool(np.all(np.isfinite(us[j])) and np.all(np.isfinite(m[j])))
             res['periodic_residual_rad'] = float(abs(us[j, -1] - us[j, -steps - 1]))
             if w.keep_path:
-                res['u_rad'] = us[j, -steps - 1:].tolist()
-                res['ud_rad_s'] = uds[j, -steps - 1:].tolist()
+                res['u_rad'] = us[j].tolist()
+                res['ud_rad_s'] = uds[j].tolist()
             out.append((w.key, res))
     return out
 

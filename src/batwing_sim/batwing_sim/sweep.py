@@ -1,10 +1,14 @@
 """batwing-sim-sweep: folding amplitude against flapping frequency (default 0.5 to 6 Hz).
 
-Every frequency is one wing of a batch integrated in parallel (:func:`fast.cosine_batch`),
-started at rest at the bottom of the stroke (q2 at its static equilibrium), run for
-``--cycles`` cycles; the folding amplitude is measured over the last ``--measure`` cycles: the
-range of q2 and of the span b/2. ``--damping`` sets the joint damping (default: the node's).
-Writes sweep.csv and sweep.png; progress on stderr while it runs.
+Every frequency is one wing of a batch through the numba batch kernel
+(:func:`fast.orbit_batch`), the batches evaluated on dask (:mod:`batwing_sim.distributed`: a
+LocalCluster of one worker process per core by default, ``--scheduler`` for a running cluster,
+``--workers 0`` in this process), results streamed to a file a re-run resumes. Each wing starts
+at rest at the bottom of the stroke (q2 at its static equilibrium) and runs for ``--cycles``
+cycles with the same number of RK4 steps per cycle for every frequency (never coarser than
+``--dt`` at the highest); the folding amplitude is measured over the last ``--measure`` cycles:
+the range of q2 and of the span b/2. ``--damping`` sets the joint damping (default: the
+node's). Writes sweep.csv and sweep.png; progress on stderr while it runs.
 """
 
 from __future__ import annotations
@@ -15,69 +19,49 @@ import json
 import math
 import os
 import sys
-import time
 from typing import Sequence
 
 import numpy as np
 
 from batwing_sim import _generated as gen
-from batwing_sim import fast
+from batwing_sim import distributed
 from batwing_sim.params import ParamsError, WingParams, load_params
 from batwing_sim.twin import DEFAULT_DT_S, static_equilibrium
 
 
-def sweep(p: WingParams, freqs_hz: np.ndarray, cycles: int = 30, measure: int = 5,
-          dt_s: float = DEFAULT_DT_S, chunks: int = 10, progress: bool = True
-          ) -> list[dict[str, float]]:
-    """Folding figures per frequency (see the module docstring)."""
-    n = len(freqs_hz)
-    pv = p.vector()
-    Pm = np.tile(pv, (n, 1))
+def sweep_wings(p: WingParams, freqs_hz: Sequence[float], cycles: int = 30, measure: int = 5,
+                dt_s: float = DEFAULT_DT_S) -> list[distributed.Wing]:
+    """One wing per frequency (see the module docstring)."""
     omega = 2 * math.pi * np.asarray(freqs_hz, float)
-    A = np.full(n, p.amplitude_rad)
-    qm = np.full(n, p.q1_mean_rad)
-    u = np.full(n, static_equilibrium(p, p.q1_mean_rad - p.amplitude_rad))
-    ud = np.zeros(n)
-    # the same number of steps per cycle for every wing: dt_i = period_i / steps
-    # (never coarser than dt_s at the highest frequency)
-    periods = 2 * math.pi / omega
-    steps = int(math.ceil(periods.min() / dt_s))
-    # each wing runs at its own dt = period / steps; run as one batch per distinct dt
-    t_done = 0
-    rec_u = [[] for _ in range(n)]
-    total = cycles * steps
-    per_chunk = max(1, total // chunks)
-    start = time.perf_counter()
-    while t_done < total:
-        k = min(per_chunk, total - t_done)
-        for j in range(n):
-            dtj = periods[j] / steps
-            us, uds = fast.cosine_run(Pm[j], A[j], omega[j], qm[j], u[j], ud[j],
-                                      t_done * dtj, dtj, k, 1)
-            u[j], ud[j] = us[-1], uds[-1]
-            if t_done + k > (cycles - measure) * steps:
-                first = max(0, (cycles - measure) * steps - t_done)
-                rec_u[j].extend(us[1 + first:] if first else us[1:])
-        t_done += k
-        if progress:
-            el = time.perf_counter() - start
-            print(f'\rsweep: {100 * t_done / total:5.1f} % ({n} frequencies, {el:.1f} s)',
-                  end='', file=sys.stderr, flush=True)
-    if progress:
-        print('', file=sys.stderr)
+    steps = int(math.ceil((2 * math.pi / omega.max()) / dt_s))
+    u0 = static_equilibrium(p, p.q1_mean_rad - p.amplitude_rad)
+    return [distributed.wing(p, float(f), f'sweep|f={float(f):.6g}', u0, steps=steps,
+                             settle_cycles=cycles - measure, record_cycles=measure,
+                             keep_path=True) for f in freqs_hz]
+
+
+def sweep(p: WingParams, freqs_hz: np.ndarray, cycles: int = 30, measure: int = 5,
+          dt_s: float = DEFAULT_DT_S, evaluator: distributed.Evaluator | None = None
+          ) -> list[dict[str, float]]:
+    """Folding figures per frequency (see the module docstring); in this process by default."""
+    wings = sweep_wings(p, freqs_hz, cycles, measure, dt_s)
+    if evaluator is None:
+        results = dict(distributed.evaluate_batch(wings))
+    else:
+        results = evaluator.run(wings, desc='sweep')
+    pv = p.vector()
     rows = []
-    for j in range(n):
-        uu = np.array(rec_u[j])
+    for f, w in zip(freqs_hz, wings):
+        uu = np.array(results[w.key]['u_rad'][1:])
         q2, q3, q4 = uu, p.ratio_3 * uu, p.ratio_3 * p.ratio_4 * uu - p.q4_offset_rad
         z = np.zeros_like(uu)
         span = np.asarray(gen.outputs(z, q2, q3, q4, z, z, z, z, 0.0, pv)[12]) * np.ones_like(uu)
-        finite = bool(np.all(np.isfinite(uu)))
         rows.append({
-            'frequency_hz': float(freqs_hz[j]),
+            'frequency_hz': float(f),
             'q2_min_deg': float(np.degrees(uu.min())), 'q2_max_deg': float(np.degrees(uu.max())),
             'q2_range_deg': float(np.degrees(np.ptp(uu))),
             'span_min_m': float(span.min()), 'span_max_m': float(span.max()),
-            'span_range_m': float(np.ptp(span)), 'finite': finite,
+            'span_range_m': float(np.ptp(span)), 'finite': bool(np.all(np.isfinite(uu))),
         })
     return rows
 
@@ -127,6 +111,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help='joint damping c_v [N m s/rad] (default: the parameter file\'s, 2e-3 for '
                          'Table I as read in MODEL.md; Table I prints 0.0)')
     ap.add_argument('--dt', type=float, default=DEFAULT_DT_S, help='largest RK4 step [s]')
+    distributed.add_cli_arguments(ap)
     args = ap.parse_args(argv)
     if not (0 < args.fmin <= args.fmax) or args.n < 1:
         ap.error('need 0 < fmin <= fmax and n >= 1')
@@ -139,7 +124,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'batwing-sim-sweep: {exc}', file=sys.stderr)
         return 2
     freqs = np.linspace(args.fmin, args.fmax, args.n)
-    rows = sweep(p, freqs, args.cycles, args.measure, args.dt)
+    os.makedirs(args.out, exist_ok=True)
+    results = args.results or os.path.join(args.out, 'sweep_results.jsonl')
+    with distributed.Evaluator(results, args.scheduler, args.workers, args.batch) as ev:
+        rows = sweep(p, freqs, args.cycles, args.measure, args.dt, ev)
     csv_path, png = write(rows, args.out, f'Folding vs frequency (Table I, c_v = {p.c_v_n_m_s:g} '
                           f'N m s/rad, last {args.measure} of {args.cycles} cycles)')
     print(csv_path)
