@@ -1,9 +1,16 @@
 """batwing-sim-report: reproduce the paper's Fig. 2-4 for Table I and two cycles (0.8 s).
 
 Writes joints.png (Fig. 2, the four joint angles), aero_force.png (Fig. 3, f_aero components),
-tip_path.png (Fig. 4, the hand tip projected on the y-z plane) and report.json (joint ranges,
-whether the tip path crosses itself, mean vertical aero force, peak shoulder torque, ...).
-The run starts on the periodic orbit (steady flapping), found by Newton shooting.
+tip_path.png (Fig. 4, the hand tip projected on the y-z plane), long_exposure.png (Fig. 8: the
+tip's path over ten seconds at a low and a high frequency, as the paper's long-exposure
+photographs of an LED on the tip, downstroke red and upstroke blue) and report.json (joint
+ranges, whether the tip path crosses itself, mean vertical aero force, peak shoulder torque,
+...). The run starts on the periodic orbit (steady flapping), found by Newton shooting.
+
+The mean aerodynamic force is the **time average** over the run (trapezoidal rule on every RK4
+step, each interval evaluated on the side of the stroke it lies in: f_z jumps with sign(q1_dot)
+at each reversal); the plain mean of the recorded samples, which counts each reversal sample on
+one side only, is reported beside it as ``mean_vertical_aero_force_sampled_n``.
 """
 
 from __future__ import annotations
@@ -18,10 +25,27 @@ from typing import Any, Sequence
 import numpy as np
 
 from batwing_sim import _generated as gen
-from batwing_sim import integrate, model
+from batwing_sim import distributed, integrate, model
 from batwing_sim.analysis import figure_eight_crossings
-from batwing_sim.params import ParamsError, as_dict, load_params
-from batwing_sim.twin import DEFAULT_DT_S
+from batwing_sim.params import ParamsError, WingParams, as_dict, load_params
+from batwing_sim.twin import DEFAULT_DT_S, static_equilibrium
+
+#: Fig. 8's two speeds: one with almost no fold, one with a clear fold (sweep.png)
+EXPOSURE_FREQS_HZ = (2.0, 5.0)
+
+
+def time_average_force(p: WingParams, t: np.ndarray, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """Time average of f_aero over [t[0], t[-1]] (trapezoid, one-sided at the reversals)."""
+    pv = p.vector()
+    s = np.sign(model.cosine_path(p, 0.5 * (t[:-1] + t[1:]))[1])
+
+    def force(k: slice) -> np.ndarray:
+        qq, vv = q[k].T, qd[k].T
+        return np.array(gen.outputs(*qq, *vv, s, pv)[0:3])
+
+    fa, fb = force(slice(0, -1)), force(slice(1, None))
+    h = np.diff(t)
+    return (0.5 * h * (fa + fb)).sum(axis=1) / (t[-1] - t[0])
 
 
 def simulate(params_path: str | None = None, cycles: float = 2.0, dt_s: float = DEFAULT_DT_S,
@@ -59,8 +83,12 @@ def simulate(params_path: str | None = None, cycles: float = 2.0, dt_s: float = 
         'tip_path_self_crossings': crossings,
         'tip_path_self_intersects': bool(crossings > 0),
         'tip_path_is_figure_eight': bool(crossings == 1),
-        'mean_aero_force_n': f_aero.mean(axis=0).tolist(),
-        'mean_vertical_aero_force_n': float(f_aero[:, 2].mean()),
+        'mean_aero_force_n': time_average_force(p, tr.t, tr.q, tr.qd).tolist(),
+        'mean_vertical_aero_force_n': float(time_average_force(p, tr.t, tr.q, tr.qd)[2]),
+        'mean_vertical_aero_force_sampled_n': float(f_aero[:, 2].mean()),
+        'mean_force_note': 'time average (trapezoid over every recorded step, one-sided at '
+                           'the stroke reversals); _sampled_n: plain mean of the samples, '
+                           f'one every {every * dt_s:g} s',
         'peak_aero_force_n': float(np.max(np.linalg.norm(f_aero, axis=1))),
         'peak_shoulder_torque_n_m': float(np.max(np.abs(lam[:, 0]))),
         'max_constraint_residual': float(max(s.residual for s in sols)),
@@ -68,6 +96,80 @@ def simulate(params_path: str | None = None, cycles: float = 2.0, dt_s: float = 
     _ = gen  # the generated kernels back model.solve
     return {'params': p, 't': tr.t, 'q': tr.q, 'qd': tr.qd, 'f_aero': f_aero, 'tip': tip,
             'span': span, 'lagrange': lam, 'figures': figures, 'period': period}
+
+
+def long_exposure(p: WingParams, freqs_hz: Sequence[float] = EXPOSURE_FREQS_HZ,
+                  exposure_s: float = 10.0, settle_s: float = 10.0,
+                  steps: int = 200) -> list[dict[str, Any]]:
+    """The hand tip over ``exposure_s`` at each frequency, after ``settle_s`` from rest.
+
+    Like the paper's photographs of the running wing (Fig. 8): a wing started at rest at the
+    bottom of the stroke flaps for ``settle_s``, then the tip is recorded for ``exposure_s``
+    (``steps`` RK4 steps per cycle, the batch kernel). Returns per frequency the time, the tip
+    (base frame), q1_dot and the fold (range of q2) during the exposure.
+    """
+    u0 = static_equilibrium(p, p.q1_mean_rad - p.amplitude_rad)
+    wings = [distributed.wing(p, f, f'exposure|f={f:g}', u0, steps=steps,
+                              settle_cycles=int(math.ceil(settle_s * f)),
+                              record_cycles=max(1, int(round(exposure_s * f))), keep_path=True)
+             for f in freqs_hz]
+    res = dict(distributed.evaluate_batch(wings))
+    pv = p.vector()
+    out = []
+    for f, w in zip(freqs_hz, wings):
+        u = np.array(res[w.key]['u_rad'])
+        ud = np.array(res[w.key]['ud_rad_s'])
+        t = w.settle_cycles / f + np.arange(len(u)) / (f * steps)
+        pf = p.with_(omega_rad_s=2 * math.pi * f)
+        q1, qd1, _ = model.cosine_path(pf, t)
+        q = [q1, u, p.ratio_3 * u, p.ratio_3 * p.ratio_4 * u - p.q4_offset_rad]
+        v = [qd1, ud, p.ratio_3 * ud, p.ratio_3 * p.ratio_4 * ud]
+        tip = np.array(gen.outputs(*q, *v, np.sign(qd1), pv)[8:11]).T
+        out.append({'frequency_hz': float(f), 't': t, 'tip': tip, 'q1_dot': qd1,
+                    'fold_deg': float(np.degrees(np.ptp(u)))})
+    return out
+
+
+def write_long_exposure(exposures: list[dict[str, Any]], out_dir: str,
+                        exposure_s: float) -> str:
+    """Fig. 8's equivalent: each path drawn faintly cycle over cycle, as a long exposure."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+
+    fig, axs = plt.subplots(1, len(exposures), figsize=(3.6 * len(exposures), 5))
+    axs = np.atleast_1d(axs)
+    for ax, ex in zip(axs, exposures):
+        yz = 1e3 * ex['tip'][:, 1:3]
+        seg = np.stack([yz[:-1], yz[1:]], axis=1)
+        down = ex['q1_dot'][:-1] + ex['q1_dot'][1:] < 0
+        colours = np.where(down[:, None], [[0.85, 0.1, 0.1, 0.25]], [[0.1, 0.2, 0.9, 0.25]])
+        ax.add_collection(LineCollection(seg, colors=colours, linewidths=0.8))
+        for mask, colour, name in ((down, 'red', 'downstroke'), (~down, 'blue', 'upstroke')):
+            i = np.flatnonzero(mask)
+            if i.size > 2:   # an arrow where the stroke is fastest, in the direction of motion
+                k = i[np.argmax(np.abs(ex['q1_dot'][i]))]
+                d = (yz[k + 1] - yz[k]) / max(1e-12, float(np.hypot(*(yz[k + 1] - yz[k]))))
+                ax.annotate('', xy=yz[k] + 25 * d, xytext=yz[k],
+                            arrowprops=dict(arrowstyle='-|>', color=colour, lw=1.5))
+            ax.plot([], [], color=colour, label=name)
+        ax.plot(0, 0, 'k+', ms=8)
+        ax.autoscale()
+        ax.set_aspect('equal')
+        ax.set_xlabel('y [mm]')
+        ax.set_ylabel('z [mm]')
+        ax.set_title(f"{ex['frequency_hz']:g} Hz: tip over {exposure_s:g} s, "
+                     f"fold (range of q2) {ex['fold_deg']:.1f} deg", fontsize=9)
+        ax.legend(fontsize=8, loc='lower left')
+        ax.grid(alpha=0.2)
+    fig.suptitle('Long exposure of the hand tip (cf. the paper\'s Fig. 8), y-z plane',
+                 fontsize=10)
+    fig.tight_layout()
+    path = os.path.join(out_dir, 'long_exposure.png')
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def write_figures(run: dict[str, Any], out_dir: str) -> list[str]:
@@ -150,7 +252,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument('--dt', type=float, default=DEFAULT_DT_S, help='RK4 step [s]')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override a parameter file entry (YAML value), repeatable')
+    ap.add_argument('--exposure-freqs', default=','.join(f'{f:g}' for f in EXPOSURE_FREQS_HZ),
+                    help='frequencies of the long exposure (Fig. 8) [Hz]; empty: none')
+    ap.add_argument('--exposure-s', type=float, default=10.0,
+                    help='length of the long exposure [s]')
     args = ap.parse_args(argv)
+    try:
+        exposure_freqs = [float(x) for x in args.exposure_freqs.split(',') if x.strip()]
+    except ValueError:
+        ap.error(f'--exposure-freqs {args.exposure_freqs!r}: expected comma-separated numbers')
+    if any(not (math.isfinite(f) and f > 0) for f in exposure_freqs):
+        ap.error(f'--exposure-freqs {args.exposure_freqs!r}: frequencies must be > 0')
+    if not (args.exposure_s > 0 and math.isfinite(args.exposure_s)):
+        ap.error(f'--exposure-s {args.exposure_s!r} must be > 0')
     import yaml
     overrides = {}
     for item in args.set:
@@ -166,6 +280,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'batwing-sim-report: {exc}', file=sys.stderr)
         return 2
     paths = write_figures(run, args.out)
+    if exposure_freqs:
+        ex = long_exposure(run['params'], exposure_freqs, args.exposure_s)
+        paths.append(write_long_exposure(ex, args.out, args.exposure_s))
+        run['figures']['long_exposure_fold_deg'] = {f'{e["frequency_hz"]:g}': e['fold_deg']
+                                                    for e in ex}
     fig = dict(run['figures'])
     fig['parameters_si'] = as_dict(run['params'])
     with open(os.path.join(args.out, 'report.json'), 'w', encoding='utf-8') as fh:
