@@ -37,6 +37,8 @@ setup(
             'sim_node = batwing_sim.node:main',
             'batwing-sim-report = batwing_sim.report:main',
             'batwing-sim-sweep = batwing_sim.sweep:main',
+            'batwing-sim-efficiency = batwing_sim.efficiency:main',
+            'batwing-explore = batwing_sim.explore:main',
         ],
     },
 )
