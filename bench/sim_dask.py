@@ -1,0 +1,108 @@
+"""Wings on dask: wing-seconds per wall second in one process against 2 local workers.
+
+The wings of an efficiency study (Table I, frequencies spread over 1-6 Hz, 200 RK4 steps per
+cycle, 20 settling cycles and one measured; :mod:`batwing_sim.distributed`) evaluated
+
+* in this process, batch after batch (``Evaluator(workers=0)``: the baseline), and
+* on a LocalCluster of ``--workers`` processes (one thread each), after one warm-up task per
+  worker (numba loads its cache in each process),
+
+both through the same Evaluator (results streamed to a JSON-lines file). Then the per-task
+overhead: ``--tiny`` tasks of one wing with almost no integration through the cluster, wall time
+per task times the workers (what a task costs beyond its wings), against the kernel time per
+wing measured in-process; and the task size that keeps the overhead under 5 %. Prints one JSON
+object as its last line. On a loaded machine (see load_average_1min) the figures are noisy.
+
+    source scripts/env.sh && python bench/sim_dask.py [--wings 512 --workers 2 --batch 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+import time
+
+import numpy as np
+
+from batwing_sim import distributed, fast
+from batwing_sim.params import load_params
+from batwing_sim.twin import static_equilibrium
+
+
+def study(n: int, steps: int, settle: int, tag: str) -> tuple[list[distributed.Wing], float]:
+    p = load_params()
+    u0 = static_equilibrium(p, p.q1_mean_rad - p.amplitude_rad)
+    freqs = np.linspace(1.0, 6.0, n)
+    wings = [distributed.wing(p, float(f), f'{tag}|{i}', u0, steps=steps, settle_cycles=settle)
+             for i, f in enumerate(freqs)]
+    return wings, float(np.sum((settle + 1) / freqs))
+
+
+def timed(ev: distributed.Evaluator, wings: list[distributed.Wing]) -> float:
+    t0 = time.perf_counter()
+    ev.run(wings)
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument('--wings', type=int, default=512)
+    ap.add_argument('--workers', type=int, default=2)
+    ap.add_argument('--batch', type=int, default=distributed.DEFAULT_BATCH)
+    ap.add_argument('--steps', type=int, default=200)
+    ap.add_argument('--settle', type=int, default=20)
+    ap.add_argument('--tiny', type=int, default=200, help='tiny tasks for the overhead')
+    args = ap.parse_args()
+    fast.warm_up_batch()
+    tmp = tempfile.mkdtemp(prefix='sim_dask_')
+    wings, wing_s = study(args.wings, args.steps, args.settle, 'one')
+    with distributed.Evaluator(os.path.join(tmp, 'one.jsonl'), workers=0,
+                               batch_size=args.batch, progress=False, log=lambda m: None) as ev:
+        t_one = timed(ev, wings)
+    t0 = time.perf_counter()
+    distributed.evaluate_batch(wings[:args.batch])
+    kernel_per_wing = (time.perf_counter() - t0) / min(args.batch, len(wings))
+
+    wings2, _ = study(args.wings, args.steps, args.settle, 'two')
+    warm = [distributed.Wing(**{**w.__dict__, 'label': f'warm{i}', 'settle_cycles': 0,
+                                'steps': 8}) for i, w in enumerate(wings[:args.workers])]
+    tiny = [distributed.Wing(**{**w.__dict__, 'label': f'tiny{i}', 'settle_cycles': 0,
+                                'steps': 8}) for i, w in enumerate(wings[:1] * args.tiny)]
+    with distributed.Evaluator(os.path.join(tmp, 'two.jsonl'), workers=args.workers,
+                               batch_size=1, progress=False, log=lambda m: None) as ev:
+        ev.run(warm)
+        ev.batch_size = args.batch
+        t_two = timed(ev, wings2)
+        ev.batch_size = 1
+        t_tiny = timed(ev, tiny)
+        dashboard = ev.dashboard_link
+    rate_one = wing_s / t_one
+    rate_two = wing_s / t_two
+    overhead = t_tiny / args.tiny * args.workers          # s of a worker per task, beyond work
+    per_task_5pct = math.ceil(overhead / (0.05 * kernel_per_wing))
+    out = {
+        'bench': 'sim_dask', 'wings': args.wings, 'steps_per_cycle': args.steps,
+        'settle_cycles': args.settle, 'batch_wings_per_task': args.batch,
+        'workers': args.workers, 'cpus': len(os.sched_getaffinity(0)),
+        'wing_s_simulated': round(wing_s, 1),
+        'wing_s_per_wall_s_one_process': round(rate_one, 1),
+        'wing_s_per_wall_s_local_workers': round(rate_two, 1),
+        'scaling': round(rate_two / rate_one, 3),
+        'scaling_efficiency': round(rate_two / rate_one / args.workers, 3),
+        'target_scaling': 1.7, 'meets_target': bool(rate_two / rate_one >= 1.7),
+        'kernel_s_per_wing': round(kernel_per_wing, 6),
+        'task_overhead_s': round(overhead, 6),
+        'overhead_share_at_batch': round(overhead / (overhead + args.batch * kernel_per_wing), 4),
+        'wings_per_task_for_overhead_below_5pct': per_task_5pct,
+        'dashboard': dashboard,
+        'load_average_1min': os.getloadavg()[0],
+        'noisy': os.getloadavg()[0] > 0.5 * len(os.sched_getaffinity(0)),
+    }
+    print(json.dumps(out))
+
+
+if __name__ == '__main__':
+    main()
