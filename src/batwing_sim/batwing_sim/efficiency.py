@@ -11,6 +11,8 @@ started at rest at the bottom of the stroke, ``--settle`` cycles, then one measu
   ``upstroke_normal_impulse_n_s`` the same of the wing-normal force f_nw;
 * ``mean_lift_n``: the time average of the vertical aerodynamic force f_aero,z;
 * ``fold_deg``: the range of q2 over the cycle;
+* ``valid``: settled (repeats to < 1e-3 rad), finite, and the span never below half its largest
+  (a collapsing wing leaves the small-sweep model of eq. 6-8); savings need valid rows;
 * ``upstroke_saving`` = 1 - E_variant / E_held_extended (upstroke work), ``cycle_saving`` the same
   for the cycle.
 
@@ -40,6 +42,9 @@ from batwing_sim.twin import static_equilibrium
 
 #: the saving above which folding is said to pay (the issue's 5 %)
 SAVING_THRESHOLD = 0.05
+#: a wing counts only if its span stays above this fraction of its largest: eq. 6-8 divide by
+#: b and take the sweep Lambda ~ chord offset / (b/2) as small, which a collapsing wing breaks
+MIN_SPAN_FRACTION = 0.5
 
 VARIANTS = {
     'folding': 'the wing as modelled (Table I as read in MODEL.md), free to fold',
@@ -96,7 +101,7 @@ def figures(res: dict[str, Any]) -> dict[str, Any]:
         'span_min_m': res['span_min_m'], 'span_max_m': res['span_max_m'],
         'peak_shoulder_torque_n_m': res['peak_shoulder_torque_n_m'],
         'periodic_residual_rad': res['periodic_residual_rad'],
-        'valid': bool(res['finite'] and res['span_min_m'] > 0.0
+        'valid': bool(res['finite'] and res['span_min_m'] >= MIN_SPAN_FRACTION * res['span_max_m']
                       and res['periodic_residual_rad'] < 1e-3),
     }
 
@@ -171,6 +176,10 @@ def conclusion(freqs: Sequence[float], by_f: dict[str, Any], thr: dict[str, Any]
     parts = [f'Folding saves more than {thr_pct} of the upstroke work from {t:g} Hz up '
              f'({pct(sav(t, "folding"))} at {t:g} Hz, {pct(sav(f_hi, "folding"))} at '
              f'{f_hi:g} Hz).']
+    invalid = [f for f in freqs if sav(f, 'folding') is None]
+    if invalid:
+        parts.append('No saving at ' + ', '.join(f'{f:g}' for f in invalid) + ' Hz (the wing '
+                     'does not settle, or its span falls below half its largest).')
     low = [f for f in freqs if f < t and sav(f, 'folding') is not None
            and sav(f, 'folding') > SAVING_THRESHOLD]
     only_high = not low
@@ -211,22 +220,25 @@ def write_plot(data: dict[str, Any], out_dir: str) -> str:
     f = data['frequencies_hz']
     by = data['by_frequency']
     fig, axs = plt.subplots(2, 2, figsize=(11, 7.5))
-    for v in data['variants']:
+    for i, v in enumerate(data['variants']):
         rows = [by[f'{x:g}'][v] for x in f]
+        c = f'C{list(VARIANTS).index(v) if v in VARIANTS else i}'
         style = '--' if v == 'held_extended' else '-'
-        axs[0, 0].plot(f, [1e3 * r['upstroke_work_j'] for r in rows], 'o' + style, ms=3,
-                       label=v)
+        ok = np.array([r['valid'] for r in rows])
+        fx = np.array(f, float)
+        for ax, key, scale in ((axs[0, 0], 'upstroke_work_j', 1e3), (axs[1, 0], 'fold_deg', 1.0),
+                               (axs[1, 1], 'mean_lift_n', 1e3)):
+            y = np.array([scale * r[key] for r in rows])
+            ax.plot(fx, np.where(ok, y, np.nan), 'o' + style, ms=3, color=c, label=v)
+            if (~ok).any():
+                ax.plot(fx[~ok], y[~ok], 'x', color=c, ms=5)
         if v != 'held_extended':
-            axs[0, 1].plot(f, [np.nan if r['upstroke_saving'] is None else
-                               100 * r['upstroke_saving'] for r in rows], 'o-', ms=3,
-                           label=f'{v}, upstroke')
-            axs[0, 1].plot(f, [np.nan if r['cycle_saving'] is None else
-                               100 * r['cycle_saving'] for r in rows], ':', color=axs[0, 1]
-                           .lines[-1].get_color(), label=f'{v}, cycle')
-        axs[1, 0].plot(f, [r['fold_deg'] for r in rows], 'o' + style, ms=3, label=v)
-        axs[1, 1].plot(f, [1e3 * r['mean_lift_n'] for r in rows], 'o' + style, ms=3, label=v)
+            for key, ls, name in (('upstroke_saving', 'o-', 'upstroke'),
+                                  ('cycle_saving', ':', 'cycle')):
+                axs[0, 1].plot(f, [np.nan if r[key] is None else 100 * r[key] for r in rows],
+                               ls, ms=3, color=c, label=f'{v}, {name}')
     axs[0, 1].axhline(100 * data['saving_threshold'], color='k', lw=0.8, ls='--')
-    labels = [('upstroke positive work of the shoulder [mJ]', 'upstroke work'),
+    labels = [('upstroke positive work of the shoulder [mJ]', 'upstroke work (x: not valid)'),
               ('saving vs held extended [%]', '1 - E / E_held_extended'),
               ('fold: range of q2 [deg]', 'fold'),
               ('mean vertical aerodynamic force [mN]', 'mean lift (time average)')]
