@@ -34,6 +34,9 @@ import numpy as np
 from batwing_sim import fast
 from batwing_sim.params import WingParams
 
+#: part of every wing's key: bump it when the kernels' results change, so that an old results
+#: file is never read as the new code's
+RESULTS_VERSION = 2
 #: default wings per task: ~10 ms of kernel time each, so a task is ~1 s (bench/sim_dask.py)
 DEFAULT_BATCH = 64
 
@@ -58,8 +61,8 @@ class Wing:
 
     @property
     def key(self) -> str:
-        blob = json.dumps([self.pv, self.amplitude_rad, self.omega_rad_s, self.q1_mean_rad,
-                           self.u0, self.ud0, self.beta, self.hold, self.steps,
+        blob = json.dumps([RESULTS_VERSION, self.pv, self.amplitude_rad, self.omega_rad_s,
+                           self.q1_mean_rad, self.u0, self.ud0, self.beta, self.hold, self.steps,
                            self.settle_cycles, self.record_cycles, self.keep_path])
         return f'{self.label}#{hashlib.sha1(blob.encode()).hexdigest()[:12]}'
 

@@ -97,6 +97,7 @@ def figures(res: dict[str, Any]) -> dict[str, Any]:
         'upstroke_drag_impulse_n_s': res['upstroke_drag_impulse_n_s'],
         'upstroke_normal_impulse_n_s': res['upstroke_normal_impulse_n_s'],
         'mean_lift_n': res['mean_lift_n'], 'mean_normal_force_n': res['mean_normal_force_n'],
+        'downstroke_lift_impulse_n_s': res['downstroke_lift_impulse_n_s'],
         'fold_deg': math.degrees(res['q2_max_rad'] - res['q2_min_rad']),
         'span_min_m': res['span_min_m'], 'span_max_m': res['span_max_m'],
         'peak_shoulder_torque_n_m': res['peak_shoulder_torque_n_m'],

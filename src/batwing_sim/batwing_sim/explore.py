@@ -13,9 +13,12 @@ passive folding mechanism in moderate and low flapping speed". A seeded multi-ob
 with two objectives at the ``--freqs`` (default 1.5 and 2.5 Hz), both maximised: the mean
 upstroke saving 1 - E_up / E_up,held (against the same design held at its largest span, see
 :mod:`batwing_sim.efficiency`) and the mean lift (time average of the vertical aerodynamic
-force). A design that does not settle on a periodic orbit, or folds through zero span, at any
-of the frequencies fails. Writes DIR/explore.json (every trial, the Pareto front, the chosen
-designs), DIR/pareto.png, DIR/best_tip_paths.png, DIR/best_fold_vs_frequency.png and
+force), subject to not losing lift: at every objective frequency the downstroke's vertical
+impulse (the stroke that makes the lift) is at least that of the base wing (Table I), an
+NSGA-II constraint (a wing folded for good saves work, but loses it). A design that does not
+settle on a periodic orbit, or whose span falls below half its largest, at any frequency
+fails. Writes DIR/explore.json (every trial, the Pareto front, the chosen designs),
+DIR/pareto.png, DIR/best_tip_paths.png, DIR/best_fold_vs_frequency.png and
 DIR/designs/<name>.yaml per chosen design, a complete parameter file for sim_node's
 ``params_file``. Results stream to DIR/results.jsonl; a re-run with the same seed asks the same
 designs and resumes from it.
@@ -45,6 +48,9 @@ SPACE = {
     'x_lt_fraction': (0.0, 1.0, False),
 }
 OBJECTIVES = ('upstroke_saving', 'mean_lift_n')
+#: "without losing lift": at every objective frequency the downstroke's vertical impulse (the
+#: stroke that makes the lift) must reach this fraction of Table I's wing's (the base design)
+MIN_DOWNSTROKE_LIFT = 1.0
 #: the parameter file keys a design sets (chord_weighting is not one: see design_yaml)
 YAML_KEYS = ('k_n_per_m', 'l0_m', 'x_lr_fraction', 'x_lt_fraction')
 
@@ -67,9 +73,11 @@ def design_wings(p: WingParams, beta: float, freqs: Sequence[float], steps: int,
     return out
 
 
-def score(wings: list[distributed.Wing], results: dict[str, Any]) -> dict[str, Any] | None:
-    """Objectives of one design (None: failed at some frequency)."""
-    sav, lift, fold = [], [], []
+def score(wings: list[distributed.Wing], results: dict[str, Any],
+          floor: Sequence[float] | None = None) -> dict[str, Any] | None:
+    """Objectives of one design (None: failed at some frequency); ``floor``: the base design's
+    downstroke lift impulse per frequency (the constraint's reference)."""
+    sav, lift, fold, down = [], [], [], []
     for fold_w, held_w in zip(wings[0::2], wings[1::2]):
         a = efficiency.figures(results[fold_w.key])
         r = efficiency.figures(results[held_w.key])
@@ -78,15 +86,24 @@ def score(wings: list[distributed.Wing], results: dict[str, Any]) -> dict[str, A
         sav.append(1.0 - a['upstroke_work_j'] / r['upstroke_work_j'])
         lift.append(a['mean_lift_n'])
         fold.append(a['fold_deg'])
+        down.append(a['downstroke_lift_impulse_n_s'])
+    kept = None if floor is None else float(min(d / f for d, f in zip(down, floor)))
     return {'upstroke_saving': float(np.mean(sav)), 'mean_lift_n': float(np.mean(lift)),
+            'downstroke_lift_kept': kept,
+            'feasible': True if kept is None else bool(kept >= MIN_DOWNSTROKE_LIFT),
             'upstroke_saving_per_frequency': sav, 'mean_lift_per_frequency_n': lift,
-            'fold_deg_per_frequency': fold}
+            'fold_deg_per_frequency': fold, 'downstroke_lift_impulse_per_frequency_n_s': down}
 
 
 def search(base_path: str | None, evaluator: distributed.Evaluator, freqs: Sequence[float],
            population: int, generations: int, seed: int, steps: int, settle: int,
-           uniform: bool = False) -> list[dict[str, Any]]:
-    """Run NSGA-II; every trial as {number, design, state, objectives...}."""
+           floor: Sequence[float], uniform: bool = False,
+           start: dict[str, float] | None = None) -> list[dict[str, Any]]:
+    """Run NSGA-II; every trial as {number, design, state, objectives...}.
+
+    ``start``: a design enqueued as the first trial (the base wing), so that the front holds at
+    least one design meeting the lift constraint.
+    """
     import optuna
     from optuna.distributions import FloatDistribution
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -94,6 +111,8 @@ def search(base_path: str | None, evaluator: distributed.Evaluator, freqs: Seque
     study = optuna.create_study(directions=['maximize', 'maximize'], sampler=sampler)
     dists = {k: FloatDistribution(lo, hi, log=log) for k, (lo, hi, log) in SPACE.items()
              if not (uniform and k == 'chord_weighting')}
+    if start is not None:
+        study.enqueue_trial({k: v for k, v in start.items() if k in dists})
     trials = []
     for g in range(generations):
         asked = [study.ask(dists) for _ in range(population)]
@@ -110,10 +129,12 @@ def search(base_path: str | None, evaluator: distributed.Evaluator, freqs: Seque
         results = evaluator.run([w for _, _, ws in batch if ws for w in ws],
                                 desc=f'generation {g + 1}/{generations}')
         for t, design, ws in batch:
-            s = score(ws, results) if ws else None
+            s = score(ws, results, floor) if ws else None
             if s is None:
                 study.tell(t, state=optuna.trial.TrialState.FAIL)
             else:
+                t.set_constraint('downstroke_lift',
+                                 MIN_DOWNSTROKE_LIFT - s['downstroke_lift_kept'])
                 study.tell(t, [s['upstroke_saving'], s['mean_lift_n']])
             trials.append({'number': t.number, 'generation': g, 'design': design,
                            'state': 'fail' if s is None else 'complete', **(s or {})})
@@ -169,7 +190,8 @@ def tip_path(p: WingParams, f: float, res: dict[str, Any], steps: int,
 
 def follow_up(base_path: str | None, chosen: list[dict[str, Any]],
               evaluator: distributed.Evaluator, freqs: Sequence[float],
-              sweep_freqs: Sequence[float], steps: int, settle: int) -> list[dict[str, Any]]:
+              sweep_freqs: Sequence[float], steps: int, settle: int,
+              floor: Sequence[float]) -> list[dict[str, Any]]:
     """Tip paths at the objective frequencies, fold against frequency, and the uniform twin."""
     jobs = []
     for i, t in enumerate(chosen):
@@ -189,7 +211,7 @@ def follow_up(base_path: str | None, chosen: list[dict[str, Any]],
                     'fold_vs_frequency': {
                         'frequency_hz': list(sweep_freqs),
                         'fold_deg': [r['fold_deg'] if r['valid'] else None for r in fold]},
-                    'with_uniform_stiffness': score(uniform, results)})
+                    'with_uniform_stiffness': score(uniform, results, floor)})
     return out
 
 
@@ -267,19 +289,25 @@ def explore(base_path: str | None, evaluator: distributed.Evaluator, freqs: Sequ
             sweep_freqs: Sequence[float] = tuple(np.round(np.linspace(0.5, 6, 12), 6))
             ) -> dict[str, Any]:
     """explore.json's content (see the module docstring)."""
-    trials = search(base_path, evaluator, freqs, population, generations, seed, steps, settle,
-                    uniform)
-    p0 = load_params(base_path)
-    t1_design = {'k_n_per_m': p0.k_n_per_m, 'l0_m': p0.l0_m, 'chord_weighting': 0.0,
-                 'x_lr_fraction': p0.x_lr_m / p0.c_r_m, 'x_lt_fraction': p0.x_lt_m / p0.c_t_m}
+    raw = load_raw(base_path)
+    t1_design = {'k_n_per_m': float(raw['k_n_per_m']), 'l0_m': float(raw['l0_m']),
+                 'chord_weighting': 0.0, 'x_lr_fraction': float(raw['x_lr_fraction']),
+                 'x_lt_fraction': float(raw['x_lt_fraction'])}
+    p0 = design_params(base_path, t1_design)     # the same numbers as a trial's
     t1_wings = design_wings(p0, 0.0, freqs, steps, settle, 'table1')
     t1_sweep = design_wings(p0, 0.0, sweep_freqs, steps, settle, 'table1|sweep')
     res = evaluator.run(t1_wings + t1_sweep, desc='Table I')
     table1 = score(t1_wings, res)
+    if table1 is None:
+        raise RuntimeError('the base design does not settle at the objective frequencies '
+                           f'{list(freqs)}: no lift reference')
+    floor = table1['downstroke_lift_impulse_per_frequency_n_s']
+    trials = search(base_path, evaluator, freqs, population, generations, seed, steps, settle,
+                    floor, uniform, t1_design)
     t1_fold = [efficiency.figures(res[w.key]) for w in t1_sweep[0::2]]
-    front = [t for t in trials if t['pareto'] and t['state'] == 'complete']
+    front = [t for t in trials if t['pareto'] and t['state'] == 'complete' and t['feasible']]
     best = follow_up(base_path, choose(front, n_best), evaluator, freqs, sweep_freqs, steps,
-                     settle)
+                     settle, floor)
     for i, b in enumerate(best):
         b['name'] = f'design_{i + 1}_trial_{b["number"]}'
     return {
@@ -292,6 +320,7 @@ def explore(base_path: str | None, evaluator: distributed.Evaluator, freqs: Sequ
         'table1_fold_vs_frequency': {'frequency_hz': list(sweep_freqs),
                                      'fold_deg': [r['fold_deg'] if r['valid'] else None
                                                   for r in t1_fold]},
+        'min_downstroke_lift_kept': MIN_DOWNSTROKE_LIFT,
         'trials': trials, 'pareto_front': [t['number'] for t in front], 'best': best,
     }
 

@@ -323,7 +323,8 @@ def orbit_batch(Pm, A, w, qm, u0, ud0, beta, hold, steps, n_settle, n_record):
 #: columns of :func:`cycle_metrics`
 METRICS = ('upstroke_work_j', 'cycle_work_j', 'cycle_net_work_j', 'upstroke_drag_impulse_n_s',
            'upstroke_normal_impulse_n_s', 'mean_lift_n', 'mean_normal_force_n',
-           'peak_shoulder_torque_n_m', 'q2_min_rad', 'q2_max_rad', 'span_min_m', 'span_max_m')
+           'peak_shoulder_torque_n_m', 'q2_min_rad', 'q2_max_rad', 'span_min_m', 'span_max_m',
+           'downstroke_lift_impulse_n_s')
 
 
 @_jit()
@@ -352,9 +353,10 @@ def cycle_metrics(Pm, A, w, qm, us, uds, beta, hold, steps, t_first):
     with both ends evaluated on the side of the stroke the interval lies in (the normal force
     jumps with sign(q1_dot) at the reversals). Upstroke: q1_dot > 0. Works are the positive
     part of lambda_1 q1_dot (the power the gearbox delivers); cycle_net_work_j is its integral.
+    downstroke_lift_impulse_n_s: the integral of f_aero,z over the downstroke.
     """
     n = Pm.shape[0]
-    out = np.zeros((n, 12))
+    out = np.zeros((n, 13))
     path = np.empty((3, 3))
     m = us.shape[1]
     for j in range(n):
@@ -362,7 +364,7 @@ def cycle_metrics(Pm, A, w, qm, us, uds, beta, hold, steps, t_first):
         period = 2.0 * math.pi / w[j]
         h = period / steps
         t0 = t_first * period
-        up_w = cyc_w = net_w = up_d = up_n = fz = fn = peak = 0.0
+        up_w = cyc_w = net_w = up_d = up_n = fz = fn = peak = down_z = 0.0
         for i in range(steps):
             k = m - steps - 1 + i
             ta, tb = t0 + i * h, t0 + (i + 1) * h
@@ -381,6 +383,8 @@ def cycle_metrics(Pm, A, w, qm, us, uds, beta, hold, steps, t_first):
                 up_w += pos
                 up_d += 0.5 * h * (da + db)
                 up_n += 0.5 * h * (na + nb)
+            else:
+                down_z += 0.5 * h * (za + zb)
         last = us[j, m - steps - 1:]
         r = np.empty(4)
         span_min = 1e300
@@ -403,6 +407,7 @@ def cycle_metrics(Pm, A, w, qm, us, uds, beta, hold, steps, t_first):
         out[j, 9] = r[1]
         out[j, 10] = span_min
         out[j, 11] = span_max
+        out[j, 12] = down_z
     return out
 
 

@@ -8,7 +8,7 @@ import pytest
 from batwing_sim import distributed, explore
 from batwing_sim.params import load_params
 
-SMALL = dict(population=4, generations=2, seed=3, steps=60, settle=4, n_best=2,
+SMALL = dict(population=6, generations=2, seed=3, steps=60, settle=25, n_best=2,
              sweep_freqs=(2.0, 4.0))
 
 
@@ -25,17 +25,20 @@ def single(tmp_path_factory):
 
 def test_search_is_seeded_and_complete(single, tmp_path):
     trials = single['trials']
-    assert len(trials) == 8 and {t['generation'] for t in trials} == {0, 1}
+    assert len(trials) == 12 and {t['generation'] for t in trials} == {0, 1}
     for t in trials:
         for k, (lo, hi, _) in explore.SPACE.items():
             assert lo <= t['design'][k] <= hi
     done = [t for t in trials if t['state'] == 'complete']
-    assert done and single['pareto_front']
-    # no design on the front is dominated by another completed design
+    feasible = [t for t in done if t['feasible']]
+    assert feasible and single['pareto_front']
+    for t in done:
+        assert t['feasible'] == (t['downstroke_lift_kept'] >= explore.MIN_DOWNSTROKE_LIFT)
+    # the front: feasible designs that no other feasible design dominates
     for n in single['pareto_front']:
-        a = next(t for t in done if t['number'] == n)
+        a = next(t for t in feasible if t['number'] == n)
         assert not any(b['upstroke_saving'] > a['upstroke_saving']
-                       and b['mean_lift_n'] > a['mean_lift_n'] for b in done)
+                       and b['mean_lift_n'] > a['mean_lift_n'] for b in feasible)
     again, _ = _explore(tmp_path, 'again', 0)
     assert again == single
 
