@@ -221,11 +221,16 @@ def write_plots(data: dict[str, Any], out_dir: str) -> list[str]:
     import matplotlib.pyplot as plt
 
     paths = []
-    ok = [t for t in data['trials'] if t['state'] == 'complete']
+    done = [t for t in data['trials'] if t['state'] == 'complete']
+    ok = [t for t in done if t['feasible']]
+    bad = [t for t in done if not t['feasible']]
     front = sorted([t for t in ok if t['pareto']], key=lambda t: t['upstroke_saving'])
     fig, ax = plt.subplots(figsize=(7, 5))
+    ax.scatter([100 * t['upstroke_saving'] for t in bad], [1e3 * t['mean_lift_n'] for t in bad],
+               s=8, marker='x', color='0.7', label='loses downstroke lift (infeasible)')
     ax.scatter([100 * t['upstroke_saving'] for t in ok], [1e3 * t['mean_lift_n'] for t in ok],
-               s=10, c=[t['generation'] for t in ok], cmap='viridis', label='designs')
+               s=10, c=[t['generation'] for t in ok], cmap='viridis',
+               label='feasible designs (colour: generation)')
     ax.plot([100 * t['upstroke_saving'] for t in front], [1e3 * t['mean_lift_n'] for t in front],
             'r.-', label='Pareto front')
     base = data['table1']
@@ -234,6 +239,19 @@ def write_plots(data: dict[str, Any], out_dir: str) -> list[str]:
                 label='Table I')
     for b in data['best']:
         ax.annotate(b['name'], (100 * b['upstroke_saving'], 1e3 * b['mean_lift_n']), fontsize=7)
+    if ok:   # frame the feasible designs; say how many infeasible ones lie outside
+        xs = [100 * t['upstroke_saving'] for t in ok] + [100 * base['upstroke_saving']]
+        ys = [1e3 * t['mean_lift_n'] for t in ok] + [1e3 * base['mean_lift_n']]
+        mx = 0.15 * (max(xs) - min(xs)) + 1e-3
+        my = 0.15 * (max(ys) - min(ys)) + 1e-3
+        ax.set_xlim(min(xs) - mx, max(xs) + mx)
+        ax.set_ylim(min(ys) - my, max(ys) + my)
+        x0, x1, y0, y1 = min(xs) - mx, max(xs) + mx, min(ys) - my, max(ys) + my
+        out = sum(1 for t in bad if not (x0 <= 100 * t['upstroke_saving'] <= x1
+                                         and y0 <= 1e3 * t['mean_lift_n'] <= y1))
+        if out:
+            ax.text(0.02, 0.02, f'{out} infeasible designs outside the frame',
+                    transform=ax.transAxes, fontsize=7)
     fr = ', '.join(f'{f:g}' for f in data['frequencies_hz'])
     ax.set_xlabel(f'mean upstroke saving vs held extended at {fr} Hz [%]')
     ax.set_ylabel(f'mean lift at {fr} Hz [mN]')
