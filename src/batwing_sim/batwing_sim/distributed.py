@@ -143,6 +143,7 @@ class Evaluator:
         self.cluster = None
         self.dashboard_link: str | None = None
         self.tasks_run = 0
+        self._done: dict[str, dict[str, Any]] | None = None   # the file's results, read once
 
     def __enter__(self) -> Evaluator:
         d = os.path.dirname(os.path.abspath(self.results_path))
@@ -174,7 +175,9 @@ class Evaluator:
     def run(self, wings: Iterable[Wing], desc: str = 'wings') -> dict[str, dict[str, Any]]:
         """Results of every wing, keyed by :attr:`Wing.key` (those in the file are reused)."""
         wings = list(wings)
-        done = read_results(self.results_path)
+        if self._done is None:
+            self._done = read_results(self.results_path)
+        done = self._done
         seen: set[str] = set()
         todo = []
         for w in wings:

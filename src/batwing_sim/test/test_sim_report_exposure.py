@@ -42,3 +42,22 @@ def test_report_cli_writes_the_long_exposure(tmp_path):
     fig = json.loads((tmp_path / 'report.json').read_text())
     assert set(fig['long_exposure_fold_deg']) == {'2', '5'}
     assert (tmp_path / 'long_exposure.png').stat().st_size > 5000
+
+
+def test_the_tip_is_further_out_on_the_upstroke_over_most_of_the_stroke():
+    """MODEL.md's description of the 8 (upstroke = q1_dot > 0): further out on the upstroke
+    (+6 mm at q1 = 0, +8 mm at 30 deg), on the downstroke only near the bottom."""
+    run = report.simulate()
+    one = run['t'] <= run['period'] + 1e-12
+    q1 = np.degrees(run['q'][one, 0])
+    up = run['qd'][one, 0] > 0
+    r = 1e3 * np.hypot(run['tip'][one, 1], run['tip'][one, 2])
+
+    def branch(mask, at):
+        o = np.argsort(q1[mask])
+        return np.interp(at, q1[mask][o], r[mask][o])
+
+    at = np.array([-55.0, 0.0, 30.0])
+    d = branch(up, at) - branch(~up, at)
+    assert d[0] < -0.2                       # near the bottom: the downstroke is further out
+    assert 5.0 < d[1] < 7.5 and 7.0 < d[2] < 9.0
