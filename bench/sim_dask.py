@@ -7,13 +7,14 @@ cycle, 20 settling cycles and one measured; :mod:`batwing_sim.distributed`) eval
 * on a LocalCluster of ``--workers`` processes (one thread each), after one warm-up task per
   worker (numba loads its cache in each process),
 
-both through the same Evaluator (results streamed to a JSON-lines file). Then the per-task
+both through the same Evaluator (results streamed to a JSON-lines file), ``--repeat`` times
+interleaved on fresh wings, the best of each taken. Then the per-task
 overhead: ``--tiny`` tasks of one wing with almost no integration through the cluster, wall time
 per task times the workers (what a task costs beyond its wings), against the kernel time per
 wing measured in-process; and the task size that keeps the overhead under 5 %. Prints one JSON
 object as its last line. On a loaded machine (see load_average_1min) the figures are noisy.
 
-    source scripts/env.sh && python bench/sim_dask.py [--wings 512 --workers 2 --batch 64]
+    source scripts/env.sh && python bench/sim_dask.py [--wings 2048 --batch 64 --repeat 3]
 """
 
 from __future__ import annotations
@@ -49,36 +50,45 @@ def timed(ev: distributed.Evaluator, wings: list[distributed.Wing]) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument('--wings', type=int, default=512)
+    ap.add_argument('--wings', type=int, default=2048)
     ap.add_argument('--workers', type=int, default=2)
     ap.add_argument('--batch', type=int, default=distributed.DEFAULT_BATCH)
     ap.add_argument('--steps', type=int, default=200)
     ap.add_argument('--settle', type=int, default=20)
     ap.add_argument('--tiny', type=int, default=200, help='tiny tasks for the overhead')
+    ap.add_argument('--repeat', type=int, default=3, help='interleaved repeats (best taken)')
     args = ap.parse_args()
     fast.warm_up_batch()
     tmp = tempfile.mkdtemp(prefix='sim_dask_')
-    wings, wing_s = study(args.wings, args.steps, args.settle, 'one')
-    with distributed.Evaluator(os.path.join(tmp, 'one.jsonl'), workers=0,
-                               batch_size=args.batch, progress=False, log=lambda m: None) as ev:
-        t_one = timed(ev, wings)
-    t0 = time.perf_counter()
-    distributed.evaluate_batch(wings[:args.batch])
-    kernel_per_wing = (time.perf_counter() - t0) / min(args.batch, len(wings))
-
-    wings2, _ = study(args.wings, args.steps, args.settle, 'two')
+    wings, wing_s = study(args.wings, args.steps, args.settle, 'kernel')
+    kernel = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        distributed.evaluate_batch(wings[:args.batch])
+        kernel.append((time.perf_counter() - t0) / min(args.batch, len(wings)))
+    kernel_per_wing = min(kernel)
     warm = [distributed.Wing(**{**w.__dict__, 'label': f'warm{i}', 'settle_cycles': 0,
                                 'steps': 8}) for i, w in enumerate(wings[:args.workers])]
     tiny = [distributed.Wing(**{**w.__dict__, 'label': f'tiny{i}', 'settle_cycles': 0,
                                 'steps': 8}) for i, w in enumerate(wings[:1] * args.tiny)]
+    one_s, two_s = [], []
     with distributed.Evaluator(os.path.join(tmp, 'two.jsonl'), workers=args.workers,
-                               batch_size=1, progress=False, log=lambda m: None) as ev:
-        ev.run(warm)
-        ev.batch_size = args.batch
-        t_two = timed(ev, wings2)
-        ev.batch_size = 1
-        t_tiny = timed(ev, tiny)
-        dashboard = ev.dashboard_link
+                               batch_size=1, progress=False, log=lambda m: None) as cl:
+        cl.run(warm)
+        cl.batch_size = args.batch
+        # interleaved, fresh wings each time (new labels: nothing is read back), best of
+        # --repeat for each: the machine's other load moves both alike
+        for r in range(args.repeat):
+            with distributed.Evaluator(os.path.join(tmp, f'one{r}.jsonl'), workers=0,
+                                       batch_size=args.batch, progress=False,
+                                       log=lambda m: None) as ev:
+                one_s.append(timed(ev, study(args.wings, args.steps, args.settle,
+                                             f'one{r}')[0]))
+            two_s.append(timed(cl, study(args.wings, args.steps, args.settle, f'two{r}')[0]))
+        cl.batch_size = 1
+        t_tiny = timed(cl, tiny)
+        dashboard = cl.dashboard_link
+    t_one, t_two = min(one_s), min(two_s)
     rate_one = wing_s / t_one
     rate_two = wing_s / t_two
     overhead = t_tiny / args.tiny * args.workers          # s of a worker per task, beyond work
@@ -91,6 +101,8 @@ def main() -> None:
         'wing_s_per_wall_s_one_process': round(rate_one, 1),
         'wing_s_per_wall_s_local_workers': round(rate_two, 1),
         'scaling': round(rate_two / rate_one, 3),
+        'wall_s_one_process_runs': [round(x, 2) for x in one_s],
+        'wall_s_local_workers_runs': [round(x, 2) for x in two_s],
         'scaling_efficiency': round(rate_two / rate_one / args.workers, 3),
         'target_scaling': 1.7, 'meets_target': bool(rate_two / rate_one >= 1.7),
         'kernel_s_per_wing': round(kernel_per_wing, 6),
