@@ -135,7 +135,7 @@ class Evaluator:
                  progress: bool = True, log: Callable[[str], None] | None = None) -> None:
         self.results_path = results_path
         self.scheduler = scheduler
-        self.workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        self.workers = _cores() if workers is None else int(workers)
         self.batch_size = batch_size
         self.progress = progress
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -206,6 +206,14 @@ class Evaluator:
                     store(fut.result())
         bar.close()
         return {w.key: done[w.key] for w in wings}
+
+
+def _cores() -> int:
+    """Cores this process may run on (one LocalCluster worker each)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return os.cpu_count() or 1
 
 
 def _end_with_newline(path: str) -> None:
