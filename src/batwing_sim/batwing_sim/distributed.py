@@ -37,7 +37,8 @@ from batwing_sim.params import WingParams
 #: part of every wing's key: bump it when the kernels' results change, so that an old results
 #: file is never read as the new code's
 RESULTS_VERSION = 2
-#: default wings per task: ~10 ms of kernel time each, so a task is ~1 s (bench/sim_dask.py)
+#: default wings per task: 4-11 ms of kernel time each (explore, efficiency defaults), so a task
+#: is 0.3-0.7 s, well above a task's overhead (bench/sim_dask.py)
 DEFAULT_BATCH = 64
 
 
