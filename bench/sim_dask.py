@@ -8,7 +8,9 @@ cycle, 20 settling cycles and one measured; :mod:`batwing_sim.distributed`) eval
   worker (numba loads its cache in each process),
 
 both through the same Evaluator (results streamed to a JSON-lines file), ``--repeat`` times
-interleaved on fresh wings, the best of each taken. Then the per-task
+interleaved on fresh wings, the best of each taken; beside the wall-time scaling, the CPU-time
+one (the one process's CPU seconds over the busiest worker's), which the machine's other load
+does not move. Then the per-task
 overhead: ``--tiny`` tasks of one wing with almost no integration through the cluster, wall time
 per task times the workers (what a task costs beyond its wings), against the kernel time per
 wing measured in-process; and the task size that keeps the overhead under 5 %. Prints one JSON
@@ -27,6 +29,7 @@ import tempfile
 import time
 
 import numpy as np
+import psutil
 
 from batwing_sim import distributed, fast
 from batwing_sim.params import load_params
@@ -71,20 +74,29 @@ def main() -> None:
                                 'steps': 8}) for i, w in enumerate(wings[:args.workers])]
     tiny = [distributed.Wing(**{**w.__dict__, 'label': f'tiny{i}', 'settle_cycles': 0,
                                 'steps': 8}) for i, w in enumerate(wings[:1] * args.tiny)]
-    one_s, two_s = [], []
+    one_s, two_s, one_cpu, two_cpu = [], [], [], []
     with distributed.Evaluator(os.path.join(tmp, 'two.jsonl'), workers=args.workers,
                                batch_size=1, progress=False, log=lambda m: None) as cl:
+        procs = [psutil.Process(pid) for pid in cl.client.run(os.getpid).values()]
+
+        def worker_cpu() -> list[float]:
+            return [sum(p.cpu_times()[:2]) for p in procs]
+
         cl.run(warm)
         cl.batch_size = args.batch
         # interleaved, fresh wings each time (new labels: nothing is read back), best of
         # --repeat for each: the machine's other load moves both alike
         for r in range(args.repeat):
+            c0 = time.process_time()
             with distributed.Evaluator(os.path.join(tmp, f'one{r}.jsonl'), workers=0,
                                        batch_size=args.batch, progress=False,
                                        log=lambda m: None) as ev:
                 one_s.append(timed(ev, study(args.wings, args.steps, args.settle,
                                              f'one{r}')[0]))
+            one_cpu.append(time.process_time() - c0)
+            c0 = worker_cpu()
             two_s.append(timed(cl, study(args.wings, args.steps, args.settle, f'two{r}')[0]))
+            two_cpu.append([b - a for a, b in zip(c0, worker_cpu())])
         cl.batch_size = 1
         t_tiny = timed(cl, tiny)
         dashboard = cl.dashboard_link
@@ -103,6 +115,11 @@ def main() -> None:
         'scaling': round(rate_two / rate_one, 3),
         'wall_s_one_process_runs': [round(x, 2) for x in one_s],
         'wall_s_local_workers_runs': [round(x, 2) for x in two_s],
+        # load-independent: the work's CPU time in one process against the busiest worker's
+        # (what the wall times would be on idle cores); equal worker shares = even balance
+        'cpu_s_one_process_runs': [round(x, 2) for x in one_cpu],
+        'cpu_s_per_worker_runs': [[round(x, 2) for x in c] for c in two_cpu],
+        'scaling_cpu_bound': round(min(one_cpu) / min(max(c) for c in two_cpu), 3),
         'scaling_efficiency': round(rate_two / rate_one / args.workers, 3),
         'target_scaling': 1.7, 'meets_target': bool(rate_two / rate_one >= 1.7),
         'kernel_s_per_wing': round(kernel_per_wing, 6),
