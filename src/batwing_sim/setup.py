@@ -38,6 +38,8 @@ setup(
             'wing_tf_node = batwing_sim.tf_node:main',
             'batwing-sim-report = batwing_sim.report:main',
             'batwing-sim-sweep = batwing_sim.sweep:main',
+            'batwing-sim-efficiency = batwing_sim.efficiency:main',
+            'batwing-explore = batwing_sim.explore:main',
         ],
     },
 )
