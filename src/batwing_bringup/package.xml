@@ -15,6 +15,7 @@
   <exec_depend>batwing_sim</exec_depend>
   <exec_depend>batwing_driver</exec_depend>
   <exec_depend>batwing_analysis</exec_depend>
+  <exec_depend>batwing_fit</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <!-- foxglove_node: the foxglove-sdk Python package (PyPI; pinned in requirements.txt) -->

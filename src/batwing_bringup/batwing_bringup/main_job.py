@@ -454,6 +454,23 @@ def _bag_and_report(run_dir: Path, args: argparse.Namespace, env: dict[str, str]
     doc.update(report=str(report), report_status=status, report_output=output)
     if status != 0:
         problems.append(f'batwing-analyze failed ({status})')
+    if args.twin_params is not None:
+        _twin_residuals(bag, args.twin_params, doc)
+
+
+def _twin_residuals(bag: Path, params: Path, doc: dict[str, Any]) -> None:
+    """--twin-params: the rig's currents against the nominal twin and the twin on the file."""
+    from batwing_fit.fit import compare_twins
+    from batwing_fit.record import FitInputError, read_rig_bag
+    try:
+        nominal, on_file = compare_twins(read_rig_bag(bag), str(params))
+    except (FitInputError, ValueError) as exc:
+        doc['notes'].append(f'rig-vs-twin residuals not computed: {exc}')
+        return
+    doc['twin_residual_rms_a'] = {'nominal': nominal, 'twin_params': on_file}
+    doc['notes'].append(f'rig vs twin current residual RMS (batwing_fit, steady dwells): '
+                        f'nominal twin {nominal * 1e3:.1f} mA, twin on {params.name} '
+                        f'{on_file * 1e3:.1f} mA')
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -423,3 +423,16 @@ def evaluate(rec: RigRecord, values: Mapping[str, float], time_offset_s: float |
         res = _solve(prob, np.array([0.0]), lambda _m: None, 'evaluate')
         return _rms(res.fun), float(res.x[-1]) * 1e-3
     return _rms(prob.residuals_at(values, time_offset_s)), time_offset_s
+
+
+def compare_twins(rec: RigRecord, params_path: str | None, bins: int = 60,
+                  settle_cycles: float = 10.0) -> tuple[float, float]:
+    """Residual RMS [A] of the nominal twin (Table I) and of the twin on ``params_path`` (e.g.
+    a batwing-fit params.yaml that sim_node ran on: ``batwing-run --twin-params``) against a
+    rig record's steady currents, each with its own time offset fitted; what the main job's
+    report prints for a run on fitted parameters."""
+    nominal, _ = evaluate(rec, {}, None, params_path=None, bins=bins,
+                          settle_cycles=settle_cycles)
+    on_file, _ = evaluate(rec, {}, None, params_path=params_path, bins=bins,
+                          settle_cycles=settle_cycles)
+    return nominal, on_file

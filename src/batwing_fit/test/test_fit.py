@@ -198,3 +198,17 @@ def test_batwing_fit_refuses_a_bad_or_short_bag_in_one_line(bag, words, tmp_path
     for w in words:
         assert w in last
     assert not (tmp_path / 'out' / 'fit.json').exists()
+
+
+def test_compare_twins_scores_a_fitted_file_against_the_nominal_twin(default_fit, tmp_path):
+    """What batwing-run --twin-params prints: the twin on the fitted file predicts a held-out
+    record three times better than the nominal twin; on the nominal file, equally well."""
+    rec, res = default_fit
+    path = tmp_path / 'params.yaml'
+    path.write_text(cli.params_yaml(res, None, 'test'))
+    held = _record([], freqs=HELD_F, dwell=HELD_DWELL, seed=11)
+    nominal, on_file = fit.compare_twins(held, str(path))
+    assert on_file <= nominal / 3.0, (on_file, nominal)
+    from batwing_sim.params import _default_path
+    same = fit.compare_twins(held, _default_path())
+    assert same[1] == pytest.approx(same[0], rel=1e-9)
