@@ -99,3 +99,27 @@ class FlapProfile:
         """Time of the last step plus its ramp."""
         last = self.all_steps()[-1]
         return last.t_s + last.ramp_s
+
+
+class LatchGate:
+    """Whether the profile may send, from the driver's ``RigStatus.stop_latched``.
+
+    While the driver's stop latch is set (``/batwing/stop``, its duty guard or a firmware
+    watchdog trip) every enabling command would be refused, so the profile sends nothing: no
+    step, no resend. :meth:`update` returns one line when the latch is set and one when it
+    is cleared (``/batwing/arm``), None otherwise; after the clearing the profile's current
+    command goes out at its next resend.
+    """
+
+    def __init__(self) -> None:
+        self.latched = False
+
+    def update(self, latched: bool) -> str | None:
+        latched = bool(latched)
+        if latched == self.latched:
+            return None
+        self.latched = latched
+        if latched:
+            return ('driver stop latched (RigStatus.stop_latched): not sending flap commands '
+                    'until it is cleared with /batwing/arm')
+        return 'driver stop latch cleared: resending the current flap command'

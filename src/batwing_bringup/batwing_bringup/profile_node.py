@@ -4,7 +4,10 @@ The profile (parallel lists ``t_s``, ``frequency_hz``, ``ramp_s``, and ``stop_af
 from config/main_job.yaml, the file that batwing-run and the launch file both use. The profile
 clock starts once ``wait_for_subscribers`` subscribers (driver_node and sim_node) listen, or
 after ``wait_timeout_s``; the current command is re-sent every ``resend_period_s`` so a node
-that restarts picks it up. On shutdown nothing is sent: driver_node stops the motors itself.
+that restarts picks it up. While driver_node's stop latch is set (``RigStatus.stop_latched``:
+after /batwing/stop, its duty guard or a watchdog trip) nothing is sent, said once in the log;
+once /batwing/arm clears it the current command is resent. On shutdown nothing is sent:
+driver_node stops the motors itself.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 
 from rclpy.node import Node
 
-from batwing_bringup.profile import FlapProfile, ProfileError, Step
+from batwing_bringup.profile import FlapProfile, LatchGate, ProfileError, Step
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -40,8 +43,8 @@ SPECS = (
 class FlapProfileNode(Node):
     """Timer -> FlapProfile.due -> FlapCommand."""
 
-    def __init__(self) -> None:
-        super().__init__('flap_profile')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('flap_profile', **kwargs)
         p = declare_parameters(self, SPECS)
         try:
             self.profile = FlapProfile.from_lists(p['t_s'], p['frequency_hz'], p['ramp_s'],
@@ -56,12 +59,12 @@ class FlapProfileNode(Node):
         self._cls = FlapCommand
         self._pub = self.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
         self._link_up = not p['wait_for_rig_link']
-        if p['wait_for_rig_link']:
-            from batwing_msgs.msg import RigStatus
+        self._gate = LatchGate()
+        from batwing_msgs.msg import RigStatus
 
-            from batwing_common.qos import STATUS
-            self._status_sub = self.create_subscription(
-                RigStatus, '/batwing/rig_status', self._on_status, STATUS)
+        from batwing_common.qos import STATUS
+        self._status_sub = self.create_subscription(
+            RigStatus, '/batwing/rig_status', self._on_status, STATUS)
         self._p = p
         self._created = time.monotonic()
         self._t0: float | None = None
@@ -87,17 +90,27 @@ class FlapProfileNode(Node):
                                    f'{[(s.t_s, s.frequency_hz) for s in self.profile.steps]}')
         t = now - self._t0
         for step in self.profile.due(self._last_t, t):
-            self._send(step)
             what = f'flap at {step.frequency_hz} Hz' if step.enable else 'stop'
+            if self._gate.latched:
+                self._last_sent = step      # the current command, sent once re-armed
+                self.get_logger().info(f't={t:.2f} s: {what} not sent (stop latched)')
+                continue
+            self._send(step)
             self.get_logger().info(f't={t:.2f} s: {what} (ramp {step.ramp_s} s)')
         self._last_t = t
         period = self._p['resend_period_s']
-        if period and self._last_sent is not None and now - self._last_send_time >= period:
+        if period and self._last_sent is not None and not self._gate.latched and \
+                now - self._last_send_time >= period:
             self._send(self._last_sent)
 
     def _on_status(self, msg: Any) -> None:
         if msg.link_state == msg.LINK_UP:
             self._link_up = True
+        line = self._gate.update(msg.stop_latched)
+        if line is not None and self._gate.latched:
+            self.get_logger().warning(line)
+        elif line is not None:
+            self.get_logger().info(line)
 
     def _send(self, step: Step) -> None:
         msg = self._cls(enable=step.enable, frequency_hz=step.frequency_hz, ramp_s=step.ramp_s)

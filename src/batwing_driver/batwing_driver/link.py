@@ -51,6 +51,28 @@ class LinkState(enum.IntEnum):
     TIMEOUT = 3
 
 
+class EventKind(enum.Enum):
+    """What a :class:`LinkEvent` reports."""
+
+    STATE = 'state'           # the link state changed (``state``: the new one)
+    CONNECTED = 'connected'   # hello seen: the link is up on a new connection
+    RESET = 'reset'           # the board reset while up (motors off)
+    NACK = 'nack'             # the device refused a command (also handed to ``on_nack``)
+    ERROR = 'error'           # an I/O error, a timeout, a missing device path, a lost command
+    FAULT = 'fault'           # an unexpected exception caught in the reader thread
+    INFO = 'info'             # nothing wrong (e.g. the reader's scheduling)
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """One state change or fault of the link, with a one-line message for the log."""
+
+    kind: EventKind
+    message: str
+    state: LinkState | None = None       # STATE: the new state
+    previous: LinkState | None = None    # STATE: the state before
+
+
 @dataclass(frozen=True)
 class LinkConfig:
     """How to open and watch the port."""
@@ -129,15 +151,16 @@ class LinkStats:
 SampleCallback = Callable[[list[TimedSample]], None]
 #: (the device's Nack, the refused command as sent or None if no longer pending)
 NackCallback = Callable[[proto.Nack, 'proto.Frame | None'], None]
-EventCallback = Callable[[str, str], None]   # (kind, one-line message)
+EventCallback = Callable[[LinkEvent], None]
 
 
 class SerialLink:
     """The port, its reader thread and its counters. Call :meth:`start`, then :meth:`close`.
 
     ``on_samples`` gets each read's samples (in order) in the reader thread; ``on_event`` gets
-    ``(kind, message)`` for state changes and faults (kinds: ``state``, ``connected``,
-    ``reset``, ``nack``, ``error``, ``fault``, ``info``). ``on_nack`` gets each device Nack
+    a :class:`LinkEvent` for each state change and fault (in the reader thread or, for a
+    failed write, the sender's). A missing device path is reported once per outage (an
+    ``ERROR`` naming the path), then polled quietly. ``on_nack`` gets each device Nack
     with the refused command frame (None when it was no longer pending), in the reader thread,
     before the ``nack`` event. ``clock`` is the host time source (seconds), injectable for
     tests.
@@ -149,7 +172,7 @@ class SerialLink:
                  on_nack: NackCallback | None = None) -> None:
         self.config = config
         self._on_samples = on_samples
-        self._on_event = on_event or (lambda kind, msg: None)
+        self._on_event = on_event or (lambda event: None)
         self._on_nack = on_nack or (lambda nack, refused: None)
         self._now = clock
         self._lock = threading.Lock()        # guards the port for writes, open and close
@@ -165,6 +188,7 @@ class SerialLink:
         self._last_seq: int | None = None
         self._ever_up = False
         self._timed_out = False
+        self._missing_reported = False
         self._opened_at = 0.0
         self._last_frame_at = 0.0
         self._last_identify_at = -1e9
@@ -266,9 +290,13 @@ class SerialLink:
                     self._stats.write_errors += 1
                     if retried and not retry:
                         self._pending.pop(frame.cmd_seq, None)
-                self._error(f'write failed on {self.config.port}: {exc}')
-                return False
-        return True
+                failure = f'write failed on {self.config.port}: {exc}'
+            else:
+                return True
+        # Reported with the port lock released: the event's handler may take its own lock,
+        # which another thread may hold while it waits here to send.
+        self._error(failure)
+        return False
 
     def is_up(self) -> bool:
         return self._stats.state == LinkState.UP
@@ -280,7 +308,7 @@ class SerialLink:
             # Linux: pid 0 is the calling thread, so only the reader becomes real-time.
             try:
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-                self._on_event('info', f'reader thread at SCHED_FIFO priority {prio}')
+                self._emit(EventKind.INFO, f'reader thread at SCHED_FIFO priority {prio}')
             except (OSError, AttributeError) as exc:
                 self._error(f'cannot run the reader at SCHED_FIFO {prio}: {exc}')
         while not self._stop.is_set():
@@ -293,7 +321,7 @@ class SerialLink:
                 with self._stats_lock:
                     self._stats.last_error = message
                     self._stats.faults += 1
-                self._on_event('fault', message)
+                self._emit(EventKind.FAULT, message)
                 self._drop_port(LinkState.DOWN)
                 self._stop.wait(self.config.reopen_period_s)
 
@@ -325,8 +353,13 @@ class SerialLink:
     def _try_open(self) -> bool:
         cfg = self.config
         if not os.path.exists(cfg.port):
+            if not self._missing_reported:
+                self._missing_reported = True     # once per outage, not every poll
+                self._error(f'device path {cfg.port} does not exist (unplugged, or a wrong '
+                            f'port?): link DOWN, retrying every {cfg.reopen_period_s:g} s')
             self._set_state(LinkState.DOWN)
             return False
+        self._missing_reported = False
         try:
             port = serial.Serial(cfg.port, cfg.baud, timeout=cfg.read_timeout_s,
                                  write_timeout=0.2, exclusive=True)
@@ -467,8 +500,8 @@ class SerialLink:
                     pending = self._pending.pop(frame.cmd_seq, None)
                 self._on_nack(frame, pending.frame if pending is not None else None)
                 cmd = pending.frame if pending is not None else f'type {frame.cmd_type}'
-                self._on_event('nack', f'device refused command #{frame.cmd_seq} '
-                               f'({cmd!r}): {_error_name(frame.error)}')
+                self._emit(EventKind.NACK, f'device refused command #{frame.cmd_seq} '
+                           f'({cmd!r}): {_error_name(frame.error)}')
                 with self._stats_lock:
                     self._stats.last_error = (f'device nack for command #{frame.cmd_seq}: '
                                               f'{_error_name(frame.error)}')
@@ -534,9 +567,9 @@ class SerialLink:
         self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False))
         self._set_state(LinkState.UP)
         self._request_rate(hello, now)
-        self._on_event('connected', f'connected to {self.config.port}: firmware '
-                       f'{hello.firmware_version!r}, protocol {hello.protocol_version}, '
-                       f'{hello.sample_rate_hz} Hz')
+        self._emit(EventKind.CONNECTED, f'connected to {self.config.port}: firmware '
+                   f'{hello.firmware_version!r}, protocol {hello.protocol_version}, '
+                   f'{hello.sample_rate_hz} Hz')
 
     def _request_rate(self, hello: proto.Hello, now: float) -> None:
         """Ask for the configured sample rate if the device runs another (it answers Hello)."""
@@ -558,7 +591,7 @@ class SerialLink:
         with self._stats_lock:
             self._stats.device_resets += 1
             self._stats.last_error = message
-        self._on_event('reset', message)
+        self._emit(EventKind.RESET, message)
 
     # ---------------------------------------------------------------- helpers
     def _set_state(self, state: LinkState) -> None:
@@ -567,12 +600,16 @@ class SerialLink:
             return
         with self._stats_lock:
             self._stats.state = state
-        self._on_event('state', f'link {old.name} -> {state.name} ({self.config.port})')
+        self._on_event(LinkEvent(EventKind.STATE, f'link {old.name} -> {state.name} '
+                                 f'({self.config.port})', state, old))
 
     def _error(self, message: str) -> None:
         with self._stats_lock:
             self._stats.last_error = message
-        self._on_event('error', message)
+        self._emit(EventKind.ERROR, message)
+
+    def _emit(self, kind: EventKind, message: str) -> None:
+        self._on_event(LinkEvent(kind, message))
 
 
 def _burst_arrivals(frames: list[proto.Frame], now: float) -> list[float]:

@@ -12,7 +12,7 @@ import time
 import pytest
 
 from batwing_driver import protocol as proto
-from batwing_driver.link import LinkConfig, LinkState, SerialLink
+from batwing_driver.link import EventKind, LinkConfig, LinkEvent, LinkState, SerialLink
 from batwing_driver.rig.control import RigProcess
 from batwing_testing import wait_until
 
@@ -33,11 +33,11 @@ class Recorder:
                 self.seqs.append(s.sample.seq)
                 self.stamps.append(s.host_time_s)
 
-    def on_event(self, kind: str, message: str) -> None:
+    def on_event(self, event: LinkEvent) -> None:
         with self.lock:
-            self.events.append((time.monotonic(), kind, message))
-            if kind == 'state':
-                self.states.append((time.monotonic(), message.split('->')[1].split()[0]))
+            self.events.append((time.monotonic(), event.kind.value, event.message))
+            if event.kind == EventKind.STATE:
+                self.states.append((time.monotonic(), event.state.name))
 
     def count(self) -> int:
         with self.lock:
@@ -185,9 +185,9 @@ def test_a_command_sent_in_answer_to_a_reset_is_not_overtaken_by_the_disarm(link
     sent: list[int] = []
     original = link._on_event
 
-    def on_event(kind: str, message: str) -> None:
-        original(kind, message)
-        if kind == 'reset' and not sent:
+    def on_event(event: LinkEvent) -> None:
+        original(event)
+        if event.kind == EventKind.RESET and not sent:
             sent.append(link.stats().device_resets)
             _enable(link, 1.5)
     link._on_event = on_event
@@ -225,11 +225,15 @@ def test_silent_device_times_out_then_reconnects(link, rig):
 
 def test_a_missing_device_path_is_link_down_and_close_is_prompt(tmp_path):
     rec = Recorder()
-    lnk = SerialLink(LinkConfig(port=str(tmp_path / 'ttyNONE')), rec.on_samples, rec.on_event)
+    path = str(tmp_path / 'ttyNONE')
+    lnk = SerialLink(LinkConfig(port=path), rec.on_samples, rec.on_event)
     lnk.start()
-    time.sleep(0.3)
+    time.sleep(0.3)      # three polls of the path
     assert lnk.state == LinkState.DOWN
     assert not lnk.send(proto.Heartbeat(1))
+    errors = [m for _, kind, m in rec.events if kind == 'error']
+    assert len(errors) == 1 and path in errors[0] and 'does not exist' in errors[0], errors
+    assert lnk.stats().last_error == errors[0]
     t0 = time.monotonic()
     lnk.close()
     assert time.monotonic() - t0 < 0.5

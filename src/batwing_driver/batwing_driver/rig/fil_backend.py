@@ -149,6 +149,8 @@ class FilRigServer:
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
         self.plant = RigPlant(config=plant_config)
+        from batwing_driver.rig.server import warm_up_plant
+        warm_up_plant(self.plant)     # before simulated time starts (the hello comes then)
         self.bridge = PlantBridge(self.plant)
         self.sim = fil.FirmwareInTheLoop(elf, harness, plant=self.bridge, step_us=step_us,
                                          start_timeout_s=20.0)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import math
 import os
 import random
 import select
@@ -46,6 +47,21 @@ from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_driver.rig.plant import PlantConfig, RigPlant
 
 TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
+
+
+def warm_up_plant(plant: RigPlant) -> None:
+    """Compile (or load from numba's cache) every kernel a plant step uses, then reset it.
+
+    RigPlant compiles its RK4 step when built, but the shoulder torque's KKT solve
+    (``batwing_sim.fast.solve_full``) was compiled on the first sample: on a fresh clone
+    (empty numba cache) that stalled the first poll ~5 s, after the rig had said it was
+    ready, so the driver's first Identify went unanswered past its hello timeout and the
+    samples due meanwhile were skipped as an overrun (issue #10 item 11).
+    """
+    wing = plant.wing
+    if wing is not None:
+        wing.advance(0.0, 2.0 * math.pi, 0.0, plant.config.plant_dt_s)
+        wing.reset()
 
 
 class Pty:
@@ -86,6 +102,7 @@ class RigServer:
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
         self.plant = RigPlant(config=plant_config)
+        warm_up_plant(self.plant)     # before the firmware boots and the banner says ready
         self.fw = FakeFirmware(self.plant, fw_config)
         self._rng = random.Random(seed)
         self.decoder = proto.Decoder()

@@ -1,0 +1,112 @@
+"""driver_node's parameters (``PARAMS``) and their checked values (:class:`DriverConfig`).
+
+ROS-free: the node declares ``PARAMS`` and builds a :class:`DriverConfig` from the values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import shlex
+
+from batwing_common.params import ParameterError, ParamSpec
+from batwing_driver.commands import CommandLimits
+
+PARAMS = (
+    ParamSpec('port', '', 'serial device of the rig (e.g. /dev/serial/by-id/...); empty: start '
+              'the hardware-free rig on a pseudo-terminal and use it', read_only=True),
+    ParamSpec('baud', 500000, 'serial baud rate (PROTOCOL.md: 500000)', min=9600, max=4000000),
+    ParamSpec('sample_rate_hz', 500, 'sample rate asked of the device [Hz] (the Uno firmware '
+              'takes 10..2000)', min=10, max=20000),
+    ParamSpec('lowpass_cutoff_hz', 20.0, '-3 dB cutoff of the published filtered current [Hz]',
+              min=0.01, max=2500.0),
+    ParamSpec('lowpass_order', 4, 'Butterworth order of the low-pass', min=1, max=12),
+    ParamSpec('current_offset_counts', 512.0, 'current-sensor ADC reading at 0 A [counts]',
+              min=0.0, max=1023.0),
+    ParamSpec('current_a_per_count', 5.0 / 1024.0 / 0.185,
+              'current-sensor gain [A per ADC count] (ACS712-5A at 5 V: 0.0264)',
+              min=-10.0, max=10.0),
+    ParamSpec('max_frequency_hz', 5.0, 'flap commands above this frequency are rejected [Hz]',
+              min=0.01, max=65.0),
+    ParamSpec('max_duty', 0.95, 'motors are stopped if the device reports a larger |duty|',
+              min=0.01, max=1.0),
+    ParamSpec('max_ramp_rate_hz_per_s', 10.0,
+              'flap commands changing frequency faster than this are rejected [Hz/s]',
+              min=0.01, max=1000.0),
+    ParamSpec('heartbeat_period_s', 0.1, 'heartbeat period (firmware watchdog: 300 ms) [s]',
+              min=0.01, max=0.25),
+    ParamSpec('silence_timeout_s', 0.5, 'no frame for this long: LINK_TIMEOUT, reconnect [s]',
+              min=0.05, max=10.0),
+    ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the serial reader thread '
+              '(0: normal scheduling; needs CAP_SYS_NICE or an rtprio limit)', min=0, max=99),
+    ParamSpec('status_rate_hz', 10.0, 'RigStatus publishing rate [Hz]', min=1.0, max=50.0),
+    ParamSpec('command_rate_hz', 50.0, 'flap commands are forwarded to the device at most this '
+              'often; faster ones are coalesced (the latest wins, counted in /diagnostics) '
+              '[Hz]', min=1.0, max=1000.0),
+    ParamSpec('samples_qos_depth', 0, 'history depth of /batwing/motor_currents (0: the shared '
+              'batwing_common.qos.SAMPLES depth; about rate x 0.5 s rides out subscriber stalls '
+              'at high rates)', min=0, max=100000),
+    ParamSpec('frame_id', 'rig', 'header.frame_id of MotorCurrents (the source, "rig")'),
+    ParamSpec('rig_backend', 'python', 'hardware-free rig used when port is empty: "python" '
+              '(the firmware emulation) or "simavr" (the real firmware image in simavr on the '
+              'same plant: batwing-fake-rig --firmware-in-the-loop)',
+              choices=('python', 'simavr')),
+    ParamSpec('fake_rig_args', '', 'extra command-line arguments of the hardware-free rig '
+              '(batwing-fake-rig --help), used when port is empty'),
+)
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """The node's parameters, checked once."""
+
+    port: str
+    baud: int
+    sample_rate_hz: int
+    lowpass_cutoff_hz: float
+    lowpass_order: int
+    current_offset_counts: float
+    current_a_per_count: float
+    limits: CommandLimits
+    max_duty: float
+    heartbeat_period_s: float
+    silence_timeout_s: float
+    realtime_priority: int
+    samples_qos_depth: int
+    status_rate_hz: float
+    frame_id: str
+    fake_rig_args: tuple[str, ...]
+    rig_backend: str = 'python'
+    command_rate_hz: float = 50.0
+
+    @classmethod
+    def from_params(cls, v: dict[str, object]) -> DriverConfig:
+        rate = int(v['sample_rate_hz'])  # type: ignore[call-overload]
+        cutoff = float(v['lowpass_cutoff_hz'])  # type: ignore[arg-type]
+        if cutoff >= 0.5 * rate:
+            raise ParameterError('lowpass_cutoff_hz', cutoff,
+                                 f'float below the Nyquist frequency {0.5 * rate} Hz of '
+                                 f'sample_rate_hz {rate}')
+        if float(v['current_a_per_count']) == 0.0:  # type: ignore[arg-type]
+            raise ParameterError('current_a_per_count', 0.0, 'non-zero float in [-10, 10]')
+        try:
+            rig_args = tuple(shlex.split(str(v['fake_rig_args'])))
+        except ValueError as exc:
+            raise ParameterError('fake_rig_args', v['fake_rig_args'], f'shell words ({exc})'
+                                 ) from None
+        return cls(
+            port=str(v['port']), baud=int(v['baud']),  # type: ignore[call-overload]
+            sample_rate_hz=rate, lowpass_cutoff_hz=cutoff,
+            lowpass_order=int(v['lowpass_order']),  # type: ignore[call-overload]
+            current_offset_counts=float(v['current_offset_counts']),  # type: ignore[arg-type]
+            current_a_per_count=float(v['current_a_per_count']),  # type: ignore[arg-type]
+            limits=CommandLimits(float(v['max_frequency_hz']),  # type: ignore[arg-type]
+                                 float(v['max_ramp_rate_hz_per_s'])),  # type: ignore[arg-type]
+            max_duty=float(v['max_duty']),  # type: ignore[arg-type]
+            heartbeat_period_s=float(v['heartbeat_period_s']),  # type: ignore[arg-type]
+            silence_timeout_s=float(v['silence_timeout_s']),  # type: ignore[arg-type]
+            realtime_priority=int(v['realtime_priority']),  # type: ignore[call-overload]
+            samples_qos_depth=int(v['samples_qos_depth']),  # type: ignore[call-overload]
+            status_rate_hz=float(v['status_rate_hz']),  # type: ignore[arg-type]
+            frame_id=str(v['frame_id']), fake_rig_args=rig_args,
+            rig_backend=str(v['rig_backend']),
+            command_rate_hz=float(v['command_rate_hz']))  # type: ignore[arg-type]
