@@ -247,6 +247,18 @@ class GraphProbe:
                    what='driver subscribed to /batwing/flap_command')
         self.pub.publish(msg)
 
+    def trigger(self, service: str, timeout_s: float = 10.0):
+        """Call a std_srvs/Trigger service (e.g. /batwing/stop, /batwing/arm); its response."""
+        from std_srvs.srv import Trigger
+        clients = self.__dict__.setdefault('_trigger_clients', {})
+        if service not in clients:
+            clients[service] = self.node.create_client(Trigger, service)
+        client = clients[service]
+        assert client.wait_for_service(timeout_sec=timeout_s), f'{service} missing'
+        future = client.call_async(Trigger.Request())
+        wait_until(future.done, timeout_s, what=f'{service} reply')
+        return future.result()
+
     def close(self) -> None:
         import rclpy
         if self.executor is not None:

@@ -149,8 +149,18 @@ def test_a_valid_command_flaps_and_the_stop_service_stops_at_once(soak):
     assert reply.success, reply.message
     fw = rig.state()['firmware']
     assert not fw['enabled'] and not fw['watchdog_tripped']   # stopped by command, at once
-    probe.wait_status(lambda s: not s.motors_enabled and s.commanded_frequency_hz == 0.0, 2.0,
-                      'RigStatus shows the motors stopped')
+    st = probe.wait_status(lambda s: not s.motors_enabled and s.commanded_frequency_hz == 0.0
+                           and s.stop_latched, 2.0, 'RigStatus shows the motors stopped, latched')
+    # The stop latches: an enabling command is refused until /batwing/arm.
+    probe.command(True, 2.5, 0.5)
+    st = probe.wait_status(lambda s, n=st.rejected_commands: s.rejected_commands == n + 1, 3.0,
+                           'the enabling command refused')
+    assert 'stop latched' in st.last_error and '/batwing/arm' in st.last_error
+    assert not rig.state()['firmware']['enabled']
+    reply = probe.trigger('/batwing/arm')
+    assert reply.success and 'stop latch cleared' in reply.message, reply.message
+    probe.wait_status(lambda s: not s.stop_latched, 2.0, 'the latch cleared')
+    assert not rig.state()['firmware']['enabled']          # arming alone starts nothing
 
 
 def test_a_ramped_stop_ramps_down_then_disarms(soak):
@@ -237,6 +247,8 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
     st = probe.wait_status(lambda s: s.rejected_commands == before.rejected_commands + 1, 2.0,
                            'the command sent while down rejected')
     assert 'link DOWN' in st.last_error
+    # No heartbeats reach the unplugged board: its watchdog stops the motors.
+    wait_until(lambda: rig.state()['firmware']['watchdog_tripped'], 2.0, what='watchdog trip')
     t_replug = time.monotonic()
     rig.command('replug')
     st = probe.wait_status(lambda s: s.link_state == 2, 2.0, 'LINK_UP after replug')
@@ -246,6 +258,12 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
     time.sleep(0.3)     # hold: nothing may re-enable the motors without a new command
     assert not rig.state()['firmware']['enabled']
     assert not probe.latest().motors_enabled
+    # The trip seen on the new connection latches like a stop: re-armed explicitly.
+    probe.wait_status(lambda s: s.stop_latched, 2.0, 'the watchdog trip latched')
+    assert len([ln for ln in proc.output().splitlines()
+                if 'motors stopped: firmware watchdog tripped' in ln]) == 1
+    assert probe.trigger('/batwing/arm').success
+    probe.wait_status(lambda s: not s.stop_latched, 2.0, 'the latch cleared')
     assert proc.alive()
 
 
@@ -294,9 +312,10 @@ def test_watchdog_stops_the_motors_when_the_driver_is_killed(faults, tmp_path):
     t_start = time.time()
     proc = _start_driver(domain, tmp_path, {'port': rig.port, 'sample_rate_hz': RATE_HZ})
     try:
-        probe.wait_status(lambda s: s.link_state == 2 and
-                          s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t_start, 20.0,
-                          'the new driver link UP')
+        st = probe.wait_status(lambda s: s.link_state == 2 and
+                               s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t_start,
+                               20.0, 'the new driver link UP')
+        assert not st.stop_latched      # a fresh start is never latched
 
         def enabled():
             # The new driver's subscription may not be matched yet: repeat until it acts.
@@ -337,3 +356,176 @@ def test_the_emulated_firmware_keeps_its_ramp_on_a_resent_enable():
     fw.receive(proto.SetEnable(cmd_seq=3, enable=False), 0.6)
     fw.receive(proto.SetEnable(cmd_seq=4, enable=True), 0.7)      # a clean start: 0 Hz
     assert fw.state(0.8)['frequency_setpoint_hz'] == 0.0
+
+
+# --------------------------------------------------------------------------- commands graph
+@pytest.fixture(scope='module')
+def commands(tmp_path_factory):
+    """driver_node on its own rig (port ''), for the flood, use_sim_time and latch tests."""
+    domain = _domain(2)
+    log_dir = tmp_path_factory.mktemp('driver-commands')
+    probe = Probe(domain, record_samples=False)
+    probe.subscribe_diagnostics(lambda name: name == 'batwing_driver: rig link')
+    proc = _start_driver(domain, log_dir, {'sample_rate_hz': RATE_HZ})
+    try:
+        st = probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
+        yield probe, proc, _rig_control(st.port), domain, log_dir
+    finally:
+        proc.stop()
+        probe.close()
+
+
+def test_a_flood_of_flap_commands_is_coalesced_counted_and_the_latest_wins(commands):
+    """10,000 flap commands at 5,000/s: each is taken or counted lost in transport; what is
+    taken is forwarded at most command_rate_hz (50) times a second, the rest counted as
+    coalesced; the device ends on the last command."""
+    probe, proc, rig, _, _ = commands
+    n = 10_000
+    probe.command(True, 2.0, 1.0)                      # arms; the publisher matched
+    wait_until(lambda: rig.state()['firmware']['enabled'], 3.0, what='rig enabled')
+    d0 = probe.wait_diag(lambda d: 'flap_commands_received' in d and
+                         int(d['flap_commands_received']) >= 1, 3.0, 'diagnostics')
+    msg = probe._FlapCommand(enable=True, ramp_s=1.0)
+    freqs = [2.0 + ((k * 7919) % 500) / 1000.0 for k in range(n)]   # the wire's mHz
+    t0 = time.monotonic()
+    for k, f in enumerate(freqs):
+        ahead = t0 + k / 5000.0 - time.monotonic()
+        if ahead > 0.0:
+            time.sleep(ahead)
+        msg.frequency_hz = f
+        probe.pub.publish(msg)
+    flood_s = time.monotonic() - t0
+
+    def counted(d):
+        return (int(d['flap_commands_received']) - int(d0['flap_commands_received']) +
+                int(d['flap_commands_lost_in_transport']) -
+                int(d0['flap_commands_lost_in_transport'])) == n
+    d = probe.wait_diag(counted, 10.0, 'every flood command taken or counted lost')
+    received = int(d['flap_commands_received']) - int(d0['flap_commands_received'])
+    forwarded = int(d['flap_commands_forwarded']) - int(d0['flap_commands_forwarded'])
+    coalesced = int(d['flap_commands_coalesced']) - int(d0['flap_commands_coalesced'])
+    assert forwarded + coalesced == received, (forwarded, coalesced, received)
+    # Bounded by the configured rate (50/s) over the flood and the diagnostics' delay.
+    assert forwarded <= 50.0 * (flood_s + 2.0) + 1, (forwarded, flood_s)
+    assert int(d['rejected_commands']) == int(d0['rejected_commands'])
+    wait_until(lambda: abs(rig.state()['firmware']['frequency_cmd_hz'] - freqs[-1]) < 1e-6,
+               3.0, what=f'the device on the last command ({freqs[-1]} Hz)')
+    assert len([ln for ln in proc.output().splitlines() if 'coalescing' in ln]) == 1
+    assert proc.alive()
+    probe.command(False, 0.0, 0.0)
+    wait_until(lambda: not rig.state()['firmware']['enabled'], 3.0, what='motors stopped')
+
+
+def test_use_sim_time_is_refused_at_run_time_and_the_status_keeps_coming(commands):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+    probe, proc, _, _, _ = commands
+    client = probe.node.create_client(SetParameters, '/driver_node/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    req = SetParameters.Request(parameters=[Parameter(
+        name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                  bool_value=True))])
+    future = client.call_async(req)
+    wait_until(future.done, 5.0, what='set_parameters reply')
+    result = future.result().results[0]
+    assert not result.successful and 'device clock' in result.reason, result
+    t = time.time()
+    probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t + 0.5,
+                      3.0, 'RigStatus still published on the wall clock')
+
+
+def test_the_stop_latches_against_flap_profile_until_arm(commands):
+    """flap_profile resends every 0.2 s; after /batwing/stop nothing re-arms the motors for
+    2 s (10 resend periods), the profile says once that it holds; /batwing/arm lets its
+    next resend start them again."""
+    probe, proc, rig, domain, log_dir = commands
+    profile = NodeProcess('batwing_bringup', 'flap_profile', ros_env(domain), log_dir,
+                          params={'t_s': [0.0], 'frequency_hz': [2.0], 'ramp_s': [0.5],
+                                  'resend_period_s': 0.2, 'wait_for_nodes': ['driver_node']})
+    try:
+        wait_until(lambda: rig.state()['firmware']['enabled'], 20.0, what='profile flapping')
+        reply = probe.stop()
+        assert reply.success and 'latched' in reply.message, reply.message
+        probe.wait_status(lambda s: s.stop_latched, 2.0, 'RigStatus.stop_latched')
+        profile.wait_for_output('driver stop latched', 5.0)
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            assert not rig.state()['firmware']['enabled'], 'a resend re-armed the motors'
+            time.sleep(0.05)
+        st = probe.latest()
+        assert st.stop_latched and not st.motors_enabled
+        assert len([ln for ln in profile.output().splitlines()
+                    if 'driver stop latched' in ln]) == 1
+        assert probe.trigger('/batwing/arm').success
+        wait_until(lambda: rig.state()['firmware']['enabled'], 5.0,
+                   what='the profile flapping again after /batwing/arm')
+        profile.wait_for_output('latch cleared', 3.0)
+    finally:
+        profile.stop()
+        probe.command(False, 0.0, 0.0)
+        wait_until(lambda: not rig.state()['firmware']['enabled'], 3.0, what='motors stopped')
+
+
+# ------------------------------------------------------------------- start-up, one driver each
+def test_a_missing_port_warns_once_names_it_and_keeps_retrying(tmp_path):
+    from batwing_driver.rig.control import RigProcess
+    domain = _domain(3)
+    probe = Probe(domain, record_samples=False)
+    path = str(tmp_path / 'ttyLATER')
+    proc = _start_driver(domain, tmp_path / 'logs', {'port': path, 'sample_rate_hz': RATE_HZ})
+    rig = None
+    try:
+        st = probe.wait_status(lambda s: path in s.last_error, 10.0, 'last_error naming it')
+        assert st.link_state == 0 and 'does not exist' in st.last_error
+        t = time.time()
+        probe.wait_status(lambda s: s.header.stamp.sec > t + 1.0, 4.0, '1 s more of polling')
+        lines = [ln for ln in proc.output().splitlines() if path in ln and 'WARN' in ln]
+        assert len(lines) == 1, lines
+        rig = RigProcess(['--rate', str(RATE_HZ), '--link-name', 'ttyLATER'],
+                         directory=str(tmp_path))
+        probe.wait_status(lambda s: s.link_state == 2, 5.0, 'LINK_UP once the path appears')
+    finally:
+        proc.stop()
+        probe.close()
+        if rig is not None:
+            rig.stop()
+
+
+def test_use_sim_time_is_refused_at_start_up_in_one_line(tmp_path):
+    proc = NodeProcess('batwing_driver', 'driver_node', ros_env(_domain(3)), tmp_path,
+                       ros_args=['-p', 'use_sim_time:=true'])
+    try:
+        rc = proc.proc.wait(timeout=20.0)
+    finally:
+        if proc.alive():
+            proc.kill()
+    out = proc.output()
+    assert rc == 2, out
+    lines = [ln for ln in out.splitlines() if 'use_sim_time' in ln]
+    assert len(lines) == 1 and 'device clock' in lines[0], out
+    assert 'driver on' not in out and 'BATWING_RIG' not in out      # no rig was started
+
+
+@pytest.mark.slow
+def test_the_first_connection_is_lossless_on_a_cold_numba_cache(tmp_path):
+    """A fresh clone's first start: the rig compiles its numba kernels (empty cache here)
+    before it boots and says it is ready, so its first hello is not late: no hello timeout,
+    no reconnect, and the first sample published is among the first the device sent."""
+    domain = _domain(3)
+    probe = Probe(domain)
+    proc = NodeProcess('batwing_driver', 'driver_node',
+                       ros_env(domain, {'NUMBA_CACHE_DIR': str(tmp_path / 'numba-cache')}),
+                       tmp_path / 'logs', params={'sample_rate_hz': RATE_HZ})
+    try:
+        probe.wait_status(lambda s: s.link_state == 2, 120.0, 'driver link UP')
+        wait_until(lambda: probe.first_sample is not None, 5.0, what='the first sample')
+        assert list((tmp_path / 'numba-cache').iterdir()), 'the cache was not used'
+        out = proc.output()
+        assert 'no hello' not in out, out[-3000:]
+        st = probe.latest()
+        assert st.reconnects == 0 and st.sequence_gaps == 0
+        # What the device sent between its boot and the port's opening: a few ms.
+        assert probe.first_sample.seq <= 0.05 * RATE_HZ, probe.first_sample.seq
+    finally:
+        proc.stop()
+        probe.close()

@@ -69,19 +69,20 @@ class DriverNode(Node):
         self._rig_dir: str | None = None
         self._closed = False
         self._gaps = PublicationGaps()
-        port = cfg.port
-        if not port:
-            port = self._start_fake_rig()
-        self.port = port
-
         qos = SAMPLES
         if cfg.samples_qos_depth > 0:
             qos = QoSProfile(history=SAMPLES.history, depth=cfg.samples_qos_depth,
                              reliability=SAMPLES.reliability, durability=SAMPLES.durability)
+        # Publishers first: subscribers discover them while the rig starts, so that they
+        # get the first samples.
         self.pub_currents = self.create_publisher(MotorCurrents, '/batwing/motor_currents',
                                                   qos)
         self.pub_status = self.create_publisher(RigStatus, '/batwing/rig_status', STATUS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        port = cfg.port
+        if not port:
+            port = self._start_fake_rig()
+        self.port = port
         self.link = SerialLink(
             LinkConfig(port=port, baud=cfg.baud, heartbeat_period_s=cfg.heartbeat_period_s,
                        silence_timeout_s=cfg.silence_timeout_s,
@@ -215,7 +216,13 @@ class DriverNode(Node):
 
     # ---------------------------------------------------------------- executor callbacks
     def _log(self, level: str, line: str) -> None:
-        getattr(self.get_logger(), level)(line)
+        log = self.get_logger()      # one call site per severity (rclpy requires it)
+        if level == 'error':
+            log.error(line)
+        elif level == 'warning':
+            log.warning(line)
+        else:
+            log.info(line)
 
     def _link_view(self) -> LinkView:
         stats = self.link.stats()

@@ -48,6 +48,8 @@ from batwing_driver.link import EventKind, LinkEvent, LinkState
 SEQ_MEMORY_S = 10.0
 #: After arming, a disabled device status is not believed for this long (it may predate it).
 ARM_GRACE_S = 0.5
+#: A flood of commands is said in the log at most this often (all are counted).
+COALESCE_LOG_PERIOD_S = 10.0
 #: Status frames in a row with |duty| above max_duty before the duty guard stops the motors.
 DUTY_FRAMES = 2
 
@@ -108,6 +110,7 @@ class MotorSupervisor:
         self._nacked: dict[int, float] = {}    # cmd_seq -> when its first NACK came
         self._pending: CommandRequest | None = None
         self._last_forward_at = -1e9
+        self._coalesce_logged_at = -1e9
         self._duty_over = 0
         self._duty_status_us: int | None = None
         self._trips_seen: int | None = None    # baseline: trips before our first status
@@ -125,7 +128,8 @@ class MotorSupervisor:
             self._n['received'] += 1
             if self._pending is not None:
                 self._n['coalesced'] += 1
-                if self._n['coalesced'] == 1 or self._n['coalesced'] % 10000 == 0:
+                if now - self._coalesce_logged_at >= COALESCE_LOG_PERIOD_S:
+                    self._coalesce_logged_at = now
                     self._log('info', f'flap commands arriving within {self.min_interval_s:g} s '
                               f'of each other: coalescing (the latest wins; '
                               f'{self._n["coalesced"]} superseded so far, /diagnostics '
