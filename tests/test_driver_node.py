@@ -509,8 +509,9 @@ def test_use_sim_time_is_refused_at_start_up_in_one_line(tmp_path):
 @pytest.mark.slow
 def test_the_first_connection_is_lossless_on_a_cold_numba_cache(tmp_path):
     """A fresh clone's first start: the rig compiles its numba kernels (empty cache here)
-    before it boots and says it is ready, so its first hello is not late: no hello timeout,
-    no reconnect, and the first sample published is among the first the device sent."""
+    before it says it is ready, and boots at the driver's first frame (--boot-on-connect), so
+    its hello is not late (no hello timeout, no reconnect) and the first sample published is
+    the device's first, seq 0."""
     domain = _domain(3)
     probe = Probe(domain)
     proc = NodeProcess('batwing_driver', 'driver_node',
@@ -524,8 +525,7 @@ def test_the_first_connection_is_lossless_on_a_cold_numba_cache(tmp_path):
         assert 'no hello' not in out, out[-3000:]
         st = probe.latest()
         assert st.reconnects == 0 and st.sequence_gaps == 0
-        # What the device sent between its boot and the port's opening: a few ms.
-        assert probe.first_sample.seq <= 0.05 * RATE_HZ, probe.first_sample.seq
+        assert probe.first_sample.seq == 0, probe.first_sample.seq
     finally:
         proc.stop()
         probe.close()

@@ -124,7 +124,7 @@ class DriverNode(Node):
         from batwing_driver.rig.control import RigControlError, RigProcess
         cfg = self.cfg
         self._rig_dir = tempfile.mkdtemp(prefix='batwing-rig-')
-        args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent',
+        args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent', '--boot-on-connect',
                 '--max-rate', str(max(2000, cfg.sample_rate_hz)),
                 '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args]
         fil = cfg.rig_backend == 'simavr'

@@ -97,7 +97,8 @@ class RigServer:
     """The fake rig's event loop: pty I/O, firmware timing, control socket."""
 
     def __init__(self, directory: str, link_name: str, fw_config: FirmwareConfig,
-                 plant_config: PlantConfig, seed: int = 1) -> None:
+                 plant_config: PlantConfig, seed: int = 1, boot_on_connect: bool = False
+                 ) -> None:
         self.directory = directory
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
@@ -123,7 +124,11 @@ class RigServer:
                          'unplugs': 0, 'replugs': 0, 'resets': 0, 'garbage_bytes': 0,
                          'truncated_frames': 0, 'rx_frames': 0}
         self.t_boot_monotonic = time.monotonic()
-        self.fw.boot(self.t_boot_monotonic)
+        # boot_on_connect: powered but held in reset until the host's first frame, as an Uno
+        # resets when its port is opened (DTR): the first connection sees seq 0 onwards.
+        self.awaiting_host = boot_on_connect
+        if not boot_on_connect:
+            self.fw.boot(self.t_boot_monotonic)
         if os.path.exists(self.control_path):
             os.unlink(self.control_path)
         self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -148,6 +153,7 @@ class RigServer:
 
     def reset(self, now: float) -> None:
         self.counters['resets'] += 1
+        self.awaiting_host = False
         self.t_boot_monotonic = now
         self.decoder.reset()
         if self.pty is not None:
@@ -224,6 +230,10 @@ class RigServer:
             self.fw.rx_error()
         for frame in frames:
             self.counters['rx_frames'] += 1
+            if self.awaiting_host:
+                self.awaiting_host = False       # the host is here: boot (Hello, seq 0)
+                self.t_boot_monotonic = now
+                self._queue(self.fw.boot(now), now)
             self._queue(self.fw.receive(frame, now), now)
 
     # ------------------------------------------------------------------ control
@@ -300,7 +310,8 @@ class RigServer:
                 self.replug_at = None
                 self.plug()
                 self.counters['replugs'] += 1
-            self._queue(fw.poll(now), now)
+            if not self.awaiting_host:
+                self._queue(fw.poll(now), now)
             self._flush()
             rlist: list[object] = [self.ctl]
             wlist: list[object] = []
@@ -308,7 +319,7 @@ class RigServer:
                 rlist.append(self.pty.master)
                 if self.tx:
                     wlist.append(self.pty.master)
-            wait = fw.next_due() - time.monotonic()
+            wait = 0.05 if self.awaiting_host else fw.next_due() - time.monotonic()
             if self.replug_at is not None:
                 wait = min(wait, self.replug_at - now)
             wait = min(max(wait, 0.0), 0.05)
@@ -351,6 +362,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--realtime', action='store_true',
                     help='run at SCHED_FIFO priority 10 if permitted (a board does not share '
                     'the host CPU; benchmarks use this so that host load does not delay frames)')
+    ap.add_argument('--boot-on-connect', action='store_true',
+                    help='boot the firmware at the host\'s first frame, not at start (as an '
+                    'Uno resets when its port is opened): the first connection gets every '
+                    'sample from seq 0 (driver_node starts its rig so)')
     ap.add_argument('--exit-with-parent', action='store_true',
                     help='exit (after the watchdog would trip) when the parent process dies')
     ap.add_argument('--drift-ppm', type=float, default=0.0, help='device crystal error [ppm]')
@@ -405,7 +420,8 @@ def main(argv: list[str] | None = None) -> int:
                 realtime = 'nice -10'
             except OSError:
                 realtime = 'refused'
-    server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed)
+    server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed,
+                       boot_on_connect=args.boot_on_connect)
     return run_rig_server(server, directory, args.info_file, args.exit_with_parent,
                           realtime=realtime)
 
