@@ -92,6 +92,22 @@ def test_the_links_nack_report_names_the_refused_command(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the graphs
+def _fresh_status(probe: GraphProbe):
+    """A RigStatus published after now (it reflects every command handled before)."""
+    t = time.time() + 0.05
+    return probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t,
+                             3.0, 'a fresh RigStatus')
+
+
+def _rearm(probe: GraphProbe) -> None:
+    """Clear the driver's stop latch (a watchdog trip sets it) and wait until it shows."""
+    assert probe.trigger('/batwing/arm').success
+    t = time.time()
+    probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t and
+                      not s.stop_latched, 3.0, 'the latch cleared')
+
+
+
 class Probe(GraphProbe):
     """RigStatus, /diagnostics, flap commands: an rclpy node of the test, spun in a thread."""
 
@@ -167,34 +183,47 @@ def graph(tmp_path_factory):
 def test_a_not_enabled_nack_disarms_the_driver_at_once_and_needs_a_new_enable(lapsing):
     g = lapsing
     probe = g.probe
-    before = probe.latest().rejected_commands
-    # Repeat until the driver, still counting the motors armed, sends SetFrequency alone.
+    # Repeat until the driver, still counting the motors armed, sends SetFrequency alone: the
+    # second command must come after the firmware's trip and before the driver's next status
+    # tick sees it (the trip then latches the driver's stop, and the command is refused:
+    # /batwing/arm, and again).
     line = ''
-    deadline = time.monotonic() + 30.0
+    deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline:
+        st = _fresh_status(probe)
+        if st.stop_latched:
+            _rearm(probe)
+            st = _fresh_status(probe)
+        before = st.rejected_commands
         trips = g.firmware()['watchdog_trips_total']
         n = len(g.flap_lines())
         probe.command(True, 2.0, 0.5)
         line = g.next_flap_line(n)
-        if line.endswith('-> SetFrequency'):
-            break
         assert line.endswith('-> SetEnable, SetFrequency'), line
         # Armed: the firmware's 50 ms watchdog disarms it before the next heartbeat.
         wait_until(lambda t=trips: g.firmware()['watchdog_trips_total'] > t, 3.0,
                    what='the rig disarming itself')
+        n = len(g.flap_lines())
+        n_latched = len(g.lines('flap command rejected', 'stop latched'))
+        probe.command(True, 2.0, 0.5)
+        wait_until(lambda n=n, m=n_latched: g.flap_lines()[n:] or
+                   g.lines('flap command rejected', 'stop latched')[m:], 5.0,
+                   what='the driver acting on the command')
+        lines = g.flap_lines()[n:]
+        if lines and lines[0].endswith('-> SetFrequency'):
+            line = lines[0]
+            break
     else:
         pytest.fail(f'the driver never sent SetFrequency alone; last: {line}')
-    st = probe.wait_status(lambda s: 'NOT_ENABLED' in s.last_error, 3.0,
-                           'RigStatus naming the NOT_ENABLED refusal')
-    # The same RigStatus already shows the driver's view disarmed: set together, at once.
-    assert st.commanded_frequency_hz == 0.0 and not st.motors_enabled, st
-    assert 'device refused SetFrequency(2 Hz, ramp 0.5 s)' in st.last_error, st.last_error
-    assert 'enable=true' in st.last_error
-    assert st.rejected_commands == before + 1
     nack_lines = wait_until(lambda: g.lines('device refused', 'NOT_ENABLED'), 3.0,
                             what='the log line')
     assert len(nack_lines) == 1, nack_lines
-    assert 'SetFrequency(2 Hz, ramp 0.5 s)' in nack_lines[0]
+    assert 'SetFrequency(2 Hz, ramp 0.5 s)' in nack_lines[0] and 'enable=true' in nack_lines[0]
+    # (RigStatus.last_error may name the trip's latch instead, set at the next status tick:
+    # that the NACK's line and the disarmed view are set together is test_supervisor's.)
+    st = _fresh_status(probe)
+    assert st.commanded_frequency_hz == 0.0 and not st.motors_enabled, st
+    assert st.rejected_commands == before + 1
     assert 'device refused command #' not in g.proc.output()      # not the link's raw line
     diag = probe.wait_diag(lambda d: int(d['commands_nacked']) >= 1, 3.0, 'nack counted')
     assert int(diag['commands_nacked']) == 1
@@ -202,7 +231,8 @@ def test_a_not_enabled_nack_disarms_the_driver_at_once_and_needs_a_new_enable(la
     n_status = probe.n_status
     wait_until(lambda: probe.n_status >= n_status + 5, 3.0, what='five more RigStatus')
     assert not g.firmware()['enabled'] and len(g.lines('NOT_ENABLED')) == 1
-    # ... and the next flap command arms them first.
+    # ... and the next flap command (once the trip's latch is cleared) arms them first.
+    _rearm(probe)
     trips = g.firmware()['watchdog_trips_total']
     n = len(g.flap_lines())
     probe.command(True, 2.0, 0.5)
@@ -221,7 +251,8 @@ def test_an_out_of_range_nack_disarms_the_driver_at_once(lapsing):
     n = len(g.flap_lines())
     probe.command(False, 0.0, 0.0)                 # disarmed in the driver's view too
     assert g.next_flap_line(n).endswith('-> SetEnable')
-    st0 = probe.latest()
+    _rearm(probe)                                  # the last arming's trip latched
+    st0 = _fresh_status(probe)
     n = len(g.flap_lines())
     n_nack = len(g.lines('device refused'))
     probe.command(True, 4.0, 1.0)
@@ -356,7 +387,9 @@ def test_a_device_duty_over_max_duty_stops_the_motors(tmp_path):
         d = g.probe.wait_diag(lambda d: d.get('duty_limit_stops') == '1', 3.0,
                               'duty_limit_stops 1')
         assert d['rejected_commands'] == '0'
+        assert d['stop_latched'] == 'True' and 'max_duty' in d['stop_latch_reason']
         g.probe.wait_status(lambda s: s.commanded_frequency_hz == 0.0 and
-                            not s.motors_enabled, 3.0, 'RigStatus: stopped')
+                            not s.motors_enabled and s.stop_latched, 3.0,
+                            'RigStatus: stopped, latched')
     finally:
         g.close()
