@@ -48,3 +48,13 @@ def test_bad_profiles_are_refused_naming_the_step(lists, match) -> None:
 def test_stop_must_follow_the_last_step() -> None:
     with pytest.raises(ProfileError, match='stop_after_s'):
         _profile(stop_after_s=8.0)
+
+
+def test_the_latch_gate_says_each_change_once():
+    from batwing_bringup.profile import LatchGate
+    gate = LatchGate()
+    assert not gate.latched and gate.update(False) is None
+    line = gate.update(True)
+    assert gate.latched and 'stop latched' in line and '/batwing/arm' in line
+    assert gate.update(True) is None and gate.update(1) is None     # said once
+    assert 'cleared' in gate.update(False) and not gate.latched
