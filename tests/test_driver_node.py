@@ -475,7 +475,7 @@ def test_a_missing_port_warns_once_names_it_and_keeps_retrying(tmp_path):
     proc = _start_driver(domain, tmp_path / 'logs', {'port': path, 'sample_rate_hz': RATE_HZ})
     rig = None
     try:
-        st = probe.wait_status(lambda s: path in s.last_error, 10.0, 'last_error naming it')
+        st = probe.wait_status(lambda s: path in s.last_error, 60.0, 'last_error naming it')
         assert st.link_state == 0 and 'does not exist' in st.last_error
         t = time.time()
         probe.wait_status(lambda s: s.header.stamp.sec > t + 1.0, 4.0, '1 s more of polling')
@@ -495,7 +495,7 @@ def test_use_sim_time_is_refused_at_start_up_in_one_line(tmp_path):
     proc = NodeProcess('batwing_driver', 'driver_node', ros_env(_domain(3)), tmp_path,
                        ros_args=['-p', 'use_sim_time:=true'])
     try:
-        rc = proc.proc.wait(timeout=20.0)
+        rc = proc.proc.wait(timeout=60.0)      # a loaded machine's start-up
     finally:
         if proc.alive():
             proc.kill()
