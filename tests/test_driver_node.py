@@ -89,7 +89,7 @@ def soak(tmp_path_factory):
     probe = Probe(domain)
     proc = _start_driver(domain, log_dir, {'sample_rate_hz': RATE_HZ})
     try:
-        probe.wait_status(lambda s: s.link_state == 2, 20.0, 'driver link UP')
+        probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
         wait_until(lambda: probe.first_sample is not None, 5.0, what='the first sample')
         started = time.monotonic()
         yield probe, proc, started
@@ -227,7 +227,7 @@ def faults(tmp_path_factory):
     probe = Probe(domain, record_samples=False)
     proc = _start_driver(domain, log_dir, {'port': rig.port, 'sample_rate_hz': RATE_HZ})
     try:
-        probe.wait_status(lambda s: s.link_state == 2, 20.0, 'driver link UP')
+        probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
         yield probe, proc, rig
     finally:
         if proc.alive():

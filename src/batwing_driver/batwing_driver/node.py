@@ -41,7 +41,6 @@ from batwing_driver.lowpass import SampleLowPass
 from batwing_driver.supervisor import LinkView, MotorSupervisor, PublicationGaps
 
 __all__ = ['DriverConfig', 'DriverNode', 'PARAMS', 'main']
-
 #: History of the command subscription: bursts ride in it; the supervisor coalesces them.
 _COMMAND_DEPTH = 100
 _SIM_TIME_REFUSAL = ('false: driver_node stamps every message from the device clock (mapped '
@@ -244,8 +243,7 @@ class DriverNode(Node):
         return response
 
     def _on_arm(self, request: object, response: object) -> object:
-        response.message = self.sup.arm(time.monotonic())  # type: ignore[attr-defined]
-        response.success = True  # type: ignore[attr-defined]
+        response.success, response.message = True, self.sup.arm(time.monotonic())  # type: ignore
         return response
 
     def _on_status_timer(self) -> None:
@@ -262,16 +260,13 @@ class DriverNode(Node):
         from batwing_driver.conversions import diagnostics
         stats = self.link.stats()
         s = self.sup.snapshot()
-        extra = {'rejected_commands': s.rejected,
-                 'commands_nacked': s.device_rejected,
+        extra = {'rejected_commands': s.rejected, 'commands_nacked': s.device_rejected,
                  # unanswered motor commands dropped for a newer one (never resent)
                  'commands_superseded': stats.commands_superseded,
-                 'duty_limit_stops': s.duty_stops,
-                 'commanded_frequency_hz': s.commanded_hz,
+                 'duty_limit_stops': s.duty_stops, 'commanded_frequency_hz': s.commanded_hz,
                  'stop_latched': s.latched, 'stop_latch_reason': s.latch_reason,
                  'stop_latches': s.latch_count, 'refused_while_latched': s.refused_latched,
-                 'flap_commands_received': s.received,
-                 'flap_commands_forwarded': s.forwarded,
+                 'flap_commands_received': s.received, 'flap_commands_forwarded': s.forwarded,
                  'flap_commands_coalesced': s.coalesced,
                  'flap_commands_lost_in_transport': self._gaps.lost,
                  'hardware_free': self._rig is not None}

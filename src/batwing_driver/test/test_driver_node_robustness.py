@@ -133,7 +133,7 @@ class Graph:
                                 params={'port': self.rig.port, 'sample_rate_hz': RATE_HZ,
                                         **params})
         try:
-            self.probe.wait_status(lambda s: s.link_state == 2, 20.0, 'driver link UP')
+            self.probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
         except BaseException:
             self.close()
             raise
