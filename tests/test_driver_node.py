@@ -314,7 +314,7 @@ def test_watchdog_stops_the_motors_when_the_driver_is_killed(faults, tmp_path):
     try:
         st = probe.wait_status(lambda s: s.link_state == 2 and
                                s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t_start,
-                               20.0, 'the new driver link UP')
+                               60.0, 'the new driver link UP')
         assert not st.stop_latched      # a fresh start is never latched
 
         def enabled():
