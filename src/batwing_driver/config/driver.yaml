@@ -17,6 +17,7 @@ driver_node:
     realtime_priority: 0         # SCHED_FIFO priority of the serial reader thread (0: off)
     samples_qos_depth: 0         # history of /batwing/motor_currents (0: batwing_common SAMPLES)
     status_rate_hz: 10.0         # /batwing/rig_status rate [Hz]
+    command_rate_hz: 50.0        # flap commands forwarded at most this often; faster: coalesced
     frame_id: rig
     rig_backend: python          # hardware-free rig: python (emulation) | simavr (real firmware)
     fake_rig_args: ""            # extra arguments of batwing-fake-rig when port is ""
