@@ -99,12 +99,18 @@ def _fresh_status(probe: GraphProbe):
                              3.0, 'a fresh RigStatus')
 
 
-def _rearm(probe: GraphProbe) -> None:
-    """Clear the driver's stop latch (a watchdog trip sets it) and wait until it shows."""
-    assert probe.trigger('/batwing/arm').success
+def _rearm(g: Graph):
+    """Once the driver has seen every trip of the rig's watchdog (each latches its stop),
+    clear the latch with /batwing/arm; the first fresh RigStatus that shows it clear."""
+    trips = g.firmware()['watchdog_trips_total']
+    st = g.probe.wait_status(lambda s: s.watchdog_trips >= trips, 3.0, 'every trip seen')
+    st = _fresh_status(g.probe)        # the tick that saw the last trip has latched
+    if not st.stop_latched:
+        return st
+    assert g.probe.trigger('/batwing/arm').success
     t = time.time()
-    probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t and
-                      not s.stop_latched, 3.0, 'the latch cleared')
+    return g.probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+                               > t and not s.stop_latched, 3.0, 'the latch cleared')
 
 
 
@@ -190,11 +196,7 @@ def test_a_not_enabled_nack_disarms_the_driver_at_once_and_needs_a_new_enable(la
     line = ''
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline:
-        st = _fresh_status(probe)
-        if st.stop_latched:
-            _rearm(probe)
-            st = _fresh_status(probe)
-        before = st.rejected_commands
+        before = _rearm(g).rejected_commands
         trips = g.firmware()['watchdog_trips_total']
         n = len(g.flap_lines())
         probe.command(True, 2.0, 0.5)
@@ -232,7 +234,7 @@ def test_a_not_enabled_nack_disarms_the_driver_at_once_and_needs_a_new_enable(la
     wait_until(lambda: probe.n_status >= n_status + 5, 3.0, what='five more RigStatus')
     assert not g.firmware()['enabled'] and len(g.lines('NOT_ENABLED')) == 1
     # ... and the next flap command (once the trip's latch is cleared) arms them first.
-    _rearm(probe)
+    _rearm(g)
     trips = g.firmware()['watchdog_trips_total']
     n = len(g.flap_lines())
     probe.command(True, 2.0, 0.5)
@@ -251,8 +253,7 @@ def test_an_out_of_range_nack_disarms_the_driver_at_once(lapsing):
     n = len(g.flap_lines())
     probe.command(False, 0.0, 0.0)                 # disarmed in the driver's view too
     assert g.next_flap_line(n).endswith('-> SetEnable')
-    _rearm(probe)                                  # the last arming's trip latched
-    st0 = _fresh_status(probe)
+    st0 = _rearm(g)                                # the last arming's trip latched
     n = len(g.flap_lines())
     n_nack = len(g.lines('device refused'))
     probe.command(True, 4.0, 1.0)
