@@ -16,8 +16,8 @@ Link states (the values of ``batwing_msgs/RigStatus.link_state``):
   SetEnable(false): the motors stay off until the host sends a new command. Heartbeats go out
   every ``heartbeat_period_s`` (the firmware's watchdog is 500 ms).
 - ``TIMEOUT``: the device went silent (no frame for ``silence_timeout_s`` while up, or no hello
-  for ``hello_timeout_s`` after opening): the port is closed and reopened, and the state stays
-  ``TIMEOUT`` until the device talks again.
+  for ``hello_timeout_s`` after the first Identify of an opening): the port is closed and
+  reopened, and the state stays ``TIMEOUT`` until the device talks again.
 
 Faults never escape the thread: a vanished device, an I/O error, line noise (skipped and
 counted by the decoder, which resynchronises on the next delimiter), a device reset (a hello
@@ -81,7 +81,7 @@ class LinkConfig:
     baud: int = 1_000_000
     heartbeat_period_s: float = 0.1       # well under the firmware's 500 ms watchdog
     silence_timeout_s: float = 0.5        # no frame for this long while up -> TIMEOUT
-    hello_timeout_s: float = 1.0          # no hello for this long after opening -> TIMEOUT
+    hello_timeout_s: float = 1.0          # no hello this long after Identify -> TIMEOUT
     identify_period_s: float = 0.2        # Identify resent while connecting
     reopen_period_s: float = 0.1          # path polled this often while down
     read_timeout_s: float = 0.02          # longest blocking read (timers checked after it)
@@ -190,6 +190,7 @@ class SerialLink:
         self._timed_out = False
         self._missing_reported = False
         self._opened_at = 0.0
+        self._first_identify_at: float | None = None   # this opening's first Identify
         self._last_frame_at = 0.0
         self._last_identify_at = -1e9
         self._last_heartbeat_at = -1e9
@@ -379,6 +380,7 @@ class SerialLink:
         self._opened_at = now
         self._last_frame_at = now
         self._last_identify_at = -1e9
+        self._first_identify_at = None
         self._set_state(LinkState.TIMEOUT if self._timed_out else LinkState.CONNECTING)
         return True
 
@@ -423,7 +425,10 @@ class SerialLink:
                     with self._stats_lock:
                         self._stats.heartbeats_sent += 1
         elif self._port is not None:   # CONNECTING, or TIMEOUT with the port reopened
-            if now - self._opened_at > cfg.hello_timeout_s:
+            # The hello wait starts with the first Identify: a reader thread starved (GIL,
+            # CPU) between the open and its first look here never times out unasked.
+            asked = self._first_identify_at
+            if asked is not None and now - asked > cfg.hello_timeout_s:
                 if not self._timed_out:
                     with self._stats_lock:
                         self._stats.timeouts += 1
@@ -438,6 +443,8 @@ class SerialLink:
                 return
             if now - self._last_identify_at >= cfg.identify_period_s:
                 self._last_identify_at = now
+                if asked is None:
+                    self._first_identify_at = now
                 self.send(proto.Identify(cmd_seq=self.next_cmd_seq()))
         if self._pending and self._stats.state == LinkState.UP:
             self._retry(now)

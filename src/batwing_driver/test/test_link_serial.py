@@ -6,8 +6,10 @@ control socket and asserts the link's states and counters (as deltas) and the ri
 
 from __future__ import annotations
 
+import os
 import threading
 import time
+import tty
 
 import pytest
 
@@ -277,7 +279,6 @@ def test_device_clock_wrap_and_drift_through_the_pty(tmp_path):
 def test_a_device_speaking_another_protocol_version_is_named(tmp_path):
     """A raw pty that answers with version-2 frames: the link never comes up and says why."""
     import os
-    import tty
 
     master, slave = os.openpty()
     tty.setraw(slave)
@@ -304,5 +305,38 @@ def test_a_device_speaking_another_protocol_version_is_named(tmp_path):
         assert stats.framing_errors > 0
     finally:
         lnk.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_the_hello_wait_starts_with_the_first_identify():
+    """A reader thread starved between opening the port and its first timer check (the clock
+    here jumps 10 s after the open) asks first: an Identify goes out, no hello timeout."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    calls = [0]
+
+    def clock() -> float:
+        calls[0] += 1
+        return 0.0 if calls[0] == 1 else 10.0 + 1e-4 * calls[0]    # 1st call: the open
+    rec = Recorder()
+    lnk = SerialLink(LinkConfig(port=os.ttyname(slave)), rec.on_samples, rec.on_event,
+                     clock=clock)
+    dec = proto.Decoder()
+    frames: list[proto.Frame] = []
+    lnk.start()
+    try:
+        def identify_seen():
+            try:
+                frames.extend(dec.feed(os.read(master, 4096)))
+            except BlockingIOError:
+                pass
+            return any(isinstance(f, proto.Identify) for f in frames)
+        os.set_blocking(master, False)
+        wait_until(identify_seen, 3.0, what='an Identify on the port')
+        assert lnk.state == LinkState.CONNECTING
+        assert not [m for _, _, m in rec.events if 'no hello' in m], rec.events
+    finally:
+        lnk.close(stop_motors=False)
         os.close(master)
         os.close(slave)
