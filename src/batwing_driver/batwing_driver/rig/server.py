@@ -310,6 +310,11 @@ class RigServer:
                 self.replug_at = None
                 self.plug()
                 self.counters['replugs'] += 1
+            if self.pty is not None:
+                # A board's UART receives while its CPU is busy: host frames that arrived
+                # while this process was descheduled count before the watchdog's check (it
+                # tripped on heartbeats still in the pty buffer).
+                self._read_pty(now)
             if not self.awaiting_host:
                 self._queue(fw.poll(now), now)
             self._flush()
