@@ -16,8 +16,8 @@ Link states (the values of ``batwing_msgs/RigStatus.link_state``):
   SetEnable(false): the motors stay off until the host sends a new command. Heartbeats go out
   every ``heartbeat_period_s`` (the firmware's watchdog is 500 ms).
 - ``TIMEOUT``: the device went silent (no frame for ``silence_timeout_s`` while up, or no hello
-  for ``hello_timeout_s`` after opening): the port is closed and reopened, and the state stays
-  ``TIMEOUT`` until the device talks again.
+  for ``hello_timeout_s`` after the first Identify of an opening): the port is closed and
+  reopened, and the state stays ``TIMEOUT`` until the device talks again.
 
 Faults never escape the thread: a vanished device, an I/O error, line noise (skipped and
 counted by the decoder, which resynchronises on the next delimiter), a device reset (a hello
@@ -52,6 +52,28 @@ class LinkState(enum.IntEnum):
     TIMEOUT = 3
 
 
+class EventKind(enum.Enum):
+    """What a :class:`LinkEvent` reports."""
+
+    STATE = 'state'           # the link state changed (``state``: the new one)
+    CONNECTED = 'connected'   # hello seen: the link is up on a new connection
+    RESET = 'reset'           # the board reset while up (motors off)
+    NACK = 'nack'             # the device refused a command (also handed to ``on_nack``)
+    ERROR = 'error'           # an I/O error, a timeout, a missing device path, a lost command
+    FAULT = 'fault'           # an unexpected exception caught in the reader thread
+    INFO = 'info'             # nothing wrong (e.g. the reader's scheduling)
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """One state change or fault of the link, with a one-line message for the log."""
+
+    kind: EventKind
+    message: str
+    state: LinkState | None = None       # STATE: the new state
+    previous: LinkState | None = None    # STATE: the state before
+
+
 @dataclass(frozen=True)
 class LinkConfig:
     """How to open and watch the port."""
@@ -60,7 +82,7 @@ class LinkConfig:
     baud: int = 1_000_000
     heartbeat_period_s: float = 0.1       # well under the firmware's 500 ms watchdog
     silence_timeout_s: float = 0.5        # no frame for this long while up -> TIMEOUT
-    hello_timeout_s: float = 1.0          # no hello for this long after opening -> TIMEOUT
+    hello_timeout_s: float = 1.0          # no hello this long after Identify -> TIMEOUT
     identify_period_s: float = 0.2        # Identify resent while connecting
     reopen_period_s: float = 0.1          # path polled this often while down
     read_timeout_s: float = 0.02          # longest blocking read (timers checked after it)
@@ -131,15 +153,16 @@ class LinkStats:
 SampleCallback = Callable[[list[TimedSample]], None]
 #: (the device's Nack, the refused command as sent or None if no longer pending)
 NackCallback = Callable[[proto.Nack, 'proto.Frame | None'], None]
-EventCallback = Callable[[str, str], None]   # (kind, one-line message)
+EventCallback = Callable[[LinkEvent], None]
 
 
 class SerialLink:
     """The port, its reader thread and its counters. Call :meth:`start`, then :meth:`close`.
 
     ``on_samples`` gets each read's samples (in order) in the reader thread; ``on_event`` gets
-    ``(kind, message)`` for state changes and faults (kinds: ``state``, ``connected``,
-    ``reset``, ``nack``, ``error``, ``fault``, ``info``). ``on_nack`` gets each device Nack
+    a :class:`LinkEvent` for each state change and fault (in the reader thread or, for a
+    failed write, the sender's). A missing device path is reported once per outage (an
+    ``ERROR`` naming the path), then polled quietly. ``on_nack`` gets each device Nack
     with the refused command frame (None when it was no longer pending), in the reader thread,
     before the ``nack`` event. ``clock`` is the host time source (seconds), injectable for
     tests.
@@ -151,7 +174,7 @@ class SerialLink:
                  on_nack: NackCallback | None = None) -> None:
         self.config = config
         self._on_samples = on_samples
-        self._on_event = on_event or (lambda kind, msg: None)
+        self._on_event = on_event or (lambda event: None)
         self._on_nack = on_nack or (lambda nack, refused: None)
         self._now = clock
         self._lock = threading.Lock()        # guards the port for writes, open and close
@@ -167,7 +190,9 @@ class SerialLink:
         self._last_seq: int | None = None
         self._ever_up = False
         self._timed_out = False
+        self._missing_reported = False
         self._opened_at = 0.0
+        self._first_identify_at: float | None = None   # this opening's first Identify
         self._last_frame_at = 0.0
         self._last_identify_at = -1e9
         self._last_heartbeat_at = -1e9
@@ -268,9 +293,13 @@ class SerialLink:
                     self._stats.write_errors += 1
                     if retried and not retry:
                         self._pending.pop(frame.cmd_seq, None)
-                self._error(f'write failed on {self.config.port}: {exc}')
-                return False
-        return True
+                failure = f'write failed on {self.config.port}: {exc}'
+            else:
+                return True
+        # Reported with the port lock released: the event's handler may take its own lock,
+        # which another thread may hold while it waits here to send.
+        self._error(failure)
+        return False
 
     def is_up(self) -> bool:
         return self._stats.state == LinkState.UP
@@ -281,7 +310,7 @@ class SerialLink:
         if rt.refused:
             self._error(rt.message)
         elif rt.message:
-            self._on_event('info', rt.message)
+            self._emit(EventKind.INFO, rt.message)
         while not self._stop.is_set():
             try:
                 self._step()
@@ -292,7 +321,7 @@ class SerialLink:
                 with self._stats_lock:
                     self._stats.last_error = message
                     self._stats.faults += 1
-                self._on_event('fault', message)
+                self._emit(EventKind.FAULT, message)
                 self._drop_port(LinkState.DOWN)
                 self._stop.wait(self.config.reopen_period_s)
 
@@ -324,8 +353,13 @@ class SerialLink:
     def _try_open(self) -> bool:
         cfg = self.config
         if not os.path.exists(cfg.port):
+            if not self._missing_reported:
+                self._missing_reported = True     # once per outage, not every poll
+                self._error(f'device path {cfg.port} does not exist (unplugged, or a wrong '
+                            f'port?): link DOWN, retrying every {cfg.reopen_period_s:g} s')
             self._set_state(LinkState.DOWN)
             return False
+        self._missing_reported = False
         try:
             port = serial.Serial(cfg.port, cfg.baud, timeout=cfg.read_timeout_s,
                                  write_timeout=0.2, exclusive=True)
@@ -345,6 +379,7 @@ class SerialLink:
         self._opened_at = now
         self._last_frame_at = now
         self._last_identify_at = -1e9
+        self._first_identify_at = None
         self._set_state(LinkState.TIMEOUT if self._timed_out else LinkState.CONNECTING)
         return True
 
@@ -389,7 +424,10 @@ class SerialLink:
                     with self._stats_lock:
                         self._stats.heartbeats_sent += 1
         elif self._port is not None:   # CONNECTING, or TIMEOUT with the port reopened
-            if now - self._opened_at > cfg.hello_timeout_s:
+            # The hello wait starts with the first Identify: a reader thread starved (GIL,
+            # CPU) between the open and its first look here never times out unasked.
+            asked = self._first_identify_at
+            if asked is not None and now - asked > cfg.hello_timeout_s:
                 if not self._timed_out:
                     with self._stats_lock:
                         self._stats.timeouts += 1
@@ -404,6 +442,8 @@ class SerialLink:
                 return
             if now - self._last_identify_at >= cfg.identify_period_s:
                 self._last_identify_at = now
+                if asked is None:
+                    self._first_identify_at = now
                 self.send(proto.Identify(cmd_seq=self.next_cmd_seq()))
         if self._pending and self._stats.state == LinkState.UP:
             self._retry(now)
@@ -466,8 +506,8 @@ class SerialLink:
                     pending = self._pending.pop(frame.cmd_seq, None)
                 self._on_nack(frame, pending.frame if pending is not None else None)
                 cmd = pending.frame if pending is not None else f'type {frame.cmd_type}'
-                self._on_event('nack', f'device refused command #{frame.cmd_seq} '
-                               f'({cmd!r}): {_error_name(frame.error)}')
+                self._emit(EventKind.NACK, f'device refused command #{frame.cmd_seq} '
+                           f'({cmd!r}): {_error_name(frame.error)}')
                 with self._stats_lock:
                     self._stats.last_error = (f'device nack for command #{frame.cmd_seq}: '
                                               f'{_error_name(frame.error)}')
@@ -533,9 +573,9 @@ class SerialLink:
         self.send(proto.SetEnable(cmd_seq=self.next_cmd_seq(), enable=False))
         self._set_state(LinkState.UP)
         self._request_rate(hello, now)
-        self._on_event('connected', f'connected to {self.config.port}: firmware '
-                       f'{hello.firmware_version!r}, protocol {hello.protocol_version}, '
-                       f'{hello.sample_rate_hz} Hz')
+        self._emit(EventKind.CONNECTED, f'connected to {self.config.port}: firmware '
+                   f'{hello.firmware_version!r}, protocol {hello.protocol_version}, '
+                   f'{hello.sample_rate_hz} Hz')
 
     def _request_rate(self, hello: proto.Hello, now: float) -> None:
         """Ask for the configured sample rate if the device runs another (it answers Hello)."""
@@ -557,7 +597,7 @@ class SerialLink:
         with self._stats_lock:
             self._stats.device_resets += 1
             self._stats.last_error = message
-        self._on_event('reset', message)
+        self._emit(EventKind.RESET, message)
 
     # ---------------------------------------------------------------- helpers
     def _set_state(self, state: LinkState) -> None:
@@ -566,12 +606,16 @@ class SerialLink:
             return
         with self._stats_lock:
             self._stats.state = state
-        self._on_event('state', f'link {old.name} -> {state.name} ({self.config.port})')
+        self._on_event(LinkEvent(EventKind.STATE, f'link {old.name} -> {state.name} '
+                                 f'({self.config.port})', state, old))
 
     def _error(self, message: str) -> None:
         with self._stats_lock:
             self._stats.last_error = message
-        self._on_event('error', message)
+        self._emit(EventKind.ERROR, message)
+
+    def _emit(self, kind: EventKind, message: str) -> None:
+        self._on_event(LinkEvent(kind, message))
 
 
 def _burst_arrivals(frames: list[proto.Frame], now: float) -> list[float]:
