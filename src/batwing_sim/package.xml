@@ -28,6 +28,9 @@
 
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
+  <exec_depend>python3-optuna-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>rosgraph_msgs</test_depend>
 
