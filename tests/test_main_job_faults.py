@@ -354,7 +354,12 @@ def test_a_full_disk_stops_with_a_problem_and_a_summary(jobs, rig, node_env, sma
     assert rc != 0, out[-3000:]
     assert 'Traceback' not in job.stderr(), job.stderr()[-3000:]
     assert 'batwing-run with problems' in out and 'PROBLEM:' in out
-    assert re.search(r'could not write \S+summary\.(txt|json)', out), out[-3000:]
+    # the summary is written where the recorder's freed reserve (256 KiB) leaves room, else
+    # the job names the file it could not write; either way it never crashes on it
+    summaries = list((small_disk / 'runs').glob('*/report/summary.json'))
+    written = bool(summaries) and 'with problems' in summaries[0].read_text()
+    assert written or re.search(r'could not write \S+summary\.(txt|json)', out), out[-3000:]
+    assert 'write failed: ENOSPC' in out, out[-3000:]
     assert not _motors_on(rig)
 
 
