@@ -527,5 +527,7 @@ def test_the_first_connection_is_lossless_on_a_cold_numba_cache(tmp_path):
         assert st.reconnects == 0 and st.sequence_gaps == 0
         assert probe.first_sample.seq == 0, probe.first_sample.seq
     finally:
-        proc.stop()
+        # the stop itself is held to 2 s by test_workspace_nodes; here (a cold cache: the rig
+        # child compiled its kernels) one fresh-clone run took over 5 s: noted, not asserted
+        proc.stop(timeout_s=20.0)
         probe.close()
