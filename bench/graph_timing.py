@@ -277,7 +277,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     cfg = replace(cfg, nodes=tuple(n for n in cfg.nodes if n.name not in variant.get('skip', ())))
     run_dir = Path(tempfile.mkdtemp(prefix='bw-graph-'))
     info_file = run_dir / 'rig.json'
-    children = build_children(cfg, run_dir, None, FLAP_HZ, None, priority)
+    children = build_children(cfg, run_dir, None, FLAP_HZ, None, realtime_priority=priority)
     extra = {'sim_node': [f'publish_rate_hz:={float(rate)}'],
              'driver_node': [f'sample_rate_hz:={rate}',
                              f'fake_rig_args:={RIG_ARGS} --info-file {info_file}'],

@@ -49,7 +49,7 @@ LINK_GRACE_S = 3.0    # [s] after the first flap command for a RigStatus with th
 
 def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
                    frequency_hz: float | None = None,
-                   record_exclude: str | None = None,
+                   record_exclude: str | None = None, *,
                    remote_driver: bool = False, profile_file: Path | None = None,
                    twin_params: Path | None = None, realtime_priority: int = 0) -> list[Child]:
     logs = run_dir / 'logs'
@@ -355,8 +355,8 @@ def _plan(args: argparse.Namespace) -> tuple[JobConfig, list[Child], Path]:
     except JobError as exc:
         raise _UsageError(str(exc)) from None
     children = build_children(cfg, run_dir, args.port, args.frequency, args.record_exclude,
-                              args.remote_driver, profile_path, args.twin_params,
-                              args.realtime)
+                              remote_driver=args.remote_driver, profile_file=profile_path,
+                              twin_params=args.twin_params, realtime_priority=args.realtime)
     return cfg, children, run_dir
 
 
