@@ -89,6 +89,7 @@ class SimNode(Node):
         self.create_subscription(FlapCommand, p['command_topic'], self._on_command, COMMANDS)
         self.follower = PhaseFollower(p['phase_follow_tau_s'], p['rig_phase_offset_rad'])
         self._rig = None      # the rig's samples, drained by a thread (not the executor)
+        self._rig_seen = 0
         if p['follow_rig_phase']:
             self._rig = DrainedSubscriptions(self.context, '_sim_rig_phase', self._on_rig,
                                              idle_sleep_s=0.005)
@@ -152,6 +153,9 @@ class SimNode(Node):
             self.get_logger().warning(self.last_error, throttle_duration_sec=1.0)
 
     def _on_rig(self, _key: Any, data: bytes, _info: dict) -> None:
+        self._rig_seen += 1
+        if self._rig_seen % 5:        # 1 in 5 (100 Hz at 500 Hz): the follower is rate-free
+            return
         msg = deserialize_message(data, MotorCurrents)
         t = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
              - self._origin_ns) * 1e-9
