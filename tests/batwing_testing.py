@@ -6,6 +6,7 @@ ROS_DOMAIN_ID, so concurrent graphs never see each other and nothing leaves the 
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 import re
@@ -13,7 +14,7 @@ import signal
 import subprocess
 import threading
 import time
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / 'install'
@@ -56,6 +57,24 @@ def ros_env(domain_id: int, extra: dict[str, str] | None = None) -> dict[str, st
     if extra:
         env.update(extra)
     return env
+
+
+@contextlib.contextmanager
+def small_tmpfs(directory: Path, size: str) -> Iterator[Path]:
+    """A tmpfs of ``size`` (e.g. '2m') mounted at ``directory`` for a full-disk test; the test
+    is skipped, with the reason, where it cannot be mounted (not root, no mount permission)."""
+    import pytest
+    if os.geteuid() != 0:
+        pytest.skip('mounting a small tmpfs needs root')
+    directory.mkdir(parents=True, exist_ok=True)
+    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs',
+                          str(directory)], capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip(f'cannot mount a tmpfs here: {out.stderr.strip()}')
+    try:
+        yield directory
+    finally:
+        subprocess.run(['umount', '-l', str(directory)], capture_output=True, check=False)
 
 
 def stop_process(proc: subprocess.Popen, sig: int = signal.SIGINT, timeout_s: float = 5.0) -> None:

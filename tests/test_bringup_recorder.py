@@ -7,7 +7,6 @@ outside the selection. The bag is then read back with rosbags, no ROS runtime ne
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 import re
 import signal
@@ -20,7 +19,8 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import NodeProcess, executable, ros_env, stop_process, wait_until  # noqa: E402
+from batwing_testing import (NodeProcess, executable, ros_env, small_tmpfs,  # noqa: E402
+                             stop_process, wait_until)
 
 pytestmark = pytest.mark.ros
 
@@ -293,20 +293,9 @@ FILLER = textwrap.dedent('''
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 2 MiB tmpfs at tmp_path/disk (mounted as root; the test is skipped otherwise)."""
-    if os.geteuid() != 0:
-        pytest.skip('mounting a small tmpfs needs root')
-    disk = tmp_path / 'disk'
-    disk.mkdir()
-    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=2m', 'tmpfs', str(disk)],
-                         capture_output=True, text=True)
-    if out.returncode != 0:
-        pytest.skip(f'cannot mount a tmpfs: {out.stderr.strip()}')
-    try:
+    """A 2 MiB tmpfs at tmp_path/disk (root; skipped otherwise)."""
+    with small_tmpfs(tmp_path / 'disk', '2m') as disk:
         yield disk
-    finally:
-        subprocess.run(['umount', '-l', str(disk)], check=False)
-
 
 def test_full_disk_is_reported_and_the_bag_kept(graph, small_disk, rclpy_node) -> None:
     """The disk fills while recording: one ERROR line and /diagnostics ERROR at once, the bag

@@ -24,7 +24,7 @@ import pytest
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, share, wait_until  # noqa: E402
+from batwing_testing import executable, share, small_tmpfs, wait_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -319,18 +319,9 @@ def test_a_recorder_error_stops_the_job(jobs, rig, node_env, domain_id, tmp_path
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 6 MB tmpfs (root only)."""
-    if os.geteuid() != 0:
-        pytest.skip('mounting a tmpfs needs root')
-    disk = tmp_path / 'disk'
-    disk.mkdir()
-    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=6m', 'tmpfs', str(disk)],
-                         capture_output=True, text=True)
-    if out.returncode != 0:
-        pytest.skip(f'cannot mount a tmpfs here: {out.stderr.strip()}')
-    yield disk
-    subprocess.run(['umount', '-l', str(disk)], capture_output=True)
-
+    """A 6 MB tmpfs (root; skipped otherwise)."""
+    with small_tmpfs(tmp_path / 'disk', '6m') as disk:
+        yield disk
 
 def _fill(disk: Path) -> None:
     """Fill the file system to the last byte."""

@@ -23,20 +23,10 @@ SHARE_DIRS = [Path(sys.prefix) / 'share']
 
 @pytest.fixture
 def small_disk(tmp_path):
-    """A 1 MiB tmpfs at tmp_path/disk."""
-    if os.geteuid() != 0:
-        pytest.skip('mounting a small tmpfs needs root')
-    disk = tmp_path / 'disk'
-    disk.mkdir()
-    out = subprocess.run(['mount', '-t', 'tmpfs', '-o', 'size=1m', 'tmpfs', str(disk)],
-                         capture_output=True, text=True)
-    if out.returncode != 0:
-        pytest.skip(f'cannot mount a tmpfs: {out.stderr.strip()}')
-    try:
+    """A 1 MiB tmpfs at tmp_path/disk (root; skipped otherwise)."""
+    from batwing_testing import small_tmpfs   # here: a child process imports this module
+    with small_tmpfs(tmp_path / 'disk', '1m') as disk:
         yield disk
-    finally:
-        subprocess.run(['umount', '-l', str(disk)], check=False)
-
 
 def _fill(bag: Path, storage: str,
           split: SplitPolicy | None = None) -> tuple[BagWriter, BagWriteError, int]:
