@@ -265,6 +265,7 @@ class SimNode(Node):
             'max_tick_ms': f'{1e3 * self.max_tick_s:.3f}', 'last_error': self.last_error,
             'rig_phase_offset_rad': f'{self.twin.schedule.offset_rad:.4f}',
             'rig_phase_error_rad': f'{self.follower.last_error_rad:.4f}',
+            'rig_phase_held': str(self.follower.held),
         }
         periods, self._wall_periods = self._wall_periods, []
         delays, self._delays = self._delays, []

@@ -14,6 +14,12 @@ offset moves by ``(1 - exp(-dt / tau_s))`` of the error at each rig sample (dt s
 one), so it is independent of the sample rate and, for tau_s well above one flap period, slow
 against the wing's own dynamics (the prescribed shoulder path changes by a small phase step per
 sample; the twin does not see a jump).
+
+Steering is held while the rig does not turn at the twin's frequency (its crank frequency,
+estimated from successive phases and smoothed over ``tau_s / 2``, off by more than
+``frequency_tolerance``): during a ramp, or where the drive saturates (the virtual rig at 3.5 Hz
+turns at 3.38 Hz). Dragging the twin's phase at another rate would leave its path's velocity
+at the schedule's frequency; the schedule is then the better twin.
 """
 
 from __future__ import annotations
@@ -31,21 +37,28 @@ def wrap_pi(x: float) -> float:
 class PhaseFollower:
     """Offset [rad] to add to the twin's schedule phase so that it tracks the rig's phase."""
 
-    def __init__(self, tau_s: float = 0.5, rig_phase_offset_rad: float = 0.0) -> None:
+    def __init__(self, tau_s: float = 0.5, rig_phase_offset_rad: float = 0.0,
+                 frequency_tolerance: float = 0.02) -> None:
         if not (math.isfinite(tau_s) and tau_s > 0.0):
             raise ValueError(f'tau_s {tau_s!r} must be finite and > 0')
         if not math.isfinite(rig_phase_offset_rad):
             raise ValueError(f'rig_phase_offset_rad {rig_phase_offset_rad!r} must be finite')
         self.tau_s = float(tau_s)
         self.rig_phase_offset_rad = float(rig_phase_offset_rad)
+        self.frequency_tolerance = float(frequency_tolerance)
         self._last_t: float | None = None
+        self._last_rig: float = math.nan
+        self.rig_frequency_hz = math.nan
         self.updates = 0
+        self.held = 0                      # samples not used: the rig off the twin's frequency
         self.last_error_rad = math.nan
 
-    def step(self, t_s: float, rig_phase_rad: float, twin_phase_rad: float) -> float:
+    def step(self, t_s: float, rig_phase_rad: float, twin_phase_rad: float,
+             twin_frequency_hz: float = math.nan) -> float:
         """The change of the offset for one rig sample at ``t_s`` (0.0 if it cannot be used).
 
-        ``twin_phase_rad``: the twin's schedule phase at ``t_s``, offset included.
+        ``twin_phase_rad``: the twin's schedule phase at ``t_s``, offset included;
+        ``twin_frequency_hz``: its frequency there (NaN: no frequency check).
         """
         if not (math.isfinite(t_s) and math.isfinite(rig_phase_rad)
                 and math.isfinite(twin_phase_rad)):
@@ -53,16 +66,27 @@ class PhaseFollower:
         error = wrap_pi(rig_phase_rad + self.rig_phase_offset_rad - twin_phase_rad)
         self.last_error_rad = error
         if self._last_t is None:
-            self._last_t = t_s
+            self._last_t, self._last_rig = t_s, rig_phase_rad
             return 0.0
         if t_s <= self._last_t:
             return 0.0
-        alpha = 1.0 - math.exp(-min(t_s - self._last_t, self.tau_s) / self.tau_s)
-        self._last_t = t_s
+        dt = t_s - self._last_t
+        f = wrap_pi(rig_phase_rad - self._last_rig) / (TWO_PI * dt)
+        beta = 1.0 - math.exp(-dt / (0.5 * self.tau_s))
+        self.rig_frequency_hz = f if math.isnan(self.rig_frequency_hz) else \
+            self.rig_frequency_hz + beta * (f - self.rig_frequency_hz)
+        alpha = 1.0 - math.exp(-min(dt, self.tau_s) / self.tau_s)
+        self._last_t, self._last_rig = t_s, rig_phase_rad
+        if math.isfinite(twin_frequency_hz) and abs(self.rig_frequency_hz - twin_frequency_hz) \
+                > self.frequency_tolerance * max(twin_frequency_hz, 1e-9):
+            self.held += 1
+            return 0.0
         self.updates += 1
         return alpha * error
 
     def reset(self) -> None:
         """Forget the last sample time (a restart of the twin, a stop of the rig)."""
         self._last_t = None
+        self._last_rig = math.nan
+        self.rig_frequency_hz = math.nan
         self.last_error_rad = math.nan

@@ -152,7 +152,8 @@ class Twin:
         if not self.schedule.running(t_s) or t_s < self.schedule.segment.t0:
             follower.reset()
             return 0.0
-        delta = follower.step(t_s, rig_phase_rad, self.schedule.phase(t_s))
+        delta = follower.step(t_s, rig_phase_rad, self.schedule.phase(t_s),
+                              self.schedule.frequency(t_s))
         self.schedule.offset_rad += delta
         return delta
 

@@ -83,5 +83,24 @@ def test_a_stopped_rig_resets_the_follower():
     follower = PhaseFollower()
     assert twin.follow_phase(follower, 0.1, 1.0) == 0.0     # the twin is not flapping
     twin.command(True, 2.0, 0.0, 0.2)
-    assert twin.follow_phase(follower, 0.3, 1.0) == 0.0     # first usable sample
-    assert twin.follow_phase(follower, 0.31, 1.0) != 0.0
+    rig = lambda t: twin.schedule.phase(t) + 0.5           # noqa: E731 (at the twin's rate)
+    assert twin.follow_phase(follower, 0.3, rig(0.3)) == 0.0     # first usable sample
+    assert twin.follow_phase(follower, 0.31, rig(0.31)) > 0.0
+    assert twin.follow_phase(follower, 0.32, math.nan) == 0.0    # no phase: no change
+
+
+def test_no_steering_while_the_rig_turns_at_another_frequency():
+    """A saturated drive (the rig's crank at 3.38 Hz for a 3.5 Hz command) or a ramp: the
+    follower holds the offset, so the twin's path keeps one frequency for phase and velocity."""
+    p = load_params()
+    rig, twin = Twin(p), Twin(p)
+    rig.command(True, 3.38, 1.0, 0.0)
+    twin.command(True, 3.5, 1.0, 0.0)
+    follower = PhaseFollower(tau_s=0.5)
+    for k in range(1, 3001):
+        t = k / 500.0
+        twin.follow_phase(follower, t, rig.advance_to(t).phase_rad)
+        twin.advance_to(t)
+    assert twin.schedule.offset_rad == 0.0
+    assert follower.held > 2500 and follower.updates < 10
+    assert follower.rig_frequency_hz == pytest.approx(3.38, rel=1e-3)
