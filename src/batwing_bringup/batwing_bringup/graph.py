@@ -356,6 +356,16 @@ def topic_rates(bag: Path) -> dict[str, tuple[int, float | None]]:
             for name, (t0, t1, n) in spans.items()}
 
 
+def rig_samples_recorded(bag: Path, topic: str = '/batwing/motor_currents') -> int:
+    """How many rig samples the closed bag holds (0 without a readable metadata.yaml)."""
+    try:
+        meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+        return sum(t['message_count'] for t in meta['topics_with_message_count']
+                   if t['topic_metadata']['name'] == topic)
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return 0
+
+
 def bag_summary(bag: Path) -> dict[str, Any]:
     """Counts, rates (over each topic's span) and size of the bag."""
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']

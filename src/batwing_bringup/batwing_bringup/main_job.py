@@ -41,7 +41,7 @@ from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tes
     REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
     bag_summary, default_domain_id, find_executable, find_params_file, find_share,
     format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,
-    refusal, stop_children, summary_files, viewer_url, write_files)
+    refusal, rig_samples_recorded, stop_children, summary_files, viewer_url, write_files)
 
 
 LINK_GRACE_S = 3.0    # [s] after the first flap command for a RigStatus with the link UP
@@ -549,6 +549,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(s, h)
 
     notes: list[str] = []
+    if not link_up and rig_samples_recorded(run_dir / 'bag') > 0:
+        # the rig's samples are in the bag: the link was up, the job's own RigStatus
+        # subscription had not heard it yet (a short run on a slow discovery)
+        link_up = True
     if rec and rec not in problems:
         problems.append(rec)
     if not link_up and not any('rig link never came up' in p for p in problems):

@@ -115,3 +115,16 @@ def test_a_remote_driver_is_expected_once_not_another_graph() -> None:
                        allowed=allowed) == ['driver_node']
     assert other_graph(['batwing_run', 'driver_node', 'sim_node'],
                        allowed=allowed) == ['sim_node']
+
+
+def test_rig_samples_recorded_counts_the_bags_rig_samples(tmp_path: Path) -> None:
+    import yaml
+    from batwing_bringup.graph import rig_samples_recorded
+    assert rig_samples_recorded(tmp_path) == 0                 # no metadata.yaml
+    (tmp_path / 'metadata.yaml').write_text(yaml.safe_dump({'rosbag2_bagfile_information': {
+        'topics_with_message_count': [
+            {'topic_metadata': {'name': '/batwing/motor_currents'}, 'message_count': 1226},
+            {'topic_metadata': {'name': '/batwing/rig_status'}, 'message_count': 24}]}}))
+    assert rig_samples_recorded(tmp_path) == 1226
+    (tmp_path / 'metadata.yaml').write_text('not: [yaml')
+    assert rig_samples_recorded(tmp_path) == 0
