@@ -30,6 +30,7 @@ def main() -> int:
     from batwing_common.drain import DrainedSubscriptions
     from batwing_common.qos import COMMANDS, SAMPLES, STATUS
     from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
+    from batwing_testing import wait_until   # this script's folder: tests/
     from std_srvs.srv import Trigger
 
     rclpy.init()
@@ -62,37 +63,31 @@ def main() -> int:
     spinner = threading.Thread(target=ex.spin, daemon=True)
     spinner.start()
 
-    def wait(pred, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not pred():
-            if time.monotonic() > deadline:
-                raise TimeoutError(f'timed out waiting for {what}')
-            time.sleep(0.02)
-
     def last() -> RigStatus | None:
         with lock:
             return status.get('last')
 
     result: dict[str, object] = {}
     try:
-        wait(lambda: (s := last()) is not None and s.link_state == RigStatus.LINK_UP,
-             a.timeout, 'RigStatus LINK_UP from the rig host')
-        wait(lambda: pub.get_subscription_count() > 0, a.timeout, 'the driver subscribed')
+        wait_until(lambda: (s := last()) is not None and s.link_state == RigStatus.LINK_UP,
+                   a.timeout, what='RigStatus LINK_UP from the rig host')
+        wait_until(lambda: pub.get_subscription_count() > 0, a.timeout,
+                   what='the driver subscribed')
         counting.set()
         cmd = FlapCommand(enable=True, frequency_hz=a.frequency, ramp_s=0.5)
         pub.publish(cmd)
-        wait(lambda: (s := last()) is not None and s.motors_enabled
-             and abs(s.commanded_frequency_hz - a.frequency) < 1e-6, 10.0,
-             'the rig to take the command')
+        wait_until(lambda: (s := last()) is not None and s.motors_enabled
+                   and abs(s.commanded_frequency_hz - a.frequency) < 1e-6, 10.0,
+                   what='the rig to take the command')
         result['commanded_frequency_hz'] = last().commanded_frequency_hz
         time.sleep(a.duration)  # the measurement window: every sample in it is counted
         counting.clear()
         assert stop.wait_for_service(timeout_sec=10.0), '/batwing/stop not found'
         future = stop.call_async(Trigger.Request())
-        wait(future.done, 10.0, '/batwing/stop reply')
+        wait_until(future.done, 10.0, what='/batwing/stop reply')
         result['stop_success'] = bool(future.result().success)
-        wait(lambda: (s := last()) is not None and not s.motors_enabled, 5.0,
-             'RigStatus motors off after the stop')
+        wait_until(lambda: (s := last()) is not None and not s.motors_enabled, 5.0,
+                   what='RigStatus motors off after the stop')
         result['motors_enabled_after_stop'] = last().motors_enabled
     except (TimeoutError, AssertionError) as exc:
         result['error'] = str(exc)
