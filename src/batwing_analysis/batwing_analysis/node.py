@@ -14,6 +14,7 @@ import threading
 import time
 from typing import Any
 
+from batwing_common import limits
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import SAMPLES, STATUS
@@ -56,7 +57,8 @@ SPECS = (
               'output: ReturnMap each time a signal has a new peak'),
     ParamSpec('comparison_topic', '/batwing/analysis/comparison',
               'output: CycleComparison per twin cycle'),
-    ParamSpec('sample_rate_hz', 500.0, 'nominal sample rate of the inputs [Hz]', 1.0, 100000.0),
+    ParamSpec('sample_rate_hz', float(limits.DEFAULT_SAMPLE_RATE_HZ),
+              'nominal sample rate of the inputs [Hz]', *map(float, limits.SAMPLE_RATE_RANGE_HZ)),
     ParamSpec('cutoff_hz', 20.0, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist', 0.001,
               50000.0),
     ParamSpec('filter_order', 4, 'analysis low-pass Butterworth order', 1, 12),

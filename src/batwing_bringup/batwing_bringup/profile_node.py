@@ -2,7 +2,7 @@
 
 The profile (parallel lists ``t_s``, ``frequency_hz``, ``ramp_s``, and ``stop_after_s``) comes
 from config/main_job.yaml, the file that batwing-run and the launch file both use. The profile
-clock starts once ``wait_for_subscribers`` subscribers (driver_node and sim_node) listen, or
+clock starts once the nodes ``wait_for_nodes`` (driver_node and sim_node) listen, or
 after ``wait_timeout_s``; the current command is re-sent every ``resend_period_s`` so a node
 that restarts picks it up. While driver_node's stop latch is set (``RigStatus.stop_latched``:
 after /batwing/stop, its duty guard or a watchdog trip) nothing is sent, said once in the log;
@@ -18,6 +18,7 @@ from typing import Any
 from rclpy.node import Node
 
 from batwing_bringup.profile import FlapProfile, LatchGate, ProfileError, Step
+from batwing_common import limits
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -28,7 +29,8 @@ SPECS = (
     ParamSpec('stop_after_s', 0.0, 'send enable=false this long after the start (0 = never)',
               min=0.0, max=1e6),
     ParamSpec('stop_ramp_s', 1.0, 'ramp to standstill at the stop [s]', min=0.0, max=60.0),
-    ParamSpec('max_frequency_hz', 6.0, 'refuse profiles above this frequency [Hz]',
+    ParamSpec('max_frequency_hz', limits.MAX_FREQUENCY_HZ,
+              'refuse profiles above this frequency [Hz] (default: the rig firmware\'s limit)',
               min=0.1, max=50.0),
     ParamSpec('wait_for_nodes', ['driver_node', 'sim_node'],
               'start once these nodes subscribe to /batwing/flap_command ([""] = none)'),

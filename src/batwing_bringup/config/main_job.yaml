@@ -8,7 +8,7 @@ flap_profile:
     ramp_s: [1.0, 1.0, 1.0]          # [s] linear ramp to each frequency
     stop_after_s: 0.0                # [s] 0: keep flapping until the job stops
     stop_ramp_s: 1.0                 # [s]
-    max_frequency_hz: 6.0            # [Hz] refuse a profile above this
+    max_frequency_hz: 6.0            # [Hz] refuse a profile above this (= the rig firmware's limit)
     wait_for_nodes: [driver_node, sim_node]  # start once both listen to /batwing/flap_command
     wait_for_rig_link: true          # and the rig's link is up (driver rejects commands before)
     wait_timeout_s: 20.0             # [s]

@@ -107,8 +107,8 @@ def command_frames(req: CommandRequest, armed: bool, seq: Callable[[], int]) -> 
                        None, 0.0)
 
 
-#: cmd_seq wraps at 2^16 (uint16 on the wire, ``link.CMD_SEQ_MODULUS``).
-CMD_SEQ_MODULUS = 1 << 16
+CMD_SEQ_MODULUS = proto.CMD_SEQ_MODULUS  # cmd_seq wraps at 2^16 (protocol.CMD_SEQ_MODULUS)
+
 
 @dataclass(frozen=True)
 class NackReport:

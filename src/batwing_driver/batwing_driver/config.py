@@ -8,15 +8,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 import shlex
 
+from batwing_common import limits
 from batwing_common.params import ParameterError, ParamSpec
 from batwing_driver.commands import CommandLimits
 
 PARAMS = (
     ParamSpec('port', '', 'serial device of the rig (e.g. /dev/serial/by-id/...); empty: start '
               'the hardware-free rig on a pseudo-terminal and use it', read_only=True),
-    ParamSpec('baud', 500000, 'serial baud rate (PROTOCOL.md: 500000)', min=9600, max=4000000),
-    ParamSpec('sample_rate_hz', 500, 'sample rate asked of the device [Hz] (the Uno firmware '
-              'takes 10..2000)', min=10, max=20000),
+    ParamSpec('baud', limits.BAUD, f'serial baud rate (the firmware: {limits.BAUD})',
+              min=9600, max=4000000),
+    ParamSpec('sample_rate_hz', limits.DEFAULT_SAMPLE_RATE_HZ,
+              f'sample rate asked of the device [Hz] (the Uno firmware takes '
+              f'{limits.MIN_SAMPLE_RATE_HZ}..{limits.MAX_SAMPLE_RATE_HZ}; above that only the '
+              f'hardware-free rig)', min=limits.SAMPLE_RATE_RANGE_HZ[0],
+              max=limits.SAMPLE_RATE_RANGE_HZ[1]),
     ParamSpec('lowpass_cutoff_hz', 20.0, '-3 dB cutoff of the published filtered current [Hz]',
               min=0.01, max=2500.0),
     ParamSpec('lowpass_order', 4, 'Butterworth order of the low-pass', min=1, max=12),
@@ -25,15 +30,17 @@ PARAMS = (
     ParamSpec('current_a_per_count', 5.0 / 1024.0 / 0.185,
               'current-sensor gain [A per ADC count] (ACS712-5A at 5 V: 0.0264)',
               min=-10.0, max=10.0),
-    ParamSpec('max_frequency_hz', 5.0, 'flap commands above this frequency are rejected [Hz]',
+    ParamSpec('max_frequency_hz', limits.MAX_FREQUENCY_HZ,
+              "flap commands above this frequency are rejected [Hz] (default: the firmware's "
+              'own limit; above it the device NACKs them and stops the motors)',
               min=0.01, max=65.0),
     ParamSpec('max_duty', 0.95, 'motors are stopped if the device reports a larger |duty|',
-              min=0.01, max=1.0),
+              min=0.01, max=limits.MAX_DUTY),
     ParamSpec('max_ramp_rate_hz_per_s', 10.0,
               'flap commands changing frequency faster than this are rejected [Hz/s]',
               min=0.01, max=1000.0),
-    ParamSpec('heartbeat_period_s', 0.1, 'heartbeat period (firmware watchdog: 300 ms) [s]',
-              min=0.01, max=0.25),
+    ParamSpec('heartbeat_period_s', 0.1, f'heartbeat period (firmware watchdog: '
+              f'{limits.WATCHDOG_S * 1e3:g} ms) [s]', min=0.01, max=0.25),
     ParamSpec('silence_timeout_s', 0.5, 'no frame for this long: LINK_TIMEOUT, reconnect [s]',
               min=0.05, max=10.0),
     ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the serial reader thread '

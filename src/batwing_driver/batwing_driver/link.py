@@ -14,7 +14,7 @@ Link states (the values of ``batwing_msgs/RigStatus.link_state``):
   device answers with its hello frame.
 - ``UP``: hello seen, frames arriving. On each new connection the link first sends
   SetEnable(false): the motors stay off until the host sends a new command. Heartbeats go out
-  every ``heartbeat_period_s`` (the firmware's watchdog is 500 ms).
+  every ``heartbeat_period_s`` (the firmware's watchdog: ``batwing_common.limits.WATCHDOG_S``).
 - ``TIMEOUT``: the device went silent (no frame for ``silence_timeout_s`` while up, or no hello
   for ``hello_timeout_s`` after the first Identify of an opening): the port is closed and
   reopened, and the state stays ``TIMEOUT`` until the device talks again.
@@ -38,6 +38,7 @@ from typing import Callable
 
 import serial
 
+from batwing_common import limits
 from batwing_common.realtime import enter_realtime
 from batwing_driver import protocol as proto
 from batwing_driver.clock import DEVICE_US_MODULUS, DeviceClock
@@ -79,8 +80,8 @@ class LinkConfig:
     """How to open and watch the port."""
 
     port: str
-    baud: int = 1_000_000
-    heartbeat_period_s: float = 0.1       # well under the firmware's 500 ms watchdog
+    baud: int = limits.BAUD               # the firmware's (a pty ignores it)
+    heartbeat_period_s: float = 0.1       # well under the firmware's watchdog (WATCHDOG_S)
     silence_timeout_s: float = 0.5        # no frame for this long while up -> TIMEOUT
     hello_timeout_s: float = 1.0          # no hello this long after Identify -> TIMEOUT
     identify_period_s: float = 0.2        # Identify resent while connecting
@@ -99,9 +100,9 @@ class LinkConfig:
             value = getattr(self, name)
             if not value > 0:
                 raise ValueError(f'{name} must be > 0 s, got {value!r}')
-        if self.heartbeat_period_s >= 0.5:
-            raise ValueError(f'heartbeat_period_s must be < 0.5 s (firmware watchdog), '
-                             f'got {self.heartbeat_period_s!r}')
+        if self.heartbeat_period_s >= limits.WATCHDOG_S:
+            raise ValueError(f'heartbeat_period_s must be < {limits.WATCHDOG_S} s (the firmware '
+                             f'watchdog), got {self.heartbeat_period_s!r}')
 
 
 @dataclass(frozen=True)
@@ -248,7 +249,7 @@ class SerialLink:
     def next_cmd_seq(self) -> int:
         """A fresh command sequence number (wraps within the protocol's range)."""
         with self._stats_lock:
-            self._cmd_seq = (self._cmd_seq + 1) % CMD_SEQ_MODULUS
+            self._cmd_seq = (self._cmd_seq + 1) % proto.CMD_SEQ_MODULUS
             return self._cmd_seq
 
     def send(self, frame: proto.Frame, drain: bool = False) -> bool:
@@ -651,8 +652,6 @@ def _error_name(code: object) -> str:
     return name if isinstance(name, str) else str(code)
 
 
-#: Command sequence numbers wrap here (uint16 cmd_seq on the wire).
-CMD_SEQ_MODULUS = 1 << 16
 #: A command without Ack/Nack after this long is resent (the device answers within ~2 ms).
 ACK_TIMEOUT_S = 0.1
 MAX_RETRIES = 2

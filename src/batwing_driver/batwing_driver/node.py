@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from batwing_analysis.filters import design_lowpass
+from batwing_common import limits
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS
@@ -124,7 +125,7 @@ class DriverNode(Node):
         cfg = self.cfg
         self._rig_dir = tempfile.mkdtemp(prefix='batwing-rig-')
         args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent', '--boot-on-connect',
-                '--max-rate', str(max(2000, cfg.sample_rate_hz)),
+                '--max-rate', str(max(limits.MAX_SAMPLE_RATE_HZ, cfg.sample_rate_hz)),
                 '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args,
                 *(a for e in self.get_parameter('plant_set').value if e
                   for a in ('--plant-set', e))]

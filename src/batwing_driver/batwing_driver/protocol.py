@@ -26,9 +26,9 @@ from typing import ClassVar, Union
 
 __all__ = [
     'PROTOCOL_VERSION', 'MAX_RAW_FRAME', 'MAX_ENCODED_FRAME', 'FIRMWARE_VERSION_LEN',
-    'PHASE_NONE', 'ProtocolError', 'DecodeError', 'ErrorCode', 'FrameType', 'StateBits',
-    'StatusFlags', 'Hello', 'Sample', 'Status', 'Ack', 'Nack', 'SetFrequency', 'SetEnable',
-    'Heartbeat', 'Identify', 'SetDuty', 'SetSampleRate', 'Frame', 'DEVICE_FRAMES',
+    'PHASE_NONE', 'CMD_SEQ_MODULUS', 'ProtocolError', 'DecodeError', 'ErrorCode', 'FrameType',
+    'StateBits', 'StatusFlags', 'Hello', 'Sample', 'Status', 'Ack', 'Nack', 'SetFrequency',
+    'SetEnable', 'Heartbeat', 'Identify', 'SetDuty', 'SetSampleRate', 'Frame', 'DEVICE_FRAMES',
     'HOST_FRAMES', 'encode', 'encode_raw', 'decode_frame', 'decode_raw', 'Decoder',
     'cobs_encode', 'cobs_decode', 'crc16', 'frame_type', 'wire_size',
 ]
@@ -44,6 +44,8 @@ FIRMWARE_VERSION_LEN = 16
 """Bytes of the NUL-padded ASCII firmware version string in a Hello frame."""
 PHASE_NONE = 0xFFFF
 """Wire value of Sample.phase when the crank phase is not sensed."""
+CMD_SEQ_MODULUS = 1 << 16
+"""Command sequence numbers (cmd_seq, uint16 on the wire) wrap here."""
 _PHASE_SCALE = 65535.0 / (2.0 * math.pi)  # wire counts per radian (65535 counts = 2*pi)
 _TWO_PI = 2.0 * math.pi
 _CRC_INIT = 0xFFFF

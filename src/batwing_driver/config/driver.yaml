@@ -3,13 +3,13 @@
 driver_node:
   ros__parameters:
     port: ""                     # rig device, e.g. /dev/serial/by-id/usb-Arduino...; "" = hardware-free rig
-    baud: 500000                 # PROTOCOL.md default (exact on the Uno's 16 MHz)
-    sample_rate_hz: 500          # asked of the device (firmware: 10..2000 Hz)
+    baud: 500000                 # the firmware's (batwing_common.limits.BAUD; exact on the Uno's 16 MHz)
+    sample_rate_hz: 500          # asked of the device (firmware: 10..2000 Hz; batwing_common.limits)
     lowpass_cutoff_hz: 20.0      # -3 dB cutoff of the filtered currents [Hz]
     lowpass_order: 4             # Butterworth order (second-order sections)
     current_offset_counts: 512.0 # ADC counts at 0 A (ACS712 at Vcc/2)
     current_a_per_count: 0.026393581081081083  # 5 V / 1024 counts / 0.185 V/A (ACS712-5A)
-    max_frequency_hz: 5.0        # flap commands above this are rejected [Hz] (firmware: 6 Hz)
+    max_frequency_hz: 6.0        # flap commands above this are rejected [Hz] (= the firmware's limit)
     max_duty: 0.95               # motors stopped if the device reports a larger |duty|
     max_ramp_rate_hz_per_s: 10.0 # flap commands changing frequency faster are rejected [Hz/s]
     heartbeat_period_s: 0.1      # firmware watchdog: 300 ms

@@ -5,15 +5,16 @@ from __future__ import annotations
 
 import math
 
+from batwing_common import limits
 from batwing_common.params import ParamSpec
 
 from batwing_sim import monitor
 from batwing_sim.twin import DEFAULT_DT_S
 
 SPECS = (
-    ParamSpec('publish_rate_hz', 500.0,
+    ParamSpec('publish_rate_hz', float(limits.DEFAULT_SAMPLE_RATE_HZ),
               'sample rate of every /batwing/sim topic [Hz] (default: the driver sample rate)',
-              1.0, 5000.0),
+              *map(float, limits.SAMPLE_RATE_RANGE_HZ)),
     ParamSpec('dt_s', DEFAULT_DT_S,
               'RK4 step of the physics [s], independent of the publish rate (default: the '
               'largest within 1e-6 rad of a fine reference over two Table I cycles); at most '
@@ -23,8 +24,9 @@ SPECS = (
               'viscous damping of the passive joints [N m s/rad] (Table I prints 0.0, read as '
               '2e-3: MODEL.md); negative: keep the parameter file value',
               -1.0, 10.0),
-    ParamSpec('max_frequency_hz', 10.0, 'flap commands above this are refused [Hz]', 0.1,
-              100.0),
+    ParamSpec('max_frequency_hz', limits.MAX_FREQUENCY_HZ, 'flap commands above this are refused '
+              '[Hz] (default: the rig firmware\'s limit, so the twin refuses what the rig does)',
+              0.1, 100.0),
     ParamSpec('frame_id', 'batwing_base', 'frame of the wrench, tip and wing state'),
     ParamSpec('command_topic', '/batwing/flap_command', 'FlapCommand input'),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics [s]', 0.05, 60.0),

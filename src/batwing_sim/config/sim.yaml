@@ -6,7 +6,7 @@ sim_node:
     dt_s: 0.0025                  # [s] RK4 step (largest within 1e-6 rad over two Table I cycles); at most the step stable up to max_frequency_hz (MODEL.md, Step size)
     params_file: ''               # wing parameter YAML; '' = the installed config/table1.yaml
     joint_damping_n_m_s: 0.002    # [N m s/rad] passive-joint damping (= table1.yaml's c_v, MODEL.md); < 0 keeps the file's
-    max_frequency_hz: 10.0        # [Hz] flap commands above this are refused
+    max_frequency_hz: 6.0         # [Hz] flap commands above this are refused (= the rig firmware's limit)
     frame_id: batwing_base        # frame of aero_wrench, tip, wing_state (MODEL.md)
     command_topic: /batwing/flap_command
     diagnostics_period_s: 1.0     # [s]

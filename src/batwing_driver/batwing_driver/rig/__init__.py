@@ -3,7 +3,7 @@
 - :mod:`.plant`: DC motors + 58:1 gearbox driving the crank, loaded by the wing's shoulder
   torque from batwing_sim, current sensors with 10-bit quantisation and noise (ROS-free).
 - :mod:`.firmware`: what the Uno sketch does, frame by frame (hello, samples, status,
-  ack/nack, frequency ramps, the 500 ms heartbeat watchdog), with time passed in.
+  ack/nack, frequency ramps, the 300 ms heartbeat watchdog), with time passed in.
 - :mod:`.server`: the ``batwing-fake-rig`` process: a pseudo-terminal behind a stable symlink,
   the firmware loop, and a control socket that injects faults (unplug, replug, reset, garbage,
   truncated frames, silence).

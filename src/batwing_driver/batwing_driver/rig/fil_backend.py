@@ -40,6 +40,7 @@ import time
 from types import ModuleType
 from typing import Any
 
+from batwing_common import limits
 from batwing_driver.rig.plant import PlantConfig, RigPlant
 from batwing_driver.rig.control import run_rig_server, serve_control_client
 
@@ -313,7 +314,8 @@ def run(args: Any, directory: str) -> int:
     """batwing-fake-rig's main() for --firmware-in-the-loop (args: its argparse namespace)."""
 
     ignored = [name for name, default in (('drift_ppm', 0.0), ('clock_start_us', 0),
-                                          ('watchdog', 0.3), ('max_frequency', 6.0))
+                                          ('watchdog', limits.WATCHDOG_S),
+                                          ('max_frequency', limits.MAX_FREQUENCY_HZ))
                if getattr(args, name) != default]
     if ignored:
         print(f'batwing-fake-rig: --firmware-in-the-loop runs the real firmware; its own '

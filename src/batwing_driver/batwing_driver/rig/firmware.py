@@ -5,7 +5,9 @@ boot and in answer to Identify, one Sample per sample period (sequence number +1
 time in microseconds, both current-sensor ADC readings, the duty and the crank angle), a
 Status about every 100 ms and at once on a state change, an Ack for every accepted command and
 a Nack (which also stops the motors) for a refused one, linear frequency ramps, and the
-heartbeat watchdog: no valid frame for ``watchdog_s`` (500 ms) while the motors run stops them.
+heartbeat watchdog: no valid frame for ``watchdog_s`` (300 ms) while the motors run stops them.
+The defaults of :class:`FirmwareConfig` are the firmware's (``batwing_common.limits``, mirrored
+from its ``bw_config.h``).
 
 The server calls :meth:`FakeFirmware.receive` with each decoded host frame,
 :meth:`FakeFirmware.rx_error` for each dropped one, and :meth:`FakeFirmware.poll` with the
@@ -19,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from batwing_common import limits
 from batwing_driver import protocol as proto
 from batwing_driver.rig.plant import RigPlant
 
@@ -30,13 +33,13 @@ US_MODULUS = 1 << 32
 class FirmwareConfig:
     """The firmware's fixed settings (what the sketch has as constants)."""
 
-    sample_rate_hz: int = 500
-    min_sample_rate_hz: int = 10
-    max_sample_rate_hz: int = 2000     # kMaxSampleRateHz (PROTOCOL.md throughput budget)
-    max_frequency_hz: float = 6.0      # kMaxFrequencyHz: SetFrequency above it is nacked
-    max_duty: float = 1.0              # kMaxDuty: PWM duty clamp
-    watchdog_s: float = 0.3            # kWatchdogMs (<= 500 ms)
-    status_period_s: float = 0.1
+    sample_rate_hz: int = limits.DEFAULT_SAMPLE_RATE_HZ
+    min_sample_rate_hz: int = limits.MIN_SAMPLE_RATE_HZ
+    max_sample_rate_hz: int = limits.MAX_SAMPLE_RATE_HZ  # PROTOCOL.md throughput budget
+    max_frequency_hz: float = limits.MAX_FREQUENCY_HZ  # SetFrequency above it is nacked
+    max_duty: float = limits.MAX_DUTY  # PWM duty clamp
+    watchdog_s: float = limits.WATCHDOG_S  # (<= 500 ms, PROTOCOL.md)
+    status_period_s: float = limits.STATUS_PERIOD_S
     clock_drift: float = 0.0           # device seconds per host second minus one
     clock_start_us: int = 0            # device clock at boot (to test the 32-bit wrap)
     max_backlog_s: float = 1.0         # a stall longer than this skips samples (overrun)

@@ -357,13 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--dir', default='', help='directory for the link and the control socket '
                     '(default: a new temp directory)')
     ap.add_argument('--link-name', default='ttyBATWING0', help='name of the stable symlink')
-    ap.add_argument('--rate', type=int, default=500, help='sample rate at boot [Hz]')
-    ap.add_argument('--max-rate', type=int, default=2000,
-                    help='highest sample rate SetSampleRate accepts [Hz] (firmware: 2000)')
-    ap.add_argument('--max-frequency', type=float, default=6.0,
+    fw = FirmwareConfig()  # the defaults: the firmware's own (batwing_common.limits)
+    ap.add_argument('--rate', type=int, default=fw.sample_rate_hz,
+                    help='sample rate at boot [Hz]')
+    ap.add_argument('--max-rate', type=int, default=fw.max_sample_rate_hz,
+                    help='highest sample rate SetSampleRate accepts [Hz] (default: the '
+                    'firmware\'s)')
+    ap.add_argument('--max-frequency', type=float, default=fw.max_frequency_hz,
                     help='firmware limit on the flapping frequency [Hz]')
-    ap.add_argument('--max-duty', type=float, default=1.0, help='PWM duty clamp (0, 1]')
-    ap.add_argument('--watchdog', type=float, default=0.3, help='heartbeat watchdog [s]')
+    ap.add_argument('--max-duty', type=float, default=fw.max_duty, help='PWM duty clamp (0, 1]')
+    ap.add_argument('--watchdog', type=float, default=fw.watchdog_s,
+                    help='heartbeat watchdog [s]')
     ap.add_argument('--realtime', action='store_true',
                     help='run at SCHED_FIFO priority 10 if permitted (a board does not share '
                     'the host CPU; benchmarks use this so that host load does not delay frames)')

@@ -9,6 +9,7 @@
 #include <avr/io.h>
 #include <util/atomic.h>
 
+#include "bw_config.h"
 #include "bw_controller.h"
 #include "bw_protocol.h"
 #include "bw_uart_avr.h"
@@ -27,12 +28,9 @@ const uint8_t kPinLed = 13;      // on while the motors are enabled
 const uint8_t kAdcUp = 0;        // A0: upstroke motor current (ACS712-5A in its lead)
 const uint8_t kAdcDown = 1;      // A1: downstroke motor current (ACS712-5A in its lead)
 
-#ifndef BW_BAUD
-#define BW_BAUD 500000UL  // PROTOCOL.md "Link"; override with BW_EXTRA_CPPFLAGS=-DBW_BAUD=...
-#endif
-const uint32_t kBaud = BW_BAUD;
-const uint32_t kTickUs = 2000UL;      // controller period
-const uint32_t kStatusUs = 100000UL;  // status period (10 Hz)
+const uint32_t kBaud = BW_BAUD;       // bw_config.h (BW_BAUD_DEFAULT unless a variant)
+const uint32_t kTickUs = bw::kTickUs;
+const uint32_t kStatusUs = bw::kStatusPeriodUs;
 
 // ---- sample ring, filled by the ADC interrupt ----
 struct RawSample {

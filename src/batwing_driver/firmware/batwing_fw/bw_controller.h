@@ -7,16 +7,17 @@
 
 #include <stdint.h>
 
+#include "bw_config.h"
 #include "bw_protocol.h"
 
 namespace bw {
 
 const char kFirmwareVersion[] = "1.0.0";
 
-struct ControllerConfig {
-  uint32_t watchdog_us = 300000UL;       // no valid command for this long stops the motors
-  float max_frequency_hz = 6.0f;         // SetFrequency above it: NACK OUT_OF_RANGE
-  float max_duty = 1.0f;                 // |duty| limit of both SetDuty and the speed loop
+struct ControllerConfig {  // defaults: the device's facts in bw_config.h
+  uint32_t watchdog_us = kWatchdogUs;    // no valid command for this long stops the motors
+  float max_frequency_hz = kMaxFrequencyHz;  // SetFrequency above it: NACK OUT_OF_RANGE
+  float max_duty = kMaxDuty;             // |duty| limit of both SetDuty and the speed loop
   // Feed-forward (open loop): duty = ff_offset + ff_duty_per_hz * f for f > 0. Defaults: the
   // Tamiya 70097 (FA-130 motors, 58:1) on an L298N from 6 V, loaded by the wing, reaches about
   // 3.6 Hz at full duty, and needs about 0.1 duty to overcome static friction.
@@ -26,9 +27,9 @@ struct ControllerConfig {
   float kp = 0.15f;                      // duty per Hz of error
   float ki = 0.40f;                      // duty per (Hz s)
   float integral_limit = 0.40f;          // anti-windup clamp on the integral term [duty]
-  uint16_t sample_rate_hz = 500;         // default sample rate
-  uint16_t min_sample_rate_hz = 10;
-  uint16_t max_sample_rate_hz = 2000;    // PROTOCOL.md "Throughput budget" (500 kbaud)
+  uint16_t sample_rate_hz = kDefaultSampleRateHz;
+  uint16_t min_sample_rate_hz = kMinSampleRateHz;
+  uint16_t max_sample_rate_hz = kMaxSampleRateHz;  // PROTOCOL.md "Throughput budget"
 };
 
 // Crank sensor: one pulse per output-shaft revolution (hall sensor and magnet on the crank).
