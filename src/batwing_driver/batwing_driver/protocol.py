@@ -56,14 +56,19 @@ class ProtocolError(ValueError):
 
 
 class DecodeError(ProtocolError):
-    """One frame that cannot be decoded. ``reason`` is one of :data:`DecodeError.REASONS`."""
+    """One frame that cannot be decoded. ``reason`` is one of :data:`DecodeError.REASONS`.
+
+    ``raw``: the unstuffed frame when :meth:`Decoder.feed` reports it (``with_errors``) and its
+    COBS decoded (``b''`` otherwise), so that a device can NACK it with its cmd_seq and type.
+    """
 
     REASONS: ClassVar[tuple[str, ...]] = (
         'oversize', 'cobs', 'truncated', 'crc', 'version', 'type', 'length', 'field')
 
-    def __init__(self, reason: str, message: str) -> None:
+    def __init__(self, reason: str, message: str, raw: bytes = b'') -> None:
         super().__init__(f'{reason}: {message}')
         self.reason = reason
+        self.raw = raw
 
 
 class ErrorCode(enum.IntEnum):
@@ -615,8 +620,13 @@ class Decoder:
         """Bytes of an incomplete frame held in the buffer."""
         return len(self._buf)
 
-    def feed(self, data: bytes | bytearray | memoryview) -> list[Frame]:
-        """Consume bytes; return the frames completed by them (possibly none)."""
+    def feed(self, data: bytes | bytearray | memoryview, with_errors: bool = False
+             ) -> list[Frame]:
+        """Consume bytes; return the frames completed by them (possibly none).
+
+        ``with_errors``: the dropped frames too, as :class:`DecodeError` values (with ``raw``)
+        in stream order among the frames (what a device needs to NACK them in order).
+        """
         buf = self._buf
         if type(data) is memoryview:
             data = data.tobytes()
@@ -629,6 +639,8 @@ class Decoder:
                 self._oversize(len(buf))
                 buf.clear()
                 self._discarding = True
+                if with_errors:
+                    return [DecodeError('oversize', self.last_error)]  # type: ignore[list-item]
             return []
         buf += data
         parts = buf.split(b'\x00')
@@ -643,11 +655,18 @@ class Decoder:
                 continue
             if len(chunk) > MAX_ENCODED_FRAME:
                 self._oversize(len(chunk))
+                if with_errors:
+                    out.append(DecodeError('oversize', self.last_error))  # type: ignore[arg-type]
                 continue
+            raw = b''
             try:
-                frame = decode_raw(cobs_decode(chunk))
+                raw = cobs_decode(chunk)
+                frame = decode_raw(raw)
             except DecodeError as e:
                 self._count(e, chunk)
+                if with_errors:
+                    e.raw = raw
+                    out.append(e)  # type: ignore[arg-type]
                 continue
             self.frames_ok += 1
             out.append(frame)
@@ -655,6 +674,8 @@ class Decoder:
             self._oversize(len(self._buf))
             self._buf.clear()
             self._discarding = True
+            if with_errors:
+                out.append(DecodeError('oversize', self.last_error))  # type: ignore[arg-type]
         return out
 
     def _oversize(self, n: int) -> None:

@@ -9,8 +9,9 @@ heartbeat watchdog: no valid frame for ``watchdog_s`` (300 ms) while the motors 
 The defaults of :class:`FirmwareConfig` are the firmware's (``batwing_common.limits``, mirrored
 from its ``bw_config.h``).
 
-The server calls :meth:`FakeFirmware.receive` with each decoded host frame,
-:meth:`FakeFirmware.rx_error` for each dropped one, and :meth:`FakeFirmware.poll` with the
+The server calls :meth:`FakeFirmware.receive` with each decoded frame,
+:meth:`FakeFirmware.bad_frame` for each dropped one (in stream order), and
+:meth:`FakeFirmware.poll` with the
 current time to collect the frames due. Times are host seconds (``time.monotonic()``); the
 device clock runs from ``boot`` at ``1 + drift`` device seconds per host second and is sent
 as a wrapping uint32 of microseconds, like ``micros()``.
@@ -27,6 +28,7 @@ from batwing_driver.rig.plant import RigPlant
 
 FIRMWARE_VERSION = 'fake-rig 1.0'
 US_MODULUS = 1 << 32
+_COMMAND_TYPES = frozenset(int(c.TYPE) for c in proto.HOST_FRAMES)
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,8 @@ class FrequencyRamp:
         return self.start_hz + (self.target_hz - self.start_hz) * frac
 
     def ramping(self, t: float) -> bool:
-        return self.ramp_s > 0.0 and t < self.t0 + self.ramp_s
+        return (self.ramp_s > 0.0 and self.start_hz != self.target_hz
+                and t < self.t0 + self.ramp_s)
 
 
 class FakeFirmware:
@@ -141,9 +144,37 @@ class FakeFirmware:
         """A received frame was dropped (COBS, CRC, oversize): counted in Status.rx_errors."""
         self.rx_errors += 1
 
+    #: decode failures the firmware NACKs (checks 5-8 of PROTOCOL.md), with their error code
+    _NACKED = {'version': proto.ErrorCode.BAD_VERSION, 'type': proto.ErrorCode.UNKNOWN_TYPE,
+               'length': proto.ErrorCode.BAD_LENGTH, 'field': proto.ErrorCode.OUT_OF_RANGE}
+
+    def bad_frame(self, error: proto.DecodeError, t: float) -> list[proto.Frame]:
+        """A received frame that did not decode (``error.raw``: its unstuffed bytes).
+
+        As bw_controller.cpp's handle_bad_frame: an untrusted one (COBS, truncated, CRC,
+        oversize) is only counted in rx_errors; one with a good CRC but a bad version, type,
+        length or field is NACKed (cmd_seq from its bytes) and stops the motors. Neither feeds
+        the watchdog.
+        """
+        code = self._NACKED.get(error.reason)
+        raw = error.raw
+        if code is None or len(raw) < 4:
+            self.rx_error()
+            return []
+        if code != proto.ErrorCode.BAD_VERSION and raw[1] not in _COMMAND_TYPES:
+            code = proto.ErrorCode.UNKNOWN_TYPE   # the device accepts only command types
+        seq = raw[2] | (raw[3] << 8) if len(raw) >= 6 else 0
+        was_enabled = self.enabled
+        self._stop(t)
+        self.invalid_command = True
+        return [proto.Nack(seq, raw[1], code)] + ([self._status(t)] if was_enabled else [])
+
     def receive(self, frame: proto.Frame, t: float) -> list[proto.Frame]:
-        """Handle one decoded host frame; return the replies."""
+        """Handle one decoded frame; return the replies."""
         self.rx_frames += 1
+        if int(frame.TYPE) not in _COMMAND_TYPES:   # a device-to-host frame: not a command
+            return self.bad_frame(proto.DecodeError('type', f'{type(frame).__name__} sent to '
+                                                    'the device', proto.encode_raw(frame)), t)
         self.last_rx_t = t
         ftype = int(frame.TYPE)
         seq = getattr(frame, 'cmd_seq', 0)
@@ -153,7 +184,6 @@ class FakeFirmware:
             return [proto.Ack(seq, ftype), self._hello(t)]
         if isinstance(frame, proto.SetEnable):
             if frame.enable:
-                changed = not self.enabled or self.watchdog_tripped
                 if not self.enabled:
                     # A clean start: frequency mode, set-point and target 0 Hz. Already armed
                     # (e.g. the host resent an unanswered SetEnable after its SetFrequency),
@@ -163,11 +193,10 @@ class FakeFirmware:
                 self.enabled = True
                 self.watchdog_tripped = False
                 self.invalid_command = False
-                if not changed:
-                    return [proto.Ack(seq, ftype)]
-            else:
-                self._stop(t)
-            return [proto.Ack(seq, ftype), self._status(t)]
+                return [proto.Ack(seq, ftype), self._status(t)]  # as the firmware: always
+            was_enabled = self.enabled
+            self._stop(t)
+            return [proto.Ack(seq, ftype)] + ([self._status(t)] if was_enabled else [])
         if isinstance(frame, proto.SetFrequency):
             if not self.enabled:
                 return self._nack(frame, proto.ErrorCode.NOT_ENABLED, t)
@@ -196,8 +225,7 @@ class FakeFirmware:
             self._reschedule(t)
             self.sample_rate_hz = frame.sample_rate_hz
             return [proto.Ack(seq, ftype), self._hello(t)]
-        # A device-to-host frame sent to the device.
-        return self._nack(frame, proto.ErrorCode.UNKNOWN_TYPE, t)
+        return self._nack(frame, proto.ErrorCode.UNKNOWN_TYPE, t)  # pragma: no cover
 
     def _nack(self, frame: proto.Frame, code: proto.ErrorCode, t: float) -> list[proto.Frame]:
         """Refuse a command: Nack; all but NOT_ENABLED also stop the motors and set the flag."""
@@ -286,7 +314,7 @@ class FakeFirmware:
             flags |= proto.StatusFlags.CLOSED_LOOP
         if self.duty_mode:
             flags |= proto.StatusFlags.DUTY_MODE
-        if self.ramp.ramping(t) and self.enabled:
+        if self.ramp.ramping(t) and self.enabled and not self.duty_mode:
             flags |= proto.StatusFlags.RAMPING
         if self.overrun:
             flags |= proto.StatusFlags.SAMPLE_OVERRUN
@@ -297,7 +325,8 @@ class FakeFirmware:
         meas = self.plant.crank_frequency_hz()
         return proto.Status(
             device_time_us=self.device_us(t), enabled=self.enabled,
-            frequency_cmd_hz=round(self.ramp.target_hz if self.enabled else 0.0, 3),
+            frequency_cmd_hz=round(self.ramp.target_hz if self.enabled and not self.duty_mode
+                                   else 0.0, 3),
             frequency_meas_hz=round(min(max(meas, 0.0), 65.0), 3),
             duty=round(max(-1.0, min(1.0, self.plant.duty)), 3),
             watchdog_tripped=self.watchdog_tripped, watchdog_trips=self.watchdog_trips,
@@ -308,8 +337,11 @@ class FakeFirmware:
         """A JSON-able snapshot for the control socket and tests."""
         return {
             'enabled': self.enabled, 'duty_mode': self.duty_mode,
-            'frequency_cmd_hz': self.ramp.target_hz if self.enabled else 0.0,
-            'frequency_setpoint_hz': self.ramp.value(t) if self.enabled else 0.0,
+            'frequency_cmd_hz': self.ramp.target_hz if self.enabled and not self.duty_mode
+            else 0.0,
+            'frequency_setpoint_hz': self.ramp.value(t) if self.enabled and not self.duty_mode
+            else 0.0,
+            'ramping': self.enabled and not self.duty_mode and self.ramp.ramping(t),
             'frequency_meas_hz': self.plant.crank_frequency_hz(),
             'duty': self.plant.duty, 'watchdog_tripped': self.watchdog_tripped,
             'watchdog_trips': self.watchdog_trips,

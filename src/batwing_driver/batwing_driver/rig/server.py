@@ -224,11 +224,10 @@ class RigServer:
             if exc.errno == errno.EIO:   # nobody has the slave open: nothing to read
                 return
             raise
-        before = self.decoder.crc_errors + self.decoder.framing_errors
-        frames = self.decoder.feed(data)
-        for _ in range(self.decoder.crc_errors + self.decoder.framing_errors - before):
-            self.fw.rx_error()
-        for frame in frames:
+        for frame in self.decoder.feed(data, with_errors=True):
+            if isinstance(frame, proto.DecodeError):   # NACKed or counted, as the firmware
+                self._queue(self.fw.bad_frame(frame, now), now)
+                continue
             self.counters['rx_frames'] += 1
             if self.awaiting_host:
                 self.awaiting_host = False       # the host is here: boot (Hello, seq 0)

@@ -108,10 +108,12 @@ Reply Controller::handle_command(const Frame& f, uint32_t now_us) {
   switch (f.type) {
     case kSetFrequency: {
       seq = f.u.set_frequency.cmd_seq;
-      const float hz = static_cast<float>(f.u.set_frequency.frequency_mhz) * 0.001f;
+      // Divided, not multiplied by 0.001f: 6000 * 0.001f rounds to 6.0000005 in float32, and
+      // the limit is compared in whole mHz, so that the limit itself is accepted.
+      const float hz = static_cast<float>(f.u.set_frequency.frequency_mhz) / 1000.0f;
       if (!enabled_) {
         error = kErrNotEnabled;
-      } else if (hz > cfg_.max_frequency_hz) {
+      } else if (f.u.set_frequency.frequency_mhz > hz_to_mhz(cfg_.max_frequency_hz)) {
         error = kErrOutOfRange;
       } else {
         const float from = mode_ == kModeFrequency ? setpoint_hz(now_us)

@@ -4,6 +4,8 @@
 //   test_main --decode                               stdin: wire hex per line; stdout: the
 //                                                    decoded payload integers (cross-check)
 //   test_main --ramp                                 the controller's ramp on a command script
+//   test_main --script                               the firmware's loop on a timed byte script
+//                                                    (compared with the Python firmware)
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -635,11 +637,71 @@ int ramp_lines() {
   return 0;
 }
 
+// One line of the controller's state: what test_firmware_vs_python.py compares.
+void print_state(const char* what, uint32_t t, bw::Controller& c, const bw::CrankTracker& k) {
+  const bw::Frame s = c.status_frame(t, k);
+  const bw::Status& st = s.u.status;
+  // The duty when disabled or in duty mode; the speed loop's (frequency mode) is not compared.
+  const bool duty_compared = !c.enabled() || c.mode() == bw::Controller::kModeDuty;
+  std::printf("%s %lu %d %d %u %.6f %d %d %u %d %lu %u %d\n", what, static_cast<unsigned long>(t),
+              c.enabled() ? 1 : 0, c.mode() == bw::Controller::kModeDuty ? 1 : 0,
+              st.frequency_cmd_mhz, static_cast<double>(c.setpoint_hz(t)),
+              (st.flags & bw::kFlagRamping) ? 1 : 0, c.watchdog_tripped() ? 1 : 0,
+              c.watchdog_trips(), (st.flags & bw::kFlagInvalidCommand) ? 1 : 0,
+              static_cast<unsigned long>(c.rx_errors()), c.sample_rate_hz(),
+              duty_compared ? c.duty_permille() : 0);
+}
+
+void print_reply(uint32_t t, const bw::Reply& r, bw::Controller& c, const bw::CrankTracker& k) {
+  // The order batwing_fw.ino's send_reply sends them in.
+  if (r.ack) std::printf("ack %u %u\n", r.ack_frame.cmd_seq, r.ack_frame.cmd_type);
+  if (r.nack) {
+    std::printf("nack %u %u %u\n", r.nack_frame.cmd_seq, r.nack_frame.cmd_type,
+                r.nack_frame.error);
+  }
+  if (r.hello) std::printf("hello %u\n", c.sample_rate_hz());
+  if (r.status) print_state("status", t, c, k);
+}
+
+// stdin: "rx <t_us> <wire hex>" (bytes arriving at t: decoded and handled as batwing_fw.ino's
+// loop does, with kAcceptCommands) or "tick <t_us>" (Controller::tick, no crank pulses).
+// stdout: the replies of each rx and the state after each tick (print_state).
+int script_lines() {
+  bw::Controller c;
+  bw::CrankTracker crank;
+  bw::StreamDecoder rx(bw::kAcceptCommands);
+  std::string word, hex;
+  unsigned long long t = 0;
+  while (std::cin >> word) {
+    if (word == "rx" && std::cin >> t >> hex) {
+      const uint32_t now = static_cast<uint32_t>(t);
+      for (uint8_t b : unhex(hex)) {
+        const bw::StreamDecoder::Result r = rx.feed(b);
+        if (r == bw::StreamDecoder::kFrame) {
+          print_reply(now, c.handle_command(rx.frame(), now), c, crank);
+        } else if (r == bw::StreamDecoder::kError) {
+          print_reply(now, c.handle_bad_frame(rx.last_status(), rx.raw(),
+                                              static_cast<unsigned>(rx.raw_length()), now),
+                      c, crank);
+        }
+      }
+    } else if (word == "tick" && std::cin >> t) {
+      const uint32_t now = static_cast<uint32_t>(t);
+      const bw::Reply r = c.tick(now, crank);
+      print_state(r.status ? "tick!" : "tick", now, c, crank);
+    } else {
+      return 2;
+    }
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   if (argc == 2 && std::string(argv[1]) == "--decode") return decode_lines();
   if (argc == 2 && std::string(argv[1]) == "--ramp") return ramp_lines();
+  if (argc == 2 && std::string(argv[1]) == "--script") return script_lines();
   if (argc != 2) {
     std::fprintf(stderr, "usage: %s <frames.json> | --decode\n", argv[0]);
     return 2;
