@@ -19,6 +19,7 @@ from typing import Any
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
+from batwing_sim import outputs as ov
 from batwing_sim.params import VECTOR_FIELDS
 
 GENERATED_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), '_generated.py')
@@ -202,10 +203,17 @@ def generate(path: str = GENERATED_PATH) -> str:
     parts.append(_emit(
         'tmt', qa + ['P'], list(d['T']) + list(d['gconv']) + list(d['omega']),
         'T (18x4, row-major), convective acceleration g = d(T qd)/dq qd (18), omega (9).'))
+    by_name = {'aero_force': list(d['f_aero']), 'f_nw': [d['f_nw']], 'f_tw': [d['f_tw']],
+               'center_of_pressure': list(d['rp']), 'tip': list(d['kin']['tip']),
+               'tip_wing': list(d['r_tw']), 'tension_per_chord': [d['tension']],
+               'kinetic_energy': [d['KE']], 'potential_energy': [d['PE']]}
+    outs: list[Any] = []
+    for name, size, _ in ov.FIELDS:  # the layout's one home: batwing_sim.outputs
+        if len(by_name[name]) != size:
+            raise ValueError(f'output {name}: {len(by_name[name])} entries, the table has {size}')
+        outs += by_name[name]
     parts.append(_emit(
-        'outputs', qa + ['s', 'P'],
-        list(d['f_aero']) + [d['f_nw'], d['f_tw']] + list(d['rp']) + list(d['kin']['tip'])
-        + list(d['r_tw']) + [d['tension'], d['KE'], d['PE']],
+        'outputs', qa + ['s', 'P'], outs,
         'f_aero (3, base), f_nw, f_tw, CoP rp (3, base), tip (3, base), r_tw (3, wing), '
         'membrane tension per metre of chord, kinetic and potential energy.'))
     u, ud, qdd1 = d['reduced']

@@ -36,6 +36,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim import distributed, efficiency, model
 from batwing_sim.params import ParamsError, WingParams, load_params, load_raw
 
@@ -185,7 +186,7 @@ def tip_path(p: WingParams, f: float, res: dict[str, Any], steps: int,
     q1, qd1, _ = model.cosine_path(pf, t)
     q = [q1, u, p.ratio_3 * u, p.ratio_3 * p.ratio_4 * u - p.q4_offset_rad]
     v = [qd1, ud, p.ratio_3 * ud, p.ratio_3 * p.ratio_4 * ud]
-    return np.array(gen.outputs(*q, *v, np.sign(qd1), p.vector())[8:11]).T
+    return np.array(gen.outputs(*q, *v, np.sign(qd1), p.vector())[ov.TIP]).T
 
 
 def follow_up(base_path: str | None, chosen: list[dict[str, Any]],

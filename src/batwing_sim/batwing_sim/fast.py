@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from batwing_sim import _generated as gen
+from batwing_sim.outputs import AERO_FORCE_Z, F_NW, F_TW, SIZE
 
 try:  # pragma: no cover - exercised by whichever environment runs the tests
     import numba
@@ -172,8 +173,8 @@ def solve_full(q, qd, qdd1, s, P):
     b[4] = qdd1
     x = np.linalg.solve(K, b)
     o = outputs(q[0], q[1], q[2], q[3], qd[0], qd[1], qd[2], qd[3], s, P)
-    out = np.empty(17)
-    for i in range(17):
+    out = np.empty(SIZE)
+    for i in range(SIZE):
         out[i] = o[i]
     return x[:4].copy(), -x[4:].copy(), Qk, Qa, out
 
@@ -341,7 +342,7 @@ def _sample(P, A, w, qm, t, u, ud, s, beta, hold, path):
     mq = e[0] * qdd1 + (e[1] + r3 * e[2] + r3 * r4 * e[3]) * udd
     lam1 = mq - (e[10] + e[14] + e[18] - P[30] * qd1)
     o = outputs(q1, q2, q3, q4, qd1, v2, v3, v4, s, P)
-    return lam1 * qd1, -o[4], o[3], o[2], abs(lam1)
+    return lam1 * qd1, -o[F_TW], o[F_NW], o[AERO_FORCE_Z], abs(lam1)
 
 
 @_jit()

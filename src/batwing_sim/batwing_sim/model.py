@@ -21,6 +21,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim.params import WingParams
 
 JOINT_NAMES = ('shoulder', 'arm', 'elbow', 'wrist')
@@ -173,14 +174,16 @@ def solve(p: WingParams, q: Sequence[float], qd: Sequence[float], q1_path: Seque
     K[4:, :4] = Tcn
     x = np.linalg.solve(K, np.concatenate([d_eom, [q1_path[2], 0.0, 0.0]]))
     qdd, lam = x[:4], -x[4:]
-    o = k.outputs(*q, *qd, s, pv)
+    o = ov.unpack(k.outputs(*q, *qd, s, pv))
     return Solution(
-        q=q, qd=qd, qdd=qdd, lagrange=lam, aero_force=np.array(o[0:3]), lift_n=float(o[3]),
-        drag_n=float(-o[4]), center_of_pressure=np.array(o[5:8]), aero_generalized=Qa,
-        membrane_generalized=Qk, membrane_tension_n=float(o[14] * p.c_r_m),
-        tip=np.array(o[8:11]), tip_wing=np.array(o[11:14]),
+        q=q, qd=qd, qdd=qdd, lagrange=lam, aero_force=np.array(o.aero_force),
+        lift_n=float(o.lift_n), drag_n=float(o.drag_n),
+        center_of_pressure=np.array(o.center_of_pressure), aero_generalized=Qa,
+        membrane_generalized=Qk, membrane_tension_n=float(o.tension_per_chord * p.c_r_m),
+        tip=np.array(o.tip), tip_wing=np.array(o.tip_wing),
         residual=float(np.linalg.norm(constraint(p, q, q1_path[0]))),
-        kinetic_energy_j=float(o[15]), potential_energy_j=float(o[16]))
+        kinetic_energy_j=float(o.kinetic_energy_j),
+        potential_energy_j=float(o.potential_energy_j))
 
 
 def cosine_path(p: WingParams, t: float | np.ndarray) -> tuple:

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim import distributed, integrate, model
 from batwing_sim.analysis import figure_eight_crossings
 from batwing_sim.params import ParamsError, WingParams, as_dict, load_params
@@ -41,7 +42,7 @@ def time_average_force(p: WingParams, t: np.ndarray, q: np.ndarray, qd: np.ndarr
 
     def force(k: slice) -> np.ndarray:
         qq, vv = q[k].T, qd[k].T
-        return np.array(gen.outputs(*qq, *vv, s, pv)[0:3])
+        return np.array(gen.outputs(*qq, *vv, s, pv)[ov.AERO_FORCE])
 
     fa, fb = force(slice(0, -1)), force(slice(1, None))
     h = np.diff(t)
@@ -124,7 +125,7 @@ def long_exposure(p: WingParams, freqs_hz: Sequence[float] = EXPOSURE_FREQS_HZ,
         q1, qd1, _ = model.cosine_path(pf, t)
         q = [q1, u, p.ratio_3 * u, p.ratio_3 * p.ratio_4 * u - p.q4_offset_rad]
         v = [qd1, ud, p.ratio_3 * ud, p.ratio_3 * p.ratio_4 * ud]
-        tip = np.array(gen.outputs(*q, *v, np.sign(qd1), pv)[8:11]).T
+        tip = np.array(gen.outputs(*q, *v, np.sign(qd1), pv)[ov.TIP]).T
         out.append({'frequency_hz': float(f), 't': t, 'tip': tip, 'q1_dot': qd1,
                     'fold_deg': float(np.degrees(np.ptp(u)))})
     return out

@@ -24,6 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim import distributed
 from batwing_sim.params import ParamsError, WingParams, load_params
 from batwing_sim.twin import DEFAULT_DT_S, static_equilibrium
@@ -55,7 +56,8 @@ def sweep(p: WingParams, freqs_hz: np.ndarray, cycles: int = 30, measure: int = 
         uu = np.array(results[w.key]['u_rad'][1:])
         q2, q3, q4 = uu, p.ratio_3 * uu, p.ratio_3 * p.ratio_4 * uu - p.q4_offset_rad
         z = np.zeros_like(uu)
-        span = np.asarray(gen.outputs(z, q2, q3, q4, z, z, z, z, 0.0, pv)[12]) * np.ones_like(uu)
+        span = np.asarray(gen.outputs(z, q2, q3, q4, z, z, z, z, 0.0, pv)[ov.TIP_WING_Y]) * \
+            np.ones_like(uu)
         rows.append({
             'frequency_hz': float(f),
             'q2_min_deg': float(np.degrees(uu.min())), 'q2_max_deg': float(np.degrees(uu.max())),

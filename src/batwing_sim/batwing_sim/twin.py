@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from batwing_sim import fast, model, motor
+from batwing_sim import outputs as ov
 from batwing_sim.integrate import qd1_zeros
 from batwing_sim.monitor import divergence
 from batwing_sim.params import WingParams
@@ -228,9 +229,9 @@ class Twin:
         self._seq += 1
         return TwinSample(
             seq=self._seq, time_s=t, q=q, qd=qd, qdd=qdd, lagrange=lam,
-            aero_force=o[0:3], lift_n=float(o[3]), drag_n=float(-o[4]),
-            center_of_pressure=o[5:8], membrane_generalized=Qk[1:],
-            membrane_tension_n=float(o[14] * p.c_r_m), tip=o[8:11],
+            aero_force=o[ov.AERO_FORCE], lift_n=float(o[ov.F_NW]), drag_n=float(-o[ov.F_TW]),
+            center_of_pressure=o[ov.CENTER_OF_PRESSURE], membrane_generalized=Qk[1:],
+            membrane_tension_n=float(o[ov.TENSION_PER_CHORD] * p.c_r_m), tip=o[ov.TIP],
             residual=math.sqrt(float(c @ c)), frequency_hz=f, phase_rad=phase,
             running=self.schedule.running(t),
             upstroke_current_a=cur.upstroke_a, downstroke_current_a=cur.downstroke_a)

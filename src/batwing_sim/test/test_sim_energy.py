@@ -3,6 +3,7 @@
 import numpy as np
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim import integrate, model
 from batwing_sim.params import load_params
 
@@ -12,7 +13,7 @@ def _energy(p, tr):
     e = []
     for qq, qdq in zip(tr.q, tr.qd):
         o = gen.outputs(*qq, *qdq, 0.0, pv)
-        e.append(o[15] + o[16])
+        e.append(o[ov.KINETIC_ENERGY] + o[ov.POTENTIAL_ENERGY])
     return np.array(e)
 
 

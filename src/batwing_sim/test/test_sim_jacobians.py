@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim import derivation, model
 from batwing_sim.params import load_params
 
@@ -90,9 +91,9 @@ def test_tip_cop_and_generalized_forces(p, state):
     o = np.array(gen.outputs(*qq, *qdq, s, pv))
     # membrane: Q_k = -dV/dq of V = k_w c_r (b/2 - l0)^2 / 2 in the spanwise part, plus the sweep
     # term; check the whole of Q_k against the eq. 6 integrand with a finite-difference dr_tw/dq
-    Jtw = _fd(lambda x: np.array(gen.outputs(*x, *qdq, s, pv)[11:14]), qq)
+    Jtw = _fd(lambda x: np.array(gen.outputs(*x, *qdq, s, pv)[ov.TIP_WING]), qq)
     Qk = np.array(gen.eom(*qq, *qdq, s, pv)[14:18])
-    rx, ry = o[11], o[12]
+    rx, ry = o[ov.TIP_WING_X], o[ov.TIP_WING_Y]
     cr, ct, xlr, xlt = p.c_r_m, p.c_t_m, p.x_lr_m, p.x_lt_m
     xs = np.linspace(xlr - cr, xlr, 2001)
     lam = (rx - (ct - xlt) + (ct / cr) * (xs - (xlr - cr)) - xs) / ry
@@ -101,12 +102,13 @@ def test_tip_cop_and_generalized_forces(p, state):
     Qk_fd = -w * (ry - p.l0_m) * (Jtw[0] * integ + Jtw[1] * cr)
     np.testing.assert_allclose(Qk, Qk_fd, rtol=1e-6, atol=1e-12)
     # aero: Q_aero = (d rp / dq)^T f_aero with qd1 and the sign held
-    Jrp = _fd(lambda x: np.array(gen.outputs(*x, *qdq, s, pv)[5:8]), qq)
+    Jrp = _fd(lambda x: np.array(gen.outputs(*x, *qdq, s, pv)[ov.CENTER_OF_PRESSURE]), qq)
     Qa = np.array(gen.eom(*qq, *qdq, s, pv)[18:22])
-    np.testing.assert_allclose(Qa, Jrp.T @ o[0:3], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(Qa, Jrp.T @ o[ov.AERO_FORCE], rtol=1e-6, atol=1e-12)
     # kinetic energy Hessian is M_bar
     M, _, _, _ = model.mass_and_rhs(p, qq, qdq)
-    ke = _fd(lambda v: _fd(lambda u: np.array(gen.outputs(*qq, *u, s, pv)[15]), v, 1e-3),
+    ke = _fd(lambda v: _fd(lambda u: np.array(gen.outputs(*qq, *u, s, pv)[ov.KINETIC_ENERGY]),
+                           v, 1e-3),
              qdq, 1e-3)
     np.testing.assert_allclose(ke, M, rtol=1e-6, atol=1e-10)
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from batwing_sim import _generated as gen
+from batwing_sim import outputs as ov
 from batwing_sim.model import JOINT_NAMES
 from batwing_sim.params import load_params
 from batwing_sim.urdf_kinematics import (axis_angle_matrix, quaternion_xyzw, rpy_matrix,
@@ -42,7 +43,7 @@ def test_urdf_tip_matches_model_tip(seed):
     tree = UrdfTree(open(URDF).read())
     assert tree.root == 'batwing_base' and tree.moving_joints == list(JOINT_NAMES)
     qq = np.random.default_rng(seed).uniform(-1.5, 1.5, 4)
-    tip = np.array(gen.outputs(*qq, 0, 0, 0, 0, 0.0, p.vector())[8:11])
+    tip = np.array(gen.outputs(*qq, 0, 0, 0, 0, 0.0, p.vector())[ov.TIP])
     pose = tree.link_pose('hand_tip', dict(zip(JOINT_NAMES, qq)))
     np.testing.assert_allclose(pose[:3, 3], tip, atol=1e-12)
     np.testing.assert_allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-12)
