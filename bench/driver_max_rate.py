@@ -9,8 +9,8 @@ A rate *holds* when no sample is missing or duplicated at the subscriber, the dr
 sequence gap, and the rig dropped nothing. The highest rate that held in the probe is then run
 for ``--hold-seconds`` (60 s); if it fails the next lower one is tried. Then the rates from
 2 kHz up are held again with a history of 0.5 s of samples on both sides (driver parameter
-``samples_qos_depth``) instead of the shared SAMPLES depth of 200, which a subscriber stall of
-100 ms overruns at 2 kHz.
+``samples_qos_depth``) instead of the shared SAMPLES depth (``batwing_common.qos.SAMPLES``, in
+the JSON as ``qos_depth``).
 
 Baseline, same run: the link alone (SerialLink in this process, no ROS) at the same rates.
 Target: >= 2 kHz.

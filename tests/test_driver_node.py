@@ -21,6 +21,7 @@ import time
 
 import pytest
 
+from batwing_common import limits
 from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
@@ -106,7 +107,7 @@ BAD_COMMANDS = [
     (True, 2.0, math.inf, 'not finite'),
     (True, 2.0, -0.5, 'negative'),
     (False, 0.0, -1.0, 'negative'),
-    (True, 6.0, 2.0, 'max_frequency_hz'),
+    (True, limits.MAX_FREQUENCY_HZ + 0.5, 2.0, 'max_frequency_hz'),  # over the default
     (True, 4.0, 0.1, 'max_ramp_rate_hz_per_s'),
     (True, 0.0, 1.0, 'must be > 0'),
 ]

@@ -26,6 +26,7 @@ import time
 
 import pytest
 
+from batwing_common import limits
 from batwing_driver import protocol as proto
 from batwing_driver.commands import (CMD_SEQ_MODULUS, describe_frame, nack_report,
                                      seq_after)
@@ -169,7 +170,7 @@ class Graph:
 @pytest.fixture(scope='module')
 def lapsing(tmp_path_factory):
     """Firmware watchdog 50 ms, driver heartbeat 250 ms: the rig disarms itself at once.
-    Firmware frequency limit 3 Hz, under the driver's max_frequency_hz 5 Hz."""
+    Firmware frequency limit 3 Hz, under the driver's max_frequency_hz (6 Hz)."""
     g = Graph(_domain(1), tmp_path_factory.mktemp('driver-lapsing'),
               ['--watchdog', '0.05', '--max-frequency', '3.0'], {'heartbeat_period_s': 0.25})
     yield g
@@ -302,13 +303,13 @@ def test_diagnostics_report_superseded_commands(graph):
 
 
 # Bad commands that tests/test_driver_node.py does not send (it covers NaN, inf and negative
-# frequency and ramp, a negative stop ramp, 6 Hz over max_frequency_hz 5, a 40 Hz/s ramp and
+# frequency and ramp, a negative stop ramp, 0.5 Hz over max_frequency_hz, a 40 Hz/s ramp and
 # enabling at 0 Hz).
 MORE_BAD_COMMANDS = [
     (True, -math.inf, 1.0, 'not finite'),
     (False, math.nan, 0.0, 'not finite'),                  # a stop is checked too
     (False, 0.0, math.inf, 'not finite'),
-    (True, 5.001, 1.0, 'max_frequency_hz'),                # just over the limit
+    (True, limits.MAX_FREQUENCY_HZ + 0.001, 1.0, 'max_frequency_hz'),  # just over the limit
     (True, 2.0, 66.0, 'longest ramp'),                     # over what the wire carries
     (True, 2.0, 0.19, 'max_ramp_rate_hz_per_s'),          # 10.5 Hz/s from 0 Hz
 ]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 
+from batwing_common import limits
 from batwing_testing import GraphProbe, wait_until
 import pytest
 
@@ -70,13 +71,15 @@ def test_a_step_unstable_up_to_max_frequency_is_refused(start_node):
     lines = [x for x in proc.output().splitlines() if 'dt_s' in x]
     assert len(lines) == 1, proc.output()[-2000:]
     assert "'dt_s': value 0.05" in lines[0] and '[1e-06, 0.0025]' in lines[0], lines[0]
-    assert 'max_frequency_hz 10.0 Hz' in lines[0], lines[0]
+    assert f'max_frequency_hz {limits.MAX_FREQUENCY_HZ} Hz' in lines[0], lines[0]
 
 
 def test_divergence_is_an_error_and_restarts_the_twin_from_rest(start_node, probe):
     # with Table I's printed c_v = 0 the wing winds round the joints within a second of a
     # 10 Hz flap (MODEL.md): it folds through zero span, where the model ends
-    proc = start_node('batwing_sim', 'sim_node', params={'joint_damping_n_m_s': 0.0})
+    # (10 Hz is over the rig firmware's limit, the default max_frequency_hz: raised here)
+    proc = start_node('batwing_sim', 'sim_node', params={'joint_damping_n_m_s': 0.0,
+                                                         'max_frequency_hz': 10.0})
     wait_until(lambda: probe.levels() or not proc.alive(), 30.0, what='sim_node diagnostics')
     probe.command(True, 10.0, 0.0)
     wait_until(lambda: probe.first(ERROR) or not proc.alive(), 30.0, what='an ERROR status')
