@@ -13,6 +13,8 @@ import math
 from pathlib import Path
 from typing import Sequence
 
+from batwing_common import limits
+
 
 class ProfileError(ValueError):
     """A profile that cannot be flown (names the offending step and value)."""
@@ -42,7 +44,8 @@ class FlapProfile:
     @classmethod
     def from_lists(cls, t_s: Sequence[float], frequency_hz: Sequence[float],
                    ramp_s: Sequence[float], stop_after_s: float = 0.0,
-                   stop_ramp_s: float = 1.0, max_frequency_hz: float = 10.0) -> FlapProfile:
+                   stop_ramp_s: float = 1.0,
+                   max_frequency_hz: float = limits.MAX_FREQUENCY_HZ) -> FlapProfile:
         """Build and check a profile from parallel lists (as ROS parameters carry them)."""
         if not (len(t_s) == len(frequency_hz) == len(ramp_s)) or not t_s:
             raise ProfileError(f'profile lists must be non-empty and of equal length, got '

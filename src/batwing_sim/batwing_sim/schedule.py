@@ -16,6 +16,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from batwing_common import limits
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -63,7 +65,7 @@ class Segment:
 class FlapSchedule:
     """Frequency and phase of the flapping as functions of time, driven by flap commands."""
 
-    def __init__(self, max_frequency_hz: float = 10.0, t0: float = 0.0,
+    def __init__(self, max_frequency_hz: float = limits.MAX_FREQUENCY_HZ, t0: float = 0.0,
                  phase0: float = 0.0) -> None:
         if not (math.isfinite(max_frequency_hz) and max_frequency_hz > 0.0):
             raise ScheduleError(f'max_frequency_hz {max_frequency_hz!r} must be finite and > 0')

@@ -16,6 +16,8 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import brentq
 
+from batwing_common import limits
+
 from batwing_sim import fast, model, motor
 from batwing_sim import outputs as ov
 from batwing_sim.integrate import qd1_zeros
@@ -116,7 +118,7 @@ class Twin:
 
     def __init__(self, params: WingParams, dt_s: float | None = None, t0_s: float = 0.0,
                  u0: float | None = None, ud0: float = 0.0,
-                 max_frequency_hz: float = 10.0) -> None:
+                 max_frequency_hz: float = limits.MAX_FREQUENCY_HZ) -> None:
         dt = DEFAULT_DT_S if dt_s is None else float(dt_s)
         if not (math.isfinite(dt) and 0.0 < dt <= 0.05):
             raise TwinError(f'dt_s {dt_s!r} must be in (0, 0.05]')
