@@ -147,7 +147,8 @@ Reply Controller::handle_command(const Frame& f, uint32_t now_us) {
       break;
     case kSetDuty: {
       seq = f.u.set_duty.cmd_seq;
-      const float d = static_cast<float>(f.u.set_duty.duty_permille) * 0.001f;
+      // Divided, as the frequency is: a limit given exactly in permille is accepted exactly.
+      const float d = static_cast<float>(f.u.set_duty.duty_permille) / 1000.0f;
       if (!enabled_) {
         error = kErrNotEnabled;
       } else if (d > cfg_.max_duty || d < -cfg_.max_duty) {
