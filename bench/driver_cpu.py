@@ -58,7 +58,7 @@ def _cpu_s(pid: int) -> float:
 
 
 def _rig(rate_hz: int):
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     return RigProcess(['--rate', str(rate_hz), '--realtime'],
                       directory=tempfile.mkdtemp(prefix='bw-cpu-'))
 

@@ -30,7 +30,7 @@ from test_driver_fil import Probe  # noqa: E402
 
 def bare_harness_speed(seconds: float) -> float:
     """Simulated seconds per wall second of bw_fil --fast alone (the firmware idle)."""
-    from batwing_driver.rig.fil_backend import ensure_images
+    from batwing_rig.fil_backend import ensure_images
     elf, harness, _ = ensure_images()
     proc = subprocess.Popen([str(harness), '--fast', str(elf)], stdin=subprocess.PIPE,
                             stdout=subprocess.PIPE, text=True)
@@ -50,7 +50,7 @@ def bare_harness_speed(seconds: float) -> float:
 
 
 def run_rate(rate: int, seconds: float, domain: int) -> dict[str, object]:
-    from batwing_driver.rig.control import RigControl
+    from batwing_driver.rig_process import RigControl
     probe = Probe(domain)
     log_dir = Path(tempfile.mkdtemp(prefix='bw-fil-bench-'))
     proc = NodeProcess('batwing_driver', 'driver_node', ros_env(domain), log_dir,

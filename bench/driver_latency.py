@@ -127,7 +127,7 @@ def sleep_floor(rate_hz: int, seconds: float) -> dict[str, object]:
 def baseline(rate_hz: int, seconds: float) -> dict[str, object]:
     """The link alone: device time -> SerialLink callback in this process."""
     from batwing_driver.link import LinkConfig, SerialLink
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     lat: list[float] = []
     with RigProcess(['--rate', str(rate_hz), '--realtime'],
                     directory=tempfile.mkdtemp(prefix='bw-bl-')) as rig:
@@ -156,7 +156,7 @@ def driver(rate_hz: int, seconds: float, realtime_priority: int = 0) -> dict[str
     from rclpy.executors import SingleThreadedExecutor
 
     from batwing_common.qos import COMMANDS, SAMPLES
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     from batwing_msgs.msg import FlapCommand, MotorCurrents
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')

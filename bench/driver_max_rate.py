@@ -40,7 +40,7 @@ RIG_ARGS = ['--max-rate', '20000', '--realtime']
 
 
 def _rig(rate_hz: int):
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     return RigProcess(['--rate', str(rate_hz), *RIG_ARGS],
                       directory=tempfile.mkdtemp(prefix='bw-rate-'))
 

@@ -268,7 +268,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     from rclpy.serialization import deserialize_message
 
     from batwing_bringup.main_job import bag_summary, build_children, JobConfig, stop_children
-    from batwing_driver.rig.control import RigControl
+    from batwing_driver.rig_process import RigControl
     from batwing_msgs.msg import MotorCurrents, WingState
     from sensor_msgs.msg import JointState
     variant = variant or {}

@@ -8,40 +8,28 @@ CPU share of the sample path (encode, CRC, COBS, UART queue and interrupts, ADC/
 Baseline: the default rate (500 Hz) in the same run.
 
     python bench/protocol_firmware_rate.py [--seconds S] [--rates 500,1000,2000]
+(inside `source scripts/env.sh`: the firmware tree and the FIL glue are the installed ones)
 Last line: one JSON object.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import select
 import subprocess
-import sys
 import tempfile
 import termios
 import time
 import tty
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-FW = ROOT / 'src' / 'batwing_driver' / 'firmware'
-sys.path.insert(0, str(ROOT / 'src' / 'batwing_driver'))
-from batwing_driver import protocol as p  # noqa: E402
+from batwing_driver import protocol as p
+from batwing_rig import fil
+from batwing_rig import fil_profile as profile
 
-
-def _load(name: str, path: Path):  # noqa: ANN202
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-fil = _load('bw_fil_py', FW / 'simavr' / 'fil.py')
-profile = _load('bw_fil_profile', FW / 'simavr' / 'profile.py')
+FW = fil.firmware_dir()   # the installed firmware tree (share/batwing_driver/firmware)
 
 SAMPLE_PATH = ('bw::encode', 'bw::crc16', 'bw::cobs', 'bw::(anonymous namespace)::put_',
                'bw_uart::', '__vector_19', '__vector_21', '__vector_12', '__vector_18',

@@ -51,7 +51,7 @@ class Probe(GraphProbe):
 
 @pytest.fixture(scope='module')
 def fil_graph(tmp_path_factory):
-    from batwing_driver.rig.control import RigControl
+    from batwing_driver.rig_process import RigControl
     domain = int(os.environ.get('BATWING_DRIVER_FIL_TEST_DOMAIN', '85'))
     log_dir = tmp_path_factory.mktemp('driver-fil')
     probe = Probe(domain)

@@ -77,7 +77,7 @@ def _start_driver(domain_id: int, log_dir, params: dict[str, object]) -> NodePro
 
 
 def _rig_control(port: str):
-    from batwing_driver.rig.control import RigControl
+    from batwing_driver.rig_process import RigControl
     return RigControl(os.path.join(os.path.dirname(port), 'control.sock'))
 
 
@@ -220,7 +220,7 @@ def test_soak_60_s_no_sample_lost_or_duplicated(soak):
 # ----------------------------------------------------------------------------- faults graph
 @pytest.fixture(scope='module')
 def faults(tmp_path_factory):
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     domain = _domain(1)
     log_dir = tmp_path_factory.mktemp('driver-faults')
     rig = RigProcess(['--rate', str(RATE_HZ)], directory=tempfile.mkdtemp(prefix='bw-rig-'))
@@ -343,8 +343,8 @@ def test_the_emulated_firmware_keeps_its_ramp_on_a_resent_enable():
     unanswered for 0.1 s, after the SetFrequency that followed it) keeps the set-point ramp;
     only a clean start from disarmed resets it to 0 Hz."""
     from batwing_driver import protocol as proto
-    from batwing_driver.rig.firmware import FakeFirmware
-    from batwing_driver.rig.plant import RigPlant
+    from batwing_rig.firmware import FakeFirmware
+    from batwing_rig.plant import RigPlant
 
     fw = FakeFirmware(RigPlant())
     fw.boot(0.0)
@@ -468,7 +468,7 @@ def test_the_stop_latches_against_flap_profile_until_arm(commands):
 
 # ------------------------------------------------------------------- start-up, one driver each
 def test_a_missing_port_warns_once_names_it_and_keeps_retrying(tmp_path):
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     domain = _domain(3)
     probe = Probe(domain, record_samples=False)
     path = str(tmp_path / 'ttyLATER')

@@ -33,7 +33,7 @@ LIGHT = ['--skip', 'sim_node', 'analysis_node', '--no-report']
 
 @pytest.fixture
 def rig(tmp_path, node_env):
-    from batwing_driver.rig.control import RigProcess
+    from batwing_driver.rig_process import RigProcess
     with RigProcess(directory=str(tmp_path / 'rig'), timeout_s=30.0, env=node_env) as proc:
         yield proc
 

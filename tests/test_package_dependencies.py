@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 from pathlib import Path
+import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
@@ -53,3 +54,44 @@ def test_package_xml_declares_every_import(package: Path) -> None:
         missing = needed - declared(package, test)
         assert not missing, f'{package.name}/package.xml lacks {sorted(missing)} ' \
                             f'({"test" if test else "run"} imports)'
+
+
+#: what the driver of a real board must not pull in (issue #11): the twin, the analysis, the
+#: hardware-free rig, and what they bring (numba's JIT, sympy, matplotlib)
+DRIVER_NEVER = ('batwing_sim', 'batwing_analysis', 'batwing_rig', 'batwing_fit',
+                'batwing_bringup', 'numba', 'sympy', 'matplotlib')
+
+
+def test_driver_imports_nothing_of_the_twin_the_analysis_or_the_rig() -> None:
+    """batwing_driver's code, every import (also those inside functions), and what importing
+    its modules loads: none of DRIVER_NEVER (it starts batwing-fake-rig as a process)."""
+    pkg = SRC / 'batwing_driver' / 'batwing_driver'
+    files = sorted(pkg.rglob('*.py'))
+    found = {m: sorted(str(f.relative_to(SRC)) for f in files if m in imports([f]))
+             for m in DRIVER_NEVER}
+    assert not {m: f for m, f in found.items() if f}, found
+    modules = sorted(f'batwing_driver.{f.stem}' for f in files if f.stem != '__init__')
+    code = ('import importlib, sys\n'
+            f'for m in {modules!r}: importlib.import_module(m)\n'
+            f'print(sorted(m for m in sys.modules if m.split(".")[0] in {DRIVER_NEVER!r}))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == '[]', out.stdout
+
+
+def test_no_private_module_of_another_package_is_imported() -> None:
+    """No ``scipy.signal._sosfilt``-like imports: other packages' private modules change
+    without notice (issue #11)."""
+    bad = []
+    for f in sorted(SRC.glob('*/*/**/*.py')):
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module and \
+                node.level == 0 else []
+            for name in names:
+                parts = name.split('.')
+                if not parts[0].startswith('batwing') and any(p.startswith('_')
+                                                              for p in parts[1:]):
+                    bad.append(f'{f.relative_to(SRC)}: {name}')
+    assert not bad, bad

@@ -14,6 +14,8 @@
   <exec_depend>batwing_common</exec_depend>
   <exec_depend>batwing_sim</exec_depend>
   <exec_depend>batwing_driver</exec_depend>
+  <!-- batwing-fake-rig: the hardware-free rig driver_node starts when no port is given -->
+  <exec_depend>batwing_rig</exec_depend>
   <exec_depend>batwing_analysis</exec_depend>
   <exec_depend>batwing_fit</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

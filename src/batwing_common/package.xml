@@ -3,12 +3,15 @@
 <package format="3">
   <name>batwing_common</name>
   <version>0.1.0</version>
-  <description>Shared node plumbing for batwing: typed, range-checked parameters, the node main loop, QoS profiles.</description>
+  <description>Shared node plumbing for batwing: typed, range-checked parameters, the node main loop, QoS profiles, the low-pass filters.</description>
   <maintainer email="batwing@example.com">batwing lab</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- filters.py: the low-pass design and streaming filters -->
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>std_msgs</test_depend>

@@ -6,12 +6,17 @@ from setuptools import find_packages, setup
 package_name = 'batwing_driver'
 
 
+#: not installed from the firmware tree: build output, caches, editor and git files
+SKIP = ('build', 'build-uno', '__pycache__')
+
+
 def share_tree(*dirs):
     """data_files entries installing each directory tree under share/<package>/."""
     entries = []
     for top in dirs:
-        for root, _, files in os.walk(top):
-            paths = [os.path.join(root, f) for f in files]
+        for root, subdirs, files in os.walk(top):
+            subdirs[:] = [d for d in subdirs if d not in SKIP and not d.startswith('.')]
+            paths = [os.path.join(root, f) for f in files if not f.startswith('.')]
             if paths:
                 entries.append((os.path.join('share', package_name, root), paths))
     return entries
@@ -25,17 +30,16 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml'] + glob('*.md')),
-    ] + share_tree('config', 'launch'),
+    ] + share_tree('config', 'launch', 'firmware'),  # firmware: for batwing_rig's simavr rig
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
-    description='The batwing rig: firmware, serial protocol, driver_node, hardware-free rig.',
+    description='The batwing rig: firmware, serial protocol, driver_node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'driver_node = batwing_driver.node:main',
-            'batwing-fake-rig = batwing_driver.rig.server:main',
         ],
     },
 )

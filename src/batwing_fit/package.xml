@@ -18,7 +18,7 @@
   <!-- *-pip keys: PyPI packages, pinned in requirements.txt -->
   <exec_depend>python3-rosbags-pip</exec_depend>
   <test_depend>python3-pytest</test_depend>
-  <exec_depend>batwing_driver</exec_depend>  <!-- record.simulate: the virtual rig's plant (tests, bench) -->
+  <exec_depend>batwing_rig</exec_depend>  <!-- record.simulate: the virtual rig's plant (tests, bench) -->
 
   <export>
     <build_type>ament_python</build_type>

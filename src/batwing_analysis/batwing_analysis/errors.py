@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
+# the low-pass lives in batwing_common.filters with its errors (SignalError and below); they are
+# named here too, so that ``except (AnalysisError, SignalError)`` covers all the analysis raises
+from batwing_common.filters import (EmptySignalError, FilterDesignError, NonFiniteSampleError,
+                                    SignalError)
+
 
 class AnalysisError(ValueError):
-    """Base class of every error the analysis library raises on bad input."""
-
-
-class FilterDesignError(AnalysisError):
-    """A low-pass that cannot be built (cutoff at or above Nyquist, bad order, bad rate)."""
-
-
-class EmptySignalError(AnalysisError):
-    """A signal with no samples (or too few for the requested operation)."""
-
-
-class NonFiniteSampleError(AnalysisError):
-    """A NaN or infinite sample handed to a filter that must not absorb it."""
+    """Base class of the analysis library's own errors on bad input (filters: SignalError)."""
 
 
 class PeakSettingsError(AnalysisError):
@@ -55,3 +48,8 @@ class WrongTypeError(BagError):
         self.topic = topic
         self.found = found
         self.expected = expected
+
+
+__all__ = ['AnalysisError', 'BagError', 'BagNotFoundError', 'EmptySignalError',
+           'FilterDesignError', 'MissingTopicError', 'NonFiniteSampleError', 'PeakSettingsError',
+           'SignalError', 'TruncatedBagError', 'WrongTypeError']

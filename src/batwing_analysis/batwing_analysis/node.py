@@ -28,7 +28,7 @@ from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
 
 from batwing_analysis.conversions import (comparison_message, currents_arrays,
                                           lowpass_message, return_map_message)
-from batwing_analysis.errors import AnalysisError
+from batwing_analysis.errors import AnalysisError, SignalError
 from batwing_analysis.pipeline import MOTORS, AnalysisConfig, SignalAnalysis, SourceAnalysis
 from batwing_analysis.return_map import CycleComparator
 
@@ -120,7 +120,7 @@ class AnalysisNode(Node):
             for j in joints:   # the twin's joints take their flap phase from its currents
                 self.signals[f'twin/{j}'] = SignalAnalysis(
                     f'twin/{j}', 'rad', self.config, track=self.sources['twin'].track)
-        except AnalysisError as exc:
+        except (AnalysisError, SignalError) as exc:
             raise ParameterError('peak_window_s/cutoff_hz', p['peak_window_s'], str(exc)) \
                 from None
         self.joints = joints

@@ -21,9 +21,9 @@ from typing import Any, Sequence
 import numpy as np
 import yaml
 
+from batwing_common.filters import zero_phase_lowpass
 from batwing_analysis.bagio import CURRENT_TOPICS, BagData, read_bag
-from batwing_analysis.errors import AnalysisError, EmptySignalError
-from batwing_analysis.filters import zero_phase_lowpass
+from batwing_analysis.errors import AnalysisError, EmptySignalError, SignalError
 from batwing_analysis.pipeline import MOTORS, AnalysisConfig, NewPoints, SignalAnalysis, \
     SourceAnalysis
 from batwing_analysis.return_map import CycleComparator, CycleFigures
@@ -306,7 +306,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         bag = args.bag.resolve() if args.bag.exists() else args.bag
         out = args.out or bag.parent / f'{bag.name}_analysis'
         doc = run(bag, out, config, joints, figures=not args.no_figures)
-    except (AnalysisError, OSError, yaml.YAMLError) as exc:
+    except (AnalysisError, SignalError, OSError, yaml.YAMLError) as exc:
         print(f'batwing-analyze: error: {_one_line(exc)}', file=sys.stderr)
         return EXIT_BAD_INPUT
     for t in doc['missing_topics']:

@@ -19,8 +19,8 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from batwing_common.filters import StreamingLowPass, design_lowpass
 from batwing_analysis.errors import AnalysisError
-from batwing_analysis.filters import StreamingLowPass, design_lowpass
 from batwing_analysis.peaks import DominanceStage, Peaks, PeakSettings, StreamingPeakDetector
 from batwing_analysis.return_map import PeakHistory, ReturnMapFigures, return_map_figures
 from batwing_analysis.strokes import (DOWNSTROKE, KINDS, SECTION, STROKES, UNPHASED, UPSTROKE,

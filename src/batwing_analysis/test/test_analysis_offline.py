@@ -9,7 +9,7 @@ from scipy import signal as sps
 from batwing_analysis.bagio import read_bag
 from batwing_analysis.errors import (BagNotFoundError, EmptySignalError, MissingTopicError,
                                      TruncatedBagError)
-from batwing_analysis.filters import design_lowpass, lowpass
+from batwing_common.filters import design_lowpass, lowpass
 from batwing_analysis.offline import main
 from batwing_analysis.peaks import select_dominant
 from batwing_analysis.pipeline import AnalysisConfig

@@ -5,7 +5,7 @@ import pytest
 from scipy import signal as sps
 
 from batwing_analysis.errors import PeakSettingsError
-from batwing_analysis.filters import design_lowpass, lowpass
+from batwing_common.filters import design_lowpass, lowpass
 from batwing_analysis.peaks import Peaks, PeakSettings, StreamingPeakDetector, detect_peaks
 
 

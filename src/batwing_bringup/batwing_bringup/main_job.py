@@ -316,7 +316,7 @@ def job_options(args: argparse.Namespace) -> tuple[Path | None, str]:
         return path, ''
     if args.port:
         raise JobError('--plant-set is for the hardware-free rig, not --port')
-    from batwing_driver.rig import truth
+    from batwing_rig import truth
     try:
         truth.load_plant(sets=args.plant_set)
     except truth.PlantSetError as exc:

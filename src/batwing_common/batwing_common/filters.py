@@ -1,27 +1,53 @@
-"""Butterworth low-pass in second-order sections: streaming (causal) and zero-phase.
+"""Butterworth low-pass in second-order sections: design, streaming (causal), zero-phase.
 
-The streaming filter carries its state explicitly between chunks and starts from the steady
-state of the first sample, so feeding a signal in chunks of any size gives the same output as
-``scipy.signal.sosfilt(sos, x, zi=sosfilt_zi(sos) * x[0])`` over the whole signal. The node and
-the offline analysis both call :class:`StreamingLowPass`.
+The one home of the batwing low-pass (driver_node's published filtered current, the analysis
+live and offline): ROS-free, numpy and scipy's public API only, nothing heavier, so that the
+driver for a real board can import it.
+
+The streaming filters carry their state explicitly and start from the steady state of the
+first sample, so feeding a signal in chunks of any size gives the same output as
+``scipy.signal.sosfilt(sos, x, zi=sosfilt_zi(sos) * x[0])`` over the whole signal:
+
+- :class:`StreamingLowPass`: one channel, a chunk (numpy array) at a time; analysis_node and
+  the offline analysis call it.
+- :class:`SampleLowPass`: several channels, one sample at a time in plain Python; driver_node
+  filters each sample as it arrives (500-2000 Hz), where a NumPy/SciPy call per sample and
+  channel would cost ~25 us and this loop ~1 us.
+
+Both run the recursion of ``sosfilt`` (transposed direct form II per section); the tests pin
+them to it at 1e-12.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import signal as sps
 
-from batwing_analysis.errors import EmptySignalError, FilterDesignError, NonFiniteSampleError
-
-try:  # scipy's compiled kernel behind sosfilt: same arithmetic, without ~35 us of checks
-    from scipy.signal._sosfilt import _sosfilt as _sosfilt_kernel
-except ImportError:  # pragma: no cover - other scipy layouts: the public function
-    _sosfilt_kernel = None
-
 MAX_ORDER = 12
+#: chunks shorter than this are filtered by the per-sample loop, longer ones by sosfilt (whose
+#: argument checks cost ~25 us a call: as much as the loop takes for ~40 samples)
+SHORT_CHUNK = 40
+
+
+class SignalError(ValueError):
+    """Base class of the filter errors: a bad design or a bad signal, named in the message."""
+
+
+class FilterDesignError(SignalError):
+    """A low-pass that cannot be built (cutoff at or above Nyquist, bad order, bad rate)."""
+
+
+class EmptySignalError(SignalError):
+    """A signal with no samples (or too few for the requested operation)."""
+
+
+class NonFiniteSampleError(SignalError):
+    """A NaN or infinite sample handed to a filter that must not absorb it."""
+
 
 
 @dataclass(frozen=True)
@@ -75,9 +101,9 @@ class StreamingLowPass:
     :func:`finite_only` first.
     """
 
-    def __init__(self, design: LowPassDesign, fast: bool = True) -> None:
+    def __init__(self, design: LowPassDesign) -> None:
         self.design = design
-        self.fast = fast  # False: always the public scipy.signal.sosfilt
+        self._sections = _sections(design)
         self._zi_unit = sps.sosfilt_zi(design.sos)
         self.state: NDArray[np.float64] | None = None
         self.samples_in = 0
@@ -100,11 +126,10 @@ class StreamingLowPass:
                 f'samples only (skip them with finite_only())')
         if self.state is None:
             self.state = self._zi_unit * xs[0]
-        if _sosfilt_kernel is not None and self.fast:
-            y2 = np.array(xs.reshape(1, -1), dtype=np.float64, order='C')
-            zi = np.array(self.state.reshape(1, -1, 2), dtype=np.float64, order='C')
-            _sosfilt_kernel(self.design.sos, y2, zi)
-            y, self.state = y2[0], zi[0]
+        if xs.size < SHORT_CHUNK:
+            zs = self.state.tolist()
+            y = np.array([_step(self._sections, zs, x) for x in xs.tolist()])
+            self.state = np.array(zs)
         else:
             y, self.state = sps.sosfilt(self.design.sos, xs, zi=self.state)
         self.samples_in += xs.size
@@ -147,3 +172,65 @@ def finite_only(*arrays: ArrayLike) -> tuple[list[NDArray[np.float64]], int]:
     if dropped == 0:
         return arrs, 0
     return [a[ok] for a in arrs], dropped
+
+
+def _sections(design: LowPassDesign) -> list[tuple[float, ...]]:
+    """The SOS rows as plain floats, each checked to be normalised (a0 = 1)."""
+    rows = [tuple(float(v) for v in row) for row in design.sos]
+    for row in rows:
+        if row[3] != 1.0:
+            raise FilterDesignError(f'SOS section {row} is not normalised (a0 = {row[3]})')
+    return rows
+
+
+def _step(sections: list[tuple[float, ...]], zs: list[list[float]], x: float) -> float:
+    """One sample through the cascade (transposed direct form II, as sosfilt); updates zs."""
+    for (b0, b1, b2, _, a1, a2), z in zip(sections, zs):
+        y = b0 * x + z[0]
+        z[0] = b1 * x - a1 * y + z[1]
+        z[1] = b2 * x - a2 * y
+        x = y
+    return x
+
+
+class SampleLowPass:
+    """Causal SOS low-pass over ``channels`` parallel signals, one sample at a time.
+
+    The same design, recursion and steady-state start as :class:`StreamingLowPass` (equal to
+    it at 1e-12, tested), in plain Python floats: no NumPy call per sample. ``state`` is
+    ``None`` before the first sample, then per channel, per section, the two delay values.
+    """
+
+    def __init__(self, design: LowPassDesign, channels: int) -> None:
+        if channels < 1:
+            raise ValueError(f'channels must be >= 1, got {channels!r}')
+        self.design = design
+        self.channels = channels
+        self._sections = _sections(design)
+        self._zi_unit = [tuple(float(v) for v in row) for row in sps.sosfilt_zi(design.sos)]
+        self.state: list[list[list[float]]] | None = None
+
+    def reset(self) -> None:
+        """The next sample starts the filter at steady state again."""
+        self.state = None
+
+    def step(self, xs: Sequence[float]) -> list[float]:
+        """Filter one sample of every channel; return the filtered values."""
+        if len(xs) != self.channels:
+            raise ValueError(f'expected {self.channels} channels, got {len(xs)}')
+        if self.state is None:
+            self.state = [[[z0 * x, z1 * x] for z0, z1 in self._zi_unit] for x in xs]
+        out = []
+        for x, zs in zip(xs, self.state):
+            for (b0, b1, b2, _, a1, a2), z in zip(self._sections, zs):
+                y = b0 * x + z[0]
+                z[0] = b1 * x - a1 * y + z[1]
+                z[1] = b2 * x - a2 * y
+                x = y
+            out.append(x)
+        return out
+
+
+__all__ = ['EmptySignalError', 'FilterDesignError', 'LowPassDesign', 'MAX_ORDER',
+           'NonFiniteSampleError', 'SampleLowPass', 'SignalError', 'StreamingLowPass',
+           'design_lowpass', 'finite_only', 'group_delay_s', 'lowpass', 'zero_phase_lowpass']

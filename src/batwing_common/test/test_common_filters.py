@@ -4,22 +4,25 @@ import numpy as np
 import pytest
 from scipy import signal as sps
 
-from batwing_analysis.errors import EmptySignalError, FilterDesignError, NonFiniteSampleError
-from batwing_analysis.filters import (StreamingLowPass, design_lowpass, finite_only, lowpass,
-                                      zero_phase_lowpass)
+from batwing_common.filters import (SHORT_CHUNK, EmptySignalError, FilterDesignError,
+                                    NonFiniteSampleError, StreamingLowPass, design_lowpass,
+                                    finite_only, lowpass, zero_phase_lowpass)
 
 
-@pytest.mark.parametrize('fast', [True, False])
+@pytest.mark.parametrize('long_chunks', [0.1, 0.0, 1.0])
 @pytest.mark.parametrize('order', [1, 2, 4, 7])
-def test_random_chunks_equal_sosfilt(order, fast):
+def test_random_chunks_equal_sosfilt(order, long_chunks):
+    """Chunks of any size (short ones by the per-sample loop, long ones by sosfilt, mixed)
+    give sosfilt's output over the whole signal."""
     rng = np.random.default_rng(order)
     design = design_lowpass(20.0, 500.0, order)
     x = 0.4 + np.sin(2 * np.pi * 3 * np.arange(20_000) / 500.0) + 0.2 * rng.standard_normal(20_000)
     ref = sps.sosfilt(design.sos, x, zi=sps.sosfilt_zi(design.sos) * x[0])[0]
-    f = StreamingLowPass(design, fast=fast)
+    f = StreamingLowPass(design)
     out, i = [], 0
     while i < x.size:
-        n = int(rng.integers(0, 40)) if rng.random() < 0.9 else int(rng.integers(0, 3000))
+        n = int(rng.integers(0, SHORT_CHUNK)) if rng.random() >= long_chunks \
+            else int(rng.integers(SHORT_CHUNK, 3000))
         out.append(f.process(x[i:i + n]))
         i += n
     y = np.concatenate(out)

@@ -1,12 +1,11 @@
-"""The driver's per-sample low-pass equals batwing_analysis's StreamingLowPass."""
+"""The per-sample low-pass (driver_node's) equals the chunked StreamingLowPass (analysis')."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from batwing_analysis.filters import StreamingLowPass, design_lowpass
-from batwing_driver.lowpass import SampleLowPass
+from batwing_common.filters import SampleLowPass, StreamingLowPass, design_lowpass
 
 
 @pytest.mark.parametrize('order,cutoff_hz,rate_hz', [(4, 20.0, 500.0), (1, 5.0, 2000.0),

@@ -29,7 +29,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from batwing_analysis.filters import design_lowpass
+from batwing_common.filters import SampleLowPass, design_lowpass
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS
@@ -37,7 +37,6 @@ from batwing_driver.commands import nack_report
 from batwing_driver.config import DriverConfig, PARAMS
 from batwing_driver.link import (EventKind, LinkConfig, LinkEvent, LinkState, SerialLink,
                                  TimedSample)
-from batwing_driver.lowpass import SampleLowPass
 from batwing_driver.supervisor import LinkView, MotorSupervisor, PublicationGaps
 
 __all__ = ['DriverConfig', 'DriverNode', 'PARAMS', 'main']
@@ -120,8 +119,12 @@ class DriverNode(Node):
         return SetParametersResult(successful=True)
 
     def _start_fake_rig(self) -> str:
-        from batwing_driver.rig.control import RigControlError, RigProcess
+        from batwing_driver.rig_process import fake_rig_command, RigControlError, RigProcess
         cfg = self.cfg
+        try:
+            command = fake_rig_command()    # batwing_rig's executable, started, not imported
+        except RigControlError as exc:
+            raise ParameterError('port', '', f'a serial device ({exc})') from None
         self._rig_dir = tempfile.mkdtemp(prefix='batwing-rig-')
         args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent', '--boot-on-connect',
                 '--max-rate', str(max(2000, cfg.sample_rate_hz)),
@@ -136,8 +139,7 @@ class DriverNode(Node):
             # or loaded: a minute on a fresh clone's first start; the simavr backend may
             # first build the firmware and the harness, cached).
             self._rig = RigProcess(args, directory=self._rig_dir, timeout_s=120.0,
-                                   executable=[sys.executable, '-m',
-                                               'batwing_driver.rig.server'])
+                                   executable=command)
         except RigControlError as exc:
             try:
                 os.rmdir(self._rig_dir)
@@ -152,7 +154,7 @@ class DriverNode(Node):
         cfg = self.cfg
         cutoff = min(cfg.lowpass_cutoff_hz, 0.45 * rate_hz)
         design = design_lowpass(cutoff, float(rate_hz), cfg.lowpass_order)
-        # batwing_analysis's design, stepped per sample (== its StreamingLowPass, tested).
+        # the analysis' design, stepped per sample (== StreamingLowPass, tested).
         self._filter = SampleLowPass(design, channels=2)
         self._filter_rate = rate_hz
         self._filter_cutoff = cutoff

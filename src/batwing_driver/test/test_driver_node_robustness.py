@@ -30,7 +30,7 @@ from batwing_driver import protocol as proto
 from batwing_driver.commands import (CMD_SEQ_MODULUS, describe_frame, nack_report,
                                      seq_after)
 from batwing_driver.link import LinkConfig, SerialLink
-from batwing_driver.rig.control import RigProcess
+from batwing_driver.rig_process import RigProcess
 
 try:
     from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until

@@ -15,7 +15,7 @@ import pytest
 
 from batwing_driver import protocol as proto
 from batwing_driver.link import EventKind, LinkConfig, LinkEvent, LinkState, SerialLink
-from batwing_driver.rig.control import RigProcess
+from batwing_driver.rig_process import RigProcess
 from batwing_testing import wait_until
 
 

@@ -151,8 +151,8 @@ def simulate(commands: Sequence[Command], duration_s: float, plant_sets: Sequenc
     are the ADC counts the plant's sensors give, converted as driver_node converts them
     (nominal offset and gain: the sensor's own errors stay in), the phase is the plant's.
     """
-    from batwing_driver.rig import truth
-    from batwing_driver.rig.plant import RigPlant
+    from batwing_rig import truth
+    from batwing_rig.plant import RigPlant
     from batwing_sim.schedule import FlapSchedule
 
     plant = RigPlant(config=truth.load_plant(sets=plant_sets, seed=seed))

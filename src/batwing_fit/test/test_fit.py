@@ -59,7 +59,7 @@ def _record(sets, freqs=FIT_F, dwell=FIT_DWELL, seed=1):
 
 
 def _truth(sets):
-    from batwing_driver.rig import truth
+    from batwing_rig import truth
     cfg = truth.load_plant(sets=sets)
     m = cfg.motor
     return cfg, {'c_v_n_m_s': dict(cfg.wing_overrides)['c_v_n_m_s'],

@@ -1,4 +1,9 @@
-"""Client of the fake rig's control socket (fault injection and state), for tests and benches."""
+"""The rig side of ``batwing-fake-rig``'s process interface (both backends): the signals, the
+info file and the ``BATWING_RIG ...`` banner, the control socket's one-line-in/one-line-out.
+
+The client side (start the rig as a child process, send control commands) is
+:mod:`batwing_driver.rig_process`: driver_node uses it without importing this package.
+"""
 
 from __future__ import annotations
 
@@ -6,105 +11,7 @@ import json
 import os
 import signal
 import socket
-import subprocess
-import sys
-import time
-from typing import Any, Callable, Sequence
-
-
-class RigControlError(RuntimeError):
-    """The rig refused a control command or did not answer."""
-
-
-class RigControl:
-    """Send one command per connection to ``control.sock``; return the decoded JSON reply."""
-
-    def __init__(self, path: str, timeout_s: float = 2.0) -> None:
-        self.path = path
-        self.timeout_s = timeout_s
-
-    def command(self, line: str) -> dict[str, Any]:
-        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
-            sock.settimeout(self.timeout_s)
-            try:
-                sock.connect(self.path)
-                sock.sendall(line.encode() + b'\n')
-                buf = b''
-                while not buf.endswith(b'\n'):
-                    chunk = sock.recv(65536)
-                    if not chunk:
-                        break
-                    buf += chunk
-            except OSError as exc:
-                raise RigControlError(f'rig control {self.path}: {line!r}: {exc}') from None
-        try:
-            reply = json.loads(buf)
-        except json.JSONDecodeError:
-            raise RigControlError(f'rig control {self.path}: {line!r}: reply {buf!r}') from None
-        if not reply.get('ok'):
-            raise RigControlError(f'rig control {line!r}: {reply.get("error")}')
-        return reply
-
-    def state(self) -> dict[str, Any]:
-        return self.command('state')
-
-
-class RigProcess:
-    """``batwing-fake-rig`` started as a child process; ``port`` and ``control`` once ready."""
-
-    def __init__(self, args: Sequence[str] = (), directory: str | None = None,
-                 executable: Sequence[str] | None = None, timeout_s: float = 10.0,
-                 env: dict[str, str] | None = None) -> None:
-        cmd = list(executable) if executable else [sys.executable, '-m',
-                                                   'batwing_driver.rig.server']
-        if directory:
-            cmd += ['--dir', directory]
-        cmd += list(args)
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=None, text=True,
-                                     env=env)
-        assert self.proc.stdout is not None
-        deadline = time.monotonic() + timeout_s
-        line = ''
-        while time.monotonic() < deadline:
-            line = self.proc.stdout.readline()
-            if line.startswith('BATWING_RIG ') or not line:
-                break
-        if not line.startswith('BATWING_RIG '):
-            self.proc.kill()
-            raise RigControlError(f'fake rig did not start: {cmd}: {line!r}')
-        fields = dict(item.split('=', 1) for item in line.split()[1:])
-        self.port = fields['port']
-        self.control_path = fields['control']
-        self.pid = int(fields['pid'])
-        self.realtime = fields.get('realtime', 'off')
-        self.control = RigControl(self.control_path)
-
-    def command(self, line: str) -> dict[str, Any]:
-        return self.control.command(line)
-
-    def state(self) -> dict[str, Any]:
-        return self.control.state()
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout_s: float = 5.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout_s)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
-        return self.proc.returncode
-
-    def __enter__(self) -> RigProcess:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+from typing import Any, Callable
 
 
 def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with_parent: bool,
@@ -143,8 +50,7 @@ def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with
     return int(rc or 0)
 
 
-__all__ = ['RigControl', 'RigControlError', 'RigProcess', 'install_rig_signals', 'run_rig_server',
-           'serve_control_client']
+__all__ = ['install_rig_signals', 'run_rig_server', 'serve_control_client']
 
 
 def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, Any]]) -> None:

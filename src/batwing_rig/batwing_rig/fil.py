@@ -13,28 +13,62 @@ A plant model (e.g. the driver's hardware-free rig) either reads ``drive`` (or p
 ``on_drive``) and writes currents with ``set_adc`` in wall time, or runs in lock-step in
 simulated time: ``plant(sim_us, up_permille, down_permille) -> (adc_up, adc_down, hall_level)``
 is called every ``step_us`` of simulated time and the simulation waits for it
-(``fil_rig.py`` does that with batwing_driver.rig.plant.RigPlant). Plain Python, no ROS; the
-harness paces the simulation to the wall clock.
+(:class:`batwing_rig.fil_backend.PlantBridge` does that with batwing_rig.plant.RigPlant).
+Plain Python, no ROS; the harness paces the simulation to the wall clock.
+
+The harness sources (``simavr/bw_fil.c``, ``simavr/build.sh``) and the firmware stay with the
+firmware in batwing_driver; :func:`firmware_dir` finds them where batwing_driver installed them.
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+#: environment variable naming another firmware tree (a checkout's src/batwing_driver/firmware)
+FIRMWARE_DIR_ENV = 'BATWING_FIRMWARE_DIR'
 
 
 class FilError(RuntimeError):
     """The harness could not start or died."""
 
 
-def build_harness(outdir: Path) -> Path:
-    """Compile bw_fil with simavr/build.sh into outdir; return the executable."""
-    r = subprocess.run([str(HERE / 'build.sh'), str(outdir)], capture_output=True, text=True,
+def firmware_dir() -> Path:
+    """The Uno firmware tree (``batwing_fw/``, ``build.sh``, ``simavr/``) the rig builds from.
+
+    ``$BATWING_FIRMWARE_DIR`` if set, else ``share/batwing_driver/firmware`` of the installed
+    batwing_driver (ament index). Raises FilError naming what is missing."""
+    env = os.environ.get(FIRMWARE_DIR_ENV)
+    if env:
+        path = Path(env)
+    else:
+        try:
+            from ament_index_python.packages import (PackageNotFoundError,
+                                                     get_package_share_directory)
+        except ImportError:  # pragma: no cover - ament_index_python ships with rclpy
+            raise FilError(f'no ament index to find batwing_driver\'s firmware: set '
+                           f'{FIRMWARE_DIR_ENV}') from None
+        try:
+            path = Path(get_package_share_directory('batwing_driver')) / 'firmware'
+        except PackageNotFoundError:
+            raise FilError(f'batwing_driver is not installed (its share/batwing_driver/firmware '
+                           f'holds the firmware): build the workspace or set '
+                           f'{FIRMWARE_DIR_ENV}') from None
+    if not (path / 'build.sh').is_file() or not (path / 'simavr' / 'build.sh').is_file():
+        raise FilError(f'{path} holds no firmware tree (build.sh, simavr/build.sh)'
+                       + ('' if env else f'; set {FIRMWARE_DIR_ENV}'))
+    return path
+
+
+def build_harness(outdir: Path, firmware: Path | None = None) -> Path:
+    """Compile bw_fil with simavr/build.sh (of ``firmware``, default :func:`firmware_dir`)
+    into outdir; return the executable."""
+    script = (firmware or firmware_dir()) / 'simavr' / 'build.sh'
+    r = subprocess.run([str(script), str(outdir)], capture_output=True, text=True,
                        timeout=120)
     if r.returncode != 0:
         raise FilError(f'building bw_fil failed:\n{r.stderr}')
@@ -227,4 +261,4 @@ class FirmwareInTheLoop:
         return self._proc.pid if self._proc is not None else -1
 
 
-__all__ = ['FirmwareInTheLoop', 'FilError', 'build_harness', 'HERE']
+__all__ = ['FIRMWARE_DIR_ENV', 'FirmwareInTheLoop', 'FilError', 'build_harness', 'firmware_dir']

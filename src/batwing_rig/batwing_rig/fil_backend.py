@@ -1,16 +1,18 @@
 """``batwing-fake-rig --firmware-in-the-loop``: the real Uno firmware behind the rig's pty.
 
 Instead of the Python firmware emulation (:mod:`.firmware`), the firmware image built from
-``firmware/batwing_fw`` runs in simavr (``firmware/simavr/bw_fil.c``, driven by
-``firmware/simavr/fil.py``) in lock-step with :class:`~.plant.RigPlant` in simulated time:
+batwing_driver's ``firmware/batwing_fw`` runs in simavr (``firmware/simavr/bw_fil.c``, driven by
+:mod:`batwing_rig.fil`) in lock-step with :class:`~.plant.RigPlant` in simulated time:
 every ``step_us`` of simulated time the harness hands the plant the firmware's L298N drive and
 takes back the two ADC inputs (the plant's ACS712 counts) and the crank hall level. The
 firmware's USART is a pty; as with the Python rig, a stable symlink (``<dir>/ttyBATWING0``)
 points at it, so driver_node opens it exactly like a board.
 
-The ELF and the harness are built once per source version into a cache
-(``$BATWING_FIL_CACHE`` or ``~/.cache/batwing/fil/<hash of the sources>``), under a file lock
-so that concurrent rigs build once.
+The ELF and the harness are built from the installed firmware tree
+(:func:`batwing_rig.fil.firmware_dir`: ``share/batwing_driver/firmware``, or
+``$BATWING_FIRMWARE_DIR``) once per source version into a cache (``$BATWING_FIL_CACHE`` or
+``~/.cache/batwing/fil/<hash of the sources>``), under a file lock so that concurrent rigs
+build once.
 
 Control socket (``<dir>/control.sock``, one text line in, one JSON line out):
 
@@ -29,7 +31,7 @@ from __future__ import annotations
 import errno
 import fcntl
 import hashlib
-import importlib.util
+import math
 import os
 from pathlib import Path
 import select
@@ -37,43 +39,24 @@ import socket
 import subprocess
 import sys
 import time
-from types import ModuleType
 from typing import Any
 
-from batwing_driver.rig.plant import PlantConfig, RigPlant
-from batwing_driver.rig.control import run_rig_server, serve_control_client
-
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / 'firmware'
-SIMAVR_DIR = FIRMWARE_DIR / 'simavr'
+from batwing_rig import fil
+from batwing_rig.control import run_rig_server, serve_control_client
+from batwing_rig.plant import PlantConfig, RigPlant
 
 
 class FilBackendError(RuntimeError):
     """The firmware-in-the-loop rig could not be built or started."""
 
 
-def _load(name: str, path: Path) -> ModuleType:
-    if name in sys.modules:
-        return sys.modules[name]
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None or not path.is_file():
-        raise FilBackendError(f'{path} not found (the batwing_driver source tree is needed)')
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-def fil_module() -> ModuleType:
-    """firmware/simavr/fil.py (FirmwareInTheLoop)."""
-    return _load('batwing_fil', SIMAVR_DIR / 'fil.py')
-
-
-def source_hash() -> str:
+def source_hash(firmware: Path | None = None) -> str:
     """Hash of everything the ELF and the harness are built from."""
+    fw = firmware or fil.firmware_dir()
     h = hashlib.sha256()
-    files = sorted(p for p in (FIRMWARE_DIR / 'batwing_fw').iterdir()
+    files = sorted(p for p in (fw / 'batwing_fw').iterdir()
                    if p.is_file() and not p.name.startswith('.'))
-    files += [FIRMWARE_DIR / 'build.sh', SIMAVR_DIR / 'bw_fil.c', SIMAVR_DIR / 'build.sh']
+    files += [fw / 'build.sh', fw / 'simavr' / 'bw_fil.c', fw / 'simavr' / 'build.sh']
     for p in files:
         h.update(p.name.encode() + b'\0' + p.read_bytes() + b'\0')
     h.update(os.environ.get('BW_EXTRA_CPPFLAGS', '').encode())
@@ -85,15 +68,16 @@ def ensure_images(cache: str | None = None) -> tuple[Path, Path, bool]:
     root = Path(cache or os.environ.get('BATWING_FIL_CACHE') or
                 Path(os.environ.get('XDG_CACHE_HOME', Path.home() / '.cache')) / 'batwing'
                 / 'fil')
-    out = root / source_hash()
+    fw = fil.firmware_dir()
+    out = root / source_hash(fw)
     elf, harness = out / 'fw' / 'batwing_fw.elf', out / 'fil' / 'bw_fil'
     out.mkdir(parents=True, exist_ok=True)
     with open(out / '.lock', 'w') as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)       # one build per version, concurrent rigs wait
         if elf.is_file() and harness.is_file():
             return elf, harness, False
-        for cmd in ([str(FIRMWARE_DIR / 'build.sh'), str(out / 'fw')],
-                    [str(SIMAVR_DIR / 'build.sh'), str(out / 'fil')]):
+        for cmd in ([str(fw / 'build.sh'), str(out / 'fw')],
+                    [str(fw / 'simavr' / 'build.sh'), str(out / 'fil')]):
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
             if r.returncode != 0:
                 raise FilBackendError(f'{" ".join(cmd)} failed ({r.returncode}):\n'
@@ -131,7 +115,7 @@ class PlantBridge:
         self.drive = (up_permille, down_permille)
         out = self.plant.step_to(sim_us / 1e6, None, duty, enabled)
         theta = out.phase_rad
-        wrapped = theta < self.prev_theta - 3.14159   # passed 2 pi -> 0 going forward
+        wrapped = theta < self.prev_theta - math.pi   # passed 2 pi -> 0 going forward
         self.prev_theta = theta
         if wrapped:
             self.pulses += 1
@@ -144,12 +128,11 @@ class FilRigServer:
 
     def __init__(self, directory: str, link_name: str, plant_config: PlantConfig,
                  elf: Path, harness: Path, step_us: int = 2000) -> None:
-        fil = fil_module()
         self.directory = directory
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
         self.plant = RigPlant(config=plant_config)
-        from batwing_driver.rig.server import warm_up_plant
+        from batwing_rig.server import warm_up_plant
         warm_up_plant(self.plant)     # before simulated time starts (the hello comes then)
         self.bridge = PlantBridge(self.plant)
         self.sim = fil.FirmwareInTheLoop(elf, harness, plant=self.bridge, step_us=step_us,
@@ -320,7 +303,7 @@ def run(args: Any, directory: str) -> int:
               f'values replace {", ".join("--" + n.replace("_", "-") for n in ignored)}',
               file=sys.stderr)
     try:
-        from batwing_driver.rig.server import plant_config
+        from batwing_rig.server import plant_config
         plant_cfg = plant_config(args)
         if args.elf and args.harness:
             elf, harness = Path(args.elf), Path(args.harness)
@@ -337,5 +320,5 @@ def run(args: Any, directory: str) -> int:
                           backend='simavr', elf=str(elf), harness_pid=server.sim.pid)
 
 
-__all__ = ['FIRMWARE_DIR', 'FilBackendError', 'FilRigServer', 'PlantBridge', 'ensure_images',
-           'fil_module', 'run', 'source_hash']
+__all__ = ['FilBackendError', 'FilRigServer', 'PlantBridge', 'ensure_images', 'run',
+           'source_hash']

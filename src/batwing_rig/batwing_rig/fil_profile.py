@@ -1,6 +1,6 @@
 """Map a bw_fil program-counter profile (BW_FIL_PROFILE) to the firmware's functions.
 
-    python firmware/simavr/profile.py <firmware.elf> <profile.txt>
+    python -m batwing_rig.fil_profile <firmware.elf> <profile.txt>
 Prints the share of simulated CPU time per function, largest first.
 """
 

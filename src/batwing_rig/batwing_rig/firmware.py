@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import math
 
 from batwing_driver import protocol as proto
-from batwing_driver.rig.plant import RigPlant
+from batwing_rig.plant import RigPlant
 
 FIRMWARE_VERSION = 'fake-rig 1.0'
 US_MODULUS = 1 << 32

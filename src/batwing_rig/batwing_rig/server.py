@@ -42,9 +42,9 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_driver.rig.control import run_rig_server, serve_control_client
-from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
-from batwing_driver.rig.plant import PlantConfig, RigPlant
+from batwing_rig.control import run_rig_server, serve_control_client
+from batwing_rig.firmware import FakeFirmware, FirmwareConfig
+from batwing_rig.plant import PlantConfig, RigPlant
 
 TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
 
@@ -404,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def plant_config(args: argparse.Namespace) -> PlantConfig:
     """The plant (truth) of the command line: file, $BATWING_PLANT_SET, --plant-set."""
-    from batwing_driver.rig import truth
+    from batwing_rig import truth
     extra = {} if args.noise_counts is None else {'noise_counts': args.noise_counts}
     return truth.load_plant(args.plant or None, truth.env_sets() + list(args.plant_set),
                             plant_dt_s=args.plant_dt, wing=not args.no_wing, seed=args.seed,
@@ -416,7 +416,7 @@ def main(argv: list[str] | None = None) -> int:
     directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
     os.makedirs(directory, exist_ok=True)
     if args.firmware_in_the_loop:
-        from batwing_driver.rig import fil_backend
+        from batwing_rig import fil_backend
         return fil_backend.run(args, directory)
     try:
         fw_cfg = FirmwareConfig(sample_rate_hz=args.rate, max_sample_rate_hz=args.max_rate,

@@ -16,7 +16,7 @@ from typing import Any, Iterable, Mapping
 
 import yaml
 
-from batwing_driver.rig.plant import PlantConfig
+from batwing_rig.plant import PlantConfig
 
 #: environment variable with extra KEY=VALUE entries (';'-separated), read before --plant-set:
 #: how batwing-run hands the truth to the rig without making it a node parameter (a bag's
@@ -50,21 +50,20 @@ class PlantSetError(ValueError):
 
 
 def _default_path() -> str:
-    here = os.path.dirname(os.path.realpath(__file__))
-    candidates = [os.path.join(here, '..', '..', 'config', 'plant.yaml')]
-    prefix = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(
-        os.path.dirname(here)))))
-    candidates.append(os.path.join(prefix, 'share', 'batwing_driver', 'config', 'plant.yaml'))
+    """The installed ``share/batwing_rig/config/plant.yaml``, else the source tree's."""
+    candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(os.path.join(get_package_share_directory('batwing_driver'),
+        candidates.append(os.path.join(get_package_share_directory('batwing_rig'),
                                        'config', 'plant.yaml'))
-    except Exception:  # noqa: BLE001 - no ament index
+    except Exception:  # noqa: BLE001 - no ament index, or batwing_rig not in it
         pass
+    here = os.path.dirname(os.path.realpath(__file__))
+    candidates.append(os.path.join(here, '..', 'config', 'plant.yaml'))
     for path in candidates:
         if os.path.exists(path):
             return os.path.normpath(path)
-    return os.path.normpath(candidates[0])
+    return os.path.normpath(candidates[-1])
 
 
 DEFAULT_PATH = _default_path()

@@ -1,12 +1,11 @@
-"""Firmware in the loop: the real Uno image (built by firmware/build.sh) runs in simavr
-(firmware/simavr/bw_fil.c) with its UART on a pseudo-terminal; the test is the host and the
-plant: it feeds the current-sense ADC and the crank hall sensor and checks, through the same
-protocol codec the driver uses, the sample clock, the commands, the motor drive, the crank
-measurement, the watchdog and the invalid-command stop."""
+"""Firmware in the loop: the real Uno image (built by batwing_driver's firmware/build.sh) runs in
+simavr (firmware/simavr/bw_fil.c, driven by batwing_rig.fil) with its UART on a pseudo-terminal;
+the test is the host and the plant: it feeds the current-sense ADC and the crank hall sensor and
+checks, through the same protocol codec the driver uses, the sample clock, the commands, the motor
+drive, the crank measurement, the watchdog and the invalid-command stop."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 import select
@@ -22,20 +21,9 @@ from pathlib import Path
 import pytest
 
 from batwing_driver import protocol as p
+from batwing_rig import fil
 
-FW = Path(__file__).resolve().parents[1] / 'firmware'
-
-
-def _load_module(name: str, path: Path):  # noqa: ANN202 - a module loaded from a file
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-fil = _load_module('fil', FW / 'simavr' / 'fil.py')
+FW = fil.firmware_dir()   # the installed firmware tree (share/batwing_driver/firmware)
 
 
 def _build_firmware(out: Path, extra_cppflags: str = '') -> Path:
@@ -351,16 +339,16 @@ def test_watchdog_stops_the_motors_when_the_host_is_killed(images: tuple[Path, P
 
 
 def test_real_firmware_closes_the_loop_on_the_rig_plant(images: tuple[Path, Path]) -> None:
-    """Firmware in the loop with the hardware-free rig's physics (batwing_driver.rig.plant:
+    """Firmware in the loop with the hardware-free rig's physics (batwing_rig.plant:
     motors, gearbox, crank, batwing_sim's wing load, ACS712 sensors) in lock-step in simulated
     time: the real firmware's PWM turns the plant's crank, the plant's hall pulses close the
     firmware's speed loop at the commanded 2 Hz, and the plant's currents come back as ADC
     samples that change over the flap cycle."""
-    from batwing_driver.rig.plant import RigPlant
+    from batwing_rig.fil_backend import PlantBridge
+    from batwing_rig.plant import RigPlant
 
-    fil_rig = _load_module('bw_fil_rig_py', FW / 'simavr' / 'fil_rig.py')
     elf, harness = images
-    bridge = fil_rig.PlantBridge(RigPlant())
+    bridge = PlantBridge(RigPlant())
     with fil.FirmwareInTheLoop(elf, harness, plant=bridge, step_us=2000) as sim:
         host = Host(sim.port)
         stop = threading.Event()

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from batwing_driver import protocol as proto
-from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
-from batwing_driver.rig.plant import PlantConfig, RigPlant
+from batwing_rig.firmware import FakeFirmware, FirmwareConfig
+from batwing_rig.plant import PlantConfig, RigPlant
 
 
 def _run(fw: FakeFirmware, t0: float, t1: float, heartbeat_s: float | None = 0.1):

@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from batwing_driver.rig import truth
-from batwing_driver.rig.plant import A_PER_COUNT_ACS712_5A, PlantConfig, RigPlant
+from batwing_rig import truth
+from batwing_rig.plant import A_PER_COUNT_ACS712_5A, PlantConfig, RigPlant
 from batwing_sim.params import load_params
 
 
@@ -69,7 +69,7 @@ def test_a_bad_plant_set_is_one_line_naming_it(entry, words):
 
 @pytest.mark.parametrize('backend', [[], ['--firmware-in-the-loop']])
 def test_batwing_fake_rig_refuses_a_bad_plant_set_with_exit_2_and_one_line(backend, tmp_path):
-    r = subprocess.run([sys.executable, '-m', 'batwing_driver.rig.server', *backend,
+    r = subprocess.run([sys.executable, '-m', 'batwing_rig.server', *backend,
                         '--dir', str(tmp_path), '--plant-set', 'motor.nope=1'],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2

@@ -1,0 +1,136 @@
+"""Client of the hardware-free rig (``batwing-fake-rig``, package batwing_rig) as a process.
+
+driver_node with an empty ``port`` starts the rig through :class:`RigProcess` and opens the
+pseudo-terminal it names; tests and benches use the same class and :class:`RigControl` (the
+rig's control socket: fault injection and state). Only the executable's command line, banner
+and control socket are shared with the rig: nothing of batwing_rig is imported, so the driver
+for a real board stays free of the rig's physics (batwing_sim, numba).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from typing import Any, Sequence
+
+FAKE_RIG = 'batwing-fake-rig'
+
+
+class RigControlError(RuntimeError):
+    """The rig refused a control command or did not answer."""
+
+
+def fake_rig_command() -> list[str]:
+    """The command line that starts the installed ``batwing-fake-rig`` with this interpreter.
+
+    Found through the ament index (``lib/batwing_rig/batwing-fake-rig``, where ``ros2 run``
+    looks); raises RigControlError naming what is missing when batwing_rig is not installed."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        prefix = get_package_prefix('batwing_rig')
+    except (PackageNotFoundError, ValueError):
+        raise RigControlError(f'the hardware-free rig ({FAKE_RIG}) needs the batwing_rig '
+                              f'package, which is not installed: build the workspace, or '
+                              f'give the serial device of a board (port)') from None
+    script = os.path.join(prefix, 'lib', 'batwing_rig', FAKE_RIG)
+    if not os.path.isfile(script):
+        raise RigControlError(f'{script} does not exist (batwing_rig installed without its '
+                              f'{FAKE_RIG} executable)')
+    return [sys.executable, script]
+
+
+class RigControl:
+    """Send one command per connection to ``control.sock``; return the decoded JSON reply."""
+
+    def __init__(self, path: str, timeout_s: float = 2.0) -> None:
+        self.path = path
+        self.timeout_s = timeout_s
+
+    def command(self, line: str) -> dict[str, Any]:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+            sock.settimeout(self.timeout_s)
+            try:
+                sock.connect(self.path)
+                sock.sendall(line.encode() + b'\n')
+                buf = b''
+                while not buf.endswith(b'\n'):
+                    chunk = sock.recv(65536)
+                    if not chunk:
+                        break
+                    buf += chunk
+            except OSError as exc:
+                raise RigControlError(f'rig control {self.path}: {line!r}: {exc}') from None
+        try:
+            reply = json.loads(buf)
+        except json.JSONDecodeError:
+            raise RigControlError(f'rig control {self.path}: {line!r}: reply {buf!r}') from None
+        if not reply.get('ok'):
+            raise RigControlError(f'rig control {line!r}: {reply.get("error")}')
+        return reply
+
+    def state(self) -> dict[str, Any]:
+        return self.command('state')
+
+
+class RigProcess:
+    """``batwing-fake-rig`` started as a child process; ``port`` and ``control`` once ready."""
+
+    def __init__(self, args: Sequence[str] = (), directory: str | None = None,
+                 executable: Sequence[str] | None = None, timeout_s: float = 10.0,
+                 env: dict[str, str] | None = None) -> None:
+        cmd = list(executable) if executable else fake_rig_command()
+        if directory:
+            cmd += ['--dir', directory]
+        cmd += list(args)
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=None, text=True,
+                                     env=env)
+        assert self.proc.stdout is not None
+        deadline = time.monotonic() + timeout_s
+        line = ''
+        while time.monotonic() < deadline:
+            line = self.proc.stdout.readline()
+            if line.startswith('BATWING_RIG ') or not line:
+                break
+        if not line.startswith('BATWING_RIG '):
+            self.proc.kill()
+            raise RigControlError(f'fake rig did not start: {cmd}: {line!r}')
+        fields = dict(item.split('=', 1) for item in line.split()[1:])
+        self.port = fields['port']
+        self.control_path = fields['control']
+        self.pid = int(fields['pid'])
+        self.realtime = fields.get('realtime', 'off')
+        self.control = RigControl(self.control_path)
+
+    def command(self, line: str) -> dict[str, Any]:
+        return self.control.command(line)
+
+    def state(self) -> dict[str, Any]:
+        return self.control.state()
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        return self.proc.returncode
+
+    def __enter__(self) -> RigProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+__all__ = ['FAKE_RIG', 'RigControl', 'RigControlError', 'RigProcess', 'fake_rig_command']

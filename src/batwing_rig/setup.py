@@ -1,0 +1,39 @@
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'batwing_rig'
+
+
+def share_tree(*dirs):
+    """data_files entries installing each directory tree under share/<package>/."""
+    entries = []
+    for top in dirs:
+        for root, _, files in os.walk(top):
+            paths = [os.path.join(root, f) for f in files]
+            if paths:
+                entries.append((os.path.join('share', package_name, root), paths))
+    return entries
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml'] + glob('*.md')),
+    ] + share_tree('config'),
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='batwing lab',
+    maintainer_email='batwing@example.com',
+    description='The hardware-free batwing rig: firmware emulation, plant, firmware in the loop.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'batwing-fake-rig = batwing_rig.server:main',
+        ],
+    },
+)
