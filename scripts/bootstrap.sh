@@ -124,6 +124,11 @@ if [ ! -f "$BUILD_STAMP" ] || [ -n "$(find "$ROOT/src" -newer "$BUILD_STAMP" -pr
   cd "$ROOT"
   LOG="$ROOT/log/bootstrap-colcon.log"
   mkdir -p "$ROOT/log"
+  # --symlink-install leaves links to files that were moved or removed since the last build
+  # (e.g. batwing_driver's PLANT.md, now batwing_rig's): setuptools refuses to copy them
+  for d in "$ROOT/build" "$ROOT/install"; do
+    [ -d "$d" ] && find "$d" -xtype l -delete
+  done
   if ! colcon build --symlink-install --event-handlers console_direct- \
       --cmake-args -DPython3_EXECUTABLE="$VENV/bin/python" -DBUILD_TESTING=OFF \
       >"$LOG" 2>&1; then

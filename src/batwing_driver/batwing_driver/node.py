@@ -5,7 +5,7 @@ Wires :class:`batwing_driver.link.SerialLink` (its own reader thread) and
 
 - publishes ``/batwing/motor_currents`` (batwing_msgs/MotorCurrents, one per device sample,
   from the reader thread: calibrated currents, the Butterworth low-pass designed by
-  batwing_analysis.filters stepped per sample, stamps from the device clock mapping),
+  batwing_common.filters stepped per sample, stamps from the device clock mapping),
   ``/batwing/rig_status`` (batwing_msgs/RigStatus, ``status_rate_hz``) and ``/diagnostics``;
 - subscribes ``/batwing/flap_command``: coalesced (the latest wins) and forwarded at most
   ``command_rate_hz`` times a second; checked, refused, NACK-handled by the supervisor;

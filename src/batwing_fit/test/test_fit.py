@@ -1,6 +1,6 @@
 """batwing-fit on virtual-rig records made straight from the plant library (no processes).
 
-The virtual rig's truth (batwing_driver config/plant.yaml, --plant-set) is set away from the
+The virtual rig's truth (batwing_rig config/plant.yaml, --plant-set) is set away from the
 twin's nominal Table I reading in both directions; the plant adds what the twin lacks (gearbox
 Coulomb and viscous loss, armature L/R, sensor RC + delay, sensor zero and gain errors, supply
 sag, noise, the ADC). Tolerances (README.md, "What the fit recovers"):

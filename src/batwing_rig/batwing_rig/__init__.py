@@ -7,5 +7,8 @@
 - :mod:`.server`: the ``batwing-fake-rig`` process: a pseudo-terminal behind a stable symlink,
   the firmware loop, and a control socket that injects faults (unplug, replug, reset, garbage,
   truncated frames, silence).
-- :mod:`.control`: a small client of that control socket, for tests and benchmarks.
+- :mod:`.control`: the rig side of the process interface (signals, banner, control socket);
+  the client that starts the rig is ``batwing_driver.rig_process``.
+- :mod:`.fil`, :mod:`.fil_backend`: the real Uno firmware in simavr on the same plant
+  (``--firmware-in-the-loop``), built from batwing_driver's installed firmware tree.
 """

@@ -387,13 +387,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--no-wing', action='store_true', help='no wing load (motors only)')
     ap.add_argument('--seed', type=int, default=1, help='noise seed')
     ap.add_argument('--info-file', default='', help='write the port and socket here (JSON)')
-    fil = ap.add_argument_group('firmware in the loop (rig/fil_backend.py)')
+    fil = ap.add_argument_group('firmware in the loop (batwing_rig/fil_backend.py)')
     fil.add_argument('--firmware-in-the-loop', action='store_true',
                      help='run the real Uno firmware in simavr on the plant instead of the '
                      'Python emulation (builds or reuses a cached ELF; control: state, unplug, '
                      'replug, reset, quit)')
-    fil.add_argument('--elf', default='', help='firmware ELF (default: built from the sources '
-                     'into the cache)')
+    fil.add_argument('--elf', default='', help='firmware ELF (default: built from the installed '
+                     'share/batwing_driver/firmware or $BATWING_FIRMWARE_DIR into the cache)')
     fil.add_argument('--harness', default='', help='bw_fil executable (default: built)')
     fil.add_argument('--fil-cache', default='', help='build cache directory (default: '
                      '$BATWING_FIL_CACHE or ~/.cache/batwing/fil)')

@@ -1,4 +1,4 @@
-"""The virtual rig's truth (config/plant.yaml, rig/truth.py) and its unmodelled effects."""
+"""The virtual rig's truth (config/plant.yaml, batwing_rig/truth.py) and its unmodelled effects."""
 
 from __future__ import annotations
 

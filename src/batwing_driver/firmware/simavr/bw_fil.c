@@ -324,7 +324,7 @@ int main(int argc, char** argv) {
   fcntl(STDIN_FILENO, F_SETFL, fcntl(STDIN_FILENO, F_GETFL) | O_NONBLOCK);
 
   /* BW_FIL_PROFILE=<file>: sample the program counter every ~97 cycles; written at exit as
-   * "<byte address hex> <count>" lines (firmware/simavr/profile.py maps them to functions). */
+   * "<byte address hex> <count>" lines (batwing_rig.fil_profile maps them to functions). */
   const char* prof_path = getenv("BW_FIL_PROFILE");
   uint32_t* prof_hist = prof_path ? calloc(0x4000, sizeof(uint32_t)) : NULL;
   avr_cycle_count_t prof_next = 0;
