@@ -297,3 +297,23 @@ def _param_text(value: object) -> str:
         return value if value else "''"
     return repr(value) if not isinstance(value, (list, tuple)) else \
         '[' + ','.join(_param_text(v) for v in value) + ']'
+
+
+def build_firmware_host_test(firmware_dir: Path, out_dir: Path) -> Path:
+    """The firmware's host test program (``host_test/test_main.cpp`` with the controller and
+    codec sources), built with g++ and the sanitizers into ``out_dir``; its path."""
+    import shutil
+
+    import pytest
+    gxx = shutil.which('g++')
+    if gxx is None:
+        pytest.fail('g++ not found: install Debian package g++ (scripts/bootstrap.sh does)')
+    exe = out_dir / 'test_main'
+    srcs = [firmware_dir / 'host_test' / 'test_main.cpp',
+            *sorted((firmware_dir / 'batwing_fw').glob('bw_*.cpp'))]
+    cmd = [gxx, '-std=c++11', '-Wall', '-Wextra', '-Werror', '-O0', '-g',
+           '-fsanitize=address,undefined', '-fno-sanitize-recover=all',
+           f'-I{firmware_dir / "batwing_fw"}', *map(str, srcs), '-o', str(exe)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, f'g++ failed:\n{" ".join(cmd)}\n{r.stderr}'
+    return exe

@@ -79,20 +79,6 @@ def test_the_firmware_sources_take_the_facts_from_the_header() -> None:
     assert re.search(rf'^MONITOR_BAUDRATE\s*=\s*{limits.BAUD}\s*$', make, re.M)
 
 
-def test_the_python_firmware_emulation_defaults_are_the_device_facts() -> None:
-    from batwing_driver.rig.firmware import FirmwareConfig
-    from batwing_driver.rig.server import build_parser
-    cfg = FirmwareConfig()
-    assert (cfg.sample_rate_hz, cfg.min_sample_rate_hz, cfg.max_sample_rate_hz) == (
-        limits.DEFAULT_SAMPLE_RATE_HZ, limits.MIN_SAMPLE_RATE_HZ, limits.MAX_SAMPLE_RATE_HZ)
-    assert (cfg.max_frequency_hz, cfg.max_duty, cfg.watchdog_s, cfg.status_period_s) == (
-        limits.MAX_FREQUENCY_HZ, limits.MAX_DUTY, limits.WATCHDOG_S, limits.STATUS_PERIOD_S)
-    args = build_parser().parse_args([])
-    assert (args.rate, args.max_rate, args.max_frequency, args.max_duty, args.watchdog) == (
-        limits.DEFAULT_SAMPLE_RATE_HZ, limits.MAX_SAMPLE_RATE_HZ, limits.MAX_FREQUENCY_HZ,
-        limits.MAX_DUTY, limits.WATCHDOG_S)
-
-
 def test_the_driver_defaults_and_ranges_are_the_device_facts() -> None:
     specs = {s.name: s for s in driver_config.PARAMS}
     assert specs['baud'].default == limits.BAUD == LinkConfig(port='/dev/null').baud

@@ -1,6 +1,6 @@
 """batwing-fit on virtual-rig records made straight from the plant library (no processes).
 
-The virtual rig's truth (batwing_driver config/plant.yaml, --plant-set) is set away from the
+The virtual rig's truth (batwing_rig config/plant.yaml, --plant-set) is set away from the
 twin's nominal Table I reading in both directions; the plant adds what the twin lacks (gearbox
 Coulomb and viscous loss, armature L/R, sensor RC + delay, sensor zero and gain errors, supply
 sag, noise, the ADC). Tolerances (README.md, "What the fit recovers"):
@@ -59,7 +59,7 @@ def _record(sets, freqs=FIT_F, dwell=FIT_DWELL, seed=1):
 
 
 def _truth(sets):
-    from batwing_driver.rig import truth
+    from batwing_rig import truth
     cfg = truth.load_plant(sets=sets)
     m = cfg.motor
     return cfg, {'c_v_n_m_s': dict(cfg.wing_overrides)['c_v_n_m_s'],

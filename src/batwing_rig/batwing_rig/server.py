@@ -42,9 +42,9 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_driver.rig.control import run_rig_server, serve_control_client
-from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
-from batwing_driver.rig.plant import PlantConfig, RigPlant
+from batwing_rig.control import run_rig_server, serve_control_client
+from batwing_rig.firmware import FakeFirmware, FirmwareConfig
+from batwing_rig.plant import PlantConfig, RigPlant
 
 TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
 
@@ -390,13 +390,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--no-wing', action='store_true', help='no wing load (motors only)')
     ap.add_argument('--seed', type=int, default=1, help='noise seed')
     ap.add_argument('--info-file', default='', help='write the port and socket here (JSON)')
-    fil = ap.add_argument_group('firmware in the loop (rig/fil_backend.py)')
+    fil = ap.add_argument_group('firmware in the loop (batwing_rig/fil_backend.py)')
     fil.add_argument('--firmware-in-the-loop', action='store_true',
                      help='run the real Uno firmware in simavr on the plant instead of the '
                      'Python emulation (builds or reuses a cached ELF; control: state, unplug, '
                      'replug, reset, quit)')
-    fil.add_argument('--elf', default='', help='firmware ELF (default: built from the sources '
-                     'into the cache)')
+    fil.add_argument('--elf', default='', help='firmware ELF (default: built from the installed '
+                     'share/batwing_driver/firmware or $BATWING_FIRMWARE_DIR into the cache)')
     fil.add_argument('--harness', default='', help='bw_fil executable (default: built)')
     fil.add_argument('--fil-cache', default='', help='build cache directory (default: '
                      '$BATWING_FIL_CACHE or ~/.cache/batwing/fil)')
@@ -407,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def plant_config(args: argparse.Namespace) -> PlantConfig:
     """The plant (truth) of the command line: file, $BATWING_PLANT_SET, --plant-set."""
-    from batwing_driver.rig import truth
+    from batwing_rig import truth
     extra = {} if args.noise_counts is None else {'noise_counts': args.noise_counts}
     return truth.load_plant(args.plant or None, truth.env_sets() + list(args.plant_set),
                             plant_dt_s=args.plant_dt, wing=not args.no_wing, seed=args.seed,
@@ -419,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
     directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
     os.makedirs(directory, exist_ok=True)
     if args.firmware_in_the_loop:
-        from batwing_driver.rig import fil_backend
+        from batwing_rig import fil_backend
         return fil_backend.run(args, directory)
     try:
         fw_cfg = FirmwareConfig(sample_rate_hz=args.rate, max_sample_rate_hz=args.max_rate,

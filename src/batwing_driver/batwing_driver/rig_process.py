@@ -1,19 +1,46 @@
-"""Client of the fake rig's control socket (fault injection and state), for tests and benches."""
+"""Client of the hardware-free rig (``batwing-fake-rig``, package batwing_rig) as a process.
+
+driver_node with an empty ``port`` starts the rig through :class:`RigProcess` and opens the
+pseudo-terminal it names; tests and benches use the same class and :class:`RigControl` (the
+rig's control socket: fault injection and state). Only the executable's command line, banner
+and control socket are shared with the rig: nothing of batwing_rig is imported, so the driver
+for a real board stays free of the rig's physics (batwing_sim, numba).
+"""
 
 from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
+
+FAKE_RIG = 'batwing-fake-rig'
 
 
 class RigControlError(RuntimeError):
     """The rig refused a control command or did not answer."""
+
+
+def fake_rig_command() -> list[str]:
+    """The command line that starts the installed ``batwing-fake-rig`` with this interpreter.
+
+    Found through the ament index (``lib/batwing_rig/batwing-fake-rig``, where ``ros2 run``
+    looks); raises RigControlError naming what is missing when batwing_rig is not installed."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        prefix = get_package_prefix('batwing_rig')
+    except (PackageNotFoundError, ValueError):
+        raise RigControlError(f'the hardware-free rig ({FAKE_RIG}) needs the batwing_rig '
+                              f'package, which is not installed: build the workspace, or '
+                              f'give the serial device of a board (port)') from None
+    script = os.path.join(prefix, 'lib', 'batwing_rig', FAKE_RIG)
+    if not os.path.isfile(script):
+        raise RigControlError(f'{script} does not exist (batwing_rig installed without its '
+                              f'{FAKE_RIG} executable)')
+    return [sys.executable, script]
 
 
 class RigControl:
@@ -55,8 +82,7 @@ class RigProcess:
     def __init__(self, args: Sequence[str] = (), directory: str | None = None,
                  executable: Sequence[str] | None = None, timeout_s: float = 10.0,
                  env: dict[str, str] | None = None) -> None:
-        cmd = list(executable) if executable else [sys.executable, '-m',
-                                                   'batwing_driver.rig.server']
+        cmd = list(executable) if executable else fake_rig_command()
         if directory:
             cmd += ['--dir', directory]
         cmd += list(args)
@@ -107,74 +133,4 @@ class RigProcess:
         self.stop()
 
 
-def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with_parent: bool,
-                   realtime: str = 'off', backend: str | None = None, **info_extra: Any) -> int:
-    """Serve a rig backend as ``batwing-fake-rig`` does (both backends); its exit status.
-
-    Signals (``install_rig_signals``), the info file (JSON, written atomically, removed at the
-    end) and the one-line ``BATWING_RIG port=... control=...`` banner that RigProcess reads.
-    """
-    if exit_with_parent:
-        server.parent_pid = os.getppid()
-    install_rig_signals(server)
-    info: dict[str, Any] = {'port': server.link_path, 'control': server.control_path,
-                            'pid': os.getpid(), 'dir': directory, 'realtime': realtime}
-    banner = (f'BATWING_RIG port={server.link_path} control={server.control_path} '
-              f'pid={os.getpid()} realtime={realtime.replace(" ", "_")}')
-    if backend is not None:
-        info['backend'] = backend
-        banner += f' backend={backend}'
-    info.update(info_extra)
-    if info_file:
-        tmp = info_file + '.tmp'
-        with open(tmp, 'w', encoding='utf-8') as fh:
-            json.dump(info, fh)
-        os.replace(tmp, info_file)
-    print(banner, flush=True)
-    try:
-        rc = server.serve()
-    finally:
-        server.close()
-        if info_file:
-            try:
-                os.unlink(info_file)
-            except OSError:
-                pass
-    return int(rc or 0)
-
-
-__all__ = ['RigControl', 'RigControlError', 'RigProcess', 'install_rig_signals', 'run_rig_server',
-           'serve_control_client']
-
-
-def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, Any]]) -> None:
-    """Rig side of the control socket: read one command line, answer with one JSON line, close.
-
-    Shared by both rig backends (the Python firmware and the firmware in simavr)."""
-    try:
-        conn.settimeout(0.5)
-        buf = b''
-        while not buf.endswith(b'\n') and len(buf) < 4096:
-            chunk = conn.recv(4096)
-            if not chunk:
-                break
-            buf += chunk
-        reply = handle(buf.decode('utf-8', 'replace').strip())
-        conn.sendall((json.dumps(reply) + '\n').encode())
-    except OSError:
-        pass
-    finally:
-        conn.close()
-
-
-def install_rig_signals(server: Any) -> None:
-    """SIGTERM/SIGINT end ``server``'s loop; SIGUSR1 asks it for a board reset (both backends)."""
-    def stop(signum: int, frame: object) -> None:
-        server.running = False
-
-    def reset(signum: int, frame: object) -> None:
-        server.reset_requested = True
-
-    signal.signal(signal.SIGTERM, stop)
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGUSR1, reset)
+__all__ = ['FAKE_RIG', 'RigControl', 'RigControlError', 'RigProcess', 'fake_rig_command']

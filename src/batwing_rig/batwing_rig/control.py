@@ -1,0 +1,86 @@
+"""The rig side of ``batwing-fake-rig``'s process interface (both backends): the signals, the
+info file and the ``BATWING_RIG ...`` banner, the control socket's one-line-in/one-line-out.
+
+The client side (start the rig as a child process, send control commands) is
+:mod:`batwing_driver.rig_process`: driver_node uses it without importing this package.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+from typing import Any, Callable
+
+
+def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with_parent: bool,
+                   realtime: str = 'off', backend: str | None = None, **info_extra: Any) -> int:
+    """Serve a rig backend as ``batwing-fake-rig`` does (both backends); its exit status.
+
+    Signals (``install_rig_signals``), the info file (JSON, written atomically, removed at the
+    end) and the one-line ``BATWING_RIG port=... control=...`` banner that RigProcess reads.
+    """
+    if exit_with_parent:
+        server.parent_pid = os.getppid()
+    install_rig_signals(server)
+    info: dict[str, Any] = {'port': server.link_path, 'control': server.control_path,
+                            'pid': os.getpid(), 'dir': directory, 'realtime': realtime}
+    banner = (f'BATWING_RIG port={server.link_path} control={server.control_path} '
+              f'pid={os.getpid()} realtime={realtime.replace(" ", "_")}')
+    if backend is not None:
+        info['backend'] = backend
+        banner += f' backend={backend}'
+    info.update(info_extra)
+    if info_file:
+        tmp = info_file + '.tmp'
+        with open(tmp, 'w', encoding='utf-8') as fh:
+            json.dump(info, fh)
+        os.replace(tmp, info_file)
+    print(banner, flush=True)
+    try:
+        rc = server.serve()
+    finally:
+        server.close()
+        if info_file:
+            try:
+                os.unlink(info_file)
+            except OSError:
+                pass
+    return int(rc or 0)
+
+
+__all__ = ['install_rig_signals', 'run_rig_server', 'serve_control_client']
+
+
+def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, Any]]) -> None:
+    """Rig side of the control socket: read one command line, answer with one JSON line, close.
+
+    Shared by both rig backends (the Python firmware and the firmware in simavr)."""
+    try:
+        conn.settimeout(0.5)
+        buf = b''
+        while not buf.endswith(b'\n') and len(buf) < 4096:
+            chunk = conn.recv(4096)
+            if not chunk:
+                break
+            buf += chunk
+        reply = handle(buf.decode('utf-8', 'replace').strip())
+        conn.sendall((json.dumps(reply) + '\n').encode())
+    except OSError:
+        pass
+    finally:
+        conn.close()
+
+
+def install_rig_signals(server: Any) -> None:
+    """SIGTERM/SIGINT end ``server``'s loop; SIGUSR1 asks it for a board reset (both backends)."""
+    def stop(signum: int, frame: object) -> None:
+        server.running = False
+
+    def reset(signum: int, frame: object) -> None:
+        server.reset_requested = True
+
+    signal.signal(signal.SIGTERM, stop)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGUSR1, reset)
