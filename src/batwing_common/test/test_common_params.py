@@ -80,3 +80,81 @@ def test_non_finite_float_is_refused():
     with pytest.raises(ParameterError, match='finite'):
         spec.check(math.nan)
     assert spec.check(3) == 3.0  # an integer is accepted for a float parameter
+
+
+TUNABLE = [
+    ParamSpec('rate_hz', 500.0, 'publish rate', min=1.0, max=2000.0),
+    ParamSpec('cutoff_hz', 20.0, 'cutoff', min=0.1, max=100.0, read_only=False),
+    ParamSpec('mode', 'a', 'mode', choices=('a', 'b'), read_only=False),
+    ParamSpec('gains', [1.0, 2.0], 'gains', min=0.0, max=10.0, read_only=False),
+]
+
+
+def _tunable(make_node, **overrides):
+    node = make_node(**overrides)
+    applied: list[dict] = []
+
+    def on_change(changes: dict) -> None:
+        if changes.get('cutoff_hz') == 66.0:
+            raise ValueError('cutoff_hz 66.0 refused by the library')
+        applied.append(dict(changes))
+    return node, declare_parameters(node, TUNABLE, on_change), applied
+
+
+def test_descriptor_marks_structural_read_only_and_tunable_writable(make_node):
+    node, _, _ = _tunable(make_node)
+    assert node.describe_parameter('rate_hz').read_only
+    desc = node.describe_parameter('cutoff_hz')
+    assert not desc.read_only
+    assert (desc.floating_point_range[0].from_value,
+            desc.floating_point_range[0].to_value) == (0.1, 100.0)
+    assert 'float in [0.1, 100.0]' in desc.additional_constraints
+
+
+def test_tunable_value_in_range_is_applied_and_kept(make_node):
+    node, values, applied = _tunable(make_node)
+    result = node.set_parameters([Parameter('cutoff_hz', value=35.0)])[0]
+    assert result.successful, result.reason
+    assert applied == [{'cutoff_hz': 35.0}]
+    assert values['cutoff_hz'] == 35.0 and node.get_parameter('cutoff_hz').value == 35.0
+
+
+def test_integer_for_float_is_accepted_at_run_time_and_start_up(make_node):
+    node, values, applied = _tunable(make_node, cutoff_hz=30)
+    assert values['cutoff_hz'] == 30.0 and isinstance(values['cutoff_hz'], float)
+    assert node.get_parameter('cutoff_hz').type_ == Parameter.Type.DOUBLE
+    result = node.set_parameters([Parameter('cutoff_hz', value=40)])[0]
+    assert result.successful, result.reason
+    assert applied == [{'cutoff_hz': 40.0}] and isinstance(applied[0]['cutoff_hz'], float)
+    assert node.get_parameter('cutoff_hz').value == 40.0
+
+
+@pytest.mark.parametrize('name,value,fragment', [
+    ('cutoff_hz', 500.0, '100.0'),                 # out of the spec's range (rclpy's check)
+    ('cutoff_hz', math.nan, 'cutoff_hz'),
+    ('cutoff_hz', 66.0, 'refused by the library'),  # the node's on_change refuses it
+    ('mode', 'c', "['a', 'b']"),
+    ('gains', [1.0, 12.0], '[0.0, 10.0]'),
+    ('rate_hz', 1000.0, 'read-only'),
+])
+def test_refused_run_time_value_keeps_the_old_one(make_node, name, value, fragment):
+    node, values, applied = _tunable(make_node)
+    before = node.get_parameter(name).value
+    result = node.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert fragment in result.reason
+    if name != 'rate_hz' and not (isinstance(value, float) and math.isnan(value)):
+        assert repr(value) in result.reason or str(value) in result.reason
+    assert applied == [] and node.get_parameter(name).value == before
+    assert values[name] == before
+
+
+def test_parameters_of_others_are_not_judged(make_node):
+    node, _, applied = _tunable(make_node)
+    assert node.set_parameters([Parameter('use_sim_time', value=False)])[0].successful
+    assert applied == []
+
+
+def test_a_tunable_spec_needs_a_callback(make_node):
+    with pytest.raises(ValueError, match='on_change'):
+        declare_parameters(make_node(), TUNABLE)
