@@ -86,6 +86,16 @@ class StreamingLowPass:
         """Forget the state: the next sample starts the filter at steady state again."""
         self.state = None
 
+    def retune(self, design: LowPassDesign) -> None:
+        """Continue with another design (a new cutoff) without a step in the output: the state
+        becomes the new design's steady state at the level the old state holds (its least-
+        squares fit to the old unit steady state: exact once the filter has settled)."""
+        zi_new = sps.sosfilt_zi(design.sos)
+        if self.state is not None:
+            unit = self._zi_unit.ravel()
+            self.state = zi_new * float(self.state.ravel() @ unit / (unit @ unit))
+        self.design, self._zi_unit = design, zi_new
+
     def process(self, x: ArrayLike) -> NDArray[np.float64]:
         """Filter the next chunk (any length, possibly 0) and return the filtered chunk."""
         xs = np.asarray(x, dtype=np.float64)

@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields, replace
 import math
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +37,12 @@ class AnalysisConfig:
     sample_rate_hz: float = 500.0      # nominal rate of the current streams [Hz]
     cutoff_hz: float = 20.0            # -3 dB cutoff of the analysis low-pass [Hz]
     filter_order: int = 4              # Butterworth order
-    current_prominence_a: float = 0.02  # minimum peak prominence for currents [A]
+    # minimum peak prominence for currents [A], on the low-passed currents: ~2 ADC counts
+    # (0.0264 A each) and ~5x the rig's low-passed sensor noise (1.2 counts at 500 Hz through
+    # 20 Hz: ~0.01 A sd), far below the smallest stroke hump (~0.6 A at 1.5 Hz); 0.02 A (under
+    # one count) let noise wiggles count as peaks. The one default: analysis_node's ParamSpec
+    # takes it from here, config/analysis.yaml does not repeat it.
+    current_prominence_a: float = 0.05
     angle_prominence_rad: float = 0.05  # minimum peak prominence for joint angles [rad]
     peak_window_s: float = 1.0         # window over which prominence is measured [s]
     relative_prominence: float = 0.6   # keep peaks >= this x the largest prominence nearby
@@ -77,6 +82,11 @@ class AnalysisConfig:
         return self.angle_prominence_rad if unit == 'rad' else self.current_prominence_a
 
 
+#: the AnalysisConfig fields that may change while the analysis runs (SignalAnalysis.retune)
+TUNABLE = ('cutoff_hz', 'current_prominence_a', 'angle_prominence_rad', 'relative_prominence',
+           'recent_peaks', 'settle_spread_rel', 'settle_window')
+
+
 class SignalAnalysis:
     """Streaming analysis of one named scalar signal (e.g. "rig/upstroke", unit "A").
 
@@ -114,6 +124,40 @@ class SignalAnalysis:
         self.samples = 0
         self._held = Peaks.empty()     # peaks later than the phase track has reached
         self._newest_t = -math.inf
+
+    def retune(self, config: AnalysisConfig) -> None:
+        """Continue with new settings; only the :data:`TUNABLE` fields may differ. A new cutoff
+        redesigns the low-pass and carries its state over (``StreamingLowPass.retune``: no step
+        in the output) and moves the delay correction of later peak times and sections; new
+        prominences and figure settings apply from the next undecided peak and figure on.
+        AnalysisError, nothing changed, for a bad value, a structural field, or switching the
+        dominance rule on or off (``relative_prominence`` 0 <-> > 0: a restart)."""
+        fixed = [f.name for f in fields(config) if f.name not in TUNABLE
+                 and getattr(config, f.name) != getattr(self.config, f.name)]
+        if fixed:
+            raise AnalysisError(f'analysis settings {fixed} are fixed while running '
+                                f'(tunable: {", ".join(TUNABLE)})')
+        fs = self.design.sample_rate_hz
+        design = self.design
+        if config.cutoff_hz != self.config.cutoff_hz:
+            design = design_lowpass(config.cutoff_hz, fs, config.filter_order)
+        settings = PeakSettings.from_seconds(
+            config.prominence_for(self.unit), config.peak_window_s, fs,
+            relative_prominence=config.relative_prominence)
+        if (settings.relative_prominence > 0.0) != (self.dominance is not None):
+            raise AnalysisError(
+                f'relative_prominence {config.relative_prominence!r}: switching the dominance '
+                f'rule on or off (0 <-> > 0) needs a restart; now '
+                f'{self.config.relative_prominence!r}')
+        if design is not self.design:
+            self.lowpass.retune(design)
+            self.design = design
+            self.detector.delay_s = self.sampler.delay_s = design.group_delay_s
+        self.settings = settings
+        self.detector.settings = replace(settings, relative_prominence=0.0)
+        if self.dominance is not None:
+            self.dominance.relative = settings.relative_prominence
+        self.config = config
 
     @property
     def own_stroke(self) -> str | None:
@@ -240,6 +284,21 @@ class SignalAnalysis:
         if not kinds:
             return np.empty(0)
         return np.sort(np.concatenate([new[k][0] for k in kinds]))
+
+
+def retune_all(signals: Iterable[SignalAnalysis], config: AnalysisConfig) -> None:
+    """:meth:`SignalAnalysis.retune` every signal, or none: on an AnalysisError the signals
+    already retuned go back to their old settings and the error is raised."""
+    done: list[tuple[SignalAnalysis, AnalysisConfig]] = []
+    try:
+        for sig in signals:
+            old = sig.config
+            sig.retune(config)
+            done.append((sig, old))
+    except AnalysisError:
+        for sig, old in reversed(done):
+            sig.retune(old)
+        raise
 
 
 MOTORS = (UPSTROKE, DOWNSTROKE)

@@ -5,7 +5,7 @@ ROS-free: the node declares ``PARAMS`` and builds a :class:`DriverConfig` from t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import shlex
 
 from batwing_common.params import ParameterError, ParamSpec
@@ -17,21 +17,25 @@ PARAMS = (
     ParamSpec('baud', 500000, 'serial baud rate (PROTOCOL.md: 500000)', min=9600, max=4000000),
     ParamSpec('sample_rate_hz', 500, 'sample rate asked of the device [Hz] (the Uno firmware '
               'takes 10..2000)', min=10, max=20000),
-    ParamSpec('lowpass_cutoff_hz', 20.0, '-3 dB cutoff of the published filtered current [Hz]',
-              min=0.01, max=2500.0),
+    ParamSpec('lowpass_cutoff_hz', 20.0, '-3 dB cutoff of the published filtered current [Hz]'
+              ', below sample_rate_hz / 2; tunable (the filter carries its state over)',
+              min=0.01, max=2500.0, read_only=False),
     ParamSpec('lowpass_order', 4, 'Butterworth order of the low-pass', min=1, max=12),
     ParamSpec('current_offset_counts', 512.0, 'current-sensor ADC reading at 0 A [counts]',
               min=0.0, max=1023.0),
     ParamSpec('current_a_per_count', 5.0 / 1024.0 / 0.185,
               'current-sensor gain [A per ADC count] (ACS712-5A at 5 V: 0.0264)',
               min=-10.0, max=10.0),
-    ParamSpec('max_frequency_hz', 5.0, 'flap commands above this frequency are rejected [Hz]',
-              min=0.01, max=65.0),
-    ParamSpec('max_duty', 0.95, 'motors are stopped if the device reports a larger |duty|',
-              min=0.01, max=1.0),
+    ParamSpec('max_frequency_hz', 5.0, 'flap commands above this frequency are rejected [Hz]; '
+              'tunable: lowered, or raised back up to its start-up value', min=0.01, max=65.0,
+              read_only=False),
+    ParamSpec('max_duty', 0.95, 'motors are stopped if the device reports a larger |duty|; '
+              'tunable: lowered, or raised back up to its start-up value', min=0.01, max=1.0,
+              read_only=False),
     ParamSpec('max_ramp_rate_hz_per_s', 10.0,
-              'flap commands changing frequency faster than this are rejected [Hz/s]',
-              min=0.01, max=1000.0),
+              'flap commands changing frequency faster than this are rejected [Hz/s]; tunable: '
+              'lowered, or raised back up to its start-up value', min=0.01, max=1000.0,
+              read_only=False),
     ParamSpec('heartbeat_period_s', 0.1, 'heartbeat period (firmware watchdog: 300 ms) [s]',
               min=0.01, max=0.25),
     ParamSpec('silence_timeout_s', 0.5, 'no frame for this long: LINK_TIMEOUT, reconnect [s]',
@@ -84,10 +88,7 @@ class DriverConfig:
     def from_params(cls, v: dict[str, object]) -> DriverConfig:
         rate = int(v['sample_rate_hz'])  # type: ignore[call-overload]
         cutoff = float(v['lowpass_cutoff_hz'])  # type: ignore[arg-type]
-        if cutoff >= 0.5 * rate:
-            raise ParameterError('lowpass_cutoff_hz', cutoff,
-                                 f'float below the Nyquist frequency {0.5 * rate} Hz of '
-                                 f'sample_rate_hz {rate}')
+        _check_cutoff(cutoff, rate)
         if float(v['current_a_per_count']) == 0.0:  # type: ignore[arg-type]
             raise ParameterError('current_a_per_count', 0.0, 'non-zero float in [-10, 10]')
         try:
@@ -112,3 +113,25 @@ class DriverConfig:
             frame_id=str(v['frame_id']), fake_rig_args=rig_args,
             rig_backend=str(v['rig_backend']),
             command_rate_hz=float(v['command_rate_hz']))  # type: ignore[arg-type]
+
+    def retuned(self, changes: dict[str, object]) -> DriverConfig:
+        """This config with run-time changes of the tunable parameters (the flap limits' ceiling
+        is the supervisor's: MotorSupervisor.set_limits). ParameterError for a cutoff at or
+        above the Nyquist frequency."""
+        cutoff = float(changes.get('lowpass_cutoff_hz', self.lowpass_cutoff_hz))  # type: ignore
+        _check_cutoff(cutoff, self.sample_rate_hz)
+        limits = replace(
+            self.limits,
+            max_frequency_hz=float(changes.get('max_frequency_hz',  # type: ignore[arg-type]
+                                               self.limits.max_frequency_hz)),
+            max_ramp_rate_hz_per_s=float(changes.get(  # type: ignore[arg-type]
+                'max_ramp_rate_hz_per_s', self.limits.max_ramp_rate_hz_per_s)))
+        return replace(self, lowpass_cutoff_hz=cutoff, limits=limits,
+                       max_duty=float(changes.get('max_duty', self.max_duty)))  # type: ignore
+
+
+def _check_cutoff(cutoff_hz: float, rate_hz: int) -> None:
+    if cutoff_hz >= 0.5 * rate_hz:
+        raise ParameterError('lowpass_cutoff_hz', cutoff_hz,
+                             f'float below the Nyquist frequency {0.5 * rate_hz} Hz of '
+                             f'sample_rate_hz {rate_hz}')

@@ -37,6 +37,20 @@ class SampleLowPass:
         """The next sample starts the filter at steady state again."""
         self.state = None
 
+    def retune(self, design: LowPassDesign) -> None:
+        """Continue with another design (a new cutoff) without a step in the output, as
+        ``StreamingLowPass.retune``: each channel's state becomes the new design's steady state
+        at the level its old state holds (least-squares fit to the old unit steady state)."""
+        new = SampleLowPass(design, self.channels)
+        if self.state is not None:
+            unit = [v for row in self._zi_unit for v in row]
+            norm = sum(v * v for v in unit)
+            levels = [sum(z * u for z, u in zip((v for sec in ch for v in sec), unit)) / norm
+                      for ch in self.state]
+            new.state = [[[z0 * c, z1 * c] for z0, z1 in new._zi_unit] for c in levels]
+        self.design, self._sections = new.design, new._sections
+        self._zi_unit, self.state = new._zi_unit, new.state
+
     def step(self, xs: Sequence[float]) -> list[float]:
         """Filter one sample of every channel; return the filtered values."""
         if len(xs) != self.channels:

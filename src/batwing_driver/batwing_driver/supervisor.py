@@ -34,7 +34,7 @@ Thread-safe: the node calls it from the executor and the link's reader thread.
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import threading
 from typing import Callable
 
@@ -96,6 +96,7 @@ class MotorSupervisor:
             raise ValueError(f'min_interval_s must be >= 0, got {min_interval_s!r}')
         self.limits = limits
         self.max_duty = max_duty
+        self._ceiling = (limits, max_duty)     # the start-up limits: set_limits stays below
         self.port = port
         self.min_interval_s = min_interval_s
         self._send, self._next_seq, self._view, self._log = send, next_seq, view, log
@@ -176,6 +177,35 @@ class MotorSupervisor:
                     self._stop_locked(now, why, latch=True)
             else:
                 self._duty_over = 0
+
+    def set_limits(self, max_frequency_hz: float | None = None,
+                   max_ramp_rate_hz_per_s: float | None = None,
+                   max_duty: float | None = None) -> None:
+        """Change the limits at run time (None: keep): each may be lowered, and raised again
+        up to its start-up value, never above it (that takes a restart). A max frequency
+        below the frequency now commanded is refused (command a lower one first: a limit
+        change never moves the motors). ValueError naming the value, nothing changed."""
+        top, top_duty = self._ceiling
+        with self._lock:
+            f = self.limits.max_frequency_hz if max_frequency_hz is None else max_frequency_hz
+            r = (self.limits.max_ramp_rate_hz_per_s if max_ramp_rate_hz_per_s is None
+                 else max_ramp_rate_hz_per_s)
+            d = self.max_duty if max_duty is None else max_duty
+            for name, value, ceiling in (
+                    ('max_frequency_hz', f, top.max_frequency_hz),
+                    ('max_ramp_rate_hz_per_s', r, top.max_ramp_rate_hz_per_s),
+                    ('max_duty', d, top_duty)):
+                if not value <= ceiling:
+                    raise ValueError(f'{name} {value!r} is above its start-up value {ceiling!r}'
+                                     f': lowering is allowed at run time, raising above the '
+                                     f'start-up limit only by restarting the driver')
+            if not 0.0 < d:
+                raise ValueError(f'max_duty {d!r} must be > 0')
+            if self._commanded_hz > f:
+                raise ValueError(f'max_frequency_hz {f!r} is below the commanded '
+                                 f'{self._commanded_hz!r} Hz: command a lower frequency first')
+            limits = replace(self.limits, max_frequency_hz=f, max_ramp_rate_hz_per_s=r)
+            self.limits, self.max_duty = limits, d
 
     def stop(self, now: float, why: str) -> bool:
         """Stop at once (SetEnable(false)) and latch; False if nothing could be sent."""

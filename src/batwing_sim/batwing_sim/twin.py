@@ -136,6 +136,12 @@ class Twin:
         """Time of the committed state."""
         return self._t
 
+    def set_joint_damping(self, c_v_n_m_s: float) -> None:
+        """Change the passive joints' viscous damping from the next step on; the state, the
+        schedule and the time carry on. ParamsError (nothing changed) for a refused value."""
+        self.params = self.params.with_(c_v_n_m_s=c_v_n_m_s)
+        self._pv = self.params.vector()
+
     def _path(self, t: float) -> tuple[float, float, float]:
         return self.schedule.shoulder(t, self.params.amplitude_rad, self.params.q1_mean_rad)
 
