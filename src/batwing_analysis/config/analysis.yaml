@@ -13,10 +13,8 @@ analysis_node:
     sample_rate_hz: 500.0        # [Hz], the driver's and the twin's default rate
     cutoff_hz: 20.0              # [Hz], -3 dB, must be below sample_rate_hz / 2
     filter_order: 4
-    # [A] on the low-passed currents: ~2 ADC counts (0.0264 A each) and ~5x the rig's low-passed
-    # sensor noise (1.2 counts at 500 Hz through 20 Hz: ~0.01 A sd), far below the smallest
-    # stroke hump (~0.6 A at 1.5 Hz); 0.02 A (under one count) let noise wiggles count as peaks
-    current_prominence_a: 0.05
+    # current_prominence_a [A]: not repeated here; its default, and why, is in
+    # batwing_analysis/pipeline.py (AnalysisConfig); set it here only to differ from it
     angle_prominence_rad: 0.05   # [rad]
     peak_window_s: 1.0           # [s]
     relative_prominence: 0.6     # flap phase unknown only: one peak per cycle when a current

@@ -74,7 +74,7 @@ SPECS = (
               min=0.05, max=60.0),
     ParamSpec('queue_depth', 2000, 'subscription history depth (messages buffered in DDS)',
               min=1, max=100000),
-    ParamSpec('metadata_nodes', ['/driver_node', '/sim_node', '/analysis_node'],
+    ParamSpec('metadata_nodes', ['/driver_node', '/sim_node', '/analysis_node', '/flap_profile'],
               'nodes whose parameters go into the custom_data ([""] = none)'),
     ParamSpec('metadata_files', [''], 'YAML files whose text goes into the custom_data'),
     ParamSpec('status_period_s', 1.0, 'period of the /diagnostics status [s]',
