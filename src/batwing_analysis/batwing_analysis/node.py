@@ -5,10 +5,16 @@ subscription, every ``intake_period_s``), not by the executor: a message then co
 taking plus its share of one batched numpy pass, instead of an executor callback each
 (see the throughput note). The executor only runs the diagnostics timer, so no callback ever
 blocks. Outputs are published from the worker thread.
+
+One clock: outputs are stamped from the node's ROS clock; steady time (``time.monotonic``)
+only measures how long a source has been silent. Tunable at run time (README): the cutoff
+(the filters carry their state over), the prominences and the figure settings, applied to
+every signal at once (``pipeline.retune_all``) or refused.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 import threading
 import time
@@ -29,7 +35,8 @@ from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
 from batwing_analysis.conversions import (comparison_message, currents_arrays,
                                           lowpass_message, return_map_message)
 from batwing_analysis.errors import AnalysisError
-from batwing_analysis.pipeline import MOTORS, AnalysisConfig, SignalAnalysis, SourceAnalysis
+from batwing_analysis.pipeline import (MOTORS, AnalysisConfig, SignalAnalysis, SourceAnalysis,
+                                       retune_all)
 from batwing_analysis.return_map import CycleComparator
 
 SOURCES = ('rig', 'twin')
@@ -40,6 +47,7 @@ INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES
 #: STATUS with a deeper history, so that a burst of peaks never overwrites an undelivered map.
 RESULTS_QOS = QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
                          durability=STATUS.durability)
+_D = AnalysisConfig()     # the defaults of the analysis settings (one home: pipeline.py)
 SPECS = (
     ParamSpec('rig_topic', '/batwing/motor_currents', 'rig MotorCurrents input topic'),
     ParamSpec('twin_topic', '/batwing/sim/motor_currents', 'twin MotorCurrents input topic'),
@@ -56,26 +64,31 @@ SPECS = (
               'output: ReturnMap each time a signal has a new peak'),
     ParamSpec('comparison_topic', '/batwing/analysis/comparison',
               'output: CycleComparison per twin cycle'),
-    ParamSpec('sample_rate_hz', 500.0, 'nominal sample rate of the inputs [Hz]', 1.0, 100000.0),
-    ParamSpec('cutoff_hz', 20.0, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist', 0.001,
-              50000.0),
-    ParamSpec('filter_order', 4, 'analysis low-pass Butterworth order', 1, 12),
-    ParamSpec('current_prominence_a', 0.02, 'minimum peak prominence of currents [A]', 1e-9,
-              1000.0),
-    ParamSpec('angle_prominence_rad', 0.05, 'minimum peak prominence of joint angles [rad]',
-              1e-9, 100.0),
-    ParamSpec('peak_window_s', 1.0, 'window over which peak prominence is measured [s]', 0.006,
-              60.0),
-    ParamSpec('relative_prominence', 0.6,
+    ParamSpec('sample_rate_hz', _D.sample_rate_hz, 'nominal sample rate of the inputs [Hz]',
+              1.0, 100000.0),
+    ParamSpec('cutoff_hz', _D.cutoff_hz, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist; '
+              'tunable (the filter carries its state over)', 0.001, 50000.0, read_only=False),
+    ParamSpec('filter_order', _D.filter_order, 'analysis low-pass Butterworth order', 1, 12),
+    ParamSpec('current_prominence_a', _D.current_prominence_a,
+              'minimum peak prominence of currents [A] (pipeline.AnalysisConfig says why this '
+              'default); tunable', 1e-9, 1000.0, read_only=False),
+    ParamSpec('angle_prominence_rad', _D.angle_prominence_rad,
+              'minimum peak prominence of joint angles [rad]; tunable', 1e-9, 100.0,
+              read_only=False),
+    ParamSpec('peak_window_s', _D.peak_window_s,
+              'window over which peak prominence is measured [s]', 0.006, 60.0),
+    ParamSpec('relative_prominence', _D.relative_prominence,
               'keep a peak only if its prominence is at least this fraction of the largest '
-              'within peak_window_s/2 (one peak per cycle when a stroke has two humps); 0: off',
-              0.0, 0.99),
-    ParamSpec('recent_peaks', 50, 'peaks used by the steady-state figures', 2, 10000),
-    ParamSpec('settle_spread_rel', 0.02,
-              'settled when the peak spread stays under this fraction of the mean |peak|',
-              1e-6, 10.0),
-    ParamSpec('settle_window', 5, 'peaks per spread window of the settling test', 2, 1000),
-    ParamSpec('section_phase_rad', 0.0,
+              'within peak_window_s/2 (one peak per cycle when a stroke has two humps); 0: off; '
+              'tunable (but not between 0 and > 0)', 0.0, 0.99, read_only=False),
+    ParamSpec('recent_peaks', _D.recent_peaks, 'peaks used by the steady-state figures; '
+              'tunable', 2, 10000, read_only=False),
+    ParamSpec('settle_spread_rel', _D.settle_spread_rel,
+              'settled when the peak spread stays under this fraction of the mean |peak|; '
+              'tunable', 1e-6, 10.0, read_only=False),
+    ParamSpec('settle_window', _D.settle_window, 'peaks per spread window of the settling '
+              'test; tunable', 2, 1000, read_only=False),
+    ParamSpec('section_phase_rad', _D.section_phase_rad,
               'flap phase of the stroboscopic section (one value per cycle) [rad]', -6.3, 6.3),
     ParamSpec('lowpass_decimation', 1, 'publish every n-th low-pass sample', 1, 10000),
     ParamSpec('intake_period_s', 0.01,
@@ -104,7 +117,7 @@ def _never_called(_msg: Any) -> None:  # pragma: no cover - the executor never r
 class AnalysisNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('analysis_node', **kwargs)
-        p = declare_parameters(self, SPECS)
+        p = declare_parameters(self, SPECS, self._on_change)
         self.params = p
         self.config = AnalysisConfig.from_mapping(p)
         nyquist = 0.5 * p['sample_rate_hz']
@@ -125,12 +138,7 @@ class AnalysisNode(Node):
                 from None
         self.joints = joints
         any_sig = self.signals['rig/upstroke']
-        # how far behind its newest sample the rig's peak detector decides: half a window for
-        # the prominence, another half for the dominance rule
-        stages = 2 if any_sig.settings.relative_prominence > 0.0 else 1
-        decision_lag = (stages * (any_sig.settings.wlen // 2) / p['sample_rate_hz']
-                        + any_sig.design.group_delay_s)
-        self.comparators = {m: CycleComparator(decision_lag) for m in MOTORS}
+        self.comparators = {m: CycleComparator(self._decision_lag()) for m in MOTORS}
         self.last_rx = {s: math.nan for s in SOURCES}
         self.decimation_phase = {s: 0 for s in SOURCES}
         self.joint_messages = 0
@@ -166,6 +174,25 @@ class AnalysisNode(Node):
             + f"; low-pass order {p['filter_order']} at {p['cutoff_hz']} Hz "
             f"(group delay {any_sig.design.group_delay_s * 1e3:.1f} ms), "
             f"peak prominence {p['current_prominence_a']} A over {p['peak_window_s']} s")
+
+    def _decision_lag(self) -> float:
+        # how far behind its newest sample the rig's peak detector decides: half a window for
+        # the prominence, another half for the dominance rule
+        sig = self.signals['rig/upstroke']
+        stages = 2 if sig.settings.relative_prominence > 0.0 else 1
+        return (stages * (sig.settings.wlen // 2) / self.params['sample_rate_hz']
+                + sig.design.group_delay_s)
+
+    def _on_change(self, changes: dict[str, Any]) -> None:
+        """Tunable parameters at run time (batwing_common.params): every signal retuned, or
+        none (AnalysisError, a ValueError: refused with its message)."""
+        config = replace(self.config, **changes)
+        with self._lock:
+            retune_all(self.signals.values(), config)
+            self.config = config
+            for cmp in self.comparators.values():
+                cmp.rig_decision_lag_s = self._decision_lag()
+        self.get_logger().info(f'retuned: {changes}')
 
     # -- worker thread -------------------------------------------------------------------
     @staticmethod

@@ -8,11 +8,13 @@ that restarts picks it up. While driver_node's stop latch is set (``RigStatus.st
 after /batwing/stop, its duty guard or a watchdog trip) nothing is sent, said once in the log;
 once /batwing/arm clears it the current command is resent. On shutdown nothing is sent:
 driver_node stops the motors itself.
+
+One clock: the node's ROS clock (``get_clock()``) times the profile, the waits, the resends and
+the stamps, and drives the timer; with ``use_sim_time`` the profile follows /clock (a replay).
 """
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from rclpy.node import Node
@@ -66,15 +68,18 @@ class FlapProfileNode(Node):
         self._status_sub = self.create_subscription(
             RigStatus, '/batwing/rig_status', self._on_status, STATUS)
         self._p = p
-        self._created = time.monotonic()
+        self._created = self._now_s()
         self._t0: float | None = None
         self._last_t = -1.0
         self._last_sent: Step | None = None
         self._last_send_time = 0.0
         self.create_timer(p['period_s'], self._tick)
 
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
     def _tick(self) -> None:
-        now = time.monotonic()
+        now = self._now_s()
         if self._t0 is None:
             listening = {i.node_name for i in
                          self.get_subscriptions_info_by_topic('/batwing/flap_command')}
@@ -114,10 +119,11 @@ class FlapProfileNode(Node):
 
     def _send(self, step: Step) -> None:
         msg = self._cls(enable=step.enable, frequency_hz=step.frequency_hz, ramp_s=step.ramp_s)
-        msg.header.stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        msg.header.stamp = now.to_msg()
         self._pub.publish(msg)
         self._last_sent = step
-        self._last_send_time = time.monotonic()
+        self._last_send_time = now.nanoseconds * 1e-9
 
 
 def main(args: list[str] | None = None) -> int:

@@ -16,7 +16,7 @@ _LEVEL = {LinkState.UP: DiagnosticStatus.OK, LinkState.CONNECTING: DiagnosticSta
 
 
 def stamp(t_s: float) -> Time:
-    """builtin_interfaces/Time of a host time in seconds (time.time() clock)."""
+    """builtin_interfaces/Time of a host time in seconds (driver_node: its ROS clock)."""
     sec = math.floor(t_s)
     nsec = int(round((t_s - sec) * 1e9))
     if nsec >= 1_000_000_000:

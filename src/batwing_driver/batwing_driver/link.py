@@ -109,7 +109,7 @@ class TimedSample:
     """A decoded sample with its device time mapped to host time."""
 
     sample: proto.Sample
-    host_time_s: float      # device clock mapped to host (time.time()) seconds
+    host_time_s: float      # device clock mapped to the host ``clock`` [s] (node: ROS time)
     device_time_s: float    # unwrapped device clock [s]
     receive_time_s: float   # host time at which its bytes were read
 

@@ -13,8 +13,18 @@ Wires :class:`batwing_driver.link.SerialLink` (its own reader thread) and
   (enabling commands refused) until ``/batwing/arm`` (std_srvs/Trigger).
 
 ``port`` empty starts the hardware-free rig (``batwing-fake-rig``) as a child process and uses
-its pseudo-terminal. ``close()`` stops the motors, the reader thread and the child. The node
-stamps from the device clock and refuses ``use_sim_time`` (at start-up and at run time).
+its pseudo-terminal. ``close()`` stops the motors, the reader thread and the child.
+
+One clock: the node's ROS clock (``get_clock()``, system time: ``use_sim_time`` is refused at
+start-up and at run time). The link maps each sample's device time onto it (the arrival times
+it fits the mapping to are read from it), and RigStatus and /diagnostics are stamped from it.
+Steady time (``time.monotonic()``) only for the supervisor's durations (command slots, NACK
+windows, the ramped stop), never for a stamp.
+
+Tunable at run time (``ros2 param set``; DRIVER.md): ``lowpass_cutoff_hz`` (the reader thread
+redesigns the filter at its next read, carrying its state over) and the flap limits
+``max_frequency_hz``, ``max_ramp_rate_hz_per_s``, ``max_duty`` (lowered, or raised back up to
+their start-up values: MotorSupervisor.set_limits). Everything else is read-only.
 """
 
 from __future__ import annotations
@@ -59,11 +69,12 @@ class DriverNode(Node):
         if self.get_parameter('use_sim_time').value:     # before anything is started
             raise ParameterError('use_sim_time', True, _SIM_TIME_REFUSAL)
         self.add_on_set_parameters_callback(self._on_set_parameters)   # runs first (rclpy)
-        self.cfg = DriverConfig.from_params(declare_parameters(self, PARAMS))
+        self.cfg = DriverConfig.from_params(declare_parameters(self, PARAMS, self._on_change))
         cfg = self.cfg
         self._MotorCurrents = MotorCurrents
         self._filter: SampleLowPass | None = None
         self._filter_rate = 0
+        self._filter_asked_hz = cfg.lowpass_cutoff_hz
         self._rig = None
         self._rig_dir: str | None = None
         self._closed = False
@@ -87,7 +98,7 @@ class DriverNode(Node):
                        silence_timeout_s=cfg.silence_timeout_s,
                        sample_rate_hz=cfg.sample_rate_hz,
                        realtime_priority=cfg.realtime_priority),
-            on_samples=self._on_samples, on_event=self._on_link_event,
+            on_samples=self._on_samples, on_event=self._on_link_event, clock=self._now_s,
             on_nack=lambda nack, refused: self.sup.nack(nack_report(nack, refused),
                                                         time.monotonic()))
         self.sup = MotorSupervisor(cfg.limits, cfg.max_duty, port, self.link.send,
@@ -112,6 +123,20 @@ class DriverNode(Node):
             f'<= {cfg.command_rate_hz:g}/s')
 
     # ---------------------------------------------------------------- parameters, rig
+    def _now_s(self) -> float:
+        """The node clock [s] (the one clock of every stamp)."""
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_change(self, changes: dict) -> None:
+        """Tunable parameters (batwing_common.params): checked here, applied, or ValueError."""
+        cfg = self.cfg.retuned(changes)        # the cutoff below Nyquist
+        limits = {k: v for k, v in changes.items()
+                  if k in ('max_frequency_hz', 'max_ramp_rate_hz_per_s', 'max_duty')}
+        if limits:
+            self.sup.set_limits(**limits)      # at most the start-up values
+        self.cfg = cfg                         # the reader thread retunes its filter
+        self.get_logger().info(f'retuned: {changes}')
+
     def _on_set_parameters(self, params: list) -> SetParametersResult:
         for p in params:
             if p.name == 'use_sim_time' and p.value:
@@ -153,7 +178,11 @@ class DriverNode(Node):
         cutoff = min(cfg.lowpass_cutoff_hz, 0.45 * rate_hz)
         design = design_lowpass(cutoff, float(rate_hz), cfg.lowpass_order)
         # batwing_analysis's design, stepped per sample (== its StreamingLowPass, tested).
-        self._filter = SampleLowPass(design, channels=2)
+        if self._filter is not None and rate_hz == self._filter_rate:
+            self._filter.retune(design)         # a new cutoff: the state carried over
+        else:
+            self._filter = SampleLowPass(design, channels=2)
+        self._filter_asked_hz = cfg.lowpass_cutoff_hz
         self._filter_rate = rate_hz
         self._filter_cutoff = cutoff
 
@@ -164,7 +193,8 @@ class DriverNode(Node):
         cfg = self.cfg
         hello = self.link.hello()
         rate = hello.sample_rate_hz if hello is not None else cfg.sample_rate_hz
-        if self._filter is None or rate != self._filter_rate:
+        if (self._filter is None or rate != self._filter_rate
+                or cfg.lowpass_cutoff_hz != self._filter_asked_hz):
             self._design_filters(rate)
         lowpass = self._filter.step  # type: ignore[union-attr]
         off, gain = cfg.current_offset_counts, cfg.current_a_per_count
@@ -253,7 +283,7 @@ class DriverNode(Node):
         self.sup.tick(time.monotonic())
         stats = self.link.stats()
         s = self.sup.snapshot()
-        msg = rig_status(stats, time.time(), self.port, self._rig is not None, s.commanded_hz,
+        msg = rig_status(stats, self._now_s(), self.port, self._rig is not None, s.commanded_hz,
                          s.rejected + s.device_rejected, s.last_error or stats.last_error)
         msg.stop_latched = s.latched
         self.pub_status.publish(msg)
@@ -272,7 +302,7 @@ class DriverNode(Node):
                  'flap_commands_coalesced': s.coalesced,
                  'flap_commands_lost_in_transport': self._gaps.lost,
                  'hardware_free': self._rig is not None}
-        self.pub_diag.publish(diagnostics(stats, time.time(), 'batwing_driver: rig link',
+        self.pub_diag.publish(diagnostics(stats, self._now_s(), 'batwing_driver: rig link',
                                           self.port, extra))
         if self._rig is not None and not self._rig.alive():
             self.get_logger().error(f'the hardware-free rig exited with '

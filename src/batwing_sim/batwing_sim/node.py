@@ -14,6 +14,10 @@ from rest, counted. ``dt_s`` above the step that stays stable up to ``max_freque
 flap-command subscription and the /diagnostics timer; a lock guards the twin. Flap commands act
 at their arrival time; the schedule's phase then follows the rig's reported crank phase where
 there is one (``follow_rig_phase``; batwing_sim.phase_follow says why).
+One clock: the node's ROS clock paces, stamps and times everything; steady time
+(``time.monotonic``/``perf_counter``) only measures the durations reported in /diagnostics.
+``joint_damping_n_m_s`` is tunable at run time (``Twin.set_joint_damping``: the twin carries on
+from its state); every other parameter is read-only.
 All physics is in the ROS-free :mod:`batwing_sim.twin`. (A thread rather
 than an executor timer: the sample grid stays exact and the executor's per-callback overhead
 stays off the 500-1000 Hz path.)
@@ -58,10 +62,10 @@ class SimNode(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__('sim_node', **kwargs)
-        p = declare_parameters(self, SPECS)
+        p = declare_parameters(self, SPECS, self._on_change)
         self.cfg = p
         try:
-            params = load_params(p['params_file'] or None)
+            params = self._file_params = load_params(p['params_file'] or None)
             if p['joint_damping_n_m_s'] >= 0.0:
                 params = params.with_(c_v_n_m_s=p['joint_damping_n_m_s'])
         except ParamsError as exc:
@@ -122,6 +126,16 @@ class SimNode(Node):
         self.get_logger().info(
             f"twin up: {p['publish_rate_hz']} Hz, dt {p['dt_s']} s, damping "
             f'{params.c_v_n_m_s} N m s/rad, params {p["params_file"] or "Table I"}')
+
+    def _on_change(self, changes: dict[str, Any]) -> None:
+        """joint_damping_n_m_s at run time (negative: the parameter file's), applied to the
+        running twin; ParamsError (a ValueError) refuses it."""
+        c_v = changes['joint_damping_n_m_s']
+        c_v = self._file_params.c_v_n_m_s if c_v < 0.0 else c_v
+        with self._lock:
+            self.twin.set_joint_damping(c_v)
+            self.params = self.twin.params
+        self.get_logger().info(f'joint damping now {c_v} N m s/rad')
 
     def _now_s(self) -> float:
         return (self.get_clock().now().nanoseconds - self._origin_ns) * 1e-9
@@ -261,6 +275,7 @@ class SimNode(Node):
             'sim_time_s': f'{self.twin.time_s:.6f}', 'samples_published': str(self.published),
             'commands_accepted': str(self.commands), 'commands_rejected': str(self.rejected),
             'clock_resets': str(self.resets), 'dt_s': repr(self.cfg['dt_s']),
+            'joint_damping_n_m_s': repr(self.params.c_v_n_m_s),
             'publish_rate_hz': repr(self.cfg['publish_rate_hz']),
             'max_tick_ms': f'{1e3 * self.max_tick_s:.3f}', 'last_error': self.last_error,
             'rig_phase_offset_rad': f'{self.twin.schedule.offset_rad:.4f}',

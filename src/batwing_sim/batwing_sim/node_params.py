@@ -21,8 +21,8 @@ SPECS = (
     ParamSpec('params_file', '', 'wing parameter YAML (empty: the installed Table I)'),
     ParamSpec('joint_damping_n_m_s', 0.002,
               'viscous damping of the passive joints [N m s/rad] (Table I prints 0.0, read as '
-              '2e-3: MODEL.md); negative: keep the parameter file value',
-              -1.0, 10.0),
+              '2e-3: MODEL.md); negative: keep the parameter file value; tunable (the twin '
+              'carries on from its state)', -1.0, 10.0, read_only=False),
     ParamSpec('max_frequency_hz', 10.0, 'flap commands above this are refused [Hz]', 0.1,
               100.0),
     ParamSpec('frame_id', 'batwing_base', 'frame of the wrench, tip and wing state'),
