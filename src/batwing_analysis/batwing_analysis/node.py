@@ -6,10 +6,8 @@ taking plus its share of one batched numpy pass, instead of an executor callback
 (see the throughput note). The executor only runs the diagnostics timer, so no callback ever
 blocks. Outputs are published from the worker thread.
 
-One clock: outputs are stamped from the node's ROS clock; steady time (``time.monotonic``)
-only measures how long a source has been silent. Tunable at run time (README): the cutoff
-(the filters carry their state over), the prominences and the figure settings, applied to
-every signal at once (``pipeline.retune_all``) or refused.
+One clock: stamps from the node's ROS clock; ``time.monotonic`` only for a source's silence.
+Tunable (README): cutoff, prominences, figure settings (``pipeline.retune_all``).
 """
 
 from __future__ import annotations
@@ -66,28 +64,25 @@ SPECS = (
               'output: CycleComparison per twin cycle'),
     ParamSpec('sample_rate_hz', _D.sample_rate_hz, 'nominal sample rate of the inputs [Hz]',
               1.0, 100000.0),
-    ParamSpec('cutoff_hz', _D.cutoff_hz, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist; '
-              'tunable (the filter carries its state over)', 0.001, 50000.0, read_only=False),
+    ParamSpec('cutoff_hz', _D.cutoff_hz, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist',
+              0.001, 50000.0, read_only=False),
     ParamSpec('filter_order', _D.filter_order, 'analysis low-pass Butterworth order', 1, 12),
-    ParamSpec('current_prominence_a', _D.current_prominence_a,
-              'minimum peak prominence of currents [A] (pipeline.AnalysisConfig says why this '
-              'default); tunable', 1e-9, 1000.0, read_only=False),
-    ParamSpec('angle_prominence_rad', _D.angle_prominence_rad,
-              'minimum peak prominence of joint angles [rad]; tunable', 1e-9, 100.0,
-              read_only=False),
+    ParamSpec('current_prominence_a', _D.current_prominence_a, 'minimum peak prominence of '
+              'currents [A] (why this default: pipeline.py)', 1e-9, 1000.0, read_only=False),
+    ParamSpec('angle_prominence_rad', _D.angle_prominence_rad, 'minimum peak prominence of '
+              'joint angles [rad]', 1e-9, 100.0, read_only=False),
     ParamSpec('peak_window_s', _D.peak_window_s,
               'window over which peak prominence is measured [s]', 0.006, 60.0),
     ParamSpec('relative_prominence', _D.relative_prominence,
               'keep a peak only if its prominence is at least this fraction of the largest '
-              'within peak_window_s/2 (one peak per cycle when a stroke has two humps); 0: off; '
-              'tunable (but not between 0 and > 0)', 0.0, 0.99, read_only=False),
-    ParamSpec('recent_peaks', _D.recent_peaks, 'peaks used by the steady-state figures; '
-              'tunable', 2, 10000, read_only=False),
-    ParamSpec('settle_spread_rel', _D.settle_spread_rel,
-              'settled when the peak spread stays under this fraction of the mean |peak|; '
-              'tunable', 1e-6, 10.0, read_only=False),
-    ParamSpec('settle_window', _D.settle_window, 'peaks per spread window of the settling '
-              'test; tunable', 2, 1000, read_only=False),
+              'within peak_window_s/2 (one peak per cycle when a stroke has two humps); 0: off '
+              '(not switched on or off at run time)', 0.0, 0.99, read_only=False),
+    ParamSpec('recent_peaks', _D.recent_peaks, 'peaks used by the steady-state figures', 2,
+              10000, read_only=False),
+    ParamSpec('settle_spread_rel', _D.settle_spread_rel, 'settled when the peak spread stays '
+              'under this fraction of the mean |peak|', 1e-6, 10.0, read_only=False),
+    ParamSpec('settle_window', _D.settle_window, 'peaks per spread window of the settling test',
+              2, 1000, read_only=False),
     ParamSpec('section_phase_rad', _D.section_phase_rad,
               'flap phase of the stroboscopic section (one value per cycle) [rad]', -6.3, 6.3),
     ParamSpec('lowpass_decimation', 1, 'publish every n-th low-pass sample', 1, 10000),

@@ -15,16 +15,10 @@ Wires :class:`batwing_driver.link.SerialLink` (its own reader thread) and
 ``port`` empty starts the hardware-free rig (``batwing-fake-rig``) as a child process and uses
 its pseudo-terminal. ``close()`` stops the motors, the reader thread and the child.
 
-One clock: the node's ROS clock (``get_clock()``, system time: ``use_sim_time`` is refused at
-start-up and at run time). The link maps each sample's device time onto it (the arrival times
-it fits the mapping to are read from it), and RigStatus and /diagnostics are stamped from it.
-Steady time (``time.monotonic()``) only for the supervisor's durations (command slots, NACK
-windows, the ramped stop), never for a stamp.
-
-Tunable at run time (``ros2 param set``; DRIVER.md): ``lowpass_cutoff_hz`` (the reader thread
-redesigns the filter at its next read, carrying its state over) and the flap limits
-``max_frequency_hz``, ``max_ramp_rate_hz_per_s``, ``max_duty`` (lowered, or raised back up to
-their start-up values: MotorSupervisor.set_limits). Everything else is read-only.
+One clock, the node's ROS clock (system time: ``use_sim_time`` is refused): the link maps the
+device time onto it, RigStatus and /diagnostics are stamped from it; ``time.monotonic()`` only
+for the supervisor's durations. Tunable (DRIVER.md): ``lowpass_cutoff_hz`` (retuned by the
+reader thread, state carried over) and the flap limits (MotorSupervisor.set_limits).
 """
 
 from __future__ import annotations

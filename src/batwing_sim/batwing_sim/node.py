@@ -14,10 +14,8 @@ from rest, counted. ``dt_s`` above the step that stays stable up to ``max_freque
 flap-command subscription and the /diagnostics timer; a lock guards the twin. Flap commands act
 at their arrival time; the schedule's phase then follows the rig's reported crank phase where
 there is one (``follow_rig_phase``; batwing_sim.phase_follow says why).
-One clock: the node's ROS clock paces, stamps and times everything; steady time
-(``time.monotonic``/``perf_counter``) only measures the durations reported in /diagnostics.
-``joint_damping_n_m_s`` is tunable at run time (``Twin.set_joint_damping``: the twin carries on
-from its state); every other parameter is read-only.
+One clock: the ROS clock paces and stamps; steady time only for durations in /diagnostics.
+Tunable: ``joint_damping_n_m_s`` (``Twin.set_joint_damping``); the rest is read-only.
 All physics is in the ROS-free :mod:`batwing_sim.twin`. (A thread rather
 than an executor timer: the sample grid stays exact and the executor's per-callback overhead
 stays off the 500-1000 Hz path.)
