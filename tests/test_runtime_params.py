@@ -160,6 +160,9 @@ def test_sim_joint_damping_is_tunable_and_structure_is_read_only(start_node, dom
         (ok,) = probe.set('sim_node', joint_damping_n_m_s=0.01)
         assert ok.successful, ok.reason
         wait_until(lambda: damping() == '0.01', 10.0, what='the new damping in the twin')
+        (whole,) = probe.set('sim_node', joint_damping_n_m_s=0)     # an int, as `ros2 param set`
+        assert whole.successful, whole.reason
+        wait_until(lambda: damping() == '0.0', 10.0, what='no damping')
         (back,) = probe.set('sim_node', joint_damping_n_m_s=-1.0)   # the file's value
         assert back.successful, back.reason
         wait_until(lambda: damping() == '0.002', 10.0, what='the file\'s damping again')
