@@ -174,6 +174,11 @@ def declare_parameters(node: Any, specs: Sequence[ParamSpec],
                 on_change(changes)  # type: ignore[misc]
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        except Exception as exc:  # noqa: BLE001 - a bug in on_change refuses, never kills the node
+            reason = (f'{", ".join(changes) or "parameters"} not applied: '
+                      f'{type(exc).__name__}: {exc}')
+            node.get_logger().error(reason)
+            return SetParametersResult(successful=False, reason=reason)
         values.update(changes)
         return SetParametersResult(successful=True)
 

@@ -158,3 +158,14 @@ def test_parameters_of_others_are_not_judged(make_node):
 def test_a_tunable_spec_needs_a_callback(make_node):
     with pytest.raises(ValueError, match='on_change'):
         declare_parameters(make_node(), TUNABLE)
+
+
+def test_a_failing_on_change_refuses_and_the_node_keeps_its_value(make_node):
+    node = make_node()
+
+    def broken(changes: dict) -> None:
+        raise KeyError('bug')
+    declare_parameters(node, TUNABLE, broken)
+    result = node.set_parameters([Parameter('cutoff_hz', value=30.0)])[0]
+    assert not result.successful and 'KeyError' in result.reason and 'cutoff_hz' in result.reason
+    assert node.get_parameter('cutoff_hz').value == 20.0
