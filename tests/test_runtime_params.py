@@ -270,3 +270,34 @@ def test_flap_profile_runs_on_its_node_clock(start_node, domain_id):
     finally:
         stop.set()
         probe.close()
+
+
+# ------------------------------------------------------------------------------ batwing-param
+def test_batwing_param_describes_gets_and_sets_like_ros2_param(start_node, node_env):
+    import subprocess
+
+    from batwing_testing import executable
+
+    proc = start_node('batwing_sim', 'sim_node')
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(executable('batwing_bringup', 'batwing-param')), *args],
+                              env=node_env, capture_output=True, text=True, timeout=60)
+    wait_until(lambda: run('get', 'sim_node', 'dt_s').returncode == 0, 60.0,
+               what='sim_node answering batwing-param')
+    out = run('describe', 'sim_node', 'joint_damping_n_m_s')
+    assert out.returncode == 0, out.stderr
+    assert 'Range: [-1.0, 10.0]' in out.stdout and 'Read only: false' in out.stdout
+    assert 'Read only: true' in run('describe', 'sim_node', 'publish_rate_hz').stdout
+    assert 'joint_damping_n_m_s' in run('list', 'sim_node').stdout.split()
+    ok = run('set', 'sim_node', 'joint_damping_n_m_s', '0.004')
+    assert ok.returncode == 0, ok.stderr
+    assert run('get', 'sim_node', 'joint_damping_n_m_s').stdout.strip() == '0.004'
+    bad = run('set', 'sim_node', 'joint_damping_n_m_s', '50')
+    assert bad.returncode == 1 and 'refused' in bad.stderr and '50' in bad.stderr, bad
+    ro = run('set', 'sim_node', 'publish_rate_hz', '100.0')
+    assert ro.returncode == 1 and 'read-only' in ro.stderr, ro
+    assert run('get', 'sim_node', 'no_such_parameter').returncode == 2
+    gone = run('--timeout', '0.5', 'get', 'no_such_node', 'x')
+    assert gone.returncode == 2 and "'no_such_node' not found" in gone.stderr, gone
+    assert proc.alive()

@@ -37,6 +37,7 @@ setup(
             'recorder_node = batwing_bringup.recorder_node:main',
             'player_node = batwing_bringup.player_node:main',
             'batwing-topic = batwing_bringup.inspect:main',
+            'batwing-param = batwing_bringup.param_cli:main',
             'batwing-run = batwing_bringup.main_job:main',
             'batwing-bag-recover = batwing_bringup.recover:main',
             'flap_profile = batwing_bringup.profile_node:main',
