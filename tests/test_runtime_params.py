@@ -185,6 +185,7 @@ def test_driver_lowpass_and_flap_limits_are_tunable_and_stamps_follow_the_node_c
     proc = start_node('batwing_driver', 'driver_node', params={'sample_rate_hz': 500})
     samples = '/batwing/motor_currents'
     probe = Probe(domain_id, {samples: (MotorCurrents, SAMPLES)})
+    probe.subscribe_diagnostics(lambda name: name == 'batwing_driver: rig link')
     try:
         probe.wait_status(lambda s: s.link_state == s.LINK_UP, 120.0, 'driver link UP')
         wait_until(lambda: len(probe.messages(samples)) > 50, 10.0, what='samples')
@@ -208,6 +209,8 @@ def test_driver_lowpass_and_flap_limits_are_tunable_and_stamps_follow_the_node_c
 
         (lower,) = probe.set('driver_node', max_frequency_hz=3.0)
         assert lower.successful, lower.reason
+        probe.wait_diag(lambda d: float(d.get('max_frequency_hz', 0)) == 3.0 and
+                        float(d.get('lowpass_cutoff_hz', 0)) == 5.0, 5.0, 'the limits in force')
         rejected = probe.latest().rejected_commands
         probe.command(True, 4.0, 1.0)
         probe.wait_status(lambda s: s.rejected_commands > rejected, 5.0, '4 Hz refused')

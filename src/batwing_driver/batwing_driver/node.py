@@ -295,7 +295,9 @@ class DriverNode(Node):
                  'flap_commands_received': s.received, 'flap_commands_forwarded': s.forwarded,
                  'flap_commands_coalesced': s.coalesced,
                  'flap_commands_lost_in_transport': self._gaps.lost,
-                 'hardware_free': self._rig is not None}
+                 'hardware_free': self._rig is not None,
+                 'lowpass_cutoff_hz': self.cfg.lowpass_cutoff_hz, 'max_duty': self.sup.max_duty,
+                 'max_frequency_hz': self.sup.limits.max_frequency_hz}
         self.pub_diag.publish(diagnostics(stats, self._now_s(), 'batwing_driver: rig link',
                                           self.port, extra))
         if self._rig is not None and not self._rig.alive():
