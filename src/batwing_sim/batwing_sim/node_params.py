@@ -22,8 +22,8 @@ SPECS = (
     ParamSpec('params_file', '', 'wing parameter YAML (empty: the installed Table I)'),
     ParamSpec('joint_damping_n_m_s', 0.002,
               'viscous damping of the passive joints [N m s/rad] (Table I prints 0.0, read as '
-              '2e-3: MODEL.md); negative: keep the parameter file value',
-              -1.0, 10.0),
+              '2e-3: MODEL.md); negative: keep the parameter file value; tunable (the twin '
+              'carries on from its state)', -1.0, 10.0, read_only=False),
     ParamSpec('max_frequency_hz', limits.MAX_FREQUENCY_HZ, 'flap commands above this are refused '
               '[Hz] (default: the rig firmware\'s limit, so the twin refuses what the rig does)',
               0.1, 100.0),
