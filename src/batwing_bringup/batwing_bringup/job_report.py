@@ -1,0 +1,96 @@
+"""batwing-run's results, without ROS: the bag checked (recovered when the recorder could not
+close it), batwing-analyze's report, the rig-vs-twin residuals, the run's summary document.
+
+Tests: src/batwing_bringup/test/test_job_report.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+import subprocess
+from typing import Any, Sequence
+
+from batwing_bringup.graph import (EXIT_FAILED, Child, JobError, bag_summary, find_executable,
+                                   find_params_file)
+
+REPORT_TIMEOUT_S = 300.0    # [s] for batwing-analyze on the run's bag
+
+
+def run_doc(run_dir: Path, args: argparse.Namespace, children: Sequence[Child], *,
+            duration_s: float, ran_s: float, stop_s: float, stopped_by: str,
+            notes: list[str]) -> dict[str, Any]:
+    """The run's summary document (summary.json) before the bag and the report are added."""
+    return {
+        'run_dir': str(run_dir), 'duration_s': duration_s, 'ran_s': round(ran_s, 2),
+        'stop_s': round(stop_s, 2), 'port': args.port or '', 'domain_id': args.domain,
+        'stopped_by': stopped_by, 'notes': notes,
+        'nodes': [{'name': c.spec.name, 'returncode': c.returncode, 'killed': c.killed,
+                   'log': str(c.log_path)} for c in children]}
+
+
+def run_report(bag: Path, report: Path, env: dict[str, str]) -> tuple[int, str]:
+    """batwing-analyze BAG --out REPORT; (exit status, output)."""
+    try:
+        exe = find_executable('batwing_analysis', 'batwing-analyze')
+    except JobError as exc:
+        return EXIT_FAILED, str(exc)
+    params = find_params_file('batwing_analysis', 'analysis_node')
+    cmd = [str(exe), str(bag), '--out', str(report)]
+    if params is not None:
+        cmd += ['--params', str(params)]
+    try:
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True,
+                             timeout=REPORT_TIMEOUT_S)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return EXIT_FAILED, str(exc)
+    return out.returncode, (out.stdout + out.stderr).strip()
+
+
+def bag_and_report(run_dir: Path, args: argparse.Namespace, env: dict[str, str],
+                   doc: dict[str, Any], problems: list[str], link_up: bool) -> None:
+    """The run's bag into ``doc`` (recovered if unclosed), then its offline report unless
+    ``--no-report`` or no rig data; each failure one line in ``problems``."""
+    bag = run_dir / 'bag'
+    if bag.is_dir() and not (bag / 'metadata.yaml').exists():
+        from batwing_bringup.recover import recover_bag
+        try:
+            recover_bag(bag)
+            problems.append('the recorder did not close the bag; recovered it')
+        except Exception as exc:  # noqa: BLE001
+            problems.append(f'bag not recoverable: {exc}')
+    if not (bag / 'metadata.yaml').exists():
+        problems.append(f'no bag at {bag}')
+        return
+    try:
+        doc['bag'] = bag_summary(bag)
+    except Exception as exc:  # noqa: BLE001 (a bag cut short by a full disk)
+        problems.append(f'bag {bag} not readable: {exc}')
+        return
+    if args.no_report:
+        return
+    if not link_up:
+        doc['notes'].append('no offline report: no rig data')
+        return
+    report = run_dir / 'report'
+    status, output = run_report(bag, report, env)
+    doc.update(report=str(report), report_status=status, report_output=output)
+    if status != 0:
+        problems.append(f'batwing-analyze failed ({status})')
+    if args.twin_params is not None:
+        twin_residuals(bag, args.twin_params, doc)
+
+
+def twin_residuals(bag: Path, params: Path, doc: dict[str, Any]) -> None:
+    """--twin-params: the rig's currents against the nominal twin and the twin on the file."""
+    from batwing_fit.fit import compare_twins
+    from batwing_fit.record import FitInputError, read_rig_bag
+    try:
+        nominal, on_file = compare_twins(read_rig_bag(bag), str(params))
+    except (FitInputError, ValueError) as exc:
+        doc['notes'].append(f'rig-vs-twin residuals not computed: {exc}')
+        return
+    doc['twin_residual_rms_a'] = {'nominal': nominal, 'twin_params': on_file}
+    doc['notes'].append(f'rig vs twin current residual RMS (batwing_fit, steady dwells): '
+                        f'nominal twin {nominal * 1e3:.1f} mA, twin on {params.name} '
+                        f'{on_file * 1e3:.1f} mA')
