@@ -1,10 +1,10 @@
 """analysis_node: low-pass series, return maps and rig-against-twin comparison, live.
 
-Subscriptions are drained by a worker thread of the node's own (``take_message`` on each
-subscription, every ``intake_period_s``), not by the executor: a message then costs the
-taking plus its share of one batched numpy pass, instead of an executor callback each
-(see the throughput note). The executor only runs the diagnostics timer, so no callback ever
-blocks. Outputs are published from the worker thread.
+Subscriptions are drained by a worker thread (:meth:`batwing_common.drain.DrainedSubscriptions
+.within` this node: every ``intake_period_s`` it takes what each subscription holds), not by the
+executor: a message then costs the taking plus its share of one batched numpy pass, instead of
+an executor callback each (see the throughput note). The executor only runs the diagnostics
+timer, so no callback ever blocks. Outputs are published from the worker thread.
 """
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ from __future__ import annotations
 import math
 import threading
 import time
-from typing import Any
+from typing import Any, Hashable, Sequence
 
+from batwing_common.drain import DrainedSubscriptions, Taker
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import SAMPLES, STATUS
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
@@ -84,21 +84,9 @@ SPECS = (
 )
 
 
-class _DrainedByWorker(CallbackGroup):
-    """Callback group the executor never runs: its subscriptions are drained by our thread."""
-
-    def can_execute(self, entity: Any) -> bool:
-        return False
-
-    def beginning_execution(self, entity: Any) -> bool:
-        return False
-
-    def ending_execution(self, entity: Any) -> None:
-        pass
-
-
-def _never_called(_msg: Any) -> None:  # pragma: no cover - the executor never runs these
-    raise AssertionError('drained subscriptions are not executed by the executor')
+#: messages taken from one subscription per intake pass (the rest waits for the next pass)
+INTAKE_BATCH = 5000
+JOINTS = 'joints'        # the drain's key of the joint-state subscription
 
 
 class AnalysisNode(Node):
@@ -138,16 +126,14 @@ class AnalysisNode(Node):
         self.last_error = ''
         self.return_maps_published = 0
         self.comparisons_published = 0
-        self._drained = _DrainedByWorker()
-        self._subs = {
-            s: self.create_subscription(MotorCurrents, p[f'{s}_topic'], _never_called,
-                                        INTAKE_QOS, callback_group=self._drained)
-            for s in SOURCES}
-        self._joint_sub = None
+        self._lock = threading.Lock()
+        self._drain = DrainedSubscriptions.within(
+            self, on_pass=self._intake, period_s=p['intake_period_s'],
+            on_error=self._on_intake_error)
+        for s in SOURCES:
+            self._drain.add(s, MotorCurrents, p[f'{s}_topic'], INTAKE_QOS, raw=False)
         if joints:
-            self._joint_sub = self.create_subscription(
-                JointState, p['joint_states_topic'], _never_called, INTAKE_QOS,
-                callback_group=self._drained)
+            self._drain.add(JOINTS, JointState, p['joint_states_topic'], INTAKE_QOS, raw=False)
         self._pub_lowpass = {s: self.create_publisher(MotorCurrents, p[f'lowpass_{s}_topic'],
                                                       SAMPLES) for s in SOURCES}
         self._pub_map = self.create_publisher(ReturnMap, p['return_map_topic'], RESULTS_QOS)
@@ -155,11 +141,7 @@ class AnalysisNode(Node):
                                               RESULTS_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._worker = threading.Thread(target=self._drain_loop, name='analysis_intake',
-                                        daemon=True)
-        self._worker.start()
+        self._drain.start()
         self.get_logger().info(
             f"analysing {p['rig_topic']} (rig) and {p['twin_topic']} (twin)"
             + (f", joints {joints} of {p['joint_states_topic']}" if joints else '')
@@ -168,39 +150,29 @@ class AnalysisNode(Node):
             f"peak prominence {p['current_prominence_a']} A over {p['peak_window_s']} s")
 
     # -- worker thread -------------------------------------------------------------------
-    @staticmethod
-    def _take_all(sub: Any, limit: int = 5000) -> list[Any]:
-        out = []
-        with sub.handle:
-            for _ in range(limit):
-                got = sub.handle.take_message(sub.msg_type, sub.raw)
-                if got is None:
-                    break
-                out.append(got[0])
-        return out
+    def _intake(self, queues: Sequence[tuple[Taker, Hashable]]) -> int:
+        """One pass: each subscription's messages (up to INTAKE_BATCH) through the pipeline."""
+        got = 0
+        for take, key in queues:
+            msgs = [m for m, _info in take.batch(INTAKE_BATCH)]
+            if msgs:
+                got += len(msgs)
+                with self._lock:
+                    if key == JOINTS:
+                        self._process_joints(msgs)
+                    else:
+                        self._process_currents(key, msgs)
+        return got
 
-    def _drain_loop(self) -> None:
-        period = self.params['intake_period_s']
-        while not self._stop.is_set():
-            try:
-                for s, sub in self._subs.items():
-                    msgs = self._take_all(sub)
-                    if msgs:
-                        with self._lock:
-                            self._process_currents(s, msgs)
-                if self._joint_sub is not None:
-                    msgs = self._take_all(self._joint_sub)
-                    if msgs:
-                        with self._lock:
-                            self._process_joints(msgs)
-            except Exception as exc:  # noqa: BLE001 - keep the analysis alive, count and report
-                if self._stop.is_set() or not self.context.ok():
-                    break
-                self.errors += 1
-                self.last_error = f'{type(exc).__name__}: {exc}'
-                self.get_logger().error(f'analysis step failed: {self.last_error}',
-                                        throttle_duration_sec=5.0)
-            self._stop.wait(period)
+    def _on_intake_error(self, exc: BaseException) -> bool:
+        """Keep the analysis alive: count and report a failed step (not at shutdown)."""
+        if not self.context.ok():
+            return False
+        self.errors += 1
+        self.last_error = f'{type(exc).__name__}: {exc}'
+        self.get_logger().error(f'analysis step failed: {self.last_error}',
+                                throttle_duration_sec=5.0)
+        return True
 
     def _process_currents(self, source: str, msgs: list[MotorCurrents]) -> None:
         arr = currents_arrays(msgs)
@@ -278,9 +250,7 @@ class AnalysisNode(Node):
         self._pub_diag.publish(arr)
 
     def close(self) -> None:
-        self._stop.set()
-        if self._worker.is_alive():
-            self._worker.join(timeout=1.5)
+        self._drain.stop()
 
 
 def _position(msg: JointState, joint: str) -> float:

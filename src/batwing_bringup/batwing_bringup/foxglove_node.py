@@ -27,6 +27,7 @@ from batwing_bringup.foxglove_relay import cdr_string, FoxgloveRelay, RelayError
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
 from batwing_bringup.recorder_node import message_class, subscription_qos
 from batwing_common.drain import DrainedSubscriptions
+from batwing_common.graph_scan import scan_node
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -83,7 +84,7 @@ class FoxgloveNode(Node):
             self._relay.add_topic(ROBOT_DESCRIPTION, 'std_msgs/msg/String',
                                   self._defs.get('std_msgs/msg/String')[0])
             self._relay.latch(ROBOT_DESCRIPTION, cdr_string(urdf_text), time.time_ns())
-        self._drain = DrainedSubscriptions(self.context, '_foxglove_drain', self._relay_one)
+        self._drain = DrainedSubscriptions.beside(self, self._relay_one)
         self._drain.start()
 
         from diagnostic_msgs.msg import DiagnosticArray
@@ -110,14 +111,9 @@ class FoxgloveNode(Node):
                                  f'a readable URDF file ({exc.strerror})') from None
 
     def _scan(self) -> None:
-        for name, types in self.get_topic_names_and_types():
-            if name in self._served or name in self._refused or not self._regex.search(name):
-                continue
-            infos = [i for i in self.get_publishers_info_by_topic(name)
-                     if i.node_name != '_foxglove_drain']
-            if not infos:
-                continue
-            msgtype = types[0]
+        known = self._served | self._refused
+        for topic in scan_node(self, self._regex.search, known, {self._drain.node_name}):
+            name, msgtype = topic.name, topic.msgtype
             try:
                 cls = message_class(msgtype)
                 definition, _ = self._defs.get(msgtype)
@@ -126,8 +122,8 @@ class FoxgloveNode(Node):
                 self._refused.add(name)
                 continue
             self._relay.add_topic(name, msgtype, definition)
-            self._drain.add(name, cls, name,
-                            subscription_qos([i.qos_profile for i in infos], self._depth))
+            self._drain.add(name, cls, name, subscription_qos(
+                [i.qos_profile for i in topic.publishers], self._depth), resolve=False)
             self._served.add(name)
             self.get_logger().info(f'serving {name} [{msgtype}]')
 

@@ -8,11 +8,13 @@ offered QoS (reliable only if all of them are, transient local only if all of th
 rosbag2 does, and those offered profiles go into the bag's metadata.
 
 Throughput: the subscriptions belong to a second, never-spun node and are drained by one thread
-that takes messages straight from them (``take_message``) and writes them to the bag; rclpy's
-executor would saturate near 4,000 messages/s. The same thread flushes the bag every
-``flush_interval_s`` (<= 1 s), so SIGKILL loses at most that much (``batwing-bag-recover``).
-The drain node has a hidden name of its own (``_<name>_drain``) and ignores the global
-arguments, so ``-r __node:=...`` renames only this node.
+(:class:`batwing_common.drain.DrainedSubscriptions`) that takes messages straight from them and
+writes them to the bag; rclpy's executor would saturate near 4,000 messages/s. The same thread
+flushes the bag every ``flush_interval_s`` (<= 1 s), so SIGKILL loses at most that much
+(``batwing-bag-recover``). The drain node has a hidden name of its own (``_<name>_drain``) and
+ignores the global arguments, so ``-r __node:=...`` renames only this node. The graph scan is
+:func:`batwing_common.graph_scan.scan_node`; selection, run metadata and status values are in
+:mod:`batwing_bringup.recorder_meta`.
 
 Order: messages pass through a :class:`~batwing_bringup.recorder.LogTimeOrder` buffer, released
 up to a watermark (the pass's start less ``reorder_window_s``), so each file is in log-time
@@ -30,23 +32,24 @@ their parameter services, and the text of ``metadata_files`` (the YAML parameter
 from __future__ import annotations
 
 from datetime import datetime
-import json
 import os
 from pathlib import Path
-import re
 import threading
 import time
-from typing import Any
+from typing import Any, Sequence
 
 from rclpy.node import Node
 
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
 from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagError, BagWriteError, BagWriter,
-                                      LogTimeOrder, SplitPolicy, TopicSpec, drain_pass,
-                                      git_revision)
+                                      LogTimeOrder, SplitPolicy, TopicSpec, drain_pass)
+from batwing_bringup.recorder_meta import (ParameterCollector, TopicSelection, firmware_entries,
+                                           start_metadata, status_values)
 # message_class and subscription_qos are imported from here by the player and the inspector
-from batwing_bringup.recorder_ros import (message_class, never_called, qos_dict, raw_taker,
+from batwing_bringup.recorder_ros import (message_class, qos_dict,  # noqa: F401
                                           subscription_qos, type_hash_str)
+from batwing_common.drain import DrainedSubscriptions, Taker
+from batwing_common.graph_scan import scan_node
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -85,20 +88,10 @@ SPECS = (
 class RecorderNode(Node):
     """Subscribes raw to the selected topics and hands the bytes to a BagWriter."""
 
-    def __init__(self) -> None:
-        super().__init__('recorder_node')
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__('recorder_node', **kwargs)
         p = declare_parameters(self, SPECS)
-        self._topics = [t for t in p['topics'] if t]
-        try:
-            self._regex = re.compile(p['topic_regex'])
-        except re.error as exc:
-            raise ParameterError('topic_regex', p['topic_regex'], f'a regular expression '
-                                 f'({exc})') from None
-        try:
-            self._exclude = re.compile(p['exclude_regex']) if p['exclude_regex'] else None
-        except re.error as exc:
-            raise ParameterError('exclude_regex', p['exclude_regex'],
-                                 f'a regular expression ({exc})') from None
+        self._wanted = TopicSelection.from_params(p)
         output = p['output'] or datetime.now().strftime('rosbag2_%Y_%m_%d-%H_%M_%S')
         self._depth = p['queue_depth']
         self._flush_s = p['flush_interval_s']
@@ -110,41 +103,31 @@ class RecorderNode(Node):
         except (BagError, OSError) as exc:
             raise ParameterError('output', output, f'a new bag directory that can be written '
                                  f'({exc})') from None
-        self._lock = threading.Lock()
-        self._subs: list[tuple[Any, int]] = []  # (take function, topic id)
+        self._lock = threading.Lock()   # the bag and the order buffer: drain thread, executor
         # name -> topic id; the offered QoS is that of the publishers present at subscription
         # (as rosbag2 records it: the MCAP channel, written then, and metadata.yaml must agree)
         self._subscribed: dict[str, int] = {}
         self._refused: set[str] = set()
-        # its own name, hidden (leading '_'), and no global arguments: a launch file's
-        # `-r __node:=recorder_node` would otherwise rename it too (two nodes of one name)
-        self._drain_name = f'_{self.get_name()}_drain'
-        self._drain = Node(self._drain_name, namespace=self.get_namespace(),
-                           context=self.context, use_global_arguments=False,
-                           start_parameter_services=False, enable_rosout=False)
-        self._stop = threading.Event()
         self._order = LogTimeOrder()
         self._window_ns = int(p['reorder_window_s'] * 1e9)
         self._written = 0
         self._status_last = (time.monotonic(), 0)
+        self._last_flush = time.monotonic()
 
-        meta = {'batwing.recorder': json.dumps({k: v for k, v in p.items()}),
-                'batwing.git_revision': git_revision(Path(os.environ.get('BATWING_ROOT',
-                                                                         os.getcwd()))),
-                'batwing.started': datetime.now().astimezone().isoformat()}
-        for f in (x for x in p['metadata_files'] if x):
-            try:
-                meta[f'batwing.config.{Path(f).name}'] = Path(f).read_text(encoding='utf-8')
-            except OSError as exc:
-                self.get_logger().warning(f'metadata file {f} not read: {exc}')
+        meta, warnings = start_metadata(p, Path(os.environ.get('BATWING_ROOT', os.getcwd())))
+        for w in warnings:
+            self.get_logger().warning(w)
         self._write_error: BagWriteError | None = None
         try:
             self._bag.update_custom_data(meta)
         except BagWriteError as exc:
             raise ParameterError('output', output, f'a place with room for the bag ({exc}; '
                                  f'{exc.outcome})') from None
-        self._pending_nodes = [n for n in p['metadata_nodes'] if n]
-        self._param_requests: dict[str, Any] = {}
+        self._params = ParameterCollector(self, p['metadata_nodes'], self._note)
+        # its own name, hidden (leading '_'), and no global arguments: a launch file's
+        # `-r __node:=recorder_node` would otherwise rename it too (two nodes of one name)
+        self._drain = DrainedSubscriptions.beside(self, on_pass=self._drain_pass,
+                                                  on_error=self._on_drain_error)
 
         from batwing_msgs.msg import RigStatus
         from diagnostic_msgs.msg import DiagnosticArray
@@ -156,33 +139,19 @@ class RecorderNode(Node):
         self._scan()
         self.create_timer(p['graph_scan_period_s'], self._scan)
         self.create_timer(p['status_period_s'], self._status)
-        self._thread = threading.Thread(target=self._drain_loop, name='recorder-drain',
-                                        daemon=True)
-        self._thread.start()
+        self._drain.start()
         self.get_logger().info(f'recording to {self._bag.path} ({p["storage"]})')
 
     # --- topic discovery ---------------------------------------------------------------------
-    def _wanted(self, name: str) -> bool:
-        if self._exclude is not None and self._exclude.search(name):
-            return False
-        if self._topics:
-            return name in self._topics
-        return self._regex.search(name) is not None
-
     def _scan(self) -> None:
         if self._write_error is not None:
             return
-        for name, types in self.get_topic_names_and_types():
-            if name in self._subscribed or name in self._refused or not self._wanted(name):
-                continue
-            infos = self.get_publishers_info_by_topic(name)
-            infos = [i for i in infos if i.node_name != self._drain_name]
-            if not infos:
-                continue  # no publisher yet: its offered QoS is unknown
-            msgtype = types[0]
-            if len(types) > 1:
-                self.get_logger().warning(f'{name} has several types {types}; recording '
-                                          f'{msgtype}')
+        known = self._subscribed.keys() | self._refused
+        for topic in scan_node(self, self._wanted, known, {self._drain.node_name}):
+            name, msgtype, infos = topic.name, topic.msgtype, topic.publishers
+            if len(topic.types) > 1:
+                self.get_logger().warning(f'{name} has several types {list(topic.types)}; '
+                                          f'recording {msgtype}')
             try:
                 cls = message_class(msgtype)
                 definition, rihs01 = self._defs.get(msgtype)
@@ -201,22 +170,18 @@ class RecorderNode(Node):
                 except BagWriteError as exc:
                     self._on_write_error(exc)
                     return
-            sub = self._drain.create_subscription(
-                cls, name, never_called, subscription_qos(offered, self._depth), raw=True)
-            with self._lock:
-                self._subs.append((raw_taker(sub), tid))
+            self._drain.add(tid, cls, name, subscription_qos(offered, self._depth),
+                            resolve=False)    # the graph's own name, as recorded
             self._subscribed[name] = tid
             self.get_logger().info(f'recording {name} [{msgtype}]')
-        self._request_parameters()
+        self._params.poll()
 
     # --- run metadata -------------------------------------------------------------------------
     def _on_rig_status(self, msg: Any) -> None:
-        if not self._firmware_seen and msg.firmware_version:
+        entries = None if self._firmware_seen else firmware_entries(msg)
+        if entries is not None:
             self._firmware_seen = True
-            self._note({'batwing.firmware_version': msg.firmware_version,
-                        'batwing.protocol_version': str(msg.protocol_version),
-                        'batwing.rig_port': msg.port,
-                        'batwing.hardware_free': str(bool(msg.hardware_free)).lower()})
+            self._note(entries)
 
     def _note(self, entries: dict[str, str]) -> None:
         """Run metadata into the bag's custom_data (nothing after a write failure)."""
@@ -227,68 +192,27 @@ class RecorderNode(Node):
                 except BagWriteError as exc:
                     self._on_write_error(exc)
 
-    def _request_parameters(self) -> None:
-        from rcl_interfaces.srv import GetParameters, ListParameters
-        for node in list(self._pending_nodes):
-            state = self._param_requests.get(node)
-            if state is None:  # clients kept: a new client needs discovery before it is ready
-                state = self._param_requests[node] = {
-                    'list': self.create_client(ListParameters, f'{node}/list_parameters'),
-                    'get': self.create_client(GetParameters, f'{node}/get_parameters'),
-                    'busy': False}
-            if state['busy'] or not state['list'].service_is_ready():
-                continue
-            state['busy'] = True
-            future = state['list'].call_async(ListParameters.Request())
-
-            def on_list(fut: Any, node: str = node, state: dict = state) -> None:
-                try:
-                    names = list(fut.result().result.names)
-                except Exception as exc:  # noqa: BLE001 (a dead node: retried next scan)
-                    self.get_logger().warning(f'parameters of {node} not listed: {exc}')
-                    state['busy'] = False
-                    return
-                state['get'].call_async(GetParameters.Request(names=names)).add_done_callback(
-                    lambda f: self._on_parameters(node, names, f, state))
-
-            future.add_done_callback(on_list)
-
-    def _on_parameters(self, node: str, names: list[str], fut: Any, state: dict) -> None:
-        from rclpy.parameter import parameter_value_to_python
-        try:
-            values = fut.result().values
-        except Exception as exc:  # noqa: BLE001
-            self.get_logger().warning(f'parameters of {node} not read: {exc}')
-            state['busy'] = False
-            return
-        params = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
-        self._note({f'batwing.parameters.{node.strip("/")}': json.dumps(params, sort_keys=True,
-                                                                        default=str)})
-        self._pending_nodes.remove(node)
-        self.destroy_client(state['list'])
-        self.destroy_client(state['get'])
-        self.get_logger().info(f'parameters of {node} recorded ({len(params)})')
-
     # --- the drain thread -----------------------------------------------------------------
-    def _drain_loop(self) -> None:
-        last_flush = time.monotonic()
-        while not self._stop.is_set():
-            try:
-                got = self._drain_once()
-                now = time.monotonic()
-                if now - last_flush >= self._flush_s:
-                    with self._lock:
-                        self._bag.flush()
-                    last_flush = now
-            except BagWriteError as exc:  # the bag is closed as of its last flush
-                self._on_write_error(exc)
-                break
-            except Exception as exc:  # noqa: BLE001 (context shut down under us: stop)
-                if not self._stop.is_set() and self.context.ok():
-                    self.get_logger().error(f'drain failed: {exc!r}')
-                break
-            if not got:
-                time.sleep(0.0005)
+    def _drain_pass(self, queues: Sequence[tuple[Taker, int]]) -> int:
+        """One pass over the subscriptions; write what the reorder buffer releases; flush the
+        bag every flush_interval_s."""
+        with self._lock:
+            got, watermark = drain_pass(queues, self._order, self._window_ns)
+            self._write_released(watermark)
+            now = time.monotonic()
+            if now - self._last_flush >= self._flush_s:
+                self._bag.flush()
+                self._last_flush = now
+        return got
+
+    def _on_drain_error(self, exc: BaseException) -> bool:
+        """A pass failed: the drain stops (a failed write: the bag is closed as of its last
+        flush; anything else: one ERROR line unless the context is shutting down)."""
+        if isinstance(exc, BagWriteError):
+            self._on_write_error(exc)
+        elif self.context.ok():
+            self.get_logger().error(f'drain failed: {exc!r}')
+        return False
 
     def _on_write_error(self, exc: BagWriteError) -> None:
         """The first failed write: one ERROR line, status ERROR at once; the node stays up."""
@@ -300,13 +224,6 @@ class RecorderNode(Node):
             self._status()
         except Exception:  # noqa: BLE001 (shutting down: the log line says it)
             pass
-
-    def _drain_once(self) -> int:
-        """One pass over the subscriptions; write what the reorder buffer releases."""
-        with self._lock:
-            got, watermark = drain_pass(self._subs, self._order, self._window_ns)
-            self._write_released(watermark)
-        return got
 
     def _write_released(self, watermark_ns: int | None) -> None:
         for log_ns, (tid, data, pub_ns, seq) in self._order.release(watermark_ns):
@@ -320,29 +237,23 @@ class RecorderNode(Node):
         rate = (self._written - n0) / max(now - t0, 1e-9)
         self._status_last = (now, self._written)
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name='recorder_node',
-                              message=f'recording {len(self._subs)} topics',
+                              message=f'recording {len(self._subscribed)} topics',
                               hardware_id=str(self._bag.path))
         error = self._write_error
         if error is not None:  # message 'write failed: ENOSPC (...): <file>'
             st.level, st.message = DiagnosticStatus.ERROR, str(error)
-        st.values = [KeyValue(key='messages', value=str(self._written)),
-                     KeyValue(key='rate_msg_per_s', value=f'{rate:.1f}'),
-                     KeyValue(key='files', value=str(len(self._bag.files))),
-                     KeyValue(key='late_restamped', value=str(self._order.late)),
-                     KeyValue(key='topics', value=','.join(sorted(self._subscribed)))]
-        if error is not None:
-            st.values += [KeyValue(key='write_error', value=str(error)),
-                          KeyValue(key='bag_state', value=error.outcome)]
+        st.values = [KeyValue(key=k, value=v) for k, v in status_values(
+            written=self._written, rate_msg_per_s=rate, files=len(self._bag.files),
+            late=self._order.late, topics=list(self._subscribed), error=error)]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(arr)
 
     def close(self) -> None:
         """Stop the drain thread, take what is left, close the bag (metadata.yaml)."""
-        self._stop.set()
-        self._thread.join(timeout=5.0)
+        self._drain.stop()
         try:
-            while self._write_error is None and self._drain_once():
+            while self._write_error is None and self._drain.drain_once():
                 pass
         except BagWriteError as exc:
             self._on_write_error(exc)
@@ -361,7 +272,7 @@ class RecorderNode(Node):
         else:
             print(f'[recorder_node] {self._write_error}; {self._write_error.outcome}',
                   flush=True)
-        self._drain.destroy_node()
+        self._drain.close()
 
     @property
     def write_failed(self) -> bool:

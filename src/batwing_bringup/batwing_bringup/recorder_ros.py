@@ -1,19 +1,19 @@
 """rclpy-facing helpers of the recorder (also used by the player and the topic inspector).
 
 QoS profiles to and from the rosbag2 metadata layout, the subscription QoS that receives from
-every offered profile, message classes by type name, RIHS01 type hashes of the graph, and the
-raw take of a subscription that is drained instead of spun.
+every offered profile, message classes by type name, RIHS01 type hashes of the graph. (The
+subscriptions are drained by :class:`batwing_common.drain.DrainedSubscriptions`.)
 """
 
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable
+from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from batwing_bringup.msgdefs import DefinitionError
-from batwing_bringup.recorder import QosDict, Taken
+from batwing_bringup.recorder import QosDict
 
 
 def qos_dict(qos: QoSProfile) -> QosDict:
@@ -58,17 +58,3 @@ def type_hash_str(type_hash: Any) -> str:
     if type_hash is None or getattr(type_hash, 'version', -1) != 1:
         return ''
     return 'RIHS01_' + bytes(type_hash.value).hex()
-
-
-def raw_taker(sub: Any) -> Callable[[], Taken | None]:
-    """The next raw message of ``sub`` (bytes, info) or None, straight from its handle."""
-    handle, msg_type = sub.handle, sub.msg_type
-
-    def take() -> Taken | None:
-        with handle:
-            return handle.take_message(msg_type, True)
-    return take
-
-
-def never_called(_msg: Any) -> None:  # the drain node is never spun
-    raise AssertionError('recorder subscriptions are drained, not spun')

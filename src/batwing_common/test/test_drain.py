@@ -120,3 +120,123 @@ def test_a_failing_callback_stops_the_drain_and_is_kept(context):
     finally:
         drain.close()
         pub_node.destroy_node()
+
+
+def _publish_when_subscribed(pub, values, msg_type):
+    _wait(lambda: pub.get_subscription_count() >= 1, 5.0)
+    for v in values:
+        pub.publish(msg_type(data=v))
+
+
+def test_a_pass_of_its_own_gets_every_queue_and_takes_in_batches(context):
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import UInt32
+
+    from batwing_common.drain import DrainedSubscriptions
+    passes: list[dict] = []
+
+    def on_pass(queues):
+        got = {key: [m.data for m, _info in take.batch(100)] for take, key in queues}
+        if any(got.values()):
+            passes.append(got)
+        return sum(len(v) for v in got.values())
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    drain = DrainedSubscriptions(context, 'pin_pass', on_pass=on_pass, period_s=0.05)
+    pub_node = Node('pin_pass_pub', context=context)
+    try:
+        drain.add('a', UInt32, 'pass_a', qos, raw=False)   # deserialized by rclpy
+        drain.add('b', UInt32, 'pass_b', qos, raw=False)
+        pub_a = pub_node.create_publisher(UInt32, 'pass_a', qos)
+        pub_b = pub_node.create_publisher(UInt32, 'pass_b', qos)
+        _publish_when_subscribed(pub_b, [7], UInt32)
+        _publish_when_subscribed(pub_a, range(250), UInt32)
+        drain.start()
+        _wait(lambda: drain.taken == 251, 10.0)
+    finally:
+        drain.close()
+        pub_node.destroy_node()
+    a = [v for p in passes for v in p.get('a', [])]
+    assert a == list(range(250)) and [v for p in passes for v in p.get('b', [])] == [7]
+    assert max(len(p.get('a', [])) for p in passes) == 100      # batch(100): 100 a pass
+
+
+def test_on_error_true_keeps_the_drain_going(context):
+    from rclpy.node import Node
+    from std_msgs.msg import UInt32
+
+    from batwing_common.drain import DrainedSubscriptions
+    errors: list[BaseException] = []
+    seen: list[int] = []
+
+    def on_message(key, data, info):
+        seen.append(len(data))
+        if len(seen) == 1:
+            raise ValueError('the first message is bad')
+    drain = DrainedSubscriptions(context, 'pin_on_error', on_message,
+                                 on_error=lambda exc: errors.append(exc) or True).start()
+    pub_node = Node('pin_on_error_pub', context=context)
+    try:
+        drain.add('a', UInt32, 'on_error_a', 10)
+        pub = pub_node.create_publisher(UInt32, 'on_error_a', 10)
+        _publish_when_subscribed(pub, [1, 2, 3], UInt32)
+        _wait(lambda: len(seen) == 3, 5.0)
+        assert drain.alive() and drain.error is None
+        assert [str(e) for e in errors] == ['the first message is bad']
+    finally:
+        drain.close()
+        pub_node.destroy_node()
+
+
+def test_beside_a_node_hidden_in_its_namespace_with_its_remapping_not_its_name(domain_id):
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import UInt32
+
+    from batwing_common.drain import DrainedSubscriptions
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain_id, args=[
+        '--ros-args', '-r', '__ns:=/pin', '-r', '__node:=renamed', '-r', 'in:=remapped'])
+    try:
+        owner = Node('owner', context=ctx)
+        drain = DrainedSubscriptions.beside(owner, lambda *a: None)
+        try:
+            assert owner.get_name() == 'renamed'
+            assert (drain.node.get_name(), drain.node.get_namespace()) == ('_renamed_drain',
+                                                                            '/pin')
+            assert drain.add('k', UInt32, 'in', 10) == '/pin/remapped'
+            assert drain.add('k', UInt32, '/pin/in', 10, resolve=False) == '/pin/in'
+        finally:
+            drain.close()
+            owner.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_within_a_spun_node_the_executor_never_runs_the_drained_subscriptions(context):
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import UInt32
+
+    from batwing_common.drain import DrainedSubscriptions
+    owner = Node('pin_within', context=context)
+    got: list[int] = []
+    drain = DrainedSubscriptions.within(owner, lambda key, msg, info: got.append(msg.data))
+    pub_node = Node('pin_within_pub', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(owner)
+    try:
+        assert drain.add('k', UInt32, 'within_in', 10, raw=False) == '/within_in'
+        assert [s.topic_name for s in owner.subscriptions] == ['/within_in']   # the owner's
+        pub = pub_node.create_publisher(UInt32, 'within_in', 10)
+        _publish_when_subscribed(pub, [5, 6], UInt32)
+        for _ in range(20):        # the never-run callback would raise AssertionError
+            executor.spin_once(timeout_sec=0.01)
+        drain.start()
+        _wait(lambda: got == [5, 6], 5.0)
+    finally:
+        drain.close()
+        assert owner.handle is not None          # close() leaves the owner alone
+        executor.shutdown()
+        pub_node.destroy_node()
+        owner.destroy_node()
