@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import itertools
 import os
-from pathlib import Path
-import sys
 
+from batwing_testing import NodeProcess, new_domain_id, ros_env   # pytest.ini: pythonpath
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent / 'tests'))
-
-from batwing_testing import NodeProcess, ros_env  # noqa: E402
-
-_DOMAIN_BASE = int(os.environ.get('BATWING_TEST_DOMAIN_BASE', '100'))
-_DOMAIN_SPAN = int(os.environ.get('BATWING_TEST_DOMAIN_SPAN', '100'))
-_domains = itertools.count()
 
 
 @pytest.fixture
 def domain_id() -> int:
-    """A ROS_DOMAIN_ID of this test's own (BATWING_TEST_DOMAIN_BASE + n mod SPAN)."""
-    return _DOMAIN_BASE + next(_domains) % _DOMAIN_SPAN
+    """A ROS_DOMAIN_ID of this test's own (batwing_testing.new_domain_id)."""
+    return new_domain_id()
 
 
 @pytest.fixture

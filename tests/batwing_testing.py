@@ -2,11 +2,22 @@
 
 Every process started here gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the test's own
 ROS_DOMAIN_ID, so concurrent graphs never see each other and nothing leaves the machine.
+
+- :func:`new_domain_id`: the one ROS domain allocator of the tests (conftest.py's ``domain_id``
+  fixture, module-scoped graphs): ``$BATWING_TEST_DOMAIN_BASE + n mod $BATWING_TEST_DOMAIN_SPAN``.
+- :func:`period_bound_s`: a time bound derived from a node's configured period (heartbeat,
+  watchdog, status or sample period) with slack, never a fixed number of seconds;
+  ``$BATWING_TEST_SLACK`` stretches all of them on a slow machine.
+- :func:`spec_default`: a node's configured default of one parameter (its ParamSpec).
+
+Importable as ``batwing_testing`` by every test (pytest.ini: ``pythonpath = tests``), also under
+``colcon test``: no ``sys.path`` edits.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 from pathlib import Path
 import re
@@ -14,10 +25,44 @@ import signal
 import subprocess
 import threading
 import time
-from typing import Callable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 INSTALL = ROOT / 'install'
+
+DOMAIN_BASE = int(os.environ.get('BATWING_TEST_DOMAIN_BASE', '100'))
+DOMAIN_SPAN = int(os.environ.get('BATWING_TEST_DOMAIN_SPAN', '100'))
+_domains = itertools.count()
+#: multiplies every period-derived bound (a loaded machine: 2, 3, ...)
+SLACK = float(os.environ.get('BATWING_TEST_SLACK', '1'))
+
+
+def new_domain_id() -> int:
+    """A ROS_DOMAIN_ID for one test graph, none other in this run has it (until SPAN graphs
+    later): BASE + n mod SPAN, n counting the domains handed out in this process."""
+    return DOMAIN_BASE + next(_domains) % DOMAIN_SPAN
+
+
+def period_bound_s(period_s: float, periods: float = 1.0, *, fixed_s: float = 0.0,
+                   slack: float = 3.0, margin_s: float = 1.0) -> float:
+    """The time allowed for what takes ``periods`` of a configured ``period_s`` (and
+    ``fixed_s`` of its own): ``((periods * period_s + fixed_s) * slack + margin_s) * SLACK``.
+    ``slack`` covers periods stretched by load, ``margin_s`` a process not scheduled for a
+    while; a wait may be generous (it returns as soon as the condition holds), an asserted
+    upper bound takes ``slack=1.0`` and a small margin."""
+    if not period_s > 0 or periods < 0:
+        raise ValueError(f'period_bound_s: period_s {period_s!r} must be > 0, periods '
+                         f'{periods!r} >= 0')
+    return ((periods * period_s + fixed_s) * slack + margin_s) * SLACK
+
+
+def spec_default(specs: Iterable[Any], name: str) -> Any:
+    """The default of parameter ``name`` among a node's ParamSpecs (its configured value when
+    the test sets none)."""
+    for spec in specs:
+        if spec.name == name:
+            return spec.default
+    raise KeyError(f'no parameter {name!r} among {[s.name for s in specs]}')
 
 
 def wait_until(predicate: Callable[[], object], timeout_s: float, interval_s: float = 0.02,

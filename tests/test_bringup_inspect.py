@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 import re
 import subprocess
 import sys
@@ -11,12 +9,11 @@ import textwrap
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, ros_env, stop_process  # noqa: E402
+from batwing_testing import executable, new_domain_id, ros_env, stop_process
 
 pytestmark = pytest.mark.ros
 
-DOMAIN_ID = int(os.environ.get('BATWING_INSPECT_DOMAIN_ID', '56'))
+DOMAIN_ID = new_domain_id()     # the module's graph
 RATE_HZ = 200.0
 
 PUBLISHER = textwrap.dedent(f'''

@@ -8,15 +8,13 @@ the installed workspace, and every parameter file is one rcl can load (ROS param
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 import subprocess
 import sys
 
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, share  # noqa: E402
+from batwing_testing import executable, share
 
 LAUNCH = share('batwing_bringup') / 'launch' / 'batwing.launch.py'
 

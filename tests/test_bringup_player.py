@@ -9,18 +9,15 @@ filters' start-up) must be found again: same signal, same time, same value.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
-import sys
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import NodeProcess, ros_env, share, wait_until  # noqa: E402
+from batwing_testing import NodeProcess, new_domain_id, ros_env, share, wait_until
 
 pytestmark = pytest.mark.ros
 
-DOMAIN_ID = int(os.environ.get('BATWING_PLAYER_DOMAIN_ID', '55'))
+DOMAIN_ID = new_domain_id()     # the module's graph
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / 'bags' / 'ref_mid'
 INPUTS = ['/batwing/motor_currents', '/batwing/sim/motor_currents']

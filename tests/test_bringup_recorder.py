@@ -18,8 +18,7 @@ import time
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import (NodeProcess, executable, ros_env, small_tmpfs,  # noqa: E402
+from batwing_testing import (NodeProcess, executable, ros_env, small_tmpfs,
                              stop_process, wait_until)
 
 pytestmark = pytest.mark.ros

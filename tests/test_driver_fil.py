@@ -7,7 +7,7 @@ with the rig plant) and opens its pty link exactly like a board. The test is a R
 and commander; the plant side is seen through the rig's control socket (the drive the firmware
 puts on the L298N pins, the plant's crank speed, simulated time).
 
-Domain id: $BATWING_DRIVER_FIL_TEST_DOMAIN (default 85). About 25 s.
+Domain id: batwing_testing.new_domain_id(). About 25 s.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import time
 
 import pytest
 
-from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
+from batwing_testing import GraphProbe, NodeProcess, new_domain_id, ros_env, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -52,7 +52,7 @@ class Probe(GraphProbe):
 @pytest.fixture(scope='module')
 def fil_graph(tmp_path_factory):
     from batwing_driver.rig.control import RigControl
-    domain = int(os.environ.get('BATWING_DRIVER_FIL_TEST_DOMAIN', '85'))
+    domain = new_domain_id()
     log_dir = tmp_path_factory.mktemp('driver-fil')
     probe = Probe(domain)
     # max_frequency_hz above the firmware's own 6 Hz limit, so that the firmware's NACK path

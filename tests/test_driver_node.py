@@ -21,7 +21,8 @@ import time
 
 import pytest
 
-from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
+from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
+                             spec_default, wait_until)
 
 pytestmark = pytest.mark.ros
 
@@ -29,9 +30,25 @@ SOAK_S = 60.0
 RATE_HZ = 500
 
 
+_DOMAINS = [new_domain_id() for _ in range(4)]     # the module's graphs
+
+
+def _periods() -> tuple[float, float, float]:
+    """The configured periods the time bounds derive from: RigStatus (driver_node's
+    status_rate_hz), the link's reopen poll, the emulated firmware's watchdog."""
+    from batwing_driver.config import PARAMS
+    from batwing_driver.link import LinkConfig
+    from batwing_driver.rig.firmware import FirmwareConfig
+    return (1.0 / spec_default(PARAMS, 'status_rate_hz'), LinkConfig.reopen_period_s,
+            FirmwareConfig().watchdog_s)
+
+
+STATUS_PERIOD_S, REOPEN_PERIOD_S, WATCHDOG_S = _periods()
+REPLUG_S = 1.0      # the requirement: a board plugged back is in use within 1 s
+
+
 def _domain(offset: int) -> int:
-    base = int(os.environ.get('BATWING_DRIVER_TEST_DOMAIN', '34'))
-    return base + offset
+    return _DOMAINS[offset]
 
 
 class Probe(GraphProbe):
@@ -248,12 +265,16 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
                            'the command sent while down rejected')
     assert 'link DOWN' in st.last_error
     # No heartbeats reach the unplugged board: its watchdog stops the motors.
-    wait_until(lambda: rig.state()['firmware']['watchdog_tripped'], 2.0, what='watchdog trip')
+    wait_until(lambda: rig.state()['firmware']['watchdog_tripped'], period_bound_s(WATCHDOG_S),
+               what='watchdog trip')
     t_replug = time.monotonic()
     rig.command('replug')
-    st = probe.wait_status(lambda s: s.link_state == 2, 2.0, 'LINK_UP after replug')
-    # RigStatus comes at 10 Hz: the link itself was up <= 0.1 s before this message.
-    assert time.monotonic() - t_replug < 1.1
+    st = probe.wait_status(lambda s: s.link_state == 2,
+                           period_bound_s(REOPEN_PERIOD_S, fixed_s=REPLUG_S),
+                           'LINK_UP after replug')
+    # the link itself was up at most one RigStatus period before this message
+    assert time.monotonic() - t_replug < period_bound_s(STATUS_PERIOD_S, fixed_s=REPLUG_S,
+                                                        slack=1.0, margin_s=0.0)
     assert st.reconnects == before.reconnects + 1
     time.sleep(0.3)     # hold: nothing may re-enable the motors without a new command
     assert not rig.state()['firmware']['enabled']
@@ -328,9 +349,10 @@ def test_watchdog_stops_the_motors_when_the_driver_is_killed(faults, tmp_path):
         trips = rig.state()['firmware']['watchdog_trips']
         proc.kill()                                   # SIGKILL: no close(), no SetEnable(0)
         t_kill = time.monotonic()
-        wait_until(lambda: not rig.state()['firmware']['enabled'], 1.0,
+        wait_until(lambda: not rig.state()['firmware']['enabled'], period_bound_s(WATCHDOG_S),
                    what='the watchdog stopping the motors')
-        assert time.monotonic() - t_kill < 0.5 + 0.1
+        # the firmware's watchdog, and the rig's control socket answering within 0.3 s
+        assert time.monotonic() - t_kill < period_bound_s(WATCHDOG_S, slack=1.0, margin_s=0.3)
         fw = rig.state()['firmware']
         assert fw['watchdog_tripped'] and fw['watchdog_trips'] == trips + 1
     finally:

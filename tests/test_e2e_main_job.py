@@ -11,20 +11,16 @@ and the bag readable both by rosbags (with only the definitions embedded in it) 
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 import subprocess
-import sys
 
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, ros_env  # noqa: E402
+from batwing_testing import executable, new_domain_id, ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-DOMAIN_ID = int(os.environ.get('BATWING_E2E_DOMAIN_ID', '54'))
+DOMAIN_ID = new_domain_id()     # the module's graph
 DURATION_S = 15.0
 
 # topic -> (type, publishing node)

@@ -12,16 +12,12 @@ then (watchdog stops, gaps), which the fit drops, so the tolerances here are loo
 from __future__ import annotations
 
 import json
-import os
-from pathlib import Path
 import subprocess
-import sys
 
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, ros_env  # noqa: E402
+from batwing_testing import executable, new_domain_id, ros_env
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -31,9 +27,7 @@ REAL_RIG_TOPICS = {'/batwing/motor_currents', '/batwing/rig_status', '/batwing/f
                    '/diagnostics'}
 
 
-DOMAIN_ID = int(os.environ.get('BATWING_FIT_BAG_DOMAIN',
-                               int(os.environ.get('BATWING_TEST_DOMAIN_BASE', '100'))
-                               + int(os.environ.get('BATWING_TEST_DOMAIN_SPAN', '100')) - 1))
+DOMAIN_ID = new_domain_id()     # the module's graph
 
 
 @pytest.fixture(scope='module')

@@ -16,15 +16,13 @@ import re
 import select
 import signal
 import subprocess
-import sys
 import threading
 import time
 
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, share, small_tmpfs, wait_until  # noqa: E402
+from batwing_testing import executable, share, small_tmpfs, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -16,8 +16,7 @@ import sys
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, stop_process, wait_until  # noqa: E402
+from batwing_testing import executable, stop_process, wait_until
 
 _PR_CAPBSET_DROP = 24
 _CAP_IPC_LOCK, _CAP_SYS_NICE = 14, 23

@@ -11,6 +11,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
     ],
     install_requires=['setuptools'],
+    tests_require=['pytest'],   # colcon test runs pytest (the repository's pytest.ini)
     zip_safe=True,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
