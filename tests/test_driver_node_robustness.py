@@ -17,9 +17,7 @@ range; conftest's ``domain_id`` counts up from the base).
 from __future__ import annotations
 
 import math
-import os
 import re
-import sys
 import tempfile
 import threading
 import time
@@ -29,24 +27,22 @@ import pytest
 from batwing_driver import protocol as proto
 from batwing_driver.commands import (CMD_SEQ_MODULUS, describe_frame, nack_report,
                                      seq_after)
+from batwing_driver.config import PARAMS as DRIVER_PARAMS
 from batwing_driver.link import LinkConfig, SerialLink
 from batwing_driver.rig.control import RigProcess
 
-try:
-    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
-except ImportError:  # pragma: no cover - without the root conftest on sys.path
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..',
-                                    '..', 'tests'))
-    from batwing_testing import GraphProbe, NodeProcess, ros_env, wait_until
+from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
+                             spec_default, wait_until)
 
 RATE_HZ = 500
+#: driver_node's RigStatus period (status_rate_hz): the status waits derive from it
+STATUS_PERIOD_S = 1.0 / spec_default(DRIVER_PARAMS, 'status_rate_hz')
 DIAG_NAME = 'batwing_driver: rig link'
+_DOMAINS = {k: new_domain_id() for k in (1, 2, 3)}     # the module's graphs
 
 
 def _domain(k: int) -> int:
-    base = int(os.environ.get('BATWING_TEST_DOMAIN_BASE', '100'))
-    span = int(os.environ.get('BATWING_TEST_DOMAIN_SPAN', '100'))
-    return base + span - k
+    return _DOMAINS[k]
 
 
 # ------------------------------------------------------------------------- ROS-free parts
@@ -96,7 +92,7 @@ def _fresh_status(probe: GraphProbe):
     """A RigStatus published after now (it reflects every command handled before)."""
     t = time.time() + 0.05
     return probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t,
-                             3.0, 'a fresh RigStatus')
+                             period_bound_s(STATUS_PERIOD_S, 2), 'a fresh RigStatus')
 
 
 def _rearm(g: Graph):
@@ -231,7 +227,8 @@ def test_a_not_enabled_nack_disarms_the_driver_at_once_and_needs_a_new_enable(la
     assert int(diag['commands_nacked']) == 1
     # Nothing re-arms the motors on its own (the refused command is not resent) ...
     n_status = probe.n_status
-    wait_until(lambda: probe.n_status >= n_status + 5, 3.0, what='five more RigStatus')
+    wait_until(lambda: probe.n_status >= n_status + 5, period_bound_s(STATUS_PERIOD_S, 5),
+               what='five more RigStatus')
     assert not g.firmware()['enabled'] and len(g.lines('NOT_ENABLED')) == 1
     # ... and the next flap command (once the trip's latch is cleared) arms them first.
     _rearm(g)
