@@ -27,6 +27,7 @@ setup(
         ('share/' + package_name, ['package.xml'] + glob('*.md')),
     ] + share_tree('config', 'launch', 'urdf'),
     install_requires=['setuptools'],
+    tests_require=['pytest'],   # colcon test runs pytest (the repository's pytest.ini)
     zip_safe=False,
     maintainer='batwing lab',
     maintainer_email='batwing@example.com',
