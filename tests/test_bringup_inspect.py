@@ -11,7 +11,7 @@ import pytest
 
 from batwing_testing import executable, new_domain_id, ros_env, stop_process
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 DOMAIN_ID = new_domain_id()     # the module's graph
 RATE_HZ = 200.0

@@ -15,7 +15,7 @@ import pytest
 
 from batwing_testing import NodeProcess, new_domain_id, ros_env, share, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 DOMAIN_ID = new_domain_id()     # the module's graph
 ROOT = Path(__file__).resolve().parents[1]

@@ -21,7 +21,7 @@ import yaml
 from batwing_testing import (NodeProcess, executable, ros_env, small_tmpfs,
                              stop_process, wait_until)
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 PUBLISHER = textwrap.dedent('''
     import time

@@ -19,7 +19,7 @@ import time
 from batwing_testing import wait_until
 import pytest
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 STOP_DEADLINE_S = 2.0   # CONTRIBUTING.md: SIGINT/SIGTERM exit 0 within 2 s
 

@@ -21,7 +21,7 @@ import pytest
 
 from batwing_testing import GraphProbe, NodeProcess, new_domain_id, ros_env, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RATE_HZ = 500
 SOAK_S = 10.0

@@ -24,7 +24,7 @@ import pytest
 from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
                              spec_default, wait_until)
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 SOAK_S = 60.0
 RATE_HZ = 500

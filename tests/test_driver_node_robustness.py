@@ -34,6 +34,8 @@ from batwing_driver.rig.control import RigProcess
 from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
                              spec_default, wait_until)
 
+pytestmark = pytest.mark.slow     # a driver_node process per graph, ~30 s
+
 RATE_HZ = 500
 #: driver_node's RigStatus period (status_rate_hz): the status waits derive from it
 STATUS_PERIOD_S = 1.0 / spec_default(DRIVER_PARAMS, 'status_rate_hz')

@@ -94,6 +94,7 @@ def _spin_until(rclpy_node, predicate, timeout_s: float, what: str) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.parametrize('package,name,topic,what', [
     ('batwing_sim', 'sim_node', '/batwing/sim/joint_states', 'sim_node publisher thread'),
     ('batwing_driver', 'driver_node', '/batwing/motor_currents', 'serial reader thread'),
@@ -116,6 +117,7 @@ def test_refused_privileges_one_warning_and_the_node_publishes_on(run_node, rclp
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
 def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_node):
     from sensor_msgs.msg import JointState

@@ -14,7 +14,7 @@ import pytest
 from batwing_sim.monitor import half_span_m
 from batwing_sim.params import load_params
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 OK, WARN, ERROR = 0, 1, 2
 

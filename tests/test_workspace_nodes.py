@@ -13,6 +13,8 @@ import pytest
 
 from batwing_testing import wait_until
 
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
 # node name -> (package, executable, published (topic, type), subscribed (topic, type))
 NODES = {
     'sim_node': ('batwing_sim', 'sim_node', [

@@ -23,6 +23,8 @@ import pytest
 
 from batwing_driver import protocol as p
 
+pytestmark = pytest.mark.slow     # the firmware image built and run in simavr
+
 FW = Path(__file__).resolve().parents[1] / 'firmware'
 
 

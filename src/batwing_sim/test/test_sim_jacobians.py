@@ -111,6 +111,7 @@ def test_tip_cop_and_generalized_forces(p, state):
     np.testing.assert_allclose(ke, M, rtol=1e-6, atol=1e-10)
 
 
+@pytest.mark.slow     # the whole sympy derivation and code generation, ~10 s of CPU
 def test_generated_code_is_what_the_derivation_writes(tmp_path):
     """The committed _generated.py is up to date with derivation.py."""
     text = derivation.generate(str(tmp_path / 'gen.py'))
