@@ -18,10 +18,16 @@ import time
 import pytest
 import yaml
 
-from batwing_testing import (NodeProcess, executable, ros_env, small_tmpfs,
-                             stop_process, wait_until)
+from batwing_bringup.recorder_node import SPECS as RECORDER_SPECS
+from batwing_testing import (NodeProcess, executable, period_bound_s, ros_env, small_tmpfs,
+                             spec_default, stop_process, wait_until)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+FLUSH_S = 0.2        # the recorders' flush_interval_s here: a SIGKILL loses at most that much
+#: recorder_node's defaults the bounds derive from: reorder window, /diagnostics period
+REORDER_S = spec_default(RECORDER_SPECS, 'reorder_window_s')
+STATUS_S = spec_default(RECORDER_SPECS, 'status_period_s')
 
 PUBLISHER = textwrap.dedent('''
     import time
@@ -97,7 +103,7 @@ def graph(tmp_path, domain_id):
     def start(bag: Path, ros_args: tuple[str, ...] = (), **params: object) -> NodeProcess:
         rec = NodeProcess('batwing_bringup', 'recorder_node', env, tmp_path / 'logs',
                           ros_args=ros_args, params={
-                              'output': str(bag), 'flush_interval_s': 0.2,
+                              'output': str(bag), 'flush_interval_s': FLUSH_S,
                               'graph_scan_period_s': 0.2, 'metadata_nodes': ['/test_publisher'],
                               **params})
         started.append(rec)
@@ -210,8 +216,10 @@ def test_recovery_after_sigkill(graph) -> None:
     currents = msgs['/batwing/test/motor_currents']
     _assert_contiguous(currents)
     last_ns = max(t for t, _ in currents)
-    # everything up to the last flush (every 0.2 s here, at most 1 s by the parameter's range)
-    assert kill_ns - last_ns < 1.0e9, f'lost {(kill_ns - last_ns) / 1e9:.2f} s before the kill'
+    # everything up to the last flush (every FLUSH_S), less the reorder window still held
+    lost_s = (kill_ns - last_ns) / 1e9
+    bound_s = period_bound_s(FLUSH_S, fixed_s=REORDER_S, slack=2.0, margin_s=0.4)
+    assert lost_s < bound_s, f'lost {lost_s:.2f} s before the kill (bound {bound_s:.2f} s)'
     assert custom['batwing.firmware_version'] == 'test-fw-9.9'
 
 
@@ -329,7 +337,8 @@ def test_full_disk_is_reported_and_the_bag_kept(graph, small_disk, rclpy_node) -
         assert str(bag) in first.message
         values = {kv.key: kv.value for kv in first.values}
         assert values['write_error'] == first.message
-        wait_until(error_count(len(errors) + 1), 10, what='a second ERROR status')
+        wait_until(error_count(len(errors) + 1), period_bound_s(STATUS_S, 2),
+                   what='a second ERROR status')
         assert rec.alive()  # stays up, reporting
         log = rec.output()
         assert len(re.findall(r'\[ERROR\].*write failed', log)) == 1, log[-3000:]
