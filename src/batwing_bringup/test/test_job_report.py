@@ -36,3 +36,8 @@ def test_a_bag_folder_without_metadata_is_recovered_or_said_not_recoverable(tmp_
     bag_and_report(tmp_path, parse_args(['--domain', '7']), {}, doc, problems, True)
     assert problems[0].startswith('bag not recoverable: ')
     assert problems[1] == f'no bag at {tmp_path / "bag"}'
+
+
+def test_the_help_line_is_the_main_jobs_first_docstring_line():
+    from batwing_bringup import job_plan, main_job
+    assert job_plan.DESCRIPTION == main_job.__doc__.splitlines()[0]
