@@ -16,8 +16,7 @@ import sys
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, stop_process, wait_until  # noqa: E402
+from batwing_testing import executable, stop_process, wait_until
 
 _PR_CAPBSET_DROP = 24
 _CAP_IPC_LOCK, _CAP_SYS_NICE = 14, 23
@@ -95,6 +94,7 @@ def _spin_until(rclpy_node, predicate, timeout_s: float, what: str) -> None:
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.parametrize('package,name,topic,what', [
     ('batwing_sim', 'sim_node', '/batwing/sim/joint_states', 'sim_node publisher thread'),
     ('batwing_driver', 'driver_node', '/batwing/motor_currents', 'serial reader thread'),
@@ -117,6 +117,7 @@ def test_refused_privileges_one_warning_and_the_node_publishes_on(run_node, rclp
 
 
 @pytest.mark.ros
+@pytest.mark.slow
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
 def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_node):
     from sensor_msgs.msg import JointState

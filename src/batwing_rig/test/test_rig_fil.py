@@ -23,6 +23,8 @@ import pytest
 from batwing_driver import protocol as p
 from batwing_rig import fil
 
+pytestmark = pytest.mark.slow     # the firmware image built and run in simavr
+
 FW = fil.firmware_dir()   # the installed firmware tree (share/batwing_driver/firmware)
 
 
