@@ -169,8 +169,8 @@ def main() -> None:
     spin.start()
     result: dict = {'benchmark': 'analysis_live', 'library_us_per_message': lib_us,
                     'ros_domain_id': int(e['ROS_DOMAIN_ID'])}
-    cmd = [str(EXE)] + (['--ros-args'] + [a for p in args.param for a in ('-p', p)]
-                        if args.param else [])
+    cmd = [str(EXE), '--ros-args', '-r', '__ns:=/batwing'] + [a for p in args.param
+                                                              for a in ('-p', p)]
     result['node_params'] = args.param
     proc = subprocess.Popen(cmd, env=e, stdout=subprocess.DEVNULL,
                             stderr=subprocess.STDOUT)

@@ -85,7 +85,8 @@ def driver(rate_hz: int, seconds: float) -> dict[str, float]:
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     exe = ROOT / 'install' / 'batwing_driver' / 'lib' / 'batwing_driver' / 'driver_node'
     with _rig(rate_hz) as rig:
-        proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'port:={rig.port}',
+        proc = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/batwing',
+                                 '-p', f'port:={rig.port}',
                                  '-p', f'sample_rate_hz:={rate_hz}'], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         ctx = rclpy.Context()

@@ -168,7 +168,8 @@ def driver(rate_hz: int, seconds: float, realtime_priority: int = 0) -> dict[str
     with RigProcess(['--rate', str(rate_hz), '--realtime'],
                     directory=tempfile.mkdtemp(prefix='bw-lat-')) as rig:
         t_boot = rig.state()['t_boot_monotonic']
-        proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'port:={rig.port}',
+        proc = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/batwing',
+                                 '-p', f'port:={rig.port}',
                                  '-p', f'sample_rate_hz:={rate_hz}',
                                  '-p', f'realtime_priority:={realtime_priority}'], env=env,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -83,7 +83,8 @@ def through_driver(rate_hz: int, seconds: float, depth: int = 0) -> dict[str, ob
     exe = ROOT / 'install' / 'batwing_driver' / 'lib' / 'batwing_driver' / 'driver_node'
     cutoff = min(20.0, 0.4 * rate_hz)
     with _rig(rate_hz) as rig:
-        proc = subprocess.Popen([str(exe), '--ros-args', '-p', f'port:={rig.port}',
+        proc = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/batwing',
+                                 '-p', f'port:={rig.port}',
                                  '-p', f'sample_rate_hz:={rate_hz}',
                                  '-p', f'lowpass_cutoff_hz:={cutoff}',
                                  '-p', f'samples_qos_depth:={depth}'],

@@ -31,7 +31,8 @@ def identification_record():
     from batwing_bringup.main_job import find_share
     from batwing_fit import record
     path = find_share('batwing_bringup') / 'config' / 'profiles' / 'identification.yaml'
-    p = yaml.safe_load(path.read_text())['flap_profile']['ros__parameters']
+    from batwing_common.params_file import node_parameters
+    p = node_parameters(yaml.safe_load(path.read_text()), 'flap_profile')
     cmds = [record.Command(t + 0.0, True, f, r)
             for t, f, r in zip(p['t_s'], p['frequency_hz'], p['ramp_s'])]
     cmds.append(record.Command(p['stop_after_s'], False, 0.0, p['stop_ramp_s']))

@@ -120,7 +120,7 @@ def main() -> int:
     baseline = publish(a.rate, a.seconds, env)['publisher']
 
     log = open('/tmp/bench_foxglove_node.log', 'w')
-    fox = subprocess.Popen([str(exe), '--ros-args', '-p', 'port:=0', '-p',
+    fox = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/batwing', '-p', 'port:=0', '-p',
                             'graph_scan_period_s:=0.2'], env=env, stdout=log,
                            stderr=subprocess.STDOUT)
     state: dict = {}

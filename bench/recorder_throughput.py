@@ -96,7 +96,7 @@ def run_recorder(rate: float, seconds: float, topic: str, tmp: Path, env: dict) 
     bag = tmp / f'bag_{int(rate)}'
     exe = (Path(os.environ['BATWING_ROOT']) / 'install/batwing_bringup/lib/batwing_bringup'
            / 'recorder_node')
-    rec = subprocess.Popen([str(exe), '--ros-args', '-p', f'output:={bag}',
+    rec = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/batwing', '-p', f'output:={bag}',
                             '-p', f'topics:=[{topic}]', '-p', 'graph_scan_period_s:=0.1'],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pub = subprocess.run([sys.executable, '-c', PUBLISHER, str(rate), str(seconds), topic],

@@ -211,7 +211,7 @@ def main() -> None:
     try:
         for rate in args.rates:
             key = f'{int(rate)}hz'
-            sim_cmd = [sim, '--ros-args', '-p', f'publish_rate_hz:={rate}']
+            sim_cmd = [sim, '--ros-args', '-r', '__ns:=/batwing', '-p', f'publish_rate_hz:={rate}']
             out[f'floor_{key}'] = fl = floor(rate, args.seconds)
             out[f'sim_{key}'] = _measure(sim_cmd, rate, args.seconds, args.warm, True,
                                          dict(os.environ, BATWING_GC='freeze'), True)

@@ -1,7 +1,9 @@
 """Helpers for tests that run batwing nodes as real processes over DDS.
 
 Every process started here gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and the test's own
-ROS_DOMAIN_ID, so concurrent graphs never see each other and nothing leaves the machine.
+ROS_DOMAIN_ID, so concurrent graphs never see each other and nothing leaves the machine, and
+every node the ``batwing`` namespace (``-r __ns:=/batwing``, as the launch file and batwing-run
+set it), so its relative topic names are the graph's full names (/batwing/motor_currents, ...).
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ import time
 from typing import Callable, Iterator, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the values of batwing_bringup.graph.NAMESPACE / NAMESPACE_ARGS, kept here so that this module
+#: imports without the workspace (tests/test_bringup_launch.py checks that they agree)
+NAMESPACE = '/batwing'
+NAMESPACE_ARGS = ('-r', f'__ns:={NAMESPACE}')
 INSTALL = ROOT / 'install'
 
 
@@ -92,10 +98,12 @@ class NodeProcess:
 
     def __init__(self, package: str, name: str, env: dict[str, str], log_dir: Path,
                  args: Sequence[str] = (), ros_args: Sequence[str] = (),
-                 params: dict[str, object] | None = None) -> None:
+                 params: dict[str, object] | None = None,
+                 namespace: str | None = NAMESPACE) -> None:
         self.name = name
         cmd = [str(executable(package, name)), *args]
-        rargs = list(ros_args)
+        rargs = ['-r', f'__ns:={namespace}'] if namespace else []
+        rargs += list(ros_args)
         for key, value in (params or {}).items():
             rargs += ['-p', f'{key}:={_param_text(value)}']
         if rargs:

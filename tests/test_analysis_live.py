@@ -32,7 +32,7 @@ NAN_AT = (300, 301, 1500)   # rig upstroke samples made NaN
 
 
 def _params_file(path):
-    lines = ['analysis_node:', '  ros__parameters:']
+    lines = ['/**/analysis_node:', '  ros__parameters:']   # any namespace (/batwing)
     lines += [f"    {k}: {v!r}".replace("'", '"') for k, v in PARAMS.items()]
     path.write_text('\n'.join(lines) + '\n')
     return path
@@ -110,7 +110,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
                 m = MotorCurrents()
                 ns = int(round(st['t'][i] * 1e9))
                 m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-                m.header.frame_id = s
+                m.source = s
                 m.seq = i
                 m.upstroke_raw_a = float(st['upstroke'][i])
                 m.downstroke_raw_a = float(st['downstroke'][i])
@@ -160,6 +160,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
             got = np.array([getattr(m, f'{motor}_filtered_a') for m in msgs])
             np.testing.assert_allclose(got, y[::10], rtol=0, atol=1e-12, equal_nan=True)
         assert all(m.filter_cutoff_hz == 20.0 and m.filter_order == 4 for m in msgs)
+        assert {(m.source, m.header.frame_id) for m in msgs} == {(s, '')}   # kept
     assert any(math.isnan(m.upstroke_filtered_a) for m in lowpass['rig'])  # sample 300
 
     # The bag, as a recorder would write it: inputs and the node's ReturnMap output.

@@ -112,7 +112,8 @@ def test_main_job_nodes_are_installed_with_their_params_files() -> None:
             find_params_file(spec.package, spec.name)
         assert path is not None and path.is_file(), f'no params file for {spec.name}'
         doc = yaml.safe_load(path.read_text())
-        assert 'ros__parameters' in doc[spec.name], path
+        from batwing_common.params_file import section_key
+        assert section_key(doc, spec.name) == f'/**/{spec.name}', path   # any namespace
 
 
 @pytest.mark.ros
@@ -162,3 +163,22 @@ def test_remote_driver_leaves_the_driver_out_and_the_profile_waits_for_it(tmp_pa
     local = _plan(parse_args(['--skip', 'driver_node', '--out', str(tmp_path), '--domain', '7']))
     assert 'wait_for_rig_link:=false' in next(
         c for c in local[1] if c.spec.name == 'flap_profile').cmd
+
+
+def test_launch_and_main_job_put_every_node_in_the_batwing_namespace(monkeypatch,
+                                                                   tmp_path) -> None:
+    """One namespace, from graph.NAMESPACE, for both (the nodes' topic names are relative):
+    the launch file's Node actions and batwing-run's command lines, viewer included."""
+    import batwing_testing
+    from batwing_bringup.graph import NAMESPACE, NAMESPACE_ARGS
+    from batwing_bringup.main_job import _plan, parse_args
+    assert (NAMESPACE, NAMESPACE_ARGS) == ('/batwing', ('-r', '__ns:=/batwing'))
+    assert (batwing_testing.NAMESPACE, batwing_testing.NAMESPACE_ARGS) == \
+        (NAMESPACE, NAMESPACE_ARGS)
+    nodes = _launch_nodes(monkeypatch, viewer='true', profile='true')
+    assert len(nodes) == 7 and {n['namespace'] for n in nodes} == {NAMESPACE}
+    _, children, _ = _plan(parse_args(['--viewer', '--out', str(tmp_path), '--domain', '7']))
+    assert len(children) == 7
+    for c in children:
+        i = c.cmd.index('--ros-args')
+        assert c.cmd[i + 1:i + 3] == list(NAMESPACE_ARGS), c.cmd

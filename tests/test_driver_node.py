@@ -142,7 +142,9 @@ def test_a_valid_command_flaps_and_the_stop_service_stops_at_once(soak):
     assert 0.0 < st.motor_duty <= 0.95
     with probe.lock:
         msg = probe.last_sample
-    assert msg.header.frame_id == 'rig' and msg.filter_order == 4
+    # the source in its field; frame_id empty: currents are not spatial (MotorCurrents.msg)
+    assert msg.source == msg.SOURCE_RIG == 'rig' and msg.header.frame_id == ''
+    assert msg.filter_order == 4
     assert 0.0 <= msg.flap_phase_rad < 2 * math.pi
     rig = _rig_control(st.port)
     reply = probe.stop()

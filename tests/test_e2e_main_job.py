@@ -47,7 +47,8 @@ def _param(package: str, node: str, name: str, default: float) -> float:
     path = find_params_file(package, node)
     if path is None:
         return default
-    params = (yaml.safe_load(path.read_text()) or {}).get(node, {}).get('ros__parameters', {})
+    from batwing_common.params_file import node_parameters
+    params = node_parameters(yaml.safe_load(path.read_text()) or {}, node)
     return float(params.get(name, default))
 
 

@@ -42,7 +42,8 @@ def run(tmp_path_factory):
     out = tmp_path_factory.mktemp('fitbag')
     doc = yaml.safe_load((find_share('batwing_bringup') / 'config' / 'main_job.yaml')
                          .read_text())
-    prof = doc['flap_profile']['ros__parameters']
+    from batwing_common.params_file import node_parameters
+    prof = node_parameters(doc, 'flap_profile')
     # a long first dwell: on a loaded host the recorder has been seen to catch the currents
     # only ~12 s after the first command
     prof.update(t_s=[2.0, 22.0], frequency_hz=[2.0, 2.5], ramp_s=[1.0, 0.5],

@@ -65,7 +65,7 @@ class Publisher:
         while not self._stop.is_set():
             seq = self.seq
             mc = self._MotorCurrents(seq=seq, device_time_s=seq / 200.0, **self.currents(seq))
-            mc.header.frame_id = 'rig'
+            mc.source = mc.SOURCE_RIG
             mc.header.stamp.sec, mc.header.stamp.nanosec = seq, 1000 * seq
             self._mc.publish(mc)
             js = self._JointState(name=['q1', 'q2', 'q3', 'q4'], position=self.joints(seq))
@@ -122,7 +122,7 @@ def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_
     assert len(got['/batwing/sim/joint_states']) == 51
     for msg in got['/batwing/motor_currents']:
         seq = msg['seq']
-        assert msg['header']['frame_id'] == 'rig'
+        assert msg['source'] == 'rig' and msg['header']['frame_id'] == ''
         assert msg['header']['stamp'] == {'sec': seq, 'nanosec': 1000 * seq}
         assert msg['device_time_s'] == pytest.approx(seq / 200.0, abs=0, rel=1e-15)
         for key, value in Publisher.currents(seq).items():

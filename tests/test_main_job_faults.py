@@ -261,7 +261,8 @@ def test_domain_option_moves_the_job_and_its_nodes(jobs, rig, node_env, domain_i
 def _fast_config(tmp_path: Path) -> Path:
     """config/main_job.yaml with short start-up waits (the profile's link wait, the job's)."""
     doc = yaml.safe_load((share('batwing_bringup') / 'config' / 'main_job.yaml').read_text())
-    doc['flap_profile']['ros__parameters']['wait_timeout_s'] = 3.0
+    from batwing_common.params_file import node_parameters
+    node_parameters(doc, 'flap_profile')['wait_timeout_s'] = 3.0
     doc['batwing_run']['ros__parameters']['link_timeout_s'] = 20.0
     path = tmp_path / 'main_job.yaml'
     path.write_text(yaml.safe_dump(doc))

@@ -17,7 +17,7 @@ import sys
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from batwing_testing import executable, stop_process, wait_until  # noqa: E402
+from batwing_testing import NAMESPACE_ARGS, executable, stop_process, wait_until  # noqa: E402
 
 _PR_CAPBSET_DROP = 24
 _CAP_IPC_LOCK, _CAP_SYS_NICE = 14, 23
@@ -55,7 +55,7 @@ def run_node(node_env, tmp_path):
     started = []
 
     def run(package: str, name: str, params: dict[str, str], unprivileged: bool):
-        cmd = [str(executable(package, name)), '--ros-args']
+        cmd = [str(executable(package, name)), '--ros-args', *NAMESPACE_ARGS]
         for k, v in params.items():
             cmd += ['-p', f'{k}:={v}']
         log = tmp_path / f'{name}.log'

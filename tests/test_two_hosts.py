@@ -22,7 +22,7 @@ import sys
 
 import pytest
 
-from batwing_testing import executable, ros_env, stop_process, wait_until
+from batwing_testing import NAMESPACE_ARGS, executable, ros_env, stop_process, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -100,10 +100,11 @@ def test_driver_on_the_rig_host_rest_on_the_workstation(hosts, domain_id, tmp_pa
     rx0 = hosts.counter(hosts.ws, hosts.ws_if, 'rx_bytes')
     bag = tmp_path / 'bag'
     driver = hosts.popen(hosts.rig, [str(executable('batwing_driver', 'driver_node')),
-                                     '--ros-args', '-p', f'sample_rate_hz:={RATE_HZ}'],
+                                     '--ros-args', *NAMESPACE_ARGS,
+                                     '-p', f'sample_rate_hz:={RATE_HZ}'],
                          env, tmp_path / 'driver.log')
     recorder = hosts.popen(hosts.ws, [str(executable('batwing_bringup', 'recorder_node')),
-                                      '--ros-args', '-p', f'output:={bag}',
+                                      '--ros-args', *NAMESPACE_ARGS, '-p', f'output:={bag}',
                                       '-p', 'metadata_nodes:=[""]'],
                            env, tmp_path / 'recorder.log')
     try:
@@ -152,7 +153,8 @@ def test_the_main_job_on_the_workstation_drives_the_rig_host(hosts, domain_id, t
     env = ros_env(domain_id, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
                               'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'})
     driver = hosts.popen(hosts.rig, [str(executable('batwing_driver', 'driver_node')),
-                                     '--ros-args', '-p', f'sample_rate_hz:={RATE_HZ}'],
+                                     '--ros-args', *NAMESPACE_ARGS,
+                                     '-p', f'sample_rate_hz:={RATE_HZ}'],
                          env, tmp_path / 'driver.log')
     try:
         job = subprocess.run(

@@ -1,7 +1,9 @@
 """Each node runs as its own installed process, is seen in the graph, and stops cleanly.
 
-The installed executables are started exactly as ``ros2 run <package> <executable>`` would
-start them (install/<package>/lib/<package>/<executable>).
+The installed executables are started exactly as ``ros2 run <package> <executable> --ros-args
+-r __ns:=/batwing`` would start them (install/<package>/lib/<package>/<executable>, in the
+namespace the launch file and batwing-run set): their relative names are the graph's full
+names, /diagnostics stays global, and a remap moves one topic.
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ import pytest
 
 from batwing_testing import wait_until
 
-# node name -> (package, executable, published (topic, type), subscribed (topic, type))
+# node name -> (package, executable, published (topic, type), subscribed (topic, type),
+#               services (name, type))
 NODES = {
     'sim_node': ('batwing_sim', 'sim_node', [
         ('/batwing/sim/joint_states', 'sensor_msgs/msg/JointState'),
@@ -21,19 +24,22 @@ NODES = {
         ('/batwing/sim/tip', 'geometry_msgs/msg/PointStamped'),
         ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
         ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
-    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')]),
+    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')], []),
     'driver_node': ('batwing_driver', 'driver_node', [
         ('/batwing/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
         ('/batwing/rig_status', 'batwing_msgs/msg/RigStatus'),
         ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
-    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')]),
+    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')], [
+        ('/batwing/stop', 'std_srvs/srv/Trigger'), ('/batwing/arm', 'std_srvs/srv/Trigger'),
+    ]),
     'analysis_node': ('batwing_analysis', 'analysis_node', [
         ('/batwing/analysis/return_map', 'batwing_msgs/msg/ReturnMap'),
     ], [
         ('/batwing/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
         ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
-    ]),
+    ], []),
 }
+NAMESPACE = '/batwing'
 
 # a parameter each node must refuse: (name, value as given on the command line)
 BAD_PARAMETERS = {
@@ -50,26 +56,29 @@ def _topics(pairs):
 @pytest.mark.parametrize('node_name', sorted(NODES))
 def test_node_is_seen_in_the_graph_and_exits_cleanly_on_sigint(node_name, start_node,
                                                                rclpy_node):
-    package, exe, published, subscribed = NODES[node_name]
+    package, exe, published, subscribed, services = NODES[node_name]
     proc = start_node(package, exe)
 
     def seen():
         assert proc.alive(), f'{exe} died:\n{proc.output()[-3000:]}'
-        return (node_name, '/') in rclpy_node.get_node_names_and_namespaces()
+        return (node_name, NAMESPACE) in rclpy_node.get_node_names_and_namespaces()
     wait_until(seen, 20.0, what=f'{node_name} in the graph')
+
+    def graph():
+        return (_topics(rclpy_node.get_publisher_names_and_types_by_node(node_name, NAMESPACE)),
+                _topics(rclpy_node.get_subscriber_names_and_types_by_node(node_name, NAMESPACE)),
+                _topics(rclpy_node.get_service_names_and_types_by_node(node_name, NAMESPACE)))
 
     def has_topics():
         assert proc.alive(), f'{exe} died:\n{proc.output()[-3000:]}'
-        pubs = _topics(rclpy_node.get_publisher_names_and_types_by_node(node_name, '/'))
-        subs = _topics(rclpy_node.get_subscriber_names_and_types_by_node(node_name, '/'))
-        return set(published) <= pubs and set(subscribed) <= subs
+        pubs, subs, srvs = graph()
+        return set(published) <= pubs and set(subscribed) <= subs and set(services) <= srvs
     try:
         wait_until(has_topics, 10.0, what=f'the topics of {node_name}')
     except TimeoutError:
-        pubs = rclpy_node.get_publisher_names_and_types_by_node(node_name, '/')
-        subs = rclpy_node.get_subscriber_names_and_types_by_node(node_name, '/')
-        pytest.fail(f'{node_name} publishes {pubs} and subscribes {subs}; expected at least '
-                    f'{published} and {subscribed}')
+        pubs, subs, srvs = graph()
+        pytest.fail(f'{node_name} publishes {pubs}, subscribes {subs} and serves {srvs}; '
+                    f'expected at least {published}, {subscribed} and {services}')
 
     t0 = time.monotonic()
     proc.send_signal(signal.SIGINT)
@@ -82,7 +91,7 @@ def test_node_is_seen_in_the_graph_and_exits_cleanly_on_sigint(node_name, start_
 @pytest.mark.parametrize('node_name,param,value', [
     (node, p, v) for node, cases in sorted(BAD_PARAMETERS.items()) for p, v in cases])
 def test_bad_parameter_is_refused_with_one_line(node_name, param, value, start_node):
-    package, exe, _, _ = NODES[node_name]
+    package, exe, *_ = NODES[node_name]
     proc = start_node(package, exe, ros_args=('-p', f'{param}:={value}'))
     code = proc.proc.wait(timeout=20)
     out = proc.output()
@@ -91,3 +100,22 @@ def test_bad_parameter_is_refused_with_one_line(node_name, param, value, start_n
     assert len(lines) == 1, f'expected one line naming {param!r}, got:\n{out[-2000:]}'
     assert value.lower() in lines[0].lower() and 'allowed' in lines[0], lines[0]
     assert 'Traceback' not in out, out[-2000:]
+
+
+def test_a_remap_moves_one_topic_of_analysis_node(start_node, rclpy_node) -> None:
+    """Topic names are not parameters: ``-r motor_currents:=...`` moves the rig input (the
+    old ``rig_topic``), the other names stay in the namespace."""
+    proc = start_node('batwing_analysis', 'analysis_node',
+                      ros_args=('-r', 'motor_currents:=/lab/rig_currents'))
+
+    def subscribed():
+        assert proc.alive(), f'analysis_node died:\n{proc.output()[-3000:]}'
+        if ('analysis_node', NAMESPACE) not in rclpy_node.get_node_names_and_namespaces():
+            return set()
+        return {name for name, _ in rclpy_node.get_subscriber_names_and_types_by_node(
+            'analysis_node', NAMESPACE)}
+    wait_until(lambda: {'/lab/rig_currents', '/batwing/sim/motor_currents'} <= subscribed(),
+               20.0, what='analysis_node subscribed to the remapped topic')
+    assert '/batwing/motor_currents' not in subscribed()
+    proc.wait_for_output(r'analysing /lab/rig_currents \(rig\) and '
+                         r'/batwing/sim/motor_currents \(twin\)', 10.0)

@@ -34,7 +34,7 @@ def main() -> int:
     from std_srvs.srv import Trigger
 
     rclpy.init()
-    node = rclpy.create_node('two_host_probe')
+    node = rclpy.create_node('two_host_probe', namespace='/batwing')   # as the graph's nodes
     lock = threading.Lock()
     seqs: list[int] = []
     counting = threading.Event()
@@ -52,12 +52,12 @@ def main() -> int:
 
     # samples drained from DDS by a thread of their own, as the recorder does
     drain = DrainedSubscriptions(node.context, 'two_host_probe_samples', on_sample).start()
-    drain.add('rig', MotorCurrents, '/batwing/motor_currents',
+    drain.add('rig', MotorCurrents, node.resolve_topic_name('motor_currents'),
               QoSProfile(history=SAMPLES.history, depth=10 * SAMPLES.depth,
                          reliability=SAMPLES.reliability, durability=SAMPLES.durability))
-    node.create_subscription(RigStatus, '/batwing/rig_status', on_status, STATUS)
-    pub = node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
-    stop = node.create_client(Trigger, '/batwing/stop')
+    node.create_subscription(RigStatus, 'rig_status', on_status, STATUS)
+    pub = node.create_publisher(FlapCommand, 'flap_command', COMMANDS)
+    stop = node.create_client(Trigger, 'stop')
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     spinner = threading.Thread(target=ex.spin, daemon=True)

@@ -54,6 +54,7 @@ class CurrentSeries:
     filter_cutoff_hz: float
     filter_order: int
     phase: NDArray[np.float64] | None = None     # flap_phase_rad [rad], NaN where unknown
+    source: str = ''                             # MotorCurrents.source: "rig" or "twin"
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -286,6 +287,13 @@ def _stamp(st: Any) -> float:
     return st.sec + st.nanosec * 1e-9
 
 
+def message_source(msg: Any) -> str:
+    """The source ("rig" or "twin") of a MotorCurrents message: its ``source`` field, or, in a
+    bag recorded before that field existed (read with the bag's own definition, which lacks
+    it), the ``header.frame_id`` that then carried the source."""
+    return str(getattr(msg, 'source', '') or msg.header.frame_id)
+
+
 def _currents(topic: str, msgs: list[Any]) -> CurrentSeries:
     n = len(msgs)
     cols = np.empty((6, n))
@@ -301,7 +309,8 @@ def _currents(topic: str, msgs: list[Any]) -> CurrentSeries:
         seq[i] = m.seq
     last = msgs[-1]
     return CurrentSeries(topic, cols[0], seq, cols[1], cols[2], cols[3], cols[4],
-                         float(last.filter_cutoff_hz), int(last.filter_order), cols[5])
+                         float(last.filter_cutoff_hz), int(last.filter_order), cols[5],
+                         message_source(last))
 
 
 def require_topics(data: BagData, topics: Iterable[str]) -> None:
@@ -311,5 +320,5 @@ def require_topics(data: BagData, topics: Iterable[str]) -> None:
         raise MissingTopicError(str(data.path), missing, sorted(data.topics))
 
 
-__all__ = ['BagData', 'BagError', 'CurrentSeries', 'PublishedPeak', 'read_bag',
-           'require_topics', 'typestore']
+__all__ = ['BagData', 'BagError', 'CurrentSeries', 'PublishedPeak', 'message_source',
+           'read_bag', 'require_topics', 'typestore']

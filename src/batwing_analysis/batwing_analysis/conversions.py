@@ -50,6 +50,7 @@ def lowpass_message(src: MotorCurrents, up_f: float, down_f: float, cutoff_hz: f
     """The input sample with the analysis filter's output in the *_filtered_a fields."""
     out = MotorCurrents()
     out.header = src.header
+    out.source = src.source
     out.seq = src.seq
     out.device_time_s = src.device_time_s
     out.upstroke_raw_a = src.upstroke_raw_a

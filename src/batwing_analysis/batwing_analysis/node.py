@@ -33,6 +33,13 @@ from batwing_analysis.pipeline import MOTORS, AnalysisConfig, SignalAnalysis, So
 from batwing_analysis.return_map import CycleComparator
 
 SOURCES = ('rig', 'twin')
+#: Topics, relative to the node's namespace (``batwing``: the launch file, batwing-run); another
+#: input or output is a remap (``-r motor_currents:=/elsewhere``), not a parameter.
+INPUT_TOPICS = {'rig': 'motor_currents', 'twin': 'sim/motor_currents'}
+JOINT_STATES_TOPIC = 'sim/joint_states'     # read only when joint_signals is not empty
+LOWPASS_TOPICS = {s: f'analysis/lowpass/{s}' for s in SOURCES}   # inputs, analysis low-pass
+RETURN_MAP_TOPIC = 'analysis/return_map'    # a ReturnMap each time a signal has a new peak
+COMPARISON_TOPIC = 'analysis/comparison'    # a CycleComparison per twin cycle
 #: SAMPLES with a deeper local history: 2 s at 1 kHz rides out a stalled worker thread
 #: (history depth is local to the subscriber and does not affect QoS compatibility).
 INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES.reliability,
@@ -41,21 +48,9 @@ INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES
 RESULTS_QOS = QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
                          durability=STATUS.durability)
 SPECS = (
-    ParamSpec('rig_topic', '/batwing/motor_currents', 'rig MotorCurrents input topic'),
-    ParamSpec('twin_topic', '/batwing/sim/motor_currents', 'twin MotorCurrents input topic'),
-    ParamSpec('joint_states_topic', '/batwing/sim/joint_states',
-              'twin JointState topic (used only when joint_signals is not empty)'),
     ParamSpec('joint_signals', '',
               'comma-separated joint names of the twin analysed as signals "twin/<joint>" '
               '(Poincare section of the twin); empty: none'),
-    ParamSpec('lowpass_rig_topic', '/batwing/analysis/lowpass/rig',
-              'output: rig currents with the analysis low-pass in *_filtered_a'),
-    ParamSpec('lowpass_twin_topic', '/batwing/analysis/lowpass/twin',
-              'output: twin currents with the analysis low-pass in *_filtered_a'),
-    ParamSpec('return_map_topic', '/batwing/analysis/return_map',
-              'output: ReturnMap each time a signal has a new peak'),
-    ParamSpec('comparison_topic', '/batwing/analysis/comparison',
-              'output: CycleComparison per twin cycle'),
     ParamSpec('sample_rate_hz', 500.0, 'nominal sample rate of the inputs [Hz]', 1.0, 100000.0),
     ParamSpec('cutoff_hz', 20.0, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist', 0.001,
               50000.0),
@@ -140,18 +135,18 @@ class AnalysisNode(Node):
         self.comparisons_published = 0
         self._drained = _DrainedByWorker()
         self._subs = {
-            s: self.create_subscription(MotorCurrents, p[f'{s}_topic'], _never_called,
+            s: self.create_subscription(MotorCurrents, INPUT_TOPICS[s], _never_called,
                                         INTAKE_QOS, callback_group=self._drained)
             for s in SOURCES}
         self._joint_sub = None
         if joints:
             self._joint_sub = self.create_subscription(
-                JointState, p['joint_states_topic'], _never_called, INTAKE_QOS,
+                JointState, JOINT_STATES_TOPIC, _never_called, INTAKE_QOS,
                 callback_group=self._drained)
-        self._pub_lowpass = {s: self.create_publisher(MotorCurrents, p[f'lowpass_{s}_topic'],
+        self._pub_lowpass = {s: self.create_publisher(MotorCurrents, LOWPASS_TOPICS[s],
                                                       SAMPLES) for s in SOURCES}
-        self._pub_map = self.create_publisher(ReturnMap, p['return_map_topic'], RESULTS_QOS)
-        self._pub_cmp = self.create_publisher(CycleComparison, p['comparison_topic'],
+        self._pub_map = self.create_publisher(ReturnMap, RETURN_MAP_TOPIC, RESULTS_QOS)
+        self._pub_cmp = self.create_publisher(CycleComparison, COMPARISON_TOPIC,
                                               RESULTS_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
@@ -161,8 +156,9 @@ class AnalysisNode(Node):
                                         daemon=True)
         self._worker.start()
         self.get_logger().info(
-            f"analysing {p['rig_topic']} (rig) and {p['twin_topic']} (twin)"
-            + (f", joints {joints} of {p['joint_states_topic']}" if joints else '')
+            f"analysing {self._subs['rig'].topic_name} (rig) and "
+            f"{self._subs['twin'].topic_name} (twin)"
+            + (f", joints {joints} of {self._joint_sub.topic_name}" if joints else '')
             + f"; low-pass order {p['filter_order']} at {p['cutoff_hz']} Hz "
             f"(group delay {any_sig.design.group_delay_s * 1e3:.1f} ms), "
             f"peak prominence {p['current_prominence_a']} A over {p['peak_window_s']} s")

@@ -28,6 +28,7 @@ from batwing_analysis.pipeline import MOTORS, AnalysisConfig, NewPoints, SignalA
     SourceAnalysis
 from batwing_analysis.return_map import CycleComparator, CycleFigures
 from batwing_analysis.strokes import KINDS
+from batwing_common.params_file import node_parameters
 EXIT_BAD_INPUT = 1
 
 
@@ -294,8 +295,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         joints_text = ''
         if params:
             raw = yaml.safe_load(Path(params).read_text()) or {}
-            joints_text = str(raw.get('analysis_node', {}).get('ros__parameters', {})
-                              .get('joint_signals', ''))
+            joints_text = str(node_parameters(raw, 'analysis_node').get('joint_signals', ''))
         if args.joints is not None:
             joints_text = args.joints
         overrides = {k: v for k, v in (('sample_rate_hz', args.sample_rate_hz),

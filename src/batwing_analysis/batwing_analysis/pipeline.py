@@ -67,11 +67,14 @@ class AnalysisConfig:
     @classmethod
     def from_params_file(cls, path: str | Path,
                          node_name: str = 'analysis_node') -> AnalysisConfig:
-        """Read a ROS params file (``node: ros__parameters: {...}``)."""
+        """Read a ROS params file (``/**/node: ros__parameters: {...}``, or any key form of
+        batwing_common.params_file; else the file's ``/**`` section)."""
         import yaml
+
+        from batwing_common.params_file import node_parameters
         data = yaml.safe_load(Path(path).read_text()) or {}
-        section = data.get(node_name) or data.get('/**') or {}
-        return cls.from_mapping(section.get('ros__parameters', {}))
+        params = node_parameters(data, node_name) or node_parameters(data, '**')
+        return cls.from_mapping(params)
 
     def prominence_for(self, unit: str) -> float:
         return self.angle_prominence_rad if unit == 'rad' else self.current_prominence_a

@@ -34,15 +34,16 @@ def settling_currents(duration_s: float, sample_rate_hz: float = 500.0,
 
 
 def motor_currents_msg(store: Any, t_s: float, seq: int, up: float, down: float,
-                       frame_id: str) -> Any:
-    """A rosbags MotorCurrents message object."""
+                       source: str) -> Any:
+    """A rosbags MotorCurrents message object from ``source`` ("rig" or "twin")."""
     types = store.types
     ns = int(round(t_s * 1e9))
     stamp = types['builtin_interfaces/msg/Time'](sec=ns // 1_000_000_000,
                                                  nanosec=ns % 1_000_000_000)
-    header = types['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
+    header = types['std_msgs/msg/Header'](stamp=stamp, frame_id='')
     return types['batwing_msgs/msg/MotorCurrents'](
-        header=header, seq=seq, device_time_s=t_s, upstroke_raw_a=up, downstroke_raw_a=down,
+        header=header, source=source, seq=seq, device_time_s=t_s, upstroke_raw_a=up,
+        downstroke_raw_a=down,
         upstroke_filtered_a=float('nan'), downstroke_filtered_a=float('nan'),
         filter_cutoff_hz=0.0, filter_order=0, motor_duty=0.5, flap_phase_rad=float('nan'))
 

@@ -1,15 +1,8 @@
 # analysis_node parameters (ROS params-file format). batwing-analyze reads the same file, so
 # the offline analysis of a bag uses the settings the node ran with.
-analysis_node:
+/**/analysis_node:
   ros__parameters:
-    rig_topic: /batwing/motor_currents
-    twin_topic: /batwing/sim/motor_currents
-    joint_states_topic: /batwing/sim/joint_states
     joint_signals: ''            # e.g. 'q2' (names from the twin's URDF): Poincare section
-    lowpass_rig_topic: /batwing/analysis/lowpass/rig
-    lowpass_twin_topic: /batwing/analysis/lowpass/twin
-    return_map_topic: /batwing/analysis/return_map
-    comparison_topic: /batwing/analysis/comparison
     sample_rate_hz: 500.0        # [Hz], the driver's and the twin's default rate
     cutoff_hz: 20.0              # [Hz], -3 dB, must be below sample_rate_hz / 2
     filter_order: 4

@@ -25,7 +25,7 @@ def test_currents_arrays_and_lowpass_message():
     for i in range(3):
         m = MotorCurrents()
         m.header.stamp = time_msg(10.0 + i * 0.002)
-        m.header.frame_id = 'rig'
+        m.source = m.SOURCE_RIG
         m.seq = 4294967294 + i if i < 2 else 0
         m.upstroke_raw_a = 0.1 * i
         m.downstroke_raw_a = -0.1 * i
@@ -36,7 +36,7 @@ def test_currents_arrays_and_lowpass_message():
     np.testing.assert_allclose(a['upstroke'], [0.0, 0.1, 0.2])
     np.testing.assert_array_equal(a['seq'], [4294967294, 4294967295, 0])
     out = lowpass_message(msgs[1], 0.05, -0.05, 20.0, 4)
-    assert out.header.frame_id == 'rig' and out.seq == msgs[1].seq
+    assert out.source == 'rig' and out.header.frame_id == '' and out.seq == msgs[1].seq
     assert out.upstroke_raw_a == 0.1 and out.upstroke_filtered_a == 0.05
     assert out.filter_cutoff_hz == 20.0 and out.filter_order == 4
     assert math.isnan(out.flap_phase_rad)

@@ -22,11 +22,21 @@ from typing import Any, Sequence
 import yaml
 
 from batwing_common import lifeline
+from batwing_common.params_file import node_parameters, section_key
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
 LINK_UP = 2
 DIAG_ERROR = 2      # diagnostic_msgs/DiagnosticStatus.ERROR
+
+#: The namespace of every batwing node, set here once for both the launch file and batwing-run
+#: (``-r __ns:=/batwing``, NAMESPACE_ARGS). The nodes name their topics and services
+#: relatively (``motor_currents``, ``sim/joint_states``, ``stop``), so the full names are
+#: /batwing/motor_currents, /batwing/sim/joint_states, /batwing/stop, ...; /diagnostics, /tf,
+#: /tf_static, /clock (absolute in the nodes), /rosout and /parameter_events stay global.
+#: Another name for one topic is a remap (``-r motor_currents:=/elsewhere``), not a parameter.
+NAMESPACE = '/batwing'
+NAMESPACE_ARGS = ('-r', f'__ns:={NAMESPACE}')
 
 # Node names of a batwing graph (the job's, the launch file's, the player's): another graph on
 # the job's domain is one where any of these already runs.
@@ -96,10 +106,8 @@ def find_params_file(package: str, node: str) -> Path | None:
             doc = yaml.safe_load(path.read_text()) or {}
         except (OSError, yaml.YAMLError):
             continue
-        if isinstance(doc, dict) and (node in doc or f'/{node}' in doc):
-            section = doc.get(node, doc.get(f'/{node}'))
-            if isinstance(section, dict) and 'ros__parameters' in section:
-                return path
+        if isinstance(doc, dict) and section_key(doc, node) is not None:
+            return path
     return None
 
 
@@ -167,7 +175,7 @@ def viewer_url() -> str:
     path = find_params_file('batwing_bringup', 'foxglove_node')
     if path is not None:
         try:
-            p = (yaml.safe_load(path.read_text()) or {})['foxglove_node']['ros__parameters']
+            p = node_parameters(yaml.safe_load(path.read_text()) or {}, 'foxglove_node')
             host, port = str(p.get('host', host)), int(p.get('port', port))
         except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError):
             pass
@@ -356,7 +364,7 @@ def topic_rates(bag: Path) -> dict[str, tuple[int, float | None]]:
             for name, (t0, t1, n) in spans.items()}
 
 
-def rig_samples_recorded(bag: Path, topic: str = '/batwing/motor_currents') -> int:
+def rig_samples_recorded(bag: Path, topic: str = f'{NAMESPACE}/motor_currents') -> int:
     """How many rig samples the closed bag holds (0 without a readable metadata.yaml)."""
     try:
         meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']

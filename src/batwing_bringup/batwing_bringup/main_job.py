@@ -37,7 +37,8 @@ import time
 from typing import Any, Sequence
 
 from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tests, tools)
-    EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, REALTIME_GRAPH_PRIORITY,
+    EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, NAMESPACE, NAMESPACE_ARGS,
+    REALTIME_GRAPH_PRIORITY,
     REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
     bag_summary, default_domain_id, find_executable, find_params_file, find_share,
     format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,
@@ -61,7 +62,7 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             params = cfg.config_file
         else:
             params = find_params_file(spec.package, spec.name)
-        cmd = [str(exe), '--ros-args']
+        cmd = [str(exe), '--ros-args', *NAMESPACE_ARGS]
         if params is not None:
             cmd += ['--params-file', str(params)]
         if spec.executable == 'recorder_node':
@@ -110,7 +111,7 @@ class Progress:
         rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
         from batwing_msgs.msg import FlapCommand, RigStatus
         from diagnostic_msgs.msg import DiagnosticArray
-        self.node = Node('batwing_run')
+        self.node = Node('batwing_run', namespace=NAMESPACE)
         self.expected = list(expected_nodes)
         self.rig: Any = None
         self.link_up_seen = False
@@ -119,8 +120,8 @@ class Progress:
         self.recorder: dict[str, str] = {}
         self.recorder_level: int | None = None
         self.recorder_message = ''
-        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status, STATUS)
-        self.node.create_subscription(FlapCommand, '/batwing/flap_command', self._on_command,
+        self.node.create_subscription(RigStatus, 'rig_status', self._on_status, STATUS)
+        self.node.create_subscription(FlapCommand, 'flap_command', self._on_command,
                                       COMMANDS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         from rclpy.executors import SingleThreadedExecutor

@@ -145,8 +145,9 @@ def _ros_args_from_cli(argv: Sequence[str]) -> list[str]:
 def main(args: list[str] | None = None) -> int:
     import sys
     argv = list(sys.argv if args is None else args)
-    if len(argv) > 1 and '--ros-args' not in argv:
-        argv = argv[:1] + _ros_args_from_cli(argv[1:])
+    cut = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    if cut > 1:     # ``BAG --rate R ...`` before any ``--ros-args -r __ns:=...`` of its own
+        argv = argv[:1] + _ros_args_from_cli(argv[1:cut]) + argv[cut + 1:]
     return run_node(PlayerNode, argv)
 
 

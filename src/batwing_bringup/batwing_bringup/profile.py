@@ -130,7 +130,8 @@ def profile_file_length_s(path: Path) -> float:
     """Length of a profile file's flap_profile section (its last step or stop plus ramp)."""
     import yaml
     doc = yaml.safe_load(path.read_text()) or {}
-    p = (doc.get('flap_profile') or {}).get('ros__parameters') or {}
+    from batwing_common.params_file import node_parameters
+    p = node_parameters(doc, 'flap_profile')
     prof = FlapProfile.from_lists(p.get('t_s', []), p.get('frequency_hz', []),
                                   p.get('ramp_s', []), float(p.get('stop_after_s', 0.0)),
                                   float(p.get('stop_ramp_s', 1.0)))

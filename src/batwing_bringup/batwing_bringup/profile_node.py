@@ -57,14 +57,14 @@ class FlapProfileNode(Node):
 
         from batwing_common.qos import COMMANDS
         self._cls = FlapCommand
-        self._pub = self.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        self._pub = self.create_publisher(FlapCommand, 'flap_command', COMMANDS)
         self._link_up = not p['wait_for_rig_link']
         self._gate = LatchGate()
         from batwing_msgs.msg import RigStatus
 
         from batwing_common.qos import STATUS
         self._status_sub = self.create_subscription(
-            RigStatus, '/batwing/rig_status', self._on_status, STATUS)
+            RigStatus, 'rig_status', self._on_status, STATUS)
         self._p = p
         self._created = time.monotonic()
         self._t0: float | None = None
@@ -77,7 +77,7 @@ class FlapProfileNode(Node):
         now = time.monotonic()
         if self._t0 is None:
             listening = {i.node_name for i in
-                         self.get_subscriptions_info_by_topic('/batwing/flap_command')}
+                         self.get_subscriptions_info_by_topic(self._pub.topic_name)}
             missing = [n for n in self._p['wait_for_nodes'] if n and n not in listening]
             waited = now - self._created
             if (missing or not self._link_up) and waited < self._p['wait_timeout_s']:

@@ -74,8 +74,9 @@ SPECS = (
               min=0.05, max=60.0),
     ParamSpec('queue_depth', 2000, 'subscription history depth (messages buffered in DDS)',
               min=1, max=100000),
-    ParamSpec('metadata_nodes', ['/driver_node', '/sim_node', '/analysis_node'],
-              'nodes whose parameters go into the custom_data ([""] = none)'),
+    ParamSpec('metadata_nodes', ['driver_node', 'sim_node', 'analysis_node'],
+              'nodes whose parameters go into the custom_data, relative names in the '
+              'recorder\'s namespace ([""] = none)'),
     ParamSpec('metadata_files', [''], 'YAML files whose text goes into the custom_data'),
     ParamSpec('status_period_s', 1.0, 'period of the /diagnostics status [s]',
               min=0.1, max=60.0),
@@ -150,7 +151,7 @@ class RecorderNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from batwing_common.qos import STATUS
         self._firmware_seen = False
-        self._rig_sub = self.create_subscription(RigStatus, '/batwing/rig_status',
+        self._rig_sub = self.create_subscription(RigStatus, 'rig_status',
                                                  self._on_rig_status, STATUS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._scan()

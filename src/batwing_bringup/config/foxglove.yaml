@@ -1,6 +1,6 @@
 # foxglove_node parameters: ros2 run batwing_bringup foxglove_node --ros-args --params-file
 #   $(ros2 pkg prefix batwing_bringup)/share/batwing_bringup/config/foxglove.yaml
-foxglove_node:
+/**/foxglove_node:
   ros__parameters:
     host: 127.0.0.1              # bind address; 0.0.0.0 serves every interface (lab network)
     port: 8765                   # Foxglove's default; 0 = any free port (logged)

@@ -1,7 +1,7 @@
 # The main job's flap-command profile (ROS params-file format): batwing-run starts flap_profile
 # with this file, and launch/batwing.launch.py does the same. A ramp through three flapping
 # frequencies (gearbox output shaft): low, middle (the paper's 2.5 Hz, omega = 5 pi rad/s), high.
-flap_profile:
+/**/flap_profile:
   ros__parameters:
     t_s: [0.0, 5.0, 10.0]            # [s] from the profile start (once driver and twin listen)
     frequency_hz: [1.5, 2.5, 3.5]    # [Hz]

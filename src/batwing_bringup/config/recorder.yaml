@@ -1,5 +1,5 @@
 # recorder_node parameters (ROS params-file format); batwing-run sets output and metadata_files.
-recorder_node:
+/**/recorder_node:
   ros__parameters:
     storage: mcap                    # mcap | sqlite3
     compression: zstd                # MCAP chunk compression: none | zstd | lz4
@@ -12,5 +12,5 @@ recorder_node:
     reorder_window_s: 0.1            # [s] files in receive-time order: messages wait this long
     graph_scan_period_s: 0.5         # [s]
     queue_depth: 2000
-    metadata_nodes: ['/driver_node', '/sim_node', '/analysis_node', '/flap_profile']
+    metadata_nodes: [driver_node, sim_node, analysis_node, flap_profile]   # in the recorder's namespace
     status_period_s: 1.0             # [s]

@@ -13,6 +13,8 @@ foxglove_node and wing_tf_node (watch it live in Foxglove); ``realtime_priority:
 ``chrt -f 5 ros2 launch ...`` (the nodes inherit it). The offline report is then
 ``batwing-analyze <bag>``.
 
+Every node runs in the ``batwing`` namespace (``namespace=``, graph.NAMESPACE, the one batwing-run
+sets): the nodes' relative topic names become /batwing/motor_currents, /batwing/sim/..., ...
 The nodes keep the names their executables give them (no ``name=``): launch_ros turns ``name=``
 into a ``__node:=`` remap, which renames every node of the process, and recorder_node has two
 (its drain node would appear as a second /recorder_node).
@@ -25,7 +27,8 @@ from launch_ros.actions import Node
 
 
 def _nodes(context, *args, **kwargs):
-    from batwing_bringup.graph import JobConfig, find_params_file, realtime_priority_of
+    from batwing_bringup.graph import (JobConfig, NAMESPACE, find_params_file,
+                                       realtime_priority_of)
 
     job = JobConfig.load(None)
     if LaunchConfiguration('viewer').perform(context).lower() in ('true', '1', 'yes'):
@@ -65,7 +68,8 @@ def _nodes(context, *args, **kwargs):
                 extra['output'] = bag
             params.append(extra)
         actions.append(Node(package=spec.package, executable=spec.executable,
-                            parameters=params, output='screen', emulate_tty=True))
+                            namespace=NAMESPACE, parameters=params, output='screen',
+                            emulate_tty=True))
     return actions
 
 

@@ -18,7 +18,8 @@ def test_the_identification_profile_is_installed_and_a_staircase_in_the_twins_ba
     path, env = main_job.job_options(_args('--profile', 'identification'))
     assert path is not None and path.name == 'identification.yaml' and env == ''
     import yaml
-    p = yaml.safe_load(path.read_text())['flap_profile']['ros__parameters']
+    from batwing_common.params_file import node_parameters
+    p = node_parameters(yaml.safe_load(path.read_text()), 'flap_profile')
     prof = FlapProfile.from_lists(p['t_s'], p['frequency_hz'], p['ramp_s'],
                                   p['stop_after_s'], p['stop_ramp_s'])
     f = [s.frequency_hz for s in prof.steps]

@@ -45,7 +45,6 @@ PARAMS = (
     ParamSpec('samples_qos_depth', 0, 'history depth of /batwing/motor_currents (0: the shared '
               'batwing_common.qos.SAMPLES depth; about rate x 0.5 s rides out subscriber stalls '
               'at high rates)', min=0, max=100000),
-    ParamSpec('frame_id', 'rig', 'header.frame_id of MotorCurrents (the source, "rig")'),
     ParamSpec('rig_backend', 'python', 'hardware-free rig used when port is empty: "python" '
               '(the firmware emulation) or "simavr" (the real firmware image in simavr on the '
               'same plant: batwing-fake-rig --firmware-in-the-loop)',
@@ -75,7 +74,6 @@ class DriverConfig:
     realtime_priority: int
     samples_qos_depth: int
     status_rate_hz: float
-    frame_id: str
     fake_rig_args: tuple[str, ...]
     rig_backend: str = 'python'
     command_rate_hz: float = 50.0
@@ -109,6 +107,6 @@ class DriverConfig:
             realtime_priority=int(v['realtime_priority']),  # type: ignore[call-overload]
             samples_qos_depth=int(v['samples_qos_depth']),  # type: ignore[call-overload]
             status_rate_hz=float(v['status_rate_hz']),  # type: ignore[arg-type]
-            frame_id=str(v['frame_id']), fake_rig_args=rig_args,
+            fake_rig_args=rig_args,
             rig_backend=str(v['rig_backend']),
             command_rate_hz=float(v['command_rate_hz']))  # type: ignore[arg-type]

@@ -36,7 +36,6 @@ def rig_status(stats: LinkStats, now_s: float, port: str, hardware_free: bool,
     """RigStatus from the link counters and the driver's own command state."""
     msg = RigStatus()
     msg.header.stamp = stamp(now_s)
-    msg.header.frame_id = 'rig'
     msg.link_state = int(stats.state)
     msg.port = port
     msg.hardware_free = hardware_free

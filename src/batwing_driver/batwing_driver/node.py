@@ -1,7 +1,9 @@
 """driver_node: the rig's serial link on the ROS graph.
 
 Wires :class:`batwing_driver.link.SerialLink` (its own reader thread) and
-:class:`batwing_driver.supervisor.MotorSupervisor` (the motor safety, ROS-free) to the topics:
+:class:`batwing_driver.supervisor.MotorSupervisor` (the motor safety, ROS-free) to the topics
+(relative names; the full names below are those in the ``batwing`` namespace that the launch
+file and batwing-run set: by hand ``driver_node --ros-args -r __ns:=/batwing``):
 
 - publishes ``/batwing/motor_currents`` (batwing_msgs/MotorCurrents, one per device sample,
   from the reader thread: calibrated currents, the Butterworth low-pass designed by
@@ -74,9 +76,8 @@ class DriverNode(Node):
                              reliability=SAMPLES.reliability, durability=SAMPLES.durability)
         # Publishers first: subscribers discover them while the rig starts, so that they
         # get the first samples.
-        self.pub_currents = self.create_publisher(MotorCurrents, '/batwing/motor_currents',
-                                                  qos)
-        self.pub_status = self.create_publisher(RigStatus, '/batwing/rig_status', STATUS)
+        self.pub_currents = self.create_publisher(MotorCurrents, 'motor_currents', qos)
+        self.pub_status = self.create_publisher(RigStatus, 'rig_status', STATUS)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         port = cfg.port
         if not port:
@@ -94,11 +95,11 @@ class DriverNode(Node):
                                    self.link.next_cmd_seq, self._link_view, self._log,
                                    min_interval_s=1.0 / cfg.command_rate_hz)
         self.sub_command = self.create_subscription(
-            FlapCommand, '/batwing/flap_command', self._on_command,
+            FlapCommand, 'flap_command', self._on_command,
             QoSProfile(history=COMMANDS.history, depth=_COMMAND_DEPTH,
                        reliability=COMMANDS.reliability, durability=COMMANDS.durability))
-        self.create_service(Trigger, '/batwing/stop', self._on_stop)
-        self.create_service(Trigger, '/batwing/arm', self._on_arm)
+        self.create_service(Trigger, 'stop', self._on_stop)
+        self.create_service(Trigger, 'arm', self._on_arm)
         self.create_timer(1.0 / cfg.status_rate_hz, self._on_status_timer)
         self.create_timer(1.0 / cfg.command_rate_hz,
                           lambda: self.sup.flush(time.monotonic()))
@@ -169,7 +170,7 @@ class DriverNode(Node):
         lowpass = self._filter.step  # type: ignore[union-attr]
         off, gain = cfg.current_offset_counts, cfg.current_a_per_count
         msg = self._MotorCurrents()
-        msg.header.frame_id = cfg.frame_id
+        msg.source = msg.SOURCE_RIG   # frame_id stays empty: not spatial
         msg.filter_cutoff_hz = float(self._filter_cutoff)
         msg.filter_order = cfg.lowpass_order
         publish = self.pub_currents.publish

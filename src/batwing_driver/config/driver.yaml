@@ -1,6 +1,6 @@
 # driver_node parameters (ROS 2 params file): ros2 run batwing_driver driver_node --ros-args
 #   --params-file $(ros2 pkg prefix batwing_driver)/share/batwing_driver/config/driver.yaml
-driver_node:
+/**/driver_node:
   ros__parameters:
     port: ""                     # rig device, e.g. /dev/serial/by-id/usb-Arduino...; "" = hardware-free rig
     baud: 500000                 # PROTOCOL.md default (exact on the Uno's 16 MHz)
@@ -18,6 +18,5 @@ driver_node:
     samples_qos_depth: 0         # history of /batwing/motor_currents (0: batwing_common SAMPLES)
     status_rate_hz: 10.0         # /batwing/rig_status rate [Hz]
     command_rate_hz: 50.0        # flap commands forwarded at most this often; faster: coalesced
-    frame_id: rig
     rig_backend: python          # hardware-free rig: python (emulation) | simavr (real firmware)
     fake_rig_args: ""            # extra arguments of batwing-fake-rig when port is ""

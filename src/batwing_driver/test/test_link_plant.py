@@ -243,7 +243,8 @@ def test_the_wing_uses_the_twin_nodes_damping_and_the_twins_motor():
     except Exception:   # noqa: BLE001 - no ament index: the source tree
         share = Path(__file__).resolve().parents[2] / 'batwing_sim'
     sim = yaml.safe_load((share / 'config' / 'sim.yaml').read_text())
-    damping = sim['sim_node']['ros__parameters']['joint_damping_n_m_s']
+    from batwing_common.params_file import node_parameters
+    damping = node_parameters(sim, 'sim_node')['joint_damping_n_m_s']
     plant = RigPlant()
     assert plant.config.joint_damping_n_m_s == damping
     assert plant.wing_params.c_v_n_m_s == damping

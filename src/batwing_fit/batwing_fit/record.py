@@ -84,8 +84,7 @@ def read_rig_bag(path: str | Path) -> RigRecord:
         missing = [t for t in (CURRENTS_TOPIC, COMMAND_TOPIC) if t not in topics]
         if missing:
             raise MissingTopicError(str(bag), missing, sorted(topics))
-        store = bagio.typestore()
-        bagio._register_bag_definitions(store, reader.connections)
+        store = bagio.typestore(reader.connections)   # the bag's own definitions first
         conns = [c for c in reader.connections if c.topic in rows]
         read = 0
         try:

@@ -8,9 +8,17 @@
 #
 # header.stamp: time of the sample. Rig: the device clock (microseconds since its reset) mapped to
 #   ROS time by an offset and drift estimate (driver_node); twin: the simulated time on the ROS clock.
-# header.frame_id: "rig" or "twin" (the source; not a spatial frame).
+# header.frame_id: empty. Currents are not spatial data, so no TF frame applies (REP-103/105
+#   frames name coordinate systems; the source of a sample is the field below, not a frame).
+#   Bags recorded before `source` existed carried the source in frame_id; readers fall back to it.
+# source: who produced the sample, "rig" (measured by driver_node) or "twin" (predicted by
+#   sim_node); analysis_node's low-passed copies (/batwing/analysis/lowpass/*) keep their input's.
+
+string SOURCE_RIG="rig"
+string SOURCE_TWIN="twin"
 
 std_msgs/Header header
+string source                  # SOURCE_RIG or SOURCE_TWIN
 
 uint32 seq                     # sample sequence number from the source (device or twin); wraps at 2^32
 float64 device_time_s          # source clock at the sample [s] (device micros / 1e6, or twin time)

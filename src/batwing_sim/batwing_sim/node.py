@@ -4,8 +4,10 @@ A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` i
 clock's jump callback, which fires at every /clock update, or for ``close()``; otherwise it
 sleeps plainly on the same system time; either way never unboundedly) wakes at every
 sample time t_k = t_0 + k / ``publish_rate_hz``, advances the twin to exactly t_k (RK4 at its
-own ``dt_s``) and publishes the sample, stamped t_k, on /batwing/sim/{joint_states,
-aero_wrench, tip, motor_currents, wing_state}. A late wake-up publishes the due samples at once
+own ``dt_s``) and publishes the sample, stamped t_k, on sim/{joint_states,
+aero_wrench, tip, motor_currents, wing_state} (relative names: /batwing/sim/... in the
+``batwing`` namespace that the launch file and batwing-run set; by hand
+``sim_node --ros-args -r __ns:=/batwing``). A late wake-up publishes the due samples at once
 (no gaps; more than ``max_lag_s`` behind, it skips ahead and counts it; falling behind raises
 /diagnostics WARN, then ERROR: :class:`batwing_sim.monitor.LagMonitor`). A sample that has left
 the model (:func:`batwing_sim.monitor.divergence`) is not published: ERROR, the twin restarts
@@ -77,23 +79,23 @@ class SimNode(Node):
         self.twin = Twin(params, dt_s=p['dt_s'], t0_s=0.0,
                          max_frequency_hz=p['max_frequency_hz'])
         self._frame = p['frame_id']
-        self.pub_joints = self.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
-        self.pub_wrench = self.create_publisher(WrenchStamped, '/batwing/sim/aero_wrench',
-                                                SAMPLES)
-        self.pub_tip = self.create_publisher(PointStamped, '/batwing/sim/tip', SAMPLES)
-        self.pub_currents = self.create_publisher(MotorCurrents, '/batwing/sim/motor_currents',
-                                                  SAMPLES)
-        self.pub_state = (self.create_publisher(WingState, '/batwing/sim/wing_state', SAMPLES)
+        self.pub_joints = self.create_publisher(JointState, 'sim/joint_states', SAMPLES)
+        self.pub_wrench = self.create_publisher(WrenchStamped, 'sim/aero_wrench', SAMPLES)
+        self.pub_tip = self.create_publisher(PointStamped, 'sim/tip', SAMPLES)
+        self.pub_currents = self.create_publisher(MotorCurrents, 'sim/motor_currents', SAMPLES)
+        self.pub_state = (self.create_publisher(WingState, 'sim/wing_state', SAMPLES)
                           if p['publish_wing_state'] else None)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(FlapCommand, p['command_topic'], self._on_command, COMMANDS)
+        self.create_subscription(FlapCommand, 'flap_command', self._on_command, COMMANDS)
         self.follower = PhaseFollower(p['phase_follow_tau_s'], p['rig_phase_offset_rad'])
         self._rig = None      # the rig's samples, drained by a thread (not the executor)
         self._rig_seen = 0
         if p['follow_rig_phase']:
             self._rig = DrainedSubscriptions(self.context, '_sim_rig_phase', self._on_rig,
                                              idle_sleep_s=0.005)
-            self._rig.add('rig', MotorCurrents, '/batwing/motor_currents', SAMPLES)
+            # the drain's own node: the name resolved here, in this node's namespace and remaps
+            self._rig.add('rig', MotorCurrents, self.resolve_topic_name('motor_currents'),
+                          SAMPLES)
             self._rig.start()
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         self.published = self.commands = self.rejected = self.resets = 0

@@ -26,7 +26,6 @@ SPECS = (
     ParamSpec('max_frequency_hz', 10.0, 'flap commands above this are refused [Hz]', 0.1,
               100.0),
     ParamSpec('frame_id', 'batwing_base', 'frame of the wrench, tip and wing state'),
-    ParamSpec('command_topic', '/batwing/flap_command', 'FlapCommand input'),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics [s]', 0.05, 60.0),
     ParamSpec('publish_wing_state', True, 'also publish /batwing/sim/wing_state'),
     ParamSpec('max_lag_s', 0.5, 'further behind than this, skip ahead instead of catching up '

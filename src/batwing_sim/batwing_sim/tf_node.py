@@ -79,10 +79,9 @@ class WingTfNode(Node):
         self._static = self.create_publisher(TFMessage, '/tf_static', TF_STATIC_QOS)
         self._static.publish(_transforms(joint_frames(self._tree, fixed=True),
                                          self.get_clock().now().to_msg()))
-        self.create_subscription(JointState, '/batwing/sim/joint_states', self._on_joints,
-                                 SAMPLES)
+        sub = self.create_subscription(JointState, 'sim/joint_states', self._on_joints, SAMPLES)
         self.get_logger().info(f'/tf of {self._tree.name} ({len(self._moving)} joints) from '
-                               f'/batwing/sim/joint_states, {path}')
+                               f'{sub.topic_name}, {path}')
 
     def _on_joints(self, msg: JointState) -> None:
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec

@@ -2,7 +2,9 @@
 
     ros2 launch batwing_sim twin_rviz.launch.py rviz:=true
 
-robot_state_publisher turns /batwing/sim/joint_states into TF for the URDF in
+sim_node runs in the ``batwing`` namespace (as under batwing_bringup's launch file and
+batwing-run): its relative topics are /batwing/sim/...; robot_state_publisher, in the global
+namespace, is remapped onto /batwing/sim/joint_states and turns it into TF for the URDF in
 share/batwing_sim/urdf/batwing_wing.urdf (fixed frame: batwing_base).
 """
 
@@ -22,7 +24,7 @@ def generate_launch_description():
         urdf = fh.read()
     return LaunchDescription([
         DeclareLaunchArgument('rviz', default_value='false'),
-        Node(package='batwing_sim', executable='sim_node', name='sim_node',
+        Node(package='batwing_sim', executable='sim_node', name='sim_node', namespace='batwing',
              parameters=[os.path.join(share, 'config', 'sim.yaml')]),
         Node(package='robot_state_publisher', executable='robot_state_publisher',
              parameters=[{'robot_description': urdf}],

@@ -53,6 +53,9 @@ def graph(domain_id):
     rclpy.try_shutdown(context=ctx)
 
 
+NS = '/batwing'     # the namespace the launch file and batwing-run set (topics relative)
+
+
 def _probe(ctx, add, name='sim_probe'):
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -83,10 +86,13 @@ def test_topics_rate_names_and_flap_commands(graph):
     from batwing_sim.node import SimNode
     ctx, add = graph
     probe, got = _probe(ctx, add)
-    add(SimNode(context=ctx, parameter_overrides=[Parameter('publish_rate_hz', value=200.0)]))
+    add(SimNode(context=ctx, namespace=NS,
+                parameter_overrides=[Parameter('publish_rate_hz', value=200.0)]))
     _wait(lambda: len(got['js']) > 40 and len(got['mc']) > 40, 20.0, 'joint states')
     js = got['js'][-1]
     assert list(js.name) == list(JOINT_NAMES) and len(js.effort) == 4
+    mc = got['mc'][-1]   # the source in its field, no frame: currents are not spatial
+    assert (mc.source, mc.header.frame_id, js.header.frame_id) == ('twin', '', 'batwing_base')
     stamps = [_t(m.header.stamp) for m in got['js'][-30:]]
     periods = [b - a for a, b in zip(stamps, stamps[1:])]
     assert all(abs(d - 0.005) < 1e-6 for d in periods), periods
@@ -124,7 +130,7 @@ def test_paced_by_sim_time(graph):
     ctx, add = graph
     probe, got = _probe(ctx, add, 'sim_probe_clock')
     clock_pub = probe.create_publisher(Clock, '/clock', 10)
-    sim = add(SimNode(context=ctx, parameter_overrides=[
+    sim = add(SimNode(context=ctx, namespace=NS, parameter_overrides=[
         Parameter('publish_rate_hz', value=100.0), Parameter('use_sim_time', value=True)]))
     assert isinstance(sim, Node)
     _wait(lambda: clock_pub.get_subscription_count() > 0, 10.0, '/clock subscriber')
@@ -169,7 +175,7 @@ def test_the_step_cannot_change_at_run_time(graph):
 
     from batwing_sim.node import SimNode
     ctx, add = graph
-    sim = add(SimNode(context=ctx))
+    sim = add(SimNode(context=ctx, namespace=NS))
     for name, value in (('dt_s', 0.05), ('max_frequency_hz', 50.0)):
         result = sim.set_parameters([Parameter(name, value=value)])[0]
         assert not result.successful, name

@@ -9,7 +9,7 @@
 #   at driver_node's max_duty 0.95 (6 V supply with sag) and the crank no longer holds the
 #   twin's cosine shoulder path (batwing-fit drops saturated samples).
 #   the 2 s before the first step and after the stop: motors-off samples, the sensor zero.
-flap_profile:
+/**/flap_profile:
   ros__parameters:
     t_s: [2.0, 18.0, 27.0, 36.0, 45.0]               # [s]: 16 s from rest, then 9 s dwells
     frequency_hz: [1.75, 2.0, 2.25, 2.5, 2.75]       # [Hz]
