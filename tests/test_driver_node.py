@@ -422,7 +422,7 @@ def test_use_sim_time_is_refused_at_run_time_and_the_status_keeps_coming(command
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     probe, proc, _, _, _ = commands
-    client = probe.node.create_client(SetParameters, '/driver_node/set_parameters')
+    client = probe.node.create_client(SetParameters, '/batwing/driver_node/set_parameters')
     assert client.wait_for_service(timeout_sec=10.0)
     req = SetParameters.Request(parameters=[Parameter(
         name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,

@@ -36,7 +36,8 @@ def _use_sim_time(probe, node: str) -> bool | None:
     from rcl_interfaces.srv import GetParameters
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    client = probe.create_client(GetParameters, f'/{node}/get_parameters')
+    # in the namespace start_node gives every node
+    client = probe.create_client(GetParameters, f'/batwing/{node}/get_parameters')
     try:
         if not client.wait_for_service(timeout_sec=0.5):
             return None

@@ -1,6 +1,7 @@
 # State of the rig link and the firmware, published by driver_node on /batwing/rig_status (1-10 Hz).
 #
 # Units: SI (Hz, seconds, duty as a fraction in [-1, 1]). Counters are totals since driver start.
+# header.frame_id: empty (the link's state is not spatial; the topic says whose rig it is).
 
 std_msgs/Header header
 
