@@ -229,7 +229,7 @@ def test_one_node_per_name(graph, rclpy_node) -> None:
     # the recorder process has two nodes (the second drains the subscriptions)
     wait_until(lambda: len(recorder_nodes()) >= 2, 20, what='both nodes of the recorder')
     names = Counter(recorder_nodes())
-    assert names['/recorder_node'] == 1, names
+    assert names['/batwing/recorder_node'] == 1, names   # start_node's namespace
     assert all(n == 1 for n in names.values()), f'nodes sharing a name: {names}'
 
 

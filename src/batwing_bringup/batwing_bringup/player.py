@@ -3,7 +3,9 @@
 :func:`bag_topics` lists a bag's topics (type, offered QoS); :func:`iter_playback` yields the
 selected messages from ``start_offset_s`` on, in receive-time order, with the wall-clock delay at
 which each is due: ``(t - t_first) / rate`` after the start of playback. player_node publishes
-them; tests check the schedule without any ROS runtime.
+them; tests check the schedule without any ROS runtime. A topic whose batwing_msgs type has
+changed since the bag was recorded (e.g. MotorCurrents before ``source``) is rewritten in the
+installed definition (:mod:`batwing_bringup.migrate`), so that live subscribers decode it.
 """
 
 from __future__ import annotations
@@ -68,9 +70,19 @@ def select_topics(available: dict[str, BagTopic], wanted: Sequence[str]) -> list
     return list(wanted)
 
 
+def migrated_topics(bag: str | Path) -> list[str]:
+    """The topics of ``bag`` whose messages :func:`iter_playback` rewrites (old definitions)."""
+    from rosbags.rosbag2 import Reader
+
+    from batwing_bringup.migrate import bag_migrators
+    with Reader(Path(bag)) as reader:
+        return sorted(bag_migrators(reader.connections))
+
+
 def iter_playback(bag: str | Path, topics: Sequence[str] = (), rate: float = 1.0,
-                  start_offset_s: float = 0.0) -> Iterator[Due]:
-    """The selected messages of ``bag`` from ``start_offset_s`` with their due delays."""
+                  start_offset_s: float = 0.0, migrate: bool = True) -> Iterator[Due]:
+    """The selected messages of ``bag`` from ``start_offset_s`` with their due delays
+    (``migrate``: those of an older batwing definition in the installed one)."""
     if not rate > 0.0:
         raise PlaybackError(f'rate must be > 0, got {rate!r}')
     if start_offset_s < 0.0:
@@ -81,11 +93,19 @@ def iter_playback(bag: str | Path, topics: Sequence[str] = (), rate: float = 1.0
     with Reader(Path(bag)) as reader:
         start_ns = reader.start_time + int(start_offset_s * 1e9)
         conns = [c for c in reader.connections if c.topic in names]
+        if migrate:
+            from batwing_bringup.migrate import bag_migrators
+            fix = bag_migrators(conns)
+        else:
+            fix = {}
         first: int | None = None
         for conn, t_ns, raw in reader.messages(connections=conns, start=start_ns):
             if first is None:
                 first = t_ns
-            yield Due((t_ns - first) / 1e9 / rate, t_ns, conn.topic, bytes(raw))
+            data = bytes(raw)
+            if conn.topic in fix:
+                data = fix[conn.topic](data)
+            yield Due((t_ns - first) / 1e9 / rate, t_ns, conn.topic, data)
 
 
 def summary(bag: str | Path) -> dict[str, Any]:

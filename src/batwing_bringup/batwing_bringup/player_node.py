@@ -4,7 +4,9 @@ Parameters: ``bag`` (directory), ``rate`` (time factor), ``start_offset_s``, ``t
 selection; all if empty), ``clock`` (publish rosgraph_msgs/Clock on /clock with the bag's time,
 so nodes run with ``use_sim_time:=true`` follow the recording), ``clock_rate_hz``,
 ``start_delay_s`` (let subscribers connect first), ``loop``. Messages are published serialized,
-as recorded (no deserialisation), from a dedicated thread that sleeps until each one is due;
+as recorded (no deserialisation; only a topic whose batwing_msgs type changed since the bag was
+recorded is rewritten in the installed definition: batwing_bringup.migrate), from a dedicated
+thread that sleeps until each one is due;
 the node exits 0 when the bag has been played (unless ``loop``).
 
 Also runnable without ROS arguments: ``player_node BAG [--rate R] [--start S] [--clock]
@@ -21,7 +23,8 @@ from typing import Any, Sequence
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from batwing_bringup.player import (PlaybackError, bag_topics, iter_playback, select_topics)
+from batwing_bringup.player import (PlaybackError, bag_topics, iter_playback, migrated_topics,
+                                     select_topics)
 from batwing_bringup.recorder_node import message_class
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
@@ -80,6 +83,10 @@ class PlayerNode(Node):
         self._thread = threading.Thread(target=self._play, name='player', daemon=True)
         self._thread.start()
         self.get_logger().info(f'playing {p["bag"]}: {len(names)} topics at rate {p["rate"]}')
+        migrated = [t for t in migrated_topics(p['bag']) if t in self._pubs]
+        if migrated:
+            self.get_logger().info(f'recorded with older definitions, rewritten in the installed '
+                                   f'ones: {migrated}')
 
     def _publish_clock(self, t_ns: int) -> None:
         msg = self._clock_cls()
