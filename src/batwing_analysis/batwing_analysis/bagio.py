@@ -19,6 +19,8 @@ from numpy.typing import NDArray
 from batwing_analysis.errors import BagError, BagNotFoundError, MissingTopicError, \
     TruncatedBagError, WrongTypeError
 
+# The full names as bags record them: the nodes' relative names (motor_currents, sim/...) in the
+# batwing namespace that the launch file and batwing-run set (batwing_bringup.graph.NAMESPACE).
 CURRENT_TOPICS = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
 LOWPASS_TOPICS = {'rig': '/batwing/analysis/lowpass/rig',
                   'twin': '/batwing/analysis/lowpass/twin'}

@@ -17,10 +17,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from batwing_analysis.bagio import CURRENT_TOPICS, FLAP_COMMAND_TOPIC
 from batwing_analysis.errors import BagError, MissingTopicError, TruncatedBagError
 
-CURRENTS_TOPIC = '/batwing/motor_currents'
-COMMAND_TOPIC = '/batwing/flap_command'
+CURRENTS_TOPIC = CURRENT_TOPICS['rig']
+COMMAND_TOPIC = FLAP_COMMAND_TOPIC
 STATUS_TOPIC = '/batwing/rig_status'
 
 
