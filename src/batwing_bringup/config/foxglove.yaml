@@ -1,5 +1,6 @@
-# foxglove_node parameters: ros2 run batwing_bringup foxglove_node --ros-args --params-file
-#   $(ros2 pkg prefix batwing_bringup)/share/batwing_bringup/config/foxglove.yaml
+# foxglove_node parameters: ros2 run batwing_bringup foxglove_node --ros-args -r __ns:=/batwing
+#   --params-file $(ros2 pkg prefix batwing_bringup)/share/batwing_bringup/config/foxglove.yaml
+# (/**/<node>: the section applies in any namespace; batwing_common.params_file)
 /**/foxglove_node:
   ros__parameters:
     host: 127.0.0.1              # bind address; 0.0.0.0 serves every interface (lab network)

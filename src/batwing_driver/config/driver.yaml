@@ -1,5 +1,7 @@
 # driver_node parameters (ROS 2 params file): ros2 run batwing_driver driver_node --ros-args
+#   -r __ns:=/batwing
 #   --params-file $(ros2 pkg prefix batwing_driver)/share/batwing_driver/config/driver.yaml
+# (/**/<node>: the section applies in any namespace; batwing_common.params_file)
 /**/driver_node:
   ros__parameters:
     port: ""                     # rig device, e.g. /dev/serial/by-id/usb-Arduino...; "" = hardware-free rig

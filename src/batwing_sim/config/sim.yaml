@@ -1,5 +1,7 @@
 # sim_node parameters (ROS 2 params file):
-#   ros2 run batwing_sim sim_node --ros-args --params-file share/batwing_sim/config/sim.yaml
+#   ros2 run batwing_sim sim_node --ros-args -r __ns:=/batwing \
+#       --params-file share/batwing_sim/config/sim.yaml
+# (/**/<node>: the section applies in any namespace; batwing_common.params_file)
 /**/sim_node:
   ros__parameters:
     publish_rate_hz: 500.0        # [Hz] every /batwing/sim topic; = driver_node sample_rate_hz
