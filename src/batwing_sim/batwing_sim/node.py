@@ -4,10 +4,9 @@ A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` i
 clock's jump callback, which fires at every /clock update, or for ``close()``; otherwise it
 sleeps plainly on the same system time; either way never unboundedly) wakes at every
 sample time t_k = t_0 + k / ``publish_rate_hz``, advances the twin to exactly t_k (RK4 at its
-own ``dt_s``) and publishes the sample, stamped t_k, on sim/{joint_states,
-aero_wrench, tip, motor_currents, wing_state} (relative names: /batwing/sim/... in the
-``batwing`` namespace that the launch file and batwing-run set; by hand
-``sim_node --ros-args -r __ns:=/batwing``). A late wake-up publishes the due samples at once
+own ``dt_s``) and publishes the sample, stamped t_k, on sim/{joint_states, aero_wrench, tip,
+motor_currents, wing_state} (relative: /batwing/sim/... under ``-r __ns:=/batwing``, which the
+launch file and batwing-run set). A late wake-up publishes the due samples at once
 (no gaps; more than ``max_lag_s`` behind, it skips ahead and counts it; falling behind raises
 /diagnostics WARN, then ERROR: :class:`batwing_sim.monitor.LagMonitor`). A sample that has left
 the model (:func:`batwing_sim.monitor.divergence`) is not published: ERROR, the twin restarts
@@ -93,9 +92,8 @@ class SimNode(Node):
         if p['follow_rig_phase']:
             self._rig = DrainedSubscriptions(self.context, '_sim_rig_phase', self._on_rig,
                                              idle_sleep_s=0.005)
-            # the drain's own node: the name resolved here, in this node's namespace and remaps
             self._rig.add('rig', MotorCurrents, self.resolve_topic_name('motor_currents'),
-                          SAMPLES)
+                          SAMPLES)    # resolved here: this node's namespace and remaps
             self._rig.start()
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         self.published = self.commands = self.rejected = self.resets = 0

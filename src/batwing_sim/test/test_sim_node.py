@@ -180,3 +180,32 @@ def test_the_step_cannot_change_at_run_time(graph):
         result = sim.set_parameters([Parameter(name, value=value)])[0]
         assert not result.successful, name
     assert sim.get_parameter('dt_s').value == 0.0025
+
+
+def test_the_rig_samples_come_from_the_namespaces_motor_currents(graph):
+    """The phase follower's drained subscription (a node of its own) takes the rig's samples
+    from motor_currents resolved in sim_node's namespace and remaps: /batwing/motor_currents
+    in the graph, another name under ``-r motor_currents:=...``."""
+    from rclpy.node import Node
+
+    from batwing_common.qos import SAMPLES
+    from batwing_msgs.msg import MotorCurrents
+    from batwing_sim.node import SimNode
+    ctx, add = graph
+    probe = add(Node('sim_rig_probe', context=ctx))
+    sim = add(SimNode(context=ctx, namespace=NS))
+    moved = add(SimNode(context=ctx, namespace='/other',
+                        cli_args=['--ros-args', '-r', 'motor_currents:=/lab/rig']))
+    pubs = {'/batwing/motor_currents': probe.create_publisher(
+        MotorCurrents, '/batwing/motor_currents', SAMPLES),
+        '/lab/rig': probe.create_publisher(MotorCurrents, '/lab/rig', SAMPLES)}
+    _wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 10.0,
+          'the drained subscriptions matched')
+    msg = MotorCurrents(source=MotorCurrents.SOURCE_RIG)
+    for _ in range(20):
+        pubs['/batwing/motor_currents'].publish(msg)
+    _wait(lambda: sim._rig_seen >= 20, 10.0, 'the rig samples drained')
+    assert moved._rig_seen == 0
+    pubs['/lab/rig'].publish(msg)
+    _wait(lambda: moved._rig_seen == 1, 10.0, 'the remapped rig sample drained')
+    assert sim._rig_seen == 20
