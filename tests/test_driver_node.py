@@ -159,7 +159,9 @@ def test_a_valid_command_flaps_and_the_stop_service_stops_at_once(soak):
     assert 0.0 < st.motor_duty <= 0.95
     with probe.lock:
         msg = probe.last_sample
-    assert msg.header.frame_id == 'rig' and msg.filter_order == 4
+    # the source in its field; frame_id empty: currents are not spatial (MotorCurrents.msg)
+    assert msg.source == msg.SOURCE_RIG == 'rig' and msg.header.frame_id == ''
+    assert msg.filter_order == 4
     assert 0.0 <= msg.flap_phase_rad < 2 * math.pi
     rig = _rig_control(st.port)
     reply = probe.stop()
@@ -442,7 +444,7 @@ def test_use_sim_time_is_refused_at_run_time_and_the_status_keeps_coming(command
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     probe, proc, _, _, _ = commands
-    client = probe.node.create_client(SetParameters, '/driver_node/set_parameters')
+    client = probe.node.create_client(SetParameters, '/batwing/driver_node/set_parameters')
     assert client.wait_for_service(timeout_sec=10.0)
     req = SetParameters.Request(parameters=[Parameter(
         name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,

@@ -12,13 +12,14 @@ import pytest
 import yaml
 
 from batwing_common import limits
+from batwing_common.params_file import node_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'src'
 
 
 def _params(rel: str, node: str) -> dict:
-    return yaml.safe_load((SRC / rel).read_text())[node]['ros__parameters']
+    return node_parameters(yaml.safe_load((SRC / rel).read_text()), node)
 
 
 def test_the_config_files_repeat_the_device_facts() -> None:

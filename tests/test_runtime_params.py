@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from batwing_common import limits
-from batwing_testing import GraphProbe, wait_until
+from batwing_testing import NAMESPACE, GraphProbe, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -48,7 +48,7 @@ class Probe(GraphProbe):
         """SetParameters on ``node``: the results, one per value."""
         from rcl_interfaces.srv import SetParameters
         from rclpy.parameter import Parameter
-        client = self._client(SetParameters, f'/{node}/set_parameters')
+        client = self._client(SetParameters, f'{NAMESPACE}/{node}/set_parameters')
         req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
                                                 for k, v in values.items()])
         future = client.call_async(req)
@@ -58,14 +58,14 @@ class Probe(GraphProbe):
     def get(self, node: str, name: str) -> object:
         from rcl_interfaces.srv import GetParameters
         from rclpy.parameter import parameter_value_to_python
-        client = self._client(GetParameters, f'/{node}/get_parameters')
+        client = self._client(GetParameters, f'{NAMESPACE}/{node}/get_parameters')
         future = client.call_async(GetParameters.Request(names=[name]))
         wait_until(future.done, 10.0, what=f'{node} get_parameters reply')
         return parameter_value_to_python(future.result().values[0])
 
     def describe(self, node: str, name: str):
         from rcl_interfaces.srv import DescribeParameters
-        client = self._client(DescribeParameters, f'/{node}/describe_parameters')
+        client = self._client(DescribeParameters, f'{NAMESPACE}/{node}/describe_parameters')
         future = client.call_async(DescribeParameters.Request(names=[name]))
         wait_until(future.done, 10.0, what=f'{node} describe_parameters reply')
         return future.result().descriptors[0]

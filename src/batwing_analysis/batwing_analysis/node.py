@@ -39,6 +39,13 @@ from batwing_analysis.pipeline import (MOTORS, AnalysisConfig, SignalAnalysis, S
 from batwing_analysis.return_map import CycleComparator
 
 SOURCES = ('rig', 'twin')
+#: Topics, relative to the node's namespace (``batwing``: the launch file, batwing-run); another
+#: input or output is a remap (``-r motor_currents:=/elsewhere``), not a parameter.
+INPUT_TOPICS = {'rig': 'motor_currents', 'twin': 'sim/motor_currents'}
+JOINT_STATES_TOPIC = 'sim/joint_states'     # read only when joint_signals is not empty
+LOWPASS_TOPICS = {s: f'analysis/lowpass/{s}' for s in SOURCES}   # inputs, analysis low-pass
+RETURN_MAP_TOPIC = 'analysis/return_map'    # a ReturnMap each time a signal has a new peak
+COMPARISON_TOPIC = 'analysis/comparison'    # a CycleComparison per twin cycle
 #: SAMPLES with a deeper local history: 2 s at 1 kHz rides out a stalled worker thread
 #: (history depth is local to the subscriber and does not affect QoS compatibility).
 INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES.reliability,
@@ -48,21 +55,9 @@ RESULTS_QOS = QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.r
                          durability=STATUS.durability)
 _D = AnalysisConfig()     # the defaults of the analysis settings (one home: pipeline.py)
 SPECS = (
-    ParamSpec('rig_topic', '/batwing/motor_currents', 'rig MotorCurrents input topic'),
-    ParamSpec('twin_topic', '/batwing/sim/motor_currents', 'twin MotorCurrents input topic'),
-    ParamSpec('joint_states_topic', '/batwing/sim/joint_states',
-              'twin JointState topic (used only when joint_signals is not empty)'),
     ParamSpec('joint_signals', '',
               'comma-separated joint names of the twin analysed as signals "twin/<joint>" '
               '(Poincare section of the twin); empty: none'),
-    ParamSpec('lowpass_rig_topic', '/batwing/analysis/lowpass/rig',
-              'output: rig currents with the analysis low-pass in *_filtered_a'),
-    ParamSpec('lowpass_twin_topic', '/batwing/analysis/lowpass/twin',
-              'output: twin currents with the analysis low-pass in *_filtered_a'),
-    ParamSpec('return_map_topic', '/batwing/analysis/return_map',
-              'output: ReturnMap each time a signal has a new peak'),
-    ParamSpec('comparison_topic', '/batwing/analysis/comparison',
-              'output: CycleComparison per twin cycle'),
     ParamSpec('sample_rate_hz', _D.sample_rate_hz, 'nominal sample rate of the inputs [Hz]',
               *map(float, limits.SAMPLE_RATE_RANGE_HZ)),
     ParamSpec('cutoff_hz', _D.cutoff_hz, 'analysis low-pass -3 dB cutoff [Hz], below Nyquist',
@@ -135,20 +130,22 @@ class AnalysisNode(Node):
             self, on_pass=self._intake, period_s=p['intake_period_s'],
             on_error=self._on_intake_error)
         for s in SOURCES:
-            self._drain.add(s, MotorCurrents, p[f'{s}_topic'], INTAKE_QOS, raw=False)
+            self._drain.add(s, MotorCurrents, INPUT_TOPICS[s], INTAKE_QOS, raw=False)
         if joints:
-            self._drain.add(JOINTS, JointState, p['joint_states_topic'], INTAKE_QOS, raw=False)
-        self._pub_lowpass = {s: self.create_publisher(MotorCurrents, p[f'lowpass_{s}_topic'],
+            self._drain.add(JOINTS, JointState, JOINT_STATES_TOPIC, INTAKE_QOS, raw=False)
+        self._pub_lowpass = {s: self.create_publisher(MotorCurrents, LOWPASS_TOPICS[s],
                                                       SAMPLES) for s in SOURCES}
-        self._pub_map = self.create_publisher(ReturnMap, p['return_map_topic'], RESULTS_QOS)
-        self._pub_cmp = self.create_publisher(CycleComparison, p['comparison_topic'],
+        self._pub_map = self.create_publisher(ReturnMap, RETURN_MAP_TOPIC, RESULTS_QOS)
+        self._pub_cmp = self.create_publisher(CycleComparison, COMPARISON_TOPIC,
                                               RESULTS_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._drain.start()
         self.get_logger().info(
-            f"analysing {p['rig_topic']} (rig) and {p['twin_topic']} (twin)"
-            + (f", joints {joints} of {p['joint_states_topic']}" if joints else '')
+            f"analysing {self.resolve_topic_name(INPUT_TOPICS['rig'])} (rig) and "
+            f"{self.resolve_topic_name(INPUT_TOPICS['twin'])} (twin)"
+            + (f", joints {joints} of {self.resolve_topic_name(JOINT_STATES_TOPIC)}"
+               if joints else '')
             + f"; low-pass order {p['filter_order']} at {p['cutoff_hz']} Hz "
             f"(group delay {any_sig.design.group_delay_s * 1e3:.1f} ms), "
             f"peak prominence {p['current_prominence_a']} A over {p['peak_window_s']} s")

@@ -35,6 +35,21 @@ def test_retune_of_a_settled_filter_continues_exactly_at_its_level():
     assert f.design is new
 
 
+@pytest.mark.parametrize('chunk', [1, 7, 39, 40, 400])
+def test_a_retuned_filter_is_the_new_design_in_chunks_of_any_length(chunk):
+    """Short chunks are stepped section by section in Python, long ones by sosfilt: after a
+    retune both must run the new design (a short-chunk path left on the old sections once
+    gave 0.5003 for 0.5 through the live node)."""
+    old, new = design_lowpass(20.0, FS, 4), design_lowpass(2.0, FS, 4)
+    f = StreamingLowPass(old)
+    f.process(np.full(300, 0.5))
+    f.retune(new)
+    rest = 0.5 + np.sin(np.linspace(0.0, 9.0, 400))
+    fresh = StreamingLowPass(new).process(np.concatenate(([0.5], rest)))[1:]
+    got = np.concatenate([f.process(rest[i:i + chunk]) for i in range(0, rest.size, chunk)])
+    np.testing.assert_allclose(got, fresh, rtol=0, atol=1e-12)
+
+
 def test_retune_mid_signal_leaves_no_step_where_a_reset_would():
     old, new = design_lowpass(20.0, FS, 4), design_lowpass(8.0, FS, 4)
     _, x = _humps(2000)

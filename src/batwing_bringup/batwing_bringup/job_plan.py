@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Sequence
 
 from batwing_bringup.graph import (
-    REALTIME_GRAPH_PRIORITY, REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError,
-    default_domain_id, find_executable, find_params_file, find_share, make_run_dir,
+    NAMESPACE_ARGS, REALTIME_GRAPH_PRIORITY, REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig,
+    JobError, default_domain_id, find_executable, find_params_file, find_share, make_run_dir,
     parse_domain_id, realtime_priority_of)
 
 
@@ -45,7 +45,7 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             params = cfg.config_file
         else:
             params = find_params_file(spec.package, spec.name)
-        cmd = [str(exe), '--ros-args']
+        cmd = [str(exe), '--ros-args', *NAMESPACE_ARGS]
         if params is not None:
             cmd += ['--params-file', str(params)]
         if spec.executable == 'recorder_node':

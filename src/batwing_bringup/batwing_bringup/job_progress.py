@@ -12,7 +12,7 @@ import threading
 import time
 from typing import Any, Sequence
 
-from batwing_bringup.graph import LINK_NAMES, LINK_UP, other_graph
+from batwing_bringup.graph import LINK_NAMES, LINK_UP, NAMESPACE, other_graph
 
 
 def nodes_seen_text(expected: Sequence[str], names: Sequence[str]) -> str:
@@ -51,7 +51,7 @@ class Progress:
         rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
         from batwing_msgs.msg import FlapCommand, RigStatus
         from diagnostic_msgs.msg import DiagnosticArray
-        self.node = Node('batwing_run')
+        self.node = Node('batwing_run', namespace=NAMESPACE)
         self.expected = list(expected_nodes)
         self.rig: Any = None
         self.link_up_seen = False
@@ -60,8 +60,8 @@ class Progress:
         self.recorder: dict[str, str] = {}
         self.recorder_level: int | None = None
         self.recorder_message = ''
-        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status, STATUS)
-        self.node.create_subscription(FlapCommand, '/batwing/flap_command', self._on_command,
+        self.node.create_subscription(RigStatus, 'rig_status', self._on_status, STATUS)
+        self.node.create_subscription(FlapCommand, 'flap_command', self._on_command,
                                       COMMANDS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         from rclpy.executors import SingleThreadedExecutor

@@ -42,10 +42,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     for cmd, extra in (('list', ()), ('get', ('name',)), ('set', ('name', 'value')),
                        ('describe', ('name',))):
         p = sub.add_parser(cmd)
-        p.add_argument('node', help='node name, e.g. sim_node or /batwing/sim_node')
+        p.add_argument('node', help='node name, relative to --namespace (sim_node) or absolute '
+                       '(/batwing/sim_node)')
         for a in extra:
             p.add_argument(a)
     ap.add_argument('--timeout', type=float, default=5.0, help='wait this long for the node [s]')
+    ap.add_argument('--namespace', default='/batwing',
+                    help='namespace a relative node name is in (default: the graph\'s, /batwing)')
     args = ap.parse_args(argv)
 
     import rclpy
@@ -55,7 +58,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     domain = int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    node = rclpy.create_node(f'batwing_param_{os.getpid()}', context=context)
+    node = rclpy.create_node(f'batwing_param_{os.getpid()}', context=context,
+                             namespace=args.namespace)
     executor = SingleThreadedExecutor(context=context)
     try:
         client = AsyncParameterClient(node, args.node)

@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from batwing_common.params_file import node_parameters
+
 ROOT = Path(__file__).resolve().parents[3]
 
 #: params-file section (node name) -> (module, attribute) of its ParamSpecs
@@ -61,7 +63,8 @@ def test_every_config_value_is_in_range_and_a_repeated_default_equals_it(path):
         return
     doc = yaml.safe_load(path.read_text()) or {}
     problems = []
-    for node, body in doc.items():
+    for key, body in doc.items():
+        node = key.rsplit('/', 1)[-1]            # '/**/driver_node' (params_file.KEY_FORMS)
         if node in NOT_NODES:
             continue
         assert node in NODE_SPECS, f'{path.name}: section {node!r} configures no known node'
@@ -86,5 +89,5 @@ def test_every_config_value_is_in_range_and_a_repeated_default_equals_it(path):
 def test_the_deliberate_settings_still_exist_and_differ():
     for (name, node, param), why in DELIBERATE.items():
         (path,) = [p for p in CONFIGS if p.name == name]
-        value = yaml.safe_load(path.read_text())[node]['ros__parameters'][param]
+        value = node_parameters(yaml.safe_load(path.read_text()), node)[param]
         assert _specs(node)[param].check(value) != _specs(node)[param].default, (name, why)

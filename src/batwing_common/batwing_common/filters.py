@@ -121,6 +121,7 @@ class StreamingLowPass:
             unit = self._zi_unit.ravel()
             self.state = zi_new * float(self.state.ravel() @ unit / (unit @ unit))
         self.design, self._zi_unit = design, zi_new
+        self._sections = _sections(design)      # the short-chunk path steps these
 
     def process(self, x: ArrayLike) -> NDArray[np.float64]:
         """Filter the next chunk (any length, possibly 0) and return the filtered chunk."""

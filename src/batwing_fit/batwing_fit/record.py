@@ -17,10 +17,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from batwing_analysis.bagio import CURRENT_TOPICS, FLAP_COMMAND_TOPIC
 from batwing_analysis.errors import BagError, MissingTopicError, TruncatedBagError
 
-CURRENTS_TOPIC = '/batwing/motor_currents'
-COMMAND_TOPIC = '/batwing/flap_command'
+CURRENTS_TOPIC = CURRENT_TOPICS['rig']
+COMMAND_TOPIC = FLAP_COMMAND_TOPIC
 STATUS_TOPIC = '/batwing/rig_status'
 
 
@@ -84,8 +85,7 @@ def read_rig_bag(path: str | Path) -> RigRecord:
         missing = [t for t in (CURRENTS_TOPIC, COMMAND_TOPIC) if t not in topics]
         if missing:
             raise MissingTopicError(str(bag), missing, sorted(topics))
-        store = bagio.typestore()
-        bagio._register_bag_definitions(store, reader.connections)
+        store = bagio.typestore(reader.connections)   # the bag's own definitions first
         conns = [c for c in reader.connections if c.topic in rows]
         read = 0
         try:
