@@ -105,7 +105,8 @@ class SimNode(Node):
                                       p['lag_warn_s'], p['lag_error_after_s'])
         self.last_sample = None
         self._lock = threading.Lock()
-        self._msgs = (JointState(), WrenchStamped(), PointStamped(), MotorCurrents(), WingState())
+        # reused from sample to sample; per sample only what changes (conversions.py)
+        self._msgs = conversions.SampleMessages(params.ratio_3, params.ratio_4, self._frame)
         self._period_ns = int(round(1e9 / p['publish_rate_hz']))
         self._k = 1
         self._wall_periods: list[float] = []
@@ -218,15 +219,13 @@ class SimNode(Node):
                 self._reset(self._diverged[-1], diverged=True)
                 self._k = 1
                 return
-        stamp = conversions.stamp(target_ns)
-        efforts = conversions.joint_efforts(sample, self.params.ratio_3, self.params.ratio_4)
-        m = self._msgs
-        self.pub_joints.publish(conversions.joint_state(sample, stamp, efforts, m[0]))
-        self.pub_wrench.publish(conversions.aero_wrench(sample, stamp, self._frame, m[1]))
-        self.pub_tip.publish(conversions.tip_point(sample, stamp, self._frame, m[2]))
-        self.pub_currents.publish(conversions.motor_currents(sample, stamp, m[3]))
+        joints, wrench, tip, currents, state = self._msgs.fill(sample, target_ns)
+        self.pub_joints.publish(joints)
+        self.pub_wrench.publish(wrench)
+        self.pub_tip.publish(tip)
+        self.pub_currents.publish(currents)
         if self.pub_state is not None:
-            self.pub_state.publish(conversions.wing_state(sample, stamp, self._frame, m[4]))
+            self.pub_state.publish(state)
         self._k += 1
         self.published += 1
         self.last_sample = sample

@@ -21,7 +21,7 @@ from batwing_sim.integrate import qd1_zeros
 from batwing_sim.monitor import divergence
 from batwing_sim.params import WingParams
 from batwing_sim.phase_follow import PhaseFollower
-from batwing_sim.schedule import FlapSchedule
+from batwing_sim.schedule import FlapSchedule, TWO_PI
 
 #: largest RK4 step within 1e-6 rad of a fine reference over two Table I cycles that also keeps
 #: the recorded start-up transient stable (default_dt_search below; MODEL.md, "Step size")
@@ -171,17 +171,37 @@ class Twin:
             return []
         return [brentq(lambda t: self.schedule.phase(t) - target, ta, tb, xtol=1e-14)]
 
+    def _stages(self, a: float, h: float, b: float) -> np.ndarray:
+        """The shoulder path (q1, q1_dot, q1_ddot) at a, a + h/2, b into the stage array:
+        FlapSchedule.shoulder's arithmetic, written out once for the three instants (the
+        paced thread's largest Python cost; test_sim_twin checks it against shoulder())."""
+        sch = self.schedule
+        seg, off = sch.segment, sch.offset_rad
+        p = self.params
+        A, qm = p.amplitude_rad, p.q1_mean_rad
+        st = self._stage
+        for row, t in ((0, a), (1, a + 0.5 * h), (2, b)):
+            ph = seg.phase(t) + off
+            w = TWO_PI * seg.frequency(t)
+            wd = TWO_PI * seg.frequency_rate(t)
+            c, sn = math.cos(ph), math.sin(ph)
+            st[row, 0] = -A * c + qm
+            st[row, 1] = A * sn * w
+            st[row, 2] = A * c * w * w + A * sn * wd
+        return st
+
     def _step(self, u: float, ud: float, ta: float, tb: float) -> tuple[float, float]:
         extra = self.schedule.breakpoints(ta, tb) + self._reversals(ta, tb)
-        edges = [ta] + sorted(extra) + [tb]
+        edges = [ta] + sorted(extra) + [tb] if extra else (ta, tb)
+        pv, rk4 = self._pv, fast.rk4_step
         for a, b in zip(edges[:-1], edges[1:]):
             h = b - a
             if h <= 1e-12:
                 continue
-            st = self._stage
-            st[0], st[1], st[2] = self._path(a), self._path(a + 0.5 * h), self._path(b)
-            s = float(np.sign(st[1, 1]))
-            u, ud = fast.rk4_step(self._pv, u, ud, h, st, s)
+            st = self._stages(a, h, b)
+            v = st[1, 1]
+            s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else (0.0 if v == 0.0 else math.nan))
+            u, ud = rk4(pv, u, ud, h, st, s)
         return u, ud
 
     def _commit_grid_steps(self, t_s: float) -> None:

@@ -96,3 +96,20 @@ def test_the_limiting_table_entry_holds():
     assert np.max(np.abs(q - ref)) < 0.5
     q, why = flap_run(p, 0.003, commands, t_end)
     assert why is not None and 'zero span' in why
+
+
+def test_the_stage_array_is_the_schedules_shoulder_path():
+    """Twin._stages (the RK4 stages' shoulder path, written out for speed) gives exactly
+    FlapSchedule.shoulder at a, the midpoint and b: before, in and after a ramp, with a phase
+    offset (the rig follower's)."""
+    p = load_params(None)
+    tw = twin.Twin(p)
+    tw.command(True, 3.0, 0.4, 0.1)
+    tw.schedule.offset_rad = 0.37
+    A, qm = p.amplitude_rad, p.q1_mean_rad
+    for a in np.linspace(0.0, 1.0, 201):
+        h = 0.0025
+        b = a + h
+        st = tw._stages(a, h, b).copy()
+        for row, t in enumerate((a, a + 0.5 * h, b)):
+            assert tuple(st[row]) == tw.schedule.shoulder(t, A, qm), (a, row)
