@@ -320,6 +320,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         floors = {'normal': start_compiled_loop(rate, seconds, 0),
                   'fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY),
                   'pty_fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY, pty=True)}
+        rig.command('write_log')     # cleared: the window's writes from here on
         probe.clear()
         probe.measuring = True
         c0 = {k: cpu_s(p) for k, p in pids.items()}
@@ -341,6 +342,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         sim_first, ticks = list(probe.sim_first), list(probe.ticks)
         skipped = list(probe.skipped)
         out['probe_realtime'] = probe.realtime
+        written = dict(rig.command('write_log')['write_log'])   # seq -> monotonic ns
         boot_after = rig.state()['t_boot_monotonic']
         for k, proc in floors.items():
             out[f'floor_{k}'] = floor_stats(collect_compiled_loop(proc, seconds), rate)
@@ -397,6 +399,14 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     t = 1e-9 * (dev_real_ns - dev_real_ns.min())
     out['driver_latency'] = timing_stats(t, 1e-6 * (src - dev_real_ns))
     out['driver_latency_delivered'] = timing_stats(t, 1e-6 * (rcv - dev_real_ns))
+    # split at the rig's write(): its own lateness (wake-up, plant, encode) and the rest
+    # (the pty's hand-off, the driver's reader and publish): the latter is what the C pty
+    # floor (write -> read, a SCHED_FIFO reader) bounds
+    w_real = np.array([written[m.seq] + off_ns if m.seq in written else -1
+                       for m in msgs])
+    has = w_real > 0
+    out['rig_write_lateness'] = timing_stats(t[has], 1e-6 * (w_real - dev_real_ns)[has])
+    out['driver_after_write'] = timing_stats(t[has], 1e-6 * (src - w_real)[has])
     seqs = [m.seq for m in msgs]
     out['driver_samples'] = {'received': len(msgs), 'expected': int(round(rate * wall)),
                              'seq_gaps': sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1),
@@ -415,6 +425,8 @@ def headline(r: dict) -> dict:
     h = {'sim_delay_p99_ms': s, 'driver_latency_p99_ms': d, 'floor_p99_ms': fl,
          'floor_normal_p99_ms': r['floor_normal']['p99_ms'],
          'floor_pty_p99_ms': r['floor_pty_fifo']['p99_ms'], 'floor_above_1ms': fl > 1.0,
+         'driver_after_write_p99_ms': r.get('driver_after_write', {}).get('p99_ms'),
+         'rig_write_lateness_p99_ms': r.get('rig_write_lateness', {}).get('p99_ms'),
          'worst_window_p99_ms': worst,
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
          'driver_cpu_percent': r['cpu_percent'].get('driver_node')}
@@ -462,7 +474,8 @@ def main() -> int:
             print(f'{mode} {rate} Hz: {json.dumps(headline(r))}', file=sys.stderr, flush=True)
         hs = [headline(runs[(mode, rate)]) for rate in args.rates]
         for key in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms',
-                    'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms'):
+                    'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms',
+                    'driver_after_write_p99_ms', 'rig_write_lateness_p99_ms'):
             vals = [h[key] for h in hs if h[key] is not None]
             out[mode][key] = max(vals) if vals else None
         out[mode]['floor_above_1ms'] = any(h['floor_above_1ms'] for h in hs)

@@ -101,6 +101,27 @@ def test_samples_flow_without_gaps_and_the_heartbeat_keeps_the_motors_on(link, r
     assert sum(steps) / len(steps) == pytest.approx(0.002, rel=0.02)
 
 
+def test_the_write_log_holds_each_sample_once_written_after_its_due_time(link, rig):
+    """The rig's write log (bench/graph_timing.py splits the driver's latency there): every
+    sample the link received, once, stamped when write() to the pty returned, which is at or
+    after the sample's due time (boot + seq / rate) and in order."""
+    _up(link)
+    rig.command('write_log')                        # cleared
+    _samples_after(link, 300)
+    log = rig.command('write_log')['write_log']
+    state = rig.state()
+    seqs = [s for s, _ in log]
+    assert len(seqs) >= 300 and seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+    with link.rec.lock:
+        received = set(link.rec.seqs)
+    assert set(seqs[:-20]) <= received               # (the newest may still be in flight)
+    t_boot = state['t_boot_monotonic']
+    writes = [t for _, t in log]
+    assert writes == sorted(writes)
+    assert all(t * 1e-9 >= t_boot + s / 500 - 1e-6 for s, t in log)
+    assert rig.command('write_log')['write_log'] != log     # the call cleared it
+
+
 def test_garbage_bytes_are_skipped_counted_and_resynchronised(link, rig):
     _up(link)
     before = link.stats()

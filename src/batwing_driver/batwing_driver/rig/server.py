@@ -13,6 +13,8 @@ out; see :func:`_control`) for fault injection:
     replug                 new pty, link back
     reset                  reboot the firmware (clock and sequence from zero, motors off, Hello)
     garbage N              N random non-zero bytes, then a delimiter (line noise between frames)
+    write_log              [seq, monotonic ns] of each sample since the last call, once write()
+                           to the pty returned (cleared; bench/graph_timing.py)
     noise N                N random bytes, zeros included, no delimiter (corrupts what follows)
     truncate               send the next sample frame cut in half (the one after it merges)
     silent [S]             stop transmitting (for S seconds, or until 'talk')
@@ -30,6 +32,7 @@ as JSON, goes to ``--info-file`` if given.
 from __future__ import annotations
 
 import argparse
+from collections import deque
 import errno
 import math
 import os
@@ -45,6 +48,9 @@ from batwing_driver import protocol as proto
 from batwing_driver.rig.control import run_rig_server, serve_control_client
 from batwing_driver.rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_driver.rig.plant import PlantConfig, RigPlant
+
+#: samples kept by the write log (65 s at 500 Hz)
+WRITE_LOG_MAX = 1 << 15
 
 TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
 
@@ -110,6 +116,11 @@ class RigServer:
         self._decoded_errors = 0
         self.pty: Pty | None = None
         self.tx = bytearray()
+        #: (seq, CLOCK_MONOTONIC ns once write() returned) of the last samples handed to the
+        #: pty: the rig's own lateness (due -> written) apart from the link's hand-off
+        #: (written -> read); the ``write_log`` command returns and clears it (graph_timing)
+        self.write_log: deque[tuple[int, int]] = deque(maxlen=WRITE_LOG_MAX)
+        self._unwritten: deque[tuple[int, int]] = deque()   # (end offset in tx, seq)
         self.running = True
         self.reset_requested = False    # set by SIGUSR1, acted on in the loop
         self.parent_pid: int | None = None   # exit when this process is gone
@@ -143,12 +154,14 @@ class RigServer:
             self.pty = Pty(self.link_path)
             self.decoder.reset()
             self.tx.clear()
+            self._unwritten.clear()
 
     def unplug(self) -> None:
         if self.pty is not None:
             self.pty.close()
             self.pty = None
             self.tx.clear()
+            self._unwritten.clear()
             self.counters['unplugs'] += 1
 
     def reset(self, now: float) -> None:
@@ -188,6 +201,7 @@ class RigServer:
             self.counters['tx_frames'] += 1
             if is_sample:
                 self.counters['samples_sent'] += 1
+                self._unwritten.append((len(self.tx), frame.seq))
         if self.silent_until is not None and now >= self.silent_until:
             self.silent_until = None
 
@@ -202,8 +216,14 @@ class RigServer:
             if exc.errno in (errno.EIO, errno.EBADF):
                 return
             raise
+        t_ns = time.monotonic_ns()
         del self.tx[:n]
         self.counters['tx_bytes'] += n
+        pend = self._unwritten
+        while pend and pend[0][0] <= n:
+            self.write_log.append((pend.popleft()[1], t_ns))
+        if pend:
+            self._unwritten = deque((end - n, seq) for end, seq in pend)
 
     def inject(self, data: bytes, destroys_next: bool) -> None:
         if self.pty is None:
@@ -245,6 +265,9 @@ class RigServer:
         try:
             if cmd == 'state':
                 return {'ok': True, **self.state(now)}
+            if cmd == 'write_log':
+                log, self.write_log = list(self.write_log), deque(maxlen=WRITE_LOG_MAX)
+                return {'ok': True, 'write_log': log}
             if cmd == 'unplug':
                 self.unplug()
                 self.replug_at = now + float(args[0]) if args else None
@@ -441,6 +464,10 @@ def main(argv: list[str] | None = None) -> int:
                 realtime = 'refused'
     server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed,
                        boot_on_connect=args.boot_on_connect)
+    # the rig stands for a board: no full collection of numba's objects (tens of ms with the
+    # loop stopped) between two samples; BATWING_GC=default leaves the collector alone
+    from batwing_common.node_main import apply_gc_mode, gc_mode
+    apply_gc_mode(gc_mode())
     return run_rig_server(server, directory, args.info_file, args.exit_with_parent,
                           realtime=realtime)
 
