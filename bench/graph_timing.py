@@ -17,6 +17,11 @@ and measures over ``--duration`` seconds:
   wake-up before it writes the frame; the rig stands for a board (its own CPU), so in both
   modes it runs at SCHED_FIFO (``--realtime``, raised by the bench to :data:`RIG_PRIORITY`,
   above the nodes' threads) where permitted;
+- ``rig_write_lateness`` / ``driver_after_write``: the driver's latency split at the rig's
+  ``write()`` to the pty (the rig's ``write_log``: seq and CLOCK_MONOTONIC once write()
+  returned): the rig's own lateness (its wake-up, plant and encoding: compare with the
+  SCHED_FIFO sleep floor) and the rest, the pty's hand-off plus driver_node's reader and
+  publish (compare with ``floor_pty_fifo``, which is write() -> read() alone);
 - ``*_delivered``: the same to the DDS receive time in this process (delivery included);
 - p50, p99, max, and per 1 s window (by sample time) the p99: median and worst window;
 - CPU of every node's process [% of one core] and, for sim_node and driver_node, per thread:
