@@ -10,6 +10,9 @@ node's), over a twin flapping at 2.5 Hz:
 - ``fill``: the baseline (the builders with a new ``Time`` per sample, as sim_node did before
   #13's second pass) against ``conversions.SampleMessages`` (reused messages, only the changing
   fields written), interleaved in rounds so that both see the same load;
+- ``cdr``: ``conversions.SampleCdr`` (what sim_node runs now): the five messages serialised
+  once, the changing fields patched into the bytes, published as bytes (no message
+  conversion inside ``publish``);
 - ``publish``: the five publishes with one reliable reader per topic in another process (the
   recorder's share of the graph; ``--readers N`` for more), thread CPU and the whole process's
   (the DDS threads' acknowledgement work included);
@@ -17,8 +20,9 @@ node's), over a twin flapping at 2.5 Hz:
   (``BaselineTwin``, the code before this pass) against ``Twin._stages`` (the same arithmetic
   written out once; bit-identical samples).
 
-Prints one JSON object as its last line: per part the mean and p50 [µs] of thread CPU per
-sample, and ``fill.ratio_to_baseline``, ``sample.ratio_to_baseline`` (the whole sample).
+Prints one JSON object as its last line: per variant and part the mean, p50, p90 [µs] of
+thread CPU per sample, ``<variant>_<part>_ratio_to_baseline`` (``sample``: the whole sample)
+and ``<variant>_sample_cpu_percent_at_rate``.
 
     source scripts/env.sh && python bench/sim_sample_cost.py [--samples 1500] [--readers 1]
 """
@@ -114,7 +118,7 @@ def main() -> int:
     p = load_params(None)
     period_s = 1.0 / args.rate
     period_ns = int(round(1e9 * period_s))
-    twins = {'baseline': baseline_twin_class()(p), 'reused': Twin(p)}
+    twins = {'baseline': baseline_twin_class()(p), 'reused': Twin(p), 'cdr': Twin(p)}
     ks = {}
     for v, tw in twins.items():
         tw.command(True, 2.5, 0.0, 0.0)
@@ -124,6 +128,7 @@ def main() -> int:
     frame = cv.FRAME_ID
     old_msgs = (JointState(), WrenchStamped(), PointStamped(), MotorCurrents(), WingState())
     reused = cv.SampleMessages(p.ratio_3, p.ratio_4, frame)
+    cdr = cv.SampleCdr(p.ratio_3, p.ratio_4, frame)
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -145,12 +150,12 @@ def main() -> int:
             time.sleep(0.05)
         time.sleep(0.5)
     parts = {v: {'advance': [], 'fill': [], 'publish': [], 'sample': [], 'process_publish': []}
-             for v in ('baseline', 'reused')}
+             for v in twins}
     per_round = max(1, args.samples // args.rounds)
     clk, pclk = time.thread_time_ns, time.process_time_ns
     try:
         for _ in range(args.rounds):
-            for variant in ('baseline', 'reused'):
+            for variant in twins:
                 out, tw, k = parts[variant], twins[variant], ks[variant]
                 for _ in range(per_round):
                     time.sleep(period_s)
@@ -160,8 +165,10 @@ def main() -> int:
                     c1 = clk()
                     if variant == 'baseline':
                         msgs = baseline_fill(cv, s, ns, frame, p.ratio_3, p.ratio_4, old_msgs)
-                    else:
+                    elif variant == 'reused':
                         msgs = reused.fill(s, ns)
+                    else:
+                        msgs = cdr.fill(s, ns)
                     c2 = clk()
                     pc = pclk()
                     for pb, m in zip(pubs, msgs):
@@ -186,13 +193,13 @@ def main() -> int:
                  'load_average_1min': round(os.getloadavg()[0], 2)}
     for variant, out in parts.items():
         res[variant] = {name: stats_us(v) for name, v in out.items()}
-    for name in ('advance', 'fill', 'sample'):
-        res[f'{name}_ratio_to_baseline'] = round(
-            res['reused'][name]['mean_us'] / res['baseline'][name]['mean_us'], 3)
-    res['reused_sample_cpu_percent_at_rate'] = round(
-        100.0 * res['reused']['sample']['mean_us'] * 1e-6 * args.rate, 1)
-    res['baseline_sample_cpu_percent_at_rate'] = round(
-        100.0 * res['baseline']['sample']['mean_us'] * 1e-6 * args.rate, 1)
+    for v in ('reused', 'cdr'):
+        for name in ('advance', 'fill', 'publish', 'sample'):
+            res[f'{v}_{name}_ratio_to_baseline'] = round(
+                res[v][name]['mean_us'] / res['baseline'][name]['mean_us'], 3)
+    for v in twins:
+        res[f'{v}_sample_cpu_percent_at_rate'] = round(
+            100.0 * res[v]['sample']['mean_us'] * 1e-6 * args.rate, 1)
     print(json.dumps(res))
     return 0
 

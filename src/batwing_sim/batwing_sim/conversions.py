@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from array import array
 import math
+import struct
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PointStamped, WrenchStamped
@@ -199,3 +200,135 @@ class SampleMessages:
         ws.frequency_hz = float(s.frequency_hz)
         ws.upstroke_current_a = up
         ws.downstroke_current_a = down
+
+
+#: the per-sample double fields of each message of a sample, in SampleCdr's value order
+_CDR_SLOTS = (
+    [f'position[{i}]' for i in range(4)] + [f'velocity[{i}]' for i in range(4)]
+    + [f'effort[{i}]' for i in range(4)],
+    ['wrench.force.x', 'wrench.force.y', 'wrench.force.z', 'wrench.torque.x',
+     'wrench.torque.y', 'wrench.torque.z'],
+    ['point.x', 'point.y', 'point.z'],
+    ['device_time_s', 'upstroke_raw_a', 'downstroke_raw_a', 'upstroke_filtered_a',
+     'downstroke_filtered_a', 'flap_phase_rad'],
+    ['time_s'] + [f'{f}[{i}]' for f in ('q', 'qd', 'qdd') for i in range(4)]
+    + [f'lagrange[{i}]' for i in range(3)] + ['constraint_residual', 'lift_n', 'drag_n']
+    + [f'{f}[{i}]' for f in ('aero_force', 'center_of_pressure', 'membrane_generalized_force',
+                             'tip') for i in range(3)]
+    + ['frequency_hz', 'upstroke_current_a', 'downstroke_current_a'],
+)
+
+
+def _slot(msg: object, path: str) -> tuple[object, str, int | None]:
+    *head, last = path.split('.')
+    for name in head:
+        msg = getattr(msg, name)
+    if last.endswith(']'):
+        name, i = last[:-1].split('[')
+        return getattr(msg, name), '', int(i)
+    return msg, last, None
+
+
+def _cdr_offset(serialize, msg: object, set_value, fmt: str, sentinel: float | int) -> int:
+    """Byte offset of a field in msg's CDR: set it to a sentinel, find the sentinel's bytes."""
+    set_value(sentinel)
+    data = serialize(msg)
+    packed = struct.pack(fmt, sentinel)
+    at = data.find(packed)
+    if at < 0 or data.find(packed, at + 1) >= 0:
+        raise RuntimeError(f'{type(msg).__name__}: field not found once in its CDR ({fmt})')
+    return at
+
+
+class SampleCdr:
+    """The five messages of a sample as serialised CDR, for ``Publisher.publish(bytes)``: the
+    bytes ``serialize_message`` gives for :class:`SampleMessages`' messages, patched in place
+    per sample instead of converted field by field from Python objects at every publish (rclpy
+    converts a message to C and serialises it on each ``publish``: ~25 µs per message on
+    sim_node's paced thread, most of its publish cost before any reader is matched).
+
+    The first fill primes the messages with the builders (so every constant field, strings
+    included, is theirs), serialises them as templates and finds each per-sample field's byte
+    offset by writing a sentinel into it; later fills write the sample's values at those
+    offsets. test_sim_conversions checks the bytes against the builders' messages serialised.
+    """
+
+    def __init__(self, ratio_3: float, ratio_4: float, frame_id: str = FRAME_ID,
+                 serialize=None) -> None:
+        if serialize is None:
+            from rclpy.serialization import serialize_message as serialize
+        self._serialize = serialize
+        self.messages = SampleMessages(ratio_3, ratio_4, frame_id)
+        self._plans: list | None = None
+        self._seq_at = 0
+
+    def fill(self, sample: TwinSample, stamp_ns: int) -> tuple[bytes, ...]:
+        """The five serialised messages of ``sample`` stamped ``stamp_ns`` [ns]."""
+        if self._plans is None:
+            self._prime(sample, stamp_ns)
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        s = sample
+        lam0, lam1, lam2 = s.lagrange.tolist()
+        r3, r4 = self.messages.ratio_3, self.messages.ratio_4
+        fx, fy, fz = s.aero_force.tolist()
+        rx, ry, rz = s.center_of_pressure.tolist()
+        t_s, up, down = float(s.time_s), float(s.upstroke_current_a), float(s.downstroke_current_a)
+        phase = float(s.phase_rad) if s.running else math.nan
+        values = (
+            (*s.q.tolist(), *s.qd.tolist(), lam0, -r3 * lam1, lam1 - r4 * lam2, lam2),
+            (fx, fy, fz, ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx),
+            tuple(s.tip.tolist()),
+            (t_s, up, down, up, down, phase),
+            (t_s, *s.q.tolist(), *s.qd.tolist(), *s.qdd.tolist(), lam0, lam1, lam2,
+             float(s.residual), float(s.lift_n), float(s.drag_n), fx, fy, fz, rx, ry, rz,
+             *s.membrane_generalized.tolist(), *s.tip.tolist(), float(s.frequency_hz), up, down),
+        )
+        out = []
+        for (buf, stamp_at, doubles), vals in zip(self._plans, values):
+            _STAMP.pack_into(buf, stamp_at, sec, nsec)
+            for at, v in zip(doubles, vals):
+                _DOUBLE.pack_into(buf, at, v)
+            out.append(buf)
+        _UINT.pack_into(self._plans[3][0], self._seq_at, s.seq % (1 << 32))
+        return tuple(bytes(b) for b in out)
+
+    def _prime(self, sample: TwinSample, stamp_ns: int) -> None:
+        ser = self._serialize
+        msgs = self.messages.fill(sample, stamp_ns)
+        t = self.messages.time
+        plans = []
+        for k, (m, slots) in enumerate(zip(msgs, _CDR_SLOTS)):
+            if ser(m)[:2] != b'\x00\x01':
+                raise RuntimeError('SampleCdr writes little-endian CDR only')
+            sec0, nsec0 = t.sec, t.nanosec
+
+            def set_sec(v: int) -> None:
+                t.sec = v
+            stamp_at = _cdr_offset(ser, m, set_sec, '<i', 0x3A5B6C7D)
+            t.sec = sec0
+            doubles = []
+            for j, path in enumerate(slots):
+                obj, name, i = _slot(m, path)
+                old = obj[i] if i is not None else getattr(obj, name)
+
+                def put(v: float, obj=obj, name=name, i=i) -> None:
+                    if i is None:
+                        setattr(obj, name, v)
+                    else:
+                        obj[i] = v
+                sentinel = -1.2345678901234567e-299 * (j + 3 + 97 * k)
+                doubles.append(_cdr_offset(ser, m, put, '<d', sentinel))
+                put(old)
+            if k == 3:
+                old_seq = m.seq
+                self._seq_at = _cdr_offset(ser, m, lambda v, m=m: setattr(m, 'seq', v),
+                                           '<I', 0xC0FFEE11)
+                m.seq = old_seq
+            t.sec, t.nanosec = sec0, nsec0
+            plans.append((bytearray(ser(m)), stamp_at, tuple(doubles)))
+        self._plans = plans
+
+
+_STAMP = struct.Struct('<iI')
+_DOUBLE = struct.Struct('<d')
+_UINT = struct.Struct('<I')

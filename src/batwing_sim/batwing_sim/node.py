@@ -105,8 +105,9 @@ class SimNode(Node):
                                       p['lag_warn_s'], p['lag_error_after_s'])
         self.last_sample = None
         self._lock = threading.Lock()
-        # reused from sample to sample; per sample only what changes (conversions.py)
-        self._msgs = conversions.SampleMessages(params.ratio_3, params.ratio_4, self._frame)
+        # the five messages serialised once, then per sample only the changing fields patched
+        # in the bytes (conversions.SampleCdr: no per-sample message conversion in publish)
+        self._msgs = conversions.SampleCdr(params.ratio_3, params.ratio_4, self._frame)
         self._period_ns = int(round(1e9 / p['publish_rate_hz']))
         self._k = 1
         self._wall_periods: list[float] = []
