@@ -240,6 +240,16 @@ def _cdr_offset(serialize, msg: object, set_value, fmt: str, sentinel: float | i
     return at
 
 
+def _runs(offsets: list[int]) -> tuple[tuple, ...]:
+    """(pack_into, first offset, first value, end value) per run of adjacent doubles."""
+    runs, lo = [], 0
+    for i in range(1, len(offsets) + 1):
+        if i == len(offsets) or offsets[i] != offsets[i - 1] + 8:
+            runs.append((struct.Struct(f'<{i - lo}d').pack_into, offsets[lo], lo, i))
+            lo = i
+    return tuple(runs)
+
+
 class SampleCdr:
     """The five messages of a sample as serialised CDR, for ``Publisher.publish(bytes)``: the
     bytes ``serialize_message`` gives for :class:`SampleMessages`' messages, patched in place
@@ -284,10 +294,10 @@ class SampleCdr:
              *s.membrane_generalized.tolist(), *s.tip.tolist(), float(s.frequency_hz), up, down),
         )
         out = []
-        for (buf, stamp_at, doubles), vals in zip(self._plans, values):
+        for (buf, stamp_at, runs), vals in zip(self._plans, values):
             _STAMP.pack_into(buf, stamp_at, sec, nsec)
-            for at, v in zip(doubles, vals):
-                _DOUBLE.pack_into(buf, at, v)
+            for pack_into, at, lo, hi in runs:     # one call per run of adjacent doubles
+                pack_into(buf, at, *vals[lo:hi])
             out.append(buf)
         _UINT.pack_into(self._plans[3][0], self._seq_at, s.seq % (1 << 32))
         return tuple(bytes(b) for b in out)
@@ -325,10 +335,9 @@ class SampleCdr:
                                            '<I', 0xC0FFEE11)
                 m.seq = old_seq
             t.sec, t.nanosec = sec0, nsec0
-            plans.append((bytearray(ser(m)), stamp_at, tuple(doubles)))
+            plans.append((bytearray(ser(m)), stamp_at, _runs(doubles)))
         self._plans = plans
 
 
 _STAMP = struct.Struct('<iI')
-_DOUBLE = struct.Struct('<d')
 _UINT = struct.Struct('<I')
