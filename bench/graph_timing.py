@@ -83,6 +83,9 @@ SUSPECTS = {
     'switch_interval_5ms': {'env': {'BATWING_SWITCH_INTERVAL_S': '0.005'}},
     'dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'main'}},
     'executor_and_dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'none'}},
+    # not a suspect of the tail: sim_node's publish path before #13's second pass (messages
+    # converted by rclpy at each publish instead of patched CDR bytes), for its CPU share
+    'sim_publishes_messages': {'env': {'BATWING_SIM_PUBLISH': 'messages'}},
 }
 
 

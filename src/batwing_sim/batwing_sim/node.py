@@ -105,9 +105,11 @@ class SimNode(Node):
                                       p['lag_warn_s'], p['lag_error_after_s'])
         self.last_sample = None
         self._lock = threading.Lock()
-        # the five messages serialised once, then per sample only the changing fields patched
-        # in the bytes (conversions.SampleCdr: no per-sample message conversion in publish)
-        self._msgs = conversions.SampleCdr(params.ratio_3, params.ratio_4, self._frame)
+        # per sample only the changing fields patched into CDR bytes (conversions.SampleCdr);
+        # BATWING_SIM_PUBLISH=messages: reused rclpy messages instead (bench/graph_timing.py)
+        fill = {'messages': conversions.SampleMessages}.get(
+            os.environ.get('BATWING_SIM_PUBLISH', ''), conversions.SampleCdr)
+        self._msgs = fill(params.ratio_3, params.ratio_4, self._frame)
         self._period_ns = int(round(1e9 / p['publish_rate_hz']))
         self._k = 1
         self._wall_periods: list[float] = []
