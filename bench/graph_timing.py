@@ -17,6 +17,11 @@ and measures over ``--duration`` seconds:
   wake-up before it writes the frame; the rig stands for a board (its own CPU), so in both
   modes it runs at SCHED_FIFO (``--realtime``, raised by the bench to :data:`RIG_PRIORITY`,
   above the nodes' threads) where permitted;
+- ``rig_write_lateness`` / ``driver_after_write``: the driver's latency split at the rig's
+  ``write()`` to the pty (the rig's ``write_log``: seq and CLOCK_MONOTONIC once write()
+  returned): the rig's own lateness (its wake-up, plant and encoding: compare with the
+  SCHED_FIFO sleep floor) and the rest, the pty's hand-off plus driver_node's reader and
+  publish (compare with ``floor_pty_fifo``, which is write() -> read() alone);
 - ``*_delivered``: the same to the DDS receive time in this process (delivery included);
 - p50, p99, max, and per 1 s window (by sample time) the p99: median and worst window;
 - CPU of every node's process [% of one core] and, for sim_node and driver_node, per thread:
@@ -78,6 +83,9 @@ SUSPECTS = {
     'switch_interval_5ms': {'env': {'BATWING_SWITCH_INTERVAL_S': '0.005'}},
     'dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'main'}},
     'executor_and_dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'none'}},
+    # not a suspect of the tail: sim_node's publish path before #13's second pass (messages
+    # converted by rclpy at each publish instead of patched CDR bytes), for its CPU share
+    'sim_publishes_messages': {'env': {'BATWING_SIM_PUBLISH': 'messages'}},
 }
 
 
@@ -320,6 +328,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         floors = {'normal': start_compiled_loop(rate, seconds, 0),
                   'fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY),
                   'pty_fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY, pty=True)}
+        rig.command('write_log')     # cleared: the window's writes from here on
         probe.clear()
         probe.measuring = True
         c0 = {k: cpu_s(p) for k, p in pids.items()}
@@ -341,6 +350,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         sim_first, ticks = list(probe.sim_first), list(probe.ticks)
         skipped = list(probe.skipped)
         out['probe_realtime'] = probe.realtime
+        written = dict(rig.command('write_log')['write_log'])   # seq -> monotonic ns
         boot_after = rig.state()['t_boot_monotonic']
         for k, proc in floors.items():
             out[f'floor_{k}'] = floor_stats(collect_compiled_loop(proc, seconds), rate)
@@ -397,6 +407,14 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     t = 1e-9 * (dev_real_ns - dev_real_ns.min())
     out['driver_latency'] = timing_stats(t, 1e-6 * (src - dev_real_ns))
     out['driver_latency_delivered'] = timing_stats(t, 1e-6 * (rcv - dev_real_ns))
+    # split at the rig's write(): its own lateness (wake-up, plant, encode) and the rest
+    # (the pty's hand-off, the driver's reader and publish): the latter is what the C pty
+    # floor (write -> read, a SCHED_FIFO reader) bounds
+    w_real = np.array([written[m.seq] + off_ns if m.seq in written else -1
+                       for m in msgs])
+    has = w_real > 0
+    out['rig_write_lateness'] = timing_stats(t[has], 1e-6 * (w_real - dev_real_ns)[has])
+    out['driver_after_write'] = timing_stats(t[has], 1e-6 * (src - w_real)[has])
     seqs = [m.seq for m in msgs]
     out['driver_samples'] = {'received': len(msgs), 'expected': int(round(rate * wall)),
                              'seq_gaps': sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1),
@@ -415,6 +433,8 @@ def headline(r: dict) -> dict:
     h = {'sim_delay_p99_ms': s, 'driver_latency_p99_ms': d, 'floor_p99_ms': fl,
          'floor_normal_p99_ms': r['floor_normal']['p99_ms'],
          'floor_pty_p99_ms': r['floor_pty_fifo']['p99_ms'], 'floor_above_1ms': fl > 1.0,
+         'driver_after_write_p99_ms': r.get('driver_after_write', {}).get('p99_ms'),
+         'rig_write_lateness_p99_ms': r.get('rig_write_lateness', {}).get('p99_ms'),
          'worst_window_p99_ms': worst,
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
          'driver_cpu_percent': r['cpu_percent'].get('driver_node')}
@@ -462,7 +482,8 @@ def main() -> int:
             print(f'{mode} {rate} Hz: {json.dumps(headline(r))}', file=sys.stderr, flush=True)
         hs = [headline(runs[(mode, rate)]) for rate in args.rates]
         for key in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms',
-                    'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms'):
+                    'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms',
+                    'driver_after_write_p99_ms', 'rig_write_lateness_p99_ms'):
             vals = [h[key] for h in hs if h[key] is not None]
             out[mode][key] = max(vals) if vals else None
         out[mode]['floor_above_1ms'] = any(h['floor_above_1ms'] for h in hs)
