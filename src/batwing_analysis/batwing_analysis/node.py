@@ -22,11 +22,10 @@ from batwing_common import limits
 from batwing_common.drain import DrainedSubscriptions, Taker
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
-from batwing_common.qos import SAMPLES, STATUS
+from batwing_common.qos import SAMPLES, STATUS, with_depth
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
@@ -48,11 +47,9 @@ RETURN_MAP_TOPIC = 'analysis/return_map'    # a ReturnMap each time a signal has
 COMPARISON_TOPIC = 'analysis/comparison'    # a CycleComparison per twin cycle
 #: SAMPLES with a deeper local history: 2 s at 1 kHz rides out a stalled worker thread
 #: (history depth is local to the subscriber and does not affect QoS compatibility).
-INTAKE_QOS = QoSProfile(history=SAMPLES.history, depth=2000, reliability=SAMPLES.reliability,
-                        durability=SAMPLES.durability)
+INTAKE_QOS = with_depth(SAMPLES, 2000)
 #: STATUS with a deeper history, so that a burst of peaks never overwrites an undelivered map.
-RESULTS_QOS = QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
-                         durability=STATUS.durability)
+RESULTS_QOS = with_depth(STATUS, 100)
 _D = AnalysisConfig()     # the defaults of the analysis settings (one home: pipeline.py)
 SPECS = (
     ParamSpec('joint_signals', '',

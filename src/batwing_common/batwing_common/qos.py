@@ -17,3 +17,10 @@ COMMANDS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def with_depth(profile: QoSProfile, depth: int) -> QoSProfile:
+    """``profile`` with another history depth (local to the endpoint: it does not change QoS
+    compatibility), its other policies the same."""
+    return QoSProfile(history=profile.history, depth=depth, reliability=profile.reliability,
+                      durability=profile.durability)

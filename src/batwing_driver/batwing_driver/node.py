@@ -26,20 +26,17 @@ reader thread, state carried over) and the flap limits (MotorSupervisor.set_limi
 from __future__ import annotations
 
 import math
-import os
 import sys
-import tempfile
 import time
 
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
 
 from batwing_common import limits
 from batwing_common.filters import SampleLowPass, design_lowpass
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, declare_parameters
-from batwing_common.qos import COMMANDS, SAMPLES, STATUS
+from batwing_common.qos import COMMANDS, SAMPLES, STATUS, with_depth
 from batwing_driver.commands import nack_report
 from batwing_driver.config import DriverConfig, PARAMS
 from batwing_driver.link import (EventKind, LinkConfig, LinkEvent, LinkState, SerialLink,
@@ -72,13 +69,9 @@ class DriverNode(Node):
         self._filter_rate = 0
         self._filter_asked_hz = cfg.lowpass_cutoff_hz
         self._rig = None
-        self._rig_dir: str | None = None
         self._closed = False
         self._gaps = PublicationGaps()
-        qos = SAMPLES
-        if cfg.samples_qos_depth > 0:
-            qos = QoSProfile(history=SAMPLES.history, depth=cfg.samples_qos_depth,
-                             reliability=SAMPLES.reliability, durability=SAMPLES.durability)
+        qos = with_depth(SAMPLES, cfg.samples_qos_depth) if cfg.samples_qos_depth > 0 else SAMPLES
         # Publishers first: subscribers discover them while the rig starts, so that they
         # get the first samples.
         self.pub_currents = self.create_publisher(MotorCurrents, 'motor_currents', qos)
@@ -100,9 +93,7 @@ class DriverNode(Node):
                                    self.link.next_cmd_seq, self._link_view, self._log,
                                    min_interval_s=1.0 / cfg.command_rate_hz)
         self.sub_command = self.create_subscription(
-            FlapCommand, 'flap_command', self._on_command,
-            QoSProfile(history=COMMANDS.history, depth=_COMMAND_DEPTH,
-                       reliability=COMMANDS.reliability, durability=COMMANDS.durability))
+            FlapCommand, 'flap_command', self._on_command, with_depth(COMMANDS, _COMMAND_DEPTH))
         self.create_service(Trigger, 'stop', self._on_stop)
         self.create_service(Trigger, 'arm', self._on_arm)
         self.create_timer(1.0 / cfg.status_rate_hz, self._on_status_timer)
@@ -140,32 +131,23 @@ class DriverNode(Node):
         return SetParametersResult(successful=True)
 
     def _start_fake_rig(self) -> str:
-        from batwing_driver.rig_process import fake_rig_command, RigControlError, RigProcess
+        from batwing_driver.rig_process import (fake_rig_args, fake_rig_command,
+                                                RigControlError, RigProcess)
         cfg = self.cfg
         try:
             command = fake_rig_command()    # batwing_rig's executable, started, not imported
         except RigControlError as exc:
             raise ParameterError('port', '', f'a serial device ({exc})') from None
-        self._rig_dir = tempfile.mkdtemp(prefix='batwing-rig-')
-        args = ['--rate', str(cfg.sample_rate_hz), '--exit-with-parent', '--boot-on-connect',
-                '--max-rate', str(max(limits.MAX_SAMPLE_RATE_HZ, cfg.sample_rate_hz)),
-                '--max-duty', str(cfg.max_duty), *cfg.fake_rig_args,
-                *(a for e in self.get_parameter('plant_set').value if e
-                  for a in ('--plant-set', e))]
-        fil = cfg.rig_backend == 'simavr'
-        if fil:
-            args.insert(0, '--firmware-in-the-loop')
+        args = fake_rig_args(cfg.sample_rate_hz, cfg.max_duty, cfg.fake_rig_args,
+                             self.get_parameter('plant_set').value, cfg.rig_backend == 'simavr',
+                             max_rate_hz=limits.MAX_SAMPLE_RATE_HZ)
         try:
             # The banner comes once the rig is ready to answer (its numba kernels compiled
             # or loaded: a minute on a fresh clone's first start; the simavr backend may
             # first build the firmware and the harness, cached).
-            self._rig = RigProcess(args, directory=self._rig_dir, timeout_s=120.0,
-                                   executable=command)
+            self._rig = RigProcess(args, executable=command, timeout_s=120.0,
+                                   temp_directory=True)
         except RigControlError as exc:
-            try:
-                os.rmdir(self._rig_dir)
-            except OSError:
-                pass
             raise ParameterError('fake_rig_args', ' '.join(cfg.fake_rig_args),
                                  f'arguments batwing-fake-rig accepts ({exc})') from None
         return self._rig.port
@@ -290,14 +272,9 @@ class DriverNode(Node):
         from batwing_driver.conversions import diagnostics
         stats = self.link.stats()
         s = self.sup.snapshot()
-        extra = {'rejected_commands': s.rejected, 'commands_nacked': s.device_rejected,
+        extra = {**s.diagnostic_values(),
                  # unanswered motor commands dropped for a newer one (never resent)
                  'commands_superseded': stats.commands_superseded,
-                 'duty_limit_stops': s.duty_stops, 'commanded_frequency_hz': s.commanded_hz,
-                 'stop_latched': s.latched, 'stop_latch_reason': s.latch_reason,
-                 'stop_latches': s.latch_count, 'refused_while_latched': s.refused_latched,
-                 'flap_commands_received': s.received, 'flap_commands_forwarded': s.forwarded,
-                 'flap_commands_coalesced': s.coalesced,
                  'flap_commands_lost_in_transport': self._gaps.lost,
                  'hardware_free': self._rig is not None,
                  'lowpass_cutoff_hz': self.cfg.lowpass_cutoff_hz, 'max_duty': self.sup.max_duty,
@@ -318,12 +295,7 @@ class DriverNode(Node):
         if link is not None:
             link.close(stop_motors=True)
         if self._rig is not None:
-            self._rig.stop(timeout_s=1.0)
-        if self._rig_dir is not None:
-            try:
-                os.rmdir(self._rig_dir)
-            except OSError:
-                pass
+            self._rig.stop(timeout_s=1.0)       # and its temporary directory
 
 
 def main(args: list[str] | None = None) -> int:

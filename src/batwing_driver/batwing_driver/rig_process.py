@@ -14,6 +14,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from typing import Any, Sequence
 
@@ -76,13 +77,29 @@ class RigControl:
         return self.command('state')
 
 
+def fake_rig_args(sample_rate_hz: int, max_duty: float, extra: Sequence[str] = (),
+                  plant_sets: Sequence[str] = (), firmware_in_the_loop: bool = False,
+                  max_rate_hz: int = 0) -> list[str]:
+    """driver_node's command line for the hardware-free rig: its rate, the duty limit, exit
+    with the driver, boot on connect (as an Uno resets), the user's extra arguments and plant
+    overrides (``--plant-set``, repeatable), the simavr backend when asked."""
+    args = ['--rate', str(sample_rate_hz), '--exit-with-parent', '--boot-on-connect',
+            '--max-rate', str(max(max_rate_hz, sample_rate_hz)), '--max-duty', str(max_duty),
+            *extra, *(a for e in plant_sets if e for a in ('--plant-set', e))]
+    return ['--firmware-in-the-loop', *args] if firmware_in_the_loop else args
+
+
 class RigProcess:
     """``batwing-fake-rig`` started as a child process; ``port`` and ``control`` once ready."""
 
     def __init__(self, args: Sequence[str] = (), directory: str | None = None,
                  executable: Sequence[str] | None = None, timeout_s: float = 10.0,
-                 env: dict[str, str] | None = None) -> None:
+                 env: dict[str, str] | None = None, temp_directory: bool = False) -> None:
+        """``temp_directory``: the rig's files (its pty link, control socket) in a new
+        temporary directory of its own, removed again by :meth:`stop`."""
         cmd = list(executable) if executable else fake_rig_command()
+        self._own_dir = tempfile.mkdtemp(prefix='batwing-rig-') if temp_directory else None
+        directory = directory or self._own_dir
         if directory:
             cmd += ['--dir', directory]
         cmd += list(args)
@@ -97,6 +114,8 @@ class RigProcess:
                 break
         if not line.startswith('BATWING_RIG '):
             self.proc.kill()
+            self.proc.wait()
+            self._remove_own_dir()
             raise RigControlError(f'fake rig did not start: {cmd}: {line!r}')
         fields = dict(item.split('=', 1) for item in line.split()[1:])
         self.port = fields['port']
@@ -124,7 +143,15 @@ class RigProcess:
                 self.proc.wait(timeout_s)
         if self.proc.stdout is not None:
             self.proc.stdout.close()
+        self._remove_own_dir()
         return self.proc.returncode
+
+    def _remove_own_dir(self) -> None:
+        if self._own_dir is not None:
+            try:
+                os.rmdir(self._own_dir)   # empty once the rig has gone (it removes its files)
+            except OSError:
+                pass
 
     def __enter__(self) -> RigProcess:
         return self
@@ -133,4 +160,5 @@ class RigProcess:
         self.stop()
 
 
-__all__ = ['FAKE_RIG', 'RigControl', 'RigControlError', 'RigProcess', 'fake_rig_command']
+__all__ = ['FAKE_RIG', 'RigControl', 'RigControlError', 'RigProcess', 'fake_rig_args',
+           'fake_rig_command']

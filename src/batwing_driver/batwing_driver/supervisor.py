@@ -81,6 +81,16 @@ class SupervisorState:
     coalesced: int              # commands replaced by a newer one before their slot
     last_error: str
 
+    def diagnostic_values(self) -> dict[str, object]:
+        """The supervisor's part of driver_node's /diagnostics (key: value)."""
+        return {'rejected_commands': self.rejected, 'commands_nacked': self.device_rejected,
+                'duty_limit_stops': self.duty_stops, 'commanded_frequency_hz': self.commanded_hz,
+                'stop_latched': self.latched, 'stop_latch_reason': self.latch_reason,
+                'stop_latches': self.latch_count, 'refused_while_latched': self.refused_latched,
+                'flap_commands_received': self.received,
+                'flap_commands_forwarded': self.forwarded,
+                'flap_commands_coalesced': self.coalesced}
+
 
 Send = Callable[[proto.Frame], bool]
 Log = Callable[[str, str], None]          # (level: 'info' | 'warning' | 'error', line)

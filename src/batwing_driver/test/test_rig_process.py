@@ -24,3 +24,13 @@ def test_without_batwing_rig_installed_the_error_says_so(monkeypatch: pytest.Mon
     with pytest.raises(RigControlError, match='needs the batwing_rig package, which is not '
                        'installed'):
         fake_rig_command()
+
+
+def test_the_rig_command_line_carries_the_drivers_settings() -> None:
+    from batwing_driver.rig_process import fake_rig_args
+    args = fake_rig_args(1000, 0.8, ['--seed', '3'], ['c_v=1e-3', ''], max_rate_hz=2000)
+    assert args[:8] == ['--rate', '1000', '--exit-with-parent', '--boot-on-connect',
+                        '--max-rate', '2000', '--max-duty', '0.8']
+    assert args[8:] == ['--seed', '3', '--plant-set', 'c_v=1e-3']
+    fil = fake_rig_args(5000, 0.5, firmware_in_the_loop=True, max_rate_hz=2000)
+    assert fil[0] == '--firmware-in-the-loop' and fil[fil.index('--max-rate') + 1] == '5000'

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import threading
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -124,3 +124,24 @@ def timing_values(periods_s: Sequence[float], delays_s: Sequence[float], period_
         out['publish_delay_p50_ms'] = f'{1e3 * d[len(d) // 2]:.3f}'
         out['publish_delay_p99_ms'] = f'{1e3 * d[int(0.99 * (len(d) - 1))]:.3f}'
     return out
+
+
+
+def twin_health(sample: Any) -> tuple[int, str]:
+    """Level and message of the twin's own state in /diagnostics (``sample``: the last
+    TwinSample, or None): OK 'running' or 'idle (no flap command)', WARN when the constraint
+    residual is above 1e-6 or the state is not finite."""
+    if sample is None:
+        return OK, 'running'
+    if not (math.isfinite(float(sample.q[1])) and sample.residual < 1e-6):
+        return WARN, 'constraint residual or state out of bounds'
+    return OK, 'running' if sample.running else 'idle (no flap command)'
+
+
+def sample_values(sample: Any) -> dict[str, str]:
+    """The last TwinSample's figures for /diagnostics (none before the first sample)."""
+    if sample is None:
+        return {}
+    return {'frequency_hz': f'{sample.frequency_hz:.4f}', 'q2_rad': f'{float(sample.q[1]):.6f}',
+            'shoulder_torque_n_m': f'{float(sample.lagrange[0]):.6f}',
+            'constraint_residual': f'{sample.residual:.3e}'}

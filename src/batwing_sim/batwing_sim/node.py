@@ -24,7 +24,6 @@ stays off the 500-1000 Hz path.)
 
 from __future__ import annotations
 
-import math
 import os
 import sys
 from collections import deque
@@ -258,11 +257,7 @@ class SimNode(Node):
         st = DiagnosticStatus()
         st.name = 'sim_node: twin'
         st.hardware_id = 'batwing_twin'
-        ok = s is None or (math.isfinite(float(s.q[1])) and s.residual < 1e-6)
-        level = monitor.OK if ok else monitor.WARN
-        st.message = 'running' if ok else 'constraint residual or state out of bounds'
-        if s is not None and not s.running:
-            st.message = 'idle (no flap command)' if ok else st.message
+        level, st.message = monitor.twin_health(s)
         lag_level, lag_msg = self.lag.evaluate(self.get_clock().now().nanoseconds * 1e-9)
         if lag_level > level:
             level, st.message = lag_level, lag_msg
@@ -287,11 +282,7 @@ class SimNode(Node):
         values.update(monitor.timing_values(periods, delays, self._period_ns * 1e-9))
         values['samples_skipped'] = str(self.skipped)
         values['divergences'] = str(self.divergences)
-        if s is not None:
-            values.update({'frequency_hz': f'{s.frequency_hz:.4f}',
-                           'q2_rad': f'{float(s.q[1]):.6f}',
-                           'shoulder_torque_n_m': f'{float(s.lagrange[0]):.6f}',
-                           'constraint_residual': f'{s.residual:.3e}'})
+        values.update(monitor.sample_values(s))
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()

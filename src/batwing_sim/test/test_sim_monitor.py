@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from batwing_sim import fast
-from batwing_sim.monitor import (divergence, ERROR, half_span_m, LagMonitor, OK, timing_values,
-                                 WARN)
+from batwing_sim.monitor import (divergence, ERROR, half_span_m, LagMonitor, OK, sample_values,
+                                 timing_values, twin_health, WARN)
 from batwing_sim.params import load_params
 from batwing_sim.twin import flap_run, Twin
 
@@ -104,3 +104,24 @@ def test_timing_values():
     v = timing_values([0.002] * 99 + [0.012], [0.001] * 100, 0.002)
     assert v['publish_jitter_max_ms'] == '10.000' and v['publish_delay_p50_ms'] == '1.000'
     assert timing_values([], [], 0.002) == {}
+
+
+def test_twin_health_and_sample_values_of_real_samples(p):
+    """The twin's /diagnostics level and figures: idle before a command, running after one,
+    WARN for a sample whose constraint residual or state is broken."""
+    from dataclasses import replace
+    tw = Twin(p)
+    idle = tw.advance_to(0.01)
+    assert twin_health(None) == (OK, 'running') and sample_values(None) == {}
+    assert twin_health(idle) == (OK, 'idle (no flap command)')
+    tw.command(True, 2.0, 0.0, 0.01)
+    s = tw.advance_to(0.2)
+    assert twin_health(s) == (OK, 'running')
+    vals = sample_values(s)
+    assert float(vals['q2_rad']) == pytest.approx(float(s.q[1]), abs=1e-6)
+    assert float(vals['frequency_hz']) == pytest.approx(s.frequency_hz, abs=1e-4)
+    assert float(vals['constraint_residual']) == pytest.approx(s.residual, rel=1e-3)
+    assert twin_health(replace(s, residual=1e-3))[0] == WARN
+    q = np.array(s.q, dtype=float)
+    q[1] = math.nan
+    assert twin_health(replace(s, q=q))[0] == WARN
