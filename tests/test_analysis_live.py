@@ -45,6 +45,7 @@ def _diag_values(arr, source):
     return None
 
 
+@pytest.mark.slow        # a recorded 6 s run through the live node and offline
 def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_node, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor

@@ -19,7 +19,7 @@ import pytest
 from batwing_common import limits
 from batwing_testing import NAMESPACE, GraphProbe, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]   # a module of node processes (~30 s)
 
 
 class Probe(GraphProbe):
