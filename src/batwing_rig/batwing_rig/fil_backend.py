@@ -133,8 +133,7 @@ class FilRigServer:
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
         self.plant = RigPlant(config=plant_config)
-        from batwing_rig.server import warm_up_plant
-        warm_up_plant(self.plant)     # before simulated time starts (the hello comes then)
+        self.plant.warm_up()     # before simulated time starts (the hello comes then)
         self.bridge = PlantBridge(self.plant)
         self.sim = fil.FirmwareInTheLoop(elf, harness, plant=self.bridge, step_us=step_us,
                                          start_timeout_s=20.0)
@@ -305,8 +304,8 @@ def run(args: Any, directory: str) -> int:
               f'values replace {", ".join("--" + n.replace("_", "-") for n in ignored)}',
               file=sys.stderr)
     try:
-        from batwing_rig.server import plant_config
-        plant_cfg = plant_config(args)
+        from batwing_rig import truth
+        plant_cfg = truth.plant_of_args(args)
         if args.elf and args.harness:
             elf, harness = Path(args.elf), Path(args.harness)
         else:

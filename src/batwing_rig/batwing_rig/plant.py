@@ -238,6 +238,20 @@ class RigPlant:
         self._rng = random.Random(config.seed)
         self.reset(0.0)
 
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel a plant step uses, then reset the
+        wing.
+
+        RigPlant compiles its RK4 step when built, but the shoulder torque's KKT solve
+        (``batwing_sim.fast.solve_full``) was compiled on the first sample: on a fresh clone
+        (empty numba cache) that stalled the first poll ~5 s, after the rig had said it was
+        ready, so the driver's first Identify went unanswered past its hello timeout and the
+        samples due meanwhile were skipped as an overrun (issue #10 item 11).
+        """
+        if self.wing is not None:
+            self.wing.advance(0.0, 2.0 * math.pi, 0.0, self.config.plant_dt_s)
+            self.wing.reset()
+
     def reset(self, t: float) -> None:
         """Crank at rest at theta = 0 (wing at the bottom of its stroke), time origin t."""
         self.t = t

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 from collections import deque
 import errno
-import math
 import os
 import random
 import select
@@ -47,27 +46,13 @@ import tty
 from batwing_driver import protocol as proto
 from batwing_rig.control import run_rig_server, serve_control_client
 from batwing_rig.firmware import FakeFirmware, FirmwareConfig
+from batwing_rig import truth
 from batwing_rig.plant import PlantConfig, RigPlant
 
 #: samples kept by the write log (65 s at 500 Hz)
 WRITE_LOG_MAX = 1 << 15
 
 TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
-
-
-def warm_up_plant(plant: RigPlant) -> None:
-    """Compile (or load from numba's cache) every kernel a plant step uses, then reset it.
-
-    RigPlant compiles its RK4 step when built, but the shoulder torque's KKT solve
-    (``batwing_sim.fast.solve_full``) was compiled on the first sample: on a fresh clone
-    (empty numba cache) that stalled the first poll ~5 s, after the rig had said it was
-    ready, so the driver's first Identify went unanswered past its hello timeout and the
-    samples due meanwhile were skipped as an overrun (issue #10 item 11).
-    """
-    wing = plant.wing
-    if wing is not None:
-        wing.advance(0.0, 2.0 * math.pi, 0.0, plant.config.plant_dt_s)
-        wing.reset()
 
 
 class Pty:
@@ -109,7 +94,7 @@ class RigServer:
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
         self.plant = RigPlant(config=plant_config)
-        warm_up_plant(self.plant)     # before the firmware boots and the banner says ready
+        self.plant.warm_up()     # before the firmware boots and the banner says ready
         self.fw = FakeFirmware(self.plant, fw_config)
         self._rng = random.Random(seed)
         self.decoder = proto.Decoder()
@@ -428,15 +413,6 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def plant_config(args: argparse.Namespace) -> PlantConfig:
-    """The plant (truth) of the command line: file, $BATWING_PLANT_SET, --plant-set."""
-    from batwing_rig import truth
-    extra = {} if args.noise_counts is None else {'noise_counts': args.noise_counts}
-    return truth.load_plant(args.plant or None, truth.env_sets() + list(args.plant_set),
-                            plant_dt_s=args.plant_dt, wing=not args.no_wing, seed=args.seed,
-                            **extra)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
@@ -450,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
                                 max_duty=args.max_duty, watchdog_s=args.watchdog,
                                 clock_drift=args.drift_ppm * 1e-6,
                                 clock_start_us=args.clock_start_us)
-        plant_cfg = plant_config(args)
+        plant_cfg = truth.plant_of_args(args)
     except ValueError as exc:
         print(f'batwing-fake-rig: {exc}', file=sys.stderr)
         return 2

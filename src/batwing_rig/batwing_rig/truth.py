@@ -217,3 +217,11 @@ def truth_summary(cfg: PlantConfig) -> dict[str, Any]:
         out.update({f'motor.{k}': getattr(cfg.motor, k) for k in MOTOR_KEYS})
     out.update({key: getattr(cfg, f) for key, f in FIELDS.items()})
     return out
+
+
+def plant_of_args(args: Any) -> PlantConfig:
+    """The plant (truth) of batwing-fake-rig's command line (``server.build_parser``): file,
+    $BATWING_PLANT_SET, --plant-set, plant step, wing, seed, noise."""
+    extra = {} if args.noise_counts is None else {'noise_counts': args.noise_counts}
+    return load_plant(args.plant or None, env_sets() + list(args.plant_set),
+                      plant_dt_s=args.plant_dt, wing=not args.no_wing, seed=args.seed, **extra)
