@@ -252,9 +252,14 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         """Stop the drain thread, take what is left, close the bag (metadata.yaml)."""
-        self._drain.stop()
-        try:
-            while self._write_error is None and self._drain.drain_once():
+        started = time.monotonic()
+        stopped = self._drain.stop(timeout_s=3.0)
+        if not stopped:     # never two passes at once: the bag closes as of its last pass
+            print('[recorder_node] the drain thread was still in its pass 3 s after the stop: '
+                  'closing without a final drain', flush=True)
+        try:        # what is left, until a pass finds nothing (at most 5 s: the graph stops too)
+            while (stopped and self._write_error is None and self._drain.drain_once()
+                   and time.monotonic() - started < 5.0):
                 pass
         except BagWriteError as exc:
             self._on_write_error(exc)
@@ -268,8 +273,8 @@ class RecorderNode(Node):
         except BagWriteError as exc:
             self._on_write_error(exc)
         if self._write_error is None:
-            print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages)',
-                  flush=True)
+            print(f'[recorder_node] bag closed: {self._bag.path} ({self._written} messages; '
+                  f'stop took {time.monotonic() - started:.2f} s)', flush=True)
         else:
             print(f'[recorder_node] {self._write_error}; {self._write_error.outcome}',
                   flush=True)

@@ -206,15 +206,18 @@ class DrainedSubscriptions:
         """The drain thread runs (False after stop() or after an error, see ``error``)."""
         return self._thread.is_alive()
 
-    def stop(self) -> None:
-        """Stop the thread (the node stays: :meth:`drain_once` still takes what is left)."""
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """Stop the thread (the node stays: :meth:`drain_once` still takes what is left);
+        False if it was still running its pass ``timeout_s`` later."""
         self._stop.set()
         if self._thread.is_alive():
-            self._thread.join(timeout=5.0)
+            self._thread.join(timeout=timeout_s)
+        return not self._thread.is_alive()
 
     def close(self) -> None:
-        """Stop the thread and destroy the drain node, if its own (idempotent)."""
-        self.stop()
+        """Stop the thread and destroy the drain node, if its own (idempotent). A thread that
+        did not stop within :meth:`stop`'s wait is not waited for again (it is a daemon)."""
+        self.stop(timeout_s=0.1)
         if self.node is not None and self._owns_node:
             self.node.destroy_node()
         self.node = None  # type: ignore[assignment]

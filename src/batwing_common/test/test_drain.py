@@ -240,3 +240,28 @@ def test_within_a_spun_node_the_executor_never_runs_the_drained_subscriptions(co
         executor.shutdown()
         pub_node.destroy_node()
         owner.destroy_node()
+
+
+def test_a_pass_that_outlasts_the_stop_is_reported_and_not_waited_for_twice(context):
+    """stop() says False while the thread is still in its pass; close() then does not wait
+    for it again (a recorder stuck in one pass once used up its 10 s stop budget that way)."""
+    from batwing_common.drain import DrainedSubscriptions
+    release = threading.Event()
+    entered = threading.Event()
+
+    def on_pass(queues):
+        entered.set()
+        release.wait(10.0)
+        return 0
+    drain = DrainedSubscriptions(context, 'pin_slow_pass', on_pass=on_pass).start()
+    try:
+        _wait(entered.is_set, 10.0)
+        assert drain.stop(timeout_s=0.2) is False and drain.alive()
+        started = time.monotonic()
+        drain.close()
+        assert time.monotonic() - started < 1.0      # close() waits 0.1 s, not another stop
+        assert drain.node is None
+    finally:
+        release.set()
+    _wait(lambda: not drain._thread.is_alive(), 10.0)
+    assert drain.stop(timeout_s=0.0) is True
