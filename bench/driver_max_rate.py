@@ -74,9 +74,8 @@ def link_only(rate_hz: int, seconds: float) -> dict[str, object]:
 
 def through_driver(rate_hz: int, seconds: float, depth: int = 0) -> dict[str, object]:
     import rclpy
-    from rclpy.qos import QoSProfile
 
-    from batwing_common.qos import SAMPLES, STATUS
+    from batwing_common.qos import SAMPLES, STATUS, with_depth
     from batwing_msgs.msg import MotorCurrents, RigStatus
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -92,9 +91,7 @@ def through_driver(rate_hz: int, seconds: float, depth: int = 0) -> dict[str, ob
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=DOMAIN_ID)
         node = rclpy.create_node('max_rate_probe', context=ctx)
-        qos = SAMPLES if depth <= 0 else QoSProfile(
-            history=SAMPLES.history, depth=depth, reliability=SAMPLES.reliability,
-            durability=SAMPLES.durability)
+        qos = SAMPLES if depth <= 0 else with_depth(SAMPLES, depth)
         sub = node.create_subscription(MotorCurrents, '/batwing/motor_currents',
                                        lambda m: None, qos)
         st_sub = node.create_subscription(RigStatus, '/batwing/rig_status', lambda m: None,

@@ -49,13 +49,12 @@ def _diag_values(arr, source):
 def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_node, tmp_path):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile
     from rclpy.serialization import serialize_message
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from batwing_analysis.bagio import typestore
     from batwing_analysis.synthetic import settling_currents
-    from batwing_common.qos import SAMPLES, STATUS
+    from batwing_common.qos import SAMPLES, STATUS, with_depth
     from batwing_msgs.msg import MotorCurrents, ReturnMap
     from sensor_msgs.msg import JointState
 
@@ -77,8 +76,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     map_sub = rclpy_node.create_subscription(
         ReturnMap, '/batwing/analysis/return_map',
         lambda raw: maps.append((clock.now().nanoseconds, raw)),
-        QoSProfile(history=STATUS.history, depth=100, reliability=STATUS.reliability,
-                   durability=STATUS.durability), raw=True)
+        with_depth(STATUS, 100), raw=True)
     rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     executor = SingleThreadedExecutor(context=rclpy_node.context)
     executor.add_node(rclpy_node)

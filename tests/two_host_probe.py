@@ -24,11 +24,10 @@ def main() -> int:
 
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile
     from rclpy.serialization import deserialize_message
 
     from batwing_common.drain import DrainedSubscriptions
-    from batwing_common.qos import COMMANDS, SAMPLES, STATUS
+    from batwing_common.qos import COMMANDS, SAMPLES, STATUS, with_depth
     from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
     from batwing_testing import wait_until   # this script's folder: tests/
     from std_srvs.srv import Trigger
@@ -53,8 +52,7 @@ def main() -> int:
     # samples drained from DDS by a thread of their own, as the recorder does
     drain = DrainedSubscriptions(node.context, 'two_host_probe_samples', on_sample).start()
     drain.add('rig', MotorCurrents, node.resolve_topic_name('motor_currents'),
-              QoSProfile(history=SAMPLES.history, depth=10 * SAMPLES.depth,
-                         reliability=SAMPLES.reliability, durability=SAMPLES.durability))
+              with_depth(SAMPLES, 10 * SAMPLES.depth))
     node.create_subscription(RigStatus, 'rig_status', on_status, STATUS)
     pub = node.create_publisher(FlapCommand, 'flap_command', COMMANDS)
     stop = node.create_client(Trigger, 'stop')

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from batwing_common.params_file import node_parameters
+from batwing_common.params_file import node_parameters, section_key
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -64,7 +64,8 @@ def test_every_config_value_is_in_range_and_a_repeated_default_equals_it(path):
     doc = yaml.safe_load(path.read_text()) or {}
     problems = []
     for key, body in doc.items():
-        node = key.rsplit('/', 1)[-1]            # '/**/driver_node' (params_file.KEY_FORMS)
+        # the node this section configures, in any of params_file.KEY_FORMS ('/**/driver_node')
+        node = next((n for n in NODE_SPECS if section_key({key: body}, n) == key), key)
         if node in NOT_NODES:
             continue
         assert node in NODE_SPECS, f'{path.name}: section {node!r} configures no known node'
