@@ -371,17 +371,20 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     out['threads_percent'] = {
         k: thread_groups(pids[k], th0[k], th1[k], wall,
                          'sim_publisher' if k == 'sim_node' else 'bw_reader') for k in th0}
-    if sim:
-        stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-                          for m in (deserialize_message(r, WingState) for r, _, _ in sim)])
+    def in_window(records: list, msg_type: type) -> tuple[np.ndarray, ...]:
+        # (header stamp, DDS source time, receive time) [ns] of the records stamped in [r0, r1)
+        stamp = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                          for m in (deserialize_message(r, msg_type) for r, _, _ in records)])
         keep_ = (stamp >= r0) & (stamp < r1)
-        stamp = stamp[keep_]
-        src = np.array([s for _, s, _ in sim])[keep_]
-        rcv = np.array([r for _, _, r in sim])[keep_]
+        return (stamp[keep_], np.array([s for _, s, _ in records])[keep_],
+                np.array([r for _, _, r in records])[keep_])
+
+    if sim:
+        stamp, src, rcv = in_window(sim, WingState)
         t = 1e-9 * (stamp - stamp.min())
         out['sim_delay'] = timing_stats(t, 1e-6 * (src - stamp))
         out['sim_delay_delivered'] = timing_stats(t, 1e-6 * (rcv - stamp))
-        out['sim_samples'] = {'received': int(keep_.sum()), 'expected': int(round(rate * wall))}
+        out['sim_samples'] = {'received': int(stamp.size), 'expected': int(round(rate * wall))}
         out['sim_node_reported'] = {
             'delay_p99_ms_median_window': float(np.median(diag)) if diag else None,
             'delay_p99_ms_worst_window': max(diag) if diag else None,
@@ -389,12 +392,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             'max_tick_ms_worst_window': max(ticks) if ticks else None,
             'samples_skipped': skipped[-1] - skipped[0] if len(skipped) > 1 else None}
     if sim_first:   # joint_states goes out first: wake-up + physics + one publish
-        stamp = np.array([(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
-                          for m in (deserialize_message(r, JointState) for r, _, _ in
-                                    sim_first)])
-        keep_ = (stamp >= r0) & (stamp < r1)
-        stamp = stamp[keep_]
-        src = np.array([s for _, s, _ in sim_first])[keep_]
+        stamp, src, _ = in_window(sim_first, JointState)
         out['sim_first_topic_delay'] = timing_stats(1e-9 * (stamp - stamp.min()),
                                                     1e-6 * (src - stamp))
     msgs = [deserialize_message(r, MotorCurrents) for r, _, _ in drv]
