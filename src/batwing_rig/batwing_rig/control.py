@@ -73,6 +73,27 @@ def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, 
         conn.close()
 
 
+def control_reply(line: str, act: Callable[[str, list[str]], dict[str, Any] | None],
+                  state: Callable[[], dict[str, Any]],
+                  failures: tuple[type[Exception], ...] = ()) -> dict[str, Any]:
+    """The reply to one control line ``command [args...]`` (both rig backends).
+
+    ``act(command, args)`` carries it out and returns its own reply, or None for the usual one,
+    ``{'ok': True, **state()}``. An empty line, bad arguments (ValueError, IndexError) and the
+    ``failures`` a backend names get ``{'ok': False, 'error': ...}``."""
+    words = line.split()
+    if not words:
+        return {'ok': False, 'error': 'empty command'}
+    cmd, args = words[0], words[1:]
+    try:
+        reply = act(cmd, args)
+    except (ValueError, IndexError) as exc:
+        return {'ok': False, 'error': f'bad arguments for {cmd!r}: {exc}'}
+    except failures as exc:
+        return {'ok': False, 'error': str(exc)}
+    return {'ok': True, **state()} if reply is None else reply
+
+
 def install_rig_signals(server: Any) -> None:
     """SIGTERM/SIGINT end ``server``'s loop; SIGUSR1 asks it for a board reset (both backends)."""
     def stop(signum: int, frame: object) -> None:

@@ -43,7 +43,7 @@ from typing import Any
 
 from batwing_common import limits
 from batwing_rig import fil
-from batwing_rig.control import run_rig_server, serve_control_client
+from batwing_rig.control import control_reply, run_rig_server, serve_control_client
 from batwing_rig.plant import PlantConfig, RigPlant
 
 
@@ -214,35 +214,27 @@ class FilRigServer:
                          'tx_dropped': sim.tx_dropped},
         }
 
-    def _control(self, line: str, now: float) -> dict[str, Any]:
-        words = line.split()
-        if not words:
-            return {'ok': False, 'error': 'empty command'}
-        cmd, args = words[0], words[1:]
-        try:
-            if cmd == 'state':
-                pass
-            elif cmd == 'unplug':
-                self.unplug()
-                self.replug_at = now + float(args[0]) if args else None
-            elif cmd == 'replug':
-                self.replug_at = None
-                self.replug()
-            elif cmd == 'reset':
-                self.reset()
-            elif cmd == 'quit':
-                self.running = False
-            else:
-                return {'ok': False, 'error': f'unknown command {cmd!r} (the firmware-in-the-'
-                        'loop rig takes state, unplug [S], replug, reset, quit)'}
-        except (ValueError, IndexError) as exc:
-            return {'ok': False, 'error': f'bad arguments for {cmd!r}: {exc}'}
-        except RuntimeError as exc:
-            return {'ok': False, 'error': str(exc)}
-        return {'ok': True, **self.state()}
+    def _act(self, cmd: str, args: list[str], now: float) -> dict[str, Any] | None:
+        if cmd == 'state':
+            pass
+        elif cmd == 'unplug':
+            self.unplug()
+            self.replug_at = now + float(args[0]) if args else None
+        elif cmd == 'replug':
+            self.replug_at = None
+            self.replug()
+        elif cmd == 'reset':
+            self.reset()
+        elif cmd == 'quit':
+            self.running = False
+        else:
+            return {'ok': False, 'error': f'unknown command {cmd!r} (the firmware-in-the-'
+                    'loop rig takes state, unplug [S], replug, reset, quit)'}
+        return None
 
     def _serve_client(self, conn: socket.socket, now: float) -> None:
-        serve_control_client(conn, lambda line: self._control(line, now))
+        serve_control_client(conn, lambda line: control_reply(
+            line, lambda cmd, args: self._act(cmd, args, now), self.state, (RuntimeError,)))
 
     def serve(self) -> int:
         """Run until quit, a signal, the harness's death or (with parent_pid) the parent's."""

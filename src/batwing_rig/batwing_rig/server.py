@@ -44,7 +44,7 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_rig.control import run_rig_server, serve_control_client
+from batwing_rig.control import control_reply, run_rig_server, serve_control_client
 from batwing_rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_rig import truth
 from batwing_rig.plant import PlantConfig, RigPlant
@@ -241,47 +241,40 @@ class RigServer:
             self._queue(self.fw.receive(frame, now), now)
 
     # ------------------------------------------------------------------ control
-    def _control(self, line: str, now: float) -> dict[str, object]:
-        words = line.split()
-        if not words:
-            return {'ok': False, 'error': 'empty command'}
-        cmd, args = words[0], words[1:]
-        try:
-            if cmd == 'state':
-                return {'ok': True, **self.state(now)}
-            if cmd == 'write_log':
-                log, self.write_log = list(self.write_log), deque(maxlen=WRITE_LOG_MAX)
-                return {'ok': True, 'write_log': log}
-            if cmd == 'unplug':
-                self.unplug()
-                self.replug_at = now + float(args[0]) if args else None
-            elif cmd == 'replug':
-                self.replug_at = None
-                self.plug()
-                self.counters['replugs'] += 1
-            elif cmd == 'reset':
-                self.reset(now)
-            elif cmd == 'garbage':
-                n = int(args[0]) if args else 32
-                self.inject(bytes(self._rng.randrange(1, 256) for _ in range(n)) + b'\x00',
-                            False)
-            elif cmd == 'noise':
-                n = int(args[0]) if args else 32
-                data = bytes(self._rng.randrange(0, 256) for _ in range(n))
-                self.inject(data, not data.endswith(b'\x00'))
-            elif cmd == 'truncate':
-                self.truncate_next = True
-            elif cmd == 'silent':
-                self.silent_until = now + float(args[0]) if args else float('inf')
-            elif cmd == 'talk':
-                self.silent_until = None
-            elif cmd == 'quit':
-                self.running = False
-            else:
-                return {'ok': False, 'error': f'unknown command {cmd!r}'}
-        except (ValueError, IndexError) as exc:
-            return {'ok': False, 'error': f'bad arguments for {cmd!r}: {exc}'}
-        return {'ok': True, **self.state(now)}
+    def _act(self, cmd: str, args: list[str], now: float) -> dict[str, object] | None:
+        if cmd == 'state':
+            return None
+        if cmd == 'write_log':
+            log, self.write_log = list(self.write_log), deque(maxlen=WRITE_LOG_MAX)
+            return {'ok': True, 'write_log': log}
+        if cmd == 'unplug':
+            self.unplug()
+            self.replug_at = now + float(args[0]) if args else None
+        elif cmd == 'replug':
+            self.replug_at = None
+            self.plug()
+            self.counters['replugs'] += 1
+        elif cmd == 'reset':
+            self.reset(now)
+        elif cmd == 'garbage':
+            n = int(args[0]) if args else 32
+            self.inject(bytes(self._rng.randrange(1, 256) for _ in range(n)) + b'\x00',
+                        False)
+        elif cmd == 'noise':
+            n = int(args[0]) if args else 32
+            data = bytes(self._rng.randrange(0, 256) for _ in range(n))
+            self.inject(data, not data.endswith(b'\x00'))
+        elif cmd == 'truncate':
+            self.truncate_next = True
+        elif cmd == 'silent':
+            self.silent_until = now + float(args[0]) if args else float('inf')
+        elif cmd == 'talk':
+            self.silent_until = None
+        elif cmd == 'quit':
+            self.running = False
+        else:
+            return {'ok': False, 'error': f'unknown command {cmd!r}'}
+        return None
 
     def state(self, now: float) -> dict[str, object]:
         return {
@@ -297,7 +290,8 @@ class RigServer:
         }
 
     def _serve_client(self, conn: socket.socket, now: float) -> None:
-        serve_control_client(conn, lambda line: self._control(line, now))
+        serve_control_client(conn, lambda line: control_reply(
+            line, lambda cmd, args: self._act(cmd, args, now), lambda: self.state(now)))
 
     # ------------------------------------------------------------------ loop
     def serve(self) -> None:
