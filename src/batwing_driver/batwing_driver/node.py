@@ -116,10 +116,10 @@ class DriverNode(Node):
     def _on_change(self, changes: dict) -> None:
         """Tunable parameters (batwing_common.params): checked here, applied, or ValueError."""
         cfg = self.cfg.retuned(changes)        # the cutoff below Nyquist
-        limits = {k: v for k, v in changes.items()
-                  if k in ('max_frequency_hz', 'max_ramp_rate_hz_per_s', 'max_duty')}
-        if limits:
-            self.sup.set_limits(**limits)      # at most the start-up values
+        flap_limits = {k: v for k, v in changes.items()
+                       if k in ('max_frequency_hz', 'max_ramp_rate_hz_per_s', 'max_duty')}
+        if flap_limits:
+            self.sup.set_limits(**flap_limits)  # at most the start-up values
         self.cfg = cfg                         # the reader thread retunes its filter
         self.get_logger().info(f'retuned: {changes}')
 
