@@ -86,6 +86,11 @@ SUSPECTS = {
     # not a suspect of the tail: sim_node's publish path before #13's second pass (messages
     # converted by rclpy at each publish instead of patched CDR bytes), for its CPU share
     'sim_publishes_messages': {'env': {'BATWING_SIM_PUBLISH': 'messages'}},
+    # the kernel's tty workers (they move the rig's bytes to the driver) left at normal priority
+    'kworkers_normal': {'params': {'driver_node': ['kworker_priority:=0']}},
+    # the analysis node and the profile at SCHED_FIFO 5 beside the recorder, not niced (#13's
+    # second pass)
+    'analysis_fifo': {'graph_fifo': 5},
 }
 
 
@@ -295,6 +300,8 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     for c in children:
         for p in extra.get(c.spec.name, []):
             c.cmd += ['-p', p]
+        if 'graph_fifo' in variant and c.nice:
+            c.sched_fifo, c.nice = variant['graph_fifo'], 0
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0', **variant.get('env', {}))
     probe = Probe(domain_id)
@@ -435,7 +442,8 @@ def headline(r: dict) -> dict:
          'rig_write_lateness_p99_ms': r.get('rig_write_lateness', {}).get('p99_ms'),
          'worst_window_p99_ms': worst,
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
-         'driver_cpu_percent': r['cpu_percent'].get('driver_node')}
+         'driver_cpu_percent': r['cpu_percent'].get('driver_node'),
+         'bag_rate_hz': r.get('bag_rate_hz')}
     if fl > 1.0:
         h['ratio_to_floor'] = {'sim': round(s / fl, 2) if s else None,
                                'driver': round(d / fl, 2) if d else None}
@@ -517,8 +525,11 @@ def main() -> int:
             h = headline(run_graph(rate, prio, args.duration, args.warm, domain, variant,
                                    args.keep))
             sus[name] = {k: h[k] for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms',
-                                           'floor_p99_ms', 'worst_window_p99_ms',
-                                           'sim_cpu_percent', 'driver_cpu_percent')}
+                                           'floor_p99_ms', 'floor_pty_p99_ms',
+                                           'driver_after_write_p99_ms',
+                                           'rig_write_lateness_p99_ms', 'worst_window_p99_ms',
+                                           'sim_cpu_percent', 'driver_cpu_percent',
+                                           'bag_rate_hz')}
             sus[name]['change_ms'] = {
                 k: round(h[k] - bh[k], 3) if h[k] is not None and bh[k] is not None else None
                 for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms')}

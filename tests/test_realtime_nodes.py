@@ -112,6 +112,9 @@ def test_refused_privileges_one_warning_and_the_node_publishes_on(run_node, rclp
     assert len(lines) == 1, lines
     assert '[WARN]' in lines[0] and f'real-time mode of the {what}: SCHED_FIFO 20 refused' \
         in lines[0] and 'memory not locked' in lines[0], lines[0]
+    if name == 'driver_node':   # the kernel's tty workers (kworker_priority -1: 20 + 5)
+        kw = [ln for ln in log.read_text().splitlines() if 'kernel tty workers' in ln]
+        assert len(kw) == 1 and '[WARN]' in kw[0] and 'not raised to SCHED_FIFO 25' in kw[0], kw
     policy, _ = _threads(proc.pid)['sim_publisher' if name == 'sim_node' else 'bw_reader']
     assert policy == os.SCHED_OTHER
 
@@ -136,7 +139,8 @@ def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_n
 
 def test_batwing_run_realtime_gives_the_driver_its_priority_and_the_twin_one_below(tmp_path):
     from batwing_bringup.main_job import (build_children, JobConfig, parse_args,
-                                          REALTIME_GRAPH_PRIORITY, REALTIME_PRIORITY)
+                                          REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY,
+                                          REALTIME_PRIORITY)
     assert parse_args([]).realtime == 0
     assert parse_args(['--realtime']).realtime == REALTIME_PRIORITY
     assert parse_args(['--realtime', '60']).realtime == 60
@@ -154,13 +158,15 @@ def test_batwing_run_realtime_gives_the_driver_its_priority_and_the_twin_one_bel
     p = prio(40)
     assert (p['driver_node'], p['sim_node']) == ('40', '30')
     assert {k for k, v in p.items() if v} == {'driver_node', 'sim_node'}
-    # the graph's other nodes: whole process at a low SCHED_FIFO priority (the recorder keeps up)
-    fifo = {c.spec.name: c.sched_fifo for c in build_children(
+    # the graph's other nodes: the recorder whole process at a low SCHED_FIFO priority (it
+    # keeps up), the analysis and the profile niced (the kernel's tty workers come first)
+    sched = {c.spec.name: (c.sched_fifo, c.nice) for c in build_children(
         JobConfig.load(None), tmp_path, None, realtime_priority=40)}
-    assert fifo == {'recorder_node': REALTIME_GRAPH_PRIORITY, 'driver_node': 0, 'sim_node': 0,
-                    'analysis_node': REALTIME_GRAPH_PRIORITY,
-                    'flap_profile': REALTIME_GRAPH_PRIORITY}
-    assert not any(c.sched_fifo for c in build_children(JobConfig.load(None), tmp_path, None))
+    assert sched == {'recorder_node': (REALTIME_GRAPH_PRIORITY, 0), 'driver_node': (0, 0),
+                     'sim_node': (0, 0), 'analysis_node': (0, REALTIME_GRAPH_NICE),
+                     'flap_profile': (0, REALTIME_GRAPH_NICE)}
+    assert not any(c.sched_fifo or c.nice
+                   for c in build_children(JobConfig.load(None), tmp_path, None))
 
 
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
@@ -175,3 +181,49 @@ def test_a_graph_node_started_at_sched_fifo_has_every_thread_there(tmp_path):
     assert c.proc.wait(30) == 0
     c.finish()
     assert (tmp_path / 'x.log').read_text().strip() == "['1']"   # SCHED_FIFO, both threads
+
+
+def test_a_graph_node_started_niced_has_every_thread_niced(tmp_path):
+    from batwing_bringup.main_job import Child, NodeSpec
+    c = Child(NodeSpec('x', 'x', 'x'), [sys.executable, '-c', (
+        'import os, threading, time; threading.Thread(target=time.sleep, args=(0.5,)).start();'
+        'time.sleep(0.2); print(sorted({open(f"/proc/self/task/{t}/stat").read().rsplit(")", 1)'
+        '[1].split()[16] for t in os.listdir("/proc/self/task")}))')], tmp_path / 'x.log',
+        nice=7)
+    c.start(dict(os.environ))
+    assert c.proc.wait(30) == 0
+    c.finish()
+    want = os.getpriority(os.PRIO_PROCESS, 0) + 7
+    assert (tmp_path / 'x.log').read_text().strip() == f"['{want}']"   # nice, both threads
+
+
+def _kworkers() -> dict[int, tuple[int, int]]:
+    from batwing_common.kworkers import unbound_kworkers
+    out = {}
+    for p in unbound_kworkers():
+        try:
+            out[p] = (os.sched_getscheduler(p), os.sched_getparam(p).sched_priority)
+        except OSError:
+            pass
+    return out
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
+def test_driver_in_realtime_mode_raises_the_tty_workers_and_puts_them_back(run_node, rclpy_node):
+    from batwing_msgs.msg import MotorCurrents
+    assert not any(pol == os.SCHED_FIFO for pol, _ in _kworkers().values())
+    n = _count(rclpy_node, MotorCurrents, '/batwing/motor_currents')
+    proc, log = run_node('batwing_driver', 'driver_node', {'realtime_priority': '20'},
+                         unprivileged=False)
+    _spin_until(rclpy_node, lambda: n[0] > 200 or proc.poll() is not None, 90.0,
+                'motor currents from driver_node')
+    # all of them (one the kernel started meanwhile is raised at the next rescan, <= 5 s)
+    wait_until(lambda: all(v == (os.SCHED_FIFO, 25) for v in _kworkers().values()), 15.0,
+               interval_s=0.5, what=f'every kworker/u* at SCHED_FIFO 25: {_kworkers()}')
+    kw = [ln for ln in log.read_text().splitlines() if 'kernel tty workers' in ln]
+    assert len(kw) == 1 and '[INFO]' in kw[0] and 'at SCHED_FIFO 25' in kw[0], kw
+    stop_process(proc, timeout_s=10.0)
+    after = _kworkers()
+    assert not any(pol == os.SCHED_FIFO for pol, _ in after.values()), after

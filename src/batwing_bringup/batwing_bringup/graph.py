@@ -52,11 +52,18 @@ DOMAIN_ID_LIMIT = 232     # ephemeral ones on Linux); 232: the highest its port 
 #: cannot keep up (it then takes a whole core) never delays the driver's reader
 REALTIME_NODES = {'driver_node': 0, 'sim_node': -10}
 REALTIME_PRIORITY = 40     # below the IRQ threads (50) of a PREEMPT_RT kernel
-#: Under --realtime the graph's other nodes (recorder, analysis, profile) run, whole process, at
-#: this SCHED_FIFO priority: below every paced thread, above the machine's normal load, so that
-#: the recorder keeps up (at normal priority under real-time threads and load it lost half the
-#: 1 kHz samples: bench/graph_timing.py, bag_rate_hz)
+#: Under --realtime the recorder runs, whole process, at this SCHED_FIFO priority: below every
+#: paced thread, above the machine's normal load, so that it keeps up (at normal priority under
+#: real-time threads and a loaded machine it lost half the 1 kHz samples: bench/graph_timing.py,
+#: bag_rate_hz): the bag is what the lab publishes from
 REALTIME_GRAPH_PRIORITY = 5
+#: ... and the graph's other nodes (analysis, profile: a live view, a 2 Hz command stream) at
+#: normal policy with this nice value. Not at SCHED_FIFO: the kernel's tty workers and anything
+#: else at normal priority would then wait for them too; at SCHED_FIFO 5 the analysis node's
+#: ~20 % of a core put driver_node's frame-to-topic p99 at 2.4 ms against 1.2 ms niced
+#: (500 Hz; bench/graph_timing.py, suspect analysis_fifo)
+REALTIME_GRAPH_NICE = 10
+REALTIME_FIFO_NODES = frozenset({'recorder_node'})
 
 
 def realtime_priority_of(node: str, priority: int) -> int:
@@ -64,6 +71,17 @@ def realtime_priority_of(node: str, priority: int) -> int:
     if priority <= 0 or node not in REALTIME_NODES:
         return 0
     return max(1, priority + REALTIME_NODES[node])
+
+
+def graph_scheduling(node: str, priority: int) -> tuple[int, int]:
+    """(SCHED_FIFO priority, nice) of the whole process of ``node`` under ``--realtime priority``
+    (0: off): the recorder at :data:`REALTIME_GRAPH_PRIORITY`, the other nodes without a
+    real-time thread at nice :data:`REALTIME_GRAPH_NICE`, (0, 0) for the rest."""
+    if priority <= 0 or node in REALTIME_NODES:
+        return 0, 0
+    if node in REALTIME_FIFO_NODES:
+        return REALTIME_GRAPH_PRIORITY, 0
+    return 0, REALTIME_GRAPH_NICE
 
 
 class JobError(RuntimeError):
@@ -254,6 +272,7 @@ class Child:
     returncode: int | None = None
     killed: bool = False
     sched_fifo: int = 0        # > 0: the whole process at this SCHED_FIFO priority (--realtime)
+    nice: int = 0              # the whole process at this nice value (--realtime)
     _log: Any = field(default=None, repr=False)
 
     def start(self, env: dict[str, str]) -> None:
@@ -263,7 +282,7 @@ class Child:
         self._log = self.log_path.open('wb')
         self.proc = subprocess.Popen(self.cmd, env=env, stdout=self._log,
                                      stderr=subprocess.STDOUT, start_new_session=True,
-                                     preexec_fn=lifeline.preexec(signal.SIGTERM))
+                                     preexec_fn=lifeline.preexec(signal.SIGTERM, self.nice))
         if self.sched_fifo:
             # set on the process just exec'd, before its interpreter has started a thread:
             # every thread it starts inherits it

@@ -15,9 +15,10 @@ from pathlib import Path
 from typing import Sequence
 
 from batwing_bringup.graph import (
-    NAMESPACE_ARGS, REALTIME_GRAPH_PRIORITY, REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig,
-    JobError, default_domain_id, find_executable, find_params_file, find_share, make_run_dir,
-    parse_domain_id, realtime_priority_of)
+    NAMESPACE_ARGS, REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY, REALTIME_NODES,
+    REALTIME_PRIORITY, Child, JobConfig, JobError, default_domain_id, find_executable,
+    find_params_file, find_share, graph_scheduling, make_run_dir, parse_domain_id,
+    realtime_priority_of)
 
 
 #: batwing-run --help's first line
@@ -74,10 +75,9 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             if frequency_hz is not None:
                 cmd += ['-p', 't_s:=[0.0]', '-p', f'frequency_hz:=[{frequency_hz!r}]',
                         '-p', 'ramp_s:=[1.0]', '-p', 'stop_after_s:=0.0']
-        fifo = (REALTIME_GRAPH_PRIORITY if realtime_priority and spec.executable not in
-                REALTIME_NODES else 0)
+        fifo, nice = graph_scheduling(spec.executable, realtime_priority)
         children.append(Child(spec, cmd, logs / f'{spec.name}.log', params_file=params,
-                              sched_fifo=fifo))
+                              sched_fifo=fifo, nice=nice))
     return children
 
 
@@ -120,8 +120,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
                     help='real-time mode: the driver\'s serial reader at SCHED_FIFO PRIO '
                          f'(default {REALTIME_PRIORITY}), the twin\'s publisher thread at PRIO '
                          f'{REALTIME_NODES["sim_node"]}, their executor and DDS threads one '
-                         'below, memory locked, short GIL switch interval (needs CAP_SYS_NICE '
-                         'or an rtprio limit; refused: a warning and normal scheduling)')
+                         'below, memory locked, short GIL switch interval, the kernel\'s tty '
+                         'workers at PRIO + 5 (driver_node kworker_priority), the recorder at '
+                         f'SCHED_FIFO {REALTIME_GRAPH_PRIORITY}, the other nodes at nice '
+                         f'{REALTIME_GRAPH_NICE} (needs CAP_SYS_NICE or an rtprio limit; '
+                         'refused: a warning and normal scheduling)')
     ap.add_argument('--no-report', action='store_true', help='skip the offline analysis')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     args = ap.parse_args(argv)

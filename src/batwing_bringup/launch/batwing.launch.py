@@ -9,8 +9,9 @@ rig until someone publishes /batwing/flap_command (batwing-run always starts the
 ``record:=false`` leaves the recorder out; ``use_sim:=false`` the twin; ``viewer:=true`` adds
 foxglove_node and wing_tf_node (watch it live in Foxglove); ``realtime_priority:=40`` is
 ``batwing-run --realtime`` for the driver's serial reader and the twin's publisher thread
-(SCHED_FIFO); batwing-run also starts the other nodes at SCHED_FIFO 5, which here is
-``chrt -f 5 ros2 launch ...`` (the nodes inherit it). The offline report is then
+(SCHED_FIFO; driver_node also raises the kernel's tty workers, kworker_priority), and starts
+the recorder at SCHED_FIFO 5 (``chrt -f 5``) and the other nodes at nice 10, as batwing-run does
+(graph.graph_scheduling). The offline report is then
 ``batwing-analyze <bag>``.
 
 Every node runs in the ``batwing`` namespace (``namespace=``, graph.NAMESPACE, the one batwing-run
@@ -28,7 +29,7 @@ from launch_ros.actions import Node
 
 def _nodes(context, *args, **kwargs):
     from batwing_bringup.graph import (JobConfig, NAMESPACE, find_params_file,
-                                       realtime_priority_of)
+                                       graph_scheduling, realtime_priority_of)
 
     job = JobConfig.load(None)
     if LaunchConfiguration('viewer').perform(context).lower() in ('true', '1', 'yes'):
@@ -67,9 +68,12 @@ def _nodes(context, *args, **kwargs):
             if bag:
                 extra['output'] = bag
             params.append(extra)
+        # the graph's other nodes as batwing-run --realtime starts them (graph_scheduling)
+        fifo, nice = graph_scheduling(spec.name, realtime)
+        prefix = f'chrt -f {fifo}' if fifo else f'nice -n {nice}' if nice else None
         actions.append(Node(package=spec.package, executable=spec.executable,
                             namespace=NAMESPACE, parameters=params, output='screen',
-                            emulate_tty=True))
+                            emulate_tty=True, prefix=prefix))
     return actions
 
 

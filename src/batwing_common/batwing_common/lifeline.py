@@ -76,12 +76,15 @@ def death_signal() -> int:
     return value.value
 
 
-def preexec(sig: int = signal.SIGTERM) -> Callable[[], None]:
-    """A ``preexec_fn`` that ties the child to the calling process (its pid taken now)."""
+def preexec(sig: int = signal.SIGTERM, nice: int = 0) -> Callable[[], None]:
+    """A ``preexec_fn`` that ties the child to the calling process (its pid taken now) and, if
+    ``nice`` is not 0, adds it to the child's nice value (every thread it starts inherits it)."""
     parent = os.getpid()
 
     def arm() -> None:
         tie_to_parent(sig, parent)
+        if nice:
+            os.nice(nice)
     return arm
 
 

@@ -49,6 +49,10 @@ PARAMS = (
               min=0.05, max=10.0),
     ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the serial reader thread '
               '(0: normal scheduling; needs CAP_SYS_NICE or an rtprio limit)', min=0, max=99),
+    ParamSpec('kworker_priority', -1, 'SCHED_FIFO priority of the kernel threads that move '
+              'serial bytes to the reader (kworker/u*, batwing_common.kworkers; machine-wide, '
+              'put back at exit): -1: realtime_priority + 5 when realtime_priority > 0, else '
+              'untouched; 0: untouched', min=-1, max=99),
     ParamSpec('status_rate_hz', 10.0, 'RigStatus publishing rate [Hz]', min=1.0, max=50.0),
     ParamSpec('command_rate_hz', 50.0, 'flap commands are forwarded to the device at most this '
               'often; faster ones are coalesced (the latest wins, counted in /diagnostics) '
@@ -88,6 +92,7 @@ class DriverConfig:
     fake_rig_args: tuple[str, ...]
     rig_backend: str = 'python'
     command_rate_hz: float = 50.0
+    kworker_priority: int = 0             # resolved: 0 = the kernel's workers left alone
 
     @classmethod
     def from_params(cls, v: dict[str, object]) -> DriverConfig:
@@ -117,7 +122,10 @@ class DriverConfig:
             status_rate_hz=float(v['status_rate_hz']),  # type: ignore[arg-type]
             fake_rig_args=rig_args,
             rig_backend=str(v['rig_backend']),
-            command_rate_hz=float(v['command_rate_hz']))  # type: ignore[arg-type]
+            command_rate_hz=float(v['command_rate_hz']),  # type: ignore[arg-type]
+            kworker_priority=kworker_priority_of(
+                int(v['kworker_priority']),  # type: ignore[call-overload]
+                int(v['realtime_priority'])))  # type: ignore[call-overload]
 
     def retuned(self, changes: dict[str, object]) -> DriverConfig:
         """This config with run-time changes of the tunable parameters (the flap limits' ceiling
@@ -140,3 +148,15 @@ def _check_cutoff(cutoff_hz: float, rate_hz: int) -> None:
         raise ParameterError('lowpass_cutoff_hz', cutoff_hz,
                              f'float below the Nyquist frequency {0.5 * rate_hz} Hz of '
                              f'sample_rate_hz {rate_hz}')
+
+
+#: kworker_priority -1: this far above the reader's realtime_priority (the bytes are moved before
+#: the reader is woken for them)
+KWORKER_ABOVE_READER = 5
+
+
+def kworker_priority_of(asked: int, realtime_priority: int) -> int:
+    """The kernel tty workers' SCHED_FIFO priority for ``kworker_priority`` ``asked`` (0: off)."""
+    if asked >= 0:
+        return asked
+    return min(99, realtime_priority + KWORKER_ABOVE_READER) if realtime_priority > 0 else 0

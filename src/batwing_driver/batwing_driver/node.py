@@ -34,6 +34,7 @@ from rclpy.node import Node
 
 from batwing_common import limits
 from batwing_common.filters import SampleLowPass, design_lowpass
+from batwing_common.kworkers import KworkerBoost
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, declare_parameters
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS, with_depth
@@ -46,6 +47,7 @@ from batwing_driver.supervisor import LinkView, MotorSupervisor, PublicationGaps
 __all__ = ['DriverConfig', 'DriverNode', 'PARAMS', 'main']
 #: History of the command subscription: bursts ride in it; the supervisor coalesces them.
 _COMMAND_DEPTH = 100
+KWORKER_RESCAN_S = 5.0    # the kernel starts and retires tty workers; new ones are raised too
 _SIM_TIME_REFUSAL = ('false: driver_node stamps every message from the device clock (mapped '
                      'to host time), never from /clock')
 
@@ -100,6 +102,14 @@ class DriverNode(Node):
         self.create_timer(1.0 / cfg.command_rate_hz,
                           lambda: self.sup.flush(time.monotonic()))
         self.create_timer(1.0, self._on_diag_timer)
+        self._kworkers = KworkerBoost(cfg.kworker_priority) if cfg.kworker_priority else None
+        self._kworker_report = None
+        if self._kworkers is not None:
+            self._boost_kworkers()
+            (self.get_logger().warning if self._kworker_report.refused else
+             self.get_logger().info)(self._kworker_report.message)
+            if not self._kworker_report.refused:   # the kernel starts new ones as load asks
+                self.create_timer(KWORKER_RESCAN_S, self._boost_kworkers)
         self.link.start()
         self.get_logger().info(
             f'driver on {port}{" (hardware-free rig)" if self._rig else ""}: '
@@ -268,6 +278,9 @@ class DriverNode(Node):
         msg.stop_latched = s.latched
         self.pub_status.publish(msg)
 
+    def _boost_kworkers(self) -> None:
+        self._kworker_report = self._kworkers.apply()
+
     def _on_diag_timer(self) -> None:
         from batwing_driver.conversions import diagnostics
         stats = self.link.stats()
@@ -277,6 +290,12 @@ class DriverNode(Node):
                  'commands_superseded': stats.commands_superseded,
                  'flap_commands_lost_in_transport': self._gaps.lost,
                  'hardware_free': self._rig is not None,
+                 # kernel tty workers at SCHED_FIFO (batwing_common.kworkers; 'off': untouched)
+                 'tty_kworkers_fifo': ('off' if self._kworker_report is None else
+                                       f'{self._kworker_report.total} at '
+                                       f'{self._kworker_report.priority}'
+                                       + (' (refused)' if self._kworker_report.refused
+                                          else '')),
                  'lowpass_cutoff_hz': self.cfg.lowpass_cutoff_hz, 'max_duty': self.sup.max_duty,
                  'max_frequency_hz': self.sup.limits.max_frequency_hz}
         self.pub_diag.publish(diagnostics(stats, self._now_s(), 'batwing_driver: rig link',
@@ -296,6 +315,8 @@ class DriverNode(Node):
             link.close(stop_motors=True)
         if self._rig is not None:
             self._rig.stop(timeout_s=1.0)       # and its temporary directory
+        if getattr(self, '_kworkers', None) is not None:
+            self._kworkers.restore()
 
 
 def main(args: list[str] | None = None) -> int:

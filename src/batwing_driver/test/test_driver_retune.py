@@ -135,3 +135,16 @@ def test_only_the_documented_driver_parameters_are_tunable():
     tunable = {s.name for s in PARAMS if not s.read_only}
     assert tunable == {'lowpass_cutoff_hz', 'max_frequency_hz', 'max_ramp_rate_hz_per_s',
                        'max_duty'}
+
+
+def test_kworker_priority_follows_the_reader_unless_set():
+    from batwing_driver.config import KWORKER_ABOVE_READER, kworker_priority_of
+    v = {p.name: p.default for p in PARAMS}
+    assert DriverConfig.from_params(v).kworker_priority == 0          # real-time mode off
+    v['realtime_priority'] = 40
+    assert DriverConfig.from_params(v).kworker_priority == 40 + KWORKER_ABOVE_READER
+    v['kworker_priority'] = 0                                         # asked: leave them
+    assert DriverConfig.from_params(v).kworker_priority == 0
+    v['kworker_priority'] = 60
+    assert DriverConfig.from_params(v).kworker_priority == 60
+    assert kworker_priority_of(-1, 97) == 99                          # capped
