@@ -109,6 +109,7 @@ def timing_stats(t_s: np.ndarray, d_ms: np.ndarray) -> dict:
             if np.count_nonzero(win == w) > 10]
     return {'n': int(len(s)), 'p50_ms': round(_q(s, 0.5), 3), 'p99_ms': round(_q(s, 0.99), 3),
             'max_ms': round(float(s[-1]), 3),
+            'max_at_s': round(float(t_s[int(np.argmax(d_ms))] - t_s.min()), 3),
             'p99_ms_median_window': round(float(np.median(p99s)), 3) if p99s else None,
             'p99_ms_worst_window': round(float(max(p99s)), 3) if p99s else None,
             'windows': len(p99s)}
@@ -161,6 +162,13 @@ def thread_groups(pid: int, before: dict, after: dict, wall_s: float, paced: str
     out = {k: round(100.0 * v / wall_s, 1) for k, v in groups.items()}
     out[f'{paced}_policy'] = policy
     return out
+
+
+def cpu_ticks() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs (/proc/stat): the hypervisor's share of a VM."""
+    with open('/proc/stat') as fh:
+        f = [int(x) for x in fh.readline().split()[1:]]
+    return f[7], sum(f[:8])
 
 
 def children_of(pid: int) -> list[int]:
@@ -340,9 +348,13 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         probe.measuring = True
         c0 = {k: cpu_s(p) for k, p in pids.items()}
         th0 = {k: threads(pids[k]) for k in ('sim_node', 'driver_node') if k in pids}
+        st0 = cpu_ticks()
         w0, r0 = time.monotonic(), time.time_ns()
         time.sleep(seconds)
         w1, r1 = time.monotonic(), time.time_ns()
+        st1 = cpu_ticks()
+        # time the hypervisor gave these CPUs to others: it stalls every thread, the floor too
+        out['steal_percent'] = round(100.0 * (st1[0] - st0[0]) / max(1, st1[1] - st0[1]), 2)
         c1 = {k: cpu_s(p) for k, p in pids.items()}
         th1 = {k: threads(pids[k]) for k in th0}
         probe.measuring = False
@@ -440,7 +452,7 @@ def headline(r: dict) -> dict:
          'floor_pty_p99_ms': r['floor_pty_fifo']['p99_ms'], 'floor_above_1ms': fl > 1.0,
          'driver_after_write_p99_ms': r.get('driver_after_write', {}).get('p99_ms'),
          'rig_write_lateness_p99_ms': r.get('rig_write_lateness', {}).get('p99_ms'),
-         'worst_window_p99_ms': worst,
+         'worst_window_p99_ms': worst, 'steal_percent': r.get('steal_percent'),
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
          'driver_cpu_percent': r['cpu_percent'].get('driver_node'),
          'bag_rate_hz': r.get('bag_rate_hz')}

@@ -99,8 +99,10 @@ class DriverNode(Node):
         self.create_service(Trigger, 'stop', self._on_stop)
         self.create_service(Trigger, 'arm', self._on_arm)
         self.create_timer(1.0 / cfg.status_rate_hz, self._on_status_timer)
-        self.create_timer(1.0 / cfg.command_rate_hz,
-                          lambda: self.sup.flush(time.monotonic()))
+        # only while a coalesced command waits: an idle executor never takes the GIL from
+        # the reader thread (a 50 Hz timer did, every 20 ms)
+        self._command_timer = self.create_timer(1.0 / cfg.command_rate_hz, self._flush_command)
+        self._command_timer.cancel()
         self.create_timer(1.0, self._on_diag_timer)
         self._kworkers = KworkerBoost(cfg.kworker_priority) if cfg.kworker_priority else None
         self._kworker_report = None
@@ -254,6 +256,12 @@ class DriverNode(Node):
         self._gaps.observe(info.get('publication_sequence_number'),
                            self.sub_command.get_publisher_count())
         self.sup.command(command_request(msg), time.monotonic())  # type: ignore[arg-type]
+        if self.sup.waiting and self._command_timer.is_canceled():
+            self._command_timer.reset()
+
+    def _flush_command(self) -> None:
+        if not self.sup.flush(time.monotonic()):
+            self._command_timer.cancel()
 
     def _on_stop(self, request: object, response: object) -> object:
         sent = self.sup.stop(time.monotonic(), '/batwing/stop called')

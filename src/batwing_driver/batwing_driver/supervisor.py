@@ -148,10 +148,17 @@ class MotorSupervisor:
             self._pending = req
             self._forward_due(now)
 
-    def flush(self, now: float) -> None:
-        """Forward a waiting command if its slot has come (the node's command timer)."""
+    def flush(self, now: float) -> bool:
+        """Forward a waiting command if its slot has come (the node's command timer); whether
+        one still waits."""
         with self._lock:
             self._forward_due(now)
+            return self._pending is not None
+
+    @property
+    def waiting(self) -> bool:
+        """A command waits for its slot (the node runs its command timer only then)."""
+        return self._pending is not None
 
     def tick(self, now: float) -> None:
         """Periodic work: a waiting command, a ramped stop's disarm, the device's report."""

@@ -17,6 +17,7 @@
     heartbeat_period_s: 0.1      # firmware watchdog: 300 ms
     silence_timeout_s: 0.5       # no frame for this long: LINK_TIMEOUT and reconnect [s]
     realtime_priority: 0         # SCHED_FIFO priority of the serial reader thread (0: off)
+    kworker_priority: -1         # kernel tty workers' SCHED_FIFO (-1: realtime_priority + 5 if on)
     samples_qos_depth: 0         # history of /batwing/motor_currents (0: batwing_common SAMPLES)
     status_rate_hz: 10.0         # /batwing/rig_status rate [Hz]
     command_rate_hz: 50.0        # flap commands forwarded at most this often; faster: coalesced

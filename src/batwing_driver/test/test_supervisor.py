@@ -293,3 +293,16 @@ def test_publication_gaps_count_only_a_single_publishers_holes():
     assert g.observe(None, 1) == 0 and g.observe(40, 1) == 0    # no number from the RMW
     assert g.observe(3, 1) == 0                                 # a restarted publisher
     assert g.lost == 6
+
+
+def test_waiting_says_when_the_command_timer_is_needed():
+    link = FakeLink()
+    sup = _sup(link, min_interval_s=0.02)
+    link.report(True, setpoint_hz=2.0)
+    sup.command(flap(2.0, 1.0), 0.0)                    # its slot is free: forwarded at once
+    assert not sup.waiting
+    sup.command(flap(2.5, 1.0), 0.005)                  # within the interval: waits
+    assert sup.waiting
+    assert sup.flush(0.01) is True                      # not its slot yet: still waiting
+    assert sup.flush(0.03) is False and not sup.waiting
+    assert isinstance(link.sent[-1], proto.SetFrequency) and link.sent[-1].frequency_hz == 2.5

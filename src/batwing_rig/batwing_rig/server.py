@@ -53,6 +53,13 @@ from batwing_rig.plant import PlantConfig, RigPlant
 WRITE_LOG_MAX = 1 << 15
 
 TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then frames drop)
+#: The frames of an instant (a sample, the watchdog's check, a status) are computed this long
+#: before it and written at it, as a board's ADC sample leaves in microseconds: the plant's step
+#: takes 0.1-0.3 ms of Python with cold caches, which would otherwise make every frame that
+#: late (bench/graph_timing.py, rig_write_lateness). A command arriving in that lead acts from
+#: the instant on, as if its bytes had come in just after it (a UART frame of a command takes
+#: 0.1-1 ms on the wire anyway). ``--lead-us 0``: compute at the instant.
+LEAD_S = 4e-4
 
 
 class Pty:
@@ -88,9 +95,14 @@ class RigServer:
     """The fake rig's event loop: pty I/O, firmware timing, control socket."""
 
     def __init__(self, directory: str, link_name: str, fw_config: FirmwareConfig,
-                 plant_config: PlantConfig, seed: int = 1, boot_on_connect: bool = False
-                 ) -> None:
+                 plant_config: PlantConfig, seed: int = 1, boot_on_connect: bool = False,
+                 lead_s: float = LEAD_S) -> None:
         self.directory = directory
+        self.lead_s = lead_s
+        #: the firmware's time: frames are computed up to it, possibly ahead of the clock
+        #: (lead_s); nothing reaches the firmware stamped earlier, and nothing is written
+        #: before it (frames computed ahead are held until their instant)
+        self.fw_time = 0.0
         self.link_path = os.path.join(directory, link_name)
         self.control_path = os.path.join(directory, 'control.sock')
         self.plant = RigPlant(config=plant_config)
@@ -153,6 +165,7 @@ class RigServer:
         self.counters['resets'] += 1
         self.awaiting_host = False
         self.t_boot_monotonic = now
+        self.fw_time = now
         self.decoder.reset()
         if self.pty is not None:
             self.tx += b'\x00'   # the firmware flushes a half-received frame at boot
@@ -191,7 +204,7 @@ class RigServer:
             self.silent_until = None
 
     def _flush(self) -> None:
-        if self.pty is None or not self.tx:
+        if self.pty is None or not self.tx or time.monotonic() < self.fw_time:
             return
         try:
             n = os.write(self.pty.master, self.tx)
@@ -236,7 +249,7 @@ class RigServer:
             self.counters['rx_frames'] += 1
             if self.awaiting_host:
                 self.awaiting_host = False       # the host is here: boot (Hello, seq 0)
-                self.t_boot_monotonic = now
+                self.t_boot_monotonic = self.fw_time = now
                 self._queue(self.fw.boot(now), now)
             self._queue(self.fw.receive(frame, now), now)
 
@@ -315,17 +328,28 @@ class RigServer:
                 # A board's UART receives while its CPU is busy: host frames that arrived
                 # while this process was descheduled count before the watchdog's check (it
                 # tripped on heartbeats still in the pty buffer).
-                self._read_pty(now)
+                self._read_pty(max(now, self.fw_time))
             if not self.awaiting_host:
-                self._queue(fw.poll(now), now)
+                due = fw.next_due()
+                if due - now <= self.lead_s:        # computed ahead, written at `due`
+                    t = max(now, due, self.fw_time)
+                    self.fw_time = t
+                    self._queue(fw.poll(t), t)
             self._flush()
             rlist: list[object] = [self.ctl]
             wlist: list[object] = []
+            now = time.monotonic()
+            holding = bool(self.tx) and now < self.fw_time
             if self.pty is not None:
                 rlist.append(self.pty.master)
-                if self.tx:
+                if self.tx and not holding:
                     wlist.append(self.pty.master)
-            wait = 0.05 if self.awaiting_host else fw.next_due() - time.monotonic()
+            if holding:
+                wait = self.fw_time - now
+            elif self.awaiting_host:
+                wait = 0.05
+            else:
+                wait = fw.next_due() - self.lead_s - now
             if self.replug_at is not None:
                 wait = min(wait, self.replug_at - now)
             wait = min(max(wait, 0.0), 0.05)
@@ -340,9 +364,9 @@ class RigServer:
                         conn, _ = self.ctl.accept()
                     except (BlockingIOError, InterruptedError):
                         continue
-                    self._serve_client(conn, now)
+                    self._serve_client(conn, max(now, self.fw_time))
                 elif self.pty is not None and r == self.pty.master:
-                    self._read_pty(now)
+                    self._read_pty(max(now, self.fw_time))
 
     def close(self) -> None:
         self.unplug()
@@ -372,6 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--realtime', action='store_true',
                     help='run at SCHED_FIFO priority 10 if permitted (a board does not share '
                     'the host CPU; benchmarks use this so that host load does not delay frames)')
+    ap.add_argument('--lead-us', type=float, default=LEAD_S * 1e6,
+                    help='compute each instant\'s frames this long before it and write them '
+                    'at it [us] (default %(default)g; 0: at the instant)')
     ap.add_argument('--boot-on-connect', action='store_true',
                     help='boot the firmware at the host\'s first frame, not at start (as an '
                     'Uno resets when its port is opened): the first connection gets every '
@@ -435,8 +462,11 @@ def main(argv: list[str] | None = None) -> int:
                 realtime = 'nice -10'
             except OSError:
                 realtime = 'refused'
+    if not 0.0 <= args.lead_us <= 5000.0:
+        print(f'batwing-fake-rig: --lead-us {args.lead_us:g}: expected 0..5000', file=sys.stderr)
+        return 2
     server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed,
-                       boot_on_connect=args.boot_on_connect)
+                       boot_on_connect=args.boot_on_connect, lead_s=args.lead_us * 1e-6)
     # the rig stands for a board: no full collection of numba's objects (tens of ms with the
     # loop stopped) between two samples; BATWING_GC=default leaves the collector alone
     from batwing_common.node_main import apply_gc_mode, gc_mode
