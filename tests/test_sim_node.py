@@ -209,3 +209,44 @@ def test_the_rig_samples_come_from_the_namespaces_motor_currents(graph):
     pubs['/lab/rig'].publish(msg)
     _wait(lambda: moved._rig_seen == 1, 10.0, 'the remapped rig sample drained')
     assert sim._rig_seen == 20
+
+
+@pytest.mark.parametrize('lead_s', [0.0, 0.003])
+def test_computed_ahead_a_sample_never_goes_out_before_its_time(graph, lead_s):
+    # compute_lead_s: computed that long before its stamp, published at it; the DDS source
+    # timestamp (taken at the publisher's write) is never before the stamp, and is not held
+    # for the whole lead either (computed ahead, out at its time)
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from batwing_common.qos import SAMPLES
+    from batwing_msgs.msg import WingState
+    from batwing_sim.node import SimNode
+    ctx, add = graph
+    probe = Node('lead_probe', context=ctx)     # not spun: the test takes the messages itself
+    sub = probe.create_subscription(WingState, '/batwing/sim/wing_state', lambda m: None,
+                                    SAMPLES, raw=True)
+    add(SimNode(context=ctx, namespace=NS, parameter_overrides=[
+        Parameter('publish_rate_hz', value=200.0), Parameter('compute_lead_s', value=lead_s)]))
+    from rclpy.serialization import deserialize_message
+    early = []
+    seen = []
+
+    def take() -> bool:
+        while True:
+            with sub.handle:
+                got = sub.handle.take_message(sub.msg_type, True)
+            if got is None:
+                return len(seen) >= 200
+            m = deserialize_message(got[0], WingState)
+            stamp = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            seen.append(got[1]['source_timestamp'] - stamp)
+            if got[1]['source_timestamp'] < stamp:
+                early.append(stamp - got[1]['source_timestamp'])
+    try:
+        _wait(take, 30.0, '200 wing states')
+    finally:
+        probe.destroy_node()
+    assert early == [], f'{len(early)} of {len(seen)} published before their time'
+    delays = sorted(seen)
+    assert delays[len(delays) // 2] < 0.002e9     # at its time, not a lead late

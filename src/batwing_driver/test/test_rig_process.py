@@ -34,3 +34,36 @@ def test_the_rig_command_line_carries_the_drivers_settings() -> None:
     assert args[8:] == ['--seed', '3', '--plant-set', 'c_v=1e-3']
     fil = fake_rig_args(5000, 0.5, firmware_in_the_loop=True, max_rate_hz=2000)
     assert fil[0] == '--firmware-in-the-loop' and fil[fil.index('--max-rate') + 1] == '5000'
+
+
+@pytest.mark.parametrize('lead_us', [0, 3000])
+def test_the_rig_writes_each_sample_at_its_time_never_before(lead_us: int) -> None:
+    # --lead-us: computed ahead, written at its instant; the write log (CLOCK_MONOTONIC once
+    # write() returned) against each sample's due time from its device clock
+    import time
+    import tty
+
+    from batwing_driver import protocol as proto
+    from batwing_driver.rig_process import RigProcess
+    rig = RigProcess(['--rate', '500', '--lead-us', str(lead_us)], temp_directory=True)
+    try:
+        fd = os.open(rig.port, os.O_RDWR | os.O_NOCTTY)
+        tty.setraw(fd)
+        dec, device_us = proto.Decoder(), {}
+        rig.command('write_log')
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            for f in dec.feed(os.read(fd, 4096)):
+                if isinstance(f, proto.Sample):
+                    device_us[f.seq] = f.device_time_us
+        state = rig.state()
+        written = dict(rig.command('write_log')['write_log'])
+        os.close(fd)
+    finally:
+        rig.stop()
+    late = [written[s] * 1e-9 - (state['t_boot_monotonic'] +
+                                 (us - state['clock_start_us']) * 1e-6)
+            for s, us in device_us.items() if s in written]
+    assert len(late) > 300
+    assert min(late) > -20e-6, f'written {-min(late) * 1e3:.3f} ms before its time'
+    assert sorted(late)[len(late) // 2] < 1.5e-3     # at its time, not held a lead too long

@@ -330,8 +330,10 @@ class RigServer:
                 # tripped on heartbeats still in the pty buffer).
                 self._read_pty(max(now, self.fw_time))
             if not self.awaiting_host:
+                self._flush()                       # what is due out before the next compute
                 due = fw.next_due()
-                if due - now <= self.lead_s:        # computed ahead, written at `due`
+                # computed ahead, written at `due`; the next instant once this one is out
+                if due - now <= self.lead_s and now >= self.fw_time:
                     t = max(now, due, self.fw_time)
                     self.fw_time = t
                     self._queue(fw.poll(t), t)

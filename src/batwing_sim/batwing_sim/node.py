@@ -3,8 +3,9 @@
 A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` it waits for the
 clock's jump callback, which fires at every /clock update, or for ``close()``; otherwise it
 sleeps plainly on the same system time; either way never unboundedly) wakes at every
-sample time t_k = t_0 + k / ``publish_rate_hz``, advances the twin to exactly t_k (RK4 at its
-own ``dt_s``) and publishes the sample, stamped t_k, on sim/{joint_states, aero_wrench, tip,
+sample time t_k = t_0 + k / ``publish_rate_hz`` (``compute_lead_s`` before it on system time),
+advances the twin to exactly t_k (RK4 at its own ``dt_s``) and, at t_k, publishes the sample,
+stamped t_k, on sim/{joint_states, aero_wrench, tip,
 motor_currents, wing_state} (relative: /batwing/sim/... under ``-r __ns:=/batwing``, which the
 launch file and batwing-run set). A late wake-up publishes the due samples at once
 (no gaps; more than ``max_lag_s`` behind, it skips ahead and counts it; falling behind raises
@@ -183,16 +184,18 @@ class SimNode(Node):
         if rt.message:
             (self.get_logger().warning if rt.refused else self.get_logger().info)(rt.message)
         clock = self.get_clock()
+        lead_ns = int(round(self.cfg['compute_lead_s'] * 1e9))
         try:
             while self._running and self.context.ok():
                 self._wake.clear()
                 target = self._origin_ns + self._k * self._period_ns
                 now = clock.now().nanoseconds
-                if now < target:
-                    if getattr(clock, 'ros_time_is_active', False):
+                sim_time = getattr(clock, 'ros_time_is_active', False)
+                if now < target - (0 if sim_time else lead_ns):
+                    if sim_time:
                         self._wake.wait(0.1)   # sim time may stand still (no /clock)
                     else:          # system time: a plain sleep is cheaper than a clock event
-                        time.sleep(min((target - now) * 1e-9, 0.05))
+                        time.sleep(min((target - lead_ns - now) * 1e-9, 0.05))
                     continue       # re-read the clock
                 self._tick(now, target)
         except Exception as exc:  # noqa: BLE001 - shutdown races end the loop, anything else logged
@@ -234,6 +237,11 @@ class SimNode(Node):
                 self._k = 1
                 return
         joints, wrench, tip, currents, state = self._msgs.fill(sample, target_ns)
+        held_s = 0.0
+        if now_ns < target_ns:        # computed ahead (compute_lead_s): out at its time
+            held_s = (target_ns - self.get_clock().now().nanoseconds) * 1e-9
+            if held_s > 0.0:
+                time.sleep(held_s)
         self.pub_joints.publish(joints)
         self.pub_wrench.publish(wrench)
         self.pub_tip.publish(tip)
@@ -247,10 +255,10 @@ class SimNode(Node):
         if self._last_wall is not None and len(self._wall_periods) < 100000:
             self._wall_periods.append(wall - self._last_wall)
         self._last_wall = wall
-        tick_s = time.perf_counter() - start
-        if len(self._delays) < 100000:
-            self._delays.append((now_ns - target_ns) * 1e-9 + tick_s)
-        self.max_tick_s = max(self.max_tick_s, tick_s)
+        elapsed_s = time.perf_counter() - start
+        if len(self._delays) < 100000:        # published this long after the sample's time
+            self._delays.append((now_ns - target_ns) * 1e-9 + elapsed_s)
+        self.max_tick_s = max(self.max_tick_s, elapsed_s - max(held_s, 0.0))
 
     def _on_diagnostics(self) -> None:
         s = self.last_sample
