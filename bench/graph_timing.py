@@ -105,9 +105,11 @@ def timing_stats(t_s: np.ndarray, d_ms: np.ndarray) -> dict:
         return {'n': 0}
     s = np.sort(d_ms)
     win = np.floor(t_s - t_s.min()).astype(int)
-    p99s = [_q(np.sort(d_ms[win == w]), 0.99) for w in np.unique(win)
-            if np.count_nonzero(win == w) > 10]
+    by_window = [round(_q(np.sort(d_ms[win == w]), 0.99), 3) if np.count_nonzero(win == w) > 10
+                 else None for w in range(int(win.max()) + 1)]
+    p99s = [x for x in by_window if x is not None]
     return {'n': int(len(s)), 'p50_ms': round(_q(s, 0.5), 3), 'p99_ms': round(_q(s, 0.99), 3),
+            'window_p99_ms': by_window,
             'max_ms': round(float(s[-1]), 3),
             'max_at_s': round(float(t_s[int(np.argmax(d_ms))] - t_s.min()), 3),
             'p99_ms_median_window': round(float(np.median(p99s)), 3) if p99s else None,
@@ -207,6 +209,7 @@ class Probe:
         self.drv: list = []
         self.ticks: list = []
         self.skipped: list = []
+        self.phase_errors: list = []
         self.realtime = ''
         self.diag: list = []
         self.commands = 0
@@ -256,9 +259,12 @@ class Probe:
                             self.ticks.append(float(kv.value))
                         if kv.key == 'samples_skipped':
                             self.skipped.append(int(kv.value))
+                        if kv.key == 'rig_phase_error_rad':     # the twin following the rig
+                            self.phase_errors.append(abs(float(kv.value)))
 
     def clear(self) -> None:
-        for buf in (self.sim, self.sim_first, self.drv, self.diag, self.ticks, self.skipped):
+        for buf in (self.sim, self.sim_first, self.drv, self.diag, self.ticks, self.skipped,
+                    self.phase_errors):
             buf.clear()
 
     def close(self) -> None:
@@ -368,6 +374,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         sim, drv, diag = list(probe.sim), list(probe.drv), list(probe.diag)
         sim_first, ticks = list(probe.sim_first), list(probe.ticks)
         skipped = list(probe.skipped)
+        phase_errors = list(probe.phase_errors)
         out['probe_realtime'] = probe.realtime
         written = dict(rig.command('write_log')['write_log'])   # seq -> monotonic ns
         boot_after = rig.state()['t_boot_monotonic']
@@ -409,7 +416,8 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             'delay_p99_ms_worst_window': max(diag) if diag else None,
             'max_tick_ms_median_window': float(np.median(ticks)) if ticks else None,
             'max_tick_ms_worst_window': max(ticks) if ticks else None,
-            'samples_skipped': skipped[-1] - skipped[0] if len(skipped) > 1 else None}
+            'samples_skipped': skipped[-1] - skipped[0] if len(skipped) > 1 else None,
+            'rig_phase_error_rad_max': round(max(phase_errors), 4) if phase_errors else None}
     if sim_first:   # joint_states goes out first: wake-up + physics + one publish
         stamp, src, _ = in_window(sim_first, JointState)
         out['sim_first_topic_delay'] = timing_stats(1e-9 * (stamp - stamp.min()),
@@ -440,6 +448,21 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     return out
 
 
+def worst_window(node: dict, floor: dict) -> dict:
+    """The node's worst 1 s window beside the SCHED_FIFO floor's same window (both start with
+    the measurement), and the largest excess of a window over the floor's same window: a window
+    where the floor itself was late by milliseconds is the machine's (a hypervisor or kernel
+    stall stops every thread, the floor's too), not the node's."""
+    nw, fw = node.get('window_p99_ms') or [], floor.get('window_p99_ms') or []
+    pairs = [(w, a, fw[w] if w < len(fw) else None) for w, a in enumerate(nw) if a is not None]
+    if not pairs:
+        return {}
+    w, a, f = max(pairs, key=lambda x: x[1])
+    excess = [a_ - f_ for _, a_, f_ in pairs if f_ is not None]
+    return {'p99_ms': a, 'at_s': w, 'floor_p99_ms': f,
+            'excess_over_floor_ms': round(max(excess), 3) if excess else None}
+
+
 def headline(r: dict) -> dict:
     """The run's figures against its SCHED_FIFO floor and the targets of #13."""
     fl = r['floor_fifo']['p99_ms']
@@ -453,6 +476,8 @@ def headline(r: dict) -> dict:
          'driver_after_write_p99_ms': r.get('driver_after_write', {}).get('p99_ms'),
          'rig_write_lateness_p99_ms': r.get('rig_write_lateness', {}).get('p99_ms'),
          'worst_window_p99_ms': worst, 'steal_percent': r.get('steal_percent'),
+         'worst_window': {k: worst_window(r.get(k, {}), r['floor_fifo'])
+                          for k in ('sim_delay', 'driver_latency')},
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
          'driver_cpu_percent': r['cpu_percent'].get('driver_node'),
          'bag_rate_hz': r.get('bag_rate_hz')}
@@ -518,7 +543,18 @@ def main() -> int:
                 t[f'{node}_within_1ms_of_floor'] = st['p99_ms'] <= fl + 1.0
                 t[f'{node}_under_2ms'] = (st['p99_ms'] < 2.0 if fl < 1.0 else
                                           'n/a (floor >= 1 ms)')
-                t[f'{node}_worst_window_under_5ms'] = st['p99_ms_worst_window'] < 5.0
+                ww = worst_window(st, r['floor_fifo'])
+                if st['p99_ms_worst_window'] < 5.0:
+                    t[f'{node}_worst_window_under_5ms'] = True
+                elif ww.get('floor_p99_ms') is not None and ww['floor_p99_ms'] > 1.0:
+                    # the machine stalled in that window: the floor's own p99 there is the figure
+                    t[f'{node}_worst_window_under_5ms'] = (
+                        f'n/a (the floor\'s p99 was {ww["floor_p99_ms"]} ms in that window; '
+                        f'excess over the floor, worst window: {ww["excess_over_floor_ms"]} ms)')
+                else:
+                    t[f'{node}_worst_window_under_5ms'] = False
+                excess = ww.get('excess_over_floor_ms')
+                t[f'{node}_worst_window_excess_under_5ms'] = excess is not None and excess < 5.0
             t['driver_within_1ms_of_pty_floor'] = (
                 r['driver_latency'].get('p99_ms', 1e9) <= r['floor_pty_fifo']['p99_ms'] + 1.0)
             if rate == 500 and r['cpu_percent'].get('sim_node') is not None:

@@ -202,13 +202,14 @@ def test_the_rig_samples_come_from_the_namespaces_motor_currents(graph):
     _wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 10.0,
           'the drained subscriptions matched')
     msg = MotorCurrents(source=MotorCurrents.SOURCE_RIG)
-    for _ in range(20):
+    for _ in range(20):     # the follower takes the latest (qos.LATEST): one or more of them
         pubs['/batwing/motor_currents'].publish(msg)
-    _wait(lambda: sim._rig_seen >= 20, 10.0, 'the rig samples drained')
+    _wait(lambda: sim._rig_seen >= 1, 10.0, 'the rig samples drained')
     assert moved._rig_seen == 0
+    seen = sim._rig_seen
     pubs['/lab/rig'].publish(msg)
     _wait(lambda: moved._rig_seen == 1, 10.0, 'the remapped rig sample drained')
-    assert sim._rig_seen == 20
+    assert sim._rig_seen == seen <= 20
 
 
 @pytest.mark.parametrize('lead_s', [0.0, 0.003])

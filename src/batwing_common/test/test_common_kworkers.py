@@ -17,7 +17,7 @@ import sys
 
 import pytest
 
-from batwing_common.kworkers import BoostReport, KworkerBoost, unbound_kworkers
+from batwing_common.kworkers import KworkerBoost, unbound_kworkers
 
 _PR_CAPBSET_DROP, _CAP_SYS_NICE = 24, 23
 

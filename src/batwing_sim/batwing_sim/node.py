@@ -35,7 +35,7 @@ from typing import Any
 from batwing_common.drain import DrainedSubscriptions
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, declare_parameters
-from batwing_common.qos import COMMANDS, SAMPLES
+from batwing_common.qos import COMMANDS, LATEST, SAMPLES
 from batwing_common.realtime import enter_realtime
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
@@ -54,7 +54,7 @@ from batwing_sim.schedule import ScheduleError
 from batwing_sim.node_params import SPECS
 from batwing_sim.twin import max_stable_dt_s, Twin, TwinDivergedError, TwinError
 
-
+RIG_PHASE_PERIOD_S = 0.01     # the phase follower's rate: the latest rig sample, 100 Hz
 
 class SimNode(Node):
     """Wires parameters, a timer, one subscription and five publishers to a Twin."""
@@ -92,10 +92,13 @@ class SimNode(Node):
         self._rig = None      # the rig's samples, drained by a thread (not the executor)
         self._rig_seen = 0
         if p['follow_rig_phase']:
+            # the latest rig sample every RIG_PHASE_PERIOD_S (qos.LATEST: no acknowledgements,
+            # nothing queued): the follower is rate-free, and the driver's writer and this
+            # process's DDS threads then do nothing per sample for this reader but the send
             self._rig = DrainedSubscriptions(self.context, '_sim_rig_phase', self._on_rig,
-                                             idle_sleep_s=0.005)
+                                             period_s=RIG_PHASE_PERIOD_S)
             self._rig.add('rig', MotorCurrents, self.resolve_topic_name('motor_currents'),
-                          SAMPLES)    # resolved here: this node's namespace and remaps
+                          LATEST)     # resolved here: this node's namespace and remaps
             self._rig.start()
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         self.published = self.commands = self.rejected = self.resets = 0
@@ -170,8 +173,6 @@ class SimNode(Node):
 
     def _on_rig(self, _key: Any, data: bytes, _info: dict) -> None:
         self._rig_seen += 1
-        if self._rig_seen % 5:        # 1 in 5 (100 Hz at 500 Hz): the follower is rate-free
-            return
         msg = deserialize_message(data, MotorCurrents)
         t = (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
              - self._origin_ns) * 1e-9

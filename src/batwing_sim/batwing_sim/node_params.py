@@ -32,7 +32,7 @@ SPECS = (
     ParamSpec('publish_wing_state', True, 'also publish /batwing/sim/wing_state'),
     ParamSpec('max_lag_s', 0.5, 'further behind than this, skip ahead instead of catching up '
               '[s]', 0.001, 60.0),
-    ParamSpec('compute_lead_s', 5e-4, 'each sample is computed this long before its time and '
+    ParamSpec('compute_lead_s', 8e-4, 'each sample is computed this long before its time and '
               'published at it (system time; with use_sim_time at its time), so that it goes '
               'out at its time, not one physics step later [s]; a flap command arriving in the '
               'lead acts from that sample\'s time on; 0: computed at its time', 0.0, 0.01),
