@@ -29,8 +29,12 @@ and measures over ``--duration`` seconds:
 - the machine's floor, same run, during the measurement: a compiled loop (``_floor.C_LOOP``, C
   ``clock_nanosleep`` paced like sim_node) at normal priority and at SCHED_FIFO, and the
   pseudo-terminal's floor (``_floor.C_PTY_LOOP``: the same loop writing to a pty, a SCHED_FIFO
-  reader on the other end; the kernel hands pty bytes over in a normal-priority kworker, so
-  this, not the sleep floor, bounds any reader of the hardware-free rig under load).
+  reader on the other end; the kernel hands pty bytes over in a kworker, which real-time mode
+  raises: driver_node's ``kworker_priority``, batwing_common.kworkers), and the hypervisor's
+  share of the CPUs (``steal_percent``);
+- per 1 s window, the node's worst window beside the SCHED_FIFO floor's same window
+  (``worst_window``: a window where the floor itself was milliseconds late is a machine stall,
+  not the node's; ``excess_over_floor_ms`` is the largest excess of a window over the floor's).
 
 Keys ``<mode>.sim_delay_p99_ms``, ``<mode>.driver_latency_p99_ms``, ``<mode>.floor_p99_ms`` (the
 SCHED_FIFO floor) are the worst over the rates; per rate under ``<mode>.<rate>hz``. When a run's
@@ -38,7 +42,9 @@ floor p99 is above 1 ms, ``floor_above_1ms`` says so and ``ratio_to_floor`` is t
 ``--suspects`` adds, at ``--suspect-rate`` in real-time mode, one run per suspect of the tail
 with it taken away (``suspects.<name>``, and its change against the full graph): the recorder,
 the analysis node, diagnostics and status timers, the collector freeze, the short GIL switch
-interval, the DDS threads and the executor's at SCHED_FIFO (batwing_common.realtime).
+interval, the DDS threads and the executor's at SCHED_FIFO (batwing_common.realtime), the
+kernel's tty workers raised, the analysis node niced rather than at SCHED_FIFO 5, the twin's and
+the rig's compute-ahead (``compute_lead_s``, ``--lead-us``).
 
     source scripts/env.sh && python bench/graph_timing.py              # quiet machine: ~4 min
     python bench/graph_timing.py --duration 10 --rates 500 --modes realtime   # a quick look
@@ -91,6 +97,10 @@ SUSPECTS = {
     # the analysis node and the profile at SCHED_FIFO 5 beside the recorder, not niced (#13's
     # second pass)
     'analysis_fifo': {'graph_fifo': 5},
+    # the twin and the rig compute each sample at its time instead of ahead (compute_lead_s,
+    # --lead-us): what the lead buys, and its CPU (one more wake-up per sample)
+    'no_compute_lead': {'params': {'sim_node': ['compute_lead_s:=0.0']},
+                        'rig_args': '--lead-us 0'},
 }
 
 
@@ -307,7 +317,8 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     children = build_children(cfg, run_dir, None, FLAP_HZ, None, realtime_priority=priority)
     extra = {'sim_node': [f'publish_rate_hz:={float(rate)}'],
              'driver_node': [f'sample_rate_hz:={rate}',
-                             f'fake_rig_args:={RIG_ARGS} --info-file {info_file}'],
+                             f'fake_rig_args:={RIG_ARGS} --info-file {info_file} '
+                             f'{variant.get("rig_args", "")}'.rstrip()],
              'analysis_node': [f'sample_rate_hz:={float(rate)}']}
     for name, ps in variant.get('params', {}).items():
         extra.setdefault(name, []).extend(ps)
