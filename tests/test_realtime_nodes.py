@@ -169,32 +169,29 @@ def test_batwing_run_realtime_gives_the_driver_its_priority_and_the_twin_one_bel
                    for c in build_children(JobConfig.load(None), tmp_path, None))
 
 
-@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
-def test_a_graph_node_started_at_sched_fifo_has_every_thread_there(tmp_path):
+def _threads_field_of_child(tmp_path, field: int, **child) -> str:
+    """Start a two-thread Python child as batwing-run starts a node (Child(**child)); the set
+    of /proc stat field ``field`` over its threads, as it printed it."""
     from batwing_bringup.main_job import Child, NodeSpec
     c = Child(NodeSpec('x', 'x', 'x'), [sys.executable, '-c', (
         'import os, threading, time; threading.Thread(target=time.sleep, args=(0.5,)).start();'
         'time.sleep(0.2); print(sorted({open(f"/proc/self/task/{t}/stat").read().rsplit(")", 1)'
-        '[1].split()[38] for t in os.listdir("/proc/self/task")}))')], tmp_path / 'x.log',
-        sched_fifo=3)
+        f'[1].split()[{field}] for t in os.listdir("/proc/self/task")}}))')], tmp_path / 'x.log',
+        **child)
     c.start(dict(os.environ))
     assert c.proc.wait(30) == 0
     c.finish()
-    assert (tmp_path / 'x.log').read_text().strip() == "['1']"   # SCHED_FIFO, both threads
+    return (tmp_path / 'x.log').read_text().strip()
+
+
+@pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
+def test_a_graph_node_started_at_sched_fifo_has_every_thread_there(tmp_path):
+    assert _threads_field_of_child(tmp_path, 38, sched_fifo=3) == "['1']"   # both SCHED_FIFO
 
 
 def test_a_graph_node_started_niced_has_every_thread_niced(tmp_path):
-    from batwing_bringup.main_job import Child, NodeSpec
-    c = Child(NodeSpec('x', 'x', 'x'), [sys.executable, '-c', (
-        'import os, threading, time; threading.Thread(target=time.sleep, args=(0.5,)).start();'
-        'time.sleep(0.2); print(sorted({open(f"/proc/self/task/{t}/stat").read().rsplit(")", 1)'
-        '[1].split()[16] for t in os.listdir("/proc/self/task")}))')], tmp_path / 'x.log',
-        nice=7)
-    c.start(dict(os.environ))
-    assert c.proc.wait(30) == 0
-    c.finish()
     want = os.getpriority(os.PRIO_PROCESS, 0) + 7
-    assert (tmp_path / 'x.log').read_text().strip() == f"['{want}']"   # nice, both threads
+    assert _threads_field_of_child(tmp_path, 16, nice=7) == f"['{want}']"   # both niced
 
 
 def _kworkers() -> dict[int, tuple[int, int]]:
