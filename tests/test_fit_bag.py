@@ -71,7 +71,7 @@ def test_the_bag_holds_no_plant_truth(run):
     # driver_node's plant_set parameter is recorded (node parameters are), and it is empty:
     # batwing-run hands the truth over in the environment
     for line in text.split('plant_set')[1:]:
-        assert line.lstrip('": ').startswith('[""]'), line[:80]
+        assert line.lstrip('": \n').startswith('[""]'), line[:80]   # (YAML may wrap there)
     for f in bag.glob('*.mcap'):           # nor in the (uncompressed) metadata records
         raw = f.read_bytes()
         for s in PLANT_SET:

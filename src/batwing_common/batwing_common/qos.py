@@ -9,7 +9,7 @@ SAMPLES = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                      durability=DurabilityPolicy.VOLATILE)
 
 #: The latest sample only: best effort, depth 1, for a consumer that wants the current value now
-#: and then, not the stream (the twin's rig-phase follower at 100 Hz of a 1 kHz topic): no
+#: and then, not the stream (the twin's rig-phase follower at 20 Hz of a 1 kHz topic): no
 #: acknowledgements to the writer, no history to drain (compatible with a SAMPLES writer).
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                     reliability=ReliabilityPolicy.BEST_EFFORT,

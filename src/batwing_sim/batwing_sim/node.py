@@ -54,7 +54,7 @@ from batwing_sim.schedule import ScheduleError
 from batwing_sim.node_params import SPECS
 from batwing_sim.twin import max_stable_dt_s, Twin, TwinDivergedError, TwinError
 
-RIG_PHASE_PERIOD_S = 0.01     # the phase follower's rate: the latest rig sample, 100 Hz
+RIG_PHASE_PERIOD_S = 0.05     # the phase follower: the latest rig sample at 20 Hz (tau 0.5 s)
 
 class SimNode(Node):
     """Wires parameters, a timer, one subscription and five publishers to a Twin."""
