@@ -210,7 +210,9 @@ def _kworkers() -> dict[int, tuple[int, int]]:
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
 def test_driver_in_realtime_mode_raises_the_tty_workers_and_puts_them_back(run_node, rclpy_node):
     from batwing_msgs.msg import MotorCurrents
-    assert not any(pol == os.SCHED_FIFO for pol, _ in _kworkers().values())
+    if any(pol == os.SCHED_FIFO for pol, _ in _kworkers().values()):
+        pytest.skip('kworkers already at SCHED_FIFO (a tuned machine, or a driver killed '
+                    'without restoring them): the test could not tell raised from restored')
     n = _count(rclpy_node, MotorCurrents, '/batwing/motor_currents')
     proc, log = run_node('batwing_driver', 'driver_node', {'realtime_priority': '20'},
                          unprivileged=False)

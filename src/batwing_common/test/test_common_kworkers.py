@@ -75,7 +75,9 @@ def _root() -> bool:
 @pytest.mark.skipif(not _root(), reason='changing kernel threads\' scheduling not permitted')
 def test_raised_then_put_back():
     before = {p: _policy(p) for p in unbound_kworkers()}
-    assert not any(pol == os.SCHED_FIFO for pol, _ in before.values()), before
+    if any(pol == os.SCHED_FIFO for pol, _ in before.values()):
+        pytest.skip(f'kworkers already at SCHED_FIFO (a tuned machine, or a driver killed '
+                    f'without restoring them): {before}')
     boost = KworkerBoost(7)
     try:
         report = boost.apply()
