@@ -22,7 +22,7 @@ def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with
     end) and the one-line ``BATWING_RIG port=... control=...`` banner that RigProcess reads.
     """
     if exit_with_parent:
-        server.parent_pid = os.getppid()
+        server.parent.pid = os.getppid()
     install_rig_signals(server)
     info: dict[str, Any] = {'port': server.link_path, 'control': server.control_path,
                             'pid': os.getpid(), 'dir': directory, 'realtime': realtime}
@@ -50,7 +50,42 @@ def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with
     return int(rc or 0)
 
 
-__all__ = ['install_rig_signals', 'run_rig_server', 'serve_control_client']
+def listen_control(path: str) -> socket.socket:
+    """The control socket of a rig backend at ``path`` (a stale one removed), non-blocking."""
+    if os.path.exists(path):
+        os.unlink(path)
+    ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    ctl.bind(path)
+    ctl.listen(8)
+    ctl.setblocking(False)
+    return ctl
+
+
+class ParentWatch:
+    """``--exit-with-parent``: a rig backend outlives its parent (the driver, ``pid`` once set)
+    by :data:`GRACE_S` at most (the firmware's watchdog has long stopped the motors by then);
+    the parent is looked for at most every ``check_period_s``."""
+
+    GRACE_S = 1.0
+
+    def __init__(self, check_period_s: float = 0.0) -> None:
+        self.pid: int | None = None
+        self._period = check_period_s
+        self._check_at = 0.0
+        self._gone_at: float | None = None
+
+    def outlived(self, now: float) -> bool:
+        """The parent has been gone for longer than the grace (host time ``now``)."""
+        if self.pid is None or now < self._check_at:
+            return False
+        self._check_at = now + self._period
+        if self._gone_at is None and os.getppid() != self.pid:
+            self._gone_at = now
+        return self._gone_at is not None and now - self._gone_at > self.GRACE_S
+
+
+__all__ = ['ParentWatch', 'install_rig_signals', 'listen_control', 'run_rig_server',
+           'serve_control_client']
 
 
 def serve_control_client(conn: socket.socket, handle: Callable[[str], dict[str, Any]]) -> None:

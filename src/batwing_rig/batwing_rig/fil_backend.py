@@ -43,7 +43,8 @@ from typing import Any
 
 from batwing_common import limits
 from batwing_rig import fil
-from batwing_rig.control import control_reply, run_rig_server, serve_control_client
+from batwing_rig.control import (ParentWatch, control_reply, listen_control, run_rig_server,
+                                 serve_control_client)
 from batwing_rig.plant import PlantConfig, RigPlant
 
 
@@ -140,18 +141,12 @@ class FilRigServer:
         self.elf, self.harness, self.step_us = elf, harness, step_us
         self.running = True
         self.reset_requested = False
-        self.parent_pid: int | None = None
-        self._orphaned_at: float | None = None
+        self.parent = ParentWatch()      # exit when the driver is gone
         self.replug_at: float | None = None
         self.plugged = False
         self.counters = {'unplugs': 0, 'replugs': 0, 'resets': 0}
         self.t_start = time.monotonic()
-        if os.path.exists(self.control_path):
-            os.unlink(self.control_path)
-        self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        self.ctl.bind(self.control_path)
-        self.ctl.listen(8)
-        self.ctl.setblocking(False)
+        self.ctl = listen_control(self.control_path)
         try:
             self.sim.start()
         except Exception:
@@ -237,17 +232,14 @@ class FilRigServer:
             line, lambda cmd, args: self._act(cmd, args, now), self.state, (RuntimeError,)))
 
     def serve(self) -> int:
-        """Run until quit, a signal, the harness's death or (with parent_pid) the parent's."""
+        """Run until quit, a signal, the harness's death or (with parent.pid) the parent's."""
         while self.running:
             now = time.monotonic()
             if self.reset_requested:
                 self.reset_requested = False
                 self.reset()
-            if self.parent_pid is not None:
-                if self._orphaned_at is None and os.getppid() != self.parent_pid:
-                    self._orphaned_at = now
-                if self._orphaned_at is not None and now - self._orphaned_at > 1.0:
-                    break     # the firmware's watchdog has long stopped the motors
+            if self.parent.outlived(now):
+                break     # the firmware's watchdog has long stopped the motors
             if self.replug_at is not None and now >= self.replug_at:
                 self.replug_at = None
                 self.replug()

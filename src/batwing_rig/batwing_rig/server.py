@@ -44,7 +44,8 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_rig.control import control_reply, run_rig_server, serve_control_client
+from batwing_rig.control import (ParentWatch, control_reply, listen_control, run_rig_server,
+                                 serve_control_client)
 from batwing_rig.firmware import FakeFirmware, FirmwareConfig
 from batwing_rig import truth
 from batwing_rig.plant import PlantConfig, RigPlant
@@ -120,9 +121,7 @@ class RigServer:
         self._unwritten: deque[tuple[int, int]] = deque()   # (end offset in tx, seq)
         self.running = True
         self.reset_requested = False    # set by SIGUSR1, acted on in the loop
-        self.parent_pid: int | None = None   # exit when this process is gone
-        self._parent_check_at = 0.0
-        self._orphaned_at: float | None = None
+        self.parent = ParentWatch(check_period_s=0.2)   # exit when the driver is gone
         self.silent_until: float | None = None   # inf: until 'talk'
         self.replug_at: float | None = None
         self.truncate_next = False
@@ -137,12 +136,7 @@ class RigServer:
         self.awaiting_host = boot_on_connect
         if not boot_on_connect:
             self.fw.boot(self.t_boot_monotonic)
-        if os.path.exists(self.control_path):
-            os.unlink(self.control_path)
-        self.ctl = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        self.ctl.bind(self.control_path)
-        self.ctl.listen(8)
-        self.ctl.setblocking(False)
+        self.ctl = listen_control(self.control_path)
         self.plug()
 
     # ------------------------------------------------------------------ faults
@@ -314,12 +308,8 @@ class RigServer:
             if self.reset_requested:
                 self.reset_requested = False
                 self.reset(now)
-            if self.parent_pid is not None and now >= self._parent_check_at:
-                self._parent_check_at = now + 0.2
-                if self._orphaned_at is None and os.getppid() != self.parent_pid:
-                    self._orphaned_at = now
-                if self._orphaned_at is not None and now - self._orphaned_at > 1.0:
-                    self.running = False     # the watchdog has long stopped the motors
+            if self.parent.outlived(now):
+                self.running = False     # the watchdog has long stopped the motors
             if self.replug_at is not None and now >= self.replug_at:
                 self.replug_at = None
                 self.plug()
