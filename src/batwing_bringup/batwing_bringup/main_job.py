@@ -34,7 +34,7 @@ from typing import Any, Sequence
 
 from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tests, tools)
     EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, NAMESPACE, NAMESPACE_ARGS,
-    REALTIME_FIFO_NODES, REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY, graph_scheduling,
+    REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY,
     REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
     bag_summary, default_domain_id, find_executable, find_params_file, find_share,
     format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,

@@ -46,6 +46,11 @@ class BoostReport:
         return (f'{self.total} kernel tty workers (kworker/u*, they move serial bytes to the '
                 f'reader) at SCHED_FIFO {self.priority}')
 
+    @property
+    def status(self) -> str:
+        """A short form for /diagnostics: '<total> at <priority>' (' (refused)')."""
+        return f'{self.total} at {self.priority}' + (' (refused)' if self.refused else '')
+
 
 def unbound_kworkers(proc: str = '/proc') -> list[int]:
     """Pids of the kernel's unbound workqueue workers (``kworker/u*``, children of kthreadd)."""
@@ -74,9 +79,10 @@ class KworkerBoost:
         self.priority = priority
         self.proc = proc
         self.raised: set[int] = set()
+        self.last: BoostReport | None = None     # what the latest apply() did
 
     def apply(self) -> BoostReport:
-        """Raise the workers not yet at ``priority`` or above; idempotent."""
+        """Raise the workers not yet at ``priority`` or above; idempotent (kept in ``last``)."""
         raised, total, refused = 0, 0, ''
         workers = unbound_kworkers(self.proc)
         self.raised &= set(workers)      # retired ones: their pids may be reused
@@ -95,7 +101,8 @@ class KworkerBoost:
             self.raised.add(pid)
             raised += 1
             total += 1
-        return BoostReport(self.priority, raised, total, refused)
+        self.last = BoostReport(self.priority, raised, total, refused)
+        return self.last
 
     def restore(self) -> int:
         """Put the workers this raised (and still at its priority) back at SCHED_OTHER; how

@@ -87,6 +87,7 @@ def test_raised_then_put_back():
         assert report.message.startswith(f'{report.total} kernel tty workers')
         again = boost.apply()           # idempotent: nothing new to raise
         assert again.raised == 0 and again.total >= len(now) - 1
+        assert boost.last is again and again.status == f'{again.total} at 7'
     finally:
         n = boost.restore()
     assert n >= report.raised - 1       # one may have retired meanwhile
@@ -116,6 +117,7 @@ before = {p: os.sched_getscheduler(p) for p in unbound_kworkers()}
 r = KworkerBoost(9).apply()
 after = {p: os.sched_getscheduler(p) for p in unbound_kworkers()}
 print(json.dumps({'refused': r.refused, 'raised': r.raised, 'message': r.message,
+                  'status': r.status,
                   'changed': [p for p in after if before.get(p, after[p]) != after[p]]}))
 '''
 
@@ -131,3 +133,4 @@ def test_refused_says_so_in_one_line_and_changes_nothing():
     r = json.loads(out.stdout.strip().splitlines()[-1])
     assert r['refused'] and r['raised'] == 0 and r['changed'] == [], r
     assert 'not raised to SCHED_FIFO 9' in r['message'] and 'normal priority' in r['message']
+    assert r['status'].endswith('at 9 (refused)')

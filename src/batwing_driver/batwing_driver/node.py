@@ -105,13 +105,12 @@ class DriverNode(Node):
         self._command_timer.cancel()
         self.create_timer(1.0, self._on_diag_timer)
         self._kworkers = KworkerBoost(cfg.kworker_priority) if cfg.kworker_priority else None
-        self._kworker_report = None
         if self._kworkers is not None:
-            self._boost_kworkers()
-            (self.get_logger().warning if self._kworker_report.refused else
-             self.get_logger().info)(self._kworker_report.message)
-            if not self._kworker_report.refused:   # the kernel starts new ones as load asks
-                self.create_timer(KWORKER_RESCAN_S, self._boost_kworkers)
+            report = self._kworkers.apply()
+            (self.get_logger().warning if report.refused else self.get_logger().info)(
+                report.message)
+            if not report.refused:      # the kernel starts new workers as its load asks
+                self.create_timer(KWORKER_RESCAN_S, self._kworkers.apply)
         self.link.start()
         self.get_logger().info(
             f'driver on {port}{" (hardware-free rig)" if self._rig else ""}: '
@@ -286,9 +285,6 @@ class DriverNode(Node):
         msg.stop_latched = s.latched
         self.pub_status.publish(msg)
 
-    def _boost_kworkers(self) -> None:
-        self._kworker_report = self._kworkers.apply()
-
     def _on_diag_timer(self) -> None:
         from batwing_driver.conversions import diagnostics
         stats = self.link.stats()
@@ -299,11 +295,8 @@ class DriverNode(Node):
                  'flap_commands_lost_in_transport': self._gaps.lost,
                  'hardware_free': self._rig is not None,
                  # kernel tty workers at SCHED_FIFO (batwing_common.kworkers; 'off': untouched)
-                 'tty_kworkers_fifo': ('off' if self._kworker_report is None else
-                                       f'{self._kworker_report.total} at '
-                                       f'{self._kworker_report.priority}'
-                                       + (' (refused)' if self._kworker_report.refused
-                                          else '')),
+                 'tty_kworkers_fifo': ('off' if self._kworkers is None else
+                                       self._kworkers.last.status),
                  'lowpass_cutoff_hz': self.cfg.lowpass_cutoff_hz, 'max_duty': self.sup.max_duty,
                  'max_frequency_hz': self.sup.limits.max_frequency_hz}
         self.pub_diag.publish(diagnostics(stats, self._now_s(), 'batwing_driver: rig link',

@@ -56,6 +56,7 @@ from batwing_sim.twin import max_stable_dt_s, Twin, TwinDivergedError, TwinError
 
 RIG_PHASE_PERIOD_S = 0.05     # the phase follower: the latest rig sample at 20 Hz (tau 0.5 s)
 
+
 class SimNode(Node):
     """Wires parameters, a timer, one subscription and five publishers to a Twin."""
 
@@ -240,8 +241,8 @@ class SimNode(Node):
         joints, wrench, tip, currents, state = self._msgs.fill(sample, target_ns)
         held_s = 0.0
         if now_ns < target_ns:        # computed ahead (compute_lead_s): out at its time
-            held_s = (target_ns - self.get_clock().now().nanoseconds) * 1e-9
-            if held_s > 0.0:
+            held_s = max(0.0, (target_ns - self.get_clock().now().nanoseconds) * 1e-9)
+            if held_s:
                 time.sleep(held_s)
         self.pub_joints.publish(joints)
         self.pub_wrench.publish(wrench)
@@ -259,7 +260,7 @@ class SimNode(Node):
         elapsed_s = time.perf_counter() - start
         if len(self._delays) < 100000:        # published this long after the sample's time
             self._delays.append((now_ns - target_ns) * 1e-9 + elapsed_s)
-        self.max_tick_s = max(self.max_tick_s, elapsed_s - max(held_s, 0.0))
+        self.max_tick_s = max(self.max_tick_s, elapsed_s - held_s)
 
     def _on_diagnostics(self) -> None:
         s = self.last_sample
