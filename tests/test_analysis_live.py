@@ -67,9 +67,9 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     pubs = {s: rclpy_node.create_publisher(MotorCurrents, t, SAMPLES) for s, t in topics.items()}
     joint_pub = rclpy_node.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
     lowpass: dict[str, list[MotorCurrents]] = {'rig': [], 'twin': []}
-    for s in lowpass:
-        rclpy_node.create_subscription(MotorCurrents, f'/batwing/analysis/lowpass/{s}',
-                                       lowpass[s].append, SAMPLES)
+    lowpass_subs = [rclpy_node.create_subscription(MotorCurrents, f'/batwing/analysis/lowpass/{s}',
+                                                   lowpass[s].append, SAMPLES)
+                    for s in lowpass]
     maps: list[tuple[int, bytes]] = []
     diags: list[DiagnosticArray] = []
     clock = rclpy_node.get_clock()
@@ -87,7 +87,9 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
             assert proc.alive(), proc.output()[-3000:]
             return (all(p.get_subscription_count() >= 1 for p in pubs.values())
                     and joint_pub.get_subscription_count() >= 1
-                    and map_sub.get_publisher_count() >= 1)
+                    and map_sub.get_publisher_count() >= 1
+                    # volatile: a low-pass sample published before this match is not resent
+                    and all(sub.get_publisher_count() >= 1 for sub in lowpass_subs))
         # start-up (imports) and discovery are slow on a loaded machine: wait for each
         proc.wait_for_output(r'analysing /batwing/motor_currents', timeout_s=60.0)
         wait_until(matched, 30.0, what='analysis_node matched to the test topics')
