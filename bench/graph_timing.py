@@ -34,7 +34,14 @@ and measures over ``--duration`` seconds:
   share of the CPUs (``steal_percent``);
 - per 1 s window, the node's worst window beside the SCHED_FIFO floor's same window
   (``worst_window``: a window where the floor itself was milliseconds late is a machine stall,
-  not the node's; ``excess_over_floor_ms`` is the largest excess of a window over the floor's).
+  not the node's; ``excess_over_floor_ms`` is the largest excess of a window over the floor's);
+- the machine's speed, same run: ``reference_sample_us``, this process's thread CPU for one
+  sample of the twin's work (``Twin.advance_to`` and the CDR fill, hot, in a tight loop) just
+  before and just after the run. The same code on these VMs ran 1.5-3x faster or slower from
+  one hour (or session) to the next, so a node's CPU share is compared across runs through
+  ``sim_cpu_per_sample_us`` / ``reference_sample_us`` (``sim_cpu_in_reference_samples``);
+- ``--hogs N``: N busy processes at normal priority beside the graph for the whole run (a
+  viewer or a compile on the lab PC), in every mode: what real-time mode holds against.
 
 Keys ``<mode>.sim_delay_p99_ms``, ``<mode>.driver_latency_p99_ms``, ``<mode>.floor_p99_ms`` (the
 SCHED_FIFO floor) are the worst over the rates; per rate under ``<mode>.<rate>hz``. When a run's
@@ -49,6 +56,7 @@ the rig's compute-ahead (``compute_lead_s``, ``--lead-us``).
     source scripts/env.sh && python bench/graph_timing.py              # quiet machine: ~4 min
     python bench/graph_timing.py --duration 10 --rates 500 --modes realtime   # a quick look
     python bench/graph_timing.py --suspects                            # + the tail's causes
+    python bench/graph_timing.py --rates 1000 --hogs 2                 # against a busy machine
 
 Prints one JSON object as its last line.
 """
@@ -60,6 +68,7 @@ import json
 import os
 from pathlib import Path
 import shutil
+import subprocess
 import sys
 import tempfile
 import threading
@@ -195,6 +204,45 @@ def children_of(pid: int) -> list[int]:
     return out
 
 
+# --- the machine's speed and load ----------------------------------------------------------
+def reference_sample_us(samples: int = 400, rounds: int = 5) -> float:
+    """Thread CPU [µs] of one sample of the twin's work (advance 2 ms at 2.5 Hz flapping, the
+    five messages' CDR filled), hot, median of ``rounds``: the machine's speed for this code."""
+    from batwing_sim import conversions, fast
+    from batwing_sim.params import load_params
+    from batwing_sim.twin import Twin
+    fast.warm_up()
+    p = load_params(None)
+    twin = Twin(p, dt_s=0.0025, t0_s=0.0, max_frequency_hz=6.0)
+    twin.command(True, FLAP_HZ, 0.0, 0.0)
+    cdr = conversions.SampleCdr(p.ratio_3, p.ratio_4, 'batwing_base')
+    k, per = 0, []
+    for r in range(rounds + 1):
+        c0 = time.thread_time_ns()
+        for _ in range(samples):
+            k += 1
+            cdr.fill(twin.advance_to(k * 0.002), k * 2_000_000)
+        if r:                                    # the first round warms the caches
+            per.append((time.thread_time_ns() - c0) * 1e-3 / samples)
+    return round(float(np.median(per)), 2)
+
+
+HOG = 'import os; os.nice(0)\nwhile True: pass'
+
+
+def start_hogs(n: int) -> list[subprocess.Popen]:
+    """n busy processes at normal priority (they run until stopped)."""
+    return [subprocess.Popen([sys.executable, '-c', HOG], stdin=subprocess.DEVNULL)
+            for _ in range(n)]
+
+
+def stop_hogs(hogs: list[subprocess.Popen]) -> None:
+    for h in hogs:
+        h.kill()
+    for h in hogs:
+        h.wait(5.0)
+
+
 # --- the probe (this process) ----------------------------------------------------------------
 class Probe:
     """The sample topics are polled (``take_message`` in a thread every 20 ms, raw, with the
@@ -301,7 +349,7 @@ def _mono_to_real_ns() -> int:
 
 # --- one graph run ---------------------------------------------------------------------------
 def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id: int,
-              variant: dict | None = None, keep: bool = False) -> dict:
+              variant: dict | None = None, keep: bool = False, hogs: int = 0) -> dict:
     from rclpy.serialization import deserialize_message
 
     from batwing_bringup.main_job import bag_summary, build_children, JobConfig, stop_children
@@ -329,8 +377,9 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             c.sched_fifo, c.nice = variant['graph_fifo'], 0
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1', RCUTILS_COLORIZED_OUTPUT='0', **variant.get('env', {}))
+    out: dict = {'reference_sample_us_before': reference_sample_us()}
     probe = Probe(domain_id)
-    out: dict = {}
+    hog_procs = start_hogs(hogs)
     try:
         for c in children:
             c.start(env)
@@ -357,6 +406,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             except OSError:
                 pass
         pids['probe'] = os.getpid()
+        pids.update({f'hog{i}': h.pid for i, h in enumerate(hog_procs)})
         floors = {'normal': start_compiled_loop(rate, seconds, 0),
                   'fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY),
                   'pty_fifo': start_compiled_loop(rate, seconds, FLOOR_PRIORITY, pty=True)}
@@ -392,6 +442,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         for k, proc in floors.items():
             out[f'floor_{k}'] = floor_stats(collect_compiled_loop(proc, seconds), rate)
     finally:
+        stop_hogs(hog_procs)
         stop_children(children, 15.0)
         probe.close()
         try:    # did the recorder keep up? (a normal-priority node under real-time threads)
@@ -405,6 +456,12 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             shutil.rmtree(run_dir, ignore_errors=True)
     wall = w1 - w0
     out['cpu_percent'] = {k: round(100.0 * (c1[k] - c0[k]) / wall, 1) for k in c0}
+    out['reference_sample_us_after'] = reference_sample_us()
+    ref = 0.5 * (out['reference_sample_us_before'] + out['reference_sample_us_after'])
+    if 'sim_node' in c0:     # sim_node's CPU per sample, and in units of the machine's speed
+        per_us = 1e6 * (c1['sim_node'] - c0['sim_node']) / max(1, rate * wall)
+        out['sim_cpu_per_sample_us'] = round(per_us, 1)
+        out['sim_cpu_in_reference_samples'] = round(per_us / ref, 2)
     out['threads_percent'] = {
         k: thread_groups(pids[k], th0[k], th1[k], wall,
                          'sim_publisher' if k == 'sim_node' else 'bw_reader') for k in th0}
@@ -490,7 +547,12 @@ def headline(r: dict) -> dict:
          'worst_window': {k: worst_window(r.get(k, {}), r['floor_fifo'])
                           for k in ('sim_delay', 'driver_latency')},
          'sim_cpu_percent': r['cpu_percent'].get('sim_node'),
+         'sim_cpu_in_reference_samples': r.get('sim_cpu_in_reference_samples'),
+         'reference_sample_us': [r.get('reference_sample_us_before'),
+                                 r.get('reference_sample_us_after')],
          'driver_cpu_percent': r['cpu_percent'].get('driver_node'),
+         'graph_cpu_percent': round(sum(v for k, v in r['cpu_percent'].items()
+                                        if not k.startswith('hog')), 1),
          'bag_rate_hz': r.get('bag_rate_hz')}
     if fl > 1.0:
         h['ratio_to_floor'] = {'sim': round(s / fl, 2) if s else None,
@@ -512,6 +574,8 @@ def main() -> int:
                     metavar='NAME', help='also one real-time run per suspect of the tail, '
                     f'taken away (no names: all of {", ".join(SUSPECTS)})')
     ap.add_argument('--suspect-rate', type=int, default=1000)
+    ap.add_argument('--hogs', type=int, default=0,
+                    help='busy processes at normal priority beside the graph in every run')
     ap.add_argument('--keep', action='store_true', help='keep the run folders (logs, bags)')
     args = ap.parse_args()
     from batwing_bringup.main_job import REALTIME_PRIORITY
@@ -523,14 +587,14 @@ def main() -> int:
                  'realtime_priority': {n: realtime_priority_of(n, prio)
                                        for n in ('driver_node', 'sim_node')},
                  'rig_priority': RIG_PRIORITY, 'floor_priority': FLOOR_PRIORITY,
-                 'ros_domain_id': domain, 'cpus': os.cpu_count(),
+                 'ros_domain_id': domain, 'cpus': os.cpu_count(), 'hogs': args.hogs,
                  'load_average_1min_before': round(os.getloadavg()[0], 2)}
     runs: dict = {}
     for mode in args.modes:
         out[mode] = {}
         for rate in args.rates:
             r = run_graph(rate, prio if mode == 'realtime' else 0, args.duration, args.warm,
-                          domain, keep=args.keep)
+                          domain, keep=args.keep, hogs=args.hogs)
             runs[(mode, rate)] = r
             out[mode][f'{rate}hz'] = dict(headline(r), detail=r)
             print(f'{mode} {rate} Hz: {json.dumps(headline(r))}', file=sys.stderr, flush=True)
@@ -575,20 +639,22 @@ def main() -> int:
     if args.suspects is not None:
         rate = args.suspect_rate
         base = runs.get(('realtime', rate)) or run_graph(rate, prio, args.duration, args.warm,
-                                                         domain, keep=args.keep)
+                                                         domain, keep=args.keep,
+                                                         hogs=args.hogs)
         bh = headline(base)
         sus = {'rate_hz': rate, 'full_graph': {k: bh[k] for k in (
             'sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms', 'worst_window_p99_ms')}}
         for name in args.suspects or SUSPECTS:
             variant = SUSPECTS[name]
             h = headline(run_graph(rate, prio, args.duration, args.warm, domain, variant,
-                                   args.keep))
+                                   args.keep, args.hogs))
             sus[name] = {k: h[k] for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms',
                                            'floor_p99_ms', 'floor_pty_p99_ms',
                                            'driver_after_write_p99_ms',
                                            'rig_write_lateness_p99_ms', 'worst_window_p99_ms',
                                            'sim_cpu_percent', 'driver_cpu_percent',
-                                           'bag_rate_hz')}
+                                           'sim_cpu_in_reference_samples',
+                                           'graph_cpu_percent', 'bag_rate_hz')}
             sus[name]['change_ms'] = {
                 k: round(h[k] - bh[k], 3) if h[k] is not None and bh[k] is not None else None
                 for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms')}

@@ -73,6 +73,10 @@ SPECS = (
     ParamSpec('reorder_window_s', 0.1, 'messages wait this long to be written in receive-time '
               'order across topics [s] (a later one is stamped with the last time written)',
               min=0.0, max=1.0),
+    ParamSpec('drain_period_s', 0.005, 'take the queued messages this often [s]: each pass '
+              'takes all of them, so a longer period means fewer, larger passes (less CPU per '
+              'message) within queue_depth; 0 = again as soon as one arrives (polled every '
+              '0.5 ms)', min=0.0, max=0.5),
     ParamSpec('graph_scan_period_s', 0.5, 'look for new topics this often [s]',
               min=0.05, max=60.0),
     ParamSpec('queue_depth', 2000, 'subscription history depth (messages buffered in DDS)',
@@ -128,7 +132,8 @@ class RecorderNode(Node):
         # its own name, hidden (leading '_'), and no global arguments: a launch file's
         # `-r __node:=recorder_node` would otherwise rename it too (two nodes of one name)
         self._drain = DrainedSubscriptions.beside(self, on_pass=self._drain_pass,
-                                                  on_error=self._on_drain_error)
+                                                  on_error=self._on_drain_error,
+                                                  period_s=p['drain_period_s'])
 
         from batwing_msgs.msg import RigStatus
         from diagnostic_msgs.msg import DiagnosticArray
