@@ -63,8 +63,9 @@ def env() -> dict[str, str]:
 def library_cost_per_message(n_msgs: int = 20000, batch: int = 5) -> float:
     """In-process µs per MotorCurrents message: conversions + both signals' analysis."""
     from batwing_msgs.msg import MotorCurrents
+    from rclpy.serialization import serialize_message
 
-    from batwing_analysis.conversions import currents_arrays, lowpass_message
+    from batwing_analysis.conversions import currents_arrays_cdr, lowpass_cdr
     from batwing_analysis.pipeline import AnalysisConfig, SourceAnalysis
     cfg = AnalysisConfig()
     src = SourceAnalysis('rig', cfg)     # the node's path: both motors, flap phase, peaks
@@ -76,15 +77,15 @@ def library_cost_per_message(n_msgs: int = 20000, batch: int = 5) -> float:
         m.upstroke_raw_a = 0.3 + 0.2 * math.sin(2 * math.pi * 2 * t)
         m.downstroke_raw_a = 0.3 + 0.2 * math.cos(2 * math.pi * 2 * t)
         m.flap_phase_rad = (2 * math.pi * 2 * t) % (2 * math.pi)
-        msgs.append(m)
+        msgs.append(serialize_message(m))      # the node takes them serialised
     t0 = time.perf_counter()
     for i in range(0, n_msgs, batch):
         chunk = msgs[i:i + batch]
-        a = currents_arrays(chunk)
+        a = currents_arrays_cdr(chunk)
         out = src.process(a['t'], a['seq'], a['upstroke'], a['downstroke'], a['phase'])
         ys = [out['upstroke'][0], out['downstroke'][0]]
         for j, m in enumerate(chunk):
-            lowpass_message(m, float(ys[0][j]), float(ys[1][j]), 20.0, 4)
+            lowpass_cdr(m, float(ys[0][j]), float(ys[1][j]), 20.0, 4)
     return (time.perf_counter() - t0) / n_msgs * 1e6
 
 

@@ -15,6 +15,7 @@
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>std_msgs</test_depend>
+  <test_depend>batwing_msgs</test_depend>
   <test_depend>python3-yaml</test_depend>
 
   <export>

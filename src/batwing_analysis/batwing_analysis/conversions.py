@@ -9,6 +9,7 @@ from builtin_interfaces.msg import Time
 import numpy as np
 from numpy.typing import NDArray
 
+from batwing_common import currents_cdr
 from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
 
 from batwing_analysis.return_map import CycleFigures, ReturnMapFigures
@@ -43,6 +44,31 @@ def currents_arrays(msgs: Sequence[MotorCurrents]) -> dict[str, NDArray[np.float
         seq[i] = m.seq
         phase[i] = m.flap_phase_rad
     return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq, 'phase': phase}
+
+
+def currents_arrays_cdr(raws: Sequence[bytes]) -> dict[str, NDArray[np.float64]]:
+    """:func:`currents_arrays` of serialised MotorCurrents (as the node takes them: no message
+    objects; batwing_common.currents_cdr). A malformed one raises CdrError (a ValueError)."""
+    n = len(raws)
+    t = np.empty(n)
+    up = np.empty(n)
+    down = np.empty(n)
+    seq = np.empty(n)
+    phase = np.empty(n)
+    read = currents_cdr.read
+    for i, data in enumerate(raws):
+        sec, nsec, f = read(data)
+        t[i] = sec + nsec * 1e-9            # as currents_arrays: the same floats
+        up[i] = f.upstroke_raw_a
+        down[i] = f.downstroke_raw_a
+        seq[i] = f.seq
+        phase[i] = f.flap_phase_rad
+    return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq, 'phase': phase}
+
+
+def lowpass_cdr(src: bytes, up_f: float, down_f: float, cutoff_hz: float, order: int) -> bytes:
+    """:func:`lowpass_message` of a serialised sample, serialised (for ``publish(bytes)``)."""
+    return currents_cdr.with_filtered(src, up_f, down_f, cutoff_hz, order)
 
 
 def lowpass_message(src: MotorCurrents, up_f: float, down_f: float, cutoff_hz: float,

@@ -30,8 +30,8 @@ from sensor_msgs.msg import JointState
 
 from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
 
-from batwing_analysis.conversions import (comparison_message, currents_arrays,
-                                          lowpass_message, return_map_message)
+from batwing_analysis.conversions import (comparison_message, currents_arrays_cdr,
+                                          lowpass_cdr, return_map_message)
 from batwing_analysis.errors import AnalysisError, SignalError
 from batwing_analysis.pipeline import (MOTORS, AnalysisConfig, SignalAnalysis, SourceAnalysis,
                                        retune_all)
@@ -127,7 +127,9 @@ class AnalysisNode(Node):
             self, on_pass=self._intake, period_s=p['intake_period_s'],
             on_error=self._on_intake_error)
         for s in SOURCES:
-            self._drain.add(s, MotorCurrents, INPUT_TOPICS[s], INTAKE_QOS, raw=False)
+            # raw: read and re-published as CDR bytes (conversions.currents_arrays_cdr,
+            # lowpass_cdr), no message objects at 2 x 1 kHz
+            self._drain.add(s, MotorCurrents, INPUT_TOPICS[s], INTAKE_QOS, raw=True)
         if joints:
             self._drain.add(JOINTS, JointState, JOINT_STATES_TOPIC, INTAKE_QOS, raw=False)
         self._pub_lowpass = {s: self.create_publisher(MotorCurrents, LOWPASS_TOPICS[s],
@@ -191,8 +193,8 @@ class AnalysisNode(Node):
                                 throttle_duration_sec=5.0)
         return True
 
-    def _process_currents(self, source: str, msgs: list[MotorCurrents]) -> None:
-        arr = currents_arrays(msgs)
+    def _process_currents(self, source: str, msgs: list[bytes]) -> None:
+        arr = currents_arrays_cdr(msgs)
         self.last_rx[source] = time.monotonic()
         t = arr['t']
         out = self.sources[source].process(t, arr['seq'], arr['upstroke'], arr['downstroke'],
@@ -214,7 +216,7 @@ class AnalysisNode(Node):
         up, down = out['upstroke'][0], out['downstroke'][0]
         start = (-self.decimation_phase[source]) % dec
         for i in range(start, len(msgs), dec):
-            pub.publish(lowpass_message(msgs[i], float(up[i]), float(down[i]), cutoff, order))
+            pub.publish(lowpass_cdr(msgs[i], float(up[i]), float(down[i]), cutoff, order))
         self.decimation_phase[source] = (self.decimation_phase[source] + len(msgs)) % dec
 
     def _process_joints(self, msgs: list[JointState]) -> None:

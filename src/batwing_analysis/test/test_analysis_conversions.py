@@ -8,8 +8,10 @@ import pytest
 pytest.importorskip('batwing_msgs.msg')
 
 from batwing_msgs.msg import MotorCurrents  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 
 from batwing_analysis.conversions import (comparison_message, currents_arrays,  # noqa: E402
+                                          currents_arrays_cdr, lowpass_cdr,
                                           lowpass_message, return_map_message, stamp_s,
                                           time_msg)
 from batwing_analysis.return_map import CycleFigures, return_map_figures  # noqa: E402
@@ -40,6 +42,18 @@ def test_currents_arrays_and_lowpass_message():
     assert out.upstroke_raw_a == 0.1 and out.upstroke_filtered_a == 0.05
     assert out.filter_cutoff_hz == 20.0 and out.filter_order == 4
     assert math.isnan(out.flap_phase_rad)
+    # the node's path: the same from the serialised messages, bit for bit
+    raws = [serialize_message(m) for m in msgs]
+    b = currents_arrays_cdr(raws)
+    assert b.keys() == a.keys()
+    for k in a:
+        np.testing.assert_array_equal(b[k], a[k])
+    via_cdr = deserialize_message(lowpass_cdr(raws[1], 0.05, -0.05, 20.0, 4), MotorCurrents)
+    for f in ('source', 'seq', 'device_time_s', 'upstroke_raw_a', 'downstroke_raw_a',
+              'upstroke_filtered_a', 'downstroke_filtered_a', 'filter_cutoff_hz',
+              'filter_order', 'motor_duty'):
+        assert getattr(via_cdr, f) == getattr(out, f), f
+    assert via_cdr.header == out.header and math.isnan(via_cdr.flap_phase_rad)
 
 
 def test_return_map_message_carries_recent_pairs_and_figures():

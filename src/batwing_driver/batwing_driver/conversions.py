@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 
-from batwing_msgs.msg import FlapCommand, RigStatus
+from batwing_common import currents_cdr
+from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.serialization import serialize_message
 
 from batwing_driver.commands import CommandRequest
-from batwing_driver.link import LinkState, LinkStats
+from batwing_driver.link import LinkState, LinkStats, TimedSample
 
 _LEVEL = {LinkState.UP: DiagnosticStatus.OK, LinkState.CONNECTING: DiagnosticStatus.WARN,
           LinkState.TIMEOUT: DiagnosticStatus.ERROR, LinkState.DOWN: DiagnosticStatus.ERROR}
@@ -22,6 +24,30 @@ def stamp(t_s: float) -> Time:
     if nsec >= 1_000_000_000:
         sec, nsec = sec + 1, nsec - 1_000_000_000
     return Time(sec=int(sec), nanosec=nsec)
+
+
+class RigCurrents:
+    """/batwing/motor_currents of the rig's samples as CDR bytes, for ``publish(bytes)``: one
+    serialised MotorCurrents (source "rig", frame_id empty: currents are not spatial) whose
+    fields are rewritten per sample (batwing_common.currents_cdr), instead of a message that
+    rclpy converts at each publish (~10 µs of the reader thread per sample, with the GIL)."""
+
+    def __init__(self) -> None:
+        m = MotorCurrents()
+        m.source = MotorCurrents.SOURCE_RIG
+        self._t = currents_cdr.Template(serialize_message(m))
+
+    def fill(self, ts: TimedSample, up_a: float, down_a: float, up_filtered_a: float,
+             down_filtered_a: float, cutoff_hz: float, order: int) -> bytes:
+        """The sample's message: stamped at its host time, calibrated and filtered currents."""
+        t = ts.host_time_s
+        sec = math.floor(t)
+        s = ts.sample
+        self._t.set_stamp(int(sec), min(int((t - sec) * 1e9), 999_999_999))
+        self._t.set_fixed((s.seq, ts.device_time_s, up_a, down_a, up_filtered_a,
+                           down_filtered_a, cutoff_hz, order, float(s.duty),
+                           math.nan if s.phase is None else float(s.phase)))
+        return bytes(self._t.buffer)
 
 
 def command_request(msg: FlapCommand) -> CommandRequest:

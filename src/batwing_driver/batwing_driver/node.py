@@ -25,7 +25,6 @@ reader thread, state carried over) and the flap limits (MotorSupervisor.set_limi
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -61,12 +60,14 @@ class DriverNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from std_srvs.srv import Trigger
 
+        from batwing_driver.conversions import RigCurrents
+
         if self.get_parameter('use_sim_time').value:     # before anything is started
             raise ParameterError('use_sim_time', True, _SIM_TIME_REFUSAL)
         self.add_on_set_parameters_callback(self._on_set_parameters)   # runs first (rclpy)
         self.cfg = DriverConfig.from_params(declare_parameters(self, PARAMS, self._on_change))
         cfg = self.cfg
-        self._MotorCurrents = MotorCurrents
+        self._currents = RigCurrents()     # the published samples, as CDR bytes
         self._filter: SampleLowPass | None = None
         self._filter_rate = 0
         self._filter_asked_hz = cfg.lowpass_cutoff_hz
@@ -189,31 +190,15 @@ class DriverNode(Node):
             self._design_filters(rate)
         lowpass = self._filter.step  # type: ignore[union-attr]
         off, gain = cfg.current_offset_counts, cfg.current_a_per_count
-        msg = self._MotorCurrents()
-        msg.source = msg.SOURCE_RIG   # frame_id stays empty: not spatial
-        msg.filter_cutoff_hz = float(self._filter_cutoff)
-        msg.filter_order = cfg.lowpass_order
-        publish = self.pub_currents.publish
-        stamp = msg.header.stamp
+        cutoff, order = float(self._filter_cutoff), cfg.lowpass_order
+        fill, publish = self._currents.fill, self.pub_currents.publish
         for ts in samples:
             s = ts.sample
             up = (s.adc_up - off) * gain
             down = (s.adc_down - off) * gain
             fup, fdown = lowpass((up, down))
-            t = ts.host_time_s
-            sec = math.floor(t)
-            stamp.sec = int(sec)
-            stamp.nanosec = min(int((t - sec) * 1e9), 999_999_999)
-            msg.seq = s.seq
-            msg.device_time_s = ts.device_time_s
-            msg.upstroke_raw_a = up
-            msg.downstroke_raw_a = down
-            msg.upstroke_filtered_a = fup
-            msg.downstroke_filtered_a = fdown
-            msg.motor_duty = float(s.duty)
-            msg.flap_phase_rad = math.nan if s.phase is None else float(s.phase)
             try:
-                publish(msg)
+                publish(fill(ts, up, down, fup, fdown, cutoff, order))
             except Exception:  # noqa: BLE001 - rclpy raises RCLError once shut down
                 if self.context.ok():
                     raise
