@@ -51,7 +51,8 @@ with it taken away (``suspects.<name>``, and its change against the full graph):
 the analysis node, diagnostics and status timers, the collector freeze, the short GIL switch
 interval, the DDS threads and the executor's at SCHED_FIFO (batwing_common.realtime), the
 kernel's tty workers raised, the analysis node niced rather than at SCHED_FIFO 5, the twin's and
-the rig's compute-ahead (``compute_lead_s``, ``--lead-us``).
+the rig's compute-ahead (``compute_lead_s``, ``--lead-us``) and its earlier, shorter leads, the
+recorder's drain period.
 
     source scripts/env.sh && python bench/graph_timing.py              # quiet machine: ~4 min
     python bench/graph_timing.py --duration 10 --rates 500 --modes realtime   # a quick look
@@ -110,6 +111,11 @@ SUSPECTS = {
     # --lead-us): what the lead buys, and its CPU (one more wake-up per sample)
     'no_compute_lead': {'params': {'sim_node': ['compute_lead_s:=0.0']},
                         'rig_args': '--lead-us 0'},
+    # the leads of #13's third pass (0.8 ms, 0.4 ms: two wake-ups per sample, not one)
+    'short_compute_lead': {'params': {'sim_node': ['compute_lead_s:=0.0008']},
+                           'rig_args': '--lead-us 400'},
+    # the recorder taking messages as they come (polled every 0.5 ms) instead of every 5 ms
+    'recorder_polls': {'params': {'recorder_node': ['drain_period_s:=0.0']}},
 }
 
 

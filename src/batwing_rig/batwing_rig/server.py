@@ -59,8 +59,10 @@ TX_BUFFER_MAX = 16384     # bytes held for a reader that is not reading (then fr
 #: takes 0.1-0.3 ms of Python with cold caches, which would otherwise make every frame that
 #: late (bench/graph_timing.py, rig_write_lateness). A command arriving in that lead acts from
 #: the instant on, as if its bytes had come in just after it (a UART frame of a command takes
-#: 0.1-1 ms on the wire anyway). ``--lead-us 0``: compute at the instant.
-LEAD_S = 4e-4
+#: 0.1-1 ms on the wire anyway). The lead is at most one instant to the next: at 500 Hz and
+#: 1 kHz the default computes the next sample as soon as the last one is written (one wake-up
+#: per sample instead of two). ``--lead-us 0``: compute at the instant.
+LEAD_S = 2e-3
 
 
 class Pty:

@@ -3,7 +3,9 @@
 A publishing thread paced by the node's clock (ROS time: with ``use_sim_time`` it waits for the
 clock's jump callback, which fires at every /clock update, or for ``close()``; otherwise it
 sleeps plainly on the same system time; either way never unboundedly) wakes at every
-sample time t_k = t_0 + k / ``publish_rate_hz`` (``compute_lead_s`` before it on system time),
+sample time t_k = t_0 + k / ``publish_rate_hz`` (``compute_lead_s`` before it on system time,
+at most one period: by default the next sample is computed as soon as the last one is out, so
+the thread wakes once per sample, at its time),
 advances the twin to exactly t_k (RK4 at its own ``dt_s``) and, at t_k, publishes the sample,
 stamped t_k, on sim/{joint_states, aero_wrench, tip,
 motor_currents, wing_state} (relative: /batwing/sim/... under ``-r __ns:=/batwing``, which the

@@ -32,10 +32,12 @@ SPECS = (
     ParamSpec('publish_wing_state', True, 'also publish /batwing/sim/wing_state'),
     ParamSpec('max_lag_s', 0.5, 'further behind than this, skip ahead instead of catching up '
               '[s]', 0.001, 60.0),
-    ParamSpec('compute_lead_s', 8e-4, 'each sample is computed this long before its time and '
-              'published at it (system time; with use_sim_time at its time), so that it goes '
-              'out at its time, not one physics step later [s]; a flap command arriving in the '
-              'lead acts from that sample\'s time on; 0: computed at its time', 0.0, 0.01),
+    ParamSpec('compute_lead_s', 2e-3, 'each sample is computed up to this long before its '
+              'time and published at it (system time; with use_sim_time at its time), so that '
+              'it goes out at its time, not one physics step later [s]; at most one period: '
+              'the next sample is computed once the last is out (at 500 Hz and 1 kHz the '
+              'default means right away: one wake-up per sample); a flap command arriving in '
+              'the lead acts from the next sample computed; 0: computed at its time', 0.0, 0.01),
     ParamSpec('realtime_priority', 0, 'SCHED_FIFO priority of the publisher thread, memory '
               'locked, short GIL switch interval (batwing_common.realtime; 0: off; needs '
               'CAP_SYS_NICE or an rtprio limit)', 0, 99),

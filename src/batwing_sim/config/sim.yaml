@@ -13,7 +13,7 @@
     diagnostics_period_s: 1.0     # [s]
     publish_wing_state: true      # also /batwing/sim/wing_state (batwing_msgs/WingState)
     max_lag_s: 0.5                # [s] further behind than this, skip ahead (counted) instead of catching up
-    compute_lead_s: 0.0008        # [s] each sample computed this long ahead, published at its time
+    compute_lead_s: 0.002         # [s] each sample computed up to this long ahead (at most one period), published at its time
     realtime_priority: 0          # SCHED_FIFO priority of the publisher thread (0: off; batwing-run --realtime)
     max_clock_jump_s: 5.0         # [s] larger forward clock jumps restart the twin
     lag_warn_s: 0.1               # [s] a sample this far behind its time, or a skipped one: /diagnostics WARN
