@@ -41,7 +41,10 @@ and measures over ``--duration`` seconds:
   one hour (or session) to the next, so a node's CPU share is compared across runs through
   ``sim_cpu_per_sample_us`` / ``reference_sample_us`` (``sim_cpu_in_reference_samples``);
 - ``--hogs N``: N busy processes at normal priority beside the graph for the whole run (a
-  viewer or a compile on the lab PC), in every mode: what real-time mode holds against.
+  viewer or a compile on the lab PC), in every mode: what real-time mode holds against;
+- ``graph_share_of_machine_percent``: the graph's CPU (the probe and the stand-in rig included)
+  over all cores; ``graph_near_capacity`` above 80 %, where normal-priority tasks starve and
+  the kernel's fair server (Linux 6.12+) runs them for tens of ms ahead of real-time threads.
 
 Keys ``<mode>.sim_delay_p99_ms``, ``<mode>.driver_latency_p99_ms``, ``<mode>.floor_p99_ms`` (the
 SCHED_FIFO floor) are the worst over the rates; per rate under ``<mode>.<rate>hz``. When a run's
@@ -560,6 +563,11 @@ def headline(r: dict) -> dict:
          'graph_cpu_percent': round(sum(v for k, v in r['cpu_percent'].items()
                                         if not k.startswith('hog')), 1),
          'bag_rate_hz': r.get('bag_rate_hz')}
+    # the graph (probe and stand-in rig included) against the machine: near its capacity,
+    # normal-priority tasks starve and the kernel's fair server then preempts real-time threads
+    h['graph_share_of_machine_percent'] = round(h['graph_cpu_percent'] / (os.cpu_count() or 1),
+                                                1)
+    h['graph_near_capacity'] = h['graph_share_of_machine_percent'] > 80.0
     if fl > 1.0:
         h['ratio_to_floor'] = {'sim': round(s / fl, 2) if s else None,
                                'driver': round(d / fl, 2) if d else None}
@@ -660,7 +668,8 @@ def main() -> int:
                                            'rig_write_lateness_p99_ms', 'worst_window_p99_ms',
                                            'sim_cpu_percent', 'driver_cpu_percent',
                                            'sim_cpu_in_reference_samples',
-                                           'graph_cpu_percent', 'bag_rate_hz')}
+                                           'graph_cpu_percent', 'graph_near_capacity',
+                                           'bag_rate_hz')}
             sus[name]['change_ms'] = {
                 k: round(h[k] - bh[k], 3) if h[k] is not None and bh[k] is not None else None
                 for k in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms')}
