@@ -28,42 +28,31 @@ def time_msg(t_s: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+_ARRAY_KEYS = ('upstroke', 'downstroke', 'seq', 'phase')
+
+
+def _arrays(rows: list[tuple]) -> dict[str, NDArray[np.float64]]:
+    """Rows (stamp sec, nanosec, upstroke, downstroke, seq, phase) as the analysis' arrays;
+    t = sec + nanosec * 1e-9 element by element (the same floats as in Python)."""
+    a = np.array(rows, dtype=np.float64).reshape(len(rows), 6)
+    out = {'t': a[:, 0] + a[:, 1] * 1e-9}
+    out.update({k: a[:, 2 + i].copy() for i, k in enumerate(_ARRAY_KEYS)})
+    return out
+
+
 def currents_arrays(msgs: Sequence[MotorCurrents]) -> dict[str, NDArray[np.float64]]:
     """Arrays of stamps [s], seq, raw currents [A] and flap phase [rad] of MotorCurrents."""
-    n = len(msgs)
-    t = np.empty(n)
-    up = np.empty(n)
-    down = np.empty(n)
-    seq = np.empty(n)
-    phase = np.empty(n)
-    for i, m in enumerate(msgs):
-        st = m.header.stamp
-        t[i] = st.sec + st.nanosec * 1e-9
-        up[i] = m.upstroke_raw_a
-        down[i] = m.downstroke_raw_a
-        seq[i] = m.seq
-        phase[i] = m.flap_phase_rad
-    return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq, 'phase': phase}
+    return _arrays([(m.header.stamp.sec, m.header.stamp.nanosec, m.upstroke_raw_a,
+                     m.downstroke_raw_a, m.seq, m.flap_phase_rad) for m in msgs])
 
 
 def currents_arrays_cdr(raws: Sequence[bytes]) -> dict[str, NDArray[np.float64]]:
     """:func:`currents_arrays` of serialised MotorCurrents (as the node takes them: no message
     objects; batwing_common.currents_cdr). A malformed one raises CdrError (a ValueError)."""
-    n = len(raws)
-    t = np.empty(n)
-    up = np.empty(n)
-    down = np.empty(n)
-    seq = np.empty(n)
-    phase = np.empty(n)
-    read = currents_cdr.read
-    for i, data in enumerate(raws):
-        sec, nsec, f = read(data)
-        t[i] = sec + nsec * 1e-9            # as currents_arrays: the same floats
-        up[i] = f.upstroke_raw_a
-        down[i] = f.downstroke_raw_a
-        seq[i] = f.seq
-        phase[i] = f.flap_phase_rad
-    return {'t': t, 'upstroke': up, 'downstroke': down, 'seq': seq, 'phase': phase}
+    rows = []
+    for sec, nsec, f in map(currents_cdr.read, raws):
+        rows.append((sec, nsec, f.upstroke_raw_a, f.downstroke_raw_a, f.seq, f.flap_phase_rad))
+    return _arrays(rows)
 
 
 def lowpass_cdr(src: bytes, up_f: float, down_f: float, cutoff_hz: float, order: int) -> bytes:
