@@ -648,6 +648,11 @@ def main() -> int:
                 r['driver_latency'].get('p99_ms', 1e9) <= r['floor_pty_fifo']['p99_ms'] + 1.0)
             if rate == 500 and r['cpu_percent'].get('sim_node') is not None:
                 t['sim_cpu_under_30_percent'] = r['cpu_percent']['sim_node'] < 30.0
+            # beside the targets, not instead of them: a miss near capacity is a machine
+            # slower than this graph needs at that hour (reference_sample_us says how slow)
+            h = headline(r)
+            t['graph_share_of_machine_percent'] = h['graph_share_of_machine_percent']
+            t['graph_near_capacity'] = h['graph_near_capacity']
             tg[f'{rate}hz'] = t
         out['targets_realtime'] = tg
     if args.suspects is not None:
