@@ -29,7 +29,6 @@ _HDR = 4                               # encapsulation header; alignment counts 
 _STAMP = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
 _F64x2 = struct.Struct('<2d')
-_F64 = struct.Struct('<d')
 _F32 = struct.Struct('<f')
 _U8 = struct.Struct('<B')
 
@@ -117,17 +116,6 @@ def with_filtered(data: bytes | bytearray, upstroke_a: float, downstroke_a: floa
     return bytes(t.buffer)
 
 
-def read_string(data: bytes | bytearray | memoryview, which: int) -> str:
-    """header.frame_id (``which`` 0) or source (1), decoded UTF-8."""
-    o = 8
-    for i in range(which + 1):
-        (length,) = _U32.unpack_from(data, _HDR + o)
-        if i == which:
-            return bytes(data[_HDR + o + 4:_HDR + o + 4 + max(0, length - 1)]).decode('utf-8')
-        o = _align(o + 4 + length, 4)
-    raise AssertionError('unreachable')
-
-
 class Template:
     """One serialised MotorCurrents, its fields rewritten in place: the stream's constant
     fields (frame_id, source, filter settings) stay as in the bytes it was built from.
@@ -154,6 +142,3 @@ class Template:
     def set_filter(self, cutoff_hz: float, order: int) -> None:
         _F32.pack_into(self.buffer, self._at + self._off['filter_cutoff_hz'], cutoff_hz)
         _U8.pack_into(self.buffer, self._at + self._off['filter_order'], order)
-
-    def set_phase(self, phase_rad: float) -> None:
-        _F64.pack_into(self.buffer, self._at + self._off['flap_phase_rad'], phase_rad)

@@ -68,8 +68,6 @@ def test_read_gives_every_field_of_every_layout():
         assert (sec, nsec) == (m.header.stamp.sec, m.header.stamp.nanosec)
         for name in cc.Fixed._fields:
             assert _same(getattr(f, name), getattr(m, name)), name
-        assert cc.read_string(data, 0) == m.header.frame_id
-        assert cc.read_string(data, 1) == m.source
     assert layouts == {0, 4}          # both alignments of the fixed block were exercised
 
 
@@ -85,17 +83,13 @@ def test_a_template_rewritten_is_the_serialised_message():
             _assert_reads_as(bytes(t.buffer), nxt)
 
 
-def test_single_fields_and_with_filtered():
+def test_with_filtered_rewrites_the_filtered_fields_and_settings():
     for m in _cases():
         data = serialize(m)
         out = cc.with_filtered(data, 1.25, -2.5, 7.5, 3)
         m.upstroke_filtered_a, m.downstroke_filtered_a = 1.25, -2.5
         m.filter_cutoff_hz, m.filter_order = 7.5, 3
         _assert_reads_as(out, m)
-        t = cc.Template(out)
-        t.set_phase(0.5)
-        m.flap_phase_rad = 0.5
-        _assert_reads_as(bytes(t.buffer), m)
 
 
 def test_every_truncation_and_another_encoding_is_a_cdr_error():
