@@ -236,7 +236,7 @@ def reference_sample_us(samples: int = 400, rounds: int = 5) -> float:
     return round(float(np.median(per)), 2)
 
 
-HOG = 'import os; os.nice(0)\nwhile True: pass'
+HOG = 'while True: pass'
 
 
 def start_hogs(n: int) -> list[subprocess.Popen]:
@@ -604,15 +604,17 @@ def main() -> int:
                  'ros_domain_id': domain, 'cpus': os.cpu_count(), 'hogs': args.hogs,
                  'load_average_1min_before': round(os.getloadavg()[0], 2)}
     runs: dict = {}
+    heads: dict = {}         # headline(run), once per run
     for mode in args.modes:
         out[mode] = {}
         for rate in args.rates:
             r = run_graph(rate, prio if mode == 'realtime' else 0, args.duration, args.warm,
                           domain, keep=args.keep, hogs=args.hogs)
             runs[(mode, rate)] = r
-            out[mode][f'{rate}hz'] = dict(headline(r), detail=r)
-            print(f'{mode} {rate} Hz: {json.dumps(headline(r))}', file=sys.stderr, flush=True)
-        hs = [headline(runs[(mode, rate)]) for rate in args.rates]
+            h = heads[(mode, rate)] = headline(r)
+            out[mode][f'{rate}hz'] = dict(h, detail=r)
+            print(f'{mode} {rate} Hz: {json.dumps(h)}', file=sys.stderr, flush=True)
+        hs = [heads[(mode, rate)] for rate in args.rates]
         for key in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms',
                     'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms',
                     'driver_after_write_p99_ms', 'rig_write_lateness_p99_ms'):
@@ -650,7 +652,7 @@ def main() -> int:
                 t['sim_cpu_under_30_percent'] = r['cpu_percent']['sim_node'] < 30.0
             # beside the targets, not instead of them: a miss near capacity is a machine
             # slower than this graph needs at that hour (reference_sample_us says how slow)
-            h = headline(r)
+            h = heads[('realtime', rate)]
             t['graph_share_of_machine_percent'] = h['graph_share_of_machine_percent']
             t['graph_near_capacity'] = h['graph_near_capacity']
             tg[f'{rate}hz'] = t
