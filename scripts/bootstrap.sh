@@ -115,6 +115,10 @@ PYEOF
 fi
 
 # --- colcon build, only when something under src/ changed since the last build ---
+# one build at a time: two test runs started together in one tree would share build/
+mkdir -p "$ROOT/log"
+exec 9>"$ROOT/log/.colcon.lock"
+flock 9
 BUILD_STAMP="$ROOT/install/.batwing-built"
 if [ ! -f "$BUILD_STAMP" ] || [ -n "$(find "$ROOT/src" -newer "$BUILD_STAMP" -print -quit)" ] \
     || [ "$ROOT/requirements.txt" -nt "$BUILD_STAMP" ]; then
@@ -140,6 +144,7 @@ if [ ! -f "$BUILD_STAMP" ] || [ -n "$(find "$ROOT/src" -newer "$BUILD_STAMP" -pr
   fi
   touch "$BUILD_STAMP"
 fi
+flock -u 9
 # --- the npm packages of the tests' Foxglove client, when their lock file changed ---
 if [ "$CLIENTS" = 1 ]; then
   CLIENT_DIR="$ROOT/tests/foxglove_client"
