@@ -289,8 +289,10 @@ class DriverNode(LifecycleNode):
         if cfg.kworker_priority and self._kworkers is None:
             self._kworkers = KworkerBoost(cfg.kworker_priority)
             report = self._kworkers.apply()
-            (self.get_logger().warning if report.refused else self.get_logger().info)(
-                report.message)
+            if report.refused:  # one call site per severity (rclpy refuses a second one)
+                self.get_logger().warning(report.message)
+            else:
+                self.get_logger().info(report.message)
             if not report.refused:      # the kernel starts new workers as its load asks
                 self._kworker_timer = self.create_timer(KWORKER_RESCAN_S,
                                                         self._kworkers.apply)

@@ -325,9 +325,10 @@ class SimNode(Node):
             self._rig_rt = True
             rt = enter_realtime(self.cfg['realtime_priority'], 'sim_node rig-drive thread',
                                 '_sim_rig_drive')
-            if rt.message:
-                (self.get_logger().warning if rt.refused else self.get_logger().info)(
-                    rt.message)
+            if rt.refused:      # one call site per severity (rclpy refuses a second one)
+                self.get_logger().warning(rt.message)
+            elif rt.message:
+                self.get_logger().info(rt.message)
         if self._rig_first_mono is None:
             self._rig_first_mono = time.monotonic()
         # the four fields it needs read from the CDR bytes (no message object: issue #23)
@@ -432,8 +433,10 @@ class SimNode(Node):
     def _loop(self) -> None:
         rt = enter_realtime(self.cfg['realtime_priority'], 'sim_node publisher thread',
                             'sim_publisher')
-        if rt.message:
-            (self.get_logger().warning if rt.refused else self.get_logger().info)(rt.message)
+        if rt.refused:          # one call site per severity (rclpy refuses a second one)
+            self.get_logger().warning(rt.message)
+        elif rt.message:
+            self.get_logger().info(rt.message)
         clock = self.get_clock()
         lead_ns = int(round(self.cfg['compute_lead_s'] * 1e9))
         try:
