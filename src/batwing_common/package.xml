@@ -18,6 +18,7 @@
   <test_depend>std_msgs</test_depend>
   <test_depend>batwing_msgs</test_depend>
   <test_depend>python3-yaml</test_depend>
+  <test_depend>python3-matplotlib</test_depend>  <!-- test_common_figures: save_figure on a real figure -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -18,6 +18,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from batwing_common.figures import save_figure  # noqa: E402
+
 COLOURS = {'rig': 'tab:blue', 'twin': 'tab:orange'}
 STROKE_STYLE = {'upstroke': ('o', 'upstroke'), 'downstroke': ('v', 'downstroke'),
                 '': ('o', 'peaks (phase unknown)'), 'section': ('s', 'section')}
@@ -81,8 +83,7 @@ def timeseries_figure(path: Path, series: dict[str, dict[str, Any]], title: str)
     axes[0].set_title(title + (f' (envelope over {span / ENVELOPE_BINS:.2g} s columns)'
                                if long_run else ''))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -133,8 +134,7 @@ def settling_figure(path: Path, series: dict[str, dict[str, Any]],
     more = f' ({len(shown)} of {len(steps)} steps)' if len(shown) < len(steps) else ''
     fig.suptitle(f'settling after each frequency step, first {window_s:g} s{more}')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -168,8 +168,7 @@ def envelope_figure(path: Path, maps: dict[str, dict[str, Any]],
     axes[-1].set_xlabel('time [s]')
     axes[0].set_title('peak envelope over the run (one point per stroke per cycle)')
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -214,8 +213,7 @@ def return_map_figure(path: Path, peaks: dict[str, tuple[dict[str, np.ndarray], 
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -229,8 +227,7 @@ def tip_path_figure(path: Path, tip: np.ndarray) -> Path:
     ax.set_aspect('equal', adjustable='datalim')
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -282,6 +279,5 @@ def overlay_figure(path: Path, series: dict[str, dict[str, Any]],
         ax.set_ylabel('phase lag rig behind twin [ms]')
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path

@@ -21,6 +21,8 @@ import sys
 from typing import Any, Iterable, Sequence
 import xml.etree.ElementTree as ET
 
+from batwing_common.figures import save_figure
+
 LAYOUTS = ('batwing.foxglove.json', 'batwing.plotjuggler.xml')
 _FILTER = re.compile(r'\{([A-Za-z_][A-Za-z0-9_]*)==(?:"([^"]*)"|([-0-9.eE+]+))\}')
 
@@ -227,8 +229,7 @@ def render_preview(layout: dict, bag: Path, out: Path) -> list[str]:
     fig.suptitle(f'Panels of {LAYOUTS[0]} drawn from {bag.name}', fontsize=11)
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=80)
-    plt.close(fig)
+    save_figure(fig, out, dpi=80)
     return panels
 
 

@@ -25,6 +25,7 @@ from typing import Any, Sequence
 
 import yaml
 
+from batwing_common.figures import save_figure
 from batwing_fit import fit as fitlib
 from batwing_fit.record import FitInputError, read_rig_bag
 
@@ -154,8 +155,7 @@ def figures(res: fitlib.FitResult, model: Any, out: Path) -> list[str]:
                 ax.set_ylabel('current [A]')
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / 'waveforms.png', dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / 'waveforms.png')
     names.append('waveforms.png')
     fig, ax = plt.subplots(figsize=(5, 3.5))
     f = [p['frequency_hz'] for p in res.per_window]
@@ -168,8 +168,7 @@ def figures(res: fitlib.FitResult, model: Any, out: Path) -> list[str]:
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / 'residual.png', dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / 'residual.png')
     names.append('residual.png')
     rows = []
     for name in res.names:
@@ -191,8 +190,7 @@ def figures(res: fitlib.FitResult, model: Any, out: Path) -> list[str]:
     ax.set_title(f'residual RMS {res.residual_nominal_a * 1e3:.1f} mA nominal, '
                  f'{res.residual_fitted_a * 1e3:.1f} mA fitted', fontsize=9)
     fig.tight_layout()
-    fig.savefig(out / 'parameters.png', dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / 'parameters.png')
     names.append('parameters.png')
     return names
 

@@ -42,6 +42,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.optimize import brentq
 
+from batwing_common.figures import save_figure
 from batwing_sim import distributed, fast, orbits
 from batwing_sim.params import ParamsError, WingParams, load_params
 from batwing_sim.twin import static_equilibrium
@@ -362,8 +363,7 @@ def write_plot(data: dict[str, Any], out_dir: str) -> str:
         ax.legend(fontsize=6)
     fig.tight_layout()
     path = os.path.join(out_dir, 'efficiency.png')
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 

@@ -45,6 +45,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from batwing_common.figures import save_figure
 from batwing_sim import _generated as gen
 from batwing_sim import outputs as ov
 from batwing_sim import distributed, efficiency, model, orbits
@@ -283,8 +284,7 @@ def write_plots(data: dict[str, Any], out_dir: str) -> list[str]:
     ax.grid(alpha=0.3)
     paths.append(os.path.join(out_dir, 'pareto.png'))
     fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
 
     n = max(1, len(data['best']))
     fig, axs = plt.subplots(1, n, figsize=(3.6 * n, 4.5), squeeze=False)
@@ -300,8 +300,7 @@ def write_plots(data: dict[str, Any], out_dir: str) -> list[str]:
         ax.grid(alpha=0.3)
     paths.append(os.path.join(out_dir, 'best_tip_paths.png'))
     fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for b in data['best']:
@@ -318,8 +317,7 @@ def write_plots(data: dict[str, Any], out_dir: str) -> list[str]:
     ax.grid(alpha=0.3)
     paths.append(os.path.join(out_dir, 'best_fold_vs_frequency.png'))
     fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
     return paths
 
 

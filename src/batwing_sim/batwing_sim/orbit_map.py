@@ -25,6 +25,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from batwing_common.figures import save_figure
 from batwing_sim import distributed, orbits
 from batwing_sim.params import ParamsError, WingParams, load_params
 
@@ -146,8 +147,7 @@ def write_figures(points: list[dict[str, Any]], freqs, cvs, ks, basin_points, ou
     axs[0].set_title('coexisting orbits (*: some starts leave the valid domain)', fontsize=9)
     fig.tight_layout()
     paths.append(os.path.join(out_dir, 'coexistence.png'))
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
 
     chosen = [by[b] for b in basin_points if b in by]
     if chosen:
@@ -176,8 +176,7 @@ def write_figures(points: list[dict[str, Any]], freqs, cvs, ks, basin_points, ou
                  'light grey: left the valid domain; dark: unsettled', fontsize=7)
         fig.tight_layout()
         paths.append(os.path.join(out_dir, 'basins.png'))
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        save_figure(fig, paths[-1])
     return paths
 
 

@@ -24,6 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from batwing_common.figures import save_figure
 from batwing_sim import _generated as gen
 from batwing_sim import outputs as ov
 from batwing_sim import distributed, integrate, model
@@ -168,8 +169,7 @@ def write_long_exposure(exposures: list[dict[str, Any]], out_dir: str,
                  fontsize=10)
     fig.tight_layout()
     path = os.path.join(out_dir, 'long_exposure.png')
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -192,8 +192,7 @@ def write_figures(run: dict[str, Any], out_dir: str) -> list[str]:
     ax.grid(alpha=0.3)
     paths.append(os.path.join(out_dir, 'joints.png'))
     fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for i, name in enumerate(('x', 'y', 'z')):
@@ -205,8 +204,7 @@ def write_figures(run: dict[str, Any], out_dir: str) -> list[str]:
     ax.grid(alpha=0.3)
     paths.append(os.path.join(out_dir, 'aero_force.png'))
     fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
 
     one = t <= run['period'] + 1e-12
     tip = run['tip']
@@ -240,8 +238,7 @@ def write_figures(run: dict[str, Any], out_dir: str) -> list[str]:
     axs[2].set_title(f"self-crossings: {run['figures']['tip_path_self_crossings']}")
     paths.append(os.path.join(out_dir, 'tip_path.png'))
     fig.tight_layout()
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    save_figure(fig, paths[-1])
     return paths
 
 

@@ -26,6 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
+from batwing_common.figures import save_figure
 from batwing_sim import _generated as gen
 from batwing_sim import outputs as ov
 from batwing_sim import distributed, orbits
@@ -125,8 +126,7 @@ def write(rows: list[dict[str, float]], out_dir: str, title: str) -> tuple[str, 
     ax.grid(alpha=0.3)
     png = os.path.join(out_dir, 'sweep.png')
     fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, png)
     return csv_path, png
 
 
