@@ -11,6 +11,9 @@ set it), so its relative topic names are the graph's full names (/batwing/motor_
   watchdog, status or sample period) with slack, never a fixed number of seconds;
   ``$BATWING_TEST_SLACK`` stretches all of them on a slow machine.
 - :func:`spec_default`: a node's configured default of one parameter (its ParamSpec).
+- :func:`wait_until` waits on a named condition; :func:`hold` (time that passes on purpose: a
+  recording, a fault's length), :func:`assert_throughout` (a condition over a window) and
+  :class:`Pacer` (a source's rate) are the only other ways a test lets time pass.
 
 Importable as ``batwing_testing`` by every test (pytest.ini: ``pythonpath = tests``), also under
 ``colcon test``: no ``sys.path`` edits.
@@ -73,15 +76,63 @@ def spec_default(specs: Iterable[Any], name: str) -> Any:
 
 def wait_until(predicate: Callable[[], object], timeout_s: float, interval_s: float = 0.02,
                what: str = 'condition') -> object:
-    """Poll ``predicate`` until it returns a truthy value; raise TimeoutError after timeout_s."""
-    deadline = time.monotonic() + timeout_s
+    """Poll ``predicate`` until it returns a truthy value; raise TimeoutError after timeout_s.
+
+    The test goes on as soon as the condition holds: ``timeout_s`` is only the deadline after
+    which a wait counts as failed (stretched by ``$BATWING_TEST_SLACK`` like every bound here),
+    never the time the test waits. ``what`` names the condition in the failure."""
+    deadline = time.monotonic() + timeout_s * SLACK
     while True:
         value = predicate()
         if value:
             return value
         if time.monotonic() > deadline:
-            raise TimeoutError(f'timed out after {timeout_s:.1f} s waiting for {what}')
+            raise TimeoutError(f'timed out after {timeout_s * SLACK:.1f} s waiting for {what}')
         time.sleep(interval_s)
+
+
+# The three other ways a test lets time pass, each named for what it is. No test body calls
+# time.sleep (tests/test_test_rules.py holds that): a wait on a condition is wait_until, and
+# time that passes on purpose is one of these.
+
+def hold(seconds: float, why: str) -> None:
+    """Let ``seconds`` pass on purpose: the length of a recording or a measurement window, or
+    of a fault the test injects (a cable left unplugged, a process left frozen). Time here is
+    the test's input, not a wait for something to happen; ``why`` says which."""
+    if not seconds >= 0 or not why:
+        raise ValueError(f'hold({seconds!r}, {why!r}): a duration >= 0 and a reason')
+    time.sleep(seconds)
+
+
+def assert_throughout(predicate: Callable[[], object], seconds: float, what: str,
+                      interval_s: float = 0.02) -> None:
+    """Assert that ``predicate`` holds at every poll for ``seconds`` (a thing that must not
+    happen, e.g. the motors re-enabled without a command, checked over a window)."""
+    deadline = time.monotonic() + seconds
+    while True:
+        assert predicate(), f'{what}: broken after {seconds - (deadline - time.monotonic()):.2f} s'
+        if time.monotonic() >= deadline:
+            return
+        time.sleep(interval_s)
+
+
+class Pacer:
+    """A source's clock: ``tick()`` returns at ``start + k / rate_hz`` for the k-th call, as a
+    device or a simulator publishing at that rate would (late calls do not wait, and do not
+    push the schedule back)."""
+
+    def __init__(self, rate_hz: float) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f'Pacer: rate_hz {rate_hz!r} must be > 0')
+        self.period_s = 1.0 / rate_hz
+        self.k = 0
+        self.t0 = time.monotonic()
+
+    def tick(self) -> None:
+        self.k += 1
+        ahead = self.t0 + self.k * self.period_s - time.monotonic()
+        if ahead > 0:
+            time.sleep(ahead)
 
 
 def executable(package: str, name: str) -> Path:

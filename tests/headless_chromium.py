@@ -23,6 +23,8 @@ import time
 from typing import Any
 import urllib.request
 
+from batwing_testing import wait_until
+
 CANDIDATES = ('chromium', 'chromium-browser')
 
 
@@ -57,17 +59,16 @@ class Browser:
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
             env={**os.environ, 'HOME': self.profile})
         port = self._port()
-        deadline = time.monotonic() + timeout_s
-        while True:
+
+        def pages() -> list:
             with urllib.request.urlopen(f'http://127.0.0.1:{port}/json/list', timeout=5) as r:
-                pages = [t for t in json.load(r) if t.get('type') == 'page']
-            if pages or time.monotonic() > deadline:
-                break
-            time.sleep(0.1)
-        if not pages:
+                return [t for t in json.load(r) if t.get('type') == 'page']
+        try:
+            found = wait_until(pages, timeout_s, interval_s=0.1, what='a page target')
+        except TimeoutError:
             self.close()
-            raise CdpError('chromium opened no page target')
-        self.ws = websocket.create_connection(pages[0]['webSocketDebuggerUrl'],
+            raise CdpError('chromium opened no page target') from None
+        self.ws = websocket.create_connection(found[0]['webSocketDebuggerUrl'],
                                               timeout=timeout_s, suppress_origin=True)
         self._ids = itertools.count(1)
         self.events: list[dict[str, Any]] = []
@@ -165,12 +166,13 @@ class Browser:
     def wait_for(self, expression: str, timeout_s: float | None = None) -> float:
         """Poll ``expression`` until true; the seconds it took."""
         t0 = time.monotonic()
-        deadline = t0 + (timeout_s or self.timeout_s)
-        while time.monotonic() < deadline:
-            if self.evaluate(f'!!({expression})'):
-                return time.monotonic() - t0
-            time.sleep(0.05)
-        raise CdpError(f'{expression} not true within {timeout_s or self.timeout_s} s')
+        try:
+            wait_until(lambda: self.evaluate(f'!!({expression})'), timeout_s or self.timeout_s,
+                       interval_s=0.05, what=expression)
+        except TimeoutError:
+            raise CdpError(f'{expression} not true within {timeout_s or self.timeout_s} s') \
+                from None
+        return time.monotonic() - t0
 
     def open(self, path: Path) -> float:
         """Navigate to a file; the seconds until its load event."""

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from batwing_testing import INSTALL, wait_until
+from batwing_testing import INSTALL, Pacer, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -103,8 +103,8 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
         q2 = 0.4 + 0.3 * np.sin(2 * np.pi * 2.0 * (t_twin - t_twin[0]))
         # settling_currents' flap phase (2 Hz from t0 = 100 s); the rig's stays unknown
         twin_phase = np.mod(2 * np.pi * 2.0 * (t_twin - 100.0), 2 * np.pi)
-        wall0 = time.perf_counter()
         speed = 2.0  # twice real time: 1000 messages/s per source
+        pace = Pacer(RATE_HZ * speed)
         for i in range(n):
             for s, pub in pubs.items():
                 st = streams[s]
@@ -123,9 +123,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
             js.header.stamp = m.header.stamp
             joint_pub.publish(js)
             inputs['joints'].append((ns, serialize_message(js)))
-            delay = wall0 + (i + 1) / (RATE_HZ * speed) - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+            pace.tick()
 
         def all_processed():
             assert proc.alive(), proc.output()[-3000:]

@@ -19,7 +19,7 @@ import time
 
 import pytest
 
-from batwing_testing import GraphProbe, NodeProcess, new_domain_id, ros_env, wait_until
+from batwing_testing import GraphProbe, NodeProcess, hold, new_domain_id, ros_env, wait_until
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -80,7 +80,7 @@ def test_samples_arrive_contiguous_at_500_hz_of_firmware_time(fil_graph):
     probe, proc, rig = fil_graph
     sim0, wall0 = rig.state()['sim_time_s'], time.monotonic()
     probe.recording = True
-    time.sleep(SOAK_S)          # the recording itself: every sample for SOAK_S of wall time
+    hold(SOAK_S, 'the recording: every sample for SOAK_S of wall time')
     probe.recording = False
     sim_s, wall_s = rig.state()['sim_time_s'] - sim0, time.monotonic() - wall0
     with probe.lock:

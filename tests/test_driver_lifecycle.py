@@ -27,7 +27,7 @@ import time
 
 import pytest
 
-from batwing_testing import NodeProcess, new_domain_id, ros_env, wait_until
+from batwing_testing import NodeProcess, hold, new_domain_id, ros_env, wait_until
 
 pytestmark = [pytest.mark.ros]
 
@@ -102,7 +102,7 @@ class Client:
         """Samples stamped (device time mapped to host time) after ``t_wall``, counted over
         ``seconds`` more: samples the driver published in that state (one delivered late
         from before it is not one)."""
-        time.sleep(seconds)       # a count over a window (what is measured, not a wait)
+        hold(seconds, 'a count over a window (what is measured, not a wait)')
         return sum(1 for t in list(self.stamps) if t > t_wall)
 
     def close(self) -> None:

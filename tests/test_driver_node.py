@@ -22,8 +22,8 @@ import time
 import pytest
 
 from batwing_common import limits
-from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
-                             spec_default, wait_until)
+from batwing_testing import (GraphProbe, NodeProcess, Pacer, assert_throughout, hold,
+                             new_domain_id, period_bound_s, ros_env, spec_default, wait_until)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -219,10 +219,7 @@ def test_currents_are_calibrated_filtered_and_stamped_from_the_device_clock(soak
 @pytest.mark.slow
 def test_soak_60_s_no_sample_lost_or_duplicated(soak):
     probe, proc, started = soak
-    remaining = SOAK_S - (time.monotonic() - started)
-    if remaining > 0:
-        wait_until(lambda: time.monotonic() - started >= SOAK_S, remaining + 5.0,
-                   what='the end of the soak')
+    hold(max(0.0, SOAK_S - (time.monotonic() - started)), 'the rest of the soak')
     with probe.lock:
         seqs = list(probe.seqs)
     assert proc.alive(), proc.output()[-2000:]
@@ -277,8 +274,9 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
     assert time.monotonic() - t_replug < period_bound_s(STATUS_PERIOD_S, fixed_s=REPLUG_S,
                                                         slack=1.0, margin_s=0.0)
     assert st.reconnects == before.reconnects + 1
-    time.sleep(0.3)     # hold: nothing may re-enable the motors without a new command
-    assert not rig.state()['firmware']['enabled']
+    # nothing may re-enable the motors without a new command
+    assert_throughout(lambda: not rig.state()['firmware']['enabled'], 0.3,
+                      'the motors stay off after the replug')
     assert not probe.latest().motors_enabled
     # The link lost while armed latches the stop, and so does the trip seen on the new
     # connection: re-armed explicitly (a malformed stop never counts as a rejection:
@@ -301,8 +299,10 @@ def test_reset_garbage_truncation_and_silence_are_survived(faults):
     gaps0 = probe.latest().sequence_gaps
     errors0 = probe.latest().framing_errors + probe.latest().crc_errors
     rig.command('garbage 200')
+    truncated0 = rig.state()['counters']['truncated_frames']
     rig.command('truncate')
-    time.sleep(0.05)    # let the truncated sample go out before the next fault
+    wait_until(lambda: rig.state()['counters']['truncated_frames'] == truncated0 + 1, 2.0,
+               what='the first truncated sample sent (before the next fault)')
     rig.command('truncate')
     st = probe.wait_status(lambda s: s.framing_errors + s.crc_errors >= errors0 + 3, 2.0,
                            'bad frames counted')
@@ -346,9 +346,8 @@ def test_watchdog_stops_the_motors_when_the_driver_is_killed(faults, tmp_path):
             if rig.state()['firmware']['enabled']:
                 return True
             probe.command(True, 2.0, 0.5)
-            time.sleep(0.2)
-            return rig.state()['firmware']['enabled']
-        wait_until(enabled, 5.0, what='rig enabled by the new driver')
+            return False
+        wait_until(enabled, 5.0, interval_s=0.2, what='rig enabled by the new driver')
         trips = rig.state()['firmware']['watchdog_trips']
         proc.kill()                                   # SIGKILL: no close(), no SetEnable(0)
         t_kill = time.monotonic()
@@ -413,12 +412,11 @@ def test_a_flood_of_flap_commands_is_coalesced_counted_and_the_latest_wins(comma
     msg = probe._FlapCommand(enable=True, ramp_s=1.0)
     freqs = [2.0 + ((k * 7919) % 500) / 1000.0 for k in range(n)]   # the wire's mHz
     t0 = time.monotonic()
-    for k, f in enumerate(freqs):
-        ahead = t0 + k / 5000.0 - time.monotonic()
-        if ahead > 0.0:
-            time.sleep(ahead)
+    pace = Pacer(5000.0)
+    for f in freqs:
         msg.frequency_hz = f
         probe.pub.publish(msg)
+        pace.tick()
     flood_s = time.monotonic() - t0
 
     def counted(d):
@@ -473,10 +471,8 @@ def test_the_stop_latches_against_flap_profile_until_arm(commands):
         assert reply.success and 'latched' in reply.message, reply.message
         probe.wait_status(lambda s: s.stop_latched, 2.0, 'RigStatus.stop_latched')
         profile.wait_for_output('driver stop latched', 5.0)
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            assert not rig.state()['firmware']['enabled'], 'a resend re-armed the motors'
-            time.sleep(0.05)
+        assert_throughout(lambda: not rig.state()['firmware']['enabled'], 2.0,
+                          'no resend re-arms the motors', interval_s=0.05)
         st = probe.latest()
         assert st.stop_latched and not st.motors_enabled
         assert len([ln for ln in profile.output().splitlines()

@@ -16,11 +16,10 @@ from pathlib import Path
 import shutil
 import subprocess
 import threading
-import time
 
 import pytest
 
-from batwing_testing import wait_until
+from batwing_testing import Pacer, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -62,6 +61,7 @@ class Publisher:
         return [0.1 * seq, -0.2, 0.3 + seq * 1e-4, math.pi]
 
     def _run(self) -> None:
+        pace = Pacer(200.0)
         while not self._stop.is_set():
             seq = self.seq
             mc = self._MotorCurrents(seq=seq, device_time_s=seq / 200.0, **self.currents(seq))
@@ -72,7 +72,7 @@ class Publisher:
             js.header.stamp.sec = seq
             self._js.publish(js)
             self.seq = seq + 1
-            time.sleep(0.005)
+            pace.tick()
 
     def start(self) -> None:
         self._thread.start()

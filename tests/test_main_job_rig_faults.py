@@ -22,7 +22,7 @@ import time
 
 import pytest
 
-from batwing_testing import wait_until
+from batwing_testing import hold, wait_until
 import test_main_job_faults as faults
 
 LIGHT, _descendants, _motors_on, _start = (faults.LIGHT, faults._descendants,
@@ -87,12 +87,12 @@ def test_a_frozen_rig_and_a_board_reset_are_each_reported(jobs, rig, node_env, t
                  node_env, tmp_path)
     job.wait_for(r'graph ready after', 90.0)
     wait_until(lambda: _motors_on(rig), 15.0, what='the rig flapping (motors on)')
-    time.sleep(1.0)
+    hold(1.0, 'a second of flapping before the fault')
     os.kill(rig.pid, signal.SIGSTOP)
-    time.sleep(2.0)
+    hold(2.0, 'the rig frozen: longer than the watchdog and the link timeout')
     os.kill(rig.pid, signal.SIGCONT)
     job.wait_for(r'STOP LATCHED', 15.0)            # the progress line says it
-    time.sleep(1.0)
+    hold(1.0, 'a second latched before the board reset')
     rig.command('reset')
     rc = job.wait(60.0)
     out = job.stdout()

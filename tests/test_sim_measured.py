@@ -15,12 +15,12 @@ sample of both streams straight from DDS. Then:
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
 
-from batwing_testing import GraphProbe, NodeProcess, new_domain_id, ros_env, share, wait_until
+from batwing_testing import (GraphProbe, NodeProcess, hold, new_domain_id, ros_env, share,
+                             wait_until)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -76,9 +76,9 @@ def run(tmp_path_factory):
         probe.command(True, FLAP_HZ, 1.0)
         wait_until(lambda: probe.status is not None and probe.status.measured_frequency_hz > 3.0,
                    30.0, what='the rig flapping', interval_s=0.1)
-        time.sleep(FLAP_S)       # a recording of that length (the assertions wait on nothing)
+        hold(FLAP_S, 'the recording (the assertions wait on nothing)')
         probe.command(False, 0.0, 0.0)
-        time.sleep(0.5)
+        hold(0.5, 'the stop recorded too')
         sim.stop()
         driver.stop()
         probe.drain.stop()

@@ -9,7 +9,7 @@ import os
 import threading
 import time
 
-from batwing_testing import wait_until
+from batwing_testing import Pacer, wait_until
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
@@ -140,19 +140,22 @@ def test_paced_by_sim_time(graph):
     assert isinstance(sim, Node)
     _wait(lambda: clock_pub.get_subscription_count() > 0, 10.0, '/clock subscriber')
     t_ns = 100 * 10 ** 9
-    for _ in range(30):                 # let the node adopt the sim clock (it restarts there)
-        m = Clock()
-        m.clock.sec, m.clock.nanosec = divmod(t_ns, 10 ** 9)
+    m = Clock()
+    m.clock.sec, m.clock.nanosec = divmod(t_ns, 10 ** 9)
+
+    def on_sim_clock() -> bool:         # the node adopts the sim clock (it restarts there)
         clock_pub.publish(m)
-        time.sleep(0.01)
+        return sim.get_clock().now().nanoseconds == t_ns
+    _wait(on_sim_clock, 10.0, 'the twin on the sim clock')
     got['js'].clear()
     start = t_ns
-    for _ in range(100):                # 1 s of sim time in 10 ms steps, 3x slower than real
+    pace = Pacer(100.0 / 3.0)           # 1 s of sim time in 10 ms steps, 3x slower than real
+    for _ in range(100):
         t_ns += 10 ** 7
         m = Clock()
         m.clock.sec, m.clock.nanosec = divmod(t_ns, 10 ** 9)
         clock_pub.publish(m)
-        time.sleep(0.03)
+        pace.tick()
     _wait(lambda: got['js'] and _t(got['js'][-1].header.stamp) >= (t_ns - 10 ** 7) * 1e-9,
           10.0, 'samples up to the last sim time')
     stamps = [_t(x.header.stamp) for x in got['js']]
@@ -281,6 +284,7 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
     t0 = time.time_ns()
 
     def stream(first_seq: int, n: int, phase: float = 0.0) -> None:
+        pace = Pacer(200.0)                    # the rig's sample rate
         for k in range(first_seq, first_seq + n):
             m = MotorCurrents(source=MotorCurrents.SOURCE_RIG, seq=k)
             ns = t0 + k * 5_000_000            # 200 Hz of rig time
@@ -289,7 +293,7 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
             m.flap_phase_rad = (phase + 2 * math.pi * 2.0 * k * 0.005) % (2 * math.pi)
             pub.publish(m)
             sent.add((k, ns))
-            time.sleep(0.005)
+            pace.tick()
 
     def paired() -> int:
         return sum((m.seq, m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) in sent

@@ -8,12 +8,11 @@ own kinematics, batwing_sim._generated), so the frames Foxglove and RViz draw ar
 from __future__ import annotations
 
 import threading
-import time
 
 import numpy as np
 import pytest
 
-from batwing_testing import wait_until
+from batwing_testing import Pacer, hold, wait_until
 
 pytestmark = pytest.mark.ros
 
@@ -108,13 +107,14 @@ def test_a_stop_while_joint_states_stream_is_a_clean_exit(rclpy_node, start_node
 
     def stream():
         k = 0
+        pace = Pacer(100.0)         # bursts of 20: 2 kHz
         while running.is_set():
             msg = JointState(name=list(JOINT_NAMES), position=[0.1, 0.2, 0.3, 0.4])
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 500_000, 10**9)
             pub.publish(msg)
             k += 1
             if k % 20 == 0:
-                time.sleep(0.01)
+                pace.tick()
     th = threading.Thread(target=stream, daemon=True)
     th.start()
     results = []
@@ -124,7 +124,7 @@ def test_a_stop_while_joint_states_stream_is_a_clean_exit(rclpy_node, start_node
             node.wait_for_output(r'/tf of batwing_wing', 20.0)
             wait_until(lambda: pub.get_subscription_count() > 0, 20.0,
                        what='wing_tf_node subscribed')
-            time.sleep(0.3)
+            hold(0.3, 'wing_tf_node taking the stream when it is stopped')
             code = node.stop(timeout_s=10.0)
             results.append((code, node.output()))
             wait_until(lambda: pub.get_subscription_count() == 0, 20.0,

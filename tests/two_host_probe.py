@@ -12,7 +12,6 @@ import argparse
 import json
 import sys
 import threading
-import time
 
 
 def main() -> int:
@@ -29,7 +28,7 @@ def main() -> int:
     from batwing_common.drain import DrainedSubscriptions
     from batwing_common.qos import COMMANDS, SAMPLES, STATUS, with_depth
     from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
-    from batwing_testing import wait_until   # this script's folder: tests/
+    from batwing_testing import hold, wait_until   # this script's folder: tests/
     from std_srvs.srv import Trigger
 
     rclpy.init()
@@ -78,7 +77,7 @@ def main() -> int:
                    and abs(s.commanded_frequency_hz - a.frequency) < 1e-6, 10.0,
                    what='the rig to take the command')
         result['commanded_frequency_hz'] = last().commanded_frequency_hz
-        time.sleep(a.duration)  # the measurement window: every sample in it is counted
+        hold(a.duration, 'the measurement window: every sample in it is counted')
         counting.clear()
         assert stop.wait_for_service(timeout_sec=10.0), '/batwing/stop not found'
         future = stop.call_async(Trigger.Request())

@@ -16,6 +16,8 @@ from batwing_bringup.recorder import (BagError, BagWriter, SplitPolicy, TopicSpe
                                       default_qos_dict)
 from batwing_bringup.recover import mcap_is_complete, recover_bag
 
+pytestmark = pytest.mark.process   # a writer killed mid-bag
+
 SRC = Path(__file__).resolve().parents[2]
 SHARE_DIRS = [Path(sys.prefix) / 'share']
 MSG_SRC = SRC / 'batwing_msgs' / 'msg'

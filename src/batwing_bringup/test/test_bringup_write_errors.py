@@ -18,6 +18,8 @@ from batwing_bringup.msgdefs import MessageDefinitions
 from batwing_bringup.recorder import BagError, BagWriteError, BagWriter, SplitPolicy, TopicSpec
 from batwing_bringup.recover import mcap_is_complete
 
+pytestmark = pytest.mark.process   # a file-size limit (RLIMIT_FSIZE) in a child
+
 SHARE_DIRS = [Path(sys.prefix) / 'share']
 
 

@@ -19,6 +19,8 @@ import pytest
 
 from batwing_common.kworkers import KworkerBoost, unbound_kworkers
 
+pytestmark = pytest.mark.process   # a fresh process
+
 _PR_CAPBSET_DROP, _CAP_SYS_NICE = 24, 23
 
 

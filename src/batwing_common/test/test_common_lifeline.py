@@ -7,12 +7,14 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith('linux'),
-                                reason='PR_SET_PDEATHSIG is Linux only')
+from batwing_testing import wait_until
+
+pytestmark = [pytest.mark.process,  # a child that dies with its parent
+              pytest.mark.skipif(not sys.platform.startswith('linux'),
+                                reason='PR_SET_PDEATHSIG is Linux only')]
 
 # A parent that starts a sleeping child (tied to it with preexec_fn, or not), prints the
 # child's pid and then waits to be killed.
@@ -36,12 +38,11 @@ def _alive(pid: int) -> bool:
 
 
 def _gone_within(pid: int, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if not _alive(pid):
-            return True
-        time.sleep(0.02)
-    return not _alive(pid)
+    try:
+        wait_until(lambda: not _alive(pid), timeout_s, what=f'pid {pid} gone')
+    except TimeoutError:
+        return False
+    return True
 
 
 @pytest.mark.parametrize('tie', [True, False])

@@ -16,6 +16,8 @@ import pytest
 from batwing_common import realtime
 from batwing_common.realtime import enter_realtime, switch_interval_s
 
+pytestmark = pytest.mark.process   # scheduling policies of a fresh process
+
 MODULE = Path(realtime.__file__)
 FIFO = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
 

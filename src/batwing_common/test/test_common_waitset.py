@@ -10,6 +10,8 @@ import time
 
 import pytest
 
+from batwing_testing import wait_until
+
 pytestmark = pytest.mark.ros
 
 
@@ -33,10 +35,8 @@ def test_wait_times_out_empty_and_wakes_on_a_message(context):
     pub = node.create_publisher(String, '/pin_waitset', SAMPLES)
     sub = node.create_subscription(String, '/pin_waitset', lambda m: None, SAMPLES, raw=True)
     waiter = SubscriptionWait(context, [sub])
-    deadline = time.monotonic() + 10.0
-    while pub.get_subscription_count() < 1:
-        assert time.monotonic() < deadline, 'no match'
-        time.sleep(0.01)
+    wait_until(lambda: pub.get_subscription_count() >= 1, 10.0, interval_s=0.01,
+               what='the publisher matched')
     t0 = time.monotonic()
     assert waiter.wait(0.1) is False
     assert time.monotonic() - t0 >= 0.09

@@ -13,6 +13,8 @@ import time
 
 import pytest
 
+from batwing_testing import wait_until
+
 pytestmark = pytest.mark.ros
 
 
@@ -26,11 +28,8 @@ def context(domain_id):
     rclpy.shutdown(context=ctx)
 
 
-def _wait(predicate, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        assert time.monotonic() < deadline, 'timed out'
-        time.sleep(0.01)
+def _wait(predicate, timeout_s: float, what: str = 'the message taken') -> None:
+    wait_until(predicate, timeout_s, interval_s=0.01, what=what)
 
 
 def test_take_message_raw_returns_bytes_and_info_or_none(context):

@@ -9,6 +9,10 @@ import re
 import subprocess
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.process   # the firmware built with avr-gcc
+
 FW = Path(__file__).resolve().parents[1] / 'firmware'
 FLASH_MAX = 32 * 1024 - 512   # 32 KiB minus the 0.5 KiB optiboot bootloader
 RAM_MAX = 2048

@@ -13,6 +13,8 @@ import pytest
 from batwing_driver import protocol as p
 from batwing_testing import build_firmware_host_test
 
+pytestmark = pytest.mark.process   # the codec's compiled host build
+
 PKG = Path(__file__).resolve().parents[1]
 FW = PKG / 'firmware'
 VECTORS = Path(__file__).parent / 'vectors' / 'frames.json'

@@ -17,7 +17,7 @@ import pytest
 from batwing_driver import protocol as proto
 from batwing_driver.link import EventKind, LinkConfig, LinkEvent, LinkState, SerialLink
 from batwing_driver.rig_process import RigProcess
-from batwing_testing import wait_until
+from batwing_testing import assert_throughout, hold, wait_until
 
 
 class Recorder:
@@ -164,7 +164,7 @@ def test_unplug_and_replug_reconnects_within_a_second_with_motors_off(link, rig)
     wait_until(lambda: link.state == LinkState.DOWN, 2.0, what='link DOWN after unplug')
     # Without heartbeats the rig's watchdog stops the motors.
     wait_until(lambda: rig.state()['firmware']['watchdog_tripped'], 1.0, what='watchdog trip')
-    time.sleep(0.3)                                   # stays unplugged a while
+    hold(0.3, 'the cable stays unplugged a while')
     assert link.state == LinkState.DOWN
     t_replug = time.monotonic()
     rig.command('replug')
@@ -262,7 +262,7 @@ def test_a_frozen_rig_process_leaves_true_monotonic_stamps(link, rig, stall_s):
         n0 = len(link.rec.seqs)
     os.kill(rig.proc.pid, signal.SIGSTOP)
     try:
-        time.sleep(stall_s)
+        hold(stall_s, 'the rig frozen')
     finally:
         os.kill(rig.proc.pid, signal.SIGCONT)
     wait_until(lambda: link.stats().connections > before.connections, 5.0,
@@ -293,8 +293,8 @@ def test_a_missing_device_path_is_link_down_and_close_is_prompt(tmp_path):
     path = str(tmp_path / 'ttyNONE')
     lnk = SerialLink(LinkConfig(port=path), rec.on_samples, rec.on_event)
     lnk.start()
-    time.sleep(0.3)      # three polls of the path
-    assert lnk.state == LinkState.DOWN
+    assert_throughout(lambda: lnk.state == LinkState.DOWN, 0.3,
+                      'link DOWN over three polls of the missing path')
     assert not lnk.send(proto.Heartbeat(1))
     errors = [m for _, kind, m in rec.events if kind == 'error']
     assert len(errors) == 1 and path in errors[0] and 'does not exist' in errors[0], errors
@@ -359,9 +359,8 @@ def test_a_device_speaking_another_protocol_version_is_named(tmp_path):
     try:
         def answered() -> bool:
             os.write(master, frame)
-            time.sleep(0.05)
             return 'protocol version 2' in lnk.stats().last_error
-        wait_until(answered, 3.0, what='the version named in last_error')
+        wait_until(answered, 3.0, interval_s=0.05, what='the version named in last_error')
         stats = lnk.stats()
         assert stats.reconnects == 0 and stats.hello is None
         assert stats.state in (LinkState.CONNECTING, LinkState.TIMEOUT)

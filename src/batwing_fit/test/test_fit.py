@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -178,25 +176,6 @@ def test_steady_samples_drop_gaps_stops_and_saturation():
     duty = np.where((t > 7) & (t < 7.1), 0.95, 0.5)
     keep = fit.steady_samples(t, (2 * math.pi * f * t) % (2 * math.pi), f, 1.0, duty=duty)
     assert not keep[(t > 7) & (t < 8.05)].any() and keep[t > 8.2].all()
-
-
-@pytest.mark.parametrize('bag, words', [
-    ('/nonexistent/bag', ['/nonexistent/bag']),
-    ('@refbag', ['too short']),          # a reference bag flaps at one frequency only
-])
-def test_batwing_fit_refuses_a_bad_or_short_bag_in_one_line(bag, words, tmp_path):
-    from pathlib import Path
-    if bag == '@refbag':
-        bag = str(Path(__file__).resolve().parents[3] / 'bags' / 'ref_mid')
-        if not Path(bag, 'metadata.yaml').exists():
-            pytest.skip('no reference bag in this tree')
-    r = subprocess.run([sys.executable, '-m', 'batwing_fit.cli', bag, '--out',
-                        str(tmp_path / 'out')], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 1, r.stderr
-    last = r.stderr.strip().splitlines()[-1]
-    for w in words:
-        assert w in last
-    assert not (tmp_path / 'out' / 'fit.json').exists()
 
 
 def test_compare_twins_scores_a_fitted_file_against_the_nominal_twin(default_fit, tmp_path):

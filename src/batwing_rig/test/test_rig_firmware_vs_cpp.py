@@ -13,6 +13,8 @@ from batwing_driver import protocol as p
 from batwing_rig import fil
 from batwing_testing import build_firmware_host_test
 
+pytestmark = pytest.mark.process   # the controller's compiled host build
+
 
 @pytest.fixture(scope='module')
 def host_test(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -65,16 +63,6 @@ def test_a_bad_plant_set_is_one_line_naming_it(entry, words):
     assert '\n' not in text
     for w in words:
         assert w in text
-
-
-@pytest.mark.parametrize('backend', [[], ['--firmware-in-the-loop']])
-def test_batwing_fake_rig_refuses_a_bad_plant_set_with_exit_2_and_one_line(backend, tmp_path):
-    r = subprocess.run([sys.executable, '-m', 'batwing_rig.server', *backend,
-                        '--dir', str(tmp_path), '--plant-set', 'motor.nope=1'],
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and 'motor.nope' in lines[0] and 'motor.efficiency' in lines[0]
 
 
 def _steady(cfg: PlantConfig, f: float = 2.0, seconds: float = 2.0, wing: bool = False):
