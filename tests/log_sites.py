@@ -253,3 +253,46 @@ def find(seen: Iterable[Line], path: str, pattern: str, severity: str | None = N
                         for ln in seen if ln.path == path)
     raise AssertionError(f'no {severity or ""} line /{pattern}/ from {path}; its lines:\n  '
                          f'{shown}')
+
+
+def without_packages(env: Mapping[str, str], *packages: str) -> dict[str, str]:
+    """``env`` whose AMENT_PREFIX_PATH lacks the install prefixes of ``packages`` (their share
+    directories are not found; their Python modules still import): a partly sourced overlay."""
+    out = dict(env)
+    drop = {str(ROOT / 'install' / p) for p in packages}
+    out['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p not in drop)
+    return out
+
+
+def patched_main(module: str, patch: str) -> str:
+    """Python source that runs ``patch`` (a fault injected: a function replaced to raise) and
+    then ``module``'s ``main()`` with the process's arguments, as its console script does:
+    ``[sys.executable, '-c', patched_main(...), '--ros-args', ...]``. For sites that only a
+    failure of our own code or of rclpy reaches (a defensive ``except``)."""
+    return (f'import sys\n{patch}\nfrom {module} import main\n'
+            f"sys.exit(main(['{module}', *sys.argv[1:]]))\n")
+
+
+def script_node(name: str, source: str, env: Mapping[str, str], log_dir: Path,
+                params: Mapping[str, object] | None = None) -> object:
+    """A :class:`batwing_testing.NodeProcess` running ``source`` (e.g. :func:`patched_main`)
+    with ``python -c`` instead of an installed executable, in the ``batwing`` namespace."""
+    import sys
+
+    import batwing_testing as bt
+
+    class ScriptNode(bt.NodeProcess):
+        def __init__(self) -> None:
+            self.name = name
+            cmd = [sys.executable, '-c', source, '--ros-args', *bt.NAMESPACE_ARGS]
+            for key, value in (params or {}).items():
+                cmd += ['-p', f'{key}:={bt._param_text(value)}']
+            self.cmd = cmd
+            log_dir.mkdir(parents=True, exist_ok=True)
+            self.log_path = log_dir / f'{name}-{os.getpid()}-{os.urandom(4).hex()}.log'
+            self._log = open(self.log_path, 'wb')
+            import subprocess
+            self.proc = subprocess.Popen(cmd, env=dict(env), stdout=self._log,
+                                         stderr=subprocess.STDOUT, start_new_session=True)
+    return ScriptNode()
