@@ -1,8 +1,15 @@
 """Read batwing rosbag2 bags (MCAP or sqlite3) with rosbags: no ROS runtime needed.
 
+The one bag reader of the house. :class:`BagFile` opens a bag (its path checked, a cut-short
+or corrupt file refused), lists its topics, checks their types and yields the messages of the
+topics asked for, decoded or as CDR bytes, turning a failure mid-file into one
+TruncatedBagError. :func:`read_bag` (batwing-analyze), ``batwing_fit.record.read_rig_bag``
+(batwing-fit) and ``batwing_analysis.replay.read_drive`` (batwing-twin-replay) read through it.
+
 Message types come from rosbags' Jazzy type store, the batwing_msgs definitions (installed
 share/ or the source tree) and any definitions the bag embeds. Bad bags raise
 :class:`~batwing_analysis.errors.BagError` subclasses naming the file and what is wrong.
+Topic names are the nodes' relative names (batwing_common.topics) in the graph's namespace.
 """
 
 from __future__ import annotations
@@ -11,24 +18,26 @@ from dataclasses import dataclass, field, replace
 import os
 from pathlib import Path
 import sqlite3
-from typing import Any, Iterable
+from typing import Any, Collection, Iterable, Iterator, Mapping
 
 import numpy as np
 from numpy.typing import NDArray
 
+from batwing_common import topics as names
+from batwing_common.stamps import stamp_s
 from batwing_analysis.errors import BagError, BagNotFoundError, MissingTopicError, \
     StampOrderError, TruncatedBagError, WrongTypeError
 
-# The full names as bags record them: the nodes' relative names (motor_currents, sim/...) in the
-# batwing namespace that the launch file and batwing-run set (batwing_bringup.graph.NAMESPACE).
-CURRENT_TOPICS = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
-LOWPASS_TOPICS = {'rig': '/batwing/analysis/lowpass/rig',
-                  'twin': '/batwing/analysis/lowpass/twin'}
-RETURN_MAP_TOPIC = '/batwing/analysis/return_map'
-COMPARISON_TOPIC = '/batwing/analysis/comparison'
-FLAP_COMMAND_TOPIC = '/batwing/flap_command'
-TIP_TOPIC = '/batwing/sim/tip'
-JOINT_STATES_TOPIC = '/batwing/sim/joint_states'
+# The full names as bags record them: the nodes' relative names (batwing_common.topics) in the
+# batwing namespace that the launch file and batwing-run set (batwing_common.topics.NAMESPACE).
+CURRENT_TOPICS = {s: names.full(t) for s, t in names.CURRENTS.items()}
+LOWPASS_TOPICS = {s: names.full(t) for s, t in names.LOWPASS.items()}
+RETURN_MAP_TOPIC = names.full(names.ANALYSIS_RETURN_MAP)
+COMPARISON_TOPIC = names.full(names.ANALYSIS_COMPARISON)
+FLAP_COMMAND_TOPIC = names.full(names.FLAP_COMMAND)
+TIP_TOPIC = names.full(names.SIM_TIP)
+JOINT_STATES_TOPIC = names.full(names.SIM_JOINT_STATES)
+RIG_STATUS_TOPIC = names.full(names.RIG_STATUS)
 MSGS_PACKAGE = 'batwing_msgs'
 #: the type each topic read here must have
 EXPECTED_TYPES = {
@@ -37,6 +46,7 @@ EXPECTED_TYPES = {
     RETURN_MAP_TOPIC: 'batwing_msgs/msg/ReturnMap',
     COMPARISON_TOPIC: 'batwing_msgs/msg/CycleComparison',
     FLAP_COMMAND_TOPIC: 'batwing_msgs/msg/FlapCommand',
+    RIG_STATUS_TOPIC: 'batwing_msgs/msg/RigStatus',
     TIP_TOPIC: 'geometry_msgs/msg/PointStamped',
     JOINT_STATES_TOPIC: 'sensor_msgs/msg/JointState',
 }
@@ -171,7 +181,9 @@ def deserialize(store: Any, raw: bytes | memoryview, msgtype: str) -> Any:
     return message
 
 
-def _check_path(path: Path) -> None:
+def check_bag_path(path: Path) -> None:
+    """BagNotFoundError unless ``path`` is a bag directory with its metadata.yaml;
+    TruncatedBagError for one whose recording was not closed (storage files, no metadata)."""
     if not path.exists():
         raise BagNotFoundError(f"bag '{path}' does not exist")
     if path.is_file():
@@ -193,7 +205,7 @@ def open_reader(bag: Path) -> Any:
     from rosbags.rosbag2 import Reader
     from rosbags.rosbag2.errors import ReaderError
 
-    _check_path(bag)
+    check_bag_path(bag)
     try:
         reader = Reader(bag)
         reader.open()
@@ -208,50 +220,120 @@ def open_reader(bag: Path) -> Any:
     return reader
 
 
+class BagFile:
+    """One open bag: its topics, their types, its messages (a context manager).
+
+    ``topics``: every topic of the bag, ``topic -> (type, message count)``. :meth:`messages`
+    yields ``(topic, log time [ns], CDR bytes, message)`` of the topics asked for in the bag's
+    order, the message decoded (the bag's own definitions first: :func:`typestore`) or None
+    where not asked for; a failure of the file or of a decode mid-way becomes one
+    TruncatedBagError saying after how many messages. BagNotFoundError or TruncatedBagError
+    when the bag cannot be opened."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._reader = open_reader(self.path)
+        self.topics: dict[str, tuple[str, int]] = {}
+        for c in self._reader.connections:
+            n = self.topics.get(c.topic, (c.msgtype, 0))[1] + c.msgcount
+            self.topics[c.topic] = (c.msgtype, n)
+        self._store: Any = None
+
+    def __enter__(self) -> BagFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        try:
+            self._reader.close()
+        except Exception:  # noqa: BLE001 - closing a broken file loses nothing more
+            pass
+
+    @property
+    def store(self) -> Any:
+        """The bag's type store (its embedded definitions first, then Jazzy and batwing_msgs)."""
+        if self._store is None:
+            self._store = typestore(self._reader.connections)
+        return self._store
+
+    @property
+    def storage(self) -> str:
+        """'mcap', 'sqlite3' or 'unknown' (:func:`storage_of`)."""
+        return storage_of(self.path)
+
+    def check_types(self, expected: Mapping[str, str] = EXPECTED_TYPES) -> None:
+        """WrongTypeError for the first topic of ``expected`` the bag has with another type."""
+        for c in self._reader.connections:
+            want = expected.get(c.topic)
+            if want is not None and c.msgtype != want:
+                raise WrongTypeError(str(self.path), c.topic, c.msgtype, want)
+
+    def require(self, topics: Iterable[str]) -> None:
+        """MissingTopicError naming the topics of ``topics`` the bag lacks."""
+        missing = [t for t in topics if t not in self.topics]
+        if missing:
+            raise MissingTopicError(str(self.path), missing, sorted(self.topics))
+
+    def messages(self, topics: Collection[str], decode: bool | Collection[str] = True
+                 ) -> Iterator[tuple[str, int, bytes, Any]]:
+        """``(topic, log_ns, raw, message)`` of ``topics`` in the bag's order; ``decode``:
+        all (True), none (False: message None) or the topics to decode."""
+        conns = [c for c in self._reader.connections if c.topic in topics]
+        read = 0
+        it = self._reader.messages(connections=conns)
+        while True:
+            try:
+                conn, log_ns, raw = next(it)
+                want = decode if isinstance(decode, bool) else conn.topic in decode
+                msg = deserialize(self.store, raw, conn.msgtype) if want else None
+            except StopIteration:
+                return
+            except Exception as exc:  # noqa: BLE001 - any failure mid-file: a broken file
+                raise TruncatedBagError(
+                    f"bag '{self.path}' is truncated or corrupt after {read} messages: "
+                    f"{type(exc).__name__}: {exc}; try batwing-bag-recover "
+                    f"'{self.path}'") from None
+            read += 1
+            yield conn.topic, int(log_ns), raw, msg
+
+
+def topic_rates(bag: Path) -> dict[str, tuple[int, float | None]]:
+    """Per topic: message count and mean rate over its own span (first to last message, log
+    time) [Hz], None with fewer than two messages (batwing-run's summary, batwing-analyze)."""
+    spans: dict[str, list[int]] = {}
+    with BagFile(bag) as b:
+        for topic, t_ns, _, _ in b.messages(b.topics, decode=False):
+            s = spans.setdefault(topic, [t_ns, t_ns, 0])
+            s[0], s[1], s[2] = min(s[0], t_ns), max(s[1], t_ns), s[2] + 1
+    return {name: (n, (n - 1) / ((t1 - t0) / 1e9) if n > 1 and t1 > t0 else None)
+            for name, (t0, t1, n) in spans.items()}
+
+
 def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
     """Read the batwing topics of a bag into arrays.
 
     Raises BagNotFoundError, TruncatedBagError (cut-short or corrupt files) or, when
     ``require_currents``, MissingTopicError if neither current topic is in the bag.
     """
-    bag = Path(path)
-    reader = open_reader(bag)
-    try:
-        topics: dict[str, tuple[str, int]] = {}
-        for c in reader.connections:
-            n = topics.get(c.topic, (c.msgtype, 0))[1] + c.msgcount
-            want = EXPECTED_TYPES.get(c.topic)
-            if want is not None and c.msgtype != want:
-                raise WrongTypeError(str(bag), c.topic, c.msgtype, want)
-            topics[c.topic] = (c.msgtype, n)
+    with BagFile(path) as bag:
+        bag.check_types()
+        topics = bag.topics
         wanted_currents = [t for t in CURRENT_TOPICS.values() if t in topics]
         if require_currents and not wanted_currents:
-            raise MissingTopicError(str(bag), list(CURRENT_TOPICS.values()), sorted(topics))
-        store = typestore(reader.connections)
-        data = BagData(path=bag, storage=_storage_of(bag), topics=topics)
+            raise MissingTopicError(str(bag.path), list(CURRENT_TOPICS.values()),
+                                    sorted(topics))
+        data = BagData(path=bag.path, storage=bag.storage, topics=topics)
         wanted = set(wanted_currents) | {t for t in LOWPASS_TOPICS.values() if t in topics}
         wanted |= {t for t in (RETURN_MAP_TOPIC, COMPARISON_TOPIC, TIP_TOPIC,
                                JOINT_STATES_TOPIC, FLAP_COMMAND_TOPIC) if t in topics}
-        conns = [c for c in reader.connections if c.topic in wanted]
         rows: dict[str, list[Any]] = {t: [] for t in wanted}
         log_times: list[float] = []      # of the flap commands [s]
-        read = 0
-        try:
-            for conn, ts, raw in reader.messages(connections=conns):
-                msg = deserialize(store, raw, conn.msgtype)
-                rows[conn.topic].append(msg)
-                if conn.topic == FLAP_COMMAND_TOPIC:
-                    log_times.append(ts * 1e-9)
-                read += 1
-        except Exception as exc:  # noqa: BLE001 - any failure mid-file means a broken file
-            raise TruncatedBagError(
-                f"bag '{bag}' is truncated or corrupt after {read} messages: "
-                f"{type(exc).__name__}: {exc}; try batwing-bag-recover '{bag}'") from None
-    finally:
-        try:
-            reader.close()
-        except Exception:  # noqa: BLE001
-            pass
+        for topic, log_ns, _, msg in bag.messages(wanted):
+            rows[topic].append(msg)
+            if topic == FLAP_COMMAND_TOPIC:
+                log_times.append(log_ns * 1e-9)
     for source, topic in CURRENT_TOPICS.items():
         if rows.get(topic):
             cs = _currents(topic, rows[topic])
@@ -266,10 +348,10 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
     for m in rows.get(RETURN_MAP_TOPIC, []):
         if len(m.peak_values):
             data.published_peaks.append(PublishedPeak(
-                m.signal, _stamp(m.peak_times[-1]), float(m.peak_values[-1]), m.peak_count,
+                m.signal, stamp_s(m.peak_times[-1]), float(m.peak_values[-1]), m.peak_count,
                 str(getattr(m, 'stroke', ''))))
     for m, t_log in zip(rows.get(FLAP_COMMAND_TOPIC, []), log_times):
-        t_cmd = _stamp(m.header.stamp) or t_log     # an unstamped command: when it was logged
+        t_cmd = stamp_s(m.header.stamp) or t_log     # an unstamped command: when it was logged
         data.flap_commands.append((t_cmd, bool(m.enable), float(m.frequency_hz)))
         data.flap_command_ramps_s.append(float(m.ramp_s))
     for m in rows.get(COMPARISON_TOPIC, []):
@@ -282,13 +364,13 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
             correlation=float(getattr(m, 'correlation', float('nan'))),
             waveform_basis=str(getattr(m, 'waveform_basis', '')))
     if rows.get(TIP_TOPIC):
-        data.tip = np.array([[_stamp(m.header.stamp), m.point.x, m.point.y, m.point.z]
+        data.tip = np.array([[stamp_s(m.header.stamp), m.point.x, m.point.y, m.point.z]
                              for m in rows[TIP_TOPIC]])
     if rows.get(JOINT_STATES_TOPIC):
         js = rows[JOINT_STATES_TOPIC]
         names = list(js[0].name)
         data.joint_names = names
-        data.joint_t = np.array([_stamp(m.header.stamp) for m in js])
+        data.joint_t = np.array([stamp_s(m.header.stamp) for m in js])
         pos = np.full((len(js), len(names)), np.nan)
         for i, m in enumerate(js):
             if list(m.name) == names and len(m.position) == len(names):
@@ -297,16 +379,13 @@ def read_bag(path: str | Path, require_currents: bool = True) -> BagData:
     return data
 
 
-def _storage_of(bag: Path) -> str:
+def storage_of(bag: Path) -> str:
+    """'mcap', 'sqlite3' (by the bag directory's storage files) or 'unknown'."""
     if any(bag.glob('*.mcap')):
         return 'mcap'
     if any(bag.glob('*.db3')):
         return 'sqlite3'
     return 'unknown'
-
-
-def _stamp(st: Any) -> float:
-    return st.sec + st.nanosec * 1e-9
 
 
 def message_source(msg: Any) -> str:
@@ -321,8 +400,7 @@ def _currents(topic: str, msgs: list[Any]) -> CurrentSeries:
     cols = np.empty((6, n))
     seq = np.empty(n, dtype=np.int64)
     for i, m in enumerate(msgs):
-        st = m.header.stamp
-        cols[0, i] = st.sec + st.nanosec * 1e-9
+        cols[0, i] = stamp_s(m.header.stamp)
         cols[1, i] = m.upstroke_raw_a
         cols[2, i] = m.downstroke_raw_a
         cols[3, i] = m.upstroke_filtered_a
@@ -425,5 +503,6 @@ def require_topics(data: BagData, topics: Iterable[str]) -> None:
         raise MissingTopicError(str(data.path), missing, sorted(data.topics))
 
 
-__all__ = ['BagData', 'BagError', 'CurrentSeries', 'PublishedPeak', 'message_source',
-           'open_reader', 'read_bag', 'require_topics', 'typestore']
+__all__ = ['BagData', 'BagError', 'BagFile', 'CurrentSeries', 'PublishedPeak',
+           'check_bag_path', 'deserialize', 'message_source', 'open_reader', 'order_samples',
+           'read_bag', 'require_topics', 'storage_of', 'topic_rates', 'typestore']

@@ -10,22 +10,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from batwing_common import currents_cdr
+from batwing_common.stamps import seconds, split_s
+from batwing_common.stamps import stamp_s as _stamp_s
 from batwing_msgs.msg import CycleComparison, MotorCurrents, ReturnMap
 
 from batwing_analysis.return_map import CycleFigures, ReturnMapFigures
 
 
 def stamp_s(stamp: Time) -> float:
-    """A builtin_interfaces/Time as float seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    """A builtin_interfaces/Time as float seconds (batwing_common.stamps)."""
+    return _stamp_s(stamp)
 
 
 def time_msg(t_s: float) -> Time:
-    """Float seconds (>= 0) as builtin_interfaces/Time."""
-    ns = int(round(t_s * 1e9))
-    if ns < 0:
-        ns = 0
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    """Float seconds as builtin_interfaces/Time (batwing_common.stamps.split_s); a time
+    before 0 is 0."""
+    sec, nanosec = split_s(max(t_s, 0.0))
+    return Time(sec=sec, nanosec=nanosec)
 
 
 _ARRAY_KEYS = ('upstroke', 'downstroke', 'seq', 'phase')
@@ -33,9 +34,10 @@ _ARRAY_KEYS = ('upstroke', 'downstroke', 'seq', 'phase')
 
 def _arrays(rows: list[tuple]) -> dict[str, NDArray[np.float64]]:
     """Rows (stamp sec, nanosec, upstroke, downstroke, seq, phase) as the analysis' arrays;
-    t = sec + nanosec * 1e-9 element by element (the same floats as in Python)."""
+    t = sec + nanosec * 1e-9 element by element (batwing_common.stamps.seconds: the same
+    floats as stamp by stamp)."""
     a = np.array(rows, dtype=np.float64).reshape(len(rows), 6)
-    out = {'t': a[:, 0] + a[:, 1] * 1e-9}
+    out = {'t': seconds(a[:, 0], a[:, 1])}
     out.update({k: a[:, 2 + i].copy() for i, k in enumerate(_ARRAY_KEYS)})
     return out
 

@@ -18,12 +18,13 @@ import threading
 import time
 from typing import Any, Hashable, Sequence
 
-from batwing_common import limits
+from batwing_common import limits, topics
 from batwing_common.drain import DrainedSubscriptions, Taker
 from batwing_common.node_main import run_node
 from batwing_common.worker import worker_died
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 from batwing_common.qos import SAMPLES, STATUS, with_depth
+from batwing_common.stamps import stamp_s
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rclpy.node import Node
@@ -39,13 +40,14 @@ from batwing_analysis.pipeline import (MOTORS, AnalysisConfig, SignalAnalysis, S
 from batwing_analysis.return_map import CycleComparator
 
 SOURCES = ('rig', 'twin')
-#: Topics, relative to the node's namespace (``batwing``: the launch file, batwing-run); another
-#: input or output is a remap (``-r motor_currents:=/elsewhere``), not a parameter.
-INPUT_TOPICS = {'rig': 'motor_currents', 'twin': 'sim/motor_currents'}
-JOINT_STATES_TOPIC = 'sim/joint_states'     # read only when joint_signals is not empty
-LOWPASS_TOPICS = {s: f'analysis/lowpass/{s}' for s in SOURCES}   # inputs, analysis low-pass
-RETURN_MAP_TOPIC = 'analysis/return_map'    # a ReturnMap each time a signal has a new peak
-COMPARISON_TOPIC = 'analysis/comparison'    # a CycleComparison per twin cycle
+#: Topics, relative to the node's namespace (``batwing``: the launch file, batwing-run; the
+#: names' home is batwing_common.topics); another input or output is a remap
+#: (``-r motor_currents:=/elsewhere``), not a parameter.
+INPUT_TOPICS = dict(topics.CURRENTS)
+JOINT_STATES_TOPIC = topics.SIM_JOINT_STATES     # read only when joint_signals is not empty
+LOWPASS_TOPICS = dict(topics.LOWPASS)            # inputs, analysis low-pass
+RETURN_MAP_TOPIC = topics.ANALYSIS_RETURN_MAP    # a ReturnMap each time a signal has a new peak
+COMPARISON_TOPIC = topics.ANALYSIS_COMPARISON    # a CycleComparison per twin cycle
 #: SAMPLES with a deeper local history: 2 s at 1 kHz rides out a stalled worker thread
 #: (history depth is local to the subscriber and does not affect QoS compatibility).
 INTAKE_QOS = with_depth(SAMPLES, 2000)
@@ -145,7 +147,7 @@ class AnalysisNode(Node):
         self._pub_map = self.create_publisher(ReturnMap, RETURN_MAP_TOPIC, RESULTS_QOS)
         self._pub_cmp = self.create_publisher(CycleComparison, COMPARISON_TOPIC,
                                               RESULTS_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
         self._drain.start()
         self.get_logger().info(
@@ -248,7 +250,7 @@ class AnalysisNode(Node):
 
     def _process_joints(self, msgs: list[JointState]) -> None:
         self.joint_messages += len(msgs)
-        t = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
+        t = np.array([stamp_s(m.header.stamp) for m in msgs])
         for j in self.joints:
             sig = self.signals[f'twin/{j}']
             _, new = sig.process(t, np.array([_position(m, j) for m in msgs]))

@@ -36,10 +36,9 @@ from typing import Any, Callable
 import numpy as np
 import yaml
 
-from batwing_analysis.bagio import CURRENT_TOPICS, CurrentSeries, deserialize, open_reader, \
-    typestore
-from batwing_analysis.errors import BagError, MissingTopicError, TruncatedBagError, \
-    WrongTypeError
+from batwing_analysis.bagio import BagFile, CURRENT_TOPICS, CurrentSeries, deserialize, typestore
+from batwing_analysis.errors import BagError
+from batwing_common.stamps import nanoseconds, stamp_ns
 
 RIG_TOPIC = CURRENT_TOPICS['rig']
 TWIN_CURRENTS = CURRENT_TOPICS['twin']
@@ -90,7 +89,7 @@ def _stamp_ns(raw: bytes) -> int:
     if raw[1] != 1:
         raise ValueError('big-endian CDR')
     sec, nsec = _STAMP.unpack_from(raw, 4)
-    return sec * 1_000_000_000 + nsec
+    return nanoseconds(sec, nsec)
 
 
 def read_drive(path: str | Path) -> DriveBag:
@@ -100,47 +99,25 @@ def read_drive(path: str | Path) -> DriveBag:
     NoDriveError (no rig sample with a crank angle), each naming the bag."""
     from batwing_sim.crank import RigSample
     from batwing_sim.replay import TWIN_TOPICS
-    bag = Path(path)
-    reader = open_reader(bag)
     want = {RIG_TOPIC: 'batwing_msgs/msg/MotorCurrents', **dict(TWIN_TOPICS)}
-    try:
-        types = {}
-        for c in reader.connections:
-            if c.topic in want and c.msgtype != want[c.topic]:
-                raise WrongTypeError(str(bag), c.topic, c.msgtype, want[c.topic])
-            types[c.topic] = c.msgtype
-        if RIG_TOPIC not in types:
-            raise MissingTopicError(str(bag), [RIG_TOPIC], sorted(types))
-        store = typestore(reader.connections)
-        conns = [c for c in reader.connections if c.topic in want]
+    with BagFile(path) as reader:
+        bag = reader.path
+        reader.check_types(want)
+        types = {t: ty for t, (ty, _) in reader.topics.items()}
+        reader.require([RIG_TOPIC])
+        store = reader.store
         rig, rig_log = [], []
         recorded: dict[str, list] = {t: [] for t, _ in TWIN_TOPICS if t in types}
-        read = 0
-        try:
-            for conn, log_ns, raw in reader.messages(connections=conns):
-                read += 1
-                if conn.topic == RIG_TOPIC:
-                    m = deserialize(store, raw, conn.msgtype)
-                    st = m.header.stamp
-                    rig.append(RigSample(st.sec * 1_000_000_000 + st.nanosec, int(m.seq),
-                                         float(m.flap_phase_rad), float(m.device_time_s)))
-                    rig_log.append(int(log_ns))
-                elif conn.topic == TWIN_CURRENTS:
-                    m = deserialize(store, raw, conn.msgtype)
-                    st = m.header.stamp
-                    recorded[conn.topic].append(
-                        (st.sec * 1_000_000_000 + st.nanosec, int(m.seq), bytes(raw)))
-                else:
-                    recorded[conn.topic].append((_stamp_ns(raw), None, bytes(raw)))
-        except Exception as exc:  # noqa: BLE001 - any failure mid-file means a broken file
-            raise TruncatedBagError(
-                f"bag '{bag}' is truncated or corrupt after {read} messages: "
-                f"{type(exc).__name__}: {exc}; try batwing-bag-recover '{bag}'") from None
-    finally:
-        try:
-            reader.close()
-        except Exception:  # noqa: BLE001
-            pass
+        # the rig's and the twin's currents decoded; the other twin topics kept as CDR
+        for topic, log_ns, raw, m in reader.messages(want, decode=(RIG_TOPIC, TWIN_CURRENTS)):
+            if topic == RIG_TOPIC:
+                rig.append(RigSample(stamp_ns(m.header.stamp), int(m.seq),
+                                     float(m.flap_phase_rad), float(m.device_time_s)))
+                rig_log.append(log_ns)
+            elif topic == TWIN_CURRENTS:
+                recorded[topic].append((stamp_ns(m.header.stamp), int(m.seq), bytes(raw)))
+            else:
+                recorded[topic].append((_stamp_ns(raw), None, bytes(raw)))
     if not any(math.isfinite(r.phase_rad) for r in rig):
         raise NoDriveError(f"bag '{bag}' has no rig sample with a crank angle on {RIG_TOPIC} "
                            f'({len(rig)} samples, flap_phase_rad NaN in all): nothing drives '

@@ -26,6 +26,7 @@ from rclpy.node import Node
 from batwing_bringup.foxglove_relay import cdr_string, FoxgloveRelay, RelayError
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
 from batwing_bringup.recorder_node import message_class, subscription_qos
+from batwing_common import topics
 from batwing_common.drain import DrainedSubscriptions
 from batwing_common.graph_scan import scan_node
 from batwing_common.node_main import run_node
@@ -91,7 +92,7 @@ class FoxgloveNode(Node):
         self._drain.start()
 
         from diagnostic_msgs.msg import DiagnosticArray
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._status_last = (time.monotonic(), 0)
         self._scan()
         self.create_timer(p['graph_scan_period_s'], self._scan)

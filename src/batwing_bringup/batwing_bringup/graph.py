@@ -21,22 +21,24 @@ from typing import Any, Sequence
 
 import yaml
 
-from batwing_common import lifeline
+from batwing_common import lifeline, topics
+from batwing_common.link_state import LinkState
 from batwing_common.params_file import node_parameters, section_key
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
-LINK_NAMES = {0: 'DOWN', 1: 'CONNECTING', 2: 'UP', 3: 'TIMEOUT'}
-LINK_UP = 2
+#: RigStatus.link_state names and the UP value (batwing_common.link_state, their one home)
+LINK_NAMES = {s.value: s.name for s in LinkState}
+LINK_UP = LinkState.UP
 DIAG_ERROR = 2      # diagnostic_msgs/DiagnosticStatus.ERROR
 
-#: The namespace of every batwing node, set here once for both the launch file and batwing-run
-#: (``-r __ns:=/batwing``, NAMESPACE_ARGS). The nodes name their topics and services
-#: relatively (``motor_currents``, ``sim/joint_states``, ``stop``), so the full names are
+#: The namespace of every batwing node, for both the launch file and batwing-run (``-r
+#: __ns:=/batwing``, NAMESPACE_ARGS); its home, with every topic's relative name, is
+#: batwing_common.topics. The nodes name their topics and services relatively
+#: (``motor_currents``, ``sim/joint_states``, ``stop``), so the full names are
 #: /batwing/motor_currents, /batwing/sim/joint_states, /batwing/stop, ...; /diagnostics, /tf,
 #: /tf_static, /clock (absolute in the nodes), /rosout and /parameter_events stay global.
 #: Another name for one topic is a remap (``-r motor_currents:=/elsewhere``), not a parameter.
-NAMESPACE = '/batwing'
-NAMESPACE_ARGS = ('-r', f'__ns:={NAMESPACE}')
+NAMESPACE, NAMESPACE_ARGS = topics.NAMESPACE, topics.NAMESPACE_ARGS
 
 # Node names of a batwing graph (the job's, the launch file's, the player's): another graph on
 # the job's domain is one where any of these already runs.
@@ -372,18 +374,13 @@ def recorder_problem(level: int | None, message: str) -> str | None:
 
 # --- the bag, the summary ---------------------------------------------------------------------
 def topic_rates(bag: Path) -> dict[str, tuple[int, float | None]]:
-    """Per topic: message count and mean rate over its own span (first to last message)."""
-    from rosbags.rosbag2 import Reader
-    spans: dict[str, list[int]] = {}
-    with Reader(bag) as reader:
-        for conn, t_ns, _ in reader.messages():
-            s = spans.setdefault(conn.topic, [t_ns, t_ns, 0])
-            s[0], s[1], s[2] = min(s[0], t_ns), max(s[1], t_ns), s[2] + 1
-    return {name: (n, (n - 1) / ((t1 - t0) / 1e9) if n > 1 and t1 > t0 else None)
-            for name, (t0, t1, n) in spans.items()}
+    """Per topic: message count and mean rate over its own span (first to last message):
+    batwing_analysis.bagio.topic_rates, the one bag reader (a BagError for a bad bag)."""
+    from batwing_analysis.bagio import topic_rates as rates
+    return rates(bag)
 
 
-def rig_samples_recorded(bag: Path, topic: str = f'{NAMESPACE}/motor_currents') -> int:
+def rig_samples_recorded(bag: Path, topic: str = topics.full(topics.MOTOR_CURRENTS)) -> int:
     """How many rig samples the closed bag holds (0 without a readable metadata.yaml)."""
     try:
         meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']

@@ -23,8 +23,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from batwing_common import limits
+from batwing_common.link_state import LinkState
 
-LINK_UP = 2
+LINK_UP = LinkState.UP
 #: a stretch without rig data longer than this is one event [s] (the driver's silence timeout)
 GAP_S = 0.5
 #: a link loss longer than this is one event [s] (the firmware watchdog: the motors stopped)

@@ -51,6 +51,7 @@ class Progress:
         from rclpy.node import Node
         from rclpy.signals import SignalHandlerOptions
 
+        from batwing_common import topics
         from batwing_common.qos import COMMANDS, STATUS
         rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
         from batwing_msgs.msg import FlapCommand, RigStatus
@@ -66,10 +67,10 @@ class Progress:
         self.recorder_message = ''
         #: latches, link losses, rig restarts, stretches without rig data (job_events)
         self.events = RigEvents()
-        self.node.create_subscription(RigStatus, 'rig_status', self._on_status, STATUS)
-        self.node.create_subscription(FlapCommand, 'flap_command', self._on_command,
+        self.node.create_subscription(RigStatus, topics.RIG_STATUS, self._on_status, STATUS)
+        self.node.create_subscription(FlapCommand, topics.FLAP_COMMAND, self._on_command,
                                       COMMANDS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag, 50)
         from rclpy.executors import SingleThreadedExecutor
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)

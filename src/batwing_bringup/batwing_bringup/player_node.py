@@ -26,6 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from batwing_bringup.player import (PlaybackError, bag_topics, iter_playback, migrated_topics,
                                      select_topics)
 from batwing_bringup.recorder_node import message_class
+from batwing_common import topics
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -81,7 +82,7 @@ class PlayerNode(Node):
         if p['clock']:
             from rosgraph_msgs.msg import Clock
             self._clock_cls = Clock
-            self._clock_pub = self.create_publisher(Clock, '/clock', 10)
+            self._clock_pub = self.create_publisher(Clock, topics.CLOCK, 10)
         from batwing_common.worker import diagnostics_publisher
         diagnostics_publisher(self)      # matched before a failure needs it
         self._stop = threading.Event()

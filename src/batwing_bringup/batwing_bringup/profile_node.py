@@ -22,7 +22,7 @@ from typing import Any
 from rclpy.node import Node
 
 from batwing_bringup.profile import FlapProfile, LatchGate, ProfileError, Step
-from batwing_common import limits
+from batwing_common import limits, topics
 from batwing_common.node_main import run_node
 from batwing_common.worker import diagnostics_publisher
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
@@ -70,7 +70,7 @@ class FlapProfileNode(Node):
 
         from batwing_common.qos import COMMANDS
         self._cls = FlapCommand
-        self._pub = self.create_publisher(FlapCommand, 'flap_command', COMMANDS)
+        self._pub = self.create_publisher(FlapCommand, topics.FLAP_COMMAND, COMMANDS)
         diagnostics_publisher(self)   # an ERROR there if a callback fails (run_node)
         self._link_up = not p['wait_for_rig_link']
         self._gate = LatchGate()
@@ -78,7 +78,7 @@ class FlapProfileNode(Node):
 
         from batwing_common.qos import STATUS
         self._status_sub = self.create_subscription(
-            RigStatus, 'rig_status', self._on_status, STATUS)
+            RigStatus, topics.RIG_STATUS, self._on_status, STATUS)
         self._p = p
         self._created = self._now_s()
         self._t0: float | None = None

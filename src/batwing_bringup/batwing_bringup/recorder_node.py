@@ -48,6 +48,7 @@ from batwing_bringup.recorder_meta import (ParameterCollector, TopicSelection, f
 # message_class and subscription_qos are imported from here by the player and the inspector
 from batwing_bringup.recorder_ros import (message_class, qos_dict,  # noqa: F401
                                           subscription_qos, type_hash_str)
+from batwing_common import topics
 from batwing_common.drain import DrainedSubscriptions, Taker
 from batwing_common.graph_scan import scan_node
 from batwing_common.node_main import run_node
@@ -142,9 +143,9 @@ class RecorderNode(Node):
         from diagnostic_msgs.msg import DiagnosticArray
         from batwing_common.qos import STATUS
         self._firmware_seen = False
-        self._rig_sub = self.create_subscription(RigStatus, 'rig_status',
+        self._rig_sub = self.create_subscription(RigStatus, topics.RIG_STATUS,
                                                  self._on_rig_status, STATUS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self._scan()
         self.create_timer(p['graph_scan_period_s'], self._scan)
         self.create_timer(p['status_period_s'], self._status)

@@ -34,7 +34,10 @@ FLUSH_EVERY = 5000       # samples between flushes of the output bag
 
 
 def _storage_of(bag: Path) -> str:
-    return 'sqlite3' if any(bag.glob('*.db3')) and not any(bag.glob('*.mcap')) else 'mcap'
+    """The output bag's storage: the input's (batwing_analysis.bagio.storage_of), MCAP for a
+    bag of neither kind."""
+    from batwing_analysis.bagio import storage_of
+    return 'sqlite3' if storage_of(bag) == 'sqlite3' else 'mcap'
 
 
 class BagSink:

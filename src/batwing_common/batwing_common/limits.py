@@ -41,3 +41,16 @@ above MAX_SAMPLE_RATE_HZ)."""
 SAMPLE_RATE_RANGE_HZ: tuple[int, int] = (MIN_SAMPLE_RATE_HZ, HOST_MAX_SAMPLE_RATE_HZ)
 """The range of every node's sample-rate parameter: driver_node ``sample_rate_hz``, sim_node
 ``publish_rate_hz`` and analysis_node ``sample_rate_hz``, so that one rate fits all three."""
+
+# ---- the current sensors (the board's, not the firmware's: it sends raw ADC counts) --------
+ADC_FULL_SCALE_V: float = 5.0
+"""The Uno's ADC reference (AVcc, 5 V) [V]."""
+ADC_COUNTS: int = 1024
+"""The Uno's 10-bit ADC: counts per full scale."""
+ACS712_V_PER_A: float = 0.185
+"""Sensitivity of the ACS712ELCTR-05B (the 5 A part) at a 5 V supply [V/A]."""
+CURRENT_A_PER_COUNT: float = ADC_FULL_SCALE_V / ADC_COUNTS / ACS712_V_PER_A
+"""Nominal current-sensor gain: 5 V / 1024 counts / 0.185 V/A = 0.0264 A per count (the
+driver's ``current_a_per_count`` default, the rig plant's sensor, the fit's conversion)."""
+CURRENT_OFFSET_COUNTS: float = 512.0
+"""Nominal ADC reading at 0 A: the ACS712's output at Vcc / 2 (``current_offset_counts``)."""

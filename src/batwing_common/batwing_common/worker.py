@@ -20,6 +20,7 @@ import sys
 import traceback
 from typing import Any, Callable
 
+from batwing_common import topics
 from batwing_common.node_main import EXIT_WORKER_DIED
 
 
@@ -73,7 +74,7 @@ def _wait_matched(node: Any, timeout_s: float = 1.0) -> None:
     import time
     deadline = time.monotonic() + timeout_s
     try:
-        pubs = [p for p in list(node.publishers) if p.topic_name == '/diagnostics']
+        pubs = [p for p in list(node.publishers) if p.topic_name == topics.DIAGNOSTICS]
         while pubs and time.monotonic() < deadline and \
                 not any(p.get_subscription_count() for p in pubs):
             time.sleep(0.02)
@@ -87,7 +88,7 @@ def _wait_acked(node: Any, timeout_s: float = 0.5) -> None:
     try:
         from rclpy.duration import Duration
         for pub in list(node.publishers):
-            if pub.topic_name == '/diagnostics':
+            if pub.topic_name == topics.DIAGNOSTICS:
                 pub.wait_for_all_acked(Duration(seconds=timeout_s))
     except Exception:  # noqa: BLE001 - best effort
         pass
@@ -99,7 +100,7 @@ def diagnostics_publisher(node: Any) -> Any:
     from diagnostic_msgs.msg import DiagnosticArray
     pub = getattr(node, '_worker_diag_pub', None)
     if pub is None:
-        pub = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        pub = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         node._worker_diag_pub = pub
     return pub
 

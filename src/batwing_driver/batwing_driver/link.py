@@ -6,7 +6,8 @@ the bytes to :class:`batwing_driver.protocol.Decoder`, maps the device clock of 
 host time (:class:`batwing_driver.clock.DeviceClock`) and hands the samples to a callback, in
 that thread. Other threads send commands with :meth:`SerialLink.send` (serialised by a lock).
 
-Link states (the values of ``batwing_msgs/RigStatus.link_state``):
+Link states (:class:`batwing_common.link_state.LinkState`, the values of
+``batwing_msgs/RigStatus.link_state``):
 
 - ``DOWN``: no device (the path is absent or cannot be opened); the path is polled every
   ``reopen_period_s`` so a device that comes back is reopened well within 1 s.
@@ -45,18 +46,10 @@ from typing import Callable
 import serial
 
 from batwing_common import limits
+from batwing_common.link_state import LinkState
 from batwing_common.realtime import enter_realtime
 from batwing_driver import protocol as proto
 from batwing_driver.clock import DEVICE_US_MODULUS, DeviceClock
-
-
-class LinkState(enum.IntEnum):
-    """Same values as batwing_msgs/RigStatus.LINK_*."""
-
-    DOWN = 0
-    CONNECTING = 1
-    UP = 2
-    TIMEOUT = 3
 
 
 class EventKind(enum.Enum):

@@ -12,19 +12,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
-import sqlite3
 import sys
 from typing import Any, Sequence
 
 import numpy as np
 
-from batwing_analysis.bagio import CURRENT_TOPICS, FLAP_COMMAND_TOPIC
-from batwing_analysis.errors import BagError, MissingTopicError, TruncatedBagError
+from batwing_analysis.bagio import CURRENT_TOPICS, FLAP_COMMAND_TOPIC, RIG_STATUS_TOPIC
+from batwing_analysis.errors import BagError
+from batwing_common import limits, topics
+from batwing_common.stamps import stamp_s
 
 CURRENTS_TOPIC = CURRENT_TOPICS['rig']
 COMMAND_TOPIC = FLAP_COMMAND_TOPIC
-STATUS_TOPIC = '/batwing/rig_status'
-DIAGNOSTICS_TOPIC = '/diagnostics'
+STATUS_TOPIC = RIG_STATUS_TOPIC
+DIAGNOSTICS_TOPIC = topics.DIAGNOSTICS
 #: /diagnostics keys (any status) read as the rig's wing events, by the event they count
 RIG_EVENT_KEYS = {'wing_resets': ('wing_resets', 'plant_wing_resets'),
                   'wing_domain_exits': ('wing_domain_exits', 'plant_wing_domain_exits',
@@ -68,54 +69,21 @@ class RigRecord:
         return float(self.t_s[-1] - self.t_s[0]) if self.t_s.size > 1 else 0.0
 
 
-def _stamp(st: Any) -> float:
-    return st.sec + st.nanosec * 1e-9
-
-
 def read_rig_bag(path: str | Path) -> RigRecord:
     """The rig record of a bag (BagError subclasses: missing, truncated, lacking topics)."""
-    from rosbags.rosbag2 import Reader
-    from rosbags.rosbag2.errors import ReaderError
-
     from batwing_analysis import bagio
-    bag = Path(path)
-    bagio._check_path(bag)
-    try:
-        reader = Reader(bag)
-        reader.open()
-    except ReaderError as exc:
-        raise TruncatedBagError(f"bag '{bag}' is truncated or corrupt (cannot be opened): "
-                                f"{exc}; try batwing-bag-recover '{bag}'") from None
-    except (sqlite3.DatabaseError, OSError, EOFError, ValueError) as exc:
-        raise TruncatedBagError(f"bag '{bag}' is truncated or corrupt: "
-                                f"{type(exc).__name__}: {exc}") from None
     rows: dict[str, list[Any]] = {CURRENTS_TOPIC: [], COMMAND_TOPIC: [], STATUS_TOPIC: [],
                                   DIAGNOSTICS_TOPIC: []}
-    try:
-        topics = {c.topic for c in reader.connections}
-        missing = [t for t in (CURRENTS_TOPIC, COMMAND_TOPIC) if t not in topics]
-        if missing:
-            raise MissingTopicError(str(bag), missing, sorted(topics))
-        store = bagio.typestore(reader.connections)   # the bag's own definitions first
-        conns = [c for c in reader.connections if c.topic in rows]
-        read = 0
-        try:
-            for conn, ts, raw in reader.messages(connections=conns):
-                rows[conn.topic].append((ts * 1e-9, bagio.deserialize(store, raw,
-                                                                      conn.msgtype)))
-                read += 1
-        except Exception as exc:  # noqa: BLE001 - any failure mid-file: a broken file
-            raise TruncatedBagError(f"bag '{bag}' is truncated or corrupt after {read} "
-                                    f"messages: {type(exc).__name__}: {exc}") from None
-    finally:
-        try:
-            reader.close()
-        except Exception:  # noqa: BLE001
-            pass
+    with bagio.BagFile(path) as reader:     # the bag's own definitions first
+        bag = reader.path
+        reader.check_types()
+        reader.require((CURRENTS_TOPIC, COMMAND_TOPIC))
+        for topic, log_ns, _, msg in reader.messages(rows):
+            rows[topic].append((log_ns * 1e-9, msg))
     cur = rows[CURRENTS_TOPIC]
     if not cur:
         raise FitInputError(f"bag '{bag}': no messages on {CURRENTS_TOPIC}")
-    t = np.array([_stamp(m.header.stamp) for _, m in cur])
+    t = np.array([stamp_s(m.header.stamp) for _, m in cur])
     # duplicates dropped, a log-order shuffle sorted, stamps against the sequence numbers
     # refused (StampOrderError, a BagError): one line each (issue #24 section 4)
     order, notes = bagio.order_samples(t, np.array([m.seq for _, m in cur], dtype=np.int64),
@@ -131,13 +99,13 @@ def read_rig_bag(path: str | Path) -> RigRecord:
         duty=np.array([m.motor_duty for _, m in cur], dtype=float)[order],
         source=str(bag))
     for ts, m in rows[COMMAND_TOPIC]:
-        stamp = _stamp(m.header.stamp)
+        stamp = stamp_s(m.header.stamp)
         rec.commands.append(Command(stamp if stamp > 0.0 else ts, bool(m.enable),
                                     float(m.frequency_hz), float(m.ramp_s)))
     rec.commands.sort(key=lambda c: c.t_s)
     st = rows[STATUS_TOPIC]
     if st:
-        rec.status_t_s = np.array([_stamp(m.header.stamp) for _, m in st])
+        rec.status_t_s = np.array([stamp_s(m.header.stamp) for _, m in st])
         rec.status_enabled = np.array([bool(m.motors_enabled) for _, m in st])
     rec.rig_events = _rig_events(m for _, m in rows[DIAGNOSTICS_TOPIC])
     return rec
@@ -194,7 +162,8 @@ def profile_commands(path: str | Path, tail_s: float = 2.0) -> tuple[list[Comman
 
 def simulate(commands: Sequence[Command], duration_s: float, plant_sets: Sequence[str] = (),
              seed: int = 1, rate_hz: float = 500.0, max_duty: float = 0.95,
-             a_per_count: float = 5.0 / 1024.0 / 0.185, offset_counts: float = 512.0
+             a_per_count: float = limits.CURRENT_A_PER_COUNT,
+             offset_counts: float = limits.CURRENT_OFFSET_COUNTS
              ) -> RigRecord:
     """The record the driver would publish from the virtual rig (plant library, no I/O).
 

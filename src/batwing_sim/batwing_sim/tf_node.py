@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
+from batwing_common import stamps, topics
 from batwing_common.node_main import run_node
 from batwing_common.worker import diagnostics_publisher
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
@@ -76,17 +77,18 @@ class WingTfNode(Node):
         self._moving = set(self._tree.moving_joints)
         self._warned = False
         self.published = 0
-        self._pub = self.create_publisher(TFMessage, '/tf', TF_QOS)
-        self._static = self.create_publisher(TFMessage, '/tf_static', TF_STATIC_QOS)
+        self._pub = self.create_publisher(TFMessage, topics.TF, TF_QOS)
+        self._static = self.create_publisher(TFMessage, topics.TF_STATIC, TF_STATIC_QOS)
         diagnostics_publisher(self)   # an ERROR there if a callback fails (run_node)
         self._static.publish(_transforms(joint_frames(self._tree, fixed=True),
                                          self.get_clock().now().to_msg()))
-        sub = self.create_subscription(JointState, 'sim/joint_states', self._on_joints, SAMPLES)
+        sub = self.create_subscription(JointState, topics.SIM_JOINT_STATES, self._on_joints,
+                                       SAMPLES)
         self.get_logger().info(f'/tf of {self._tree.name} ({len(self._moving)} joints) from '
                                f'{sub.topic_name}, {path}')
 
     def _on_joints(self, msg: JointState) -> None:
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        stamp_ns = stamps.stamp_ns(msg.header.stamp)
         if self._last_ns is not None and 0 <= stamp_ns - self._last_ns < self._min_interval_ns:
             return
         positions = dict(zip(msg.name, msg.position))
