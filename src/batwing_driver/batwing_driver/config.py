@@ -11,6 +11,7 @@ import shlex
 from batwing_common import flap_rules, limits
 from batwing_common.params import ParameterError, ParamSpec
 from batwing_driver.commands import CommandLimits
+from batwing_driver.rig_process import RIG_BACKENDS
 
 PARAMS = (
     ParamSpec('port', '', 'serial device of the rig (e.g. /dev/serial/by-id/...); empty: start '
@@ -60,10 +61,9 @@ PARAMS = (
     ParamSpec('samples_qos_depth', 0, 'history depth of /batwing/motor_currents (0: the shared '
               'batwing_common.qos.SAMPLES depth; about rate x 0.5 s rides out subscriber stalls '
               'at high rates)', min=0, max=100000),
-    ParamSpec('rig_backend', 'python', 'hardware-free rig used when port is empty: "python" '
-              '(the firmware emulation) or "simavr" (the real firmware image in simavr on the '
-              'same plant: batwing-fake-rig --firmware-in-the-loop)',
-              choices=('python', 'simavr')),
+    ParamSpec('rig_backend', RIG_BACKENDS[0], 'hardware-free rig used when port is empty '
+              '(batwing-fake-rig --backend NAME): "python" (the firmware emulation) or "simavr" '
+              '(the real firmware image in simavr on the same plant)', choices=RIG_BACKENDS),
     ParamSpec('fake_rig_args', '', 'extra command-line arguments of the hardware-free rig '
               '(batwing-fake-rig --help), used when port is empty'),
     ParamSpec('autostart', True, 'configure and activate at start-up (the lifecycle run at '
@@ -102,7 +102,7 @@ class DriverConfig:
     samples_qos_depth: int
     status_rate_hz: float
     fake_rig_args: tuple[str, ...]
-    rig_backend: str = 'python'
+    rig_backend: str = RIG_BACKENDS[0]
     command_rate_hz: float = 50.0
     kworker_priority: int = 0             # resolved: 0 = the kernel's workers left alone
     autostart: bool = True

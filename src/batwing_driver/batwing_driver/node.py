@@ -431,7 +431,7 @@ class DriverNode(LifecycleNode):
         except RigControlError as exc:
             raise ParameterError('port', '', f'a serial device ({exc})') from None
         args = fake_rig_args(cfg.sample_rate_hz, cfg.max_duty, cfg.fake_rig_args,
-                             self.get_parameter('plant_set').value, cfg.rig_backend == 'simavr',
+                             self.get_parameter('plant_set').value, backend=cfg.rig_backend,
                              max_rate_hz=limits.MAX_SAMPLE_RATE_HZ)
         try:
             # The banner comes once the rig is ready to answer (its numba kernels compiled

@@ -21,6 +21,16 @@ from typing import Any, Callable, Sequence
 
 FAKE_RIG = 'batwing-fake-rig'
 
+#: The hardware-free rig backends driver_node offers (its ``rig_backend`` parameter; the first
+#: is the default) and hands to the rig as ``--backend NAME``. The driver knows a backend by
+#: its name only: the backends themselves are the rig's registry (``batwing_rig.backend``,
+#: ``batwing-fake-rig --help``), which this package does not import. This tuple is the one
+#: place the driver names them (config.PARAMS takes its choices from it); batwing_rig's
+#: test_rig_backend fails if a name here is not registered there. A rig backend not named here
+#: still runs as ``batwing-fake-rig --backend NAME`` (or driver_node's
+#: ``fake_rig_args:='--backend NAME'``, which comes later on the command line and wins).
+RIG_BACKENDS: tuple[str, ...] = ('python', 'simavr')
+
 
 class RigControlError(RuntimeError):
     """The rig refused a control command or did not answer."""
@@ -79,15 +89,16 @@ class RigControl:
 
 
 def fake_rig_args(sample_rate_hz: int, max_duty: float, extra: Sequence[str] = (),
-                  plant_sets: Sequence[str] = (), firmware_in_the_loop: bool = False,
+                  plant_sets: Sequence[str] = (), backend: str = RIG_BACKENDS[0],
                   max_rate_hz: int = 0) -> list[str]:
-    """driver_node's command line for the hardware-free rig: its rate, the duty limit, exit
-    with the driver, boot on connect (as an Uno resets), the user's extra arguments and plant
-    overrides (``--plant-set``, repeatable), the simavr backend when asked."""
-    args = ['--rate', str(sample_rate_hz), '--exit-with-parent', '--boot-on-connect',
-            '--max-rate', str(max(max_rate_hz, sample_rate_hz)), '--max-duty', str(max_duty),
-            *extra, *(a for e in plant_sets if e for a in ('--plant-set', e))]
-    return ['--firmware-in-the-loop', *args] if firmware_in_the_loop else args
+    """driver_node's command line for the hardware-free rig: the backend (one of
+    :data:`RIG_BACKENDS`), its rate, the duty limit, exit with the driver, boot on connect (as
+    an Uno resets), the user's extra arguments and plant overrides (``--plant-set``,
+    repeatable)."""
+    return ['--backend', backend, '--rate', str(sample_rate_hz), '--exit-with-parent',
+            '--boot-on-connect', '--max-rate', str(max(max_rate_hz, sample_rate_hz)),
+            '--max-duty', str(max_duty), *extra,
+            *(a for e in plant_sets if e for a in ('--plant-set', e))]
 
 
 class RigProcess:
@@ -173,5 +184,5 @@ class RigProcess:
         self.stop()
 
 
-__all__ = ['FAKE_RIG', 'RigControl', 'RigControlError', 'RigProcess', 'fake_rig_args',
-           'fake_rig_command']
+__all__ = ['FAKE_RIG', 'RIG_BACKENDS', 'RigControl', 'RigControlError', 'RigProcess',
+           'fake_rig_args', 'fake_rig_command']

@@ -29,11 +29,19 @@ def test_without_batwing_rig_installed_the_error_says_so(monkeypatch: pytest.Mon
 def test_the_rig_command_line_carries_the_drivers_settings() -> None:
     from batwing_driver.rig_process import fake_rig_args
     args = fake_rig_args(1000, 0.8, ['--seed', '3'], ['c_v=1e-3', ''], max_rate_hz=2000)
-    assert args[:8] == ['--rate', '1000', '--exit-with-parent', '--boot-on-connect',
-                        '--max-rate', '2000', '--max-duty', '0.8']
-    assert args[8:] == ['--seed', '3', '--plant-set', 'c_v=1e-3']
-    fil = fake_rig_args(5000, 0.5, firmware_in_the_loop=True, max_rate_hz=2000)
-    assert fil[0] == '--firmware-in-the-loop' and fil[fil.index('--max-rate') + 1] == '5000'
+    assert args[:10] == ['--backend', 'python', '--rate', '1000', '--exit-with-parent',
+                         '--boot-on-connect', '--max-rate', '2000', '--max-duty', '0.8']
+    assert args[10:] == ['--seed', '3', '--plant-set', 'c_v=1e-3']
+    fil = fake_rig_args(5000, 0.5, backend='simavr', max_rate_hz=2000)
+    assert fil[:2] == ['--backend', 'simavr'] and fil[fil.index('--max-rate') + 1] == '5000'
+
+
+def test_the_rig_backend_parameter_offers_the_names_of_rig_process() -> None:
+    # the one list of names the driver holds (the rig's registry checks it: test_rig_backend)
+    from batwing_driver.config import PARAMS
+    from batwing_driver.rig_process import RIG_BACKENDS
+    spec = next(p for p in PARAMS if p.name == 'rig_backend')
+    assert tuple(spec.choices) == RIG_BACKENDS and spec.default == RIG_BACKENDS[0]
 
 
 @pytest.mark.parametrize('lead_us', [0, 3000])

@@ -1,5 +1,6 @@
-"""The rig side of ``batwing-fake-rig``'s process interface (both backends): the signals, the
-info file and the ``BATWING_RIG ...`` banner, the control socket's one-line-in/one-line-out.
+"""The rig side of ``batwing-fake-rig``'s process interface (every backend, :mod:`.backend`):
+the signals, the info file and the ``BATWING_RIG ...`` banner, the control socket's
+one-line-in/one-line-out.
 
 The client side (start the rig as a child process, send control commands) is
 :mod:`batwing_driver.rig_process`: driver_node uses it without importing this package.
@@ -11,19 +12,26 @@ import json
 import os
 import signal
 import socket
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
+
+if TYPE_CHECKING:
+    from batwing_rig.backend import RigBackend
 
 
-def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with_parent: bool,
-                   realtime: str = 'off', backend: str | None = None, **info_extra: Any) -> int:
-    """Serve a rig backend as ``batwing-fake-rig`` does (both backends); its exit status.
+def run_rig_server(server: RigBackend, directory: str, info_file: str | None,
+                   exit_with_parent: bool, backend: str | None = None) -> int:
+    """Serve a rig backend as ``batwing-fake-rig`` does (every backend); its exit status.
 
     Signals (``install_rig_signals``), the info file (JSON, written atomically, removed at the
-    end) and the one-line ``BATWING_RIG port=... control=...`` banner that RigProcess reads.
+    end: port, control, pid, dir, realtime, backend and the backend's ``info()``) and the
+    one-line ``BATWING_RIG port=... control=... pid=... realtime=... backend=...`` banner that
+    RigProcess reads.
     """
     if exit_with_parent:
         server.parent.pid = os.getppid()
     install_rig_signals(server)
+    extra = dict(server.info())
+    realtime = str(extra.pop('realtime', 'off'))
     info: dict[str, Any] = {'port': server.link_path, 'control': server.control_path,
                             'pid': os.getpid(), 'dir': directory, 'realtime': realtime}
     banner = (f'BATWING_RIG port={server.link_path} control={server.control_path} '
@@ -31,7 +39,7 @@ def run_rig_server(server: Any, directory: str, info_file: str | None, exit_with
     if backend is not None:
         info['backend'] = backend
         banner += f' backend={backend}'
-    info.update(info_extra)
+    info.update(extra)
     if info_file:
         tmp = info_file + '.tmp'
         with open(tmp, 'w', encoding='utf-8') as fh:
@@ -183,7 +191,7 @@ def control_reply(line: str, act: Callable[[str, list[str]], dict[str, Any] | No
     return {'ok': True, **state()} if reply is None else reply
 
 
-def install_rig_signals(server: Any) -> None:
+def install_rig_signals(server: RigBackend) -> None:
     """SIGTERM/SIGINT end ``server``'s loop; SIGUSR1 asks it for a board reset (both backends)."""
     def stop(signum: int, frame: object) -> None:
         server.running = False

@@ -1,4 +1,5 @@
-"""``batwing-fake-rig --firmware-in-the-loop``: the real Uno firmware behind the rig's pty.
+"""``batwing-fake-rig --backend simavr`` (or ``--firmware-in-the-loop``): the real Uno firmware
+behind the rig's pty, a :class:`~batwing_rig.backend.RigBackend` registered as ``simavr``.
 
 Instead of the Python firmware emulation (:mod:`.firmware`), the firmware image built from
 batwing_driver's ``firmware/batwing_fw`` runs in simavr (``firmware/simavr/bw_fil.c``, driven by
@@ -31,6 +32,7 @@ would need a relay between the harness's pty and the host.
 
 from __future__ import annotations
 
+import argparse
 import errno
 import fcntl
 import hashlib
@@ -38,7 +40,6 @@ import math
 import os
 from pathlib import Path
 import select
-import socket
 import subprocess
 import sys
 import time
@@ -46,8 +47,9 @@ from typing import Any
 
 from batwing_common import limits
 from batwing_rig import fil
-from batwing_rig.control import (ParentWatch, PortOpenWatch, control_reply, listen_control,
-                                 run_rig_server, serve_control_client)
+from batwing_rig.backend import (Backend, Command, answer, link_port, register, replug_if_due,
+                                 unlink_port)
+from batwing_rig.control import ParentWatch, PortOpenWatch, listen_control
 from batwing_rig.plant import PlantConfig, RigPlant, wing_events
 
 
@@ -165,11 +167,7 @@ class FilRigServer:
 
     # ------------------------------------------------------------------ link
     def _link(self) -> None:
-        tmp = f'{self.link_path}.tmp{os.getpid()}'
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        os.symlink(self.sim.port, tmp)
-        os.replace(tmp, self.link_path)
+        link_port(self.sim.port, self.link_path)
         self.plugged = True
         if self.reset_on_open_s is not None:
             self.open_watch = PortOpenWatch(self.sim.port)
@@ -178,10 +176,7 @@ class FilRigServer:
         if self.open_watch is not None:
             self.open_watch.close()
             self.open_watch = None
-        try:
-            os.unlink(self.link_path)
-        except OSError:
-            pass
+        unlink_port(self.link_path)
         self.plugged = False
 
     def unplug(self) -> None:
@@ -196,12 +191,12 @@ class FilRigServer:
             self._link()
             self.counters['replugs'] += 1
 
-    def reset(self) -> None:
+    def reset(self, now: float = 0.0) -> None:
         self.sim.reset()
         self.counters['resets'] += 1
 
     # ------------------------------------------------------------------ control
-    def state(self) -> dict[str, Any]:
+    def state(self, now: float = 0.0) -> dict[str, Any]:
         b, sim = self.bridge, self.sim
         sim_s, wall_s = sim.sim_wall[0] * 1e-6, sim.sim_wall[1] * 1e-6
         return {
@@ -226,27 +221,12 @@ class FilRigServer:
                          'tx_dropped': sim.tx_dropped},
         }
 
-    def _act(self, cmd: str, args: list[str], now: float) -> dict[str, Any] | None:
-        if cmd == 'state':
-            pass
-        elif cmd == 'unplug':
-            self.unplug()
-            self.replug_at = now + float(args[0]) if args else None
-        elif cmd == 'replug':
-            self.replug_at = None
-            self.replug()
-        elif cmd == 'reset':
-            self.reset()
-        elif cmd == 'quit':
-            self.running = False
-        else:
-            return {'ok': False, 'error': f'unknown command {cmd!r} (the firmware-in-the-'
-                    'loop rig takes state, unplug [S], replug, reset, quit)'}
-        return None
+    def commands(self) -> dict[str, Command]:
+        """None beyond the common ones (backend.act): the line faults would need a relay."""
+        return {}
 
-    def _serve_client(self, conn: socket.socket, now: float) -> None:
-        serve_control_client(conn, lambda line: control_reply(
-            line, lambda cmd, args: self._act(cmd, args, now), self.state, (RuntimeError,)))
+    def info(self) -> dict[str, Any]:
+        return {'elf': str(self.elf), 'harness_pid': self.sim.pid}
 
     def serve(self) -> int:
         """Run until quit, a signal, the harness's death or (with parent.pid) the parent's."""
@@ -257,9 +237,7 @@ class FilRigServer:
                 self.reset()
             if self.parent.outlived(now):
                 break     # the firmware's watchdog has long stopped the motors
-            if self.replug_at is not None and now >= self.replug_at:
-                self.replug_at = None
-                self.replug()
+            replug_if_due(self, now)
             if not self.sim.alive():
                 print(f'batwing-fake-rig: the simavr harness exited '
                       f'({self.sim.exit_reason or "?"})', file=sys.stderr)
@@ -285,7 +263,7 @@ class FilRigServer:
                     if exc.errno != errno.EINTR:
                         raise
                     continue
-                self._serve_client(conn, time.monotonic())
+                answer(self, conn, time.monotonic(), (RuntimeError,))
         return 0
 
     def close(self) -> None:
@@ -298,9 +276,27 @@ class FilRigServer:
             pass
 
 
-def run(args: Any, directory: str) -> int:
-    """batwing-fake-rig's main() for --firmware-in-the-loop (args: its argparse namespace)."""
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The simavr backend's options (``--firmware-in-the-loop``: ``--backend simavr``)."""
+    fil_args = ap.add_argument_group('firmware in the loop (--backend simavr, '
+                                     'batwing_rig/fil_backend.py)')
+    fil_args.add_argument('--firmware-in-the-loop', dest='backend', action='store_const',
+                          const='simavr', help='--backend simavr: run the real Uno firmware in '
+                          'simavr on the plant instead of the Python emulation (builds or '
+                          'reuses a cached ELF; control: state, unplug, replug, reset, quit)')
+    fil_args.add_argument('--elf', default='', help='firmware ELF (default: built from the '
+                          'installed share/batwing_driver/firmware or $BATWING_FIRMWARE_DIR '
+                          'into the cache)')
+    fil_args.add_argument('--harness', default='', help='bw_fil executable (default: built)')
+    fil_args.add_argument('--fil-cache', default='', help='build cache directory (default: '
+                          '$BATWING_FIL_CACHE or ~/.cache/batwing/fil)')
+    fil_args.add_argument('--fil-step-us', type=int, default=2000,
+                          help='lock-step period between simavr and the plant [us of sim time]')
 
+
+def open_backend(args: argparse.Namespace, directory: str) -> FilRigServer:
+    """The ``simavr`` backend of batwing-fake-rig's command line (ValueError, RuntimeError,
+    OSError: a bad option, a build or a start that failed)."""
     ignored = [name for name, default in (('drift_ppm', 0.0), ('clock_start_us', 0),
                                           ('watchdog', limits.WATCHDOG_S),
                                           ('max_frequency', limits.MAX_FREQUENCY_HZ))
@@ -309,24 +305,22 @@ def run(args: Any, directory: str) -> int:
         print(f'batwing-fake-rig: --firmware-in-the-loop runs the real firmware; its own '
               f'values replace {", ".join("--" + n.replace("_", "-") for n in ignored)}',
               file=sys.stderr)
-    try:
-        from batwing_rig import truth
-        plant_cfg = truth.plant_of_args(args)
-        if args.elf and args.harness:
-            elf, harness = Path(args.elf), Path(args.harness)
-        else:
-            elf, harness, _ = ensure_images(args.fil_cache or None)
-            elf = Path(args.elf) if args.elf else elf
-            harness = Path(args.harness) if args.harness else harness
-        server = FilRigServer(directory, args.link_name, plant_cfg, elf, harness,
-                              step_us=args.fil_step_us,
-                              reset_on_open_s=getattr(args, 'reset_on_open', None))
-    except (ValueError, RuntimeError, OSError) as exc:
-        print(f'batwing-fake-rig: {exc}', file=sys.stderr)
-        return 2
-    return run_rig_server(server, directory, args.info_file, args.exit_with_parent,
-                          backend='simavr', elf=str(elf), harness_pid=server.sim.pid)
+    from batwing_rig import truth
+    plant_cfg = truth.plant_of_args(args)
+    if args.elf and args.harness:
+        elf, harness = Path(args.elf), Path(args.harness)
+    else:
+        elf, harness, _ = ensure_images(args.fil_cache or None)
+        elf = Path(args.elf) if args.elf else elf
+        harness = Path(args.harness) if args.harness else harness
+    return FilRigServer(directory, args.link_name, plant_cfg, elf, harness,
+                        step_us=args.fil_step_us,
+                        reset_on_open_s=getattr(args, 'reset_on_open', None))
 
 
-__all__ = ['FilBackendError', 'FilRigServer', 'PlantBridge', 'ensure_images', 'run',
-           'source_hash']
+register(Backend('simavr', 'the real Uno firmware image in simavr on the same plant '
+                 '(--firmware-in-the-loop)', open_backend, add_arguments))
+
+
+__all__ = ['FilBackendError', 'FilRigServer', 'PlantBridge', 'add_arguments', 'ensure_images',
+           'open_backend', 'source_hash']

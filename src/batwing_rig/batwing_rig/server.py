@@ -21,8 +21,11 @@ out; see :func:`_control`) for fault injection:
     talk                   transmit again
     quit                   exit
 
-``--firmware-in-the-loop`` runs the real firmware image in simavr on the same plant instead
-(:mod:`.fil_backend`: same link, same control socket, faults state/unplug/replug/reset/quit).
+``--backend NAME`` picks the rig behind the link (:mod:`.backend`: the ``RigBackend`` Protocol
+and its registry; ``--help`` lists them): ``python``, this module's firmware emulation (the
+default), or ``simavr`` (``--firmware-in-the-loop``), the real firmware image in simavr on the
+same plant (:mod:`.fil_backend`: same link, same control socket, faults
+state/unplug/replug/reset/quit).
 
 ``--reset-on-open [BOOT_S]`` emulates an Uno's auto-reset: each open of the port by the host
 (seen by inotify on the pty) resets the firmware, whose bootloader then stays silent for
@@ -41,17 +44,17 @@ import errno
 import os
 import random
 import select
-import socket
 import sys
 import tempfile
 import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_rig.control import (ParentWatch, PortOpenWatch, UNO_BOOTLOADER_S, control_reply,
-                                 listen_control, run_rig_server, serve_control_client)
+from batwing_rig.backend import (Backend, Command, DEFAULT_BACKEND, answer, backends, link_port,
+                                 replug_if_due, unlink_port)
+from batwing_rig.control import (ParentWatch, PortOpenWatch, UNO_BOOTLOADER_S, listen_control,
+                                 run_rig_server)
 from batwing_rig.firmware import FakeFirmware, FirmwareConfig
-from batwing_rig import truth
 from batwing_rig.plant import PlantConfig, RigPlant, wing_events
 
 #: samples kept by the write log (65 s at 500 Hz)
@@ -78,19 +81,10 @@ class Pty:
         os.set_blocking(self.master, False)
         self.slave_path = os.ttyname(self.slave)
         self.link_path = link_path
-        tmp = f'{link_path}.tmp{os.getpid()}'
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        os.symlink(self.slave_path, tmp)
-        os.replace(tmp, link_path)
+        link_port(self.slave_path, link_path)
 
     def close(self) -> None:
-        try:
-            if os.path.islink(self.link_path) and \
-                    os.readlink(self.link_path) == self.slave_path:
-                os.unlink(self.link_path)
-        except OSError:
-            pass
+        unlink_port(self.link_path, self.slave_path)
         for fd in (self.master, self.slave):
             try:
                 os.close(fd)
@@ -99,15 +93,19 @@ class Pty:
 
 
 class RigServer:
-    """The fake rig's event loop: pty I/O, firmware timing, control socket."""
+    """The fake rig's event loop: pty I/O, firmware timing, control socket (the ``python``
+    :class:`~.backend.RigBackend`)."""
 
     def __init__(self, directory: str, link_name: str, fw_config: FirmwareConfig,
                  plant_config: PlantConfig, seed: int = 1, boot_on_connect: bool = False,
-                 lead_s: float = LEAD_S, reset_on_open_s: float | None = None) -> None:
+                 lead_s: float = LEAD_S, reset_on_open_s: float | None = None,
+                 realtime: str = 'off') -> None:
         """``reset_on_open_s``: an Uno's auto-reset, emulated: each open of the port by the
         host resets the firmware, which then stays silent for that long (its bootloader,
-        which reads and drops the host's bytes) before it boots and says hello (None: off)."""
+        which reads and drops the host's bytes) before it boots and says hello (None: off).
+        ``realtime``: the scheduling the process got (the banner's ``realtime=``)."""
         self.directory = directory
+        self.realtime = realtime
         self.reset_on_open_s = reset_on_open_s
         self.open_watch: PortOpenWatch | None = None
         self.boot_until: float | None = None    # in the bootloader (reset on open) until then
@@ -172,6 +170,10 @@ class RigServer:
             self.tx.clear()
             self._unwritten.clear()
             self.counters['unplugs'] += 1
+
+    def replug(self) -> None:
+        self.plug()
+        self.counters['replugs'] += 1
 
     def reset_on_open(self, now: float) -> None:
         """The host opened the port: DTR resets the board; the bootloader runs (silent, the
@@ -281,40 +283,35 @@ class RigServer:
             self._queue(self.fw.receive(frame, now), now)
 
     # ------------------------------------------------------------------ control
-    def _act(self, cmd: str, args: list[str], now: float) -> dict[str, object] | None:
-        if cmd == 'state':
-            return None
-        if cmd == 'write_log':
-            log, self.write_log = list(self.write_log), deque(maxlen=WRITE_LOG_MAX)
-            return {'ok': True, 'write_log': log}
-        if cmd == 'unplug':
-            self.unplug()
-            self.replug_at = now + float(args[0]) if args else None
-        elif cmd == 'replug':
-            self.replug_at = None
-            self.plug()
-            self.counters['replugs'] += 1
-        elif cmd == 'reset':
-            self.reset(now)
-        elif cmd == 'garbage':
-            n = int(args[0]) if args else 32
-            self.inject(bytes(self._rng.randrange(1, 256) for _ in range(n)) + b'\x00',
-                        False)
-        elif cmd == 'noise':
-            n = int(args[0]) if args else 32
-            data = bytes(self._rng.randrange(0, 256) for _ in range(n))
-            self.inject(data, not data.endswith(b'\x00'))
-        elif cmd == 'truncate':
-            self.truncate_next = True
-        elif cmd == 'silent':
-            self.silent_until = now + float(args[0]) if args else float('inf')
-        elif cmd == 'talk':
-            self.silent_until = None
-        elif cmd == 'quit':
-            self.running = False
-        else:
-            return {'ok': False, 'error': f'unknown command {cmd!r}'}
-        return None
+    def commands(self) -> dict[str, Command]:
+        """The line faults and the write log, beyond the common commands (backend.act)."""
+        return {'write_log': self._write_log, 'garbage': self._garbage, 'noise': self._noise,
+                'truncate': self._truncate, 'silent': self._silent, 'talk': self._talk}
+
+    def _write_log(self, args: list[str], now: float) -> dict[str, object]:
+        log, self.write_log = list(self.write_log), deque(maxlen=WRITE_LOG_MAX)
+        return {'ok': True, 'write_log': log}
+
+    def _garbage(self, args: list[str], now: float) -> None:
+        n = int(args[0]) if args else 32
+        self.inject(bytes(self._rng.randrange(1, 256) for _ in range(n)) + b'\x00', False)
+
+    def _noise(self, args: list[str], now: float) -> None:
+        n = int(args[0]) if args else 32
+        data = bytes(self._rng.randrange(0, 256) for _ in range(n))
+        self.inject(data, not data.endswith(b'\x00'))
+
+    def _truncate(self, args: list[str], now: float) -> None:
+        self.truncate_next = True
+
+    def _silent(self, args: list[str], now: float) -> None:
+        self.silent_until = now + float(args[0]) if args else float('inf')
+
+    def _talk(self, args: list[str], now: float) -> None:
+        self.silent_until = None
+
+    def info(self) -> dict[str, object]:
+        return {'realtime': self.realtime}
 
     def state(self, now: float) -> dict[str, object]:
         return {
@@ -332,10 +329,6 @@ class RigServer:
             **wing_events(self.plant),
         }
 
-    def _serve_client(self, conn: socket.socket, now: float) -> None:
-        serve_control_client(conn, lambda line: control_reply(
-            line, lambda cmd, args: self._act(cmd, args, now), lambda: self.state(now)))
-
     # ------------------------------------------------------------------ loop
     def serve(self) -> None:
         fw = self.fw
@@ -346,10 +339,7 @@ class RigServer:
                 self.reset(now)
             if self.parent.outlived(now):
                 self.running = False     # the watchdog has long stopped the motors
-            if self.replug_at is not None and now >= self.replug_at:
-                self.replug_at = None
-                self.plug()
-                self.counters['replugs'] += 1
+            replug_if_due(self, now)
             if self.open_watch is not None and self.open_watch.opens():
                 self.reset_on_open(now)
             if self.boot_until is not None and now >= self.boot_until:
@@ -400,7 +390,7 @@ class RigServer:
                         conn, _ = self.ctl.accept()
                     except (BlockingIOError, InterruptedError):
                         continue
-                    self._serve_client(conn, max(now, self.fw_time))
+                    answer(self, conn, max(now, self.fw_time))
                 elif r is self.open_watch:
                     continue                        # taken at the top of the loop
                 elif self.pty is not None and r == self.pty.master:
@@ -415,8 +405,17 @@ class RigServer:
             pass
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog='batwing-fake-rig', description=__doc__.split('\n')[0])
+def build_parser(registry: dict[str, Backend] | None = None) -> argparse.ArgumentParser:
+    """batwing-fake-rig's command line: the options every backend takes (the driver passes
+    them to each), ``--backend`` with the registry's names, each backend's own options."""
+    registry = backends() if registry is None else registry
+    names = sorted(registry, key=lambda name: (name != DEFAULT_BACKEND, name))
+    ap = argparse.ArgumentParser(prog='batwing-fake-rig', description=__doc__.split('\n')[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog='backends (--backend NAME):\n' + '\n'.join(
+                                     f'  {n:10s} {registry[n].summary}' for n in names))
+    ap.add_argument('--backend', choices=names, default=DEFAULT_BACKEND,
+                    help='the rig behind the link (default %(default)s; see below)')
     ap.add_argument('--dir', default='', help='directory for the link and the control socket '
                     '(default: a new temp directory)')
     ap.add_argument('--link-name', default='ttyBATWING0', help='name of the stable symlink')
@@ -466,66 +465,27 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--no-wing', action='store_true', help='no wing load (motors only)')
     ap.add_argument('--seed', type=int, default=1, help='noise seed')
     ap.add_argument('--info-file', default='', help='write the port and socket here (JSON)')
-    fil = ap.add_argument_group('firmware in the loop (batwing_rig/fil_backend.py)')
-    fil.add_argument('--firmware-in-the-loop', action='store_true',
-                     help='run the real Uno firmware in simavr on the plant instead of the '
-                     'Python emulation (builds or reuses a cached ELF; control: state, unplug, '
-                     'replug, reset, quit)')
-    fil.add_argument('--elf', default='', help='firmware ELF (default: built from the installed '
-                     'share/batwing_driver/firmware or $BATWING_FIRMWARE_DIR into the cache)')
-    fil.add_argument('--harness', default='', help='bw_fil executable (default: built)')
-    fil.add_argument('--fil-cache', default='', help='build cache directory (default: '
-                     '$BATWING_FIL_CACHE or ~/.cache/batwing/fil)')
-    fil.add_argument('--fil-step-us', type=int, default=2000,
-                     help='lock-step period between simavr and the plant [us of sim time]')
+    for backend in registry.values():
+        if backend.add_arguments is not None:
+            backend.add_arguments(ap)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    registry = backends()
+    args = build_parser(registry).parse_args(argv)
     directory = args.dir or tempfile.mkdtemp(prefix='batwing-rig-')
     os.makedirs(directory, exist_ok=True)
-    if args.firmware_in_the_loop:
-        from batwing_rig import fil_backend
-        return fil_backend.run(args, directory)
+    backend = registry[args.backend]
     try:
-        fw_cfg = FirmwareConfig(sample_rate_hz=args.rate, max_sample_rate_hz=args.max_rate,
-                                max_frequency_hz=args.max_frequency,
-                                max_duty=args.max_duty, watchdog_s=args.watchdog,
-                                clock_drift=args.drift_ppm * 1e-6,
-                                clock_start_us=args.clock_start_us)
-        plant_cfg = truth.plant_of_args(args)
-    except ValueError as exc:
+        server = backend.open(args, directory)
+    except (ValueError, RuntimeError, OSError) as exc:
         print(f'batwing-fake-rig: {exc}', file=sys.stderr)
         return 2
-    realtime = 'off'
-    if args.realtime:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-            realtime = 'SCHED_FIFO 10'
-        except (OSError, AttributeError):
-            try:
-                os.nice(-10)
-                realtime = 'nice -10'
-            except OSError:
-                realtime = 'refused'
-    if not 0.0 <= args.lead_us <= 5000.0:
-        print(f'batwing-fake-rig: --lead-us {args.lead_us:g}: expected 0..5000', file=sys.stderr)
-        return 2
-    if args.reset_on_open is not None and not 0.0 <= args.reset_on_open <= 10.0:
-        print(f'batwing-fake-rig: --reset-on-open {args.reset_on_open:g}: expected 0..10 s',
-              file=sys.stderr)
-        return 2
-    server = RigServer(directory, args.link_name, fw_cfg, plant_cfg, args.seed,
-                       boot_on_connect=args.boot_on_connect, lead_s=args.lead_us * 1e-6,
-                       reset_on_open_s=args.reset_on_open)
-    # the rig stands for a board: no full collection of numba's objects (tens of ms with the
-    # loop stopped) between two samples; BATWING_GC=default leaves the collector alone
-    from batwing_common.node_main import apply_gc_mode, gc_mode
-    apply_gc_mode(gc_mode())
     return run_rig_server(server, directory, args.info_file, args.exit_with_parent,
-                          realtime=realtime)
+                          backend=backend.name)
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    from batwing_rig.server import main as _main   # the registered module, not a second copy
+    sys.exit(_main())
