@@ -521,9 +521,7 @@ class DriverNode(LifecycleNode):
     # ---------------------------------------------------------------- executor callbacks
     def _log(self, level: str, line: str) -> None:
         log = self.get_logger()      # one call site per severity (rclpy requires it)
-        if level == 'error':
-            log.error(line)
-        elif level == 'warning':
+        if level == 'warning':       # the supervisor's two levels (supervisor.Log)
             log.warning(line)
         else:
             log.info(line)

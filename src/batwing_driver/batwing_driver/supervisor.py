@@ -103,7 +103,7 @@ class SupervisorState:
 
 
 Send = Callable[[proto.Frame], bool]
-Log = Callable[[str, str], None]          # (level: 'info' | 'warning' | 'error', line)
+Log = Callable[[str, str], None]          # (level: 'info' | 'warning', line)
 
 
 class MotorSupervisor:
