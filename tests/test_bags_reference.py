@@ -162,7 +162,7 @@ def _offline(name: str) -> dict:
         from batwing_analysis.offline import analyze, default_params_file
         from batwing_analysis.pipeline import AnalysisConfig
         cfg = AnalysisConfig.from_params_file(default_params_file())
-        _OFFLINE[name] = analyze(read_bag(BAGS / name), cfg)['signals']
+        _OFFLINE[name] = analyze(read_bag(BAGS / name), cfg).signals_doc()
     return _OFFLINE[name]
 
 

@@ -35,6 +35,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 import yaml
 
+from batwing_analysis.figures import captions
+
 PAGE = 'index.html'
 PLOTS = 'plots.json'
 #: points of a series as first drawn (2 per envelope bin)
@@ -44,16 +46,6 @@ DETAIL_POINTS = 200_000
 MOTORS = ('upstroke', 'downstroke')
 SOURCES = ('rig', 'twin')
 COLOURS = {'rig': '#1f77b4', 'twin': '#ff7f0e'}
-#: the PNGs batwing-analyze writes, in page order, with a caption each
-FIGURES = (
-    ('lowpass_timeseries.png', 'Low-pass time series of both motors, rig and twin'),
-    ('settling.png', 'Settling after each frequency step'),
-    ('peak_envelope.png', 'Peak envelope over the run (one point per stroke per cycle)'),
-    ('return_map.png', 'Return maps of each stroke\'s peaks (first half light, second dark)'),
-    ('section_map.png', 'Stroboscopic section'),
-    ('tip_path.png', 'Twin hand-tip path'),
-    ('rig_vs_twin.png', 'Rig against twin over the last cycles; lag and ratio per cycle'),
-)
 
 
 # --- decimation ------------------------------------------------------------------------------
@@ -421,7 +413,8 @@ def _fit(fit: tuple[Path, dict[str, Any]] | None) -> str:
 
 def _figures(report_dir: Path, analysis: dict[str, Any] | None) -> str:
     names = set((analysis or {}).get('figures') or [])
-    items = [(f, cap) for f, cap in FIGURES if f in names and (report_dir / f).is_file()]
+    items = [(f, cap) for f, cap in captions()      # the figure registry, in page order
+             if f in names and (report_dir / f).is_file()]
     if not items:
         return '<p>No figures.</p>'
     return '<div class="figures">' + ''.join(

@@ -10,7 +10,7 @@ is wrong and exits non-zero.
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict, replace
+from dataclasses import replace
 import json
 import math
 from pathlib import Path
@@ -21,14 +21,19 @@ import numpy as np
 import yaml
 
 from batwing_common.filters import zero_phase_lowpass
+from batwing_common.params_file import installed_config, node_parameters
 from batwing_analysis.bagio import CURRENT_TOPICS, BagData, read_bag
 from batwing_analysis.errors import AnalysisError, EmptySignalError, SignalError
-from batwing_analysis.frequency import shortfall_line, step_frequencies, steps_of
+from batwing_analysis.frequency import StepFrequency, shortfall_line, step_frequencies, \
+    steps_of
 from batwing_analysis.pipeline import MOTORS, AnalysisConfig, NewPoints, SignalAnalysis, \
     SourceAnalysis
-from batwing_analysis.return_map import CycleComparator, CycleFigures
-from batwing_analysis.strokes import KINDS
-from batwing_common.params_file import installed_config, node_parameters
+from batwing_analysis.result import SOURCES, AnalysisResult, AnalysisSummary, MotorComparison, \
+    PeakMap, PublishedMatch, Series, SignalResult, SourceSummary, StepComparison, \
+    StepMotorComparison, TopicInfo, json_safe
+from batwing_analysis.return_map import CycleComparator
+from batwing_analysis.strokes import KINDS, SECTION
+
 EXIT_BAD_INPUT = 1
 
 
@@ -38,53 +43,21 @@ def default_params_file() -> Path | None:
                             Path(__file__).resolve().parents[1])
 
 
-def _finite(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
-
-
-def _clean(obj: Any) -> Any:
-    """JSON-safe: NaN/inf become null, numpy scalars become Python ones."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, (np.floating, float)):
-        return _finite(float(obj))
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    return obj
-
-
-def _map_doc(sig: SignalAnalysis, kind: str, before_end: int) -> dict[str, Any]:
+def _peak_map(sig: SignalAnalysis, kind: str, before_end: int) -> PeakMap:
     h = sig.histories[kind]
-    fig = sig.figures(kind=kind)
-    return {'peaks': {'time_s': h.times_s.tolist(), 'value': h.values.tolist()},
-            'figures': fig.as_dict() if fig is not None else None,
-            'peaks_before_end': before_end, 'peaks_decided_at_end': h.count - before_end}
+    return PeakMap(np.array(h.times_s), np.array(h.values), sig.figures(kind=kind), before_end,
+                   h.count - before_end)
 
 
-def _signal_doc(sig: SignalAnalysis, t: np.ndarray, first: NewPoints) -> dict[str, Any]:
-    """The JSON of one signal: every map with points, and the primary map's at top level."""
-    maps = {k: _map_doc(sig, k, int(first[k][0].size) if k in first else 0)
+def _signal_result(sig: SignalAnalysis, first: NewPoints, series: Series) -> SignalResult:
+    """One signal: every map with points (those decided before the end of the record counted
+    from ``first``, what processing the whole record returned)."""
+    maps = {k: _peak_map(sig, k, int(first[k][0].size) if k in first else 0)
             for k in KINDS if sig.histories[k].count}
-    primary = sig.primary_kind()
-    main_map = maps.get(primary) or _map_doc(sig, primary, 0)
-    phased = sig.track is not None and sig.track.known
-    return {
-        'unit': sig.unit, 'samples': sig.samples, 'nan_skipped': sig.nan_skipped,
-        'sample_rate_hz_measured': _rate(t),
-        'flap_phase_known': phased,
-        'peak_picking': ('one peak per stroke per cycle, by flap phase' if phased else
-                         'flap phase unknown: dominance rule (relative_prominence)'),
-        'primary': primary,
-        'peaks_before_end': main_map['peaks_before_end'],
-        'peaks': main_map['peaks'], 'figures': main_map['figures'],
-        'peaks_decided_at_end': main_map['peaks_decided_at_end'],
-        'section_phase_rad': sig.config.section_phase_rad,
-        'maps': maps,
-    }
+    return SignalResult(
+        sig.name, sig.unit, sig.samples, sig.nan_skipped, _rate(series.t),
+        sig.track is not None and sig.track.known, sig.primary_kind(),
+        sig.config.section_phase_rad, maps, series)
 
 
 def _check_finite(name: str, x: np.ndarray) -> None:
@@ -93,10 +66,10 @@ def _check_finite(name: str, x: np.ndarray) -> None:
 
 
 def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
-            ) -> dict[str, Any]:
-    """Run the analysis over the bag's series; return figures, peaks and series for plots."""
-    signals: dict[str, Any] = {}
-    series: dict[str, dict[str, Any]] = {}
+            ) -> AnalysisResult:
+    """Run the analysis over the bag's series: per signal its series, peaks and return-map
+    figures, and rig against twin per motor where the bag has both."""
+    signals: dict[str, SignalResult] = {}
     analyses: dict[str, SignalAnalysis] = {}
     if joints:
         if data.joint_positions is None:
@@ -116,7 +89,7 @@ def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
         for motor, (y, first) in out.items():
             sig = src.signals[motor]
             sig.flush()
-            _record(sig, cs.t, getattr(cs, motor), y, first, signals, series, analyses)
+            _record(sig, cs.t, getattr(cs, motor), y, first, signals, analyses)
     for j in joints:
         assert data.joint_positions is not None and data.joint_t is not None
         name = f'twin/{j}'
@@ -126,20 +99,22 @@ def analyze(data: BagData, config: AnalysisConfig, joints: Sequence[str] = ()
         sig = SignalAnalysis(name, 'rad', config, track=track)
         y, first = sig.process(data.joint_t, x)
         sig.flush()
-        _record(sig, data.joint_t, x, y, first, signals, series, analyses)
-    comparisons: dict[str, list[CycleFigures]] = {}
+        _record(sig, data.joint_t, x, y, first, signals, analyses)
+    comparisons: dict[str, MotorComparison] = {}
     if {'rig', 'twin'} <= set(data.currents):
         for motor in MOTORS:
             rig, twin = analyses[f'rig/{motor}'], analyses[f'twin/{motor}']
+            rs, tws = signals[f'rig/{motor}'].series, signals[f'twin/{motor}'].series
+            assert rs is not None and tws is not None
             cmp = CycleComparator(rig_decision_lag_s=0.0, keep_s=math.inf,
                                   delay_s=rig.design.group_delay_s)
-            cmp.add_twin(series[f'twin/{motor}']['t'], series[f'twin/{motor}']['causal'],
-                         twin.comparison_times(_all_points(twin)), data.currents['twin'].phase)
-            cmp.add_rig(series[f'rig/{motor}']['t'], series[f'rig/{motor}']['causal'],
-                        rig.comparison_times(_all_points(rig)), data.currents['rig'].phase)
-            comparisons[motor] = cmp.ready()
-    return {'signals': signals, 'series': series, 'comparisons': comparisons,
-            'analyses': analyses, 'config': config}
+            cmp.add_twin(tws.t, tws.causal, twin.comparison_times(_all_points(twin)),
+                         data.currents['twin'].phase)
+            cmp.add_rig(rs.t, rs.causal, rig.comparison_times(_all_points(rig)),
+                        data.currents['rig'].phase)
+            comparisons[motor] = MotorComparison(tuple(cmp.ready()))
+    return AnalysisResult(config, signals, comparisons, title=Path(data.path).name,
+                          flap_commands=list(data.flap_commands), tip=data.tip)
 
 
 def _all_points(sig: SignalAnalysis) -> NewPoints:
@@ -147,7 +122,7 @@ def _all_points(sig: SignalAnalysis) -> NewPoints:
 
 
 def _record(sig: SignalAnalysis, t: np.ndarray, x: np.ndarray, y: np.ndarray,
-            first: NewPoints, signals: dict[str, Any], series: dict[str, Any],
+            first: NewPoints, signals: dict[str, SignalResult],
             analyses: dict[str, SignalAnalysis]) -> None:
     analyses[sig.name] = sig
     ok = np.isfinite(y)
@@ -156,8 +131,7 @@ def _record(sig: SignalAnalysis, t: np.ndarray, x: np.ndarray, y: np.ndarray,
         zp[ok] = zero_phase_lowpass(x[ok], sig.design)
     except EmptySignalError:
         zp = y
-    series[sig.name] = {'t': t, 'raw': x, 'filtered': zp, 'causal': y}
-    signals[sig.name] = _signal_doc(sig, t, first)
+    signals[sig.name] = _signal_result(sig, first, Series(t, x, zp, y))
 
 
 def _rate(t: np.ndarray) -> float:
@@ -167,46 +141,23 @@ def _rate(t: np.ndarray) -> float:
     return 1.0 / dt if dt > 0 else math.nan
 
 
-def compare_published(data: BagData, signals: dict[str, Any]) -> dict[str, Any]:
+def compare_published(data: BagData, result: AnalysisResult) -> dict[str, PublishedMatch]:
     """Peaks the node published live (ReturnMap) against the offline points of the same
     signal and stroke (keys "signal" or "signal stroke")."""
-    out: dict[str, Any] = {}
+    out: dict[str, PublishedMatch] = {}
     by_map: dict[tuple[str, str], list[float]] = {}
     for p in data.published_peaks:
         by_map.setdefault((p.signal, p.stroke), []).append(p.time_s)
     for (name, stroke), live in by_map.items():
         key = f'{name} {stroke}' if stroke else name
-        off = (signals.get(name) or {}).get('maps', {}).get(stroke)
+        sig = result.signals.get(name)
+        off = sig.maps.get(stroke) if sig is not None else None
         if off is None:
-            out[key] = {'published': len(live), 'offline': None}
+            out[key] = PublishedMatch(len(live), None)
             continue
-        ot = np.asarray(off['peaks']['time_s'])
+        ot = off.time_s
         matched = int(sum(bool(np.any(np.abs(ot - x) < 1e-6)) for x in live))
-        out[key] = {'published': len(live), 'offline': int(ot.size), 'matched': matched}
-    return out
-
-
-def summarize_comparisons(comparisons: dict[str, list[CycleFigures]]) -> dict[str, Any]:
-    out = {}
-    for motor, cycles in comparisons.items():
-        if not cycles:
-            out[motor] = {'cycles': 0}
-            continue
-        lag = np.array([c.phase_lag_s for c in cycles])
-        ratio = np.array([c.amplitude_ratio for c in cycles])
-        rms = np.array([c.rms_difference_a for c in cycles])
-        corr = np.array([c.correlation for c in cycles])
-        bases: dict[str, int] = {}
-        for c in cycles:
-            bases[c.waveform_basis or 'none'] = bases.get(c.waveform_basis or 'none', 0) + 1
-        out[motor] = {'cycles': len(cycles), 'phase_lag_s_mean': float(lag.mean()),
-                      'phase_lag_s_std': float(lag.std()),
-                      'phase_lag_rad_mean': float(np.mean([c.phase_lag_rad for c in cycles])),
-                      'amplitude_ratio_mean': float(_nanmean(ratio)),
-                      'rms_difference_a_mean': _nanmean(rms),
-                      'correlation_mean': _nanmean(corr),
-                      'waveform_basis_cycles': bases,
-                      'per_cycle': [asdict(c) for c in cycles]}
+        out[key] = PublishedMatch(len(live), int(ot.size), matched)
     return out
 
 
@@ -216,54 +167,46 @@ def _origin(data: BagData) -> float:
     return min(starts) if starts else 0.0
 
 
-def step_comparison_doc(steps: list[dict[str, Any]], comparison: dict[str, Any],
-                        signals: dict[str, Any], config: AnalysisConfig, origin: float
-                        ) -> list[dict[str, Any]]:
+def step_comparisons(steps: Sequence[StepFrequency], result: AnalysisResult, origin: float
+                     ) -> list[StepComparison]:
     """Per frequency step (aligned with ``steps``): rig against twin over the step's settled
-    part (the mean lag, amplitude ratio, RMS difference and correlation of the cycles of
-    ``comparison`` that start in it, per motor) and whether each source settled there (the
-    step's peaks of each motor's primary map form a periodic orbit, as return_map_figures
-    judges a map, in the signal's band: settle_spread_rel x its largest mean |peak|; both
-    motors)."""
+    part (the mean lag, amplitude ratio, RMS difference and correlation of the compared
+    cycles that start in it, per motor) and whether each source settled there (the step's
+    peaks of each motor's primary map form a periodic orbit, as return_map_figures judges a
+    map, in the signal's band: settle_spread_rel x its largest mean |peak|; both motors)."""
     from batwing_analysis.return_map import return_map_figures
+    config = result.config
     out = []
     for s in steps:
-        a, b = origin + s['settled_from_s'], origin + s['settled_to_s']
-        motors = {}
-        for motor, c in comparison.items():
-            cyc = [x for x in c.get('per_cycle') or [] if a <= x['cycle_start_s'] < b]
-            row: dict[str, Any] = {'cycles': len(cyc)}
-            for key in ('phase_lag_s', 'amplitude_ratio', 'rms_difference_a', 'correlation'):
-                row[key] = _nanmean(np.array([x[key] for x in cyc], dtype=float))
-            motors[motor] = row
-        settled: dict[str, Any] = {}
-        for source in ('rig', 'twin'):
+        a, b = origin + s.settled_from_s, origin + s.settled_to_s
+        motors = {motor: StepMotorComparison.of(c.in_window(a, b))
+                  for motor, c in result.comparisons.items()}
+        settled: dict[str, bool] = {}
+        for source in SOURCES:
             verdicts = []
             for motor in MOTORS:
-                sig = signals.get(f'{source}/{motor}')
+                sig = result.signals.get(f'{source}/{motor}')
                 if sig is None:
                     continue
-                maps = sig.get('maps') or {}
-                m = maps.get(sig.get('primary', ''))
+                m = sig.maps.get(sig.primary)
                 if m is None:
                     verdicts.append(False)
                     continue
-                t = np.asarray(m['peaks']['time_s'], dtype=float)
-                v = np.asarray(m['peaks']['value'], dtype=float)
-                sel = (t >= a) & (t < b)
+                sel = (m.time_s >= a) & (m.time_s < b)
                 if np.count_nonzero(sel) < config.settle_window + 1:
                     verdicts.append(False)
                     continue
-                scale = max(float(np.mean(np.abs(mm['peaks']['value'])))
-                            for k, mm in maps.items() if k != 'section' and mm['peaks']['value'])
-                fig = return_map_figures(t[sel], v[sel], recent=config.recent_peaks,
+                scale = max(float(np.mean(np.abs(mm.value)))
+                            for k, mm in sig.maps.items() if k != SECTION and mm.count)
+                fig = return_map_figures(m.time_s[sel], m.value[sel],
+                                         recent=config.recent_peaks,
                                          settle_threshold=config.settle_spread_rel * scale,
                                          settle_window=config.settle_window)
                 verdicts.append(bool(fig.settled))
             if verdicts:
                 settled[source] = all(verdicts)
-        out.append({'commanded_hz': s['commanded_hz'], 'settled_from_s': s['settled_from_s'],
-                    'settled_to_s': s['settled_to_s'], 'motors': motors, 'settled': settled})
+        out.append(StepComparison(s.commanded_hz, s.settled_from_s, s.settled_to_s, motors,
+                                  settled))
     return out
 
 
@@ -283,7 +226,7 @@ def topic_rates(bag: Path) -> dict[str, float | None]:
             for name, (t0, t1, n) in spans.items()}
 
 
-def frequency_steps_doc(data: BagData) -> list[dict[str, Any]]:
+def frequency_steps_of(data: BagData) -> list[StepFrequency]:
     """Commanded against reached frequency per step of /batwing/flap_command (the rig's from
     its crank phase, the twin's from its own; :mod:`batwing_analysis.frequency`); times from
     the first current sample. Empty without rig currents or flap commands."""
@@ -293,10 +236,8 @@ def frequency_steps_doc(data: BagData) -> list[dict[str, Any]]:
     ramps = data.flap_command_ramps_s
     steps = steps_of(data.flap_commands,
                      ramps if len(ramps) == len(data.flap_commands) else None)
-    origin = _origin(data)
-    return [s.as_dict() for s in step_frequencies(
-        steps, rig.t, rig.phase, twin.t if twin is not None else None,
-        twin.phase if twin is not None else None, t_origin=origin)]
+    return step_frequencies(steps, rig.t, rig.phase, twin.t if twin is not None else None,
+                            twin.phase if twin is not None else None, t_origin=_origin(data))
 
 
 def frequency_lines(steps: list[dict[str, Any]]) -> list[str]:
@@ -312,10 +253,27 @@ def frequency_lines(steps: list[dict[str, Any]]) -> list[str]:
     return [line] + ([short] if short else [])
 
 
-def _nanmean(x: np.ndarray) -> float:
-    """Mean of the finite values, NaN (no warning) where there are none."""
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if x.size else math.nan
+def summarize(bag: Path, data: BagData, result: AnalysisResult, twin_source: str,
+              twin_replay: dict[str, Any] | None) -> AnalysisSummary:
+    """analysis.json of ``result`` (the analysis of ``data``, read from ``bag``), before its
+    figures are written."""
+    from batwing_analysis import html_report
+    sources = {}
+    for source, cs in data.currents.items():
+        gaps = int(np.count_nonzero((np.diff(cs.seq) - 1) % (1 << 32))) if len(cs) > 1 else 0
+        sources[source] = SourceSummary(
+            cs.topic, len(cs), gaps, cs.sample_rate_hz(),
+            float(cs.t[-1] - cs.t[0]) if len(cs) else 0.0)
+    rates = topic_rates(bag)
+    steps = frequency_steps_of(data)
+    return AnalysisSummary(
+        bag=str(bag), storage=data.storage, recording=html_report.recording_info(bag),
+        topics={t: TopicInfo(ty, n, rates.get(t)) for t, (ty, n) in sorted(data.topics.items())},
+        missing_topics=[t for t in CURRENT_TOPICS.values() if t not in data.topics],
+        stream_notes=data.notes, twin_source=twin_source, twin_replay=twin_replay,
+        sources=sources, result=result, frequency_steps=steps,
+        step_comparison=step_comparisons(steps, result, _origin(data)),
+        published_peaks=compare_published(data, result))
 
 
 def run(bag: Path, out_dir: Path, config: AnalysisConfig, joints: Sequence[str] = (),
@@ -323,47 +281,22 @@ def run(bag: Path, out_dir: Path, config: AnalysisConfig, joints: Sequence[str] 
     """Analyse ``bag`` into ``out_dir``; return the JSON document written. With figures, also
     the page (index.html, html_report) and its plot data (plots.json)."""
     from batwing_analysis import html_report
+    from batwing_analysis.figures import write_figures
     data = read_bag(bag)
     twin_source, twin_replay = 'recorded' if 'twin' in data.currents else 'none', None
     if 'twin' not in data.currents and 'rig' in data.currents:
         twin_source, twin_replay = replay_twin(bag, data)
     result = analyze(data, config, joints)
-    missing = [t for t in CURRENT_TOPICS.values() if t not in data.topics]
-    sources = {}
-    for source, cs in data.currents.items():
-        gaps = int(np.count_nonzero((np.diff(cs.seq) - 1) % (1 << 32))) if len(cs) > 1 else 0
-        sources[source] = {'topic': cs.topic, 'samples': len(cs), 'sequence_gaps': gaps,
-                           'sample_rate_hz_measured': cs.sample_rate_hz(),
-                           'duration_s': float(cs.t[-1] - cs.t[0]) if len(cs) else 0.0}
-    rates = topic_rates(bag)
-    comparison = summarize_comparisons(result['comparisons'])
-    steps = frequency_steps_doc(data)
-    doc: dict[str, Any] = {
-        'bag': str(bag), 'storage': data.storage,
-        'recording': html_report.recording_info(bag),
-        'topics': {t: {'type': ty, 'messages': n, 'rate_hz': rates.get(t)}
-                   for t, (ty, n) in sorted(data.topics.items())},
-        'missing_topics': missing,
-        'stream_notes': data.notes,     # bagio: duplicates dropped, sorted, out of range
-        'twin_source': twin_source,
-        'twin_replay': twin_replay,
-        'sources': sources,
-        'config': asdict(config),
-        'signals': result['signals'],
-        'comparison': comparison,
-        'frequency_steps': steps,
-        'step_comparison': step_comparison_doc(steps, comparison, result['signals'], config,
-                                               _origin(data)),
-        'published_peaks': compare_published(data, result['signals']),
-        'figures': [],
-    }
+    summary = summarize(bag, data, result, twin_source, twin_replay)
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures:
-        doc['figures'] = [f.name for f in write_figures(out_dir, bag.name, data, result)]
-    (out_dir / 'analysis.json').write_text(json.dumps(_clean(doc), indent=1))
+        summary = replace(summary, figures=[f.name for f in write_figures(out_dir, result)])
+    doc = summary.as_dict()
+    (out_dir / 'analysis.json').write_text(json.dumps(json_safe(doc), indent=1))
     if figures:
-        plots = html_report.plots_doc(result['series'], result['signals'])
-        (out_dir / html_report.PLOTS).write_text(json.dumps(_clean(plots)))
+        plots = html_report.plots_doc({n: s.as_dict() for n, s in result.series().items()},
+                                      doc['signals'])
+        (out_dir / html_report.PLOTS).write_text(json.dumps(json_safe(plots)))
         html_report.write_page(out_dir, fit_files=fit_files)
     return doc
 
@@ -391,39 +324,6 @@ def replay_twin(bag: Path, data: BagData) -> tuple[str, dict[str, Any]]:
     return 'replayed', {'sim_node_parameters': res.config_source,
                         'parameters': res.config.values, 'start': res.start_note,
                         'summary': res.summary_line()}
-
-
-def write_figures(out_dir: Path, title: str, data: BagData, result: dict[str, Any]
-                  ) -> list[Path]:
-    """The report's PNGs (report.py)."""
-    from batwing_analysis import report
-    series, signals = result['series'], result['signals']
-    currents = {n: s for n, s in series.items() if signals[n]['unit'] == 'A'}
-    t0 = report._t0(series)
-    steps = report.frequency_steps(data.flap_commands, t0)
-    maps = {n: s['maps'] for n, s in signals.items()}
-    by_kind = {n: ({k: np.asarray(m['peaks']['value']) for k, m in s['maps'].items()
-                    if k != 'section'}, s['unit']) for n, s in signals.items()}
-    sections = {n: ({'section': np.asarray(s['maps']['section']['peaks']['value'])}, s['unit'])
-                for n, s in signals.items() if 'section' in s['maps']}
-    files = [report.timeseries_figure(out_dir / 'lowpass_timeseries.png', currents,
-                                      f'{title}: motor currents'),
-             report.settling_figure(out_dir / 'settling.png', currents, steps),
-             report.envelope_figure(out_dir / 'peak_envelope.png', maps, steps, t0),
-             report.return_map_figure(out_dir / 'return_map.png', by_kind)]
-    if sections:
-        files.append(report.return_map_figure(
-            out_dir / 'section_map.png', sections,
-            f'stroboscopic section: value at flap phase '
-            f"{result['config'].section_phase_rad:g} rad, once per cycle"))
-    if data.tip is not None and len(data.tip) > 1:
-        files.append(report.tip_path_figure(out_dir / 'tip_path.png', data.tip))
-    if result['comparisons']:
-        f_last = next((f for _, f in reversed(steps) if np.isfinite(f) and f > 0), None)
-        seconds = 4.0 / f_last if f_last else 3.0     # the last four cycles
-        files.append(report.overlay_figure(out_dir / 'rig_vs_twin.png', series,
-                                           result['comparisons'], seconds))
-    return files
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,7 +10,7 @@ cycles.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import matplotlib
 
@@ -19,6 +19,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from batwing_common.figures import save_figure  # noqa: E402
+
+if TYPE_CHECKING:
+    from batwing_analysis.result import MotorComparison, Series, SignalResult
 
 COLOURS = {'rig': 'tab:blue', 'twin': 'tab:orange'}
 STROKE_STYLE = {'upstroke': ('o', 'upstroke'), 'downstroke': ('v', 'downstroke'),
@@ -48,33 +51,33 @@ def envelope(t: np.ndarray, x: np.ndarray, bins: int = ENVELOPE_BINS
     return 0.5 * (edges[:-1] + edges[1:]), lo, hi
 
 
-def _t0(series: dict[str, dict[str, Any]]) -> float:
-    return min(float(s['t'][0]) for s in series.values() if len(s['t']))
+def _t0(series: Mapping[str, Series]) -> float:
+    return min(float(s.t[0]) for s in series.values() if s.t.size)
 
 
-def timeseries_figure(path: Path, series: dict[str, dict[str, Any]], title: str) -> Path:
+def timeseries_figure(path: Path, series: Mapping[str, Series], title: str) -> Path:
     """Low-pass time series of both motors (the paper's Fig. 5/6): raw faint, filtered bold;
     over more than DETAIL_S the filtered series' min-max envelope instead.
 
-    ``series``: {"rig/upstroke": {"t": ..., "raw": ..., "filtered": ...}, ...}.
+    ``series``: {"rig/upstroke": Series, ...}.
     """
     fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     t0 = _t0(series)
-    span = max(float(s['t'][-1]) - t0 for s in series.values() if len(s['t']))
+    span = max(float(s.t[-1]) - t0 for s in series.values() if s.t.size)
     long_run = span > DETAIL_S
     for ax, motor in zip(axes, ('upstroke', 'downstroke')):
         for name, s in series.items():
             source, m = name.split('/', 1)
-            if m != motor or not len(s['t']):
+            if m != motor or not s.t.size:
                 continue
             c = COLOURS.get(source, 'k')
             if long_run:
-                tc, lo, hi = envelope(s['t'] - t0, s['filtered'])
+                tc, lo, hi = envelope(s.t - t0, s.filtered)
                 ax.fill_between(tc, lo, hi, color=c, alpha=0.35, lw=0,
                                 label=f'{source} (low-pass, min-max)')
             else:
-                ax.plot(s['t'] - t0, s['raw'], color=c, alpha=0.25, lw=0.5)
-                ax.plot(s['t'] - t0, s['filtered'], color=c, lw=1.2,
+                ax.plot(s.t - t0, s.raw, color=c, alpha=0.25, lw=0.5)
+                ax.plot(s.t - t0, s.filtered, color=c, lw=1.2,
                         label=f'{source} (low-pass)')
         ax.set_ylabel(f'{motor} current [A]')
         ax.grid(alpha=0.3)
@@ -101,7 +104,7 @@ def frequency_steps(commands: list[tuple[float, bool, float]], t_start: float
     return out or [(t_start, float('nan'))]
 
 
-def settling_figure(path: Path, series: dict[str, dict[str, Any]],
+def settling_figure(path: Path, series: Mapping[str, Series],
                     steps: list[tuple[float, float]], window_s: float = 3.0) -> Path:
     """The first ``window_s`` after each frequency step, rig against twin, both motors (up
     to MAX_SETTLING_PANELS steps, evenly chosen, when there are more)."""
@@ -117,10 +120,10 @@ def settling_figure(path: Path, series: dict[str, dict[str, Any]],
             ax = axes[row, col]
             for source in ('rig', 'twin'):
                 s = series.get(f'{source}/{motor}')
-                if s is None or not len(s['t']):
+                if s is None or not s.t.size:
                     continue
-                sel = (s['t'] >= ts) & (s['t'] <= ts + window_s)
-                ax.plot(s['t'][sel] - ts, s['filtered'][sel], color=COLOURS[source], lw=1.0,
+                sel = (s.t >= ts) & (s.t <= ts + window_s)
+                ax.plot(s.t[sel] - ts, s.filtered[sel], color=COLOURS[source], lw=1.0,
                         label=source)
             if row == 0:
                 head = f'{f:g} Hz' if np.isfinite(f) else 'start'
@@ -138,20 +141,21 @@ def settling_figure(path: Path, series: dict[str, dict[str, Any]],
     return path
 
 
-def envelope_figure(path: Path, maps: dict[str, dict[str, Any]],
+def envelope_figure(path: Path, signals: Mapping[str, SignalResult],
                     steps: list[tuple[float, float]], t0: float) -> Path:
     """The peaks of each stroke over the whole run (one point per stroke per cycle) with the
-    flap frequency: how the cycle's amplitude follows each step. ``maps``: {signal: the
-    'maps' of its analysis.json entry}; currents only."""
+    flap frequency: how the cycle's amplitude follows each step; the motor currents of
+    ``signals`` only."""
     fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
     for ax, motor in zip(axes, ('upstroke', 'downstroke')):
         for source in ('rig', 'twin'):
-            for kind, m in (maps.get(f'{source}/{motor}') or {}).items():
-                if kind == 'section' or not m['peaks']['time_s']:
+            sig = signals.get(f'{source}/{motor}')
+            for kind, m in (sig.maps if sig is not None else {}).items():
+                if kind == 'section' or not m.count:
                     continue
                 marker, label = STROKE_STYLE[kind]
-                t = np.asarray(m['peaks']['time_s']) - t0
-                ax.scatter(t, m['peaks']['value'], s=4 if t.size > 2000 else 9, marker=marker,
+                t = m.time_s - t0
+                ax.scatter(t, m.value, s=4 if t.size > 2000 else 9, marker=marker,
                            color=COLOURS[source], alpha=0.6 if kind != motor else 1.0,
                            lw=0, label=f'{source}, {label}', rasterized=True)
         ax.set_ylabel(f'{motor} motor peaks [A]')
@@ -231,25 +235,25 @@ def tip_path_figure(path: Path, tip: np.ndarray) -> Path:
     return path
 
 
-def common_window(streams: list[dict[str, Any] | None], seconds: float
+def common_window(streams: Sequence[Series | None], seconds: float
                   ) -> list[tuple[np.ndarray, np.ndarray] | None]:
     """(time from the window's start, filtered) of each stream over the last ``seconds`` they
     share, on one time axis (None for a stream without samples): two streams that end at
     different times are drawn at their true relative timing, never each from its own start."""
-    ends = [float(s['t'][-1]) for s in streams if s is not None and len(s['t'])]
+    ends = [float(s.t[-1]) for s in streams if s is not None and s.t.size]
     t_end = min(ends) if ends else 0.0
     out: list[tuple[np.ndarray, np.ndarray] | None] = []
     for s in streams:
-        if s is None or not len(s['t']):
+        if s is None or not s.t.size:
             out.append(None)
             continue
-        sel = (s['t'] >= t_end - seconds) & (s['t'] <= t_end)
-        out.append((s['t'][sel] - (t_end - seconds), s['filtered'][sel]))
+        sel = (s.t >= t_end - seconds) & (s.t <= t_end)
+        out.append((s.t[sel] - (t_end - seconds), s.filtered[sel]))
     return out
 
 
-def overlay_figure(path: Path, series: dict[str, dict[str, Any]],
-                   comparisons: dict[str, list[Any]], seconds: float = 3.0) -> Path:
+def overlay_figure(path: Path, series: Mapping[str, Series],
+                   comparisons: Mapping[str, MotorComparison], seconds: float = 3.0) -> Path:
     """Rig against twin: filtered currents over the last ``seconds`` (a few cycles), and
     lag/ratio per cycle over the whole run (points)."""
     fig, axes = plt.subplots(2, 2, figsize=(12, 6))
@@ -265,7 +269,8 @@ def overlay_figure(path: Path, series: dict[str, dict[str, Any]],
         ax.grid(alpha=0.3)
         ax.legend()
         ax = axes[1, col]
-        cyc = comparisons.get(motor, [])
+        cmp = comparisons.get(motor)
+        cyc = cmp.cycles if cmp is not None else ()
         if cyc:
             ms = 1.5 if len(cyc) > 1000 else 3
             t = [c.cycle_start_s - cyc[0].cycle_start_s for c in cyc]

@@ -349,11 +349,12 @@ def test_rig_against_twin_is_drawn_on_one_time_axis():
     import numpy as np
 
     from batwing_analysis.report import common_window
+    from batwing_analysis.result import Series
     t_rig = np.arange(0.0, 10.0, 0.002)
     t_twin = t_rig[t_rig <= 9.5]
     wave = lambda t: np.sin(2 * np.pi * 3.38 * t)  # noqa: E731
-    (xr, yr), (xt, yt) = common_window([{'t': t_rig, 'filtered': wave(t_rig)},
-                                        {'t': t_twin, 'filtered': wave(t_twin)}], 1.0)
+    series = [Series(t, wave(t), wave(t), wave(t)) for t in (t_rig, t_twin)]
+    (xr, yr), (xt, yt) = common_window(series, 1.0)
     np.testing.assert_allclose(xr, xt)
     np.testing.assert_allclose(yr, yt)
     assert xr[0] == 0.0 and abs(xr[-1] - 1.0) < 1e-9

@@ -234,7 +234,7 @@ def test_record_longer_than_the_kept_phase_in_one_chunk_keeps_every_stroke():
     data = BagData(path=Path('long'), storage='mcap', topics={}, currents={
         'twin': CurrentSeries('/batwing/sim/motor_currents', t, np.arange(t.size), x, x,
                               nan, nan, 0.0, 0, ph)})
-    signals = analyze(data, _config())['signals']
+    signals = analyze(data, _config()).signals_doc()
     live = SourceAnalysis('twin', _config())        # live: the last 60 s of phase kept
     for i in range(0, t.size, 500):
         live.process(t[i:i + 500], np.arange(i, min(t.size, i + 500)), x[i:i + 500],
