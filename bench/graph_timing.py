@@ -109,9 +109,8 @@ SUSPECTS = {
     'switch_interval_5ms': {'env': {'BATWING_SWITCH_INTERVAL_S': '0.005'}},
     'dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'main'}},
     'executor_and_dds_threads_normal': {'env': {'BATWING_RT_OTHER_THREADS': 'none'}},
-    # not a suspect of the tail: sim_node's publish path before #13's second pass (messages
-    # converted by rclpy at each publish instead of patched CDR bytes), for its CPU share
-    'sim_publishes_messages': {'env': {'BATWING_SIM_PUBLISH': 'messages'}},
+    # (sim_node's publish path before #13's second pass, messages converted by rclpy at each
+    # publish, is no longer selectable in the node (#27): bench/sim_sample_cost.py compares it)
     # the kernel's tty workers (they move the rig's bytes to the driver) left at normal priority
     'kworkers_normal': {'params': {'driver_node': ['kworker_priority:=0']}},
     # the analysis node and the profile at SCHED_FIFO 5 beside the recorder, not niced (#13's

@@ -1,27 +1,24 @@
-#!/usr/bin/env python3
-"""sim_node's per-sample CPU on its paced thread (#13), parts and before/after, in one run.
+"""sim_node's per-sample CPU on its paced thread (#13, #27), parts and before/after, in one run.
 
 One sample of sim_node is: the twin's advance to the sample time (``Twin.advance_to``), the
-five messages filled (``conversions``), five publishes. This times each part with the thread's
-own CPU clock (``time.thread_time_ns``: robust to the machine's load, unlike wall time), paced
-like the node (one sample per period, ``--rate``, a sleep between: caches as cold as the
-node's), over a twin flapping at 2.5 Hz:
+five messages encoded (``conversions.SampleCdr``), five publishes. This times each part with
+the thread's own CPU clock (``time.thread_time_ns``: robust to the machine's load, unlike wall
+time), paced like the node (one sample per period, ``--rate``, a sleep between: caches as cold
+as the node's), over a twin flapping at 2.5 Hz, two variants interleaved in rounds so that both
+see the same load:
 
-- ``fill``: the baseline (the builders with a new ``Time`` per sample, as sim_node did before
-  #13's second pass) against ``conversions.SampleMessages`` (reused messages, only the changing
-  fields written), interleaved in rounds so that both see the same load;
-- ``cdr``: ``conversions.SampleCdr`` (what sim_node runs now): the five messages serialised
-  once, the changing fields patched into the bytes, published as bytes (no message
-  conversion inside ``publish``);
+- ``messages`` (the baseline, kept here only): the five messages built the obvious way, new
+  objects per sample, published as messages (rclpy converts each to C and serialises it in
+  ``publish``): what sim_node did before #13's second pass;
+- ``cdr``: ``conversions.SampleCdr`` (what sim_node runs: one encoder per message type,
+  ``batwing_common.cdr``): the five messages serialised once, the changing fields written into
+  the bytes, published as bytes;
 - ``publish``: the five publishes with one reliable reader per topic in another process (the
   recorder's share of the graph; ``--readers N`` for more), thread CPU and the whole process's
-  (the DDS threads' acknowledgement work included);
-- ``advance``: the twin: the baseline's RK4 stages built through ``FlapSchedule.shoulder``
-  (``BaselineTwin``, the code before this pass) against ``Twin._stages`` (the same arithmetic
-  written out once; bit-identical samples).
+  (the DDS threads' acknowledgement work included).
 
 Prints one JSON object as its last line: per variant and part the mean, p50, p90 [µs] of
-thread CPU per sample, ``<variant>_<part>_ratio_to_baseline`` (``sample``: the whole sample)
+thread CPU per sample, ``cdr_<part>_ratio_to_baseline`` (``sample``: the whole sample)
 and ``<variant>_sample_cpu_percent_at_rate``.
 
     source scripts/env.sh && python bench/sim_sample_cost.py [--samples 1500] [--readers 1]
@@ -58,34 +55,56 @@ except BaseException:
 '''
 
 
-def baseline_fill(cv, s, ns: int, frame: str, r3: float, r4: float, m: tuple) -> tuple:
-    """The per-sample message work of sim_node before this pass (node.py's _tick)."""
-    stamp = cv.stamp(ns)
-    efforts = cv.joint_efforts(s, r3, r4)
-    return (cv.joint_state(s, stamp, efforts, m[0]), cv.aero_wrench(s, stamp, frame, m[1]),
-            cv.tip_point(s, stamp, frame, m[2]), cv.motor_currents(s, stamp, m[3]),
-            cv.wing_state(s, stamp, frame, m[4]))
+def baseline_messages():
+    """build(sample, stamp_ns, frame, r3, r4): the five messages of a sample built the obvious
+    way (new objects, every field set)."""
+    import math
+
+    from builtin_interfaces.msg import Time
+    from geometry_msgs.msg import PointStamped, WrenchStamped
+    from sensor_msgs.msg import JointState
+
+    from batwing_msgs.msg import MotorCurrents, WingState
+    from batwing_sim.model import JOINT_NAMES
+    return lambda s, ns, frame, r3, r4: _build(s, ns, frame, r3, r4, math, Time, JointState,
+                                               WrenchStamped, PointStamped, MotorCurrents,
+                                               WingState, JOINT_NAMES)
 
 
-def baseline_twin_class():
-    """Twin with the per-step code sim_node ran before this pass (twin.py's old _step)."""
-    from batwing_sim import fast
-    from batwing_sim.twin import Twin
-
-    class BaselineTwin(Twin):
-        def _step(self, u, ud, ta, tb):
-            extra = self.schedule.breakpoints(ta, tb) + self._reversals(ta, tb)
-            edges = [ta] + sorted(extra) + [tb]
-            for a, b in zip(edges[:-1], edges[1:]):
-                h = b - a
-                if h <= 1e-12:
-                    continue
-                st = self._stage
-                st[0], st[1], st[2] = self._path(a), self._path(a + 0.5 * h), self._path(b)
-                s = float(np.sign(st[1, 1]))
-                u, ud = fast.rk4_step(self._pv, u, ud, h, st, s)
-            return u, ud
-    return BaselineTwin
+def _build(s, ns, frame, r3, r4, math, Time, JointState, WrenchStamped, PointStamped,
+           MotorCurrents, WingState, JOINT_NAMES) -> tuple:
+    t = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    lam = s.lagrange.tolist()
+    js = JointState()
+    js.header.stamp, js.header.frame_id, js.name = t, 'batwing_base', list(JOINT_NAMES)
+    js.position, js.velocity = s.q.tolist(), s.qd.tolist()
+    js.effort = [lam[0], -r3 * lam[1], lam[1] - r4 * lam[2], lam[2]]
+    (fx, fy, fz), (rx, ry, rz) = s.aero_force.tolist(), s.center_of_pressure.tolist()
+    wr = WrenchStamped()
+    wr.header.stamp, wr.header.frame_id = t, frame
+    w = wr.wrench
+    w.force.x, w.force.y, w.force.z = fx, fy, fz
+    w.torque.x, w.torque.y, w.torque.z = ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx
+    tip = PointStamped()
+    tip.header.stamp, tip.header.frame_id = t, frame
+    tip.point.x, tip.point.y, tip.point.z = s.tip.tolist()
+    up, down = float(s.upstroke_current_a), float(s.downstroke_current_a)
+    mc = MotorCurrents(source='twin', seq=s.seq % 2**32, device_time_s=float(s.time_s),
+                       upstroke_raw_a=up, downstroke_raw_a=down, upstroke_filtered_a=up,
+                       downstroke_filtered_a=down,
+                       flap_phase_rad=float(s.phase_rad) if s.running else math.nan)
+    mc.header.stamp = t
+    ws = WingState()
+    ws.header.stamp, ws.header.frame_id = t, frame
+    ws.time_s = float(s.time_s)
+    ws.q, ws.qd, ws.qdd, ws.lagrange = s.q, s.qd, s.qdd, s.lagrange
+    ws.constraint_residual, ws.lift_n, ws.drag_n = (float(s.residual), float(s.lift_n),
+                                                    float(s.drag_n))
+    ws.aero_force, ws.center_of_pressure = s.aero_force, s.center_of_pressure
+    ws.membrane_generalized_force, ws.tip = s.membrane_generalized, s.tip
+    ws.frequency_hz, ws.upstroke_current_a, ws.downstroke_current_a = (
+        float(s.frequency_hz), up, down)
+    return js, wr, tip, mc, ws
 
 
 def stats_us(ns: list[int]) -> dict:
@@ -118,7 +137,7 @@ def main() -> int:
     p = load_params(None)
     period_s = 1.0 / args.rate
     period_ns = int(round(1e9 * period_s))
-    twins = {'baseline': baseline_twin_class()(p), 'reused': Twin(p), 'cdr': Twin(p)}
+    twins = {'messages': Twin(p), 'cdr': Twin(p)}
     ks = {}
     for v, tw in twins.items():
         tw.command(True, 2.5, 0.0, 0.0)
@@ -126,9 +145,8 @@ def main() -> int:
             tw.advance_to(k * period_s)
         ks[v] = 1001
     frame = cv.FRAME_ID
-    old_msgs = (JointState(), WrenchStamped(), PointStamped(), MotorCurrents(), WingState())
-    reused = cv.SampleMessages(p.ratio_3, p.ratio_4, frame)
     cdr = cv.SampleCdr(p.ratio_3, p.ratio_4, frame)
+    build = baseline_messages()
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
@@ -163,10 +181,8 @@ def main() -> int:
                     c0 = clk()
                     s = tw.advance_to(k * period_s)
                     c1 = clk()
-                    if variant == 'baseline':
-                        msgs = baseline_fill(cv, s, ns, frame, p.ratio_3, p.ratio_4, old_msgs)
-                    elif variant == 'reused':
-                        msgs = reused.fill(s, ns)
+                    if variant == 'messages':
+                        msgs = build(s, ns, frame, p.ratio_3, p.ratio_4)
                     else:
                         msgs = cdr.fill(s, ns)
                     c2 = clk()
@@ -193,10 +209,9 @@ def main() -> int:
                  'load_average_1min': round(os.getloadavg()[0], 2)}
     for variant, out in parts.items():
         res[variant] = {name: stats_us(v) for name, v in out.items()}
-    for v in ('reused', 'cdr'):
-        for name in ('advance', 'fill', 'publish', 'sample'):
-            res[f'{v}_{name}_ratio_to_baseline'] = round(
-                res[v][name]['mean_us'] / res['baseline'][name]['mean_us'], 3)
+    for name in ('advance', 'fill', 'publish', 'sample'):
+        res[f'cdr_{name}_ratio_to_baseline'] = round(
+            res['cdr'][name]['mean_us'] / res['messages'][name]['mean_us'], 3)
     for v in twins:
         res[f'{v}_sample_cpu_percent_at_rate'] = round(
             100.0 * res[v]['sample']['mean_us'] * 1e-6 * args.rate, 1)

@@ -125,3 +125,16 @@ def test_the_bench_does_not_restate_the_samples_qos_depth() -> None:
         for n, line in enumerate(f.read_text().splitlines(), 1):
             m = re.search(r'SAMPLES depth (?:of )?(\d+)', line)
             assert m is None or int(m.group(1)) == depth, f'{f.name}:{n}: {line.strip()}'
+
+
+def test_the_twin_and_the_message_codecs_read_no_environment_variable() -> None:
+    """No behaviour of the twin or of the CDR codecs is chosen by an environment variable that
+    no parameter shows (issue #27: BATWING_SIM_PUBLISH picked one of three encoders)."""
+    files = sorted((SRC / 'batwing_sim' / 'batwing_sim').glob('*.py'))
+    files += [SRC / 'batwing_common' / 'batwing_common' / f for f in ('cdr.py',
+                                                                      'currents_cdr.py')]
+    files += [SRC / 'batwing_driver' / 'batwing_driver' / 'conversions.py']
+    bad = [f'{f.relative_to(SRC)}:{n}' for f in files
+           for n, line in enumerate(f.read_text().splitlines(), 1)
+           if re.search(r'\bos\.environ\b|\bgetenv\(', line)]
+    assert not bad, bad

@@ -161,11 +161,8 @@ class SimNode(Node):
                                       p['lag_warn_s'], p['lag_error_after_s'])
         self.last_sample = None
         self._lock = threading.Lock()
-        # per sample only the changing fields patched into CDR bytes (conversions.SampleCdr);
-        # BATWING_SIM_PUBLISH=messages: reused rclpy messages instead (bench/graph_timing.py)
-        fill = {'messages': conversions.SampleMessages}.get(
-            os.environ.get('BATWING_SIM_PUBLISH', ''), conversions.SampleCdr)
-        self._msgs = fill(params.ratio_3, params.ratio_4, self._frame)
+        # per sample only the changing fields written into CDR bytes, published as bytes
+        self._cdr = conversions.SampleCdr(params.ratio_3, params.ratio_4, self._frame)
         self._period_ns = int(round(1e9 / p['publish_rate_hz']))
         self._k = 1
         self._wall_periods: list[float] = []
@@ -545,7 +542,7 @@ class SimNode(Node):
 
     def _publish(self, sample: Any, stamp_ns: int) -> None:
         """One twin sample on every sim topic, stamped stamp_ns."""
-        joints, wrench, tip, currents, state = self._msgs.fill(sample, stamp_ns)
+        joints, wrench, tip, currents, state = self._cdr.fill(sample, stamp_ns)
         self.pub_joints.publish(joints)
         self.pub_wrench.publish(wrench)
         self.pub_tip.publish(tip)
