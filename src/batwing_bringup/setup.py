@@ -6,12 +6,18 @@ from setuptools import find_packages, setup
 package_name = 'batwing_bringup'
 
 
+#: not installed from the share trees: caches, editor and git files (dot files: share_tree)
+SKIP = ('__pycache__',)
+
+
 def share_tree(*dirs):
-    """data_files entries installing each directory tree under share/<package>/."""
+    """data_files entries installing each directory tree under share/<package>/, less SKIP and
+    dot files (one text in every batwing setup.py: tests/test_one_source_names.py)."""
     entries = []
     for top in dirs:
-        for root, _, files in os.walk(top):
-            paths = [os.path.join(root, f) for f in files]
+        for root, subdirs, files in os.walk(top):
+            subdirs[:] = [d for d in subdirs if d not in SKIP and not d.startswith('.')]
+            paths = [os.path.join(root, f) for f in files if not f.startswith('.')]
             if paths:
                 entries.append((os.path.join('share', package_name, root), paths))
     return entries

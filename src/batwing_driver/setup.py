@@ -11,7 +11,8 @@ SKIP = ('build', 'build-uno', '__pycache__')
 
 
 def share_tree(*dirs):
-    """data_files entries installing each directory tree under share/<package>/."""
+    """data_files entries installing each directory tree under share/<package>/, less SKIP and
+    dot files (one text in every batwing setup.py: tests/test_one_source_names.py)."""
     entries = []
     for top in dirs:
         for root, subdirs, files in os.walk(top):

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from batwing_analysis.bagio import CURRENT_TOPICS, typestore
+from batwing_common.stamps import split_s
 
 
 def settling_currents(duration_s: float, sample_rate_hz: float = 500.0,
@@ -37,9 +38,8 @@ def motor_currents_msg(store: Any, t_s: float, seq: int, up: float, down: float,
                        source: str, phase_rad: float = float('nan')) -> Any:
     """A rosbags MotorCurrents message object from ``source`` ("rig" or "twin")."""
     types = store.types
-    ns = int(round(t_s * 1e9))
-    stamp = types['builtin_interfaces/msg/Time'](sec=ns // 1_000_000_000,
-                                                 nanosec=ns % 1_000_000_000)
+    sec, nanosec = split_s(t_s)
+    stamp = types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec)
     header = types['std_msgs/msg/Header'](stamp=stamp, frame_id='')
     return types['batwing_msgs/msg/MotorCurrents'](
         header=header, source=source, seq=seq, device_time_s=t_s, upstroke_raw_a=up,

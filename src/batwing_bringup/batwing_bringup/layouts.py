@@ -21,9 +21,11 @@ import sys
 from typing import Any, Iterable, Sequence
 import xml.etree.ElementTree as ET
 
+from batwing_common import topics as names
 from batwing_common.figures import save_figure
 
 LAYOUTS = ('batwing.foxglove.json', 'batwing.plotjuggler.xml')
+TIP_TOPIC = names.full(names.SIM_TIP)     # the 3D panel's stand-in: the tip's path
 _FILTER = re.compile(r'\{([A-Za-z_][A-Za-z0-9_]*)==(?:"([^"]*)"|([-0-9.eE+]+))\}')
 
 
@@ -158,15 +160,11 @@ def _value(msg: Any, fields: Sequence[str]) -> Any:
 
 
 def _messages(bag: Path, topics: set[str]) -> dict[str, list[tuple[float, Any]]]:
-    from rosbags.rosbag2 import Reader
-
-    from batwing_analysis.bagio import deserialize, typestore
+    from batwing_analysis.bagio import BagFile
     out: dict[str, list[tuple[float, Any]]] = {t: [] for t in topics}
-    with Reader(bag) as reader:
-        store = typestore(reader.connections)   # the bag's own definitions first
-        conns = [c for c in reader.connections if c.topic in topics]
-        for conn, t_ns, raw in reader.messages(connections=conns):
-            out[conn.topic].append((t_ns * 1e-9, deserialize(store, raw, conn.msgtype)))
+    with BagFile(bag) as reader:          # the bag's own definitions first
+        for topic, t_ns, _, msg in reader.messages(topics):
+            out[topic].append((t_ns * 1e-9, msg))
     return out
 
 
@@ -186,7 +184,7 @@ def render_preview(layout: dict, bag: Path, out: Path) -> list[str]:
     cfgs = layout['configById']
     parsed = {pid: [parse_foxglove_path(t) for _, t in foxglove_paths({'configById': {
         pid: cfgs[pid]}})] for pid in panels}
-    topics = {p.topic for paths in parsed.values() for p in paths} | {'/batwing/sim/tip'}
+    topics = {p.topic for paths in parsed.values() for p in paths} | {TIP_TOPIC}
     data = _messages(bag, topics)
     t0 = min((rows[0][0] for rows in data.values() if rows), default=0.0)
     cols = 3
@@ -196,7 +194,7 @@ def render_preview(layout: dict, bag: Path, out: Path) -> list[str]:
         cfg = cfgs[pid]
         ax.set_title(cfg.get('title', pid), fontsize=9)
         if pid.startswith('3D'):
-            tip = data.get('/batwing/sim/tip', [])
+            tip = data.get(TIP_TOPIC, [])
             ax.plot([m.point.y for _, m in tip], [m.point.z for _, m in tip], lw=0.6)
             ax.set(title="3D: the twin's wing (here its tip's path, y-z) [m]", aspect='equal')
             continue
@@ -217,7 +215,7 @@ def render_preview(layout: dict, bag: Path, out: Path) -> list[str]:
             rows = [(t, m) for t, m in data[yp.topic] if all(
                 str(getattr(m, k)) == v for k, v in yp.filters)]
             ax.plot([t - t0 for t, _ in rows], [float(_value(m, yp.fields)) for _, m in rows],
-                    lw=0.6, label=str(yp).removeprefix('/batwing/'))
+                    lw=0.6, label=str(yp).removeprefix(names.NAMESPACE + '/'))
         missing = sorted({yp.topic for yp in ys if not data[yp.topic]})
         if missing:
             ax.text(0.5, 0.5, 'not in this bag:\n' + '\n'.join(missing), ha='center',

@@ -20,6 +20,8 @@ import os
 import sys
 from typing import Any, Sequence
 
+from batwing_common import topics
+
 TYPE_NAMES = {1: 'bool', 2: 'integer', 3: 'double', 4: 'string', 5: 'byte array',
               6: 'bool array', 7: 'integer array', 8: 'double array', 9: 'string array'}
 
@@ -47,7 +49,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for a in extra:
             p.add_argument(a)
     ap.add_argument('--timeout', type=float, default=5.0, help='wait this long for the node [s]')
-    ap.add_argument('--namespace', default='/batwing',
+    ap.add_argument('--namespace', default=topics.NAMESPACE,
                     help='namespace a relative node name is in (default: the graph\'s, /batwing)')
     args = ap.parse_args(argv)
 

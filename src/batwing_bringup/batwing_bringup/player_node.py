@@ -27,6 +27,7 @@ from batwing_bringup.player import (PlaybackError, bag_topics, iter_playback, mi
                                      select_topics)
 from batwing_bringup.recorder_node import message_class
 from batwing_common import topics
+from batwing_common.stamps import split_ns
 from batwing_common.node_main import run_node
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
 
@@ -98,7 +99,7 @@ class PlayerNode(Node):
 
     def _publish_clock(self, t_ns: int) -> None:
         msg = self._clock_cls()
-        msg.clock.sec, msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
+        msg.clock.sec, msg.clock.nanosec = split_ns(t_ns)
         self._clock_pub.publish(msg)
 
     def _play(self) -> None:

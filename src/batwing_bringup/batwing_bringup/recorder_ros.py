@@ -12,6 +12,8 @@ from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from batwing_common.stamps import split_ns
+
 from batwing_bringup.msgdefs import DefinitionError
 from batwing_bringup.recorder import QosDict
 
@@ -19,8 +21,8 @@ from batwing_bringup.recorder import QosDict
 def qos_dict(qos: QoSProfile) -> QosDict:
     """An rclpy QoS profile in the rosbag2 metadata v9 layout."""
     def t(d: Any) -> dict[str, int]:
-        ns = d.nanoseconds
-        return {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
+        sec, nsec = split_ns(d.nanoseconds)
+        return {'sec': sec, 'nsec': nsec}
     return {
         'history': qos.history.name.lower(), 'depth': int(qos.depth),
         'reliability': qos.reliability.name.lower(), 'durability': qos.durability.name.lower(),

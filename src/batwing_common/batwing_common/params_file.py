@@ -16,8 +16,10 @@ from pathlib import Path
 
 from typing import Any, Mapping
 
+from batwing_common.topics import NAMESPACE
+
 #: the key forms of ``node``'s section, in the order they are looked up
-KEY_FORMS = ('/**/{node}', '{node}', '/{node}', '/batwing/{node}')
+KEY_FORMS = ('/**/{node}', '{node}', '/{node}', NAMESPACE + '/{node}')
 
 
 def section_key(doc: Mapping[str, Any], node: str) -> str | None:

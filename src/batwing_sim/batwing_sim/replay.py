@@ -19,6 +19,7 @@ import math
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
 
+from batwing_common import topics as names
 from batwing_sim.crank import measured_twin, MeasuredCounters, MeasuredTwin, RigSample
 from batwing_sim.params import ParamsError, WingParams, load_params
 from batwing_sim.twin import TwinSample
@@ -27,11 +28,11 @@ TWO_PI = 2.0 * math.pi
 #: the twin's topics as a bag records them (sim_node's relative names in /batwing), in
 #: SampleCdr's order
 TWIN_TOPICS = (
-    ('/batwing/sim/joint_states', 'sensor_msgs/msg/JointState'),
-    ('/batwing/sim/aero_wrench', 'geometry_msgs/msg/WrenchStamped'),
-    ('/batwing/sim/tip', 'geometry_msgs/msg/PointStamped'),
-    ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
-    ('/batwing/sim/wing_state', 'batwing_msgs/msg/WingState'),
+    (names.full(names.SIM_JOINT_STATES), 'sensor_msgs/msg/JointState'),
+    (names.full(names.SIM_AERO_WRENCH), 'geometry_msgs/msg/WrenchStamped'),
+    (names.full(names.SIM_TIP), 'geometry_msgs/msg/PointStamped'),
+    (names.full(names.SIM_MOTOR_CURRENTS), 'batwing_msgs/msg/MotorCurrents'),
+    (names.full(names.SIM_WING_STATE), 'batwing_msgs/msg/WingState'),
 )
 #: the sim_node parameters the measured twin's output depends on
 USED = ('params_file', 'joint_damping_n_m_s', 'dt_s', 'bridge_max_s', 'crank_window',

@@ -17,6 +17,8 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from batwing_common import topics
+
 
 def generate_launch_description():
     share = get_package_share_directory('batwing_sim')
@@ -28,7 +30,7 @@ def generate_launch_description():
              parameters=[os.path.join(share, 'config', 'sim.yaml')]),
         Node(package='robot_state_publisher', executable='robot_state_publisher',
              parameters=[{'robot_description': urdf}],
-             remappings=[('joint_states', '/batwing/sim/joint_states')]),
+             remappings=[('joint_states', topics.full(topics.SIM_JOINT_STATES))]),
         Node(package='rviz2', executable='rviz2',
              condition=IfCondition(LaunchConfiguration('rviz')),
              arguments=['-f', 'batwing_base']),
