@@ -22,7 +22,7 @@ import pytest
 
 from batwing_testing import NAMESPACE, GraphProbe, Pacer, hold, ros_env, wait_until
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]   # two node processes (~14 s)
 
 SIM = 'batwing_sim/batwing_sim/node.py'
 #: the modules whose every site this file reaches (tests/test_log_sites.py checks it)
