@@ -9,6 +9,10 @@
   truncated frames, silence).
 - :mod:`.control`: the rig side of the process interface (signals, banner, control socket);
   the client that starts the rig is ``batwing_driver.rig_process``.
+- :mod:`.backend`: the ``RigBackend`` Protocol and the registry behind ``--backend NAME``;
+  each ``*_backend`` module registers one: :mod:`.python_backend` (the emulation, the
+  default), :mod:`.fil_backend` (``simavr``).
 - :mod:`.fil`, :mod:`.fil_backend`: the real Uno firmware in simavr on the same plant
-  (``--firmware-in-the-loop``), built from batwing_driver's installed firmware tree.
+  (``--backend simavr``, ``--firmware-in-the-loop``), built from batwing_driver's installed
+  firmware tree.
 """

@@ -6,7 +6,7 @@ directory). An unplug closes the pty and removes the link; a replug opens a new 
 ``/dev/pts/N``) and puts the link back. It then runs :class:`~.firmware.FakeFirmware` on
 :class:`~.plant.RigPlant` in a single-threaded select loop that sends each sample at its
 time, and serves a control socket (``<dir>/control.sock``: one text line in, one JSON line
-out; see :func:`_control`) for fault injection:
+out; :func:`.backend.act` and :meth:`RigServer.commands`) for fault injection:
 
     state                  firmware and link state (JSON)
     unplug [S]             close the pty and remove the link (replug after S seconds if given)
@@ -32,8 +32,9 @@ state/unplug/replug/reset/quit).
 BOOT_S (1.0 s), dropping the host's bytes, before the sketch boots and sends its hello.
 
 SIGUSR1 resets the firmware; SIGTERM / SIGINT exit cleanly (link, socket and info file removed).
-The first line on stdout is ``BATWING_RIG port=<link> control=<socket> pid=<pid>``; the same,
-as JSON, goes to ``--info-file`` if given.
+The first line on stdout is ``BATWING_RIG port=<link> control=<socket> pid=<pid>
+realtime=<how> backend=<name>`` (:func:`.control.run_rig_server`); the same, as JSON, goes to
+``--info-file`` if given.
 """
 
 from __future__ import annotations
