@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import re
-from typing import Iterable, Mapping
+from typing import Callable, Iterable, Mapping
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / 'src'
@@ -86,11 +86,20 @@ def node_files(src: Path = SRC) -> list[Path]:
 
 
 def _rel(path: Path | str, src: Path = SRC) -> str:
+    """``path`` relative to src/: through symlinks (colcon --symlink-install), or, for a copy
+    (build/<pkg>/<pkg>/..., site-packages/<pkg>/...), the module of src/<pkg>/<pkg>/ it is."""
     real = Path(os.path.realpath(path))
+    root = Path(os.path.realpath(src))
     try:
-        return real.relative_to(Path(os.path.realpath(src))).as_posix()
+        return real.relative_to(root).as_posix()
     except ValueError:
-        return str(path)
+        pass
+    parts = real.parts
+    for k in range(1, len(parts) - 1):        # parts[k]: the package, parts[k:] its module
+        mine = root / parts[k] / Path(*parts[k:])
+        if mine.is_file():
+            return mine.relative_to(root).as_posix()
+    return str(path)
 
 
 def _literal_prefix(node: ast.expr | None) -> str | None:
@@ -275,9 +284,11 @@ def patched_main(module: str, patch: str) -> str:
 
 
 def script_node(name: str, source: str, env: Mapping[str, str], log_dir: Path,
-                params: Mapping[str, object] | None = None) -> object:
+                params: Mapping[str, object] | None = None,
+                preexec_fn: Callable[[], None] | None = None) -> object:
     """A :class:`batwing_testing.NodeProcess` running ``source`` (e.g. :func:`patched_main`)
-    with ``python -c`` instead of an installed executable, in the ``batwing`` namespace."""
+    with ``python -c`` instead of an installed executable, in the ``batwing`` namespace
+    (``preexec_fn``: as subprocess.Popen's, e.g. privileges dropped)."""
     import sys
 
     import batwing_testing as bt
@@ -294,5 +305,6 @@ def script_node(name: str, source: str, env: Mapping[str, str], log_dir: Path,
             self._log = open(self.log_path, 'wb')
             import subprocess
             self.proc = subprocess.Popen(cmd, env=dict(env), stdout=self._log,
-                                         stderr=subprocess.STDOUT, start_new_session=True)
+                                         stderr=subprocess.STDOUT, start_new_session=True,
+                                         preexec_fn=preexec_fn)
     return ScriptNode()

@@ -82,7 +82,7 @@ def test_the_finder_sees_every_kind_of_call_site(tmp_path):
                    ('N.d', ('FATAL',), 'gone', False, 12, 12)]
 
 
-def test_log_lines_are_read_back_to_their_sites(tmp_path):
+def test_log_lines_are_read_back_to_their_sites(tmp_path, tmp_path_factory):
     pkg = tmp_path / 'pkg' / 'pkg'
     pkg.mkdir(parents=True)
     node = pkg / 'node.py'
@@ -96,6 +96,11 @@ def test_log_lines_are_read_back_to_their_sites(tmp_path):
     seen = log_sites.reached([out], tmp_path)
     assert [(ln.path, ln.line, ln.severity) for ln in seen] == [
         ('pkg/pkg/node.py', 3, 'INFO'), ('pkg/pkg/node.py', 5, 'WARN')]
+    copy = tmp_path_factory.mktemp('install') / 'site-packages' / 'pkg' / 'node.py'  # a copy
+    copy.parent.mkdir(parents=True)
+    copy.write_text(node.read_text())
+    assert log_sites.reached([f'[INFO] [n] @{copy}:3 a: up'], tmp_path)[0].path == \
+        'pkg/pkg/node.py'
     missing = log_sites.unreached(['pkg/pkg/node.py'], seen, tmp_path)
     assert len(missing) == 1 and "'down'" in missing[0] and '[ERROR]' in missing[0]
     assert log_sites.unreached(['pkg/pkg/node.py'], seen, tmp_path,
