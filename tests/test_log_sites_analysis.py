@@ -64,8 +64,11 @@ def test_analysis_node_reaches_each_logging_site(start_node, rclpy_node, node_en
         proc.wait_for_output(r'retuned: ', 10.0)
         wait_until(lambda: pub.get_subscription_count() > 0, 20.0,
                    what='analysis_node subscribed to motor_currents')
-        pub.publish(b'\x00\x01\x00\x00' + b'\x07' * 6)     # CDR of no MotorCurrents
-        proc.wait_for_output(r'analysis step failed', 20.0)
+
+        def failed():
+            pub.publish(b'\x00\x01\x00\x00' + b'\x07' * 6)     # CDR of no MotorCurrents
+            return 'analysis step failed' in proc.output()
+        wait_until(failed, 20.0, interval_s=0.1, what='the malformed sample refused')
         assert proc.alive(), proc.output()[-3000:]      # a bad sample is counted, not fatal
     finally:
         ex.shutdown(timeout_sec=1.0)

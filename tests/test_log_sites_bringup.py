@@ -13,6 +13,7 @@ line is asserted by tests/test_bringup_recorder.py (``ELSEWHERE``).
 
 from __future__ import annotations
 
+import re
 import subprocess
 
 import log_sites
@@ -55,7 +56,7 @@ def test_flap_profile_reaches_each_logging_site(start_node, rclpy_node, node_env
     from batwing_common.qos import STATUS
     pub = rclpy_node.create_publisher(RigStatus, f'{NAMESPACE}/rig_status', STATUS)
     proc = start_node('batwing_bringup', 'flap_profile', env=log_sites.site_env(node_env),
-                      params={'t_s': [0.0, 1.5], 'frequency_hz': [2.0, 3.0],
+                      params={'t_s': [0.0, 2.5], 'frequency_hz': [2.0, 3.0],
                               'ramp_s': [0.5, 0.5], 'wait_for_nodes': [''],
                               'wait_for_rig_link': True, 'wait_timeout_s': 0.3,
                               'resend_period_s': 0.0})
@@ -70,10 +71,10 @@ def test_flap_profile_reaches_each_logging_site(start_node, rclpy_node, node_env
     log_sites.find(seen, PROFILE, r'^starting the profile after 0\.\d s without +rig link$',
                    'WARN')
     log_sites.find(seen, PROFILE, r'^profile started after 0\.\d s: \[\(0\.0, 2\.0\), '
-                   r'\(1\.5, 3\.0\)\]', 'INFO')
+                   r'\(2\.5, 3\.0\)\]', 'INFO')
     log_sites.find(seen, PROFILE, r'^t=0\.\d\d s: flap at 2\.0 Hz \(ramp 0\.5 s\)$', 'INFO')
     log_sites.find(seen, PROFILE, r'^driver stop latched \(RigStatus\.stop_latched\)', 'WARN')
-    log_sites.find(seen, PROFILE, r'^t=1\.\d\d s: flap at 3\.0 Hz not sent', 'INFO')
+    log_sites.find(seen, PROFILE, r'^t=2\.\d\d s: flap at 3\.0 Hz not sent', 'INFO')
     log_sites.find(seen, PROFILE, r'^driver stop latch cleared', 'INFO')
 
 
@@ -91,7 +92,8 @@ def test_player_node_reaches_each_logging_site(tmp_path, node_env):
         assert run.returncode == code, outputs[-1][-3000:]
     seen = log_sites.assert_reached([PLAYER], outputs)
     legacy, damaged = (log_sites.reached([o]) for o in outputs)
-    log_sites.find(legacy, PLAYER, rf'^playing {LEGACY_BAG}: 1 topics at rate 50\.0$', 'INFO')
+    bag = re.escape(str(LEGACY_BAG))
+    log_sites.find(legacy, PLAYER, rf'^playing {bag}: 1 topics at rate 50\.0$', 'INFO')
     log_sites.find(legacy, PLAYER, r"^recorded with older definitions, rewritten in the "
                    r"installed ones: \['/batwing/rig_status'\]$", 'INFO')
     log_sites.find(legacy, PLAYER, r'^played \d+ messages$', 'INFO')
@@ -186,9 +188,10 @@ def test_recorder_node_reaches_each_logging_site(rclpy_node, publishers, node_en
         out = proc.output()
     assert code == 3, out[-3000:]
     seen = log_sites.assert_reached([RECORDER, META], [out], elsewhere=ELSEWHERE)
-    log_sites.find(seen, RECORDER, rf'^metadata file {tmp_path}/missing\.yaml not read: '
-                   r'\[Errno 2\]', 'WARN')
-    log_sites.find(seen, RECORDER, rf'^recording to {tmp_path}/bag \(mcap\)$', 'INFO')
+    tmp = re.escape(str(tmp_path))
+    log_sites.find(seen, RECORDER, rf'^metadata file {tmp}/missing\.yaml not read: \[Errno 2\]',
+                   'WARN')
+    log_sites.find(seen, RECORDER, rf'^recording to {tmp}/bag \(mcap\)$', 'INFO')
     log_sites.find(seen, RECORDER, r'^recording /batwing/chatter \[std_msgs/msg/String\]$',
                    'INFO')
     log_sites.find(seen, RECORDER, r"^/batwing/mixed has several types \['std_msgs/msg/"
@@ -200,11 +203,11 @@ def test_recorder_node_reaches_each_logging_site(rclpy_node, publishers, node_en
                    r"failed'\)$", 'ERROR')
     log_sites.find(seen, RECORDER, r'^final drain stopped: injected: a drain pass failed$',
                    'WARN')
-    log_sites.find(seen, META, rf'^parameters of {probe} not listed: injected: '
+    log_sites.find(seen, META, rf'^parameters of {re.escape(probe)} not listed: injected: '
                    r'ListParameters_Request failed$', 'WARN')
-    log_sites.find(seen, META, rf'^parameters of {probe} not read: injected: '
+    log_sites.find(seen, META, rf'^parameters of {re.escape(probe)} not read: injected: '
                    r'GetParameters_Request failed$', 'WARN')
-    log_sites.find(seen, META, rf'^parameters of {probe} recorded \(\d+\)$', 'INFO')
+    log_sites.find(seen, META, rf'^parameters of {re.escape(probe)} recorded \(\d+\)$', 'INFO')
 
 
 def test_foxglove_node_reaches_each_logging_site(start_node, publishers, node_env):

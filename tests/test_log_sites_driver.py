@@ -148,7 +148,7 @@ def _lifecycle(probe: Lifecycle, domain_id: int, tmp_path) -> str:
             assert probe.transition('configure')
             assert probe.transition('activate')
             flag.touch()
-            proc.wait_for_output(r'unconfigured', 20.0)
+            proc.wait_for_output(r'motors off, port closed, unconfigured', 20.0)
             wait_until(lambda: probe.state() == 'unconfigured', 20.0,
                        what='driver_node through ErrorProcessing')
             assert probe.transition('shutdown')
