@@ -33,8 +33,9 @@ import time
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 ROOT = Path(__file__).resolve().parents[1]
-#: the values of batwing_bringup.graph.NAMESPACE / NAMESPACE_ARGS, kept here so that this module
-#: imports without the workspace (tests/test_bringup_launch.py checks that they agree)
+#: the values of batwing_common.topics.NAMESPACE / NAMESPACE_ARGS, kept here so that this
+#: module imports without the workspace (tests/test_bringup_launch.py and
+#: tests/test_one_source_names.py check that they agree)
 NAMESPACE = '/batwing'
 NAMESPACE_ARGS = ('-r', f'__ns:={NAMESPACE}')
 INSTALL = ROOT / 'install'
@@ -46,10 +47,28 @@ _domains = itertools.count()
 SLACK = float(os.environ.get('BATWING_TEST_SLACK', '1'))
 
 
+def _worker_slice(env: dict[str, str] | None = None) -> tuple[int, int]:
+    """(first domain, domains) of this pytest process: the whole span, or under pytest-xdist
+    (``-n N``) worker k's own slice of it, so that parallel workers never share a domain."""
+    env = os.environ if env is None else env
+    base, span = DOMAIN_BASE, DOMAIN_SPAN
+    worker, count = env.get('PYTEST_XDIST_WORKER', ''), env.get('PYTEST_XDIST_WORKER_COUNT', '')
+    if worker.startswith('gw') and count.isdigit() and int(count) > 1:
+        n = int(count)
+        if span < n:
+            raise RuntimeError(f'BATWING_TEST_DOMAIN_SPAN {span} is smaller than the {n} '
+                               'pytest-xdist workers')
+        per = span // n
+        return base + int(worker[2:]) * per, per
+    return base, span
+
+
 def new_domain_id() -> int:
     """A ROS_DOMAIN_ID for one test graph, none other in this run has it (until SPAN graphs
-    later): BASE + n mod SPAN, n counting the domains handed out in this process."""
-    return DOMAIN_BASE + next(_domains) % DOMAIN_SPAN
+    later): BASE + n mod SPAN, n counting the domains handed out in this process (each
+    pytest-xdist worker has its own slice of the span)."""
+    first, span = _worker_slice()
+    return first + next(_domains) % span
 
 
 def period_bound_s(period_s: float, periods: float = 1.0, *, fixed_s: float = 0.0,
@@ -283,6 +302,7 @@ class GraphProbe:
         import rclpy
 
         from batwing_common.qos import COMMANDS, STATUS
+        from batwing_common.topics import FLAP_COMMAND, RIG_STATUS, full
         from batwing_msgs.msg import FlapCommand, RigStatus
 
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -292,9 +312,8 @@ class GraphProbe:
         self.lock = threading.Lock()
         self.status: object = None
         self.diag: dict[str, str] = {}
-        self.node.create_subscription(RigStatus, '/batwing/rig_status', self._on_status,
-                                      STATUS)
-        self.pub = self.node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        self.node.create_subscription(RigStatus, full(RIG_STATUS), self._on_status, STATUS)
+        self.pub = self.node.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
         self._FlapCommand = FlapCommand
         self.executor: object = None
         self.thread: threading.Thread | None = None

@@ -144,3 +144,14 @@ def test_pacer_keeps_its_schedule():
     for _ in range(20):
         pace.tick()
     assert time.monotonic() - t0 >= 20 / 1000.0
+
+
+def test_parallel_workers_get_disjoint_domain_slices():
+    from batwing_testing import DOMAIN_BASE, DOMAIN_SPAN, _worker_slice
+    assert _worker_slice({}) == (DOMAIN_BASE, DOMAIN_SPAN)
+    slices = [_worker_slice({'PYTEST_XDIST_WORKER': f'gw{k}', 'PYTEST_XDIST_WORKER_COUNT': '3'})
+              for k in range(3)]
+    domains = [set(range(a, a + n)) for a, n in slices]
+    assert all(domains) and not (domains[0] & domains[1] or domains[1] & domains[2]
+                                 or domains[0] & domains[2])
+    assert max(max(d) for d in domains) < DOMAIN_BASE + DOMAIN_SPAN
