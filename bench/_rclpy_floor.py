@@ -38,8 +38,9 @@ import json
 import sys
 import threading
 import time
+from batwing_common.topics import NAMESPACE
 
-NS = '/batwing'
+NS = NAMESPACE
 SAMPLE_TOPICS = ('motor_currents', 'sim/joint_states', 'sim/aero_wrench', 'sim/tip',
                  'sim/motor_currents', 'sim/wing_state', 'analysis/lowpass/rig',
                  'analysis/lowpass/twin')

@@ -23,6 +23,7 @@ import subprocess
 import sys
 import threading
 import time
+from batwing_common.topics import MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, full
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE = ROOT / 'install' / 'batwing_analysis' / 'lib' / 'batwing_analysis' / 'analysis_node'
@@ -98,7 +99,7 @@ class Load:
         self.node = node
         self.rate_hz = rate_hz
         self.pubs = [node.create_publisher(MotorCurrents, t, SAMPLES)
-                     for t in ('/batwing/motor_currents', '/batwing/sim/motor_currents')]
+                     for t in (full(MOTOR_CURRENTS), full(SIM_MOTOR_CURRENTS))]
         self.msg_type = MotorCurrents
         self.sent = 0
 

@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, full
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAIN_ID = int(os.environ.get('BATWING_BENCH_DOMAIN', '39'))
@@ -92,9 +93,9 @@ def driver(rate_hz: int, seconds: float) -> dict[str, float]:
         ctx = rclpy.Context()
         rclpy.init(context=ctx, domain_id=DOMAIN_ID)
         node = rclpy.create_node('cpu_probe', context=ctx)
-        sub = node.create_subscription(MotorCurrents, '/batwing/motor_currents',
+        sub = node.create_subscription(MotorCurrents, full(MOTOR_CURRENTS),
                                        lambda m: None, SAMPLES)
-        pub = node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        pub = node.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
         count = [0]
 
         def drain(seconds_: float) -> None:

@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from batwing_common.link_state import LinkState
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
@@ -57,7 +58,7 @@ def run_rate(rate: int, seconds: float, domain: int) -> dict[str, object]:
                        params={'rig_backend': 'simavr', 'sample_rate_hz': rate,
                                'lowpass_cutoff_hz': 20.0})
     try:
-        st = probe.wait_status(lambda s: s.link_state == 2, 150.0, 'link UP')
+        st = probe.wait_status(lambda s: s.link_state == LinkState.UP, 150.0, 'link UP')
         rig = RigControl(os.path.join(os.path.dirname(st.port), 'control.sock'))
         probe.command(True, 2.0, 1.0)
         wait_until(lambda: rig.state()['driving'], 5.0, what='motors driven')

@@ -33,6 +33,8 @@ import sys
 import tempfile
 import threading
 import time
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, full
+from batwing_common.stamps import stamp_s
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
@@ -182,10 +184,10 @@ def driver(rate_hz: int, seconds: float, realtime_priority: int = 0) -> dict[str
             wall = time.time()
             with lock:
                 lat.append(mono - (t_boot + msg.device_time_s))
-                stamp_lat.append(wall - (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec))
+                stamp_lat.append(wall - (stamp_s(msg.header.stamp)))
                 seqs.append(msg.seq)
-        node.create_subscription(MotorCurrents, '/batwing/motor_currents', on_msg, SAMPLES)
-        pub = node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+        node.create_subscription(MotorCurrents, full(MOTOR_CURRENTS), on_msg, SAMPLES)
+        pub = node.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         th = threading.Thread(target=ex.spin, daemon=True)

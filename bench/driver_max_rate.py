@@ -30,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from batwing_common.topics import MOTOR_CURRENTS, RIG_STATUS, full
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
@@ -92,9 +93,9 @@ def through_driver(rate_hz: int, seconds: float, depth: int = 0) -> dict[str, ob
         rclpy.init(context=ctx, domain_id=DOMAIN_ID)
         node = rclpy.create_node('max_rate_probe', context=ctx)
         qos = SAMPLES if depth <= 0 else with_depth(SAMPLES, depth)
-        sub = node.create_subscription(MotorCurrents, '/batwing/motor_currents',
+        sub = node.create_subscription(MotorCurrents, full(MOTOR_CURRENTS),
                                        lambda m: None, qos)
-        st_sub = node.create_subscription(RigStatus, '/batwing/rig_status', lambda m: None,
+        st_sub = node.create_subscription(RigStatus, full(RIG_STATUS), lambda m: None,
                                           STATUS)
         seqs: list[int] = []
 

@@ -28,18 +28,20 @@ import signal
 import subprocess
 import sys
 import time
+from batwing_common.topics import ANALYSIS_LOWPASS_RIG, ANALYSIS_LOWPASS_TWIN, MOTOR_CURRENTS, \
+    SIM_AERO_WRENCH, SIM_JOINT_STATES, SIM_MOTOR_CURRENTS, SIM_TIP, SIM_WING_STATE, full
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = ROOT / 'tests' / 'foxglove_client' / 'client.mjs'
 TOPICS = {
-    '/batwing/motor_currents': 'batwing_msgs.msg.MotorCurrents',
-    '/batwing/sim/motor_currents': 'batwing_msgs.msg.MotorCurrents',
-    '/batwing/analysis/lowpass/rig': 'batwing_msgs.msg.MotorCurrents',
-    '/batwing/analysis/lowpass/twin': 'batwing_msgs.msg.MotorCurrents',
-    '/batwing/sim/joint_states': 'sensor_msgs.msg.JointState',
-    '/batwing/sim/aero_wrench': 'geometry_msgs.msg.WrenchStamped',
-    '/batwing/sim/tip': 'geometry_msgs.msg.PointStamped',
-    '/batwing/sim/wing_state': 'batwing_msgs.msg.WingState',
+    full(MOTOR_CURRENTS): 'batwing_msgs.msg.MotorCurrents',
+    full(SIM_MOTOR_CURRENTS): 'batwing_msgs.msg.MotorCurrents',
+    full(ANALYSIS_LOWPASS_RIG): 'batwing_msgs.msg.MotorCurrents',
+    full(ANALYSIS_LOWPASS_TWIN): 'batwing_msgs.msg.MotorCurrents',
+    full(SIM_JOINT_STATES): 'sensor_msgs.msg.JointState',
+    full(SIM_AERO_WRENCH): 'geometry_msgs.msg.WrenchStamped',
+    full(SIM_TIP): 'geometry_msgs.msg.PointStamped',
+    full(SIM_WING_STATE): 'batwing_msgs.msg.WingState',
 }
 
 PUBLISHER = r'''

@@ -86,6 +86,9 @@ import threading
 import time
 
 import numpy as np
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, SIM_JOINT_STATES, SIM_WING_STATE, \
+    full
+from batwing_common.stamps import stamp_ns
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
@@ -288,16 +291,16 @@ class Probe:
         self.commands = 0
         self.measuring = False
         self._subs = [
-            (self.poll_node.create_subscription(WingState, '/batwing/sim/wing_state',
+            (self.poll_node.create_subscription(WingState, full(SIM_WING_STATE),
                                                 lambda m: None, SAMPLES, raw=True), self.sim),
-            (self.poll_node.create_subscription(MotorCurrents, '/batwing/motor_currents',
+            (self.poll_node.create_subscription(MotorCurrents, full(MOTOR_CURRENTS),
                                                 lambda m: None, SAMPLES, raw=True), self.drv),
-            (self.poll_node.create_subscription(JointState, '/batwing/sim/joint_states',
+            (self.poll_node.create_subscription(JointState, full(SIM_JOINT_STATES),
                                                 lambda m: None, SAMPLES, raw=True),
              self.sim_first)]
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
         self.node.create_subscription(
-            FlapCommand, '/batwing/flap_command',
+            FlapCommand, full(FLAP_COMMAND),
             lambda m: setattr(self, 'commands', self.commands + 1), COMMANDS)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
@@ -452,7 +455,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             from batwing_bringup.job_lifecycle import drive_driver
             drive_driver(probe.node, lifecycle_stop,
                          lambda line: print(line, file=sys.stderr, flush=True),
-                         name='/batwing/driver_node')
+                         name=full('driver_node'))
 
         def ready() -> bool:
             dead = [c.spec.name for c in children if not c.alive()]
@@ -519,7 +522,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             if (run_dir / 'bag' / 'metadata.yaml').exists():
                 topics = bag_summary(run_dir / 'bag')['topics']
                 out['bag_rate_hz'] = {t: topics[t]['rate_hz'] for t in (
-                    '/batwing/motor_currents', '/batwing/sim/wing_state') if t in topics}
+                    full(MOTOR_CURRENTS), full(SIM_WING_STATE)) if t in topics}
         except Exception as exc:  # noqa: BLE001 - a report, not the measurement
             out['bag_rate_hz'] = f'unreadable: {exc}'
         if not keep:
@@ -543,7 +546,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
                          'sim_publisher' if k == 'sim_node' else 'bw_reader') for k in th0}
     def in_window(records: list, msg_type: type) -> tuple[np.ndarray, ...]:
         # (header stamp, DDS source time, receive time) [ns] of the records stamped in [r0, r1)
-        stamp = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        stamp = np.array([stamp_ns(m.header.stamp)
                           for m in (deserialize_message(r, msg_type) for r, _, _ in records)])
         keep_ = (stamp >= r0) & (stamp < r1)
         return (stamp[keep_], np.array([s for _, s, _ in records])[keep_],
@@ -573,7 +576,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
         # measured drive: the twin's sample k carries rig sample k's stamp; from the rig
         # sample's DDS write (its source time: it reaches sim_node a transit later) to the
         # twin sample's write
-        rig_src = {m.header.stamp.sec * 10**9 + m.header.stamp.nanosec: s
+        rig_src = {stamp_ns(m.header.stamp): s
                    for m, (_, s, _) in zip(msgs, drv)}
         stamp, src, _ = in_window(sim, WingState)
         pairs = [(st, sv - rig_src[st]) for st, sv in zip(stamp.tolist(), src.tolist())

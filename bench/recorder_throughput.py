@@ -22,6 +22,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+from batwing_common.topics import full
 
 PUBLISHER = r'''
 import sys, time
@@ -135,7 +136,7 @@ def main() -> int:
     env = dict(os.environ)
     env.setdefault('ROS_DOMAIN_ID', '58')
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    topic = '/batwing/bench/motor_currents'
+    topic = full('bench/motor_currents')
     rates = [float(r) for r in args.rates.split(',')]
     results, baseline = [], []
     with tempfile.TemporaryDirectory(prefix='bw_rec_bench_') as tmp:

@@ -38,6 +38,8 @@ import time
 import numpy as np
 
 from _floor import collect_sleep_loop, start_sleep_loop
+from batwing_common.topics import FLAP_COMMAND, SIM_JOINT_STATES, full
+from batwing_common.stamps import stamp_s
 
 BASELINE = r'''
 import sys, rclpy
@@ -124,7 +126,7 @@ def _measure(cmd: list[str], rate: float, seconds: float, warm_s: float,
 
     def on_js(m):
         arrivals.append(time.monotonic())
-        stamps.append(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)
+        stamps.append(stamp_s(m.header.stamp))
 
     def on_diag(m):
         for st in m.status:
@@ -134,9 +136,9 @@ def _measure(cmd: list[str], rate: float, seconds: float, warm_s: float,
                 if kv.key == 'publish_delay_p99_ms' and measuring[0]:
                     node_delay.append(float(kv.value))
     measuring = [False]
-    node.create_subscription(JointState, '/batwing/sim/joint_states', on_js, SAMPLES)
+    node.create_subscription(JointState, full(SIM_JOINT_STATES), on_js, SAMPLES)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
-    pub = node.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+    pub = node.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
     try:
         deadline = time.monotonic() + 30.0
         while not stamps:

@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 
 from batwing_testing import INSTALL, Pacer, wait_until
+from batwing_common.topics import ANALYSIS_RETURN_MAP, LOWPASS, MOTOR_CURRENTS, \
+    SIM_JOINT_STATES, SIM_MOTOR_CURRENTS, full
 
 pytestmark = pytest.mark.ros
 
@@ -63,18 +65,18 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     params = _params_file(tmp_path / 'analysis.yaml')
     proc = start_node('batwing_analysis', 'analysis_node',
                       ros_args=('--params-file', str(params)))
-    topics = {'rig': '/batwing/motor_currents', 'twin': '/batwing/sim/motor_currents'}
+    topics = {'rig': full(MOTOR_CURRENTS), 'twin': full(SIM_MOTOR_CURRENTS)}
     pubs = {s: rclpy_node.create_publisher(MotorCurrents, t, SAMPLES) for s, t in topics.items()}
-    joint_pub = rclpy_node.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+    joint_pub = rclpy_node.create_publisher(JointState, full(SIM_JOINT_STATES), SAMPLES)
     lowpass: dict[str, list[MotorCurrents]] = {'rig': [], 'twin': []}
-    lowpass_subs = [rclpy_node.create_subscription(MotorCurrents, f'/batwing/analysis/lowpass/{s}',
+    lowpass_subs = [rclpy_node.create_subscription(MotorCurrents, full(LOWPASS[s]),
                                                    lowpass[s].append, SAMPLES)
                     for s in lowpass]
     maps: list[tuple[int, bytes]] = []
     diags: list[DiagnosticArray] = []
     clock = rclpy_node.get_clock()
     map_sub = rclpy_node.create_subscription(
-        ReturnMap, '/batwing/analysis/return_map',
+        ReturnMap, full(ANALYSIS_RETURN_MAP),
         lambda raw: maps.append((clock.now().nanoseconds, raw)),
         with_depth(STATUS, 100), raw=True)
     rclpy_node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
@@ -165,7 +167,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     # The bag, as a recorder would write it: inputs and the node's ReturnMap output.
     store = typestore()
     bag = tmp_path / 'live_run'
-    input_topics = dict(topics, joints='/batwing/sim/joint_states')
+    input_topics = dict(topics, joints=full(SIM_JOINT_STATES))
     input_types = {'rig': 'batwing_msgs/msg/MotorCurrents',
                    'twin': 'batwing_msgs/msg/MotorCurrents',
                    'joints': 'sensor_msgs/msg/JointState'}
@@ -174,7 +176,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
             c = w.add_connection(input_topics[s], input_types[s], typestore=store)
             for ts, raw in rows:
                 w.write(c, ts, raw)
-        c = w.add_connection('/batwing/analysis/return_map', 'batwing_msgs/msg/ReturnMap',
+        c = w.add_connection(full(ANALYSIS_RETURN_MAP), 'batwing_msgs/msg/ReturnMap',
                              typestore=store)
         for ts, raw in maps:
             w.write(c, ts, bytes(raw))

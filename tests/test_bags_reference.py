@@ -21,19 +21,22 @@ import pytest
 import yaml
 
 from batwing_sim.analysis import figure_eight_crossings, polyline_self_intersections
+from batwing_common.topics import ANALYSIS_COMPARISON, ANALYSIS_RETURN_MAP, FLAP_COMMAND, \
+    MOTOR_CURRENTS, RIG_STATUS, SIM_JOINT_STATES, SIM_MOTOR_CURRENTS, SIM_TIP, full
+from batwing_common.stamps import stamp_s
 
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 SPEC = yaml.safe_load((BAGS / 'reference.yaml').read_text())
 
 TYPES = {
-    '/batwing/flap_command': 'batwing_msgs/msg/FlapCommand',
-    '/batwing/motor_currents': 'batwing_msgs/msg/MotorCurrents',
-    '/batwing/rig_status': 'batwing_msgs/msg/RigStatus',
-    '/batwing/sim/joint_states': 'sensor_msgs/msg/JointState',
-    '/batwing/sim/tip': 'geometry_msgs/msg/PointStamped',
-    '/batwing/sim/motor_currents': 'batwing_msgs/msg/MotorCurrents',
-    '/batwing/analysis/return_map': 'batwing_msgs/msg/ReturnMap',
-    '/batwing/analysis/comparison': 'batwing_msgs/msg/CycleComparison',
+    full(FLAP_COMMAND): 'batwing_msgs/msg/FlapCommand',
+    full(MOTOR_CURRENTS): 'batwing_msgs/msg/MotorCurrents',
+    full(RIG_STATUS): 'batwing_msgs/msg/RigStatus',
+    full(SIM_JOINT_STATES): 'sensor_msgs/msg/JointState',
+    full(SIM_TIP): 'geometry_msgs/msg/PointStamped',
+    full(SIM_MOTOR_CURRENTS): 'batwing_msgs/msg/MotorCurrents',
+    full(ANALYSIS_RETURN_MAP): 'batwing_msgs/msg/ReturnMap',
+    full(ANALYSIS_COMPARISON): 'batwing_msgs/msg/CycleComparison',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
@@ -61,7 +64,7 @@ class Bag:
         return json.loads(self.custom[f'batwing.parameters.{node}'])
 
     def stamps(self, topic: str) -> np.ndarray:
-        return np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+        return np.array([stamp_s(m.header.stamp)
                          for _, m in self.msgs[topic]])
 
     def reached_hz(self) -> float:
@@ -69,15 +72,15 @@ class Bag:
         unwrapped flap_phase_rad against the stamps, a line fit): what the crank reached,
         which a saturated drive holds below the command."""
         since = self.flapping_since_s()
-        t = self.stamps('/batwing/motor_currents')
-        ph = np.array([m.flap_phase_rad for _, m in self.msgs['/batwing/motor_currents']])
+        t = self.stamps(full(MOTOR_CURRENTS))
+        ph = np.array([m.flap_phase_rad for _, m in self.msgs[full(MOTOR_CURRENTS)]])
         sel = (t > since) & np.isfinite(ph)
         return float(np.polyfit(t[sel], np.unwrap(ph[sel]) / (2 * np.pi), 1)[0])
 
     def flapping_since_s(self) -> float:
         """Stamp time of the first flap command plus the settling allowance."""
-        t, m = self.msgs['/batwing/flap_command'][0]
-        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 + SPEC['settle_s']
+        t, m = self.msgs[full(FLAP_COMMAND)][0]
+        return stamp_s(m.header.stamp) + SPEC['settle_s']
 
 
 @pytest.fixture(scope='module', params=sorted(SPEC['bags']))
@@ -97,10 +100,10 @@ def test_topics_and_types(ref) -> None:
 
 
 @pytest.mark.parametrize(('topic', 'node', 'param'), [
-    ('/batwing/motor_currents', 'driver_node', 'sample_rate_hz'),
-    ('/batwing/sim/motor_currents', 'sim_node', 'publish_rate_hz'),
-    ('/batwing/sim/joint_states', 'sim_node', 'publish_rate_hz'),
-    ('/batwing/sim/tip', 'sim_node', 'publish_rate_hz'),
+    (full(MOTOR_CURRENTS), 'driver_node', 'sample_rate_hz'),
+    (full(SIM_MOTOR_CURRENTS), 'sim_node', 'publish_rate_hz'),
+    (full(SIM_JOINT_STATES), 'sim_node', 'publish_rate_hz'),
+    (full(SIM_TIP), 'sim_node', 'publish_rate_hz'),
 ])
 def test_rates_within_2_percent_of_nominal(ref, topic, node, param) -> None:
     _, _, bag = ref
@@ -111,13 +114,13 @@ def test_rates_within_2_percent_of_nominal(ref, topic, node, param) -> None:
         f'{topic}: {rate:.1f} Hz, nominal {nominal:.1f} Hz'
 
 
-@pytest.mark.parametrize('topic', ['/batwing/motor_currents', '/batwing/sim/motor_currents'])
+@pytest.mark.parametrize('topic', [full(MOTOR_CURRENTS), full(SIM_MOTOR_CURRENTS)])
 def test_no_sequence_gaps(ref, topic) -> None:
     _, _, bag = ref
     seq = np.array([m.seq for _, m in bag.msgs[topic]], dtype=np.int64)
     steps = np.diff(seq) % 2**32
     assert np.all(steps == 1), f'{topic}: gaps after seq {seq[:-1][steps != 1][:5]}'
-    status = bag.msgs['/batwing/rig_status'][-1][1]
+    status = bag.msgs[full(RIG_STATUS)][-1][1]
     assert status.sequence_gaps == 0 and status.crc_errors == 0
 
 
@@ -133,8 +136,8 @@ def test_whole_number_of_current_peaks_per_cycle(ref, source) -> None:
     # per cycle); bags recorded before the field existed have one map per signal, whose peaks
     # the dominance rule picked (one or two per cycle)
     counts: dict[tuple[str, str], list[tuple[float, int]]] = {}
-    for _, m in bag.msgs['/batwing/analysis/return_map']:
-        t_peak = m.peak_times[-1].sec + m.peak_times[-1].nanosec * 1e-9 if m.peak_times else 0
+    for _, m in bag.msgs[full(ANALYSIS_RETURN_MAP)]:
+        t_peak = stamp_s(m.peak_times[-1]) if m.peak_times else 0
         if t_peak > since:
             counts.setdefault((m.signal, getattr(m, 'stroke', '')), []).append(
                 (t_peak, m.peak_count))
@@ -174,7 +177,7 @@ def test_offline_one_peak_per_stroke_per_cycle_settled(ref, source) -> None:
     name, spec, bag = ref
     f0 = bag.reached_hz()
     since = bag.flapping_since_s()
-    t_end = bag.stamps('/batwing/motor_currents')[-1]
+    t_end = bag.stamps(full(MOTOR_CURRENTS))[-1]
     signals = _offline(name)
     for motor in ('upstroke', 'downstroke'):
         s = signals[f'{source}/{motor}']
@@ -197,7 +200,7 @@ def test_rig_twin_comparison_within_bands(ref) -> None:
     since = bag.flapping_since_s()
     tol = SPEC['frequency_tolerance']
     # the rig/twin comparison runs cycle by cycle at the flapping frequency
-    up = [m for _, m in bag.msgs['/batwing/analysis/comparison']
+    up = [m for _, m in bag.msgs[full(ANALYSIS_COMPARISON)]
           if m.cycle_start_s > since and m.signal == 'upstroke']
     assert up, 'no rig/twin comparison after the start-up'
     f_cmp = 1.0 / float(np.median([m.cycle_period_s for m in up]))
@@ -219,8 +222,8 @@ def test_the_rig_reaches_the_command_unless_its_drive_saturates(ref) -> None:
     else:
         assert f_rig == pytest.approx(f_cmd, rel=0.01), f'{name}: reached {f_rig:.3f} Hz'
     since = bag.flapping_since_s()
-    t = bag.stamps('/batwing/sim/motor_currents')
-    ph = np.array([m.flap_phase_rad for _, m in bag.msgs['/batwing/sim/motor_currents']])
+    t = bag.stamps(full(SIM_MOTOR_CURRENTS))
+    ph = np.array([m.flap_phase_rad for _, m in bag.msgs[full(SIM_MOTOR_CURRENTS)]])
     sel = (t > since) & np.isfinite(ph)
     f_twin = float(np.polyfit(t[sel], np.unwrap(ph[sel]) / (2 * np.pi), 1)[0])
     assert f_twin == pytest.approx(f_rig, rel=1e-3)
@@ -235,8 +238,8 @@ def test_rig_raw_currents_swing_as_the_twins(ref, stroke) -> None:
     _, _, bag = ref
     since = bag.flapping_since_s()
     swing = {}
-    for source, topic in (('rig', '/batwing/motor_currents'),
-                          ('twin', '/batwing/sim/motor_currents')):
+    for source, topic in (('rig', full(MOTOR_CURRENTS)),
+                          ('twin', full(SIM_MOTOR_CURRENTS))):
         t = bag.stamps(topic)
         x = np.array([getattr(m, f'{stroke}_raw_a') for _, m in bag.msgs[topic]])[t > since]
         assert len(x) > 1000, f'{source}: too few samples after the start-up'
@@ -256,11 +259,11 @@ def test_rig_raw_currents_swing_as_the_twins(ref, stroke) -> None:
 
 def _last_cycle_tip(bag: Bag, f0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tip y, z over the last full cycle of the twin, from one top reversal of q1 to the next."""
-    js = bag.msgs['/batwing/sim/joint_states']
+    js = bag.msgs[full(SIM_JOINT_STATES)]
     q1 = np.array([m.position[0] for _, m in js])
-    t_js = bag.stamps('/batwing/sim/joint_states')
-    tip = bag.msgs['/batwing/sim/tip']
-    t_tip = bag.stamps('/batwing/sim/tip')
+    t_js = bag.stamps(full(SIM_JOINT_STATES))
+    tip = bag.msgs[full(SIM_TIP)]
+    t_tip = bag.stamps(full(SIM_TIP))
     y = np.array([m.point.y for _, m in tip])
     z = np.array([m.point.z for _, m in tip])
     # top reversals: local maxima of q1 at least 0.8 period apart

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from batwing_common.topics import MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, full
+from batwing_common.stamps import stamp_s
 
 ROOT = Path(__file__).resolve().parents[1]
 REF = ROOT / 'tests' / 'data' / 'legacy_source_in_frame_id'
@@ -41,7 +43,7 @@ def ref():
 
 def test_reference_bags_predate_the_field_and_read_their_source_from_frame_id(ref) -> None:
     from batwing_analysis.bagio import message_source, read_bag
-    old = _embedded(ref, '/batwing/motor_currents')
+    old = _embedded(ref, full(MOTOR_CURRENTS))
     assert not hasattr(old[0], 'source') and old[0].header.frame_id == 'rig'
     assert message_source(old[0]) == 'rig'
     data = read_bag(ref)
@@ -54,8 +56,8 @@ def test_reference_bags_predate_the_field_and_read_their_source_from_frame_id(re
 def test_batwing_fit_reads_a_reference_bag_with_its_own_definitions(ref) -> None:
     from batwing_fit.record import read_rig_bag
     rec = read_rig_bag(ref)
-    old = sorted(_embedded(ref, '/batwing/motor_currents'),
-                 key=lambda m: m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
+    old = sorted(_embedded(ref, full(MOTOR_CURRENTS)),
+                 key=lambda m: stamp_s(m.header.stamp))
     np.testing.assert_array_equal(rec.up_a, [m.upstroke_raw_a for m in old])
     np.testing.assert_array_equal(rec.duty, np.array([m.motor_duty for m in old], dtype=float))
 
@@ -65,7 +67,7 @@ def test_a_bag_of_the_present_definition_says_its_source_in_the_field(tmp_path) 
     from batwing_analysis.synthetic import settling_currents, write_currents_bag
     streams = {s: settling_currents(1.0, seed=i) for i, s in enumerate(('rig', 'twin'))}
     bag = write_currents_bag(tmp_path / 'bag', streams)
-    new = _embedded(bag, '/batwing/sim/motor_currents')
+    new = _embedded(bag, full(SIM_MOTOR_CURRENTS))
     assert (new[0].source, new[0].header.frame_id, message_source(new[0])) == ('twin', '', 'twin')
     data = read_bag(bag)
     assert {s: c.source for s, c in data.currents.items()} == {'rig': 'rig', 'twin': 'twin'}

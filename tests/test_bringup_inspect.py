@@ -10,6 +10,7 @@ import textwrap
 import pytest
 
 from batwing_testing import executable, new_domain_id, ros_env, stop_process
+from batwing_common.topics import full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -23,8 +24,9 @@ PUBLISHER = textwrap.dedent(f'''
     from batwing_msgs.msg import MotorCurrents
     from batwing_common.qos import SAMPLES
     rclpy.init()
+    from batwing_common.topics import full
     node = Node('inspect_publisher')
-    pub = node.create_publisher(MotorCurrents, '/batwing/test/currents', SAMPLES)
+    pub = node.create_publisher(MotorCurrents, full('test/currents'), SAMPLES)
     state = {{'seq': 0}}
     def tick():
         pub.publish(MotorCurrents(seq=state['seq'], upstroke_raw_a=1.25))
@@ -55,15 +57,15 @@ def _run(env, *args: str) -> str:
 
 
 def test_list_info_echo_hz(env) -> None:
-    echoed = _run(env, 'echo', '/batwing/test/currents', '-n', '2')  # waits for the topic
+    echoed = _run(env, 'echo', full('test/currents'), '-n', '2')  # waits for the topic
     assert echoed.count('---') == 2
     assert 'upstroke_raw_a: 1.25' in echoed and 'frame_id:' in echoed
     listed = _run(env, 'list', '-t', '--wait', '3.0')  # discovery takes about a second
-    assert '/batwing/test/currents [batwing_msgs/msg/MotorCurrents]' in listed
-    info = _run(env, 'info', '/batwing/test/currents')
+    assert f"{full('test/currents')} [batwing_msgs/msg/MotorCurrents]" in listed
+    info = _run(env, 'info', full('test/currents'))
     assert 'Type: batwing_msgs/msg/MotorCurrents' in info
     assert re.search(r'Publisher count: 1\n  /inspect_publisher: reliable, volatile', info)
-    hz = _run(env, 'hz', '/batwing/test/currents', '-n', '3', '-w', '1.0')
+    hz = _run(env, 'hz', full('test/currents'), '-n', '3', '-w', '1.0')
     rates = [float(r) for r in re.findall(r'average rate: ([0-9.]+) Hz', hz)]
     assert len(rates) >= 2
     # the publisher's 200 Hz timer itself slips when the machine is loaded: a loose band

@@ -15,6 +15,7 @@ import pytest
 import yaml
 
 from batwing_testing import executable, share
+from batwing_common import topics
 
 LAUNCH = share('batwing_bringup') / 'launch' / 'batwing.launch.py'
 
@@ -175,12 +176,13 @@ def test_remote_driver_leaves_the_driver_out_and_the_profile_waits_for_it(tmp_pa
 
 def test_launch_and_main_job_put_every_node_in_the_batwing_namespace(monkeypatch,
                                                                    tmp_path) -> None:
-    """One namespace, from graph.NAMESPACE, for both (the nodes' topic names are relative):
-    the launch file's Node actions and batwing-run's command lines, viewer included."""
+    """One namespace, batwing_common.topics.NAMESPACE through graph.NAMESPACE, for both (the
+    nodes' topic names are relative): the launch file's Node actions and batwing-run's command
+    lines, viewer included."""
     import batwing_testing
     from batwing_bringup.graph import NAMESPACE, NAMESPACE_ARGS
     from batwing_bringup.main_job import _plan, parse_args
-    assert (NAMESPACE, NAMESPACE_ARGS) == ('/batwing', ('-r', '__ns:=/batwing'))
+    assert (NAMESPACE, NAMESPACE_ARGS) == (topics.NAMESPACE, topics.NAMESPACE_ARGS)
     assert (batwing_testing.NAMESPACE, batwing_testing.NAMESPACE_ARGS) == \
         (NAMESPACE, NAMESPACE_ARGS)
     nodes = _launch_nodes(monkeypatch, viewer='true', profile='true')

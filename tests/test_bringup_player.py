@@ -14,13 +14,15 @@ from pathlib import Path
 import pytest
 
 from batwing_testing import NodeProcess, new_domain_id, ros_env, share, wait_until
+from batwing_common.topics import ANALYSIS_RETURN_MAP, MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, full
+from batwing_common.stamps import stamp_ns
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 DOMAIN_ID = new_domain_id()     # the module's graph
 ROOT = Path(__file__).resolve().parents[1]
 BAG = ROOT / 'bags' / 'ref_mid'
-INPUTS = ['/batwing/motor_currents', '/batwing/sim/motor_currents']
+INPUTS = [full(MOTOR_CURRENTS), full(SIM_MOTOR_CURRENTS)]
 SETTLE_S = 2.0  # ignore peaks this close to the start of the replayed input (filter start-up)
 
 
@@ -35,14 +37,14 @@ def _peaks(bag: Path) -> tuple[dict[str, dict[int, float]], int]:
         for conn in reader.connections:
             store.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
         for conn, _, raw in reader.messages():
-            if conn.topic == '/batwing/analysis/return_map':
+            if conn.topic == full(ANALYSIS_RETURN_MAP):
                 m = store.deserialize_cdr(raw, conn.msgtype)
                 d = peaks.setdefault(m.signal, {})
                 for t, v in zip(m.peak_times, m.peak_values):
-                    d[t.sec * 10**9 + t.nanosec] = float(v)
+                    d[stamp_ns(t)] = float(v)
             elif conn.topic in INPUTS and first_input is None:
                 m = store.deserialize_cdr(raw, conn.msgtype)
-                first_input = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+                first_input = stamp_ns(m.header.stamp)
     return peaks, first_input or 0
 
 
@@ -67,7 +69,7 @@ def _flushed_peaks(bag: Path) -> dict[str, dict[int, float]]:
                 m = store.deserialize_cdr(rec.data, channels[rec.channel_id])
                 d = peaks.setdefault(m.signal, {})
                 for t, v in zip(m.peak_times, m.peak_values):
-                    d[t.sec * 10**9 + t.nanosec] = float(v)
+                    d[stamp_ns(t)] = float(v)
     return peaks
 
 
@@ -93,7 +95,7 @@ def test_replay_reproduces_recorded_return_maps(tmp_path) -> None:
                      ros_args=['--params-file', str(analysis_yaml)],
                      params={'use_sim_time': True}) as analysis, \
             NodeProcess('batwing_bringup', 'recorder_node', env, logs, params={
-                'output': str(out), 'topics': ['/batwing/analysis/return_map'],
+                'output': str(out), 'topics': [full(ANALYSIS_RETURN_MAP)],
                 'graph_scan_period_s': 0.1, 'metadata_nodes': ['']}) as recorder:
         recorder.wait_for_output(r'recording /batwing/analysis/return_map', timeout_s=30)
         with NodeProcess('batwing_bringup', 'player_node', env, logs,

@@ -21,6 +21,7 @@ import yaml
 from batwing_bringup.recorder_node import SPECS as RECORDER_SPECS
 from batwing_testing import (NodeProcess, executable, period_bound_s, ros_env, small_tmpfs,
                              spec_default, stop_process, wait_until)
+from batwing_common.topics import RIG_STATUS, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -37,10 +38,11 @@ PUBLISHER = textwrap.dedent('''
     from batwing_msgs.msg import MotorCurrents, RigStatus
     from std_msgs.msg import String
     from batwing_common.qos import SAMPLES, STATUS
+    from batwing_common.topics import RIG_STATUS, full
     rclpy.init()
     node = Node('test_publisher')
-    currents = node.create_publisher(MotorCurrents, '/batwing/test/motor_currents', SAMPLES)
-    status = node.create_publisher(RigStatus, '/batwing/rig_status', STATUS)
+    currents = node.create_publisher(MotorCurrents, full('test/motor_currents'), SAMPLES)
+    status = node.create_publisher(RigStatus, full(RIG_STATUS), STATUS)
     other = node.create_publisher(String, '/other/not_recorded', 10)
     state = {'late': None, 'seq': 0}
     t0 = time.monotonic()
@@ -52,12 +54,13 @@ PUBLISHER = textwrap.dedent('''
             currents.publish(MotorCurrents(seq=seq, device_time_s=seq / 500.0))
             state['seq'] = seq = seq + 1
             if seq % 50 == 0:
-                status.publish(RigStatus(firmware_version='test-fw-9.9', link_state=2))
+                status.publish(RigStatus(firmware_version='test-fw-9.9',
+                                         link_state=RigStatus.LINK_UP))
                 other.publish(String(data='x'))
                 if state['late'] is not None:
                     state['late'].publish(String(data=f'late {seq}'))
         if state['late'] is None and now > 1.0:
-            state['late'] = node.create_publisher(String, '/batwing/test/late', 10)
+            state['late'] = node.create_publisher(String, full('test/late'), 10)
 
     node.create_timer(0.002, tick)
     print('publishing', flush=True)
@@ -77,8 +80,9 @@ BURSTS = textwrap.dedent('''
     from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import String
     rclpy.init()
+    from batwing_common.topics import full
     node = Node('test_bursts')
-    pubs = [node.create_publisher(String, f'/batwing/test/burst_{k}', 100) for k in range(4)]
+    pubs = [node.create_publisher(String, full(f'test/burst_{k}'), 100) for k in range(4)]
 
     def tick():
         for i in range(4):
@@ -140,8 +144,8 @@ def _flushed_counts(bag: Path) -> dict[str, int]:
 def _wait_for_data(bag: Path, min_currents: int = 500) -> None:
     def enough() -> bool:
         counts = _flushed_counts(bag)
-        return counts.get('/batwing/test/late', 0) > 0 and \
-            counts.get('/batwing/test/motor_currents', 0) >= min_currents
+        return counts.get(full('test/late'), 0) > 0 and \
+            counts.get(full('test/motor_currents'), 0) >= min_currents
     wait_until(enough, 20, interval_s=0.1,
                what=f'{min_currents} currents and a late message flushed into {bag}')
 
@@ -181,15 +185,15 @@ def test_clean_close_on_signal(graph, sig) -> None:
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
     msgs, conns, custom = _read(bag)
-    assert {'/batwing/test/motor_currents', '/batwing/rig_status',
-            '/batwing/test/late'} <= set(msgs)
+    assert {full('test/motor_currents'), full(RIG_STATUS),
+            full('test/late')} <= set(msgs)
     assert '/other/not_recorded' not in conns
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['topics_with_message_count']}
     assert {k: len(v) for k, v in msgs.items()} == {k: v for k, v in counts.items() if v}
-    assert len(msgs['/batwing/test/motor_currents']) > 250
-    _assert_contiguous(msgs['/batwing/test/motor_currents'])
-    status_qos = conns['/batwing/rig_status'].ext.offered_qos_profiles[0]
+    assert len(msgs[full('test/motor_currents')]) > 250
+    _assert_contiguous(msgs[full('test/motor_currents')])
+    status_qos = conns[full(RIG_STATUS)].ext.offered_qos_profiles[0]
     assert status_qos.durability.name == 'TRANSIENT_LOCAL'
     assert custom['batwing.firmware_version'] == 'test-fw-9.9'
     assert 'batwing.git_revision' in custom
@@ -213,7 +217,7 @@ def test_recovery_after_sigkill(graph) -> None:
     assert out.returncode == 0, out.stderr
     assert 'metadata.yaml written' in out.stdout
     msgs, _, custom = _read(bag)
-    currents = msgs['/batwing/test/motor_currents']
+    currents = msgs[full('test/motor_currents')]
     _assert_contiguous(currents)
     last_ns = max(t for t, _ in currents)
     # everything up to the last flush (every FLUSH_S), less the reorder window still held
@@ -236,7 +240,7 @@ def test_one_node_per_name(graph, rclpy_node) -> None:
     # the recorder process has two nodes (the second drains the subscriptions)
     wait_until(lambda: len(recorder_nodes()) >= 2, 20, what='both nodes of the recorder')
     names = Counter(recorder_nodes())
-    assert names['/batwing/recorder_node'] == 1, names   # start_node's namespace
+    assert names[full('recorder_node')] == 1, names   # start_node's namespace
     assert all(n == 1 for n in names.values()), f'nodes sharing a name: {names}'
 
 
@@ -256,11 +260,11 @@ def test_each_file_is_in_log_time_order(graph) -> None:
     try:
         bag = tmp / 'bag'
         rec = start(bag, max_bag_duration_s=1.0)
-        rec.wait_for_output(r'recording /batwing/test/burst_3', timeout_s=30)
+        rec.wait_for_output(f"recording {full('test/burst_3')}", timeout_s=30)
 
         def bursts_flushed() -> bool:
             counts = _flushed_counts(bag)
-            return all(counts.get(f'/batwing/test/burst_{k}', 0) >= 1000 for k in range(4))
+            return all(counts.get(full(f'test/burst_{k}'), 0) >= 1000 for k in range(4))
         wait_until(bursts_flushed, 30, interval_s=0.2, what='1000 messages of each burst topic')
         assert rec.stop(signal.SIGINT, timeout_s=10) == 0, rec.output()[-2000:]
     finally:
@@ -278,7 +282,7 @@ def test_each_file_is_in_log_time_order(graph) -> None:
         assert times[0] >= previous_end, f'{path.name} starts before the previous file ends'
         previous_end = times[-1]
     msgs, _, _ = _read(bag)
-    _assert_contiguous(msgs['/batwing/test/motor_currents'])  # nothing lost by the reordering
+    _assert_contiguous(msgs[full('test/motor_currents')])  # nothing lost by the reordering
 
 
 FILLER = textwrap.dedent('''
@@ -288,8 +292,9 @@ FILLER = textwrap.dedent('''
     from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import String
     rclpy.init()
+    from batwing_common.topics import full
     node = Node('test_filler')
-    pub = node.create_publisher(String, '/batwing/test/filler', 10)
+    pub = node.create_publisher(String, full('test/filler'), 10)
     node.create_timer(0.01, lambda: pub.publish(String(data=os.urandom(10000).hex())))
     try:
         rclpy.spin(node)
@@ -356,8 +361,8 @@ def test_full_disk_is_reported_and_the_bag_kept(graph, small_disk, rclpy_node) -
     counts = {t['topic_metadata']['name']: t['message_count']
               for t in meta['topics_with_message_count']}
     assert {k: len(v) for k, v in msgs.items()} == {k: v for k, v in counts.items() if v}
-    assert len(msgs['/batwing/test/filler']) > 10
-    _assert_contiguous(msgs['/batwing/test/motor_currents'])
+    assert len(msgs[full('test/filler')]) > 10
+    _assert_contiguous(msgs[full('test/motor_currents')])
     assert custom['batwing.firmware_version'] == 'test-fw-9.9'
 
 

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import time
 
+from batwing_common.topics import full
 from batwing_testing import wait_until
 import pytest
 
@@ -37,7 +38,7 @@ def _use_sim_time(probe, node: str) -> bool | None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     # in the namespace start_node gives every node
-    client = probe.create_client(GetParameters, f'/batwing/{node}/get_parameters')
+    client = probe.create_client(GetParameters, full(f'{node}/get_parameters'))
     try:
         if not client.wait_for_service(timeout_sec=0.5):
             return None

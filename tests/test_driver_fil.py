@@ -20,6 +20,8 @@ import time
 import pytest
 
 from batwing_testing import GraphProbe, NodeProcess, hold, new_domain_id, ros_env, wait_until
+from batwing_common.topics import MOTOR_CURRENTS, full
+from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -37,7 +39,7 @@ class Probe(GraphProbe):
         super().__init__(domain_id, 'driver_fil_probe')
         self.samples: list[tuple[int, float, float, float]] = []  # seq, device t, up, wall
         self.recording = False
-        self.node.create_subscription(MotorCurrents, '/batwing/motor_currents', self._on_sample,
+        self.node.create_subscription(MotorCurrents, full(MOTOR_CURRENTS), self._on_sample,
                                       SAMPLES)
         self.subscribe_diagnostics(lambda name: name.startswith('batwing_driver'))
         self.spin_in_thread()
@@ -62,7 +64,7 @@ def fil_graph(tmp_path_factory):
                                'max_frequency_hz': 10.0})
     try:
         try:
-            st = probe.wait_status(lambda s: s.link_state == 2, 150.0, 'driver link UP')
+            st = probe.wait_status(lambda s: s.link_state == LinkState.UP, 150.0, 'driver link UP')
         except TimeoutError as exc:
             pytest.fail(f'{exc}\ndriver output:\n{proc.output()[-3000:]}')
         assert st.hardware_free
@@ -162,18 +164,18 @@ def test_unplug_replug_and_reset_of_the_simulated_board(fil_graph):
     probe, proc, rig = fil_graph
     before = probe.latest()
     assert rig.command('unplug')['ok']
-    probe.wait_status(lambda s: s.link_state == 0, 3.0, 'LINK_DOWN after unplug')
+    probe.wait_status(lambda s: s.link_state == LinkState.DOWN, 3.0, 'LINK_DOWN after unplug')
     assert not os.path.lexists(before.port)
     t_replug = time.monotonic()
     assert rig.command('replug')['ok']
-    st = probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after replug')
+    st = probe.wait_status(lambda s: s.link_state == LinkState.UP, 3.0, 'LINK_UP after replug')
     assert time.monotonic() - t_replug < 1.5
     assert st.reconnects == before.reconnects + 1
     sim_before_reset = rig.state()['sim_time_s']
     assert rig.command('reset')['ok']
     st = probe.wait_status(lambda s: s.device_resets == before.device_resets + 1, 3.0,
                            'the firmware reboot seen by the driver')
-    probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after the reset')
+    probe.wait_status(lambda s: s.link_state == LinkState.UP, 3.0, 'LINK_UP after the reset')
     assert rig.state()['sim_time_s'] > sim_before_reset      # the simulation carried on
     assert not rig.state()['driving']                         # a rebooted board: motors off
     assert proc.alive()

@@ -28,6 +28,9 @@ import time
 import pytest
 
 from batwing_testing import NodeProcess, hold, new_domain_id, ros_env, wait_until
+from batwing_common.topics import NAMESPACE
+from batwing_common.stamps import stamp_s
+from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros]
 
@@ -48,7 +51,7 @@ class Client:
 
         self.ctx = Context()
         rclpy.init(context=self.ctx, domain_id=domain_id)
-        self.node = rclpy.create_node('lifecycle_probe', namespace='/batwing', context=self.ctx)
+        self.node = rclpy.create_node('lifecycle_probe', namespace=NAMESPACE, context=self.ctx)
         self.change = self.node.create_client(ChangeState, 'driver_node/change_state')
         self.get = self.node.create_client(GetState, 'driver_node/get_state')
         self.arm = self.node.create_client(Trigger, 'arm')
@@ -72,7 +75,7 @@ class Client:
 
     def _on_sample(self, msg: object) -> None:
         self.samples += 1
-        self.stamps.append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+        self.stamps.append(stamp_s(msg.header.stamp))
 
     def _on_status(self, msg: object) -> None:
         self.status = msg
@@ -142,7 +145,7 @@ def test_each_transition_on_a_board_that_resets_when_its_port_is_opened(managed)
     # start: unconfigured, the port never opened, nothing published, commands refused
     assert client.state() == 'unconfigured'
     wait_until(lambda: client.status is not None, 20.0, what='RigStatus while unconfigured')
-    assert client.status.link_state == 0 and counters()['open_resets'] == 0
+    assert client.status.link_state == LinkState.DOWN and counters()['open_resets'] == 0
     assert client.samples == 0
 
     # configure: opened once, the board resets, the bootloader drops the first Identifies;
@@ -156,7 +159,7 @@ def test_each_transition_on_a_board_that_resets_when_its_port_is_opened(managed)
     assert took >= 1.0, took                      # it did wait out the bootloader
     assert 'no hello' not in proc.output()
     proc.wait_for_output(r'configured: driver on .*firmware', 5.0)
-    wait_until(lambda: client.status.link_state == 2, 5.0, what='RigStatus LINK_UP')
+    wait_until(lambda: client.status.link_state == LinkState.UP, 5.0, what='RigStatus LINK_UP')
     assert client.published_after(time.time()) == 0   # inactive: nothing published
     client.command(True, 2.0, 0.5)
     proc.wait_for_output('not active', 5.0)       # refused
@@ -191,7 +194,7 @@ def test_each_transition_on_a_board_that_resets_when_its_port_is_opened(managed)
     # cleanup from inactive: the port closed, motors off
     assert client.transition('deactivate') and client.transition('cleanup')
     assert client.state() == 'unconfigured' and not _fw(rig)['enabled']
-    wait_until(lambda: client.status.link_state == 0, 5.0, what='RigStatus LINK_DOWN')
+    wait_until(lambda: client.status.link_state == LinkState.DOWN, 5.0, what='RigStatus LINK_DOWN')
     assert client.published_after(time.time()) == 0
 
     # configure again: one more reset-on-open, up on the first try again

@@ -24,6 +24,9 @@ import pytest
 from batwing_common import limits
 from batwing_testing import (GraphProbe, NodeProcess, Pacer, assert_throughout, hold,
                              new_domain_id, period_bound_s, ros_env, spec_default, wait_until)
+from batwing_common.topics import ARM, MOTOR_CURRENTS, STOP, full
+from batwing_common.stamps import stamp_s
+from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -65,9 +68,9 @@ class Probe(GraphProbe):
         self.last_sample: object = None
         self.statuses: list[object] = []
         if record_samples:
-            self.node.create_subscription(MotorCurrents, '/batwing/motor_currents',
+            self.node.create_subscription(MotorCurrents, full(MOTOR_CURRENTS),
                                           self._on_sample, SAMPLES)
-        self.stop_client = self.node.create_client(Trigger, '/batwing/stop')
+        self.stop_client = self.node.create_client(Trigger, full(STOP))
         self._Trigger = Trigger
         self.spin_in_thread()
 
@@ -82,9 +85,9 @@ class Probe(GraphProbe):
         self.statuses.append(msg)
 
     def stop(self, timeout_s: float = 5.0):
-        assert self.stop_client.wait_for_service(timeout_sec=10.0), '/batwing/stop missing'
+        assert self.stop_client.wait_for_service(timeout_sec=10.0), f'{full(STOP)} missing'
         future = self.stop_client.call_async(self._Trigger.Request())
-        wait_until(future.done, timeout_s, what='/batwing/stop reply')
+        wait_until(future.done, timeout_s, what=f'{full(STOP)} reply')
         return future.result()
 
 
@@ -106,7 +109,7 @@ def soak(tmp_path_factory):
     probe = Probe(domain)
     proc = _start_driver(domain, log_dir, {'sample_rate_hz': RATE_HZ})
     try:
-        probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
+        probe.wait_status(lambda s: s.link_state == LinkState.UP, 60.0, 'driver link UP')
         wait_until(lambda: probe.first_sample is not None, 5.0, what='the first sample')
         started = time.monotonic()
         yield probe, proc, started
@@ -173,9 +176,9 @@ def test_a_valid_command_flaps_and_the_stop_service_stops_at_once(soak):
     probe.command(True, 2.5, 0.5)
     st = probe.wait_status(lambda s, n=st.rejected_commands: s.rejected_commands == n + 1, 3.0,
                            'the enabling command refused')
-    assert 'stop latched' in st.last_error and '/batwing/arm' in st.last_error
+    assert 'stop latched' in st.last_error and full(ARM) in st.last_error
     assert not rig.state()['firmware']['enabled']
-    reply = probe.trigger('/batwing/arm')
+    reply = probe.trigger(full(ARM))
     assert reply.success and 'stop latch cleared' in reply.message, reply.message
     probe.wait_status(lambda s: not s.stop_latched, 2.0, 'the latch cleared')
     assert not rig.state()['firmware']['enabled']          # arming alone starts nothing
@@ -210,7 +213,7 @@ def test_currents_are_calibrated_filtered_and_stamped_from_the_device_clock(soak
     with probe.lock:
         msg = probe.last_sample
     # The stamp is the device time mapped to host time: close to now, never in the future.
-    stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    stamp = stamp_s(msg.header.stamp)
     assert -2.0 < stamp - time.time() <= 0.001
     assert msg.filter_cutoff_hz == pytest.approx(20.0)
     assert abs(msg.upstroke_raw_a) < 30.0 and math.isfinite(msg.upstroke_filtered_a)
@@ -242,7 +245,7 @@ def faults(tmp_path_factory):
     probe = Probe(domain, record_samples=False)
     proc = _start_driver(domain, log_dir, {'port': rig.port, 'sample_rate_hz': RATE_HZ})
     try:
-        probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
+        probe.wait_status(lambda s: s.link_state == LinkState.UP, 60.0, 'driver link UP')
         yield probe, proc, rig
     finally:
         if proc.alive():
@@ -257,7 +260,7 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
     wait_until(lambda: rig.state()['firmware']['enabled'], 3.0, what='rig enabled')
     before = probe.latest()
     rig.command('unplug')
-    probe.wait_status(lambda s: s.link_state == 0, 2.0, 'LINK_DOWN after unplug')
+    probe.wait_status(lambda s: s.link_state == LinkState.DOWN, 2.0, 'LINK_DOWN after unplug')
     probe.command(True, 2.0, 0.5)
     st = probe.wait_status(lambda s: s.rejected_commands == before.rejected_commands + 1, 2.0,
                            'the command sent while down rejected')
@@ -267,7 +270,7 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
                what='watchdog trip')
     t_replug = time.monotonic()
     rig.command('replug')
-    st = probe.wait_status(lambda s: s.link_state == 2,
+    st = probe.wait_status(lambda s: s.link_state == LinkState.UP,
                            period_bound_s(REOPEN_PERIOD_S, fixed_s=REPLUG_S),
                            'LINK_UP after replug')
     # the link itself was up at most one RigStatus period before this message
@@ -284,7 +287,7 @@ def test_unplug_replug_reconnects_within_1_s_and_commands_meanwhile_are_rejected
     probe.wait_status(lambda s: s.stop_latched, 2.0, 'the lost link and the trip latched')
     assert len([ln for ln in proc.output().splitlines()
                 if 'motors stopped: firmware watchdog tripped' in ln]) == 1
-    assert probe.trigger('/batwing/arm').success
+    assert probe.trigger(full(ARM)).success
     probe.wait_status(lambda s: not s.stop_latched, 2.0, 'the latch cleared')
     assert proc.alive()
 
@@ -310,18 +313,19 @@ def test_reset_garbage_truncation_and_silence_are_survived(faults):
     st = probe.wait_status(lambda s: s.sequence_gaps >= gaps0 + destroyed, 2.0,
                            'lost samples counted')
     assert st.sequence_gaps == gaps0 + destroyed and destroyed >= 2
-    assert st.link_state == 2 and st.reconnects == before.reconnects
+    assert st.link_state == LinkState.UP and st.reconnects == before.reconnects
     rig.command('silent 1.2')
-    st = probe.wait_status(lambda s: s.link_state == 3, 2.0, 'LINK_TIMEOUT')
+    st = probe.wait_status(lambda s: s.link_state == LinkState.TIMEOUT, 2.0, 'LINK_TIMEOUT')
     assert 'silent' in st.last_error
-    st = probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after the silence')
+    st = probe.wait_status(lambda s: s.link_state == LinkState.UP, 3.0,
+                           'LINK_UP after the silence')
     assert st.reconnects == before.reconnects + 1
     assert proc.alive()
 
 
 def test_sigint_stops_the_motors_by_command(faults, tmp_path):
     probe, proc, rig = faults
-    probe.wait_status(lambda s: s.link_state == 2, 3.0, 'link UP')
+    probe.wait_status(lambda s: s.link_state == LinkState.UP, 3.0, 'link UP')
     probe.command(True, 2.0, 0.5)
     wait_until(lambda: rig.state()['firmware']['enabled'], 3.0, what='rig enabled')
     trips = rig.state()['firmware']['watchdog_trips']
@@ -336,8 +340,8 @@ def test_watchdog_stops_the_motors_when_the_driver_is_killed(faults, tmp_path):
     t_start = time.time()
     proc = _start_driver(domain, tmp_path, {'port': rig.port, 'sample_rate_hz': RATE_HZ})
     try:
-        st = probe.wait_status(lambda s: s.link_state == 2 and
-                               s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t_start,
+        st = probe.wait_status(lambda s: s.link_state == LinkState.UP and
+                               stamp_s(s.header.stamp) > t_start,
                                60.0, 'the new driver link UP')
         assert not st.stop_latched      # a fresh start is never latched
 
@@ -392,7 +396,7 @@ def commands(tmp_path_factory):
     probe.subscribe_diagnostics(lambda name: name == 'batwing_driver: rig link')
     proc = _start_driver(domain, log_dir, {'sample_rate_hz': RATE_HZ})
     try:
-        st = probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
+        st = probe.wait_status(lambda s: s.link_state == LinkState.UP, 60.0, 'driver link UP')
         yield probe, proc, _rig_control(st.port), domain, log_dir
     finally:
         proc.stop()
@@ -443,7 +447,7 @@ def test_use_sim_time_is_refused_at_run_time_and_the_status_keeps_coming(command
     from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
     from rcl_interfaces.srv import SetParameters
     probe, proc, _, _, _ = commands
-    client = probe.node.create_client(SetParameters, '/batwing/driver_node/set_parameters')
+    client = probe.node.create_client(SetParameters, full('driver_node/set_parameters'))
     assert client.wait_for_service(timeout_sec=10.0)
     req = SetParameters.Request(parameters=[Parameter(
         name='use_sim_time', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
@@ -453,7 +457,7 @@ def test_use_sim_time_is_refused_at_run_time_and_the_status_keeps_coming(command
     result = future.result().results[0]
     assert not result.successful and 'device clock' in result.reason, result
     t = time.time()
-    probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t + 0.5,
+    probe.wait_status(lambda s: stamp_s(s.header.stamp) > t + 0.5,
                       3.0, 'RigStatus still published on the wall clock')
 
 
@@ -477,7 +481,7 @@ def test_the_stop_latches_against_flap_profile_until_arm(commands):
         assert st.stop_latched and not st.motors_enabled
         assert len([ln for ln in profile.output().splitlines()
                     if 'driver stop latched' in ln]) == 1
-        assert probe.trigger('/batwing/arm').success
+        assert probe.trigger(full(ARM)).success
         wait_until(lambda: rig.state()['firmware']['enabled'], 5.0,
                    what='the profile flapping again after /batwing/arm')
         profile.wait_for_output('latch cleared', 3.0)
@@ -497,14 +501,15 @@ def test_a_missing_port_warns_once_names_it_and_keeps_retrying(tmp_path):
     rig = None
     try:
         st = probe.wait_status(lambda s: path in s.last_error, 60.0, 'last_error naming it')
-        assert st.link_state == 0 and 'does not exist' in st.last_error
+        assert st.link_state == LinkState.DOWN and 'does not exist' in st.last_error
         t = time.time()
         probe.wait_status(lambda s: s.header.stamp.sec > t + 1.0, 4.0, '1 s more of polling')
         lines = [ln for ln in proc.output().splitlines() if path in ln and 'WARN' in ln]
         assert len(lines) == 1, lines
         rig = RigProcess(['--rate', str(RATE_HZ), '--link-name', 'ttyLATER'],
                          directory=str(tmp_path))
-        probe.wait_status(lambda s: s.link_state == 2, 5.0, 'LINK_UP once the path appears')
+        probe.wait_status(lambda s: s.link_state == LinkState.UP, 5.0,
+                          'LINK_UP once the path appears')
     finally:
         proc.stop()
         probe.close()
@@ -539,7 +544,7 @@ def test_the_first_connection_is_lossless_on_a_cold_numba_cache(tmp_path):
                        ros_env(domain, {'NUMBA_CACHE_DIR': str(tmp_path / 'numba-cache')}),
                        tmp_path / 'logs', params={'sample_rate_hz': RATE_HZ})
     try:
-        probe.wait_status(lambda s: s.link_state == 2, 120.0, 'driver link UP')
+        probe.wait_status(lambda s: s.link_state == LinkState.UP, 120.0, 'driver link UP')
         wait_until(lambda: probe.first_sample is not None, 5.0, what='the first sample')
         assert list((tmp_path / 'numba-cache').iterdir()), 'the cache was not used'
         out = proc.output()

@@ -34,6 +34,9 @@ from batwing_driver.rig_process import RigProcess
 
 from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
                              spec_default, wait_until)
+from batwing_common.topics import ARM, full
+from batwing_common.stamps import stamp_s
+from batwing_common.link_state import LinkState
 
 pytestmark = pytest.mark.slow     # a driver_node process per graph, ~30 s
 
@@ -94,7 +97,7 @@ def test_the_links_nack_report_names_the_refused_command(tmp_path):
 def _fresh_status(probe: GraphProbe):
     """A RigStatus published after now (it reflects every command handled before)."""
     t = time.time() + 0.05
-    return probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec > t,
+    return probe.wait_status(lambda s: stamp_s(s.header.stamp) > t,
                              period_bound_s(STATUS_PERIOD_S, 2), 'a fresh RigStatus')
 
 
@@ -106,9 +109,9 @@ def _rearm(g: Graph):
     st = _fresh_status(g.probe)        # the tick that saw the last trip has latched
     if not st.stop_latched:
         return st
-    assert g.probe.trigger('/batwing/arm').success
+    assert g.probe.trigger(full(ARM)).success
     t = time.time()
-    return g.probe.wait_status(lambda s: s.header.stamp.sec + 1e-9 * s.header.stamp.nanosec
+    return g.probe.wait_status(lambda s: stamp_s(s.header.stamp)
                                > t and not s.stop_latched, 3.0, 'the latch cleared')
 
 
@@ -138,7 +141,7 @@ class Graph:
                                 params={'port': self.rig.port, 'sample_rate_hz': RATE_HZ,
                                         **params})
         try:
-            self.probe.wait_status(lambda s: s.link_state == 2, 60.0, 'driver link UP')
+            self.probe.wait_status(lambda s: s.link_state == LinkState.UP, 60.0, 'driver link UP')
         except BaseException:
             self.close()
             raise
@@ -317,7 +320,7 @@ MORE_BAD_COMMANDS = [
 def test_more_bad_commands_are_rejected_counted_logged_and_never_forwarded(graph):
     g = graph
     probe = g.probe
-    st0 = probe.wait_status(lambda s: s.link_state == 2 and not s.motors_enabled, 5.0,
+    st0 = probe.wait_status(lambda s: s.link_state == LinkState.UP and not s.motors_enabled, 5.0,
                             'link UP, motors off')
     before = st0.rejected_commands
     diag0 = probe.wait_diag(lambda d: 'rejected_commands' in d, 3.0, 'diagnostics')
@@ -354,7 +357,7 @@ def test_a_command_while_the_link_is_down_is_rejected_in_one_line(graph):
     n_flap = len(g.flap_lines())
     g.rig.command('unplug')
     try:
-        probe.wait_status(lambda s: s.link_state == 0, 3.0, 'LINK_DOWN after unplug')
+        probe.wait_status(lambda s: s.link_state == LinkState.DOWN, 3.0, 'LINK_DOWN after unplug')
         probe.command(True, 2.0, 0.5)
         st = probe.wait_status(lambda s: s.rejected_commands == before.rejected_commands + 1,
                                3.0, 'the command sent while down rejected')
@@ -364,7 +367,7 @@ def test_a_command_while_the_link_is_down_is_rejected_in_one_line(graph):
     lines = g.lines('flap command rejected')[n_rejected:]
     assert len(lines) == 1 and 'link DOWN' in lines[0], lines
     assert len(g.flap_lines()) == n_flap
-    probe.wait_status(lambda s: s.link_state == 2, 3.0, 'LINK_UP after replug')
+    probe.wait_status(lambda s: s.link_state == LinkState.UP, 3.0, 'LINK_UP after replug')
     assert not g.firmware()['enabled'] and not probe.latest().motors_enabled
 
 

@@ -19,6 +19,7 @@ import pytest
 from batwing_driver.config import PARAMS as DRIVER_PARAMS
 from batwing_testing import (GraphProbe, NodeProcess, new_domain_id, period_bound_s, ros_env,
                              spec_default, wait_until)
+from batwing_common.topics import ARM, full
 
 pytestmark = pytest.mark.ros     # a rig and a driver_node: 5-7 s here, 12 s on a cold cache
 
@@ -47,7 +48,7 @@ class Graph:
 
     def flap(self) -> None:
         """Arm at 2 Hz (re-arming first if a latch is set) and wait for the rig to run."""
-        self.probe.trigger('/batwing/arm')
+        self.probe.trigger(full(ARM))
         self.probe.wait_status(lambda s: not s.stop_latched, period_bound_s(STATUS_PERIOD_S, 3),
                                'the latch clear')
         self.probe.command(True, 2.0, 0.5)
@@ -117,7 +118,7 @@ def test_after_the_rig_froze_a_resend_needs_arm(graph):
                              'the resend refused')
     assert 'stop latched (link lost' in st.last_error and 'call /batwing/arm' in st.last_error
     assert not g.enabled() and not st.motors_enabled
-    assert g.probe.trigger('/batwing/arm').success
+    assert g.probe.trigger(full(ARM)).success
     g.probe.wait_status(lambda s: not s.stop_latched, period_bound_s(STATUS_PERIOD_S, 3),
                         'the latch cleared')
     g.probe.command(True, 2.0, 0.5)

@@ -18,6 +18,10 @@ import pytest
 import yaml
 
 from batwing_testing import executable, new_domain_id, ros_env
+from batwing_common.topics import ANALYSIS_RETURN_MAP, FLAP_COMMAND, MOTOR_CURRENTS, RIG_STATUS, \
+    SIM_AERO_WRENCH, SIM_JOINT_STATES, SIM_MOTOR_CURRENTS, SIM_TIP, SIM_WING_STATE, full
+from batwing_common.stamps import stamp_s
+from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -26,15 +30,15 @@ DURATION_S = 15.0
 
 # topic -> (type, publishing node)
 EXPECTED = {
-    '/batwing/flap_command': ('batwing_msgs/msg/FlapCommand', 'flap_profile'),
-    '/batwing/motor_currents': ('batwing_msgs/msg/MotorCurrents', 'driver_node'),
-    '/batwing/rig_status': ('batwing_msgs/msg/RigStatus', 'driver_node'),
-    '/batwing/sim/joint_states': ('sensor_msgs/msg/JointState', 'sim_node'),
-    '/batwing/sim/aero_wrench': ('geometry_msgs/msg/WrenchStamped', 'sim_node'),
-    '/batwing/sim/tip': ('geometry_msgs/msg/PointStamped', 'sim_node'),
-    '/batwing/sim/motor_currents': ('batwing_msgs/msg/MotorCurrents', 'sim_node'),
-    '/batwing/sim/wing_state': ('batwing_msgs/msg/WingState', 'sim_node'),
-    '/batwing/analysis/return_map': ('batwing_msgs/msg/ReturnMap', 'analysis_node'),
+    full(FLAP_COMMAND): ('batwing_msgs/msg/FlapCommand', 'flap_profile'),
+    full(MOTOR_CURRENTS): ('batwing_msgs/msg/MotorCurrents', 'driver_node'),
+    full(RIG_STATUS): ('batwing_msgs/msg/RigStatus', 'driver_node'),
+    full(SIM_JOINT_STATES): ('sensor_msgs/msg/JointState', 'sim_node'),
+    full(SIM_AERO_WRENCH): ('geometry_msgs/msg/WrenchStamped', 'sim_node'),
+    full(SIM_TIP): ('geometry_msgs/msg/PointStamped', 'sim_node'),
+    full(SIM_MOTOR_CURRENTS): ('batwing_msgs/msg/MotorCurrents', 'sim_node'),
+    full(SIM_WING_STATE): ('batwing_msgs/msg/WingState', 'sim_node'),
+    full(ANALYSIS_RETURN_MAP): ('batwing_msgs/msg/ReturnMap', 'analysis_node'),
     '/diagnostics': ('diagnostic_msgs/msg/DiagnosticArray', 'all nodes'),
 }
 
@@ -108,15 +112,15 @@ def test_every_node_topic_present_with_its_type(bag_messages) -> None:
 
 
 @pytest.mark.parametrize(('topic', 'package', 'node', 'rate_param'), [
-    ('/batwing/motor_currents', 'batwing_driver', 'driver_node', 'sample_rate_hz'),
-    ('/batwing/sim/motor_currents', 'batwing_sim', 'sim_node', 'publish_rate_hz'),
-    ('/batwing/sim/joint_states', 'batwing_sim', 'sim_node', 'publish_rate_hz'),
+    (full(MOTOR_CURRENTS), 'batwing_driver', 'driver_node', 'sample_rate_hz'),
+    (full(SIM_MOTOR_CURRENTS), 'batwing_sim', 'sim_node', 'publish_rate_hz'),
+    (full(SIM_JOINT_STATES), 'batwing_sim', 'sim_node', 'publish_rate_hz'),
 ])
 def test_sample_streams_at_their_rates_without_gaps(bag_messages, topic, package, node,
                                                     rate_param) -> None:
     _, msgs = bag_messages
     nominal = _param(package, node, rate_param, 500.0)
-    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for _, m in msgs[topic]]
+    stamps = [stamp_s(m.header.stamp) for _, m in msgs[topic]]
     assert len(stamps) > nominal * 4, f'{topic}: only {len(stamps)} messages'
     rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert rate == pytest.approx(nominal, rel=0.02), f'{topic} at {rate:.1f} Hz'
@@ -128,10 +132,10 @@ def test_sample_streams_at_their_rates_without_gaps(bag_messages, topic, package
 
 def test_flap_profile_reached_the_rig(bag_messages) -> None:
     _, msgs = bag_messages
-    commanded = {round(m.frequency_hz, 3) for _, m in msgs['/batwing/flap_command']}
+    commanded = {round(m.frequency_hz, 3) for _, m in msgs[full(FLAP_COMMAND)]}
     assert commanded >= {1.5, 2.5}
-    status = [m for _, m in msgs['/batwing/rig_status']]
-    assert any(s.link_state == 2 for s in status)
+    status = [m for _, m in msgs[full(RIG_STATUS)]]
+    assert any(s.link_state == LinkState.UP for s in status)
     assert max(s.measured_frequency_hz for s in status) > 2.0
     assert status[-1].firmware_version
 

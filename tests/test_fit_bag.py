@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from batwing_testing import executable, new_domain_id, ros_env
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, RIG_STATUS, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -26,8 +27,8 @@ PLANT_SET = ['c_v_n_m_s=0.0031137', 'motor.efficiency=0.51731']
 # what a real rig's recording holds: the driver's topics, the commands, /diagnostics, and the
 # managed driver's lifecycle transitions (lifecycle_msgs/TransitionEvent: when it was
 # configured and activated), none of which carries the virtual rig's truth
-REAL_RIG_TOPICS = {'/batwing/motor_currents', '/batwing/rig_status', '/batwing/flap_command',
-                   '/diagnostics', '/batwing/driver_node/transition_event'}
+REAL_RIG_TOPICS = {full(MOTOR_CURRENTS), full(RIG_STATUS), full(FLAP_COMMAND),
+                   '/diagnostics', full('driver_node/transition_event')}
 
 
 DOMAIN_ID = new_domain_id()     # the module's graph
@@ -66,7 +67,7 @@ def test_the_bag_holds_no_plant_truth(run):
     info = yaml.safe_load(meta)['rosbag2_bagfile_information']
     topics = {t['topic_metadata']['name'] for t in info['topics_with_message_count']}
     assert topics <= REAL_RIG_TOPICS, topics
-    assert {'/batwing/motor_currents', '/batwing/flap_command'} <= topics
+    assert {full(MOTOR_CURRENTS), full(FLAP_COMMAND)} <= topics
     text = meta + ''.join(str(v) for v in (info.get('custom_data') or {}).values())
     for s in PLANT_SET:
         value = s.split('=')[1]

@@ -20,6 +20,7 @@ import threading
 import pytest
 
 from batwing_testing import Pacer, wait_until
+from batwing_common.topics import MOTOR_CURRENTS, SIM_JOINT_STATES, full
 
 pytestmark = pytest.mark.ros
 
@@ -44,8 +45,8 @@ class Publisher:
         from batwing_msgs.msg import MotorCurrents
         from sensor_msgs.msg import JointState
         self._node = node
-        self._mc = node.create_publisher(MotorCurrents, '/batwing/motor_currents', SAMPLES)
-        self._js = node.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+        self._mc = node.create_publisher(MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
+        self._js = node.create_publisher(JointState, full(SIM_JOINT_STATES), SAMPLES)
         self._MotorCurrents, self._JointState = MotorCurrents, JointState
         self.seq = 0
         self._stop = threading.Event()
@@ -93,7 +94,7 @@ def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_
         url = fox.wait_for_output(r'server at (ws://127\.0\.0\.1:\d+)', 20.0).group(1)
         fox.wait_for_output(r'serving /batwing/sim/joint_states', 20.0)
         fox.wait_for_output(r'serving /batwing/motor_currents', 20.0)
-        topics = ['/batwing/motor_currents', '/batwing/sim/joint_states', '/robot_description']
+        topics = [full(MOTOR_CURRENTS), full(SIM_JOINT_STATES), '/robot_description']
         run = subprocess.run([NODE, str(CLIENT_DIR / 'client.mjs'), url, '1', '30', *topics],
                              capture_output=True, text=True, timeout=60)
         assert run.returncode == 0, f'client failed: {run.stderr}\n{fox.output()[-2000:]}'
@@ -107,8 +108,8 @@ def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_
         publisher.stop()
 
     channels = {c['topic']: c for c in lines[0]['channels']}
-    assert channels['/batwing/motor_currents']['schemaName'] == 'batwing_msgs/msg/MotorCurrents'
-    assert channels['/batwing/sim/joint_states']['schemaName'] == 'sensor_msgs/msg/JointState'
+    assert channels[full(MOTOR_CURRENTS)]['schemaName'] == 'batwing_msgs/msg/MotorCurrents'
+    assert channels[full(SIM_JOINT_STATES)]['schemaName'] == 'sensor_msgs/msg/JointState'
     assert channels['/robot_description']['schemaName'] == 'std_msgs/msg/String'
     for c in channels.values():
         assert (c['schemaEncoding'], c['encoding']) == ('ros2msg', 'cdr'), c
@@ -118,9 +119,9 @@ def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_
         if 'topic' in line:
             got.setdefault(line['topic'], []).append(line['message'])
     assert '<robot' in got['/robot_description'][0]['data']
-    assert len(got['/batwing/motor_currents']) == 51
-    assert len(got['/batwing/sim/joint_states']) == 51
-    for msg in got['/batwing/motor_currents']:
+    assert len(got[full(MOTOR_CURRENTS)]) == 51
+    assert len(got[full(SIM_JOINT_STATES)]) == 51
+    for msg in got[full(MOTOR_CURRENTS)]:
         seq = msg['seq']
         assert msg['source'] == 'rig' and msg['header']['frame_id'] == ''
         assert msg['header']['stamp'] == {'sec': seq, 'nanosec': 1000 * seq}
@@ -128,7 +129,7 @@ def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_
         for key, value in Publisher.currents(seq).items():
             assert msg[key] == pytest.approx(value, rel=1e-6, abs=1e-7), (key, seq)
     seqs = []
-    for msg in got['/batwing/sim/joint_states']:
+    for msg in got[full(SIM_JOINT_STATES)]:
         seq = msg['header']['stamp']['sec']
         seqs.append(seq)
         assert msg['name'] == ['q1', 'q2', 'q3', 'q4']

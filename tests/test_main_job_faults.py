@@ -23,6 +23,7 @@ import pytest
 import yaml
 
 from batwing_testing import executable, share, small_tmpfs, wait_until
+from batwing_common.topics import MOTOR_CURRENTS, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -218,7 +219,7 @@ def test_sighup_stops_the_graph_cleanly_with_the_terminal_gone(jobs, rig, node_e
     assert summary['stopped_by'] == 'SIGHUP'
     assert all(n['returncode'] == 0 and not n['killed'] for n in summary['nodes']), summary
     assert (run_dir / 'bag' / 'metadata.yaml').is_file()     # the recorder closed the bag
-    assert summary['bag']['topics']['/batwing/motor_currents']['count'] > 0
+    assert summary['bag']['topics'][full(MOTOR_CURRENTS)]['count'] > 0
 
 
 def test_a_second_job_on_the_domain_refuses_to_start(jobs, rig, node_env, domain_id, tmp_path):

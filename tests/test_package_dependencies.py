@@ -96,3 +96,34 @@ def test_no_private_module_of_another_package_is_imported() -> None:
                                                               for p in parts[1:]):
                     bad.append(f'{f.relative_to(SRC)}: {name}')
     assert not bad, bad
+
+
+def test_no_private_name_of_another_batwing_package_is_used() -> None:
+    """No ``bagio._check_path`` across packages (issue #27): what one package uses of another
+    is public (a private name may change with its module). Checked: ``from batwing_x.m import
+    _name`` and ``m._name`` where ``m`` was imported from another batwing package."""
+    bad = []
+    for f in sorted(SRC.glob('*/*/**/*.py')):
+        own = f.relative_to(SRC).parts[0]
+        tree = ast.parse(f.read_text(), str(f))
+        foreign: set[str] = set()      # local names bound to another batwing package's module
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                top = node.module.split('.')[0]
+                if top.startswith('batwing') and top != own:
+                    for a in node.names:
+                        if a.name.startswith('_') and not a.name.startswith('__'):
+                            bad.append(f'{f.relative_to(SRC)}:{node.lineno}: {node.module}.'
+                                       f'{a.name}')
+                        foreign.add(a.asname or a.name)
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    top = a.name.split('.')[0]
+                    if top.startswith('batwing') and top != own:
+                        foreign.add(a.asname or top)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                    and node.value.id in foreign and node.attr.startswith('_') \
+                    and not node.attr.startswith('__'):
+                bad.append(f'{f.relative_to(SRC)}:{node.lineno}: {node.value.id}.{node.attr}')
+    assert not bad, bad

@@ -17,6 +17,7 @@ import sys
 import pytest
 
 from batwing_testing import NAMESPACE_ARGS, executable, stop_process, wait_until
+from batwing_common.topics import MOTOR_CURRENTS, SIM_JOINT_STATES, full
 
 _PR_CAPBSET_DROP = 24
 _CAP_IPC_LOCK, _CAP_SYS_NICE = 14, 23
@@ -96,8 +97,8 @@ def _spin_until(rclpy_node, predicate, timeout_s: float, what: str) -> None:
 @pytest.mark.ros
 @pytest.mark.slow
 @pytest.mark.parametrize('package,name,topic,what', [
-    ('batwing_sim', 'sim_node', '/batwing/sim/joint_states', 'sim_node publisher thread'),
-    ('batwing_driver', 'driver_node', '/batwing/motor_currents', 'serial reader thread'),
+    ('batwing_sim', 'sim_node', full(SIM_JOINT_STATES), 'sim_node publisher thread'),
+    ('batwing_driver', 'driver_node', full(MOTOR_CURRENTS), 'serial reader thread'),
 ])
 def test_refused_privileges_one_warning_and_the_node_publishes_on(run_node, rclpy_node, package,
                                                                   name, topic, what):
@@ -124,7 +125,7 @@ def test_refused_privileges_one_warning_and_the_node_publishes_on(run_node, rclp
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
 def test_granted_privileges_put_the_paced_thread_at_sched_fifo(run_node, rclpy_node):
     from sensor_msgs.msg import JointState
-    n = _count(rclpy_node, JointState, '/batwing/sim/joint_states')
+    n = _count(rclpy_node, JointState, full(SIM_JOINT_STATES))
     proc, log = run_node('batwing_sim', 'sim_node', {'realtime_priority': '20',
                                                      'drive': 'command'},   # no rig here
                          unprivileged=False)
@@ -214,7 +215,7 @@ def test_driver_in_realtime_mode_raises_the_tty_workers_and_puts_them_back(run_n
     if any(pol == os.SCHED_FIFO for pol, _ in _kworkers().values()):
         pytest.skip('kworkers already at SCHED_FIFO (a tuned machine, or a driver killed '
                     'without restoring them): the test could not tell raised from restored')
-    n = _count(rclpy_node, MotorCurrents, '/batwing/motor_currents')
+    n = _count(rclpy_node, MotorCurrents, full(MOTOR_CURRENTS))
     proc, log = run_node('batwing_driver', 'driver_node', {'realtime_priority': '20'},
                          unprivileged=False)
     _spin_until(rclpy_node, lambda: n[0] > 200 or proc.poll() is not None, 90.0,

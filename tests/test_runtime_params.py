@@ -18,6 +18,8 @@ import pytest
 
 from batwing_common import limits
 from batwing_testing import NAMESPACE, GraphProbe, wait_until
+from batwing_common.topics import ANALYSIS_LOWPASS_RIG, FLAP_COMMAND, MOTOR_CURRENTS, full
+from batwing_common.stamps import stamp_s
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]   # a module of node processes (~30 s)
 
@@ -89,10 +91,10 @@ def test_analysis_cutoff_is_retuned_live_exactly_as_the_library_does(start_node,
     from batwing_msgs.msg import MotorCurrents
 
     proc = start_node('batwing_analysis', 'analysis_node')
-    out = '/batwing/analysis/lowpass/rig'
+    out = full(ANALYSIS_LOWPASS_RIG)
     probe = Probe(domain_id, {out: (MotorCurrents, SAMPLES)})
     try:
-        pub = probe.node.create_publisher(MotorCurrents, '/batwing/motor_currents', SAMPLES)
+        pub = probe.node.create_publisher(MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
         proc.wait_for_output(r'analysing', timeout_s=60.0)
         wait_until(lambda: pub.get_subscription_count() >= 1, 30.0, what='analysis listens')
 
@@ -184,7 +186,7 @@ def test_driver_lowpass_and_flap_limits_are_tunable_and_stamps_follow_the_node_c
     from batwing_msgs.msg import MotorCurrents
 
     proc = start_node('batwing_driver', 'driver_node', params={'sample_rate_hz': 500})
-    samples = '/batwing/motor_currents'
+    samples = full(MOTOR_CURRENTS)
     probe = Probe(domain_id, {samples: (MotorCurrents, SAMPLES)})
     probe.subscribe_diagnostics(lambda name: name == 'batwing_driver: rig link')
     try:
@@ -193,10 +195,10 @@ def test_driver_lowpass_and_flap_limits_are_tunable_and_stamps_follow_the_node_c
         # the device time mapped onto the node clock: behind the probe's clock at arrival
         # by the transport only, never ahead (both on the host's ROS system time)
         for arrived, m in probe.messages(samples)[-50:]:
-            stamp = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            stamp = stamp_s(m.header.stamp)
             assert -0.001 <= arrived - stamp < 2.0, (arrived, stamp)
         st = probe.latest()
-        assert abs(time.time() - (st.header.stamp.sec + st.header.stamp.nanosec * 1e-9)) < 2.0
+        assert abs(time.time() - (stamp_s(st.header.stamp))) < 2.0
 
         (ok,) = probe.set('driver_node', lowpass_cutoff_hz=5.0)
         assert ok.successful, ok.reason
@@ -246,7 +248,7 @@ def test_flap_profile_runs_on_its_node_clock(start_node, domain_id):
         'use_sim_time': True, 't_s': [0.0, 5.0], 'frequency_hz': [1.0, 2.0],
         'ramp_s': [0.0, 0.0], 'wait_for_nodes': [''], 'wait_for_rig_link': False,
         'resend_period_s': 0.0, 'period_s': 0.02})
-    probe = Probe(domain_id, {'/batwing/flap_command': (FlapCommand, COMMANDS)})
+    probe = Probe(domain_id, {full(FLAP_COMMAND): (FlapCommand, COMMANDS)})
     pub = probe.node.create_publisher(Clock, '/clock', 10)
     stop = threading.Event()
 
@@ -264,8 +266,8 @@ def test_flap_profile_runs_on_its_node_clock(start_node, domain_id):
         clock.start()
 
         def stamps() -> dict[float, float]:
-            return {m.frequency_hz: m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-                    for _, m in probe.messages('/batwing/flap_command')}
+            return {m.frequency_hz: stamp_s(m.header.stamp)
+                    for _, m in probe.messages(full(FLAP_COMMAND))}
         wait_until(lambda: 2.0 in stamps(), 30.0, what='the second step')
         s = stamps()
         assert s[1.0] >= 100.0

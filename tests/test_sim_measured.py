@@ -21,6 +21,9 @@ import pytest
 
 from batwing_testing import (GraphProbe, NodeProcess, hold, new_domain_id, ros_env, share,
                              wait_until)
+from batwing_common.topics import MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, full
+from batwing_common.stamps import stamp_ns
+from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -43,12 +46,12 @@ class StreamProbe(GraphProbe):
 
         def on(key: str, data: bytes, _info: dict) -> None:
             m = deserialize_message(data, MotorCurrents)
-            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            ns = stamp_ns(m.header.stamp)
             self.rows[key].append((m.seq, ns, m.flap_phase_rad, m.device_time_s,
                                    m.upstroke_raw_a, m.downstroke_raw_a))
         self.drain = DrainedSubscriptions(self.context, 'measured_probe_drain', on)
-        self.drain.add('rig', MotorCurrents, '/batwing/motor_currents', SAMPLES)
-        self.drain.add('twin', MotorCurrents, '/batwing/sim/motor_currents', SAMPLES)
+        self.drain.add('rig', MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
+        self.drain.add('twin', MotorCurrents, full(SIM_MOTOR_CURRENTS), SAMPLES)
         self.drain.start()
         self.spin_in_thread()
 
@@ -69,7 +72,7 @@ def run(tmp_path_factory):
         '--params-file', str(share('batwing_sim') / 'config' / 'sim.yaml')],
         params={'publish_rate_hz': float(RATE_HZ)})
     try:
-        probe.wait_status(lambda s: s.link_state == 2, 90.0, 'driver link UP')
+        probe.wait_status(lambda s: s.link_state == LinkState.UP, 90.0, 'driver link UP')
         sim.wait_for_output(r'twin up', 60.0)
         wait_until(lambda: len(probe.rows['twin']) > 50, 30.0, what='measured twin samples',
                    interval_s=0.1)

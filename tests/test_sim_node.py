@@ -11,6 +11,9 @@ import time
 
 from batwing_testing import Pacer, wait_until
 import pytest
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, NAMESPACE, SIM_JOINT_STATES, \
+    SIM_MOTOR_CURRENTS, SIM_WING_STATE, full
+from batwing_common.stamps import stamp_ns, stamp_s
 
 rclpy = pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
@@ -57,7 +60,7 @@ def graph(domain_id):
     rclpy.try_shutdown(context=ctx)
 
 
-NS = '/batwing'     # the namespace the launch file and batwing-run set (topics relative)
+NS = NAMESPACE     # the namespace the launch file and batwing-run set (topics relative)
 
 
 def _probe(ctx, add, name='sim_probe'):
@@ -68,17 +71,17 @@ def _probe(ctx, add, name='sim_probe'):
     from batwing_msgs.msg import MotorCurrents, WingState
     got = {'js': [], 'ws': [], 'mc': []}
     n = add(Node(name, context=ctx))
-    n.create_subscription(JointState, '/batwing/sim/joint_states',
+    n.create_subscription(JointState, full(SIM_JOINT_STATES),
                           lambda m: got['js'].append(m), SAMPLES)
-    n.create_subscription(WingState, '/batwing/sim/wing_state',
+    n.create_subscription(WingState, full(SIM_WING_STATE),
                           lambda m: got['ws'].append(m), SAMPLES)
-    n.create_subscription(MotorCurrents, '/batwing/sim/motor_currents',
+    n.create_subscription(MotorCurrents, full(SIM_MOTOR_CURRENTS),
                           lambda m: got['mc'].append(m), SAMPLES)
     return n, got
 
 
 def _t(stamp):
-    return stamp.sec + 1e-9 * stamp.nanosec
+    return stamp_s(stamp)
 
 
 def test_topics_rate_names_and_flap_commands(graph):
@@ -102,7 +105,7 @@ def test_topics_rate_names_and_flap_commands(graph):
     assert all(abs(d - 0.005) < 1e-6 for d in periods), periods
     seqs = [m.seq for m in got['mc'][-30:]]
     assert all(b == a + 1 for a, b in zip(seqs, seqs[1:]))
-    pub = probe.create_publisher(FlapCommand, '/batwing/flap_command', COMMANDS)
+    pub = probe.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
     cmd = FlapCommand()
     cmd.enable, cmd.frequency_hz, cmd.ramp_s = True, 3.0, 0.5   # 6 Hz/s: the driver's rules
     _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'command subscriber')
@@ -204,14 +207,14 @@ def test_the_rig_samples_come_from_the_namespaces_motor_currents(graph):
     sim = add(SimNode(context=ctx, namespace=NS))
     moved = add(SimNode(context=ctx, namespace='/other',
                         cli_args=['--ros-args', '-r', 'motor_currents:=/lab/rig']))
-    pubs = {'/batwing/motor_currents': probe.create_publisher(
-        MotorCurrents, '/batwing/motor_currents', SAMPLES),
+    pubs = {full(MOTOR_CURRENTS): probe.create_publisher(
+        MotorCurrents, full(MOTOR_CURRENTS), SAMPLES),
         '/lab/rig': probe.create_publisher(MotorCurrents, '/lab/rig', SAMPLES)}
     _wait(lambda: all(p.get_subscription_count() >= 1 for p in pubs.values()), 10.0,
           'the drained subscriptions matched')
     msg = MotorCurrents(source=MotorCurrents.SOURCE_RIG)
     for _ in range(20):     # reliable, as recorded: every one of them
-        pubs['/batwing/motor_currents'].publish(msg)
+        pubs[full(MOTOR_CURRENTS)].publish(msg)
     _wait(lambda: sim.measured.n.samples_in == 20, 10.0, 'the rig samples drained')
     assert moved.measured.n.samples_in == 0
     pubs['/lab/rig'].publish(msg)
@@ -232,7 +235,7 @@ def test_computed_ahead_a_sample_never_goes_out_before_its_time(graph, lead_s):
     from batwing_sim.node import SimNode
     ctx, add = graph
     probe = Node('lead_probe', context=ctx)     # not spun: the test takes the messages itself
-    sub = probe.create_subscription(WingState, '/batwing/sim/wing_state', lambda m: None,
+    sub = probe.create_subscription(WingState, full(SIM_WING_STATE), lambda m: None,
                                     SAMPLES, raw=True)
     add(SimNode(context=ctx, namespace=NS, parameter_overrides=[
         Parameter('publish_rate_hz', value=200.0), Parameter('compute_lead_s', value=lead_s)]))
@@ -247,7 +250,7 @@ def test_computed_ahead_a_sample_never_goes_out_before_its_time(graph, lead_s):
             if got is None:
                 return len(seen) >= 200
             m = deserialize_message(got[0], WingState)
-            stamp = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            stamp = stamp_ns(m.header.stamp)
             seen.append(got[1]['source_timestamp'] - stamp)
             if got[1]['source_timestamp'] < stamp:
                 early.append(stamp - got[1]['source_timestamp'])
@@ -275,7 +278,7 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
     from batwing_sim.node import SimNode
     ctx, add = graph
     rig = add(Node('fake_rig_stream', context=ctx))
-    pub = rig.create_publisher(MotorCurrents, '/batwing/motor_currents', SAMPLES)
+    pub = rig.create_publisher(MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
     _, got = _probe(ctx, add)
     sim = add(SimNode(context=ctx, namespace=NS, parameter_overrides=[
         Parameter('publish_rate_hz', value=200.0), Parameter('phase_timeout_s', value=0.3)]))
@@ -296,7 +299,7 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
             pace.tick()
 
     def paired() -> int:
-        return sum((m.seq, m.header.stamp.sec * 10**9 + m.header.stamp.nanosec) in sent
+        return sum((m.seq, stamp_ns(m.header.stamp)) in sent
                    for m in list(got['mc']))
     stream(0, 100)
     _wait(lambda: paired() == 100, 10.0, 'one twin sample per rig sample')
@@ -347,7 +350,7 @@ def test_a_work_thread_that_dies_is_an_error_and_the_node_exits_non_zero(graph):
     from batwing_sim.node import SimNode
     ctx, add = graph
     rig = add(Node('dying_rig_stream', context=ctx))
-    pub = rig.create_publisher(MotorCurrents, '/batwing/motor_currents', SAMPLES)
+    pub = rig.create_publisher(MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
     errors = []
     rig.create_subscription(DiagnosticArray, '/diagnostics', lambda m: errors.extend(
         s.message for s in m.status if s.name.startswith('sim_node') and s.level == b'\x02'),

@@ -14,6 +14,7 @@ import pytest
 
 from batwing_sim.monitor import half_span_m
 from batwing_sim.params import load_params
+from batwing_common.topics import SIM_JOINT_STATES, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -33,7 +34,7 @@ class SimProbe(GraphProbe):
         self.joints: list[tuple[float, ...]] = []
         self._mutex = threading.Lock()
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.node.create_subscription(JointState, '/batwing/sim/joint_states',
+        self.node.create_subscription(JointState, full(SIM_JOINT_STATES),
                                       self._on_joints, SAMPLES)
         self.spin_in_thread()
 

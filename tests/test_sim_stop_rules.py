@@ -15,11 +15,12 @@ import threading
 import pytest
 
 from batwing_testing import wait_until
+from batwing_common.topics import NAMESPACE
 
 rclpy = pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-NS = '/batwing'
+NS = NAMESPACE
 
 
 @pytest.fixture()

@@ -19,6 +19,8 @@ import sys
 import pytest
 
 from batwing_testing import executable, new_domain_id, ros_env
+from batwing_common.topics import SIM_AERO_WRENCH, SIM_JOINT_STATES, SIM_MOTOR_CURRENTS, SIM_TIP, \
+    SIM_WING_STATE, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -71,9 +73,9 @@ def test_replay_of_a_loaded_run_equals_the_recorded_twin(replay):
     assert c['recorded_without_replayed'] == 0
     assert c['paired'] > DURATION_S * 500 * 0.5
     topics = c['topics']
-    assert sorted(topics) == ['/batwing/sim/aero_wrench', '/batwing/sim/joint_states',
-                              '/batwing/sim/motor_currents', '/batwing/sim/tip',
-                              '/batwing/sim/wing_state']
+    assert sorted(topics) == [full(SIM_AERO_WRENCH), full(SIM_JOINT_STATES),
+                              full(SIM_MOTOR_CURRENTS), full(SIM_TIP),
+                              full(SIM_WING_STATE)]
     for topic, d in topics.items():
         assert d['paired'] == c['paired'], topic
         assert d['max_abs_difference'], topic

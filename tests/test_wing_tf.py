@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from batwing_testing import Pacer, hold, wait_until
+from batwing_common.topics import SIM_JOINT_STATES, full
 
 pytestmark = pytest.mark.ros
 
@@ -46,7 +47,7 @@ def test_tf_of_the_wing_puts_the_tip_where_the_model_does(rclpy_node, start_node
         TFMessage, '/tf_static', lambda m: static.append(m),
         QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    pub = rclpy_node.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+    pub = rclpy_node.create_publisher(JointState, full(SIM_JOINT_STATES), SAMPLES)
     ex = SingleThreadedExecutor(context=rclpy_node.context)
     ex.add_node(rclpy_node)
     spinner = threading.Thread(target=ex.spin, daemon=True)
@@ -101,7 +102,7 @@ def test_a_stop_while_joint_states_stream_is_a_clean_exit(rclpy_node, start_node
     from batwing_common.qos import SAMPLES
     from batwing_sim.model import JOINT_NAMES
 
-    pub = rclpy_node.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+    pub = rclpy_node.create_publisher(JointState, full(SIM_JOINT_STATES), SAMPLES)
     running = threading.Event()
     running.set()
 

@@ -20,9 +20,10 @@ import threading
 import pytest
 
 from batwing_testing import executable, ros_env, wait_until
+from batwing_common.topics import NAMESPACE, full
 
 pytestmark = [pytest.mark.ros]
-NS = '/batwing'
+NS = NAMESPACE
 
 
 @pytest.fixture
@@ -157,7 +158,7 @@ def test_foxglove_relay_thread_death(graph):
         raise RuntimeError('injected: the websocket send failed')
     _matched(errors, 'foxglove_node')
     node._relay.send = broken
-    pub = listener.create_publisher(String, '/batwing/chatter', 10)
+    pub = listener.create_publisher(String, full('chatter'), 10)
     wait_until(lambda: pub.get_subscription_count() > 0, 20.0, what='foxglove_node serving')
     wait_until(lambda: pub.publish(String(data='x')) or node.exit_code, 20.0, interval_s=0.1,
                what='the relay failing')

@@ -14,6 +14,9 @@ import time
 import pytest
 
 from batwing_testing import wait_until
+from batwing_common.topics import ANALYSIS_RETURN_MAP, ARM, FLAP_COMMAND, MOTOR_CURRENTS, \
+    NAMESPACE, RIG_STATUS, SIM_AERO_WRENCH, SIM_JOINT_STATES, SIM_MOTOR_CURRENTS, SIM_TIP, STOP, \
+    full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -21,27 +24,26 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 #               services (name, type))
 NODES = {
     'sim_node': ('batwing_sim', 'sim_node', [
-        ('/batwing/sim/joint_states', 'sensor_msgs/msg/JointState'),
-        ('/batwing/sim/aero_wrench', 'geometry_msgs/msg/WrenchStamped'),
-        ('/batwing/sim/tip', 'geometry_msgs/msg/PointStamped'),
-        ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
+        (full(SIM_JOINT_STATES), 'sensor_msgs/msg/JointState'),
+        (full(SIM_AERO_WRENCH), 'geometry_msgs/msg/WrenchStamped'),
+        (full(SIM_TIP), 'geometry_msgs/msg/PointStamped'),
+        (full(SIM_MOTOR_CURRENTS), 'batwing_msgs/msg/MotorCurrents'),
         ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
-    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')], []),
+    ], [(full(FLAP_COMMAND), 'batwing_msgs/msg/FlapCommand')], []),
     'driver_node': ('batwing_driver', 'driver_node', [
-        ('/batwing/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
-        ('/batwing/rig_status', 'batwing_msgs/msg/RigStatus'),
+        (full(MOTOR_CURRENTS), 'batwing_msgs/msg/MotorCurrents'),
+        (full(RIG_STATUS), 'batwing_msgs/msg/RigStatus'),
         ('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'),
-    ], [('/batwing/flap_command', 'batwing_msgs/msg/FlapCommand')], [
-        ('/batwing/stop', 'std_srvs/srv/Trigger'), ('/batwing/arm', 'std_srvs/srv/Trigger'),
+    ], [(full(FLAP_COMMAND), 'batwing_msgs/msg/FlapCommand')], [
+        (full(STOP), 'std_srvs/srv/Trigger'), (full(ARM), 'std_srvs/srv/Trigger'),
     ]),
     'analysis_node': ('batwing_analysis', 'analysis_node', [
-        ('/batwing/analysis/return_map', 'batwing_msgs/msg/ReturnMap'),
+        (full(ANALYSIS_RETURN_MAP), 'batwing_msgs/msg/ReturnMap'),
     ], [
-        ('/batwing/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
-        ('/batwing/sim/motor_currents', 'batwing_msgs/msg/MotorCurrents'),
+        (full(MOTOR_CURRENTS), 'batwing_msgs/msg/MotorCurrents'),
+        (full(SIM_MOTOR_CURRENTS), 'batwing_msgs/msg/MotorCurrents'),
     ], []),
 }
-NAMESPACE = '/batwing'
 
 # a parameter each node must refuse: (name, value as given on the command line)
 BAD_PARAMETERS = {
@@ -116,8 +118,8 @@ def test_a_remap_moves_one_topic_of_analysis_node(start_node, rclpy_node) -> Non
             return set()
         return {name for name, _ in rclpy_node.get_subscriber_names_and_types_by_node(
             'analysis_node', NAMESPACE)}
-    wait_until(lambda: {'/lab/rig_currents', '/batwing/sim/motor_currents'} <= subscribed(),
+    wait_until(lambda: {'/lab/rig_currents', full(SIM_MOTOR_CURRENTS)} <= subscribed(),
                20.0, what='analysis_node subscribed to the remapped topic')
-    assert '/batwing/motor_currents' not in subscribed()
+    assert full(MOTOR_CURRENTS) not in subscribed()
     proc.wait_for_output(r'analysing /lab/rig_currents \(rig\) and '
                          r'/batwing/sim/motor_currents \(twin\)', 10.0)

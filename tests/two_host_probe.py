@@ -12,6 +12,7 @@ import argparse
 import json
 import sys
 import threading
+from batwing_common.topics import NAMESPACE, STOP, full
 
 
 def main() -> int:
@@ -32,7 +33,7 @@ def main() -> int:
     from std_srvs.srv import Trigger
 
     rclpy.init()
-    node = rclpy.create_node('two_host_probe', namespace='/batwing')   # as the graph's nodes
+    node = rclpy.create_node('two_host_probe', namespace=NAMESPACE)   # as the graph's nodes
     lock = threading.Lock()
     seqs: list[int] = []
     counting = threading.Event()
@@ -79,9 +80,9 @@ def main() -> int:
         result['commanded_frequency_hz'] = last().commanded_frequency_hz
         hold(a.duration, 'the measurement window: every sample in it is counted')
         counting.clear()
-        assert stop.wait_for_service(timeout_sec=10.0), '/batwing/stop not found'
+        assert stop.wait_for_service(timeout_sec=10.0), f'{full(STOP)} not found'
         future = stop.call_async(Trigger.Request())
-        wait_until(future.done, 10.0, what='/batwing/stop reply')
+        wait_until(future.done, 10.0, what=f'{full(STOP)} reply')
         result['stop_success'] = bool(future.result().success)
         wait_until(lambda: (s := last()) is not None and not s.motors_enabled, 5.0,
                    what='RigStatus motors off after the stop')

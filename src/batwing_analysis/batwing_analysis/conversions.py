@@ -33,9 +33,9 @@ _ARRAY_KEYS = ('upstroke', 'downstroke', 'seq', 'phase')
 
 
 def _arrays(rows: list[tuple]) -> dict[str, NDArray[np.float64]]:
-    """Rows (stamp sec, nanosec, upstroke, downstroke, seq, phase) as the analysis' arrays;
-    t = sec + nanosec * 1e-9 element by element (batwing_common.stamps.seconds: the same
-    floats as stamp by stamp)."""
+    """Rows (stamp sec, nanosec, upstroke, downstroke, seq, phase) as the analysis' arrays; the
+    stamps in seconds element by element (batwing_common.stamps.seconds: the same floats as
+    stamp by stamp)."""
     a = np.array(rows, dtype=np.float64).reshape(len(rows), 6)
     out = {'t': seconds(a[:, 0], a[:, 1])}
     out.update({k: a[:, 2 + i].copy() for i, k in enumerate(_ARRAY_KEYS)})

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from batwing_common.topics import SIM_JOINT_STATES, full
 
 pytest.importorskip('batwing_msgs.msg')
 
@@ -128,8 +129,8 @@ def test_rmw_serialized_joint_states_with_trailing_padding_read_back(tmp_path):
     with pytest.raises(SerdeError, match='size mismatch'):  # rosbags alone refuses the slack
         typestore().deserialize_cdr(rows[0][1], 'sensor_msgs/msg/JointState')
     bag = write_currents_bag(tmp_path / 'js', {'twin': twin},
-                             extra={'/batwing/sim/joint_states': rows},
-                             extra_types={'/batwing/sim/joint_states':
+                             extra={full(SIM_JOINT_STATES): rows},
+                             extra_types={full(SIM_JOINT_STATES):
                                           'sensor_msgs/msg/JointState'})
     data = read_bag(bag)
     assert data.joint_names == ['q1', 'q2']

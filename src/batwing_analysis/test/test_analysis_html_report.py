@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from batwing_analysis import html_report as hr
+from batwing_common.topics import MOTOR_CURRENTS, full
 
 
 class _Nums(HTMLParser):
@@ -133,7 +134,7 @@ ANALYSIS = {
     'bag': '/nonexistent/bag', 'twin_source': 'recorded', 'missing_topics': [],
     'sources': {'rig': {'samples': 30000, 'duration_s': 60.0, 'sample_rate_hz_measured': 500.0,
                         'sequence_gaps': 0}},
-    'topics': {'/batwing/motor_currents': {'type': 'batwing_msgs/msg/MotorCurrents',
+    'topics': {full(MOTOR_CURRENTS): {'type': 'batwing_msgs/msg/MotorCurrents',
                                            'messages': 30000, 'rate_hz': 499.98}},
     'frequency_steps': [
         {'t_s': 0.0, 'end_s': 20.0, 'commanded_hz': 1.5, 'reached_hz': 1.5002,
@@ -163,7 +164,7 @@ def test_page_numbers_are_the_json_numbers(tmp_path):
                'nodes': [{'name': 'driver_node', 'returncode': 0, 'killed': False,
                           'log': 'logs/driver_node.log'}],
                'bag': {'path': '/nonexistent/bag', 'duration_s': 61.2, 'message_count': 30009,
-                       'size_bytes': 4_200_000, 'topics': {'/batwing/motor_currents': {
+                       'size_bytes': 4_200_000, 'topics': {full(MOTOR_CURRENTS): {
                            'type': 'batwing_msgs/msg/MotorCurrents', 'count': 30000,
                            'rate_hz': 499.98}}}}
     page = hr.render(tmp_path, ANALYSIS, summary, hr.plots_doc(_series(2.0), {}),

@@ -15,6 +15,8 @@ from batwing_analysis.offline import main
 from batwing_analysis.peaks import select_dominant
 from batwing_analysis.pipeline import AnalysisConfig
 from batwing_analysis.synthetic import settling_currents, write_currents_bag
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, SIM_JOINT_STATES, \
+    SIM_MOTOR_CURRENTS, SIM_TIP, full
 
 
 @pytest.fixture(scope='module')
@@ -92,7 +94,7 @@ def test_bag_without_current_topics(tmp_path, capsys):
     with pytest.raises(MissingTopicError, match=r"lacks the topics.*motor_currents.*chatter"):
         read_bag(tmp_path / 'other')
     assert main([str(tmp_path / 'other')]) == 1
-    assert '/batwing/sim/motor_currents' in _one_error_line(capsys)
+    assert full(SIM_MOTOR_CURRENTS) in _one_error_line(capsys)
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
@@ -176,9 +178,9 @@ def test_joint_angle_poincare_section_and_tip_path(tmp_path, streams):
     js, tip = _joint_and_tip_rows(t, q2)
     bag = write_currents_bag(
         tmp_path / 'twin', {'twin': streams['twin']},
-        extra={'/batwing/sim/joint_states': js, '/batwing/sim/tip': tip},
-        extra_types={'/batwing/sim/joint_states': 'sensor_msgs/msg/JointState',
-                     '/batwing/sim/tip': 'geometry_msgs/msg/PointStamped'})
+        extra={full(SIM_JOINT_STATES): js, full(SIM_TIP): tip},
+        extra_types={full(SIM_JOINT_STATES): 'sensor_msgs/msg/JointState',
+                     full(SIM_TIP): 'geometry_msgs/msg/PointStamped'})
     out = tmp_path / 'o'
     assert main([str(bag), '--out', str(out), '--joints', 'q2']) == 0
     doc = json.loads((out / 'analysis.json').read_text())
@@ -204,11 +206,11 @@ def _string_bag(path, topic, storage='mcap'):
 
 
 @pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-@pytest.mark.parametrize('topic', ['/batwing/motor_currents', '/batwing/sim/joint_states'])
+@pytest.mark.parametrize('topic', [full(MOTOR_CURRENTS), full(SIM_JOINT_STATES)])
 def test_topic_of_another_type_is_one_line_naming_both_types(tmp_path, streams, capsys,
                                                              storage, topic):
     """Issue 10 item 9: a topic the analysis reads, recorded with another type."""
-    if topic == '/batwing/motor_currents':
+    if topic == full(MOTOR_CURRENTS):
         bag = _string_bag(tmp_path / 'wrong', topic, storage)
     else:   # a good current stream beside it
         from batwing_analysis.bagio import typestore
@@ -315,8 +317,8 @@ def test_saturated_rig_at_equal_crank_angle_and_commanded_against_reached(tmp_pa
     streams = {'twin': {'t': t, 'phase': np.mod(th_t, 2 * np.pi), **currents(th_t, a, b, 0)},
                'rig': {'t': t, 'phase': np.mod(th_r, 2 * np.pi), **currents(th_r, a2, b2, d)}}
     cmds = _flap_commands([(100.0, 3.5, 0.0), (101.0, 3.5, 0.0), (102.0, 3.5, 0.0)])
-    bag = write_currents_bag(tmp_path / 'sat', streams, extra={'/batwing/flap_command': cmds},
-                             extra_types={'/batwing/flap_command':
+    bag = write_currents_bag(tmp_path / 'sat', streams, extra={full(FLAP_COMMAND): cmds},
+                             extra_types={full(FLAP_COMMAND):
                                           'batwing_msgs/msg/FlapCommand'})
     out = tmp_path / 'out'
     assert main([str(bag), '--out', str(out), '--no-figures']) == 0

@@ -9,6 +9,7 @@ from batwing_analysis.offline import default_params_file
 from batwing_analysis.pipeline import AnalysisConfig, SignalAnalysis, SourceAnalysis
 from batwing_analysis.return_map import recognise_period, return_map_figures
 from batwing_analysis.strokes import PhaseTrack, stroke_index
+from batwing_common.topics import SIM_MOTOR_CURRENTS, full
 
 FS = 500.0
 
@@ -232,7 +233,7 @@ def test_record_longer_than_the_kept_phase_in_one_chunk_keeps_every_stroke():
     t, x, ph = _two_humps(2.0, 90.0)
     nan = np.full(t.size, np.nan)
     data = BagData(path=Path('long'), storage='mcap', topics={}, currents={
-        'twin': CurrentSeries('/batwing/sim/motor_currents', t, np.arange(t.size), x, x,
+        'twin': CurrentSeries(full(SIM_MOTOR_CURRENTS), t, np.arange(t.size), x, x,
                               nan, nan, 0.0, 0, ph)})
     signals = analyze(data, _config()).signals_doc()
     live = SourceAnalysis('twin', _config())        # live: the last 60 s of phase kept

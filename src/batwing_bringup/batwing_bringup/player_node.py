@@ -142,10 +142,10 @@ class PlayerNode(Node):
     def _report_error(self, why: str) -> None:
         """ERROR on /diagnostics (status ``player_node``) with the cause, as every node's
         failed work thread (batwing_common.worker)."""
-        from batwing_common.worker import _wait_acked, publish_error
+        from batwing_common.worker import wait_acked, publish_error
         try:
             publish_error(self, 'player_node', why, EXIT_PLAYBACK_FAILED)
-            _wait_acked(self)
+            wait_acked(self)
         except Exception:  # noqa: BLE001 - the context went meanwhile: the log line says it
             pass
 

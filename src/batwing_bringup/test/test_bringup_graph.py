@@ -8,6 +8,8 @@ from types import SimpleNamespace
 import pytest
 
 from batwing_bringup import graph
+from batwing_common.topics import MOTOR_CURRENTS, RIG_STATUS, full
+from batwing_common.link_state import LinkState
 
 
 def test_default_domain_differs_per_user_and_stays_in_range() -> None:
@@ -47,7 +49,8 @@ def test_refusal_is_one_line_naming_the_domain_and_how_to_pick_another() -> None
 def test_link_problem_only_when_the_link_never_came_up() -> None:
     assert graph.link_problem('/dev/ttyACM0', True, None) is None
     text = graph.link_problem('/dev/ttyACM9', False, SimpleNamespace(
-        link_state=0, last_error='cannot open /dev/ttyACM9: No such file or directory'))
+        link_state=LinkState.DOWN,
+        last_error='cannot open /dev/ttyACM9: No such file or directory'))
     assert text.startswith('the rig link never came up on /dev/ttyACM9 (link DOWN: cannot')
     assert 'no RigStatus' in graph.link_problem(None, False, None)
 
@@ -123,8 +126,8 @@ def test_rig_samples_recorded_counts_the_bags_rig_samples(tmp_path: Path) -> Non
     assert rig_samples_recorded(tmp_path) == 0                 # no metadata.yaml
     (tmp_path / 'metadata.yaml').write_text(yaml.safe_dump({'rosbag2_bagfile_information': {
         'topics_with_message_count': [
-            {'topic_metadata': {'name': '/batwing/motor_currents'}, 'message_count': 1226},
-            {'topic_metadata': {'name': '/batwing/rig_status'}, 'message_count': 24}]}}))
+            {'topic_metadata': {'name': full(MOTOR_CURRENTS)}, 'message_count': 1226},
+            {'topic_metadata': {'name': full(RIG_STATUS)}, 'message_count': 24}]}}))
     assert rig_samples_recorded(tmp_path) == 1226
     (tmp_path / 'metadata.yaml').write_text('not: [yaml')
     assert rig_samples_recorded(tmp_path) == 0

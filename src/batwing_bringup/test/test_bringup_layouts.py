@@ -13,12 +13,13 @@ from batwing_bringup.layouts import (foxglove_paths, LayoutError, MessagePath,
                                      parse_foxglove_path, parse_plotjuggler_series,
                                      plotjuggler_series, render_preview, resolve)
 from batwing_bringup.msgdefs import MessageDefinitions
+from batwing_common.topics import ANALYSIS_RETURN_MAP, SIM_TIP, SIM_WING_STATE, full
 
 ROOT = Path(__file__).resolve().parents[3]
 LAYOUTS = ROOT / 'src' / 'batwing_bringup' / 'layouts'
 BAG = ROOT / 'bags' / 'ref_mid'
 # the topics of a main-job graph with --viewer: the reference bag's, plus the viewer's own
-EXTRA = {'/batwing/sim/wing_state': 'batwing_msgs/msg/WingState',  # left out of the bags too
+EXTRA = {full(SIM_WING_STATE): 'batwing_msgs/msg/WingState',  # left out of the bags too
          '/robot_description': 'std_msgs/msg/String', '/tf': 'tf2_msgs/msg/TFMessage',
          '/tf_static': 'tf2_msgs/msg/TFMessage'}
 
@@ -41,12 +42,12 @@ def defs() -> MessageDefinitions:
 
 
 def test_message_paths_parse():
-    p = parse_foxglove_path('/batwing/analysis/return_map{signal=="rig/upstroke"}.peak_n1')
-    assert p == MessagePath('/batwing/analysis/return_map', ('peak_n1',),
+    p = parse_foxglove_path(full(ANALYSIS_RETURN_MAP) + '{signal=="rig/upstroke"}.peak_n1')
+    assert p == MessagePath(full(ANALYSIS_RETURN_MAP), ('peak_n1',),
                             (('signal', 'rig/upstroke'),))
-    assert parse_foxglove_path('/batwing/sim/wing_state.q[2]').fields == ('q', '[2]')
-    assert parse_plotjuggler_series('/batwing/sim/tip/point/y', ['/batwing/sim/tip',
-                                    '/batwing/sim']).fields == ('point', 'y')
+    assert parse_foxglove_path(f'{full(SIM_WING_STATE)}.q[2]').fields == ('q', '[2]')
+    assert parse_plotjuggler_series(f'{full(SIM_TIP)}/point/y', [full(SIM_TIP),
+                                    full('sim')]).fields == ('point', 'y')
     with pytest.raises(LayoutError, match='starts with a topic'):
         parse_foxglove_path('batwing.x')
 

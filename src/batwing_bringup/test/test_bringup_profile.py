@@ -7,6 +7,7 @@ import math
 import pytest
 
 from batwing_bringup.profile import FlapProfile, ProfileError
+from batwing_common.topics import ARM, full
 
 
 def _profile(**kw) -> FlapProfile:
@@ -55,6 +56,6 @@ def test_the_latch_gate_says_each_change_once():
     gate = LatchGate()
     assert not gate.latched and gate.update(False) is None
     line = gate.update(True)
-    assert gate.latched and 'stop latched' in line and '/batwing/arm' in line
+    assert gate.latched and 'stop latched' in line and full(ARM) in line
     assert gate.update(True) is None and gate.update(1) is None     # said once
     assert 'cleared' in gate.update(False) and not gate.latched

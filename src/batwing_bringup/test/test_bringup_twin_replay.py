@@ -23,8 +23,9 @@ from batwing_sim.conversions import SampleCdr
 from batwing_sim.crank import MeasuredTwin, RigSample
 from batwing_sim.params import load_params
 from batwing_sim.replay import TWIN_TOPICS
+from batwing_common.topics import MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, SIM_WING_STATE, full
 
-RIG = '/batwing/motor_currents'
+RIG = full(MOTOR_CURRENTS)
 T0_NS = 1_700_000_000_000_000_000
 DT_NS = 2_000_000
 PARAMS = {'joint_damping_n_m_s': 0.003, 'rig_phase_offset_rad': 0.4, 'dt_s': 0.0025,
@@ -149,7 +150,7 @@ def test_replay_equals_the_recorded_twin_from_the_recorded_parameters(tmp_path, 
     assert 'equal: the replay equals the recorded twin within 1e-09' in out
     doc = json.loads((tmp_path / 'out' / 'replay.json').read_text())
     assert doc['equal'] and doc['comparison']['largest']['abs_difference'] == 0.0
-    wing = doc['comparison']['topics']['/batwing/sim/wing_state']['max_abs_difference']
+    wing = doc['comparison']['topics'][full(SIM_WING_STATE)]['max_abs_difference']
     assert len(wing) == 36 and set(wing.values()) == {0.0}
     # the output bag, read by our reader: the twin's topics, one message per twin sample
     data = read_bag(tmp_path / 'out' / 'bag')
@@ -169,7 +170,7 @@ def test_the_mcap_reader_with_its_ros2_decoder_reads_the_output(tmp_path, rig, r
     with f.open('rb') as stream:
         got = [(c.topic, m.flap_phase_rad) for _, c, _, m in
                make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
-               if c.topic == '/batwing/sim/motor_currents']
+               if c.topic == full(SIM_MOTOR_CURRENTS)]
     assert len(got) == len(rig) - 1 and all(0.0 <= ph < 2 * math.pi for _, ph in got)
 
 
@@ -236,11 +237,11 @@ def test_bad_input_is_one_line(tmp_path, rig, recorded, capsys):
     bag = tmp_path / 'twin_only'
     with BagWriter(bag) as w:
         definition, rihs01 = MessageDefinitions().get('batwing_msgs/msg/MotorCurrents')
-        tid = w.add_topic(TopicSpec('/batwing/sim/motor_currents',
+        tid = w.add_topic(TopicSpec(full(SIM_MOTOR_CURRENTS),
                                     'batwing_msgs/msg/MotorCurrents', definition, rihs01))
         w.write(tid, T0_NS, recorded[0][2][3])
     assert main([str(bag), '--out', str(tmp_path / 'o2')]) == 2
-    assert '/batwing/motor_currents' in _error_line(capsys)
+    assert full(MOTOR_CURRENTS) in _error_line(capsys)
     # rig samples without a crank angle
     nan = [RigSample(r.stamp_ns, r.seq, math.nan, r.device_time_s) for r in rig[:20]]
     bag = _write(tmp_path / 'nan', nan, [], PARAMS, command_samples=0)

@@ -5,11 +5,12 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 from batwing_bringup.job_progress import nodes_seen_text, progress_line
+from batwing_common.link_state import LinkState
 
 
 def _rig(**kw):
     base = dict(measured_frequency_hz=2.5, frames_received=1234, sample_rate_hz=500.0,
-                link_state=2, hardware_free=True)
+                link_state=LinkState.UP, hardware_free=True)
     return SimpleNamespace(**{**base, **kw})
 
 

@@ -9,6 +9,7 @@ from typing import Any
 
 from batwing_bringup.graph import JobConfig, NodeSpec
 from batwing_bringup.job_supervise import LINK_GRACE_S, NO_PROFILE_READY_S, Run, supervise, verdict
+from batwing_common.link_state import LinkState
 
 
 class Clock:
@@ -118,7 +119,8 @@ def test_no_flap_command_within_the_startup_timeout_is_a_problem_naming_the_node
 
 
 def test_the_link_gets_a_grace_after_the_first_command_then_is_a_problem():
-    heard = Heard(command_at=0.0, rig=SimpleNamespace(link_state=1, last_error='no reply'))
+    heard = Heard(command_at=0.0, rig=SimpleNamespace(link_state=LinkState.CONNECTING,
+                                                      last_error='no reply'))
     run, _, t_start, ended = _run(_graph(), heard, duration_s=30.0)
     assert t_start is not None and LINK_GRACE_S < ended - t_start < LINK_GRACE_S + 0.3
     assert run.problems == ['the rig link never came up on the hardware-free rig (link '

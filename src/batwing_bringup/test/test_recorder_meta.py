@@ -11,6 +11,7 @@ import pytest
 from batwing_bringup.recorder_meta import (TopicSelection, firmware_entries, parameters_entry,
                                            start_metadata, status_values)
 from batwing_common.params import ParameterError
+from batwing_common.topics import MOTOR_CURRENTS, SIM_JOINT_STATES, full
 
 
 def _sel(topics=('',), regex=r'^/batwing/.*|^/diagnostics$', exclude=''):
@@ -20,10 +21,10 @@ def _sel(topics=('',), regex=r'^/batwing/.*|^/diagnostics$', exclude=''):
 
 def test_the_regex_selects_unless_topics_are_named_and_exclude_always_wins():
     sel = _sel(exclude='joint')
-    assert sel('/batwing/motor_currents') and sel('/diagnostics')
-    assert not sel('/rosout') and not sel('/batwing/sim/joint_states')
+    assert sel(full(MOTOR_CURRENTS)) and sel('/diagnostics')
+    assert not sel('/rosout') and not sel(full(SIM_JOINT_STATES))
     named = _sel(topics=['/rosout', ''])
-    assert named('/rosout') and not named('/batwing/motor_currents')
+    assert named('/rosout') and not named(full(MOTOR_CURRENTS))
 
 
 @pytest.mark.parametrize('name', ['topic_regex', 'exclude_regex'])

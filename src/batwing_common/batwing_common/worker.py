@@ -58,7 +58,7 @@ def worker_died(node: Any, why: str, report: Callable[[], object] | None = None)
             publish_error(node, name, why)
     except Exception:  # noqa: BLE001 - best effort: the context may already be going
         pass
-    _wait_acked(node)
+    wait_acked(node)
     try:
         node.context.try_shutdown()
     except Exception:  # noqa: BLE001
@@ -82,7 +82,7 @@ def _wait_matched(node: Any, timeout_s: float = 1.0) -> None:
         pass
 
 
-def _wait_acked(node: Any, timeout_s: float = 0.5) -> None:
+def wait_acked(node: Any, timeout_s: float = 0.5) -> None:
     """Let the ERROR status reach its subscribers before the context goes (reliable
     /diagnostics: at most ``timeout_s``)."""
     try:

@@ -8,12 +8,13 @@ import pytest
 import yaml
 
 from batwing_common.params_file import node_parameters, section_key
+from batwing_common.topics import full
 
 CONFIGS = sorted(p for p in (Path(__file__).resolve().parents[2]).glob('*/config/*.yaml')
                  if 'ros__parameters' in p.read_text())
 
 
-@pytest.mark.parametrize('key', ['/**/sim_node', 'sim_node', '/sim_node', '/batwing/sim_node'])
+@pytest.mark.parametrize('key', ['/**/sim_node', 'sim_node', '/sim_node', full('sim_node')])
 def test_every_key_form_is_found(key) -> None:
     doc = {key: {'ros__parameters': {'publish_rate_hz': 500.0}}, 'other': {}}
     assert section_key(doc, 'sim_node') == key

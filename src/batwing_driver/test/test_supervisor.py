@@ -15,6 +15,7 @@ from batwing_driver.commands import CommandLimits, CommandRequest, NackReport
 from batwing_driver.link import EventKind, LinkEvent, LinkState
 from batwing_driver.supervisor import (ARM_GRACE_S, LinkView, MotorSupervisor,
                                        PublicationGaps)
+from batwing_common.topics import STOP, full
 
 
 class FakeLink:
@@ -178,10 +179,10 @@ def test_the_stop_latches_until_arm():
     link = FakeLink()
     sup = _sup(link)
     sup.command(flap(), 0.0)
-    assert sup.stop(1.0, '/batwing/stop called')
+    assert sup.stop(1.0, f'{full(STOP)} called')
     assert link.names()[-1] == 'SetEnable(False)'
     s = sup.snapshot()
-    assert s.latched and s.latch_reason == '/batwing/stop called' and not s.armed
+    assert s.latched and s.latch_reason == f'{full(STOP)} called' and not s.armed
     n = len(link.sent)
     for k in range(5):                                  # a profile's resends: all refused
         sup.command(flap(), 1.2 + k)
@@ -262,7 +263,7 @@ def test_a_stop_drops_a_command_waiting_for_its_slot():
     sup = _sup(link, min_interval_s=0.02)
     sup.command(flap(), 0.0)
     sup.command(flap(2.5, 1.0), 0.001)                  # waits for its slot
-    sup.stop(0.002, '/batwing/stop called')
+    sup.stop(0.002, f'{full(STOP)} called')
     sup.flush(1.0)
     assert link.names()[-1] == 'SetEnable(False)'
 
@@ -380,7 +381,7 @@ def test_a_malformed_stop_waiting_for_its_slot_stops_when_the_slot_comes():
 
 def test_a_malformed_stop_while_latched_stops():
     link, sup = _flapping()
-    sup.stop(1.0, '/batwing/stop called')
+    sup.stop(1.0, f'{full(STOP)} called')
     n = len(link.sent)
     sup.command(flap(math.nan, 70.0, enable=False), 2.0)
     assert len(link.sent) == n + 1 and link.names()[-1] == 'SetEnable(False)'

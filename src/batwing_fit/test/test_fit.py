@@ -187,8 +187,8 @@ def test_compare_twins_scores_a_fitted_file_against_the_nominal_twin(default_fit
     held = _record([], freqs=HELD_F, dwell=HELD_DWELL, seed=11)
     nominal, on_file = fit.compare_twins(held, str(path))
     assert on_file <= nominal / 3.0, (on_file, nominal)
-    from batwing_sim.params import _default_path
-    same = fit.compare_twins(held, _default_path())
+    from batwing_sim.params import DEFAULT_PATH
+    same = fit.compare_twins(held, DEFAULT_PATH)
     assert same[1] == pytest.approx(same[0], rel=1e-9)
 
 

@@ -8,6 +8,7 @@ import math
 from batwing_common.flap_rules import FlapLimits
 
 from batwing_sim.command_gate import CommandGate
+from batwing_common.topics import ARM, full
 
 LIMITS = FlapLimits(max_frequency_hz=6.0, max_ramp_rate_hz_per_s=10.0)
 
@@ -36,7 +37,7 @@ def test_the_rig_latch_refuses_enabling_until_cleared_and_never_restarts():
     assert line is not None and 'latched (motors stopped: link lost)' in line and gate.latched
     assert gate.rig_latch(True, 'again') is None
     d = gate.decide(True, 2.0, 0.5, 0.0)
-    assert d.refused is not None and '/batwing/arm' in d.refused and gate.refused_while_latched
+    assert d.refused is not None and full(ARM) in d.refused and gate.refused_while_latched
     assert gate.decide(False, 0.0, 0.0, 0.0).refused is None          # stops still pass
     line = gate.rig_latch(False, '')
     assert line is not None and 'stays stopped' in line and not gate.latched
