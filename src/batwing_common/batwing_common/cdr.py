@@ -306,8 +306,8 @@ class Reader:
                     (lambda v, j=inside[0]: (v[j],)))
                 steps.append((0, tuple(lay._run_layout(step, ph)[0] for ph in range(8)), get,
                               lay.items[step.first].path))
-            else:
-                steps.append((1, step, None, step.path))
+            else:            # 1: a string (walked here), 2: a sequence (Layout.skip)
+                steps.append((1 if step.kind == 's' else 2, step, None, step.path))
         self._steps = tuple(steps)
 
     def read(self, data: bytes | bytearray | memoryview) -> tuple:
@@ -325,6 +325,16 @@ class Reader:
                 if get is not None:
                     out += get(st.unpack_from(data, _HDR + o))
                 o += st.size
+            elif kind == 1:                       # a string: its length, then its bytes
+                a = (o + 3) & ~3
+                if _HDR + a + 4 > n:
+                    raise CdrError(f'{lay.msg_type.__name__} CDR truncated in {path} '
+                                   f'({n} bytes)')
+                length = _U32.unpack_from(data, _HDR + a)[0]
+                o = a + 4 + length
+                if _HDR + o > n:
+                    raise CdrError(f'{lay.msg_type.__name__} CDR: {path} of {length} bytes '
+                                   f'runs past the end ({n} bytes)')
             else:
                 o = lay.skip(structs, data, o, n)[0]
         return tuple(out)

@@ -54,10 +54,11 @@ def read(data: bytes | bytearray | memoryview) -> tuple[int, int, Fixed]:
 def with_filtered(data: bytes | bytearray, upstroke_a: float, downstroke_a: float,
                   cutoff_hz: float, order: int) -> bytes:
     """A copy of the serialised message with other filtered currents and filter settings."""
-    t = Template(data)
-    t.set_filtered(upstroke_a, downstroke_a)
-    t.set_filter(cutoff_hz, order)
-    return bytes(t.buffer)
+    buf = bytearray(data)
+    _, _, filtered, settings = _runs(buf)
+    _put(buf, filtered, (upstroke_a, downstroke_a))
+    _put(buf, settings, (cutoff_hz, order))
+    return bytes(buf)
 
 
 #: the fixed block's offset -> the runs of each setter (cdr.Template.runs): the offsets depend
@@ -77,6 +78,10 @@ def _runs(buffer: bytearray) -> tuple[tuple, ...]:
 
 
 def _put(buf: bytearray, runs: tuple, values: Any) -> None:
+    if len(runs) == 1:                  # the usual case: one struct call
+        pack_into, at, _, _ = runs[0]
+        pack_into(buf, at, *values)
+        return
     for pack_into, at, lo, hi in runs:
         pack_into(buf, at, *values[lo:hi])
 

@@ -40,15 +40,15 @@ _TWIN_FILTER_DUTY = (0.0, 0, 0.0)
 def joint_efforts(lagrange: Sequence[float], ratio_3: float, ratio_4: float
                   ) -> tuple[float, float, float, float]:
     """T_cn^T lambda: the constraint torque on each joint [N m] (model.constraint_jacobian)."""
-    lam0, lam1, lam2 = (float(v) for v in lagrange)
+    lam0, lam1, lam2 = lagrange
     return lam0, -ratio_3 * lam1, lam1 - ratio_4 * lam2, lam2
 
 
 def aero_torque(force: Sequence[float], center_of_pressure: Sequence[float]
                 ) -> tuple[float, float, float]:
     """rp x f_aero: the aerodynamic force's moment about the shoulder (frame origin) [N m]."""
-    fx, fy, fz = (float(v) for v in force)
-    rx, ry, rz = (float(v) for v in center_of_pressure)
+    fx, fy, fz = force
+    rx, ry, rz = center_of_pressure
     return ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx
 
 
