@@ -7,6 +7,7 @@ import math
 
 from batwing_common import flap_rules, limits
 from batwing_common.params import ParamSpec
+from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, full
 
 from batwing_sim import monitor
 from batwing_sim.twin import DEFAULT_DT_S
@@ -53,10 +54,10 @@ SPECS = (
     ParamSpec('lag_error_after_s', monitor.ERROR_AFTER_S, 'behind for this long: ERROR [s]',
               0.0, 3600.0),
     ParamSpec('drive', 'measured', 'what drives the shoulder: "measured", the rig\'s crank '
-              '(/batwing/motor_currents flap_phase_rad: one twin sample per rig sample, same '
+              f'({full(MOTOR_CURRENTS)} flap_phase_rad: one twin sample per rig sample, same '
               'stamp and seq; falls back to "command" while the rig reports no crank for '
               'phase_timeout_s) or "command", the twin\'s own flap schedule of '
-              '/batwing/flap_command at publish_rate_hz (a board without an encoder; planning)',
+              f'{full(FLAP_COMMAND)} at publish_rate_hz (a board without an encoder; planning)',
               choices=('measured', 'command')),
     ParamSpec('phase_timeout_s', 0.5, 'measured drive: no rig crank angle for this long (no '
               'sample, or NaN phases) falls back to the command schedule, one WARN; the '
