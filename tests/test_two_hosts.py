@@ -183,6 +183,12 @@ def test_the_main_job_on_the_workstation_drives_the_rig_host(hosts, domain_id, t
     in_span = sum(1 for q in rig.seq if first <= int(q) <= last)
     assert len(paired) >= 0.99 * in_span, (len(paired), in_span)
     assert (last - first) / RATE_HZ >= 10.0, 'the twin followed the rig for too short a time'
+    # and it followed the rig before the first flap command: the profile waits for the twin's
+    # samples (wait_for_twin), which reach it once discovery across the link matched it with
+    # the driver (seconds after sim_node subscribed to flap_command; the twin began 2.7 s
+    # after the rig, and missed the start of the stroke, before the profile waited for it)
+    first_flap = min(t for t, on, _ in data.flap_commands if on)
+    assert float(twin.t[0]) <= first_flap, (float(twin.t[0]), first_flap)
     seq = [int(s) for s in rig.seq]
     assert seq == list(range(seq[0], seq[0] + len(seq))), 'rig samples lost across the link'
     assert driver.returncode == 0

@@ -2,10 +2,12 @@
 
 The profile (parallel lists ``t_s``, ``frequency_hz``, ``ramp_s``, and ``stop_after_s``) comes
 from config/main_job.yaml, the file that batwing-run and the launch file both use. The profile
-clock starts once the nodes ``wait_for_nodes`` (driver_node and sim_node) listen, or
-after ``wait_timeout_s``; the current command is re-sent every ``resend_period_s`` so a node
-that restarts picks it up. Once started, the timer wakes only for that work: at the next step
-or resend (an idle profile costs nothing; at 50 Hz it took 5 % of a core, issue #23). While
+clock starts once the nodes ``wait_for_nodes`` (driver_node and sim_node) listen, the rig's
+link is up (``wait_for_rig_link``) and the twin publishes (``wait_for_twin``: driven by the
+rig's crank, it publishes once the rig's samples reach it), or after ``wait_timeout_s``; the
+current command is re-sent every ``resend_period_s`` so a node that restarts picks it up.
+Once started, the timer wakes only for that work: at the next step or resend (an idle profile
+costs nothing; at 50 Hz it took 5 % of a core, issue #23). While
 driver_node's stop latch is set (``RigStatus.stop_latched``: after /batwing/stop, its duty
 guard or a watchdog trip) nothing is sent, said once in the log; once /batwing/arm clears it
 the current command is resent (the latch's change wakes the timer at once). On shutdown
@@ -40,6 +42,9 @@ SPECS = (
     ParamSpec('wait_for_nodes', ['driver_node', 'sim_node'],
               'start once these nodes subscribe to /batwing/flap_command ([""] = none)'),
     ParamSpec('wait_for_rig_link', True, 'and once /batwing/rig_status reports the link up'),
+    ParamSpec('wait_for_twin', True,
+              'and, when sim_node is among wait_for_nodes, once the twin publishes '
+              'sim/motor_currents (measured drive: once it follows the rig\'s samples)'),
     ParamSpec('wait_timeout_s', 20.0, 'start anyway after this long [s]', min=0.0, max=600.0),
     ParamSpec('resend_period_s', 1.0, 're-send the current command this often (0 = never)',
               min=0.0, max=60.0),
@@ -79,6 +84,19 @@ class FlapProfileNode(Node):
         from batwing_common.qos import STATUS
         self._status_sub = self.create_subscription(
             RigStatus, topics.RIG_STATUS, self._on_status, STATUS)
+        # The twin driven by the rig's crank publishes once the rig's samples reach it: on
+        # two hosts, discovery across the link takes seconds after sim_node subscribed to
+        # flap_command, and a profile started then flapped the rig without its twin (the
+        # two-host test's twin began 2.7 s after the rig). Waited for only until the start.
+        self._twin_sub = None
+        self._twin_seen = True
+        if p['wait_for_twin'] and 'sim_node' in p['wait_for_nodes']:
+            from batwing_msgs.msg import MotorCurrents
+
+            from batwing_common.qos import SAMPLES
+            self._twin_seen = False
+            self._twin_sub = self.create_subscription(
+                MotorCurrents, topics.SIM_MOTOR_CURRENTS, self._on_twin, SAMPLES, raw=True)
         self._p = p
         self._created = self._now_s()
         self._t0: float | None = None
@@ -97,11 +115,17 @@ class FlapProfileNode(Node):
                          self.get_subscriptions_info_by_topic(self._pub.topic_name)}
             missing = [n for n in self._p['wait_for_nodes'] if n and n not in listening]
             waited = now - self._created
-            if (missing or not self._link_up) and waited < self._p['wait_timeout_s']:
+            ready = not missing and self._link_up and self._twin_seen
+            if not ready and waited < self._p['wait_timeout_s']:
                 return
-            if missing or not self._link_up:
+            if not ready:
+                without = [*missing, *([] if self._link_up else ['rig link']),
+                           *([] if self._twin_seen else ['twin samples'])]
                 self.get_logger().warning(f'starting the profile after {waited:.1f} s without '
-                                          f'{missing or ""}{"" if self._link_up else " rig link"}')
+                                          f'{", ".join(without)}')
+            if self._twin_sub is not None:
+                self.destroy_subscription(self._twin_sub)   # what it waited for is over
+                self._twin_sub = None
             self._t0 = now
             self.get_logger().info(f'profile started after {waited:.1f} s: '
                                    f'{[(s.t_s, s.frequency_hz) for s in self.profile.steps]}')
@@ -138,6 +162,9 @@ class FlapProfileNode(Node):
         delay = min(max(at_s - self._now_s(), self._p['period_s']), MAX_SLEEP_S)
         self._timer.timer_period_ns = int(delay * 1e9)
         self._timer.reset()
+
+    def _on_twin(self, _data: bytes) -> None:
+        self._twin_seen = True
 
     def _on_status(self, msg: Any) -> None:
         if msg.link_state == msg.LINK_UP:
