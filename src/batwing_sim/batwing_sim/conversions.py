@@ -10,9 +10,10 @@ messages take.
 
 One encoder per message type, :class:`SampleCdr`: each of the five messages is serialised once
 with its constant fields (names, frame_id, source, filter settings), then per sample only the
-changing fields are written into those bytes (:mod:`batwing_common.cdr`, MotorCurrents through
-:mod:`batwing_common.currents_cdr`, the driver's and analysis' path too), and published as
-bytes: rclpy converts no message to C and serialises nothing at ``publish``.
+changing fields are written into those bytes (:mod:`batwing_common.cdr`, the layouts from the
+message types' definitions; MotorCurrents' fixed block as :mod:`batwing_common.currents_cdr`
+names it, the driver's and analysis' path too), one ``struct`` call per run of adjacent fields,
+and published as bytes: rclpy converts no message to C and serialises nothing at ``publish``.
 test_sim_conversions checks the bytes field by field against messages built the obvious way.
 """
 
@@ -82,16 +83,23 @@ class SampleCdr:
         mc = MotorCurrents()
         mc.source = MotorCurrents.SOURCE_TWIN     # frame_id stays empty: currents are not spatial
         mc.filter_cutoff_hz, mc.filter_order, mc.motor_duty = _TWIN_FILTER_DUTY
-        self._templates = [cdr.Template.of(m) for m in (js, wr, tip, ws)]
-        tj, tw, tt, ts = self._templates
-        self._joints = tj.setter(_STAMP + tuple(f'{f}[{i}]' for f in ('position', 'velocity',
-                                                                      'effort')
-                                                for i in range(n)))
-        self._wrench = tw.setter(_STAMP + tuple(f'wrench.{v}.{c}' for v in ('force', 'torque')
-                                                for c in _XYZ))
-        self._tip = tt.setter(_STAMP + tuple(f'point.{c}' for c in _XYZ))
-        self._state = ts.setter(_STAMP + _wing_state_fields())
-        self._currents = currents_cdr.Template(cdr.Template.of(mc).buffer)
+        fields = (
+            _STAMP + tuple(f'{f}[{i}]' for f in ('position', 'velocity', 'effort')
+                           for i in range(n)),
+            _STAMP + tuple(f'wrench.{v}.{c}' for v in ('force', 'torque') for c in _XYZ),
+            _STAMP + tuple(f'point.{c}' for c in _XYZ),
+            _STAMP + currents_cdr.FIXED_FIELDS,
+            _STAMP + _wing_state_fields(),
+        )
+        self._templates = [cdr.Template.of(m) for m in (js, wr, tip, mc, ws)]
+        # one plan for the five: (pack_into, buffer, offset, first value, end value) per run
+        # of adjacent fields, over the sample's values of the five messages in one tuple
+        plan, base = [], 0
+        for t, fs in zip(self._templates, fields):
+            plan += [(pack_into, t.buffer, at, base + lo, base + hi)
+                     for pack_into, at, lo, hi in t.runs(fs)]
+            base += len(fs)
+        self._plan = tuple(plan)
 
     def fill(self, sample: TwinSample, stamp_ns: int) -> tuple[bytes, ...]:
         """The five serialised messages of ``sample`` stamped ``stamp_ns`` [ns]."""
@@ -100,16 +108,18 @@ class SampleCdr:
         q, qd, lam = s.q.tolist(), s.qd.tolist(), s.lagrange.tolist()
         f, r, tip = s.aero_force.tolist(), s.center_of_pressure.tolist(), s.tip.tolist()
         t_s, up, down = float(s.time_s), float(s.upstroke_current_a), float(s.downstroke_current_a)
-        self._joints(sec, nsec, *q, *qd, *joint_efforts(lam, self.ratio_3, self.ratio_4))
-        self._wrench(sec, nsec, *f, *aero_torque(f, r))
-        self._tip(sec, nsec, *tip)
-        mc = self._currents
-        mc.set_stamp(sec, nsec)
-        mc.set_fixed((s.seq % (1 << 32), t_s, up, down, up, down, *_TWIN_FILTER_DUTY,
-                      float(s.phase_rad) if s.running else math.nan))
-        self._state(sec, nsec, t_s, *q, *qd, *s.qdd.tolist(), *lam, float(s.residual),
-                    float(s.lift_n), float(s.drag_n), *f, *r, *s.membrane_generalized.tolist(),
-                    *tip, float(s.frequency_hz), up, down)
-        tj, tw, tt, ts = self._templates
-        return (bytes(tj.buffer), bytes(tw.buffer), bytes(tt.buffer), bytes(mc.buffer),
+        values = (
+            sec, nsec, *q, *qd, *joint_efforts(lam, self.ratio_3, self.ratio_4),
+            sec, nsec, *f, *aero_torque(f, r),
+            sec, nsec, *tip,
+            sec, nsec, s.seq % (1 << 32), t_s, up, down, up, down, *_TWIN_FILTER_DUTY,
+            float(s.phase_rad) if s.running else math.nan,
+            sec, nsec, t_s, *q, *qd, *s.qdd.tolist(), *lam, float(s.residual), float(s.lift_n),
+            float(s.drag_n), *f, *r, *s.membrane_generalized.tolist(), *tip,
+            float(s.frequency_hz), up, down,
+        )
+        for pack_into, buf, at, lo, hi in self._plan:
+            pack_into(buf, at, *values[lo:hi])
+        tj, tw, tt, tm, ts = self._templates
+        return (bytes(tj.buffer), bytes(tw.buffer), bytes(tt.buffer), bytes(tm.buffer),
                 bytes(ts.buffer))
