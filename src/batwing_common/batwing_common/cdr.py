@@ -250,6 +250,9 @@ class Layout:
             for kind, arg in steps:
                 if kind == 0:
                     o += arg[o & 7]
+                elif kind == 1 and arg.kind == 's' and _HDR + ((o + 3) & ~3) + 4 <= n:
+                    o = (o + 3) & ~3                    # a string, walked here
+                    o += 4 + _U32.unpack_from(data, _HDR + o)[0]
                 elif kind == 1:
                     o = self.skip(arg, data, o, n)[0]
                 else:
