@@ -308,3 +308,16 @@ def script_node(name: str, source: str, env: Mapping[str, str], log_dir: Path,
                                          stderr=subprocess.STDOUT, start_new_session=True,
                                          preexec_fn=preexec_fn)
     return ScriptNode()
+
+
+def spin(node):
+    """Spin an in-process rclpy node (a test's publisher or client) in a daemon thread:
+    (executor, thread); the caller shuts the executor down."""
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=node.context)
+    ex.add_node(node)
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    return ex, th

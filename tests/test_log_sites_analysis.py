@@ -39,23 +39,12 @@ def _set(node, target: str, **values: object):
     return future.result().results
 
 
-def _spin(node):
-    import threading
-
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor(context=node.context)
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    return ex, th
-
-
 def test_analysis_node_reaches_each_logging_site(start_node, rclpy_node, node_env):
     from batwing_msgs.msg import MotorCurrents
 
     from batwing_common.qos import SAMPLES
     pub = rclpy_node.create_publisher(MotorCurrents, f'{NAMESPACE}/motor_currents', SAMPLES)
-    ex, th = _spin(rclpy_node)
+    ex, th = log_sites.spin(rclpy_node)
     try:
         proc = start_node('batwing_analysis', 'analysis_node', env=log_sites.site_env(node_env))
         proc.wait_for_output(r'analysing ', 30.0)

@@ -39,17 +39,6 @@ ELSEWHERE = {
 LEGACY_BAG = ROOT / 'tests' / 'data' / 'legacy_source_in_frame_id'
 
 
-def _spin(node):
-    import threading
-
-    from rclpy.executors import SingleThreadedExecutor
-    ex = SingleThreadedExecutor(context=node.context)
-    ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    return ex, th
-
-
 def test_flap_profile_reaches_each_logging_site(start_node, rclpy_node, node_env):
     from batwing_msgs.msg import RigStatus
 
@@ -148,7 +137,7 @@ def publishers(rclpy_node, domain_id):
             (node.create_publisher(String, f'{NAMESPACE}/mixed', SAMPLES), String(data='y')),
             (other.create_publisher(Int32, f'{NAMESPACE}/mixed', SAMPLES), Int32(data=1)),
             (node.create_publisher(TFMessage, f'{NAMESPACE}/tfx', SAMPLES), TFMessage())]
-    ex, th = _spin(node)
+    ex, th = log_sites.spin(node)
     try:
         yield pubs
     finally:
