@@ -81,6 +81,7 @@ def fit_json(res: fitlib.FitResult) -> dict[str, Any]:
         'duty_residual_rms': res.duty_residual_rms,
         'model_error': res.model_error,
         'drive_train_fixed': {k: v for k, v in res.drive_train.items() if k not in res.names},
+        'orbit_choice': res.orbit_choice,
     }
 
 

@@ -21,6 +21,12 @@
    correlations. A pair correlated beyond :data:`NON_IDENTIFIABLE_CORR` cannot be separated by
    the data: the second is fixed at its start value, the fit is repeated, and the pair is
    reported as its product (negative correlation) or ratio (positive), not as two numbers.
+5. **Orbits** (:mod:`~.orbit_choice`, issue #22 section 2): where the wing has more than one
+   settled orbit at a window's frequency, the window is predicted on the orbit whose currents
+   fit it best: chosen at the start values, held through the least squares (continued from
+   evaluation to evaluation), chosen again at the fitted values, refitted if a window moved;
+   fit.json's ``per_frequency[].orbit`` names it, the residual on every candidate, and whether
+   the choice is ambiguous.
 """
 
 from __future__ import annotations
@@ -32,8 +38,10 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from batwing_fit import orbit_choice
 from batwing_fit.record import FitInputError, RigRecord
-from batwing_fit.twin_model import LENGTH_SCALE, SIM_NODE_RIG, TwinModel, is_rig_key
+from batwing_fit.twin_model import (LENGTH_SCALE, SIM_NODE_RIG, Cycle, OrbitHold, TwinModel,
+                                    is_rig_key)
 
 TWO_PI = 2.0 * math.pi
 TIME_OFFSET = 'time_offset_s'
@@ -112,6 +120,10 @@ class Window:
     phase_source: str           # 'rig' or 'schedule'
     path: tuple = ()            # dwell frequencies before this one since the last rest
     duty: np.ndarray = field(default_factory=lambda: np.zeros(0))   # bin means ([]: none)
+    #: the orbit the window is held on (None: the run along ``path``, the fit's old way)
+    orbit_hold: OrbitHold | None = None
+    #: its orbit choice as fit.json reports it (orbit_choice.choose_window; {}: not chosen)
+    orbit: dict = field(default_factory=dict)
 
     @property
     def cycles(self) -> float:
@@ -149,6 +161,9 @@ class FitResult:
     #: prediction, geometry score; ``findings`` why the twin's structure does not fit
     model_error: dict = field(default_factory=dict)
     drive_train: dict = field(default_factory=dict)   # gearbox loss, supply (used values)
+    #: how the windows' orbits were chosen (fit.json orbit_choice): refits, held and
+    #: ambiguous windows (per window: per_window[].orbit)
+    orbit_choice: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -332,14 +347,16 @@ class Problem:
     def invalid(self, values: Mapping[str, float]) -> str:
         """Why the twin has no valid orbit for some window at these values ('' if it has)."""
         for w in self.wins:
-            c = self.model.cycle(values, w.frequency_hz, w.path)
+            c = self.model.cycle(values, w.frequency_hz, w.path, w.orbit_hold)
             if not c.valid:
                 return c.invalid
         return ''
 
-    def predict(self, w: Window, values: Mapping[str, float], delta_s: float
-                ) -> tuple[np.ndarray, np.ndarray]:
-        ph, up, down = self.model.currents(values, w.frequency_hz, w.path)
+    def predict(self, w: Window, values: Mapping[str, float], delta_s: float,
+                cycle: Cycle | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The window's predicted bin means (``cycle``: on that cycle instead of its own)."""
+        ph, up, down = self.model.currents(values, w.frequency_hz, w.path, w.orbit_hold,
+                                           cycle)
         at = (w.phase_rad - TWO_PI * w.frequency_hz * delta_s) % TWO_PI
         pu = np.interp(at, ph, up, period=TWO_PI)
         pd = np.interp(at, ph, down, period=TWO_PI)
@@ -347,7 +364,7 @@ class Problem:
 
     def predict_duty(self, w: Window, values: Mapping[str, float]) -> np.ndarray:
         """The twin's duty in the window's bins (the drive's own timing: no sensor offset)."""
-        ph, d = self.model.duty(values, w.frequency_hz, w.path)
+        ph, d = self.model.duty(values, w.frequency_hz, w.path, w.orbit_hold)
         return w.bin_mean(np.interp(w.phase_rad % TWO_PI, ph, d, period=TWO_PI))
 
     def residuals_at(self, values: Mapping[str, float], delta_s: float,
@@ -363,6 +380,12 @@ class Problem:
                 if w.duty.size:
                     parts.append((w.duty - self.predict_duty(w, values)) * DUTY_WEIGHT_A)
         return np.concatenate(parts)
+
+    def window_rms(self, w: Window, values: Mapping[str, float], delta_s: float,
+                   cycle: Cycle | None = None) -> float:
+        """The current residual RMS of one window [A] (``cycle``: predicted on that one)."""
+        pu, pd = self.predict(w, values, delta_s, cycle)
+        return _rms(np.r_[w.up_a - pu, w.down_a - pd])
 
     def duty_rms(self, values: Mapping[str, float]) -> float:
         """RMS of the duty residuals (NaN where no window has a duty)."""
@@ -470,8 +493,11 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
         start: Mapping[str, float] | None = None, bins: int = 60, settle_cycles: float = 10.0,
         model: TwinModel | None = None,
         progress: Callable[[str], None] = lambda _msg: None,
-        check_model: bool = True) -> FitResult:
-    """Identify ``names`` (table1.yaml keys, motor ones as 'motor.x') from a rig record."""
+        check_model: bool = True, choose_orbits: bool = True) -> FitResult:
+    """Identify ``names`` (table1.yaml keys, motor ones as 'motor.x') from a rig record.
+
+    ``choose_orbits`` False: every window on the run along its dwell path (the fit before
+    issue #22's orbit choice), for comparison."""
     model = model or TwinModel(params_path)
     p0 = model.params({})
     nominal = {}
@@ -523,19 +549,133 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
                             f'start values: {dropped[0]["why"]}')
     # Nominal twin: only the time offset fitted, searched over its whole range first.
     nom = Problem(model, wins, nominal, [])
-    ms0, _ = nom.scan_offset(nominal)
-    r0 = _solve(nom, np.array([ms0]), progress, 'nominal')
-    delta_nom = float(r0.x[-1]) * 1e-3
-    resid_nom = _rms(nom.residuals_at(nominal, delta_nom, duty=False))
+
+    def nominal_offset() -> tuple[float, float]:
+        ms0, _ = nom.scan_offset(nominal)
+        r0 = _solve(nom, np.array([ms0]), progress, 'nominal')
+        d = float(r0.x[-1]) * 1e-3
+        return d, _rms(nom.residuals_at(nominal, d, duty=False))
+
+    delta_nom, resid_nom = nominal_offset()
+    if choose_orbits and _choose_orbits(model, wins, nominal, delta_nom, progress,
+                                        'the start values', apply=True):
+        delta_nom, resid_nom = nominal_offset()
     progress(f'nominal twin: residual RMS {resid_nom * 1e3:.1f} mA (time offset '
              f'{delta_nom * 1e3:.2f} ms, searched over {TIME_OFFSET_RANGE_MS[0]:g}..'
              f'{TIME_OFFSET_RANGE_MS[1]:g} ms)')
+    rejected = 0
+    refits = 0
+    settled = True
+    warm: tuple[dict[str, float], float] | None = None
+    while True:
+        res, prob, fitted, fixed, corr, sd, rej = _fit_names(
+            model, wins, nominal, names, delta_nom, warm, progress)
+        rejected += rej
+        if not choose_orbits:
+            break
+        vals_f, d_f = prob.values(res.x)
+        last = refits >= orbit_choice.MAX_REFITS
+        if not _choose_orbits(model, wins, vals_f, d_f, progress, 'the fitted values',
+                              apply=not last):
+            break
+        if last:
+            settled = False
+            progress(f'the orbit choice did not settle after {refits} refit(s): the windows '
+                     'stay on the orbits they were fitted on')
+            break
+        refits += 1
+        warm = (vals_f, d_f)
+        progress(f'refitting on the orbits chosen at the fitted values (refit {refits})')
+    values, delta = prob.values(res.x)
+    ci = {}
+    for i, name in enumerate(fitted):
+        scale = nominal[name] if nominal[name] != 0.0 else 1.0
+        ci[name] = (values[name] - 1.96 * sd[i] * scale, values[name] + 1.96 * sd[i] * scale)
+    ci[TIME_OFFSET] = (delta - 1.96 * sd[-1] * 1e-3, delta + 1.96 * sd[-1] * 1e-3)
+    correlations = {}
+    labels = fitted + [TIME_OFFSET]
+    for i, j in itertools.combinations(range(len(labels)), 2):
+        correlations[f'{labels[i]}|{labels[j]}'] = float(corr[i, j])
+    combos = {}
+    for drop, (keep, rho) in fixed.items():
+        correlations[f'{drop}|{keep}'] = rho
+        if rho < 0:
+            name, v = f'{keep}*{drop}', values[keep] * values[drop]
+            lo, hi = ci[keep][0] * values[drop], ci[keep][1] * values[drop]
+        else:
+            name, v = f'{keep}/{drop}', values[keep] / values[drop]
+            lo, hi = ci[keep][0] / values[drop], ci[keep][1] / values[drop]
+        combos[name] = {'value': v, 'ci95': [lo, hi], 'correlation': rho,
+                        'members': [keep, drop]}
+    per = []
+    for w in wins:
+        rn = Problem(model, [w], nominal, []).residuals_at(nominal, delta_nom)
+        rf = Problem(model, [w], values, []).residuals_at(values, delta)
+        c = model.cycle(values, w.frequency_hz, w.path, w.orbit_hold)
+        per.append({'frequency_hz': w.frequency_hz, 't0_s': w.t0_s, 't1_s': w.t1_s,
+                    'cycles': w.cycles, 'residual_rms_a': {'nominal': _rms(rn),
+                                                           'fitted': _rms(rf)},
+                    'twin_q2_deg': [math.degrees(c.q2_min_rad), math.degrees(c.q2_max_rad)],
+                    'twin_in_domain': c.valid, 'orbit': w.orbit or None})
+    labels = fitted + [TIME_OFFSET]
+    finite = np.where(np.isfinite(corr), corr, 0.0)
+    try:
+        cond = float(np.linalg.cond(finite))
+    except np.linalg.LinAlgError:
+        cond = math.inf
+    resid_fit = _rms(prob.residuals_at(values, delta, duty=False))
+    reasons = _verdict(rec, wins, fitted, res, values, delta, nominal, resid_fit)
+    result = FitResult(
+        names=fitted, values=values, start=dict(nominal), ci95=ci,
+        correlations=correlations, not_identifiable=combos, time_offset_s=delta,
+        residual_nominal_a=resid_nom, residual_fitted_a=resid_fit,
+        nominal_time_offset_s=delta_nom, per_window=per, iterations=int(res.nfev),
+        sensor_offsets_a=(off_up, off_down), windows=wins,
+        correlation_matrix={'names': labels, 'matrix': finite.tolist()},
+        condition_number=cond, reasons=reasons, rejected_steps=rejected,
+        dropped_windows=dropped, rig_events=dict(rec.rig_events),
+        duty_residual_rms={'nominal': nom.duty_rms(nominal), 'fitted': prob.duty_rms(values)},
+        drive_train=model.rig_values(values),
+        orbit_choice={
+            'enabled': choose_orbits, 'refits': refits, 'settled': settled,
+            'off_path_hz': [w.frequency_hz for w in wins if w.orbit.get('off_path')],
+            'ambiguous_hz': [w.frequency_hz for w in wins if w.orbit.get('ambiguous')],
+            'ambiguous_ratio': orbit_choice.AMBIGUOUS_RATIO,
+            'max_refits': orbit_choice.MAX_REFITS})
+    off = result.orbit_choice['off_path_hz']
+    if off:
+        progress(f'orbits: the window(s) at {", ".join(f"{f:g}" for f in off)} Hz sit on an '
+                 'orbit the dwell path\'s run does not reach (fit.json per_frequency[].orbit)')
+    for why in reasons:
+        progress(f'REFUSED: {why}')
+    if not reasons and check_model:
+        result.model_error = model_error_report(model, wins, fitted, res, values, delta,
+                                                nominal, progress)
+        for why in result.model_error.get('findings', []):
+            progress(f'MODEL ERROR: {why}')
+    progress(f'fitted: residual RMS {result.residual_fitted_a * 1e3:.1f} mA '
+             f'(nominal {resid_nom * 1e3:.1f} mA), {res.nfev} evaluations')
+    return result
+
+
+def _fit_names(model: TwinModel, wins: Sequence[Window], nominal: Mapping[str, float],
+               names: Sequence[str], delta_s: float,
+               warm: tuple[Mapping[str, float], float] | None,
+               progress: Callable[[str], None]):
+    """The least squares of ``names`` and the time offset (from the start values and
+    ``delta_s``, or from ``warm``: values and offset of an earlier fit), a non-separable pair
+    fixed and refitted until none is left: (res, prob, fitted, fixed, corr, sd, rejected)."""
     fitted = [n for n in names]
     fixed: dict[str, tuple[str, float]] = {}
     rejected = 0
     while True:
         prob = Problem(model, wins, nominal, fitted)
-        x0 = np.array([1.0 if nominal[n] != 0.0 else 0.0 for n in fitted] + [delta_nom * 1e3])
+        if warm is None:
+            x0 = np.array([1.0 if nominal[n] != 0.0 else 0.0 for n in fitted]
+                          + [delta_s * 1e3])
+        else:
+            x0 = np.array([warm[0][n] / nominal[n] if nominal[n] != 0.0 else warm[0][n]
+                           for n in fitted] + [warm[1] * 1e3])
         res = _solve(prob, x0, progress, f'fit {len(fitted)} parameters')
         # the offset again over its whole range at the fitted values: a better minimum
         # elsewhere restarts the local search from there
@@ -568,66 +708,38 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
         progress(f'{a} and {b} not separable (correlation {corr[pair]:+.3f}): {drop} kept at '
                  f'{nominal[drop]:g}, refitting')
         fitted.remove(drop)
-    values, delta = prob.values(res.x)
-    ci = {}
-    for i, name in enumerate(fitted):
-        scale = nominal[name] if nominal[name] != 0.0 else 1.0
-        ci[name] = (values[name] - 1.96 * sd[i] * scale, values[name] + 1.96 * sd[i] * scale)
-    ci[TIME_OFFSET] = (delta - 1.96 * sd[-1] * 1e-3, delta + 1.96 * sd[-1] * 1e-3)
-    correlations = {}
-    labels = fitted + [TIME_OFFSET]
-    for i, j in itertools.combinations(range(len(labels)), 2):
-        correlations[f'{labels[i]}|{labels[j]}'] = float(corr[i, j])
-    combos = {}
-    for drop, (keep, rho) in fixed.items():
-        correlations[f'{drop}|{keep}'] = rho
-        if rho < 0:
-            name, v = f'{keep}*{drop}', values[keep] * values[drop]
-            lo, hi = ci[keep][0] * values[drop], ci[keep][1] * values[drop]
-        else:
-            name, v = f'{keep}/{drop}', values[keep] / values[drop]
-            lo, hi = ci[keep][0] / values[drop], ci[keep][1] / values[drop]
-        combos[name] = {'value': v, 'ci95': [lo, hi], 'correlation': rho,
-                        'members': [keep, drop]}
-    per = []
+    return res, prob, fitted, fixed, corr, sd, rejected
+
+
+def _choose_orbits(model: TwinModel, wins: Sequence[Window], values: Mapping[str, float],
+                   delta_s: float, progress: Callable[[str], None], where: str,
+                   apply: bool) -> bool:
+    """Choose each window's orbit at these values (orbit_choice.choose_window; the report in
+    ``w.orbit``); ``apply``: hold the windows on their choices. True if any window's orbit
+    changed."""
+    prob = Problem(model, wins, values, [])
+    moved = False
     for w in wins:
-        rn = Problem(model, [w], nominal, []).residuals_at(nominal, delta_nom)
-        rf = Problem(model, [w], values, []).residuals_at(values, delta)
-        c = model.cycle(values, w.frequency_hz, w.path)
-        per.append({'frequency_hz': w.frequency_hz, 't0_s': w.t0_s, 't1_s': w.t1_s,
-                    'cycles': w.cycles, 'residual_rms_a': {'nominal': _rms(rn),
-                                                           'fitted': _rms(rf)},
-                    'twin_q2_deg': [math.degrees(c.q2_min_rad), math.degrees(c.q2_max_rad)],
-                    'twin_in_domain': c.valid})
-    labels = fitted + [TIME_OFFSET]
-    finite = np.where(np.isfinite(corr), corr, 0.0)
-    try:
-        cond = float(np.linalg.cond(finite))
-    except np.linalg.LinAlgError:
-        cond = math.inf
-    resid_fit = _rms(prob.residuals_at(values, delta, duty=False))
-    reasons = _verdict(rec, wins, fitted, res, values, delta, nominal, resid_fit)
-    result = FitResult(
-        names=fitted, values=values, start=dict(nominal), ci95=ci,
-        correlations=correlations, not_identifiable=combos, time_offset_s=delta,
-        residual_nominal_a=resid_nom, residual_fitted_a=resid_fit,
-        nominal_time_offset_s=delta_nom, per_window=per, iterations=int(res.nfev),
-        sensor_offsets_a=(off_up, off_down), windows=wins,
-        correlation_matrix={'names': labels, 'matrix': finite.tolist()},
-        condition_number=cond, reasons=reasons, rejected_steps=rejected,
-        dropped_windows=dropped, rig_events=dict(rec.rig_events),
-        duty_residual_rms={'nominal': nom.duty_rms(nominal), 'fitted': prob.duty_rms(values)},
-        drive_train=model.rig_values(values))
-    for why in reasons:
-        progress(f'REFUSED: {why}')
-    if not reasons and check_model:
-        result.model_error = model_error_report(model, wins, fitted, res, values, delta,
-                                                nominal, progress)
-        for why in result.model_error.get('findings', []):
-            progress(f'MODEL ERROR: {why}')
-    progress(f'fitted: residual RMS {result.residual_fitted_a * 1e3:.1f} mA '
-             f'(nominal {resid_nom * 1e3:.1f} mA), {res.nfev} evaluations')
-    return result
+        ch = orbit_choice.choose_window(
+            model, values, w.frequency_hz, w.path,
+            lambda cyc, w=w: prob.window_rms(w, values, delta_s, cyc), w.orbit_hold)
+        if ch is None:
+            continue
+        moves = orbit_choice.changed(w.orbit_hold, ch)
+        if moves:
+            moved = True
+            k = ch.chosen.index
+            side = "the dwell path's run" if ch.chosen.from_path else "not the dwell path's run"
+            progress(f'{w.frequency_hz:g} Hz window: on orbit {k if k is not None else "?"} '
+                     f'of {ch.report["orbits_found"]} at {where} ({side}, residual '
+                     f'{ch.report["chosen"]["residual_rms_a"] * 1e3:.1f} mA)')
+        if apply or not moves:
+            w.orbit_hold = ch.hold
+            w.orbit = ch.report
+        if ch.report['ambiguous']:
+            progress(f'{w.frequency_hz:g} Hz window: ambiguous orbit at {where} (the second '
+                     f'fits within {ch.report["second_best_ratio"]:.3f}x the best residual)')
+    return moved
 
 
 def _verdict(rec: RigRecord, wins: Sequence[Window], fitted: Sequence[str], res,

@@ -9,6 +9,16 @@ solve_full`). :func:`motor_currents` is :func:`batwing_sim.motor.currents` vecto
 cycle (the same equations: motoring / back-driven efficiency, stroke share, no-load current).
 Changing only motor parameters reuses the cached orbits: only wing parameters integrate again.
 
+**Which orbit** (issue #22 section 2). Where the wing has more than one settled orbit at a
+frequency, the run along the dwell path (``path``: each dwell from the previous one's orbit, the
+first from rest) reaches one of them, and the rig may sit on another. An :class:`OrbitHold`
+(``hold=`` of :meth:`TwinModel.cycle`) puts a window on a chosen orbit instead: the run starts
+from the hold's Poincare point (crank phase 0) and, when valid, moves the hold to the run's end,
+so the next evaluation (the least squares' next step) starts on the same branch, a small step
+from the new orbit (continuation). :meth:`TwinModel.orbits` is :func:`batwing_sim.orbits.orbits`
+at the fit's steps per cycle, cached per wing values and frequency; :mod:`batwing_fit.
+orbit_choice` picks the orbit per window.
+
 **Where the twin integrates.** An orbit is only a solution of the model while q2 stays inside
 the valid fold range (:func:`batwing_sim.monitor.fold_range_rad`, -17.06..21.27 deg at Table
 I; past it the linkage folds through itself) and the state stays finite. A run that leaves it
@@ -19,7 +29,8 @@ as a crash (:func:`batwing_sim.fast.solve_full` refuses a non-finite state with 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+import itertools
 import math
 from typing import Any, Mapping, Sequence
 
@@ -49,6 +60,25 @@ RIG_DEFAULTS = {
 #: sim_node's drive train: no gearbox loss (its motor model is batwing_sim.motor's), for
 #: scoring a params.yaml as sim_node runs it
 SIM_NODE_RIG = {**RIG_DEFAULTS, 'gearbox.coulomb_n_m': 0.0, 'gearbox.viscous_n_m_s': 0.0}
+
+
+#: the orbit finder's start grid for the fit (batwing_sim.orbits.orbits arguments): 6 x 4
+#: starts (+ rest) settled 30 cycles, against its default 16 x 16 and 60. It finds both orbits
+#: at 2.5 Hz (c_v 1e-3, 1.3e-3), 2.75 Hz (c_v 1e-3..1.5e-3), 3.5 and 6 Hz (Table I), as the
+#: default grid does, in about 0.1 s per frequency instead of 1.3 s (each basin holds 17-35 %
+#: of the starts; the multipliers |0.45-0.6|^30 < 1e-6 settle them)
+ORBIT_GRID = {'n_u': 6, 'n_ud': 4, 'settle': 30}
+_HOLD_IDS = itertools.count()
+
+
+@dataclass(eq=False)
+class OrbitHold:
+    """A window held on one settled orbit: the Poincare point (q2, q2_dot at crank phase 0)
+    its next run starts from, moved to each valid run's end (continuation along the branch)."""
+
+    u_rad: float
+    ud_rad_s: float
+    key: int = field(default_factory=lambda: next(_HOLD_IDS))
 
 
 def is_rig_key(name: str) -> bool:
@@ -147,8 +177,10 @@ class TwinModel:
         self.rig = dict(RIG_DEFAULTS if rig is None else rig)
         self.points = points
         self.cycles = cycles
-        self._cache: dict[tuple, dict[float, Cycle]] = {}
+        self._cache: dict[tuple, dict[Any, Cycle]] = {}
+        self._orbits: dict[tuple, dict[str, Any]] = {}
         self.integrations = 0
+        self.orbit_searches = 0
 
     def params(self, values: Mapping[str, float]) -> WingParams:
         """The wing parameters of the file with ``values`` (table1.yaml keys) applied."""
@@ -168,8 +200,11 @@ class TwinModel:
         return from_dict(raw)
 
     def cycle(self, values: Mapping[str, float], frequency_hz: float,
-              path: Sequence[float] = ()) -> Cycle:
+              path: Sequence[float] = (), hold: OrbitHold | None = None) -> Cycle:
         """The steady cycle at frequency_hz for these (wing) values (cached).
+
+        ``hold``: the window is held on a chosen orbit (:class:`OrbitHold`): the run starts
+        from the hold's point instead of along ``path``, and moves the hold to its end.
 
         ``path``: the dwell frequencies the wing went through before this one since it last
         started from rest (oldest first). The wing can have more than one attractor at a
@@ -181,6 +216,17 @@ class TwinModel:
         wing, _ = split_values(values)
         key = tuple(sorted(wing.items()))
         per = self._cache.setdefault(key, {})
+        if hold is not None:
+            held = ('hold', hold.key, float(frequency_hz))
+            if held not in per:
+                c = self._integrate(self.params(wing), float(frequency_hz),
+                                    (hold.u_rad, hold.ud_rad_s))
+                if c.valid:
+                    hold.u_rad, hold.ud_rad_s = c.u_end, c.ud_end
+                per[held] = c
+                self.integrations += 1
+                self._trim()
+            return per[held]
         chain = tuple(float(f) for f in path) + (float(frequency_hz),)
         if chain not in per:
             p = self.params(wing)
@@ -195,9 +241,33 @@ class TwinModel:
             else:
                 per[chain] = self._integrate(p, chain[-1], start)
             self.integrations += 1
-            if len(self._cache) > 64:
-                self._cache.pop(next(iter(self._cache)))
+            self._trim()
         return per[chain]
+
+    def _trim(self) -> None:
+        if len(self._cache) > 64:
+            self._cache.pop(next(iter(self._cache)))
+
+    def orbits(self, values: Mapping[str, float], frequency_hz: float) -> dict[str, Any]:
+        """The wing's settled orbits at frequency_hz for these values
+        (:func:`batwing_sim.orbits.orbits` on ORBIT_GRID at this model's steps per cycle;
+        cached per wing values and frequency)."""
+        from batwing_sim import orbits
+        wing, _ = split_values(values)
+        key = (tuple(sorted(wing.items())), float(frequency_hz))
+        if key not in self._orbits:
+            self._orbits[key] = orbits.orbits(self.params(wing), float(frequency_hz),
+                                              steps=self.points, **ORBIT_GRID)
+            self.orbit_searches += 1
+            if len(self._orbits) > 64:
+                self._orbits.pop(next(iter(self._orbits)))
+        return self._orbits[key]
+
+    def run_from(self, values: Mapping[str, float], frequency_hz: float, u_rad: float,
+                 ud_rad_s: float) -> Cycle:
+        """The cycle after ``cycles`` periods from (u, u_dot) at crank phase 0 (not cached)."""
+        self.integrations += 1
+        return self._integrate(self.params(values), float(frequency_hz), (u_rad, ud_rad_s))
 
     def _integrate(self, p: WingParams, f: float,
                    start: tuple[float, float] | None = None) -> Cycle:
@@ -238,9 +308,11 @@ class TwinModel:
                      float(us[-1]), float(uds[-1]), q2_min, q2_max)
 
     def currents(self, values: Mapping[str, float], frequency_hz: float,
-                 path: Sequence[float] = ()) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(phase grid, upstroke, downstroke current) of the steady cycle."""
-        cyc = self.cycle(values, frequency_hz, path)
+                 path: Sequence[float] = (), hold: OrbitHold | None = None,
+                 cycle: Cycle | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(phase grid, upstroke, downstroke current) of the steady cycle (``cycle``: of
+        that cycle instead, e.g. a candidate orbit's)."""
+        cyc = cycle if cycle is not None else self.cycle(values, frequency_hz, path, hold)
         p = self.params(values)
         up, down = motor_currents(p.motor, cyc, p.amplitude_rad, self.rig_values(values))
         return cyc.phase_rad, up, down
@@ -251,8 +323,9 @@ class TwinModel:
         return {**self.rig, **{k: float(v) for k, v in values.items() if is_rig_key(k)}}
 
     def duty(self, values: Mapping[str, float], frequency_hz: float,
-             path: Sequence[float] = ()) -> tuple[np.ndarray, np.ndarray]:
+             path: Sequence[float] = (), hold: OrbitHold | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
         """(phase grid, the drive's duty) along the steady cycle (:func:`duty`)."""
-        ph, up, down = self.currents(values, frequency_hz, path)
+        ph, up, down = self.currents(values, frequency_hz, path, hold)
         p = self.params(values)
         return ph, duty(p.motor, frequency_hz, up, down, self.rig_values(values))
