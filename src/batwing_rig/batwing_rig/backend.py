@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+import errno
 import importlib
 import os
 import pkgutil
@@ -188,6 +189,21 @@ def answer(rig: RigBackend, conn: socket.socket, now: float,
     (``failures``: the exceptions of the backend that become ``{'ok': False, ...}``)."""
     serve_control_client(conn, lambda line: control_reply(
         line, lambda cmd, args: act(rig, cmd, args, now), lambda: rig.state(now), failures))
+
+
+def answer_pending(rig: RigBackend, ctl: socket.socket, now: float,
+                   failures: tuple[type[Exception], ...] = ()) -> None:
+    """The control socket was readable: accept the connection and :func:`answer` it (quiet
+    when it is gone again, or a signal interrupted the accept). Both backends' serve loops."""
+    try:
+        conn, _ = ctl.accept()
+    except (BlockingIOError, InterruptedError):
+        return
+    except OSError as exc:
+        if exc.errno != errno.EINTR:
+            raise
+        return
+    answer(rig, conn, now, failures)
 
 
 def link_port(device: str, link_path: str) -> None:

@@ -33,7 +33,6 @@ would need a relay between the harness's pty and the host.
 from __future__ import annotations
 
 import argparse
-import errno
 import fcntl
 import hashlib
 import math
@@ -47,8 +46,8 @@ from typing import Any
 
 from batwing_common import limits
 from batwing_rig import fil
-from batwing_rig.backend import (Backend, Command, answer, link_port, register, replug_if_due,
-                                 unlink_port)
+from batwing_rig.backend import (Backend, Command, answer_pending, link_port, register,
+                                 replug_if_due, unlink_port)
 from batwing_rig.control import ParentWatch, PortOpenWatch, listen_control
 from batwing_rig.plant import PlantConfig, RigPlant, wing_events
 
@@ -255,15 +254,7 @@ class FilRigServer:
                 self.counters['open_resets'] += 1     # DTR: reset, bootloader, then hello
                 self.sim.reset_on_open(int(round(float(self.reset_on_open_s or 0.0) * 1e6)))
             if self.ctl in readable:
-                try:
-                    conn, _ = self.ctl.accept()
-                except (BlockingIOError, InterruptedError):
-                    continue
-                except OSError as exc:
-                    if exc.errno != errno.EINTR:
-                        raise
-                    continue
-                answer(self, conn, time.monotonic(), (RuntimeError,))
+                answer_pending(self, self.ctl, time.monotonic(), (RuntimeError,))
         return 0
 
     def close(self) -> None:

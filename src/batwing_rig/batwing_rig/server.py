@@ -51,8 +51,8 @@ import time
 import tty
 
 from batwing_driver import protocol as proto
-from batwing_rig.backend import (Backend, Command, DEFAULT_BACKEND, answer, backends, link_port,
-                                 replug_if_due, unlink_port)
+from batwing_rig.backend import (Backend, Command, DEFAULT_BACKEND, answer_pending, backends,
+                                 link_port, replug_if_due, unlink_port)
 from batwing_rig.control import (ParentWatch, PortOpenWatch, UNO_BOOTLOADER_S, listen_control,
                                  run_rig_server)
 from batwing_rig.firmware import FakeFirmware, FirmwareConfig
@@ -387,11 +387,7 @@ class RigServer:
             now = time.monotonic()
             for r in readable:
                 if r is self.ctl:
-                    try:
-                        conn, _ = self.ctl.accept()
-                    except (BlockingIOError, InterruptedError):
-                        continue
-                    answer(self, conn, max(now, self.fw_time))
+                    answer_pending(self, self.ctl, max(now, self.fw_time))
                 elif r is self.open_watch:
                     continue                        # taken at the top of the loop
                 elif self.pty is not None and r == self.pty.master:
