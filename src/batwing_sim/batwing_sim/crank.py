@@ -37,6 +37,10 @@ Gaps (MODEL.md, "Measured drive"):
 - a state that has left the model (:func:`batwing_sim.monitor.divergence`): the wing restarts
   from rest, counted (``divergences``); that sample is not published.
 
+With ``follow`` (sim_node's ``orbit_follow``) the twin also follows the rig's orbit: where the
+model has two settled orbits at the rig's settled frequency, the wing's state is moved to the
+one whose currents match the rig's (:mod:`batwing_sim.orbit_follow`; ``follower.state``).
+
 The twin's output is a function of the rig samples alone (no clock is read), so
 ``batwing-twin-replay`` recomputes it from a bag, bit for bit.
 """
@@ -51,6 +55,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from batwing_sim import fast, model, monitor
+from batwing_sim.orbit_follow import FollowConfig, OrbitFollower
 from batwing_sim.params import WingParams
 from batwing_sim.shoulder import shoulder_path
 
@@ -305,6 +310,8 @@ class RigSample:
     seq: int
     phase_rad: float
     device_time_s: float
+    upstroke_a: float = math.nan      # the rig's raw currents (the orbit follower's evidence)
+    downstroke_a: float = math.nan
 
 
 SEQ_MODULUS = 1 << 32
@@ -315,10 +322,13 @@ class MeasuredTwin:
 
     def __init__(self, params: WingParams, max_step_s: float = 0.0025,
                  bridge_max_s: float = 0.1, window: int = 8, window_s: float = 0.02,
-                 stops: EndStops | None = None) -> None:
+                 stops: EndStops | None = None, follow: FollowConfig | None = None) -> None:
         if not (math.isfinite(bridge_max_s) and bridge_max_s > 0.0):
             raise ValueError(f'bridge_max_s {bridge_max_s!r} must be finite and > 0')
         self.params = params
+        #: the orbit follower (batwing_sim.orbit_follow; None: off)
+        self.follower = (OrbitFollower(params, follow, max_step_s) if follow is not None
+                         else None)
         self.wing = CrankWing(params, max_step_s, stops)
         self.crank = CrankEstimator(window, window_s)
         self.bridge_max_s = float(bridge_max_s)
@@ -336,6 +346,13 @@ class MeasuredTwin:
     def set_params(self, params: WingParams) -> None:
         self.params = params
         self.wing.set_params(params)
+        if self.follower is not None:
+            self.follower.set_params(params)
+
+    def close(self) -> None:
+        """Stop the orbit follower's search thread."""
+        if self.follower is not None:
+            self.follower.close()
 
     def _restart(self, why: str | None) -> None:
         if why is not None:
@@ -343,6 +360,8 @@ class MeasuredTwin:
             self.last_event = why
         self.crank.reset()
         self._started = False
+        if self.follower is not None:
+            self.follower.reset()
 
     def step(self, rs: RigSample):
         """Take one rig sample; the twin's sample at its stamp (a TwinSample, seq = the rig's
@@ -389,6 +408,16 @@ class MeasuredTwin:
             # the fitted quadratic over [t_prev, t]: its angle, rate at t_prev
             wing.advance(theta - omega * h + 0.5 * alpha * h * h, omega - alpha * h, alpha, h)
         self._last = rs
+        fol = self.follower
+        if fol is not None and wing.finite:
+            move = fol.observe(t, theta, rs.upstroke_a, rs.downstroke_a, wing.u, wing.ud)
+            if move is not None:
+                wing.u, wing.ud = move
+                st = fol.state
+                self.last_event = (f'moved to orbit {st.labels[st.twin_orbit]} at rig seq '
+                                   f'{rs.seq}: the rig\'s currents match it best (residual '
+                                   f'{min(st.residuals_a):.3f} A against '
+                                   f'{max(st.residuals_a):.3f} A)')
         sample = None
         why = None
         if wing.finite:
@@ -411,9 +440,11 @@ class MeasuredTwin:
 
 def measured_twin(params: WingParams, values: Mapping[str, Any]) -> MeasuredTwin:
     """The measured twin as sim_node builds it from its parameters (``dt_s``, ``bridge_max_s``,
-    ``crank_window``, ``crank_window_s``, ``end_stops``): batwing-twin-replay builds the same."""
+    ``crank_window``, ``crank_window_s``, ``end_stops``, ``orbit_follow``): batwing-twin-replay
+    builds the same."""
     return MeasuredTwin(params, max_step_s=float(values['dt_s']),
                         bridge_max_s=float(values['bridge_max_s']),
                         window=int(values['crank_window']),
                         window_s=float(values['crank_window_s']),
-                        stops=EndStops() if values.get('end_stops') else None)
+                        stops=EndStops() if values.get('end_stops') else None,
+                        follow=FollowConfig() if values.get('orbit_follow') else None)

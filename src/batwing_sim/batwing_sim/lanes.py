@@ -191,7 +191,7 @@ def chord_force_lane(u, beta, PT, j):
     return -(ry - l0) * drx * kw * (ct - cr) * beta * cr / (6.0 * ry)
 
 
-@_jit(cache=True)
+@_jit(cache=True, nogil=True)   # the GIL released: sim_node's orbit search runs beside it
 def run_lanes(PT, A, w, qm, beta, hold, h, u, ud, lo, hi, n_steps, rec_start, every, us, uds,
               exit_step):
     """Advance every lane n_steps of h[j] from t = 0 (t_i = i h[j]), in place.
@@ -272,7 +272,7 @@ def run_lanes(PT, A, w, qm, beta, hold, h, u, ud, lo, hi, n_steps, rec_start, ev
                 uds[j, c] = ud[j]
 
 
-@_jit(cache=True, parallel=True)
+@_jit(cache=True, parallel=True, nogil=True)
 def run_chunks(PT, A, w, qm, beta, hold, h, u, ud, lo, hi, n_steps, rec_start, every, us, uds,
                exit_step, chunks):
     """run_lanes on ``chunks`` contiguous slices of the lanes in parallel (numba threads);

@@ -14,7 +14,7 @@ same bytes. The bag side (reading, pairing, comparing, writing) is in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping
@@ -37,7 +37,7 @@ TWIN_TOPICS = (
 #: the sim_node parameters the measured twin's output depends on
 USED = ('params_file', 'joint_damping_n_m_s', 'dt_s', 'bridge_max_s', 'crank_window',
         'crank_window_s', 'rig_phase_offset_rad', 'frame_id', 'publish_wing_state', 'drive',
-        'end_stops')
+        'end_stops', 'orbit_follow')
 
 
 class ReplayConfigError(ValueError):
@@ -83,6 +83,8 @@ class ReplayConfig:
         """From a sim_node parameter set (None or missing keys: :func:`default_parameters`);
         ReplayConfigError naming a parameter the replay cannot use."""
         values = default_parameters()
+        if given is not None and 'orbit_follow' not in given:
+            values['orbit_follow'] = False     # a twin from before the follower had none
         values.update({k: v for k, v in (given or {}).items() if k in USED})
         used = {k: values.get(k) for k in USED}
         try:
@@ -134,7 +136,7 @@ class Replay:
         phase = rs.phase_rad
         if math.isfinite(phase):
             phase = (phase + self.cfg.rig_phase_offset_rad) % TWO_PI
-            rs = RigSample(rs.stamp_ns, rs.seq, phase, rs.device_time_s)
+            rs = replace(rs, phase_rad=phase)
         before = self.engine.last_event
         sample = self.engine.step(rs)
         if self.engine.last_event != before:

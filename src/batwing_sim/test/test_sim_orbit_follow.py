@@ -1,0 +1,202 @@
+"""The measured twin follows the rig's orbit (batwing_sim.orbit_follow, issue #22 §2).
+
+The virtual rig's truth here is the model itself (CrankWing at a constant crank rate) started
+on the orbit a start from rest does NOT reach, found independently by orbits.orbits (two
+orbits at 3.5 Hz at the default c_v, and at 2.5 Hz at c_v 1e-3); its currents go through the
+motor model with a gain, an offset, a sensor delay and noise, its crank angle through the
+wire's 16-bit quantum. The twin starts from rest (MeasuredTwin's start), so without the
+follower it lands on the other orbit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from batwing_sim import motor, orbits
+from batwing_sim.crank import CrankWing, MeasuredTwin, RigSample, measured_twin
+from batwing_sim.orbit_follow import FollowConfig, OrbitFollower, orbit_table, residual
+from batwing_sim.params import load_params
+
+TWO_PI = 2.0 * math.pi
+RATE_HZ = 500
+#: the twin from rest is on the rig's orbit within this many cycles of the rig's start: 3
+#: cycles to call the rate steady, the search's result taken ready_s (3 s) later, the move
+#: one cycle after (measured: 14 at 3.5 Hz, 11 at 2.5 Hz; MODEL.md, Following the rig's orbit)
+K_CYCLES = 16
+
+
+def _params(c_v: float | None):
+    p = load_params(None)
+    return p if c_v is None else p.with_(c_v_n_m_s=c_v)
+
+
+def rig_truth(p, f_hz: float, u0: float, ud0: float, seconds: float, noise_a: float = 0.0,
+              seed: int = 0, gain: float = 1.0, offset_a: float = 0.0, delay: int = 0
+              ) -> list[RigSample]:
+    """Rig samples of the model wing on the orbit through (u0, ud0) at crank phase 0."""
+    rng = np.random.default_rng(seed)
+    w = TWO_PI * f_hz
+    wing = CrankWing(p)
+    wing.u, wing.ud = u0, ud0
+    n = int(seconds * RATE_HZ)
+    dt = 1.0 / RATE_HZ
+    cur = np.empty((n, 2))
+    phases = np.empty(n)
+    for k in range(n):
+        th = w * k * dt
+        sol = wing.solution(th, w, 0.0)
+        c = motor.currents(p.motor, float(sol[3][0]), p.amplitude_rad * math.sin(th), w,
+                           float(sol[1][0]))
+        cur[k] = c.upstroke_a, c.downstroke_a
+        phases[k] = (round((th % TWO_PI) / TWO_PI * 65536) % 65536) * (TWO_PI / 65536)
+        wing.advance(th, w, 0.0, dt)
+    cur = np.roll(cur, delay, axis=0) * gain + offset_a + noise_a * rng.standard_normal((n, 2))
+    return [RigSample(int(round(k * dt * 1e9)), k, float(phases[k]), k * dt,
+                      float(cur[k, 0]), float(cur[k, 1])) for k in range(n)]
+
+
+def _two_orbits(p, f_hz: float):
+    found = orbits.orbits(p, f_hz, n_u=10, n_ud=10)
+    assert len(found['orbits']) == 2, orbits.describe(found)
+    rest = found['rest']
+    assert rest is not None
+    return found, found['orbits'][rest], found['orbits'][1 - rest]
+
+
+def _run(twin: MeasuredTwin, samples: list[RigSample]):
+    moves_at, out = [], []
+    for rs in samples:
+        before = twin.follower.state.moves
+        s = twin.step(rs)
+        if twin.follower.state.moves != before:
+            moves_at.append(rs.device_time_s)
+        out.append(s)
+    return moves_at, out
+
+
+CASES = [pytest.param(3.5, None, id='3.5Hz-default'), pytest.param(2.5, 1e-3, id='2.5Hz-cv1e-3')]
+
+
+@pytest.mark.parametrize('f_hz, c_v', CASES)
+def test_twin_from_rest_moves_to_the_rigs_orbit(f_hz, c_v):
+    p = _params(c_v)
+    found, rest, other = _two_orbits(p, f_hz)
+    rig = rig_truth(p, f_hz, other['u0_rad'], other['ud0_rad_s'], 12.0, noise_a=0.05,
+                    gain=1.12, offset_a=0.03, delay=2)
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    moves_at, out = _run(twin, rig)
+    st = twin.follower.state
+    assert st.orbits == 2
+    assert len(moves_at) == 1, twin.last_event
+    assert moves_at[0] * f_hz <= K_CYCLES
+    # the twin's state is the rig's orbit's: at the end it sits on it
+    k, d = st.labels.index(st.labels[st.twin_orbit]), st.twin_distance_rad
+    tab = twin.follower.table
+    u_o, _ = tab.state(k, twin.crank.theta % TWO_PI)
+    other_k = int(np.argmin([abs(o['u0_rad'] - other['u0_rad']) for o in tab.found['orbits']]))
+    assert k == other_k and d < 1e-3
+    assert twin.wing.u == pytest.approx(u_o, abs=1e-3)
+    # and the rig's currents match it by the margin
+    assert st.residuals_a[k] < (1 - FollowConfig().margin) * st.residuals_a[1 - k]
+
+
+def test_without_the_follower_the_twin_stays_on_the_other_orbit():
+    """The case above is a real one: the twin from rest does not find the rig's orbit."""
+    p = _params(None)
+    found, rest, other = _two_orbits(p, 3.5)
+    rig = rig_truth(p, 3.5, other['u0_rad'], other['ud0_rad_s'], 6.0)
+    twin = MeasuredTwin(p)
+    for rs in rig:
+        twin.step(rs)
+    tab = orbit_table(p, 3.5, found=found)
+    k, d = tab.nearest(twin.wing.u, twin.wing.ud, twin.crank.theta % TWO_PI)
+    assert k == found['rest'] and d < 1e-3
+
+
+@pytest.mark.parametrize('noise_a', [0.0, 0.1])
+def test_a_twin_on_the_rigs_orbit_never_moves(noise_a):
+    """The rig on the orbit from rest: the twin reaches it itself and never moves, over a
+    long run, also with sensor noise (0.1 A per sample: 3x the virtual rig's 1.2 ADC counts,
+    ~5 % of the current's swing)."""
+    p = _params(None)
+    found, rest, _ = _two_orbits(p, 3.5)
+    rig = rig_truth(p, 3.5, rest['u0_rad'], rest['ud0_rad_s'], 25.0, noise_a=noise_a,
+                    gain=0.9, offset_a=-0.05, delay=2, seed=3)
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    moves_at, _ = _run(twin, rig)
+    st = twin.follower.state
+    assert st.orbits == 2 and st.cycles > 80
+    assert moves_at == []
+    assert st.best_orbit == st.twin_orbit
+
+
+def test_after_its_move_the_twin_stays():
+    """Moved onto the rig's orbit, the twin does not move again over a long run with noise."""
+    p = _params(None)
+    _, _, other = _two_orbits(p, 3.5)
+    rig = rig_truth(p, 3.5, other['u0_rad'], other['ud0_rad_s'], 25.0, noise_a=0.1, seed=7)
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    moves_at, _ = _run(twin, rig)
+    assert len(moves_at) == 1
+
+
+def test_the_output_is_a_function_of_the_rig_samples():
+    """The search in a background thread or in line: the same twin samples, bit for bit (so
+    batwing-twin-replay recomputes a live twin's moves)."""
+    p = _params(None)
+    _, _, other = _two_orbits(p, 3.5)
+    rig = rig_truth(p, 3.5, other['u0_rad'], other['ud0_rad_s'], 5.0, noise_a=0.05)
+    a = MeasuredTwin(p, follow=FollowConfig())
+    b = MeasuredTwin(p, follow=FollowConfig())
+    b.follower = OrbitFollower(p, FollowConfig(), background=False)
+    for rs in rig:
+        sa, sb = a.step(rs), b.step(rs)
+        assert (sa is None) == (sb is None)
+        if sa is not None:
+            assert (sa.q == sb.q).all() and sa.upstroke_current_a == sb.upstroke_current_a
+    assert a.follower.state.moves == b.follower.state.moves == 1
+
+
+def test_the_builder_follows_only_when_asked():
+    p = _params(None)
+    base = {'dt_s': 0.0025, 'bridge_max_s': 0.1, 'crank_window': 8, 'crank_window_s': 0.02}
+    assert measured_twin(p, base).follower is None
+    assert measured_twin(p, {**base, 'orbit_follow': True}).follower is not None
+
+
+def test_one_orbit_nothing_to_choose():
+    """2.5 Hz at the default c_v has one orbit: the follower names it and never moves."""
+    p = _params(None)
+    found = orbits.orbits(p, 2.5, n_u=10, n_ud=10)
+    assert len(found['orbits']) == 1
+    o = found['orbits'][0]
+    rig = rig_truth(p, 2.5, o['u0_rad'], o['ud0_rad_s'], 6.0, noise_a=0.1)
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    moves_at, _ = _run(twin, rig)
+    assert moves_at == [] and twin.follower.state.orbits == 1
+
+
+def test_residual_removes_gain_offset_and_lag_but_not_the_orbit():
+    p = _params(None)
+    tab = orbit_table(p, 3.5, FollowConfig())
+    z = len(tab.lags_s) // 2
+    for shift in (0, 3, -5):
+        up = 1.2 * tab.curves[1, z + shift, 0] + 0.1
+        down = 0.8 * tab.curves[1, z + shift, 1] - 0.05
+        own, j = residual(up, down, tab.curves[1])
+        assert own < 1e-6 and j == z + shift
+        assert residual(up, down, tab.curves[0])[0] > 0.05
+    nan = np.full_like(up, np.nan)
+    assert math.isnan(residual(nan, nan, tab.curves[0])[0])
+
+
+@pytest.mark.parametrize('bad', [{'bins': 2}, {'margin': 1.0}, {'margin': -0.1},
+                                 {'rate_tol': 0.0}, {'ready_s': math.nan},
+                                 {'evidence_cycles': 0}])
+def test_bad_config_is_refused(bad):
+    name = next(iter(bad))
+    with pytest.raises(ValueError, match=name):
+        FollowConfig(**bad)
