@@ -5,7 +5,9 @@ identification.yaml) flown on the virtual rig's plant library (batwing_fit.recor
 the default truth), or ``--bag BAG`` (then its reading is timed too). Timed, in this process,
 after numba's kernels are loaded (batwing_sim.fast.warm_up):
 
-* ``fit_s``: batwing_fit.fit.fit with the default parameter set, a cold orbit cache;
+* ``fit_s``: batwing_fit.fit.fit with the default parameter set, a cold orbit cache (with
+  its orbit choice, issue #22 section 2; ``--no-orbit-choice``: every window on the dwell
+  path's run, the fit before it; ``orbit_searches``: the orbit finder's runs);
 * ``twin_run_s`` (the baseline): one batwing_sim.twin.Twin with the nominal parameters, given
   the record's flap commands at their times and advanced to every current sample's time, as
   sim_node runs it over the same bag;
@@ -13,7 +15,7 @@ after numba's kernels are loaded (batwing_sim.fast.warm_up):
 and both CPU times (the machine is shared: wall times are noisy, CPU times less so). Last line:
 one JSON object.
 
-    python bench/fit_speed.py [--bag BAG] [--repeat 1]
+    python bench/fit_speed.py [--bag BAG] [--repeat 1] [--no-orbit-choice]
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--bag', default='', help='a rig bag (default: a simulated record)')
     ap.add_argument('--repeat', type=int, default=1)
+    ap.add_argument('--no-orbit-choice', action='store_true',
+                    help='every window on the dwell path\'s run (the fit before #22 §2)')
     args = ap.parse_args()
     from batwing_sim import fast
     from batwing_fit import fit
@@ -79,7 +83,8 @@ def main() -> None:
     res = None
     for _ in range(args.repeat):
         c0, t0 = time.process_time(), time.perf_counter()
-        res = fit.fit(rec, model=TwinModel())
+        model = TwinModel()
+        res = fit.fit(rec, model=model, choose_orbits=not args.no_orbit_choice)
         fits.append(time.perf_counter() - t0)
         cpus.append(time.process_time() - c0)
         c0 = time.process_time()
@@ -94,6 +99,8 @@ def main() -> None:
         'twin_run_s': round(min(twins), 3), 'twin_run_cpu_s': round(min(twin_cpus), 3),
         'fit_over_twin_run': round(min(fits) / min(twins), 3),
         'fit_evaluations': res.iterations,
+        'orbit_choice': not args.no_orbit_choice, 'orbit_searches': model.orbit_searches,
+        'off_path_hz': res.orbit_choice['off_path_hz'],
         'residual_rms_a': {'nominal': round(res.residual_nominal_a, 5),
                            'fitted': round(res.residual_fitted_a, 5)},
         'load_avg_1min': round(os.getloadavg()[0], 2),

@@ -84,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--workers', type=int, default=0,
                     help='a local Dask cluster of this many processes (0: in this process)')
     ap.add_argument('--profile', default=str(PROFILE), help='flap profile file')
+    ap.add_argument('--no-orbit-choice', action='store_true',
+                    help='every window on the dwell path\'s run (the fit before #22 §2 Orbits)')
     args = ap.parse_args(argv)
     truths = draw(args.n, args.seed)
     t0 = time.perf_counter()
@@ -100,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             client = Client(cluster)
             runner = f'dask local {args.workers} workers'
         try:
-            futs = [client.submit(run_truth, i, t, args.seed, args.profile, pure=False)
+            futs = [client.submit(run_truth, i, t, args.seed, args.profile,
+                                  not args.no_orbit_choice, pure=False)
                     for i, t in enumerate(truths)]
             results = client.gather(futs)
         finally:
@@ -112,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         fast.warm_up()
         results = []
         for i, t in enumerate(truths):
-            results.append(run_truth(i, t, args.seed, args.profile))
+            results.append(run_truth(i, t, args.seed, args.profile,
+                                     not args.no_orbit_choice))
             print(f'truth {i}: {"pass" if results[-1]["passed"] else "FAIL"} '
                   f'({results[-1]["wall_s"]:.1f} s)', file=sys.stderr, flush=True)
     wall = time.perf_counter() - t0
@@ -124,6 +128,8 @@ def main(argv: list[str] | None = None) -> int:
         per_param[name] = within
     summary = {
         'n': args.n, 'seed': args.seed, 'runner': runner, 'profile': args.profile,
+        'orbit_choice': not args.no_orbit_choice,
+        'off_path_truths': sum(1 for r in results if r.get('off_path_hz')),
         'ranges': {k: list(v) for k, v in RANGES.items()},
         'tolerances': {k: list(v) for k, v in TOLERANCES.items()},
         'within_tolerance': per_param,

@@ -921,19 +921,27 @@ def model_error_report(model: TwinModel, wins: Sequence[Window], fitted: Sequenc
 
 def evaluate(rec: RigRecord, values: Mapping[str, float], time_offset_s: float | None = None,
              params_path: str | None = None, bins: int = 60, settle_cycles: float = 10.0,
-             model: TwinModel | None = None) -> tuple[float, float]:
+             model: TwinModel | None = None,
+             choose_orbits: bool = True) -> tuple[float, float]:
     """Residual RMS [A] of the twin with ``values`` on a record, and the time offset used
-    (fitted alone when None). The held-out check of a fit."""
+    (fitted alone when None). The held-out check of a fit. ``choose_orbits``: each window on
+    the orbit that fits it best at these values (as :func:`fit` does; the offset fitted again
+    if a window is not on its dwell path's run), else on the path's run."""
     model = model or TwinModel(params_path)
     off = sensor_offsets(rec)
     wins = windows(rec, settle_cycles=settle_cycles, bins=bins, offsets=off[:2])
     prob = Problem(model, wins, dict(values), [])
-    if time_offset_s is None:
+
+    def offset() -> float:
         ms, _ = prob.scan_offset(dict(values))
         res = _solve(prob, np.array([ms]), lambda _m: None, 'evaluate')
-        d = float(res.x[-1]) * 1e-3
-        return _rms(prob.residuals_at(values, d, duty=False)), d
-    return _rms(prob.residuals_at(values, time_offset_s, duty=False)), time_offset_s
+        return float(res.x[-1]) * 1e-3
+
+    d = offset() if time_offset_s is None else time_offset_s
+    if choose_orbits and _choose_orbits(model, wins, values, d, lambda _m: None, 'evaluate',
+                                        apply=True) and time_offset_s is None:
+        d = offset()
+    return _rms(prob.residuals_at(values, d, duty=False)), d
 
 
 def compare_twins(rec: RigRecord, params_path: str | None, bins: int = 60,

@@ -90,8 +90,9 @@ def errors(values: dict[str, float], want: dict[str, float]) -> dict[str, float]
 
 
 def run_truth(index: int, truth: dict[str, float], seed: int,
-              profile: str) -> dict[str, Any]:
-    """Simulate the identification run on this truth and fit it (one task)."""
+              profile: str, choose_orbits: bool = True) -> dict[str, Any]:
+    """Simulate the identification run on this truth and fit it (one task; ``choose_orbits``
+    False: every window on the dwell path's run, the fit before issue #22's orbit choice)."""
     from batwing_fit import fit, record
     t0, c0 = time.perf_counter(), time.process_time()
     out: dict[str, Any] = {'index': index, 'truth': truth}
@@ -99,7 +100,7 @@ def run_truth(index: int, truth: dict[str, float], seed: int,
         cmds, length = record.profile_commands(profile)
         rec = record.simulate(cmds, length, plant_sets=sets_of(truth), seed=seed + index)
         t_sim = time.perf_counter() - t0
-        res = fit.fit(rec)
+        res = fit.fit(rec, choose_orbits=choose_orbits)
         freqs = [w['frequency_hz'] for w in res.per_window]
         want = expected(truth, freqs)
         err = errors({n: res.values[n] for n in res.names}, want)
@@ -115,7 +116,9 @@ def run_truth(index: int, truth: dict[str, float], seed: int,
                    condition_number=res.condition_number,
                    not_identifiable=list(res.not_identifiable), frequencies_hz=freqs,
                    residual_rms_a=res.residual_fitted_a, rig_events=rec.rig_events,
-                   time_offset_ms=res.time_offset_s * 1e3, simulate_s=t_sim)
+                   time_offset_ms=res.time_offset_s * 1e3, simulate_s=t_sim,
+                   off_path_hz=res.orbit_choice.get('off_path_hz', []),
+                   orbit_refits=res.orbit_choice.get('refits', 0))
     except Exception as exc:  # noqa: BLE001 - a failure is a result of the bench
         out.update(passed=False, failure=f'{type(exc).__name__}: {exc}')
     out['wall_s'] = time.perf_counter() - t0

@@ -64,10 +64,9 @@ def test_the_case_has_two_orbits_and_the_path_reaches_the_other_one():
         path_end = model.cycle(vals, f, FREQS[:k])
         on = orbits.nearest_orbit(found, path_end.u_end, path_end.ud_end)
         assert found['orbits'][on]['from_rest'], orbits.describe(found)
-    # the two orbits' loads are close: upstroke work 2-4 % apart
-    found = orbits.orbits(p, 2.5)
-    w = sorted(o['upstroke_work_j'] for o in found['orbits'])
-    assert 0.01 < w[1] / w[0] - 1.0 < 0.05
+        # the two orbits' loads are close: upstroke work 2-4 % apart
+        w = sorted(o['upstroke_work_j'] for o in found['orbits'])
+        assert 0.01 < w[1] / w[0] - 1.0 < 0.05, orbits.describe(found)
 
 
 def test_a_rig_on_the_orbit_the_path_misses_is_fitted_on_it_and_its_truth_recovered(fits):
@@ -107,6 +106,17 @@ def test_fitted_on_the_path_only_the_same_record_fits_worse(fits):
                                                                  new.residual_fitted_a)
     assert abs(old.values['c_v_n_m_s'] / LOW_CV - 1.0) > \
         2.0 * abs(new.values['c_v_n_m_s'] / LOW_CV - 1.0)
+
+
+def test_evaluate_scores_values_on_the_orbits_that_fit_best(fits, low_damping_record):
+    """fit.evaluate (the held-out check) chooses the orbits too: the fitted values score the
+    fit's own residual, and clearly worse with every window on the path's run."""
+    res, _ = fits
+    on, _ = fit.evaluate(low_damping_record, res.values, res.time_offset_s, model=TwinModel())
+    path, _ = fit.evaluate(low_damping_record, res.values, res.time_offset_s,
+                           model=TwinModel(), choose_orbits=False)
+    assert on == pytest.approx(res.residual_fitted_a, rel=0.02)
+    assert path > 1.5 * on
 
 
 def test_fit_json_names_each_windows_orbit(fits, tmp_path):
