@@ -400,6 +400,7 @@ class MeasuredTwin:
                                                 rs.phase_rad)
         t = self.crank.t
         wing = self.wing
+        h = 0.0
         if not self._started:
             wing.rest(theta)
             self._started = True
@@ -410,7 +411,8 @@ class MeasuredTwin:
         self._last = rs
         fol = self.follower
         if fol is not None and wing.finite:
-            move = fol.observe(t, theta, rs.upstroke_a, rs.downstroke_a, wing.u, wing.ud)
+            move = fol.observe(t, theta, omega, alpha, h, rs.upstroke_a, rs.downstroke_a,
+                               wing.u, wing.ud)
             if move is not None:
                 wing.u, wing.ud = move
                 st = fol.state

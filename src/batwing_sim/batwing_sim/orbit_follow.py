@@ -20,20 +20,27 @@ measured figures.
    search slower than ``ready_s`` makes that sample wait (counted: ``waits``, ``wait_s``).
 3. **A table per orbit**: one cycle on the orbit at a constant crank rate through
    :class:`batwing_sim.crank.CrankWing` (the twin's integrator): the state (u, u_dot) at
-   ``steps`` crank phases, and the predicted motor currents per phase bin, for each lag (whole
-   steps) up to +-``max_lag_s``.
-4. **Residual** (:func:`residual`): the RMS over the bins and both motors of the rig's binned
-   currents minus an orbit's after the best gain and offset per motor (least squares) and the
-   best lag. Gain and offset take up what the model gets wrong in size (K_t, efficiency, the
+   ``steps`` crank phases, and the predicted currents per phase bin for each lag up to
+   +-``max_lag_s`` (what batwing_analysis.orbit_check compares a bag with).
+4. **Shadows.** With two orbits or more, at the next cycle end one shadow wing per orbit
+   starts on it (its table's state at the present crank phase) and from then on is driven by
+   the rig's measured crank exactly as the twin is (same interval, same quadratic), its
+   currents predicted as the twin's are (the rig's crank rate in the motor model). A rig's
+   crank is not uniform (the speed loop, saturation), and that changes the currents' shape
+   more than the orbit does; the shadows see the same crank, so only the orbit differs. A
+   shadow that leaves the valid domain, or two that fall onto one orbit, are seeded again.
+5. **Residual** (:func:`residual`): the rig's raw currents and each shadow's, in ``bins``
+   crank-phase bins averaged over the last ``evidence_cycles`` steady cycles; the RMS over the
+   bins and both motors of the rig's minus a shadow's after the best gain and offset per motor
+   (least squares) and the best lag of the rig behind the shadow (0..``lag_samples``
+   samples). Gain and offset take up what the model gets wrong in size (K_t, efficiency, the
    rig's truth, the no-load current, sensor offsets), the lag the rig's sensor delay and RC;
    what is left is the waveform's shape, where two orbits with loads 2-3 % apart differ.
-5. **The twin's orbit**: the orbit whose state at the present crank phase is nearest the
-   twin's (the scaled distance of :func:`batwing_sim.orbits.nearest_orbit`).
-6. **The move**: the rig's binned currents averaged over the last ``evidence_cycles`` steady
-   cycles, each orbit's residual against them; if the best orbit is not the twin's and its
-   residual is below ``(1 - margin)`` x the twin's orbit's, the twin's state is set to the
-   best orbit's at the present crank phase (linear in its table), counted in ``moves``, and
-   the evidence starts again. With one orbit there is nothing to choose.
+6. **The move**: the twin's orbit is the shadow nearest the twin's state (scaled distance
+   (u, u_dot / omega), as :func:`batwing_sim.orbits.nearest_orbit`); if the best orbit is
+   another and its residual is below ``(1 - margin)`` x the twin's orbit's, the twin's state
+   is set to that shadow's, counted in ``moves``, and the evidence starts again. With one
+   orbit there is nothing to choose.
 """
 
 from __future__ import annotations
@@ -47,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from batwing_sim import motor, orbits
+from batwing_sim import monitor, motor, orbits
 from batwing_sim.params import WingParams
 
 TWO_PI = 2.0 * math.pi
@@ -69,11 +76,13 @@ class FollowConfig:
     grid: int = 10                 # orbits.orbits starts: grid x grid
     steps: int = 400               # states per cycle in a table
     max_lag_s: float = 0.008       # the rig's currents may lag (or lead) the model's this much
+    #                                (the orbit tables' curves: batwing_analysis.orbit_check)
+    lag_samples: int = 5           # the rig's currents may lag the shadows' this many samples
 
     def __post_init__(self) -> None:
         ints = {'bins': (self.bins, 4), 'settle_cycles': (self.settle_cycles, 2),
                 'evidence_cycles': (self.evidence_cycles, 1), 'grid': (self.grid, 2),
-                'steps': (self.steps, 16)}
+                'steps': (self.steps, 16), 'lag_samples': (self.lag_samples, 0)}
         for name, (v, lo) in ints.items():
             if int(v) != v or v < lo:
                 raise ValueError(f'orbit follow {name} {v!r} must be an integer >= {lo}')
@@ -256,6 +265,12 @@ class OrbitFollower:
         self._cnt = np.zeros(b)
         self._freqs.clear()
         self._evidence.clear()
+        self._drop_shadows()
+
+    def _drop_shadows(self) -> None:
+        self._shadows: list[Any] | None = None
+        self._hist_n = 0
+        self._evidence.clear()
 
     def set_params(self, params: WingParams) -> None:
         """New wing parameters: the table goes (the next steady cycle searches again)."""
@@ -327,14 +342,18 @@ class OrbitFollower:
         s.orbits, s.table_hz, s.labels = tab.n, tab.frequency_hz, tuple(tab.labels())
 
     # -- per sample
-    def observe(self, t_s: float, theta: float, up_a: float, down_a: float, u: float,
-                ud: float) -> tuple[float, float] | None:
-        """One rig sample (time, unwrapped crank angle, the rig's raw currents) with the
-        twin's state after it; a new twin state (a move) or None."""
+    def observe(self, t_s: float, theta: float, omega: float, alpha: float, h: float,
+                up_a: float, down_a: float, u: float, ud: float) -> tuple[float, float] | None:
+        """One rig sample: its time, the crank's unwrapped angle, rate and acceleration there,
+        the interval h [s] the twin was advanced over to it along that quadratic (0: a
+        restart), the rig's raw currents and the twin's state after it; a new twin state (a
+        move) or None."""
         turn = math.floor(theta / TWO_PI)
         prev, self._prev = self._prev, (t_s, theta)
         if self._background and self._pool is None:
             self._start_pool()
+        if self._shadows is not None:
+            self._advance_shadows(theta, omega, alpha, h)
         if self._turn is None:
             self._turn, self._t_turn = turn, t_s
             return None
@@ -345,37 +364,78 @@ class OrbitFollower:
             cross = t_s if theta == th0 else t0 + (turn * TWO_PI - th0) / (theta - th0) * (
                 t_s - t0)
             if turn == self._turn + 1:
-                out = self._cycle_end(cross - self._t_turn, theta, u, ud)
+                out = self._cycle_end(cross - self._t_turn, theta, omega, u, ud)
             else:                           # the crank went back or skipped a turn
                 self._freqs.clear()
                 self._evidence.clear()
             self._turn, self._t_turn = turn, cross
             self._sum[:] = 0.0
             self._cnt[:] = 0.0
-        if math.isfinite(up_a) and math.isfinite(down_a):
+            if self._shadows is not None:
+                self._ssum[:] = 0.0
+        lags = self.cfg.lag_samples + 1
+        if math.isfinite(up_a) and math.isfinite(down_a) and (
+                self._shadows is None or self._hist_n >= lags):
             b = min(int((theta / TWO_PI - turn) * self.cfg.bins), self.cfg.bins - 1)
             self._sum[0, b] += up_a
             self._sum[1, b] += down_a
             self._cnt[b] += 1.0
+            if self._shadows is not None:
+                self._ssum[:, :, :, b] += self._hist
         return out
 
-    def _cycle_end(self, dur: float, theta: float, u: float, ud: float
+    # -- the shadows: one wing per orbit, driven by the rig's crank as the twin is
+    def _start_shadows(self, tab: OrbitTable, phase: float) -> None:
+        from batwing_sim.crank import CrankWing
+        self._shadows = []
+        for k in range(tab.n):
+            w = CrankWing(self.params, self.max_step_s)
+            w.u, w.ud = tab.state(k, phase)
+            self._shadows.append(w)
+        lags, bins = self.cfg.lag_samples + 1, self.cfg.bins
+        self._hist = np.zeros((tab.n, lags, 2))      # [:, d]: the currents d samples ago
+        self._ssum = np.zeros((tab.n, lags, 2, bins))
+        self._hist_n = 0
+        self._evidence.clear()
+        self._sum[:] = 0.0
+        self._cnt[:] = 0.0
+
+    def _advance_shadows(self, theta: float, omega: float, alpha: float, h: float) -> None:
+        p = self.params
+        hist = self._hist
+        hist[:, 1:] = hist[:, :-1].copy()
+        phase = theta % TWO_PI
+        for k, w in enumerate(self._shadows or ()):
+            if h > 0.0:
+                w.advance(theta - omega * h + 0.5 * alpha * h * h, omega - alpha * h, alpha, h)
+            if not (w.finite and monitor.in_domain(p, w.u)):
+                self._drop_shadows()          # seeded again from the table at a cycle end
+                return
+            sol = w.solution(theta, omega, alpha)
+            c = motor.currents(p.motor, float(sol[3][0]), p.amplitude_rad * math.sin(phase),
+                               omega, float(sol[1][0]))
+            hist[k, 0, 0], hist[k, 0, 1] = c.upstroke_a, c.downstroke_a
+        self._hist_n += 1
+
+    def _cycle_end(self, dur: float, theta: float, omega: float, u: float, ud: float
                    ) -> tuple[float, float] | None:
         cfg, s = self.cfg, self.state
         s.cycles += 1
         if dur > 0.0:
             self._freqs.append(1.0 / dur)
-        with np.errstate(invalid='ignore', divide='ignore'):
-            self._evidence.append(self._sum / self._cnt)      # the rig's cycle, binned
+        if self._shadows is not None:
+            with np.errstate(invalid='ignore', divide='ignore'):
+                self._evidence.append((self._sum / self._cnt, self._ssum / self._cnt))
         self._collect()
         f = float(np.mean(self._freqs)) if self._freqs else math.nan
         steady = (len(self._freqs) == cfg.settle_cycles and
                   (max(self._freqs) - min(self._freqs)) <= cfg.rate_tol * f)
-        if not steady:
-            self._evidence.clear()
+        if not steady:                         # one cycle off the rate (a glitch, a step)
+            self._evidence.clear()             # spoils the evidence, not the table
         tab = self.table
-        if tab is not None and not (steady and abs(f - tab.frequency_hz) <= cfg.table_tol * f):
+        if tab is not None and not abs(f - tab.frequency_hz) <= cfg.table_tol * f:
             self.table = tab = None            # the rig left the table's frequency
+            self._drop_shadows()
             s.orbits, s.best_orbit, s.twin_orbit, s.residuals_a = 0, -1, -1, ()
         if steady and tab is None:
             if self._pending is None or self._pending[0] != self._key(f):
@@ -385,15 +445,28 @@ class OrbitFollower:
         if tab is None:
             return None
         phase = theta % TWO_PI
-        s.twin_orbit, s.twin_distance_rad = tab.nearest(u, ud, phase)
         if tab.n < 2:
+            s.twin_orbit, s.twin_distance_rad = tab.nearest(u, ud, phase)
             s.best_orbit = 0
             return None
+        sh = self._shadows
+        w = max(abs(omega), 1e-9)
+        if sh is not None and min(math.hypot(a.u - b.u, (a.ud - b.ud) / w)
+                                  for i, a in enumerate(sh) for b in sh[i + 1:]) < 1e-3:
+            sh = None                         # two shadows fell onto one orbit: seed again
+        if sh is None:
+            self._start_shadows(tab, phase)
+            s.twin_orbit, s.twin_distance_rad = tab.nearest(u, ud, phase)
+            return None
+        d = [math.hypot(u - a.u, (ud - a.ud) / w) for a in sh]
+        s.twin_orbit = int(np.argmin(d))
+        s.twin_distance_rad = float(d[s.twin_orbit])
         if len(self._evidence) < cfg.evidence_cycles:
             return None
         with np.errstate(invalid='ignore'):
-            rig = np.nanmean(np.array(self._evidence), axis=0)     # the cycles' mean, binned
-        R = np.array([residual(rig[0], rig[1], tab.curves[k])[0] for k in range(tab.n)])
+            rig = np.nanmean(np.array([e[0] for e in self._evidence]), axis=0)
+            pred = np.nanmean(np.array([e[1] for e in self._evidence]), axis=0)
+        R = np.array([residual(rig[0], rig[1], pred[k])[0] for k in range(tab.n)])
         s.residuals_a = tuple(float(r) for r in R)
         if not np.all(np.isfinite(R)):
             return None
@@ -406,4 +479,4 @@ class OrbitFollower:
         s.moved_cycle = s.cycles
         s.twin_orbit, s.twin_distance_rad = best, 0.0
         self._evidence.clear()
-        return tab.state(best, phase)
+        return sh[best].u, sh[best].ud

@@ -23,9 +23,10 @@ from batwing_sim.params import load_params
 TWO_PI = 2.0 * math.pi
 RATE_HZ = 500
 #: the twin from rest is on the rig's orbit within this many cycles of the rig's start: 3
-#: cycles to call the rate steady, the search's result taken ready_s (3 s) later, the move
-#: one cycle after (measured: 14 at 3.5 Hz, 11 at 2.5 Hz; MODEL.md, Following the rig's orbit)
-K_CYCLES = 16
+#: cycles to call the rate steady, the search's result taken ready_s (3 s) later, then 3
+#: cycles of evidence from the shadows (measured: 17 at 3.5 Hz, 14 at 2.5 Hz; MODEL.md,
+#: Following the rig's orbit)
+K_CYCLES = 19
 
 
 def _params(c_v: float | None):
@@ -93,7 +94,7 @@ def test_twin_from_rest_moves_to_the_rigs_orbit(f_hz, c_v):
     assert len(moves_at) == 1, twin.last_event
     assert moves_at[0] * f_hz <= K_CYCLES
     # the twin's state is the rig's orbit's: at the end it sits on it
-    k, d = st.labels.index(st.labels[st.twin_orbit]), st.twin_distance_rad
+    k, d = st.twin_orbit, st.twin_distance_rad
     tab = twin.follower.table
     u_o, _ = tab.state(k, twin.crank.theta % TWO_PI)
     other_k = int(np.argmin([abs(o['u0_rad'] - other['u0_rad']) for o in tab.found['orbits']]))
