@@ -263,6 +263,11 @@ def verdict(summary: dict[str, Any] | None, analysis: dict[str, Any] | None
     notes = []
     if replayed:
         notes.append("twin replayed from the bag's rig samples (a rig-only bag)")
+    differ = [c for c in analysis.get('orbit_check') or [] if c.get('differ')]
+    if differ:
+        notes.append('rig and twin sit on different orbits at ' + ', '.join(
+            f"{fmt(c['commanded_hz'])} Hz (rig on orbit {c['rig_orbit']}, twin on orbit "
+            f"{c['twin_orbit']})" for c in differ))
     missed = [s for s in analysis.get('frequency_steps') or [] if s.get('reached') is False]
     if missed:
         notes.append('the rig did not reach the commanded frequency at ' + ', '.join(
@@ -356,10 +361,28 @@ def _steps(analysis: dict[str, Any]) -> str:
         whole = ('<tr class="whole"><td colspan="8">whole run</td>'
                  + ''.join(f'<td>{x}</td>' for x in cells) + '</tr>')
     return (f'<div class="wide"><table id="steps">{head}{"".join(rows)}{whole}</table></div>'
+            + _orbits(analysis) +
             '<p class="hint">Reached: the rig\'s crank over the step\'s settled part (from 1 s '
             'after the ramp); settled: the step\'s peaks of each motor\'s own stroke form a '
             'periodic orbit (both motors); rig against twin: mean over the twin cycles starting '
             'in that part (lag positive when the rig lags; waveforms at equal crank angle).</p>')
+
+
+def _orbits(analysis: dict[str, Any]) -> str:
+    """Per step where the model has two orbits or more: the one rig and twin sit on."""
+    from batwing_analysis.orbit_check import OrbitCheck
+    checks = [OrbitCheck.from_dict(c) for c in analysis.get('orbit_check') or []
+              if c.get('orbits', 0) > 1]
+    if not checks:
+        return ''
+    items = ''.join(f'<li class="{"missed" if c.differ else ""}">{_e(c.line())}</li>'
+                    for c in checks)
+    return (f'<ul id="orbits">{items}</ul><p class="hint">Orbits: where the model has two '
+            'settled orbits at a step\'s frequency, the one whose currents match each '
+            'source\'s over the end of the settled part best: one shadow wing per orbit driven '
+            'by the rig\'s crank, compared after gain, offset and lag, a source on an orbit '
+            'when its residual is below 0.7 x the other\'s (batwing_analysis.orbit_check); '
+            'the twin follows the rig\'s (sim_node orbit_follow).</p>')
 
 
 def _topics(summary: dict[str, Any] | None, analysis: dict[str, Any] | None) -> str:

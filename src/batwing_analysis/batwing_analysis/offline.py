@@ -266,6 +266,9 @@ def summarize(bag: Path, data: BagData, result: AnalysisResult, twin_source: str
             float(cs.t[-1] - cs.t[0]) if len(cs) else 0.0)
     rates = topic_rates(bag)
     steps = frequency_steps_of(data)
+    from batwing_analysis.orbit_check import orbit_checks, twin_config
+    twin_cfg = twin_config(bag)
+    orbit = orbit_checks(data, steps, _origin(data), twin_cfg)
     return AnalysisSummary(
         bag=str(bag), storage=data.storage, recording=html_report.recording_info(bag),
         topics={t: TopicInfo(ty, n, rates.get(t)) for t, (ty, n) in sorted(data.topics.items())},
@@ -273,7 +276,7 @@ def summarize(bag: Path, data: BagData, result: AnalysisResult, twin_source: str
         stream_notes=data.notes, twin_source=twin_source, twin_replay=twin_replay,
         sources=sources, result=result, frequency_steps=steps,
         step_comparison=step_comparisons(steps, result, _origin(data)),
-        published_peaks=compare_published(data, result))
+        published_peaks=compare_published(data, result), orbit_check=orbit)
 
 
 def run(bag: Path, out_dir: Path, config: AnalysisConfig, joints: Sequence[str] = (),
@@ -400,10 +403,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(line)
     for line in frequency_lines(doc['frequency_steps']):
         print(line)
+    for line in orbit_lines(doc.get('orbit_check') or []):
+        print(line)
     print(f'wrote {out}/analysis.json' + (f", index.html, plots.json and "
                                           f"{', '.join(doc['figures'])}"
                                           if doc['figures'] else ''))
     return 0
+
+
+def orbit_lines(checks: list[dict[str, Any]]) -> list[str]:
+    """The summary's orbit lines: one per step where the model has two orbits or more (rig
+    and twin on different ones said in capitals: batwing_analysis.orbit_check)."""
+    from batwing_analysis.orbit_check import OrbitCheck
+    return ['orbits: ' + OrbitCheck.from_dict(c).line() for c in checks if c['orbits'] > 1]
 
 
 def summary_lines(name: str, s: dict[str, Any]) -> list[str]:

@@ -112,7 +112,8 @@ def read_drive(path: str | Path) -> DriveBag:
         for topic, log_ns, raw, m in reader.messages(want, decode=(RIG_TOPIC, TWIN_CURRENTS)):
             if topic == RIG_TOPIC:
                 rig.append(RigSample(stamp_ns(m.header.stamp), int(m.seq),
-                                     float(m.flap_phase_rad), float(m.device_time_s)))
+                                     float(m.flap_phase_rad), float(m.device_time_s),
+                                     float(m.upstroke_raw_a), float(m.downstroke_raw_a)))
                 rig_log.append(log_ns)
             elif topic == TWIN_CURRENTS:
                 recorded[topic].append((stamp_ns(m.header.stamp), int(m.seq), bytes(raw)))

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from batwing_analysis.frequency import StepFrequency
+from batwing_analysis.orbit_check import OrbitCheck
 from batwing_analysis.pipeline import MOTORS, AnalysisConfig
 from batwing_analysis.return_map import CycleFigures, ReturnMapFigures
 from batwing_analysis.strokes import SECTION
@@ -388,6 +389,9 @@ class AnalysisSummary:
     step_comparison: list[StepComparison]
     published_peaks: dict[str, PublishedMatch]
     figures: list[str] = field(default_factory=list)    # the PNGs written, by file name
+    #: per frequency step with two orbits or more judged: which orbit rig and twin sit on
+    #: (batwing_analysis.orbit_check; issue #22 §2)
+    orbit_check: list[OrbitCheck] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -406,6 +410,8 @@ class AnalysisSummary:
             'step_comparison': [s.as_dict() for s in self.step_comparison],
             'published_peaks': {k: p.as_dict() for k, p in self.published_peaks.items()},
             'figures': list(self.figures),
+            'orbit_check': [c.as_dict() for c in self.orbit_check],
+            'orbits_differ': any(c.differ for c in self.orbit_check),
         }
 
     @classmethod
@@ -423,7 +429,8 @@ class AnalysisSummary:
                    result, [StepFrequency.from_dict(s) for s in d['frequency_steps']],
                    [StepComparison.from_dict(s) for s in d['step_comparison']],
                    {k: PublishedMatch.from_dict(p) for k, p in d['published_peaks'].items()},
-                   list(d['figures']))
+                   list(d['figures']),
+                   [OrbitCheck.from_dict(c) for c in d.get('orbit_check') or []])
 
 
 __all__ = ['SOURCES', 'MOTORS', 'AnalysisResult', 'AnalysisSummary', 'MotorComparison',
