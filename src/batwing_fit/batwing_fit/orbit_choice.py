@@ -47,7 +47,8 @@ from batwing_fit.twin_model import Cycle, OrbitHold, TwinModel
 #: two Poincare points closer than this (scaled: q2 [rad] and q2_dot / omega) are one orbit
 SAME_ORBIT = 1e-3
 #: a window whose second-best orbit's residual RMS is within this factor of the best is
-#: ambiguous (the orbits' loads differ by 2-3 %: on a clean record the ratio is 1.5-3)
+#: ambiguous (the orbits' loads differ by 2-3 %, yet their waveforms differ enough: on the
+#: virtual rig at c_v 1e-3, 2.5 and 2.75 Hz, the wrong orbit fits 8-11 times worse)
 AMBIGUOUS_RATIO = 1.15
 #: refits after a window changed orbit at the fitted values (the choice then settles)
 MAX_REFITS = 2

@@ -200,3 +200,25 @@ def test_a_held_window_follows_its_orbit_as_the_parameters_move():
         assert d < 1e-6 and o['ud0_rad_s'] < 0.0, (cv, o)
     # the path's run is on the other (q2_dot > 0 at phase 0) orbit at the low end
     assert model.cycle({'c_v_n_m_s': LOW_CV}, f, path).ud_end > 0.0
+
+
+def test_a_window_the_start_values_put_on_the_wrong_orbit_is_moved_and_refitted():
+    """Started at 2.75 Hz with no ramp, the rig sits on the orbit a start from rest reaches.
+    At the start values (c_v 2e-3) that orbit does not exist yet, so the 2.75 Hz window is held
+    on the other branch, and the least squares follow it; chosen again at the fitted values,
+    the window moves to the rest orbit and the fit is repeated from there. It ends where the
+    path's run (here the rig's orbit) ends, on the truth."""
+    cmds, length = record.staircase([2.75, 1.75], [16.0, 8.0], first_ramp_s=0.0)
+    rec = record.simulate(cmds, length, plant_sets=SETS, seed=3)
+    names = ('c_v_n_m_s', 'motor.efficiency', 'motor.torque_constant_n_m_per_a',
+             'motor.no_load_current_a', 'motor.stroke_share')
+    lines: list[str] = []
+    new = fit.fit(rec, names, model=TwinModel(), check_model=False, progress=lines.append)
+    old = fit.fit(rec, names, model=TwinModel(), check_model=False, choose_orbits=False)
+    assert new.orbit_choice['refits'] == 1 and new.orbit_choice['settled']
+    assert any('refitting on the orbits chosen at the fitted values' in m for m in lines)
+    w = next(w for w in new.per_window if w['frequency_hz'] == 2.75)
+    assert w['orbit']['chosen']['from_path'] and w['orbit']['orbits_found'] == 2
+    assert w['orbit']['second_best_ratio'] > 1.5
+    assert new.values['c_v_n_m_s'] == pytest.approx(LOW_CV, rel=0.05)
+    assert new.residual_fitted_a == pytest.approx(old.residual_fitted_a, rel=0.02)
