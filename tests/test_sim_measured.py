@@ -9,7 +9,8 @@ sample of both streams straight from DDS. Then:
   the twin's first on has exactly one twin sample (the streams line up sample by sample);
 - the twin's crank phase is the rig's (it flaps at the rig's frequency, not the command's);
 - recomputing the twin offline from the rig samples it took (batwing_sim.crank.MeasuredTwin,
-  no ROS, the replay's engine) gives the published currents to 1e-9 A.
+  no ROS, the replay's engine, its orbit follower included) gives the published currents to
+  1e-9 A.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ class StreamProbe(GraphProbe):
         self.drain.add('rig', MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
         self.drain.add('twin', MotorCurrents, full(SIM_MOTOR_CURRENTS), SAMPLES)
         self.drain.start()
+        self.subscribe_diagnostics(lambda name: name == 'sim_node: twin')
         self.spin_in_thread()
 
     def close(self) -> None:
@@ -80,6 +82,8 @@ def run(tmp_path_factory):
         wait_until(lambda: probe.status is not None and probe.status.measured_frequency_hz > 3.0,
                    30.0, what='the rig flapping', interval_s=0.1)
         hold(FLAP_S, 'the recording (the assertions wait on nothing)')
+        probe.sim_diag = probe.wait_diag(lambda d: 'orbit_moves' in d, 10.0,
+                                         'sim_node /diagnostics with the orbit follower')
         probe.command(False, 0.0, 0.0)
         hold(0.5, 'the stop recorded too')
         sim.stop()
@@ -138,22 +142,27 @@ def test_the_twin_flaps_at_the_rigs_frequency_where_the_drive_saturates(run):
 
 def test_the_twin_is_a_function_of_the_rig_samples_alone(run):
     """The replay's engine on the rig samples the twin took reproduces the published twin."""
-    from batwing_sim.crank import MeasuredTwin, RigSample
-    from batwing_sim.params import load_params
+    from batwing_sim.crank import RigSample
+    from batwing_sim.replay import ReplayConfig
     probe, _ = run
     twin = _measured(probe)
     rig = sorted(probe.rows['rig'], key=lambda r: r[0])
     first = twin[0][0]
     start = [i for i, r in enumerate(rig) if r[0] == first]
     assert start, 'the probe missed the rig sample the twin started on'
-    p = load_params(share('batwing_sim') / 'config' / 'table1.yaml')
-    p = p.with_(c_v_n_m_s=0.002)          # sim.yaml's joint_damping_n_m_s
-    engine = MeasuredTwin(p, max_step_s=0.0025)
+    # sim.yaml's parameters, the orbit follower included: its moves are a function of the rig
+    # samples too (batwing_sim.orbit_follow)
+    engine = ReplayConfig.from_parameters(None).twin()
     out = {}
-    for seq, stamp, phase, dev, *_ in rig[start[0]:]:
-        s = engine.step(RigSample(stamp, seq, phase, dev))
+    for seq, stamp, phase, dev, up, down in rig[start[0]:]:
+        s = engine.step(RigSample(stamp, seq, phase, dev, up, down))
         if s is not None:
             out[seq] = (s.upstroke_current_a, s.downstroke_current_a)
+    # the follower ran live as in the replay (its figures on /diagnostics)
+    live = probe.sim_diag
+    assert engine.follower is not None
+    assert int(live['orbit_moves']) <= engine.follower.state.moves
+    assert int(live['orbit_searches']) <= engine.follower.state.searches
     compared = 0
     for seq, _, _, _, up, down in twin:
         if seq in out:

@@ -11,7 +11,10 @@ Gaps, NaN phases, clock and board resets: batwing_sim.crank says how each is han
 counted in /diagnostics. No crank angle for ``phase_timeout_s`` (no rig, a board without an
 encoder): the command schedule below takes over (one WARN), from the measured wing's state,
 until a crank angle arrives again. The measured twin's output depends on the rig samples only,
-never on a clock, so ``batwing-twin-replay`` recomputes it from a bag.
+never on a clock, so ``batwing-twin-replay`` recomputes it from a bag. With ``orbit_follow``
+(default on) the twin moves to the settled orbit whose currents match the rig's where the model
+has two (:mod:`batwing_sim.orbit_follow`: the search in a background thread; /diagnostics
+``orbit_*``).
 
 **Command drive** (``drive`` command, and the fallback): a publishing thread paced by the
 node's clock (ROS time: with ``use_sim_time`` it waits for the clock's jump callback, which
@@ -334,7 +337,8 @@ class SimNode(Node):
         phase = f.flap_phase_rad
         if math.isfinite(phase):
             phase = (phase + self.cfg['rig_phase_offset_rad']) % TWO_PI
-        rs = RigSample(stamp_ns, f.seq, phase, f.device_time_s)
+        rs = RigSample(stamp_ns, f.seq, phase, f.device_time_s, f.upstroke_raw_a,
+                       f.downstroke_raw_a)
         with self._lock:
             diverged_before = self.measured.n.divergences
             sample = self.measured.step(rs)
@@ -588,6 +592,8 @@ class SimNode(Node):
             'command_fallbacks': str(self.fallbacks),
             'measured_last_event': self.measured.last_event,
         })
+        if self.measured.follower is not None:     # the rig's orbit (batwing_sim.orbit_follow)
+            values.update(self.measured.follower.state.values())
         rig_delays, self._rig_delays = self._rig_delays, []
         if rig_delays:
             d = sorted(rig_delays)
@@ -614,6 +620,7 @@ class SimNode(Node):
         self._running = False
         if self._rig is not None:
             self._rig.close()
+        self.measured.close()
         self._wake.set()
         self._thread.join(timeout=1.0)
         self._jump.unregister()

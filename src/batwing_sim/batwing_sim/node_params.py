@@ -76,6 +76,10 @@ SPECS = (
               'fit of the crank rate and acceleration (batwing_sim.crank.CrankEstimator)', 1, 64),
     ParamSpec('crank_window_s', 0.02, 'measured drive: the fit uses angles no older than '
               'this [s]', 0.001, 1.0),
+    ParamSpec('orbit_follow', True, 'measured drive: where the model has two settled orbits '
+              'at the rig\'s settled frequency, move the twin to the one whose currents match '
+              'the rig\'s (batwing_sim.orbit_follow: the search in a background thread, '
+              'moves in /diagnostics orbit_*; MODEL.md, Following the rig\'s orbit)'),
     ParamSpec('rig_phase_offset_rad', 0.0, 'added to the rig\'s reported crank angle (an '
               'encoder zero elsewhere than the twin\'s phase 0) [rad]', -math.pi, math.pi)
 ,

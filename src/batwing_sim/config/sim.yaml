@@ -22,6 +22,7 @@
     drive: measured               # measured: the rig's crank drives the shoulder (one twin sample per rig sample, same stamp); command: the flap schedule
     phase_timeout_s: 0.5          # [s] measured: no rig crank angle this long -> the command schedule (one WARN) until it returns
     end_stops: false              # the built wing's end stops in the twin too (the paper's model has none: MODEL.md)
+    orbit_follow: true            # measured: move the twin to the settled orbit whose currents match the rig's (MODEL.md)
     rig_wait_s: 5.0               # [s] measured, at start-up: wait this long for a rig publisher before the schedule starts
     bridge_max_s: 0.1             # [s] measured: rig gaps up to this long are bridged, longer ones restart the wing from rest
     crank_window: 8               # measured: previous crank angles in the causal rate/acceleration fit
