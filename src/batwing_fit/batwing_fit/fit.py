@@ -38,7 +38,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from batwing_fit import orbit_choice
+from batwing_fit import orbit_choice, twin_model
 from batwing_fit.record import FitInputError, RigRecord
 from batwing_fit.twin_model import (LENGTH_SCALE, SIM_NODE_RIG, Cycle, OrbitHold, TwinModel,
                                     is_rig_key)
@@ -566,26 +566,60 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
     rejected = 0
     refits = 0
     settled = True
-    warm: tuple[dict[str, float], float] | None = None
-    while True:
-        res, prob, fitted, fixed, corr, sd, rej = _fit_names(
-            model, wins, nominal, names, delta_nom, warm, progress)
-        rejected += rej
-        if not choose_orbits:
-            break
-        vals_f, d_f = prob.values(res.x)
-        last = refits >= orbit_choice.MAX_REFITS
-        if not _choose_orbits(model, wins, vals_f, d_f, progress, 'the fitted values',
-                              apply=not last):
-            break
-        if last:
-            settled = False
-            progress(f'the orbit choice did not settle after {refits} refit(s): the windows '
-                     'stay on the orbits they were fitted on')
-            break
-        refits += 1
-        warm = (vals_f, d_f)
-        progress(f'refitting on the orbits chosen at the fitted values (refit {refits})')
+
+    def run(warm: tuple[dict[str, float], float] | None):
+        """The least squares, then the orbits chosen at the fitted values and refits until
+        no window moves (at most MAX_REFITS)."""
+        nonlocal rejected, refits, settled
+        while True:
+            out = _fit_names(model, wins, nominal, names, delta_nom, warm, progress)
+            rejected += out[-1]
+            if not choose_orbits:
+                return out
+            vals_f, d_f = out[1].values(out[0].x)
+            last = refits >= orbit_choice.MAX_REFITS
+            if not _choose_orbits(model, wins, vals_f, d_f, progress, 'the fitted values',
+                                  apply=not last):
+                return out
+            if last:
+                settled = False
+                progress(f'the orbit choice did not settle after {refits} refit(s): the '
+                         'windows stay on the orbits they were fitted on')
+                return out
+            refits += 1
+            warm = (vals_f, d_f)
+            progress(f'refitting on the orbits chosen at the fitted values (refit {refits})')
+
+    out = run(None)
+    first_rms = _rms(out[1].residuals_at(*out[1].values(out[0].x), duty=False))
+    signal = _rms(np.concatenate([np.r_[w.up_a - w.up_a.mean(), w.down_a - w.down_a.mean()]
+                                  for w in wins]))
+    probe = None
+    if choose_orbits and first_rms > orbit_choice.PROBE_RELATIVE * signal:
+        probe = _orbit_probe(model, wins, *out[1].values(out[0].x), progress)
+    probed: dict = {}
+    if probe is not None:
+        saved = [(w.orbit_hold, w.orbit_hold and (w.orbit_hold.u_rad, w.orbit_hold.ud_rad_s),
+                  w.orbit) for w in wins]
+        _choose_orbits(model, wins, probe[0], probe[1], progress, 'the probe values',
+                       apply=True)
+        alt = run(probe)
+        alt_rms = _rms(alt[1].residuals_at(*alt[1].values(alt[0].x), duty=False))
+        probed = {'c_v_n_m_s': probe[0]['c_v_n_m_s'], 'residual_rms_a': alt_rms,
+                  'first_residual_rms_a': first_rms, 'kept': alt_rms < first_rms}
+        if alt_rms < first_rms:
+            progress(f'the fit from the probe fits better ({alt_rms * 1e3:.1f} mA against '
+                     f'{first_rms * 1e3:.1f} mA): kept')
+            out = alt
+        else:
+            progress(f'the fit from the probe fits no better ({alt_rms * 1e3:.1f} mA against '
+                     f'{first_rms * 1e3:.1f} mA): the first fit kept')
+            for w, (hold, point, rep) in zip(wins, saved):
+                w.orbit_hold, w.orbit = hold, rep
+                if hold is not None and point is not None:
+                    hold.u_rad, hold.ud_rad_s = point
+                    hold.key = next(twin_model._HOLD_IDS)   # its runs again from that point
+    res, prob, fitted, fixed, corr, sd, _ = out
     values, delta = prob.values(res.x)
     ci = {}
     for i, name in enumerate(fitted):
@@ -641,7 +675,7 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
             'off_path_hz': [w.frequency_hz for w in wins if w.orbit.get('off_path')],
             'ambiguous_hz': [w.frequency_hz for w in wins if w.orbit.get('ambiguous')],
             'ambiguous_ratio': orbit_choice.AMBIGUOUS_RATIO,
-            'max_refits': orbit_choice.MAX_REFITS})
+            'max_refits': orbit_choice.MAX_REFITS, 'probe': probed})
     off = result.orbit_choice['off_path_hz']
     if off:
         progress(f'orbits: the window(s) at {", ".join(f"{f:g}" for f in off)} Hz sit on an '
@@ -709,6 +743,47 @@ def _fit_names(model: TwinModel, wins: Sequence[Window], nominal: Mapping[str, f
                  f'{nominal[drop]:g}, refitting')
         fitted.remove(drop)
     return res, prob, fitted, fixed, corr, sd, rejected
+
+
+def _orbit_probe(model: TwinModel, wins: Sequence[Window], values: Mapping[str, float],
+                 delta_s: float, progress: Callable[[str], None]
+                 ) -> tuple[dict[str, float], float] | None:
+    """Start values for a second fit where the first may sit on the wrong side of a
+    bifurcation (None: no reason to think so).
+
+    An orbit that exists only below some c_v (2.5 Hz: c_v <= 0.00135) is not there at the
+    start values, so the first fit cannot choose it and may end above that c_v, on the other
+    branch, with a residual it cannot lower. At c_v times each of orbit_choice.PROBE_CV
+    (other values as fitted) each window's orbits are found and scored; where a window's best
+    orbit there is not the one its held branch runs to, the probe values are returned for a
+    second fit, started there on the orbits chosen there."""
+    name = 'c_v_n_m_s'
+    if name not in values:
+        return None
+    lo, hi = bounds_of(name, values[name])
+    prob = Problem(model, wins, values, [])
+    for factor in orbit_choice.PROBE_CV:
+        cv = float(np.clip(values[name] * factor, lo, hi))
+        if cv == values[name]:
+            continue
+        probe = {**values, name: cv}
+        for w in wins:
+            if w.orbit_hold is None:
+                continue
+            ch = orbit_choice.choose_window(
+                model, probe, w.frequency_hz, w.path,
+                lambda cyc, w=w, probe=probe: prob.window_rms(w, probe, delta_s, cyc))
+            if ch is None or ch.report['orbits_found'] in (None, 0, 1):
+                continue
+            own = model.run_from(probe, w.frequency_hz, w.orbit_hold.u_rad,
+                                 w.orbit_hold.ud_rad_s)
+            if not own.valid or orbit_choice._distance(
+                    own.u_end, own.ud_end, ch.chosen.cycle.u_end, ch.chosen.cycle.ud_end,
+                    w.frequency_hz) > 10 * orbit_choice.SAME_ORBIT:
+                progress(f'{w.frequency_hz:g} Hz window: at c_v {cv:.4g} another orbit '
+                         'than its branch fits it best: fitting again from there')
+                return probe, delta_s
+    return None
 
 
 def _choose_orbits(model: TwinModel, wins: Sequence[Window], values: Mapping[str, float],

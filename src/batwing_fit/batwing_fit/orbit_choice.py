@@ -26,6 +26,15 @@ previous one's end on that branch, so it follows the orbit as the parameters mov
 chooses again at the fitted values (the orbits found there: new ones can appear, old ones
 vanish) and refits from the fitted values if any window changed orbit, at most MAX_REFITS times.
 
+**An orbit the start values lack.** The extra orbits exist only below some c_v (2.5 Hz:
+c_v <= 0.00135), so where the start values are above it the first fit cannot choose one and
+can end above it on the other branch, with a residual it cannot lower (rig on the rest orbit
+at 2.5 Hz, c_v 1e-3: c_v 1.54e-3, 35 mA). Where the first fit's residual exceeds PROBE_RELATIVE
+of the waveforms' variation, batwing_fit.fit._orbit_probe finds the orbits at c_v times
+PROBE_CV; where a window's best orbit there is not the one its branch runs to, a second fit
+starts there on the orbits chosen there, and the better of the two fits is kept (that case:
+c_v 1.002e-3, 8.4 mA).
+
 Held, not run along the path, even where the path's run is the choice: the path's run can
 cross from one orbit's basin to the other's as the parameters move (at 2.5 Hz, from the
 1.75 Hz orbit, between c_v 1e-3 and 1.3e-3), which is a jump in the objective the least squares
@@ -52,6 +61,13 @@ SAME_ORBIT = 1e-3
 AMBIGUOUS_RATIO = 1.15
 #: refits after a window changed orbit at the fitted values (the choice then settles)
 MAX_REFITS = 2
+#: the probe for an orbit the start values lack (batwing_fit.fit._orbit_probe): c_v times
+#: these factors, where the extra orbits live (they exist below a c_v, issue #22 section 2)
+PROBE_CV = (0.7, 0.5)
+#: ... tried only where the first fit's residual RMS exceeds this share of the measured
+#: waveforms' RMS variation: twice a clean fit's on the virtual rig (1.9-2.5 %; one on the
+#: wrong side of the bifurcation: 10 %), so a fit that already holds pays nothing
+PROBE_RELATIVE = 0.04
 
 
 @dataclass

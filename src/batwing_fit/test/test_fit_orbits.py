@@ -222,3 +222,27 @@ def test_a_window_the_start_values_put_on_the_wrong_orbit_is_moved_and_refitted(
     assert w['orbit']['second_best_ratio'] > 1.5
     assert new.values['c_v_n_m_s'] == pytest.approx(LOW_CV, rel=0.05)
     assert new.residual_fitted_a == pytest.approx(old.residual_fitted_a, rel=0.02)
+
+
+def test_an_orbit_the_start_values_lack_is_found_by_the_probe():
+    """Started at 2.5 Hz with no ramp, the rig sits on an orbit that exists only below c_v
+    0.00135, none of the start values' (2e-3): the first fit ends above it (c_v ~1.5e-3, a
+    residual about 10 % of the waveform), the probe at 0.7 c_v finds that orbit fitting the
+    2.5 Hz window best, and the second fit, started there, recovers the truth and is kept.
+    The old way never leaves the first fit's c_v."""
+    cmds, length = record.staircase([2.5, 1.75], [16.0, 8.0], first_ramp_s=0.0)
+    rec = record.simulate(cmds, length, plant_sets=SETS, seed=3)
+    names = ('c_v_n_m_s', 'motor.efficiency', 'motor.torque_constant_n_m_per_a',
+             'motor.no_load_current_a', 'motor.stroke_share')
+    lines: list[str] = []
+    new = fit.fit(rec, names, model=TwinModel(), check_model=False, progress=lines.append)
+    old = fit.fit(rec, names, model=TwinModel(), check_model=False, choose_orbits=False)
+    probe = new.orbit_choice['probe']
+    assert probe['kept'] and probe['residual_rms_a'] < 0.5 * probe['first_residual_rms_a']
+    assert any('another orbit than its branch fits it best' in m for m in lines)
+    assert new.values['c_v_n_m_s'] == pytest.approx(LOW_CV, rel=0.05)
+    assert new.residual_fitted_a < 0.012
+    w = next(w for w in new.per_window if w['frequency_hz'] == 2.5)
+    assert w['orbit']['orbits_found'] == 2 and w['orbit']['second_best_ratio'] > 1.5
+    assert abs(old.values['c_v_n_m_s'] / LOW_CV - 1.0) > 0.3
+    assert old.residual_fitted_a > 3.0 * new.residual_fitted_a
