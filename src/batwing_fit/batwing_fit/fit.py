@@ -38,7 +38,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from batwing_fit import orbit_choice, twin_model
+from batwing_fit import orbit_choice
 from batwing_fit.record import FitInputError, RigRecord
 from batwing_fit.twin_model import (LENGTH_SCALE, SIM_NODE_RIG, Cycle, OrbitHold, TwinModel,
                                     is_rig_key)
@@ -617,8 +617,7 @@ def fit(rec: RigRecord, names: Sequence[str] = DEFAULT_FIT, params_path: str | N
             for w, (hold, point, rep) in zip(wins, saved):
                 w.orbit_hold, w.orbit = hold, rep
                 if hold is not None and point is not None:
-                    hold.u_rad, hold.ud_rad_s = point
-                    hold.key = next(twin_model._HOLD_IDS)   # its runs again from that point
+                    hold.restart(*point)
     res, prob, fitted, fixed, corr, sd, _ = out
     values, delta = prob.values(res.x)
     ci = {}
@@ -777,7 +776,7 @@ def _orbit_probe(model: TwinModel, wins: Sequence[Window], values: Mapping[str, 
                 continue
             own = model.run_from(probe, w.frequency_hz, w.orbit_hold.u_rad,
                                  w.orbit_hold.ud_rad_s)
-            if not own.valid or orbit_choice._distance(
+            if not own.valid or orbit_choice.poincare_distance(
                     own.u_end, own.ud_end, ch.chosen.cycle.u_end, ch.chosen.cycle.ud_end,
                     w.frequency_hz) > 10 * orbit_choice.SAME_ORBIT:
                 progress(f'{w.frequency_hz:g} Hz window: at c_v {cv:.4g} another orbit '

@@ -80,7 +80,9 @@ class Candidate:
     info: dict[str, Any]      # label figures (fit.json)
 
 
-def _distance(u: float, ud: float, u2: float, ud2: float, frequency_hz: float) -> float:
+def poincare_distance(u: float, ud: float, u2: float, ud2: float,
+                      frequency_hz: float) -> float:
+    """Distance of two Poincare points in the scaled coordinates (q2, q2_dot / omega)."""
     return math.hypot(u - u2, (ud - ud2) / (2.0 * math.pi * frequency_hz))
 
 
@@ -117,7 +119,7 @@ def candidates(model: TwinModel, values: Mapping[str, float], frequency_hz: floa
     out: list[Candidate] = []
     matched = None
     for k, o in enumerate(found['orbits'] if found else []):
-        if own.valid and matched is None and _distance(
+        if own.valid and matched is None and poincare_distance(
                 own.u_end, own.ud_end, o['u0_rad'], o['ud0_rad_s'], frequency_hz) < SAME_ORBIT:
             matched = k
             out.append(Candidate(k, True, own, {}))
@@ -170,7 +172,7 @@ def choose_window(model: TwinModel, values: Mapping[str, float], frequency_hz: f
     if found is not None:
         report['left_domain_share'] = found['left_domain_share']
         report['unsettled_share'] = found['unsettled_share']
-    if held is not None and _distance(held.u_rad, held.ud_rad_s, best.cycle.u_end,
+    if held is not None and poincare_distance(held.u_rad, held.ud_rad_s, best.cycle.u_end,
                                       best.cycle.ud_end, frequency_hz) < 10 * SAME_ORBIT:
         return Choice(held, best, report)
     return Choice(OrbitHold(best.cycle.u_end, best.cycle.ud_end), best, report)

@@ -80,6 +80,11 @@ class OrbitHold:
     ud_rad_s: float
     key: int = field(default_factory=lambda: next(_HOLD_IDS))
 
+    def restart(self, u_rad: float, ud_rad_s: float) -> None:
+        """Back to this point, its earlier runs forgotten (a new cache key)."""
+        self.u_rad, self.ud_rad_s = float(u_rad), float(ud_rad_s)
+        self.key = next(_HOLD_IDS)
+
 
 def is_rig_key(name: str) -> bool:
     return name.startswith(('gearbox.', 'supply.'))
