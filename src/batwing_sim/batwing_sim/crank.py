@@ -327,8 +327,8 @@ class MeasuredTwin:
             raise ValueError(f'bridge_max_s {bridge_max_s!r} must be finite and > 0')
         self.params = params
         #: the orbit follower (batwing_sim.orbit_follow; None: off)
-        self.follower = (OrbitFollower(params, follow, max_step_s) if follow is not None
-                         else None)
+        self.follower = (OrbitFollower(params, follow, max_step_s, stops=stops)
+                         if follow is not None else None)
         self.wing = CrankWing(params, max_step_s, stops)
         self.crank = CrankEstimator(window, window_s)
         self.bridge_max_s = float(bridge_max_s)

@@ -127,6 +127,8 @@ class SimNode(Node):
         # measured drive: the rig's crank (batwing_sim.crank); the command schedule publishes
         # only while no rig crank angle arrives (phase_timeout_s), or always with drive command
         self.measured = measured_twin(params, p)     # batwing-twin-replay builds the same
+        if self.measured.follower is not None:   # live: a late orbit search never delays a
+            self.measured.follower.block = False  # sample (counted: orbit_search_late)
         self._measured_on = False
         self._last_phase_mono = -math.inf
         # measured drive, until the rig's first sample: the schedule waits (nothing to twin

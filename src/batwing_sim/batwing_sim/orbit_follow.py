@@ -16,8 +16,11 @@ measured figures.
    orbits` on ``grid`` x ``grid`` starts; the SIMD kernel releases the GIL, the table's own
    loop yields it at every step). Its result is taken at the cycle end ``ready_s`` later (in
    whole cycles at the settled frequency): a point fixed by the rig samples alone, so the
-   twin's output stays a function of them (batwing-twin-replay recomputes the moves). Only a
-   search slower than ``ready_s`` makes that sample wait (counted: ``waits``, ``wait_s``).
+   twin's output stays a function of them (batwing-twin-replay recomputes the moves). A
+   search slower than ``ready_s`` makes that sample wait (``block``, the replay's default:
+   counted in ``waits``, ``wait_s``) or, in sim_node (``block`` False: never a delayed
+   sample), is taken at the first cycle end after it is done (counted in ``late``; a replay
+   of that run may then move the twin earlier).
 3. **A table per orbit**: one cycle on the orbit at a constant crank rate through
    :class:`batwing_sim.crank.CrankWing` (the twin's integrator): the state (u, u_dot) at
    ``steps`` crank phases, and the predicted currents per phase bin for each lag up to
@@ -214,7 +217,8 @@ class FollowState:
     moves: int = 0                 # twin state moved to another orbit
     searches: int = 0              # orbit searches run
     search_s: float = 0.0          # the last search's duration (its thread)
-    waits: int = 0                 # samples that waited for a search
+    waits: int = 0                 # samples that waited for a search (block)
+    late: int = 0                  # searches not done when due (not block): taken later
     wait_s: float = 0.0            # the longest such wait
     settled_cycle: int = -1        # the cycle at which the rig last settled
     moved_cycle: int = -1          # the cycle of the last move
@@ -231,18 +235,38 @@ class FollowState:
                                   len(self.labels) else 'unknown'),
                'orbit_moves': str(self.moves), 'orbit_searches': str(self.searches),
                'orbit_search_s': f'{self.search_s:.3f}',
-               'orbit_search_waits': str(self.waits)}
+               'orbit_search_waits': str(self.waits),
+               'orbit_search_late': str(self.late)}
         for k, r in enumerate(self.residuals_a):
             out[f'orbit_{k}_residual_a'] = f'{r:.4f}'
         return out
+
+
+_WARM = False
+
+
+def warm_up(params: WingParams) -> None:
+    """Load the search's kernels (numba's cache: ~1.5 s, the GIL held) once per process, in
+    line: a background search must not do it beside the sample thread."""
+    global _WARM
+    if not _WARM:
+        orbit_table(params, 2.0, FollowConfig(steps=16),
+                    found=orbits.orbits(params, 2.0, n_u=2, n_ud=1, settle=2, record=1))
+        _WARM = True
 
 
 class OrbitFollower:
     """Per rig sample: cycles, settling, the orbit search, residuals, moves (module doc)."""
 
     def __init__(self, params: WingParams, cfg: FollowConfig = FollowConfig(),
-                 max_step_s: float = 0.0025, background: bool = True) -> None:
+                 max_step_s: float = 0.0025, background: bool = True,
+                 stops: Any = None) -> None:
         self.cfg = cfg
+        #: a search not done when due: True waits for it (the output a function of the rig
+        #: samples: batwing-twin-replay, tests); False (sim_node) takes it at the first cycle
+        #: end after it is done, counted in ``late`` (the replay may then move earlier)
+        self.block = True
+        self.stops = stops              # the twin's end stops (crank.EndStops): the shadows'
         self.params = params
         self.max_step_s = float(max_step_s)
         self.state = FollowState()
@@ -254,6 +278,8 @@ class OrbitFollower:
         self._evidence: deque[np.ndarray] = deque(maxlen=cfg.evidence_cycles)
         self._freqs: deque[float] = deque(maxlen=cfg.settle_cycles)
         self.reset()
+        if self._background:
+            warm_up(params)
 
     def reset(self) -> None:
         """Forget the cycle in progress (a restart of the wing from rest); tables kept."""
@@ -276,6 +302,7 @@ class OrbitFollower:
         """New wing parameters: the table goes (the next steady cycle searches again)."""
         self.params = params
         self.table = None
+        self._drop_shadows()
         self.state.orbits = 0
 
     def close(self) -> None:
@@ -288,8 +315,6 @@ class OrbitFollower:
 
     def _start_pool(self) -> None:
         self._pool = ThreadPoolExecutor(1, thread_name_prefix='orbit_search')
-        # the kernel loaded (numba's cache) before a search needs it
-        self._pool.submit(orbits.orbits, self.params, 2.0, n_u=2, n_ud=1, settle=2, record=1)
 
     # -- the search
     def _key(self, f_hz: float) -> tuple:
@@ -321,10 +346,13 @@ class OrbitFollower:
     def _collect(self) -> None:
         if self._pending is None or self.state.cycles < self._pending[2]:
             return
-        key, job, _, _ = self._pending
-        self._pending = None
+        key, job, due, _ = self._pending
         if isinstance(job, Future):
             if not job.done():
+                if not self.block:          # live: never a delayed sample; said, counted
+                    if self.state.cycles == due:
+                        self.state.late += 1
+                    return
                 t0 = time.perf_counter()
                 job.result()
                 self.state.waits += 1
@@ -333,6 +361,7 @@ class OrbitFollower:
             self.state.search_s = dt
         else:
             tab = job
+        self._pending = None
         self._cache[key] = tab
         self._use(tab)
 
@@ -389,7 +418,7 @@ class OrbitFollower:
         from batwing_sim.crank import CrankWing
         self._shadows = []
         for k in range(tab.n):
-            w = CrankWing(self.params, self.max_step_s)
+            w = CrankWing(self.params, self.max_step_s, self.stops)
             w.u, w.ud = tab.state(k, phase)
             self._shadows.append(w)
         lags, bins = self.cfg.lag_samples + 1, self.cfg.bins

@@ -15,6 +15,8 @@ import math
 import numpy as np
 import pytest
 
+from batwing_testing import wait_until
+
 from batwing_sim import motor, orbits
 from batwing_sim.crank import CrankWing, MeasuredTwin, RigSample, measured_twin
 from batwing_sim.orbit_follow import FollowConfig, OrbitFollower, orbit_table, residual
@@ -159,6 +161,37 @@ def test_the_output_is_a_function_of_the_rig_samples():
         if sa is not None:
             assert (sa.q == sb.q).all() and sa.upstroke_current_a == sb.upstroke_current_a
     assert a.follower.state.moves == b.follower.state.moves == 1
+
+
+def test_a_late_search_never_delays_a_sample_when_not_blocking():
+    """sim_node's follower (block False): a search not done when due is counted late and
+    taken at the first cycle end after it is done; no sample waited for it."""
+    import threading
+    p = _params(None)
+    _, _, other = _two_orbits(p, 3.5)
+    rig = rig_truth(p, 3.5, other['u0_rad'], other['ud0_rad_s'], 8.0, noise_a=0.05)
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    fol = twin.follower
+    fol.block = False
+    release = threading.Event()
+    search = fol._search
+
+    def held(f_hz, params):
+        release.wait(30.0)           # the search held until the test lets it go
+        return search(f_hz, params)
+    fol._search = held
+    due = None
+    for rs in rig:
+        twin.step(rs)
+        if fol._pending is not None and due is None:
+            due = fol._pending[2]
+        if due is not None and fol.state.cycles == due + 2 and not release.is_set():
+            assert fol.state.late == 1 and fol.table is None
+            release.set()
+            job = fol._pending[1]
+            wait_until(job.done, 60.0, what='the released orbit search done')
+    assert release.is_set() and fol.state.waits == 0 and fol.state.late == 1
+    assert fol.state.orbits == 2 and fol.state.moves == 1
 
 
 def test_the_builder_follows_only_when_asked():
