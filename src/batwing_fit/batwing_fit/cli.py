@@ -150,7 +150,13 @@ def figures(res: fitlib.FitResult, model: Any, out: Path) -> list[str]:
             ax.plot(centers, meas, 'k.', ms=3, label='rig (cycle mean)')
             ax.plot(centers, pn, 'C1-', lw=1, label='twin, nominal')
             ax.plot(centers, pf, 'C0-', lw=1.2, label='twin, fitted')
-            ax.set_title(f'{w.frequency_hz:g} Hz, {label}', fontsize=9)
+            orb = w.orbit.get('chosen') if w.orbit else None
+            tag = ''
+            if orb is not None and (w.orbit.get('orbits_found') or 0) > 1:
+                tag = (f", orbit {orb['index']} of {w.orbit['orbits_found']}"
+                       f"{' (off path)' if w.orbit.get('off_path') else ''}"
+                       f"{' ambiguous' if w.orbit.get('ambiguous') else ''}")
+            ax.set_title(f'{w.frequency_hz:g} Hz, {label}{tag}', fontsize=8 if tag else 9)
             ax.set_xlabel('crank phase [deg]')
             if k == 0:
                 ax.set_ylabel('current [A]')
