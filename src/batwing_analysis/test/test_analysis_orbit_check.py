@@ -8,6 +8,7 @@ rig's with a sensor gain, offset and delay.
 from __future__ import annotations
 
 from dataclasses import replace
+import json
 import math
 from types import SimpleNamespace
 
@@ -128,3 +129,49 @@ def test_analysis_json_and_the_page_say_so():
     assert 'DIFFERENT orbits' in page
     _, _, _, notes = html_report.verdict(None, {'orbit_check': [same.as_dict()]})
     assert not any('different orbits' in n for n in notes)
+
+
+def _flap_commands(rows):
+    """(stamp [s], frequency [Hz], ramp [s]) as FlapCommand CDR rows for write_currents_bag."""
+    from batwing_analysis.bagio import typestore
+    store = typestore()
+    ty = store.types
+    out = []
+    for t, f, ramp in rows:
+        ns = int(round(t * 1e9))
+        stamp = ty['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9)
+        msg = ty['batwing_msgs/msg/FlapCommand'](
+            header=ty['std_msgs/msg/Header'](stamp=stamp, frame_id=''), enable=True,
+            frequency_hz=f, ramp_s=ramp)
+        out.append((ns, store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand')))
+    return out
+
+
+@pytest.mark.parametrize('rig_k, twin_k', [(0, 1), (1, 1)])
+def test_a_bag_where_they_differ_is_flagged_and_one_where_they_agree_is_not(
+        case, tmp_path, capsys, rig_k, twin_k):
+    """batwing-analyze on a rosbag2 bag: rig and twin streams (stamps from 100 s, both with
+    the rig's crank phase, the twin's samples on the rig's stamps) and one 3.5 Hz command."""
+    from batwing_analysis.offline import main
+    from batwing_analysis.synthetic import write_currents_bag
+    from batwing_common.topics import FLAP_COMMAND, full
+    p, found, _ = case
+    streams = {}
+    for name, k, kw in (('rig', rig_k, {'gain': 1.1, 'offset_a': 0.05, 'delay': 2}),
+                        ('twin', twin_k, {'noise_a': 0.0})):
+        s = series(p, found['orbits'][k], 6.0, 5, **kw)
+        streams[name] = {'t': 100.0 + s.t, 'phase': s.phase, 'upstroke': s.upstroke,
+                         'downstroke': s.downstroke, 'seq': s.seq}
+    cmd = full(FLAP_COMMAND)
+    bag = write_currents_bag(tmp_path / 'bag', streams,
+                             extra={cmd: _flap_commands([(100.0, F_HZ, 0.0)])},
+                             extra_types={cmd: 'batwing_msgs/msg/FlapCommand'})
+    out = tmp_path / 'out'
+    assert main([str(bag), '--out', str(out), '--no-figures']) == 0
+    printed = capsys.readouterr().out
+    doc = json.loads((out / 'analysis.json').read_text())
+    (c,) = doc['orbit_check']
+    assert c['orbits'] == 2 and (c['rig_orbit'], c['twin_orbit']) == (rig_k, twin_k)
+    assert doc['orbits_differ'] is (rig_k != twin_k)
+    assert ('DIFFERENT orbits' in printed) is (rig_k != twin_k)
+    assert 'orbits: 3.5 Hz step' in printed
