@@ -64,7 +64,7 @@ def test_check_types_and_require_name_the_topic(bag):
         b.check_types()       # the bag's types are the expected ones
         with pytest.raises(WrongTypeError, match='expected std_msgs/msg/String'):
             b.check_types({RIG: 'std_msgs/msg/String'})
-        with pytest.raises(MissingTopicError, match='/batwing/nothing'):
+        with pytest.raises(MissingTopicError, match=full('nothing')):
             b.require([RIG, full('nothing')])
 
 
