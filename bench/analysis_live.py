@@ -34,13 +34,14 @@ import rclpy, sys
 from rclpy.executors import ExternalShutdownException
 from batwing_msgs.msg import MotorCurrents
 from batwing_common.qos import SAMPLES
+from batwing_common.topics import CURRENTS, full
 rclpy.init()
 n = rclpy.create_node('bench_bare_subscriber')
 count = [0]
 def cb(m):
     count[0] += 1
-for t in ('/batwing/motor_currents', '/batwing/sim/motor_currents'):
-    n.create_subscription(MotorCurrents, t, cb, SAMPLES)
+for t in CURRENTS.values():
+    n.create_subscription(MotorCurrents, full(t), cb, SAMPLES)
 try:
     rclpy.spin(n)
 except (KeyboardInterrupt, ExternalShutdownException):

@@ -46,10 +46,11 @@ import sys, rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from batwing_common.qos import SAMPLES
+from batwing_common.topics import SIM_JOINT_STATES, full
 rate = float(sys.argv[1])
 rclpy.init()
 n = Node('baseline_publisher')
-pub = n.create_publisher(JointState, '/batwing/sim/joint_states', SAMPLES)
+pub = n.create_publisher(JointState, full(SIM_JOINT_STATES), SAMPLES)
 def tick():
     m = JointState(); m.header.stamp = n.get_clock().now().to_msg()
     m.name = ['shoulder', 'arm', 'elbow', 'wrist']; m.position = [0.0] * 4

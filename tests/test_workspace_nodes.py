@@ -8,6 +8,7 @@ names, /diagnostics stays global, and a remap moves one topic.
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -122,4 +123,4 @@ def test_a_remap_moves_one_topic_of_analysis_node(start_node, rclpy_node) -> Non
                20.0, what='analysis_node subscribed to the remapped topic')
     assert full(MOTOR_CURRENTS) not in subscribed()
     proc.wait_for_output(r'analysing /lab/rig_currents \(rig\) and '
-                         r'/batwing/sim/motor_currents \(twin\)', 10.0)
+                         + re.escape(full(SIM_MOTOR_CURRENTS)) + r' \(twin\)', 10.0)
