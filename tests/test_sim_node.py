@@ -357,7 +357,7 @@ def test_a_work_thread_that_dies_is_an_error_and_the_node_exits_non_zero(graph):
         10)
     sim = add(SimNode(context=ctx, namespace=NS))
 
-    def broken(_rs):
+    def broken(_rs, follow=True):
         raise RuntimeError('injected: the engine failed')
     sim.measured.step = broken
     _wait(lambda: pub.get_subscription_count() >= 1, 10.0, 'the twin subscribed the rig')

@@ -337,6 +337,7 @@ class MeasuredTwin:
         self._origin_ns: int | None = None
         self._last: RigSample | None = None
         self._started = False     # the wing has a state (a sample since the last restart)
+        self._pending: tuple | None = None    # the follower's step for the last sample
 
     @property
     def origin_ns(self) -> int | None:
@@ -360,12 +361,19 @@ class MeasuredTwin:
             self.last_event = why
         self.crank.reset()
         self._started = False
+        self._pending = None
         if self.follower is not None:
             self.follower.reset()
 
-    def step(self, rs: RigSample):
+    def step(self, rs: RigSample, follow: bool = True):
         """Take one rig sample; the twin's sample at its stamp (a TwinSample, seq = the rig's
-        seq), or None (no phase, a duplicate, a divergence)."""
+        seq), or None (no phase, a duplicate, a divergence).
+
+        The orbit follower sees the sample after the twin's sample is built: a move sets the
+        state at this sample's time, and the next sample is the first on the new orbit.
+        ``follow=False`` leaves that step to :meth:`follow`, which sim_node calls once the
+        sample is published (the shadows' steps are not in the sample's latency); the samples
+        are the same either way."""
         from batwing_sim.twin import build_sample
         n = self.n
         n.samples_in += 1
@@ -409,17 +417,6 @@ class MeasuredTwin:
             # the fitted quadratic over [t_prev, t]: its angle, rate at t_prev
             wing.advance(theta - omega * h + 0.5 * alpha * h * h, omega - alpha * h, alpha, h)
         self._last = rs
-        fol = self.follower
-        if fol is not None and wing.finite:
-            move = fol.observe(t, theta, omega, alpha, h, rs.upstroke_a, rs.downstroke_a,
-                               wing.u, wing.ud)
-            if move is not None:
-                wing.u, wing.ud = move
-                st = fol.state
-                self.last_event = (f'moved to orbit {st.labels[st.twin_orbit]} at rig seq '
-                                   f'{rs.seq}: the rig\'s currents match it best (residual '
-                                   f'{min(st.residuals_a):.3f} A against '
-                                   f'{max(st.residuals_a):.3f} A)')
         sample = None
         why = None
         if wing.finite:
@@ -437,7 +434,30 @@ class MeasuredTwin:
         sample = build_sample(self.params, rs.seq, t, out, rs.phase_rad, omega / TWO_PI,
                               True)
         n.samples_out += 1
+        if self.follower is not None:
+            self._pending = (rs, t, theta, omega, alpha, h)
+            if follow:
+                self.follow()
         return sample
+
+    def follow(self) -> None:
+        """The orbit follower's step for the last sample :meth:`step` built (with
+        ``follow=False``): its shadows advanced, and the twin moved to the rig's orbit when
+        the evidence says so (batwing_sim.orbit_follow). Nothing to do without one."""
+        pending, self._pending = self._pending, None
+        fol, wing = self.follower, self.wing
+        if pending is None or fol is None or not wing.finite:
+            return
+        rs, t, theta, omega, alpha, h = pending
+        move = fol.observe(t, theta, omega, alpha, h, rs.upstroke_a, rs.downstroke_a,
+                           wing.u, wing.ud)
+        if move is not None:
+            wing.u, wing.ud = move
+            st = fol.state
+            self.last_event = (f'moved to orbit {st.labels[st.twin_orbit]} at rig seq '
+                               f'{rs.seq}: the rig\'s currents match it best (residual '
+                               f'{min(st.residuals_a):.3f} A against '
+                               f'{max(st.residuals_a):.3f} A)')
 
 
 def measured_twin(params: WingParams, values: Mapping[str, Any]) -> MeasuredTwin:

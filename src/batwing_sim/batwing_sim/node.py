@@ -343,7 +343,7 @@ class SimNode(Node):
                        f.downstroke_raw_a)
         with self._lock:
             diverged_before = self.measured.n.divergences
-            sample = self.measured.step(rs)
+            sample = self.measured.step(rs, follow=False)   # follow() once it is out
             if self.measured.n.divergences != diverged_before:
                 self.divergences += 1
                 self.last_error = self.measured.last_event
@@ -363,14 +363,15 @@ class SimNode(Node):
             self.get_logger().info(
                 f"measured drive: the twin follows the rig's crank from rig seq {rs.seq} "
                 f"(one sample per rig sample, stamped as the rig's)")
-        if overlap:
-            return
-        self._publish(sample, stamp_ns)
-        self.published += 1
-        self.last_sample = sample
-        got = info.get('received_timestamp') if isinstance(info, dict) else None
-        if got and len(self._rig_delays) < 100000:
-            self._rig_delays.append((time.time_ns() - got) * 1e-9)
+        if not overlap:
+            self._publish(sample, stamp_ns)
+            self.published += 1
+            self.last_sample = sample
+            got = info.get('received_timestamp') if isinstance(info, dict) else None
+            if got and len(self._rig_delays) < 100000:     # arrival -> the sample out
+                self._rig_delays.append((time.time_ns() - got) * 1e-9)
+        with self._lock:
+            self.measured.follow()      # the orbit follower's shadows: after the publish
 
     def _measured_active(self, now_ns: int) -> bool:
         """Measured drive and rig crank angles arriving; after phase_timeout_s without one,
