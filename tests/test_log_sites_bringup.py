@@ -19,6 +19,7 @@ import subprocess
 import log_sites
 import pytest
 
+from batwing_common.topics import RIG_STATUS, full
 from batwing_testing import NAMESPACE, ROOT, executable, wait_until
 
 pytestmark = pytest.mark.ros
@@ -71,7 +72,7 @@ def test_player_node_reaches_each_logging_site(tmp_path, node_env):
     from test_bringup_player_damaged import _damaged_bag
 
     outputs = []
-    for bag, topic, code in ((LEGACY_BAG, '/batwing/rig_status', 0),
+    for bag, topic, code in ((LEGACY_BAG, full(RIG_STATUS), 0),
                              (_damaged_bag(tmp_path), '/chatter', 1)):
         run = subprocess.run([str(executable('batwing_bringup', 'player_node')), str(bag),
                               '--delay', '0', '--rate', '50', '--topics', topic],

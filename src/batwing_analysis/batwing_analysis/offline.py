@@ -212,18 +212,12 @@ def step_comparisons(steps: Sequence[StepFrequency], result: AnalysisResult, ori
 
 def topic_rates(bag: Path) -> dict[str, float | None]:
     """Per topic: the mean rate over its own span (first to last message, log time), as
-    batwing-run's summary counts it."""
-    from rosbags.rosbag2 import Reader
-    spans: dict[str, list[int]] = {}
+    batwing-run's summary counts it (batwing_analysis.bagio.topic_rates, the one reader)."""
+    from batwing_analysis import bagio
     try:
-        with Reader(bag) as reader:
-            for conn, t_ns, _ in reader.messages():
-                s = spans.setdefault(conn.topic, [t_ns, t_ns, 0])
-                s[0], s[1], s[2] = min(s[0], t_ns), max(s[1], t_ns), s[2] + 1
+        return {name: rate for name, (_, rate) in bagio.topic_rates(bag).items()}
     except Exception:  # noqa: BLE001 (read_bag has read it already; rates are extras)
         return {}
-    return {name: ((n - 1) / ((t1 - t0) / 1e9) if n > 1 and t1 > t0 else None)
-            for name, (t0, t1, n) in spans.items()}
 
 
 def frequency_steps_of(data: BagData) -> list[StepFrequency]:

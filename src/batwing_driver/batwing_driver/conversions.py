@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from batwing_common import currents_cdr
+from batwing_common.stamps import split_s
 from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -18,12 +19,10 @@ _LEVEL = {LinkState.UP: DiagnosticStatus.OK, LinkState.CONNECTING: DiagnosticSta
 
 
 def stamp(t_s: float) -> Time:
-    """builtin_interfaces/Time of a host time in seconds (driver_node: its ROS clock)."""
-    sec = math.floor(t_s)
-    nsec = int(round((t_s - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nsec)
+    """builtin_interfaces/Time of a host time in seconds (driver_node: its ROS clock;
+    batwing_common.stamps.split_s)."""
+    sec, nsec = split_s(t_s)
+    return Time(sec=sec, nanosec=nsec)
 
 
 class RigCurrents:

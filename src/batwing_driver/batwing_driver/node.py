@@ -52,7 +52,7 @@ import time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from batwing_common import limits
+from batwing_common import limits, topics
 from batwing_common.filters import SampleLowPass, design_lowpass
 from batwing_common.kworkers import KworkerBoost
 from batwing_common.node_main import run_node, stop_requested
@@ -116,9 +116,9 @@ class DriverNode(LifecycleNode):
         qos = with_depth(SAMPLES, cfg.samples_qos_depth) if cfg.samples_qos_depth > 0 else SAMPLES
         # Publishers first: subscribers discover them while the rig starts, so that they
         # get the first samples.
-        self.pub_currents = self.create_publisher(MotorCurrents, 'motor_currents', qos)
-        self.pub_status = self.create_publisher(RigStatus, 'rig_status', STATUS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.pub_currents = self.create_publisher(MotorCurrents, topics.MOTOR_CURRENTS, qos)
+        self.pub_status = self.create_publisher(RigStatus, topics.RIG_STATUS, STATUS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         self.port = cfg.port          # the hardware-free rig's pty once configured
         self.link: SerialLink | None = None
         self.sup: MotorSupervisor | None = None
@@ -129,9 +129,10 @@ class DriverNode(LifecycleNode):
         self._kworkers: KworkerBoost | None = None
         self._kworker_timer = None
         self.sub_command = self.create_subscription(
-            FlapCommand, 'flap_command', self._on_command, with_depth(COMMANDS, _COMMAND_DEPTH))
-        self.create_service(Trigger, 'stop', self._on_stop)
-        self.create_service(Trigger, 'arm', self._on_arm)
+            FlapCommand, topics.FLAP_COMMAND, self._on_command,
+            with_depth(COMMANDS, _COMMAND_DEPTH))
+        self.create_service(Trigger, topics.STOP, self._on_stop)
+        self.create_service(Trigger, topics.ARM, self._on_arm)
         self.create_timer(1.0 / cfg.status_rate_hz, self._on_status_timer)
         # only while a coalesced command waits: an idle executor never takes the GIL from
         # the reader thread (a 50 Hz timer did, every 20 ms)
@@ -556,7 +557,7 @@ class DriverNode(LifecycleNode):
                                 'closed, nothing to stop (a board is disarmed on every '
                                 'connection; its watchdog stops it without heartbeats)')
             return response
-        sent = self.sup.stop(time.monotonic(), '/batwing/stop called')
+        sent = self.sup.stop(time.monotonic(), f'{topics.full(topics.STOP)} called')
         response.success = sent  # type: ignore[attr-defined]
         response.message = ((f'SetEnable(false) sent to {self.port}' if sent else  # type: ignore
                              f'link {self.link.state.name}: nothing sent; the device watchdog '

@@ -44,11 +44,14 @@ import random
 
 import numpy as np
 
+from batwing_common import limits
 from batwing_sim import motor
 from batwing_sim.params import MotorParams
 
-A_PER_COUNT_ACS712_5A = 5.0 / 1024.0 / 0.185   # 5 V / 10 bit / 185 mV per A = 0.0264 A/count
-ADC_OFFSET_COUNTS = 512.0                       # sensor output at 0 A (Vcc / 2)
+#: 5 V / 10 bit / 185 mV per A = 0.0264 A/count, and the output at 0 A (Vcc / 2): the nominal
+#: sensor of batwing_common.limits (the driver converts with the same two by default)
+A_PER_COUNT_ACS712_5A = limits.CURRENT_A_PER_COUNT
+ADC_OFFSET_COUNTS = limits.CURRENT_OFFSET_COUNTS
 
 
 @dataclass(frozen=True)

@@ -50,13 +50,14 @@ import threading
 import time
 from typing import Any
 
-from batwing_common import currents_cdr
+from batwing_common import currents_cdr, topics
 from batwing_common.drain import DrainedSubscriptions
 from batwing_common.node_main import EXIT_WORKER_DIED, run_node
 from batwing_common.params import ParameterError, declare_parameters
 from batwing_common.flap_rules import FlapLimits
 from batwing_common.qos import COMMANDS, SAMPLES, STATUS
 from batwing_common.realtime import enter_realtime
+from batwing_common.stamps import nanoseconds
 from batwing_common.waitset import SubscriptionWait
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PointStamped, WrenchStamped
@@ -115,14 +116,15 @@ class SimNode(Node):
         self.twin = Twin(params, dt_s=p['dt_s'], t0_s=0.0,
                          max_frequency_hz=p['max_frequency_hz'], stops=self._stops)
         self._frame = p['frame_id']
-        self.pub_joints = self.create_publisher(JointState, 'sim/joint_states', SAMPLES)
-        self.pub_wrench = self.create_publisher(WrenchStamped, 'sim/aero_wrench', SAMPLES)
-        self.pub_tip = self.create_publisher(PointStamped, 'sim/tip', SAMPLES)
-        self.pub_currents = self.create_publisher(MotorCurrents, 'sim/motor_currents', SAMPLES)
-        self.pub_state = (self.create_publisher(WingState, 'sim/wing_state', SAMPLES)
+        self.pub_joints = self.create_publisher(JointState, topics.SIM_JOINT_STATES, SAMPLES)
+        self.pub_wrench = self.create_publisher(WrenchStamped, topics.SIM_AERO_WRENCH, SAMPLES)
+        self.pub_tip = self.create_publisher(PointStamped, topics.SIM_TIP, SAMPLES)
+        self.pub_currents = self.create_publisher(MotorCurrents, topics.SIM_MOTOR_CURRENTS,
+                                                   SAMPLES)
+        self.pub_state = (self.create_publisher(WingState, topics.SIM_WING_STATE, SAMPLES)
                           if p['publish_wing_state'] else None)
-        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(FlapCommand, 'flap_command', self._on_command, COMMANDS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self.create_subscription(FlapCommand, topics.FLAP_COMMAND, self._on_command, COMMANDS)
         self._init_command_gate(p)
         # measured drive: the rig's crank (batwing_sim.crank); the command schedule publishes
         # only while no rig crank angle arrives (phase_timeout_s), or always with drive command
@@ -250,7 +252,7 @@ class SimNode(Node):
         rig_status (RigStatus.stop_latched; transient local: a latch set before this node
         started is seen at once). batwing_sim.command_gate says what each does."""
         self.gate = CommandGate(FlapLimits(p['max_frequency_hz'], p['max_ramp_rate_hz_per_s']))
-        self.create_subscription(RigStatus, 'rig_status', self._on_rig_status, STATUS)
+        self.create_subscription(RigStatus, topics.RIG_STATUS, self._on_rig_status, STATUS)
 
     def _command_time_s(self) -> float:
         """When a command acts (lock held): at its arrival, but never past the next sample
@@ -335,7 +337,7 @@ class SimNode(Node):
             self._rig_first_mono = time.monotonic()
         # the four fields it needs read from the CDR bytes (no message object: issue #23)
         sec, nsec, f = currents_cdr.read(data)
-        stamp_ns = sec * 1_000_000_000 + nsec
+        stamp_ns = nanoseconds(sec, nsec)
         phase = f.flap_phase_rad
         if math.isfinite(phase):
             phase = (phase + self.cfg['rig_phase_offset_rad']) % TWO_PI
