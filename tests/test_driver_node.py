@@ -305,7 +305,12 @@ def test_reset_garbage_truncation_and_silence_are_survived(faults):
     truncated0 = rig.state()['counters']['truncated_frames']
     rig.command('truncate')
     wait_until(lambda: rig.state()['counters']['truncated_frames'] == truncated0 + 1, 2.0,
-               what='the first truncated sample sent (before the next fault)')
+               what='the first truncated sample queued')
+    # the frame it merges with queued too (and one more), so that the next truncation cuts a
+    # frame of its own instead of merging with this one into a single bad frame
+    queued = rig.state()['counters']['tx_frames']
+    wait_until(lambda: rig.state()['counters']['tx_frames'] >= queued + 2, 2.0,
+               what='the frame the truncated one merges with queued')
     rig.command('truncate')
     st = probe.wait_status(lambda s: s.framing_errors + s.crc_errors >= errors0 + 3, 2.0,
                            'bad frames counted')
