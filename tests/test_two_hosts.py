@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import re
 import shutil
 import signal
 import subprocess
@@ -186,9 +187,15 @@ def test_the_main_job_on_the_workstation_drives_the_rig_host(hosts, domain_id, t
     # and it followed the rig before the first flap command: the profile waits for the twin's
     # samples (wait_for_twin), which reach it once discovery across the link matched it with
     # the driver (seconds after sim_node subscribed to flap_command; the twin began 2.7 s
-    # after the rig, and missed the start of the stroke, before the profile waited for it)
+    # after the rig, and missed the start of the stroke, before the profile waited for it).
+    # sim_node's log names the rig sample it began on (the bag's first twin sample may come
+    # later: the recorder subscribes to the twin's topics once it sees them)
     first_flap = min(t for t, on, _ in data.flap_commands if on)
-    assert float(twin.t[0]) <= first_flap, (float(twin.t[0]), first_flap)
+    log = next((tmp_path / 'runs').glob('*/logs/sim_node.log')).read_text()
+    began = re.search(r"follows the rig's crank from rig seq (\d+)", log)
+    assert began, log[-2000:]
+    at_flap = next(int(q) for q, t in zip(rig.seq, rig.t) if float(t) >= first_flap)
+    assert int(began.group(1)) <= at_flap, (began.group(0), at_flap)
     seq = [int(s) for s in rig.seq]
     assert seq == list(range(seq[0], seq[0] + len(seq))), 'rig samples lost across the link'
     assert driver.returncode == 0
