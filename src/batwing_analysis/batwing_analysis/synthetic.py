@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from batwing_analysis.bagio import CURRENT_TOPICS, typestore
 from batwing_common.stamps import split_s
+from batwing_common.topics import FLAP_COMMAND, full
 
 
 def settling_currents(duration_s: float, sample_rate_hz: float = 500.0,
@@ -79,3 +80,32 @@ def write_currents_bag(path: Path, streams: dict[str, dict[str, NDArray[np.float
             for ts, raw in rows:
                 w.write(conn, ts, raw)
     return path
+
+
+def flap_command_rows(t_ns: int = 100_500_000_000, frequency_hz: float = 2.0,
+                      ramp_s: float = 0.5) -> list[tuple[int, bytes]]:
+    """One enabling FlapCommand at ``t_ns`` as (timestamp ns, CDR bytes), for
+    :func:`write_currents_bag`'s ``extra``."""
+    store = typestore()
+    ty = store.types
+    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+    msg = ty['batwing_msgs/msg/FlapCommand'](
+        header=ty['std_msgs/msg/Header'](stamp=ty['builtin_interfaces/msg/Time'](
+            sec=sec, nanosec=nanosec), frame_id=''), enable=True, frequency_hz=frequency_hz,
+        ramp_s=ramp_s)
+    return [(int(t_ns), store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand'))]
+
+
+def drive_streams(duration_s: float = 2.0) -> dict[str, dict[str, NDArray[np.float64]]]:
+    """A rig stream with a crank angle (a drive the twin can follow) and a noiseless twin."""
+    rig = settling_currents(duration_s, seed=4)
+    rig['phase'] = np.linspace(0.0, 6.0, rig['t'].size)
+    return {'rig': rig, 'twin': settling_currents(duration_s, seed=5, noise_a=0.0)}
+
+
+def write_drive_bag(path: Path, streams: dict[str, dict[str, NDArray[np.float64]]],
+                    storage: str = 'mcap', command_topic: str = full(FLAP_COMMAND)) -> Path:
+    """:func:`write_currents_bag` with one flap command on ``command_topic`` (what
+    batwing-fit and batwing-twin-replay read besides the currents)."""
+    return write_currents_bag(path, streams, storage, extra={command_topic: flap_command_rows()},
+                              extra_types={command_topic: 'batwing_msgs/msg/FlapCommand'})

@@ -4,43 +4,28 @@ batwing-fit's reading against it. Bags written here with rosbags."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from batwing_analysis import bagio
-from batwing_analysis.bagio import BagFile, read_bag, topic_rates, typestore
+from batwing_analysis.bagio import BagFile, read_bag, topic_rates
 from batwing_analysis.errors import BagNotFoundError, MissingTopicError, TruncatedBagError, \
     WrongTypeError
 from batwing_analysis.replay import read_drive
-from batwing_analysis.synthetic import settling_currents, write_currents_bag
+from batwing_analysis.synthetic import drive_streams, write_currents_bag, write_drive_bag
 from batwing_common.stamps import stamp_s
 from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, full
 
 RIG, TWIN, CMD = full(MOTOR_CURRENTS), full(SIM_MOTOR_CURRENTS), full(FLAP_COMMAND)
 
 
-def _command_rows() -> list[tuple[int, bytes]]:
-    store = typestore()
-    ty = store.types
-    msg = ty['batwing_msgs/msg/FlapCommand'](
-        header=ty['std_msgs/msg/Header'](stamp=ty['builtin_interfaces/msg/Time'](
-            sec=100, nanosec=500_000_000), frame_id=''), enable=True, frequency_hz=2.0,
-        ramp_s=0.5)
-    return [(100_500_000_000, store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand'))]
-
-
 @pytest.fixture(scope='module')
 def streams():
-    rig = settling_currents(2.0, seed=4)
-    rig['phase'] = np.linspace(0.0, 6.0, rig['t'].size)     # a crank angle: a drive
-    return {'rig': rig, 'twin': settling_currents(2.0, seed=5, noise_a=0.0)}
+    return drive_streams(2.0)
 
 
 @pytest.fixture(params=['mcap', 'sqlite3'])
 def bag(request, tmp_path, streams):
-    return write_currents_bag(tmp_path / 'run', streams, request.param,
-                              extra={CMD: _command_rows()},
-                              extra_types={CMD: 'batwing_msgs/msg/FlapCommand'})
+    return write_drive_bag(tmp_path / 'run', streams, request.param, CMD)
 
 
 def test_topics_messages_and_the_choice_of_decoding(bag, streams):

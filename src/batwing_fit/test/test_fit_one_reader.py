@@ -7,38 +7,25 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from batwing_analysis.bagio import read_bag, typestore
+from batwing_analysis.bagio import read_bag
 from batwing_analysis.errors import BagNotFoundError, TruncatedBagError
 from batwing_analysis.replay import read_drive
-from batwing_analysis.synthetic import settling_currents, write_currents_bag
+from batwing_analysis.synthetic import (drive_streams, flap_command_rows, write_currents_bag,
+                                        write_drive_bag)
 from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, full
 from batwing_fit.record import read_rig_bag
 
 RIG, TWIN, CMD = full(MOTOR_CURRENTS), full(SIM_MOTOR_CURRENTS), full(FLAP_COMMAND)
 
 
-def _command_rows() -> list[tuple[int, bytes]]:
-    store = typestore()
-    ty = store.types
-    msg = ty['batwing_msgs/msg/FlapCommand'](
-        header=ty['std_msgs/msg/Header'](stamp=ty['builtin_interfaces/msg/Time'](
-            sec=100, nanosec=500_000_000), frame_id=''), enable=True, frequency_hz=2.0,
-        ramp_s=0.5)
-    return [(100_500_000_000, store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand'))]
-
-
 @pytest.fixture(scope='module')
 def streams():
-    rig = settling_currents(2.0, seed=4)
-    rig['phase'] = np.linspace(0.0, 6.0, rig['t'].size)     # a crank angle: a drive
-    return {'rig': rig, 'twin': settling_currents(2.0, seed=5, noise_a=0.0)}
+    return drive_streams(2.0)
 
 
 @pytest.fixture(params=['mcap', 'sqlite3'])
 def bag(request, tmp_path, streams):
-    return write_currents_bag(tmp_path / 'run', streams, request.param,
-                              extra={CMD: _command_rows()},
-                              extra_types={CMD: 'batwing_msgs/msg/FlapCommand'})
+    return write_drive_bag(tmp_path / 'run', streams, request.param, CMD)
 
 
 def test_the_three_readers_read_the_same_samples(bag, streams):
@@ -57,7 +44,7 @@ def test_the_three_readers_read_the_same_samples(bag, streams):
 
 def test_a_truncated_bag_is_one_error_for_every_reader(tmp_path, streams):
     bag = write_currents_bag(tmp_path / 'cut', streams, 'mcap',
-                             extra={CMD: _command_rows()},
+                             extra={CMD: flap_command_rows()},
                              extra_types={CMD: 'batwing_msgs/msg/FlapCommand'})
     f = next(bag.glob('*.mcap'))
     raw = f.read_bytes()
