@@ -17,7 +17,6 @@ batwing-analyze's summary say so.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-import json
 import math
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -151,17 +150,10 @@ def check_step(table: Any, commanded_hz: float, rig: Sequence[Any], sources: Map
 def twin_config(bag: Path) -> Any:
     """The twin's configuration (batwing_sim.replay.ReplayConfig: its wing parameters and the
     rig's phase offset): the bag's recorded sim_node parameters, else sim.yaml's."""
-    from batwing_analysis.replay import PARAMETERS_KEY, _custom_data
+    from batwing_analysis.replay import recorded_parameters
     from batwing_sim.replay import ReplayConfig
-    given = None
-    text = _custom_data(bag).get(PARAMETERS_KEY)
-    if text:
-        try:
-            given = json.loads(text)
-        except ValueError:
-            given = None
     try:
-        return ReplayConfig.from_parameters(given)
+        return ReplayConfig.from_parameters(recorded_parameters(bag))
     except ValueError:
         return ReplayConfig.from_parameters(None)
 

@@ -123,14 +123,19 @@ def read_drive(path: str | Path) -> DriveBag:
         raise NoDriveError(f"bag '{bag}' has no rig sample with a crank angle on {RIG_TOPIC} "
                            f'({len(rig)} samples, flap_phase_rad NaN in all): nothing drives '
                            f'the twin')
-    params = None
+    return DriveBag(bag, rig, rig_log, recorded_parameters(bag), recorded, types, store)
+
+
+def recorded_parameters(bag: Path) -> dict[str, Any] | None:
+    """The sim_node parameters the recorder wrote into the bag (PARAMETERS_KEY), or None when
+    there are none or they are not JSON."""
     text = _custom_data(bag).get(PARAMETERS_KEY)
-    if text:
-        try:
-            params = json.loads(text)
-        except ValueError:
-            params = None
-    return DriveBag(bag, rig, rig_log, params, recorded, types, store)
+    if not text:
+        return None
+    try:
+        return json.loads(text)
+    except ValueError:
+        return None
 
 
 # ------------------------------------------------------------------------------ comparison

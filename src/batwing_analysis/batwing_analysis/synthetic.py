@@ -82,18 +82,20 @@ def write_currents_bag(path: Path, streams: dict[str, dict[str, NDArray[np.float
     return path
 
 
-def flap_command_rows(t_ns: int = 100_500_000_000, frequency_hz: float = 2.0,
-                      ramp_s: float = 0.5) -> list[tuple[int, bytes]]:
-    """One enabling FlapCommand at ``t_ns`` as (timestamp ns, CDR bytes), for
-    :func:`write_currents_bag`'s ``extra``."""
+def flap_command_rows(rows: Any = ((100.5, 2.0, 0.5),)) -> list[tuple[int, bytes]]:
+    """Enabling FlapCommands, one per (stamp [s], frequency [Hz], ramp [s]) of ``rows``, as
+    (timestamp ns, CDR bytes) for :func:`write_currents_bag`'s ``extra``."""
     store = typestore()
     ty = store.types
-    sec, nanosec = divmod(int(t_ns), 1_000_000_000)
-    msg = ty['batwing_msgs/msg/FlapCommand'](
-        header=ty['std_msgs/msg/Header'](stamp=ty['builtin_interfaces/msg/Time'](
-            sec=sec, nanosec=nanosec), frame_id=''), enable=True, frequency_hz=frequency_hz,
-        ramp_s=ramp_s)
-    return [(int(t_ns), store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand'))]
+    out = []
+    for t, f, ramp in rows:
+        ns = int(round(t * 1e9))
+        stamp = ty['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9)
+        msg = ty['batwing_msgs/msg/FlapCommand'](
+            header=ty['std_msgs/msg/Header'](stamp=stamp, frame_id=''), enable=True,
+            frequency_hz=f, ramp_s=ramp)
+        out.append((ns, store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand')))
+    return out
 
 
 def drive_streams(duration_s: float = 2.0) -> dict[str, dict[str, NDArray[np.float64]]]:

@@ -14,7 +14,7 @@ from batwing_common.filters import design_lowpass, lowpass
 from batwing_analysis.offline import main
 from batwing_analysis.peaks import select_dominant
 from batwing_analysis.pipeline import AnalysisConfig
-from batwing_analysis.synthetic import settling_currents, write_currents_bag
+from batwing_analysis.synthetic import flap_command_rows, settling_currents, write_currents_bag
 from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, SIM_JOINT_STATES, \
     SIM_MOTOR_CURRENTS, SIM_TIP, full
 
@@ -285,22 +285,6 @@ def test_envelope_is_min_and_max_per_column_and_steps_from_commands():
     assert t0 == 5.0 and np.isnan(f0)
 
 
-def _flap_commands(rows):
-    """(stamp [s], frequency [Hz], ramp [s]) as FlapCommand CDR rows for write_currents_bag."""
-    from batwing_analysis.bagio import typestore
-    store = typestore()
-    ty = store.types
-    out = []
-    for t, f, ramp in rows:
-        ns = int(round(t * 1e9))
-        stamp = ty['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9)
-        msg = ty['batwing_msgs/msg/FlapCommand'](
-            header=ty['std_msgs/msg/Header'](stamp=stamp, frame_id=''), enable=True,
-            frequency_hz=f, ramp_s=ramp)
-        out.append((ns, store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand')))
-    return out
-
-
 def test_saturated_rig_at_equal_crank_angle_and_commanded_against_reached(tmp_path, capsys):
     """A rig whose crank turns at 3.38 Hz when 3.5 Hz is commanded, the twin at 3.5 Hz, both
     reporting their crank phase: every compared cycle at equal crank angle gives the closed
@@ -316,7 +300,7 @@ def test_saturated_rig_at_equal_crank_angle_and_commanded_against_reached(tmp_pa
                 'downstroke': a + b * np.cos(th - 3 * np.pi / 2 - d)}
     streams = {'twin': {'t': t, 'phase': np.mod(th_t, 2 * np.pi), **currents(th_t, a, b, 0)},
                'rig': {'t': t, 'phase': np.mod(th_r, 2 * np.pi), **currents(th_r, a2, b2, d)}}
-    cmds = _flap_commands([(100.0, 3.5, 0.0), (101.0, 3.5, 0.0), (102.0, 3.5, 0.0)])
+    cmds = flap_command_rows([(100.0, 3.5, 0.0), (101.0, 3.5, 0.0), (102.0, 3.5, 0.0)])
     bag = write_currents_bag(tmp_path / 'sat', streams, extra={full(FLAP_COMMAND): cmds},
                              extra_types={full(FLAP_COMMAND):
                                           'batwing_msgs/msg/FlapCommand'})

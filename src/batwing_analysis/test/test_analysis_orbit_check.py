@@ -17,6 +17,7 @@ import pytest
 
 from batwing_analysis import html_report
 from batwing_analysis.orbit_check import OrbitCheck, judge, orbit_checks
+from batwing_analysis.synthetic import flap_command_rows
 from batwing_sim import motor, orbits
 from batwing_sim.crank import CrankWing
 from batwing_sim.replay import ReplayConfig
@@ -131,22 +132,6 @@ def test_analysis_json_and_the_page_say_so():
     assert not any('different orbits' in n for n in notes)
 
 
-def _flap_commands(rows):
-    """(stamp [s], frequency [Hz], ramp [s]) as FlapCommand CDR rows for write_currents_bag."""
-    from batwing_analysis.bagio import typestore
-    store = typestore()
-    ty = store.types
-    out = []
-    for t, f, ramp in rows:
-        ns = int(round(t * 1e9))
-        stamp = ty['builtin_interfaces/msg/Time'](sec=ns // 10**9, nanosec=ns % 10**9)
-        msg = ty['batwing_msgs/msg/FlapCommand'](
-            header=ty['std_msgs/msg/Header'](stamp=stamp, frame_id=''), enable=True,
-            frequency_hz=f, ramp_s=ramp)
-        out.append((ns, store.serialize_cdr(msg, 'batwing_msgs/msg/FlapCommand')))
-    return out
-
-
 @pytest.mark.parametrize('rig_k, twin_k', [(0, 1), (1, 1)])
 def test_a_bag_where_they_differ_is_flagged_and_one_where_they_agree_is_not(
         case, tmp_path, capsys, rig_k, twin_k):
@@ -164,7 +149,7 @@ def test_a_bag_where_they_differ_is_flagged_and_one_where_they_agree_is_not(
                          'downstroke': s.downstroke, 'seq': s.seq}
     cmd = full(FLAP_COMMAND)
     bag = write_currents_bag(tmp_path / 'bag', streams,
-                             extra={cmd: _flap_commands([(100.0, F_HZ, 0.0)])},
+                             extra={cmd: flap_command_rows([(100.0, F_HZ, 0.0)])},
                              extra_types={cmd: 'batwing_msgs/msg/FlapCommand'})
     out = tmp_path / 'out'
     assert main([str(bag), '--out', str(out), '--no-figures']) == 0
