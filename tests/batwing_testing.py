@@ -440,3 +440,24 @@ def build_firmware_host_test(firmware_dir: Path, out_dir: Path) -> Path:
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, f'g++ failed:\n{" ".join(cmd)}\n{r.stderr}'
     return exe
+
+
+def message_bits(msg: Any) -> tuple:
+    """A ROS message as comparable values, field by field and recursively, with its type's
+    name at each level; floats as their IEEE bits (so -0.0 != 0.0, and NaN == NaN)."""
+    import struct
+
+    def f(x: Any) -> Any:
+        if isinstance(x, float):
+            return 'nan' if x != x else struct.pack('<d', x)
+        return x
+    out = []
+    for name in msg.get_fields_and_field_types():
+        v = getattr(msg, name)
+        if hasattr(v, 'get_fields_and_field_types'):
+            out.append(message_bits(v))
+        elif isinstance(v, (float, str, bytes, int, bool)):
+            out.append(f(v))
+        else:                                   # a sequence or array
+            out.append(tuple(f(x.item() if hasattr(x, 'item') else x) for x in v))
+    return (type(msg).__name__, tuple(out))

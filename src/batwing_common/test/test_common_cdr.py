@@ -14,6 +14,7 @@ import struct
 import pytest
 
 from batwing_common import cdr
+from batwing_testing import message_bits
 
 rosidl = pytest.importorskip('rosidl_parser.definition')
 serialization = pytest.importorskip('rclpy.serialization')
@@ -98,24 +99,6 @@ def _same(a, b) -> bool:
     return a == b
 
 
-def _bits(msg) -> tuple:
-    """Every field of a message, recursively; floats as their IEEE bits (NaN == NaN)."""
-    out = []
-    for name in msg.get_fields_and_field_types():
-        v = getattr(msg, name)
-        if hasattr(v, 'get_fields_and_field_types'):
-            out.append(_bits(v))
-        elif isinstance(v, float):
-            out.append('nan' if math.isnan(v) else struct.pack('<d', v))
-        elif isinstance(v, (str, bytes, int, bool)):
-            out.append(v)
-        else:
-            out.append(tuple('nan' if isinstance(x, float) and math.isnan(x) else
-                             struct.pack('<d', x) if isinstance(x, float) else x
-                             for x in (x.item() if hasattr(x, 'item') else x for x in v)))
-    return tuple(out)
-
-
 def _cases(n: int = 40, seed: int = 5):
     rng = random.Random(seed)
     for T in TYPES:
@@ -182,7 +165,7 @@ def test_a_template_rewritten_reads_as_the_changed_message():
                 _set(want, path, v)
             put(*values)
             back = deserialize(bytes(t.buffer), type(proto))
-            assert _bits(back) == _bits(want), (type(proto).__name__, chosen)
+            assert message_bits(back) == message_bits(want), (type(proto).__name__, chosen)
 
 
 def test_bad_bytes_and_unsupported_types_are_cdr_errors():

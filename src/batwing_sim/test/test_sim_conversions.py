@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 import random
-import struct
 
 import numpy as np
 import pytest
@@ -27,24 +26,7 @@ from batwing_sim import conversions as cv  # noqa: E402
 from batwing_sim.model import constraint_jacobian, JOINT_NAMES  # noqa: E402
 from batwing_sim.params import load_params  # noqa: E402
 from batwing_sim.twin import Twin, TwinSample  # noqa: E402
-
-
-def _bits(msg) -> tuple:
-    """Every field of a message, recursively; floats as their IEEE bits (NaN == NaN)."""
-    out = []
-    for name in msg.get_fields_and_field_types():
-        v = getattr(msg, name)
-        if hasattr(v, 'get_fields_and_field_types'):
-            out.append(_bits(v))
-        elif isinstance(v, float):
-            out.append('nan' if math.isnan(v) else struct.pack('<d', v))
-        elif isinstance(v, (str, bytes, int, bool)):
-            out.append(v)
-        else:                                   # a sequence or array
-            out.append(tuple('nan' if isinstance(x, float) and math.isnan(x) else
-                             struct.pack('<d', x) if isinstance(x, float) else x
-                             for x in (x.item() if hasattr(x, 'item') else x for x in v)))
-    return (type(msg).__name__, tuple(out))
+from batwing_testing import message_bits  # noqa: E402
 
 
 def _obvious(s: TwinSample, ns: int, frame: str, p) -> tuple:
@@ -93,8 +75,8 @@ def _obvious(s: TwinSample, ns: int, frame: str, p) -> tuple:
 
 def _assert_same(mine: tuple, ref: tuple, where) -> None:
     assert all(isinstance(b, bytes) for b in mine)
-    got = [_bits(deserialize_message(b, type(m))) for b, m in zip(mine, ref)]
-    assert got == [_bits(m) for m in ref], where
+    got = [message_bits(deserialize_message(b, type(m))) for b, m in zip(mine, ref)]
+    assert got == [message_bits(m) for m in ref], where
 
 
 def test_the_bytes_are_the_obvious_messages_over_a_run():
