@@ -92,9 +92,10 @@ def test_player_node_reaches_each_logging_site(tmp_path, node_env):
     assert seen
 
 
-#: the recorder with two faults of its own code injected once the flag file exists: every
-#: drain pass raises (the thread's "drain failed", then the stop's "final drain stopped"), and
-#: the first ListParameters and GetParameters calls of the metadata collector fail
+#: the recorder with faults of its own code injected: once the flag file exists every drain
+#: pass raises (the thread's "drain failed", then the stop's "final drain stopped"); the first
+#: ListParameters and GetParameters calls of the metadata collector fail, and its next
+#: ListParameters call is never answered (its timeout)
 _RECORDER_FAULTS = '''
 import os
 import rclpy.client
@@ -108,14 +109,17 @@ def drain_pass(*args, **kwargs):
     return _drain_pass(*args, **kwargs)
 rn.drain_pass = drain_pass
 _call_async = rclpy.client.Client.call_async
-_failed = set()
+_failed = []
 def call_async(self, request):
     kind = type(request).__name__
     if kind in ('ListParameters_Request', 'GetParameters_Request') and kind not in _failed:
-        _failed.add(kind)
+        _failed.append(kind)
         future = Future()
         future.set_exception(RuntimeError(f'injected: {kind} failed'))
         return future
+    if kind == 'ListParameters_Request' and 'unanswered' not in _failed:
+        _failed.append('unanswered')
+        return Future()         # never answered: the collector's timeout
     return _call_async(self, request)
 rclpy.client.Client.call_async = call_async
 '''
@@ -160,18 +164,23 @@ def test_recorder_node_reaches_each_logging_site(rclpy_node, publishers, node_en
         env, tmp_path / 'logs',
         params={'output': str(tmp_path / 'bag'), 'metadata_nodes': [probe],
                 'metadata_files': [str(tmp_path / 'missing.yaml')],
-                'graph_scan_period_s': 0.2})
+                'metadata_timeout_s': 1.0, 'graph_scan_period_s': 0.2})
+    awaited = ('recording /batwing/chatter', 'not recording', 'several types',
+               'no answer in', f'parameters of {probe} recorded')
     with proc:
         proc.wait_for_output(r'recording to ', 30.0)
 
-        def all_seen():
+        def missing():
             for pub, msg in pubs:
                 pub.publish(msg)
             out = proc.output()
-            return all(w in out for w in ('recording /batwing/chatter', 'not recording',
-                                          'several types', f'parameters of {probe} '
-                                          'recorded'))
-        wait_until(all_seen, 30.0, interval_s=0.1, what='the recorder saw each topic')
+            return [w for w in awaited if w not in out]
+        try:
+            wait_until(lambda: not missing(), 30.0, interval_s=0.1,
+                       what='the recorder saw each topic and recorded the parameters')
+        except TimeoutError as exc:
+            raise AssertionError(f'{exc}; never said: {missing()}\n{proc.output()[-3000:]}') \
+                from None
         flag.touch()        # the injected drain failure: the node fails (exit 3)
         wait_until(lambda: not proc.alive(), 20.0, what='recorder_node exited')
         code = proc.proc.returncode
@@ -198,6 +207,8 @@ def test_recorder_node_reaches_each_logging_site(rclpy_node, publishers, node_en
     log_sites.find(seen, META, rf'^parameters of {re.escape(probe)} not read: injected: '
                    r'GetParameters_Request failed$', 'WARN')
     log_sites.find(seen, META, rf'^parameters of {re.escape(probe)} recorded \(\d+\)$', 'INFO')
+    log_sites.find(seen, META, rf'^parameters of {re.escape(probe)}: no answer in 1\.\d s; '
+                   r'asking again$', 'WARN')
 
 
 def test_foxglove_node_reaches_each_logging_site(start_node, publishers, node_env):

@@ -13,7 +13,8 @@ from datetime import datetime
 import json
 from pathlib import Path
 import re
-from typing import Any, Callable, Mapping, Sequence
+import time
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from batwing_bringup.recorder import git_revision
 from batwing_common.params import ParameterError
@@ -93,16 +94,60 @@ def status_values(*, written: int, rate_msg_per_s: float, files: int, late: int,
     return values
 
 
+class SeveralTypes:
+    """Topics being recorded whose graph shows more than one type, each said once per set of
+    types: at subscription, or later when a publisher of another type appears (the recorder
+    keeps the type it subscribed with)."""
+
+    def __init__(self) -> None:
+        self._recorded: dict[str, str] = {}
+        self._said: dict[str, frozenset[str]] = {}
+
+    def recording(self, name: str, msgtype: str) -> None:
+        """``name`` is recorded as ``msgtype`` from now on."""
+        self._recorded[name] = msgtype
+
+    def new(self, names_and_types: Iterable[tuple[str, Sequence[str]]]
+            ) -> list[tuple[str, list[str], str]]:
+        """(name, its types, the type recorded) for each recorded topic of several types whose
+        set of types has not been said yet."""
+        out = []
+        for name, types in names_and_types:
+            recorded = self._recorded.get(name)
+            kinds = frozenset(types)
+            if recorded is None or len(kinds) < 2 or self._said.get(name) == kinds:
+                continue
+            self._said[name] = kinds
+            out.append((name, list(types), recorded))
+        return out
+
+
 class ParameterCollector:
     """Reads the parameters of ``nodes`` through their services, once each, as they appear;
-    each node's parameters go to ``note`` (as :func:`parameters_entry`)."""
+    each node's parameters go to ``note`` (as :func:`parameters_entry`).
+
+    A request not answered within ``timeout_s`` (a response DDS lost, a node that hangs) is
+    said and asked again with new clients; an answer to an abandoned request is dropped."""
 
     def __init__(self, node: Any, nodes: Sequence[str],
-                 note: Callable[[dict[str, str]], None]) -> None:
+                 note: Callable[[dict[str, str]], None], timeout_s: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self._node = node
         self.pending = [n for n in nodes if n]
         self._note = note
+        self._timeout_s = timeout_s
+        self._clock = clock
         self._requests: dict[str, Any] = {}
+
+    def _clients(self, node: str) -> dict[str, Any]:
+        from rcl_interfaces.srv import GetParameters, ListParameters
+        return {'list': self._node.create_client(ListParameters, f'{node}/list_parameters'),
+                'get': self._node.create_client(GetParameters, f'{node}/get_parameters'),
+                'asked': None}
+
+    def _drop(self, state: dict) -> None:
+        self._node.destroy_client(state['list'])
+        self._node.destroy_client(state['get'])
 
     def poll(self) -> None:
         """Ask each pending node whose services are ready (clients kept between polls: a new
@@ -111,21 +156,29 @@ class ParameterCollector:
         for node in list(self.pending):
             state = self._requests.get(node)
             if state is None:
-                state = self._requests[node] = {
-                    'list': self._node.create_client(ListParameters, f'{node}/list_parameters'),
-                    'get': self._node.create_client(GetParameters, f'{node}/get_parameters'),
-                    'busy': False}
-            if state['busy'] or not state['list'].service_is_ready():
+                state = self._requests[node] = self._clients(node)
+            asked = state['asked']
+            if asked is not None:
+                waited = self._clock() - asked
+                if waited <= self._timeout_s:
+                    continue
+                self._node.get_logger().warning(f'parameters of {node}: no answer in '
+                                                f'{waited:.1f} s; asking again')
+                self._drop(state)
+                state = self._requests[node] = self._clients(node)
+            if not state['list'].service_is_ready():
                 continue
-            state['busy'] = True
+            state['asked'] = self._clock()
             future = state['list'].call_async(ListParameters.Request())
 
             def on_list(fut: Any, node: str = node, state: dict = state) -> None:
+                if self._requests.get(node) is not state:
+                    return      # abandoned: its clients are gone
                 try:
                     names = list(fut.result().result.names)
                 except Exception as exc:  # noqa: BLE001 (a dead node: retried next poll)
                     self._node.get_logger().warning(f'parameters of {node} not listed: {exc}')
-                    state['busy'] = False
+                    state['asked'] = None
                     return
                 state['get'].call_async(GetParameters.Request(names=names)).add_done_callback(
                     lambda f: self._on_parameters(node, names, f, state))
@@ -134,15 +187,17 @@ class ParameterCollector:
 
     def _on_parameters(self, node: str, names: list[str], fut: Any, state: dict) -> None:
         from rclpy.parameter import parameter_value_to_python
+        if self._requests.get(node) is not state:
+            return
         try:
             values = fut.result().values
         except Exception as exc:  # noqa: BLE001
             self._node.get_logger().warning(f'parameters of {node} not read: {exc}')
-            state['busy'] = False
+            state['asked'] = None
             return
         params = {n: parameter_value_to_python(v) for n, v in zip(names, values)}
         self._note(parameters_entry(node, params))
         self.pending.remove(node)
-        self._node.destroy_client(state['list'])
-        self._node.destroy_client(state['get'])
+        del self._requests[node]
+        self._drop(state)
         self._node.get_logger().info(f'parameters of {node} recorded ({len(params)})')

@@ -13,7 +13,7 @@ writes them to the bag; rclpy's executor would saturate near 4,000 messages/s. T
 flushes the bag every ``flush_interval_s`` (<= 1 s), so SIGKILL loses at most that much
 (``batwing-bag-recover``). The drain node has a hidden name of its own (``_<name>_drain``) and
 ignores the global arguments, so ``-r __node:=...`` renames only this node. The graph scan is
-:func:`batwing_common.graph_scan.scan_node`; selection, run metadata and status values are in
+:func:`batwing_common.graph_scan.new_topics`; selection, run metadata and status values are in
 :mod:`batwing_bringup.recorder_meta`.
 
 Order: messages pass through a :class:`~batwing_bringup.recorder.LogTimeOrder` buffer, released
@@ -43,14 +43,14 @@ from rclpy.node import Node
 from batwing_bringup.msgdefs import DefinitionError, MessageDefinitions
 from batwing_bringup.recorder import (COMPRESSIONS, STORAGES, BagError, BagWriteError, BagWriter,
                                       LogTimeOrder, SplitPolicy, TopicSpec, drain_pass)
-from batwing_bringup.recorder_meta import (ParameterCollector, TopicSelection, firmware_entries,
-                                           start_metadata, status_values)
+from batwing_bringup.recorder_meta import (ParameterCollector, SeveralTypes, TopicSelection,
+                                           firmware_entries, start_metadata, status_values)
 # message_class and subscription_qos are imported from here by the player and the inspector
 from batwing_bringup.recorder_ros import (message_class, qos_dict,  # noqa: F401
                                           subscription_qos, type_hash_str)
 from batwing_common import topics
 from batwing_common.drain import DrainedSubscriptions, Taker
-from batwing_common.graph_scan import scan_node
+from batwing_common.graph_scan import new_topics
 from batwing_common.node_main import run_node
 from batwing_common.worker import worker_died
 from batwing_common.params import ParameterError, ParamSpec, declare_parameters
@@ -87,6 +87,8 @@ SPECS = (
               'nodes whose parameters go into the custom_data, relative names in the '
               'recorder\'s namespace ([""] = none)'),
     ParamSpec('metadata_files', [''], 'YAML files whose text goes into the custom_data'),
+    ParamSpec('metadata_timeout_s', 5.0, 'a metadata node\'s parameter request not answered '
+              'within this is asked again [s]', min=0.1, max=600.0),
     ParamSpec('status_period_s', 1.0, 'period of the /diagnostics status [s]',
               min=0.1, max=60.0),
 )
@@ -116,6 +118,7 @@ class RecorderNode(Node):
         # (as rosbag2 records it: the MCAP channel, written then, and metadata.yaml must agree)
         self._subscribed: dict[str, int] = {}
         self._refused: set[str] = set()
+        self._types = SeveralTypes()
         self._order = LogTimeOrder()
         self._window_ns = int(p['reorder_window_s'] * 1e9)
         self._written = 0
@@ -131,7 +134,8 @@ class RecorderNode(Node):
         except BagWriteError as exc:
             raise ParameterError('output', output, f'a place with room for the bag ({exc}; '
                                  f'{exc.outcome})') from None
-        self._params = ParameterCollector(self, p['metadata_nodes'], self._note)
+        self._params = ParameterCollector(self, p['metadata_nodes'], self._note,
+                                          p['metadata_timeout_s'])
         # its own name, hidden (leading '_'), and no global arguments: a launch file's
         # `-r __node:=recorder_node` would otherwise rename it too (two nodes of one name)
         self._drain = DrainedSubscriptions.beside(self, on_pass=self._drain_pass,
@@ -157,11 +161,10 @@ class RecorderNode(Node):
         if self._write_error is not None:
             return
         known = self._subscribed.keys() | self._refused
-        for topic in scan_node(self, self._wanted, known, {self._drain.node_name}):
+        graph = self.get_topic_names_and_types()
+        for topic in new_topics(graph, self.get_publishers_info_by_topic, self._wanted, known,
+                                {self._drain.node_name}):
             name, msgtype, infos = topic.name, topic.msgtype, topic.publishers
-            if len(topic.types) > 1:
-                self.get_logger().warning(f'{name} has several types {list(topic.types)}; '
-                                          f'recording {msgtype}')
             try:
                 cls = message_class(msgtype)
                 definition, rihs01 = self._defs.get(msgtype)
@@ -183,7 +186,10 @@ class RecorderNode(Node):
             self._drain.add(tid, cls, name, subscription_qos(offered, self._depth),
                             resolve=False)    # the graph's own name, as recorded
             self._subscribed[name] = tid
+            self._types.recording(name, msgtype)
             self.get_logger().info(f'recording {name} [{msgtype}]')
+        for name, types, recorded in self._types.new(graph):
+            self.get_logger().warning(f'{name} has several types {types}; recording {recorded}')
         self._params.poll()
 
     # --- run metadata -------------------------------------------------------------------------

@@ -14,4 +14,5 @@
     graph_scan_period_s: 0.5         # [s]
     queue_depth: 2000
     metadata_nodes: [driver_node, sim_node, analysis_node, flap_profile]   # in the recorder's namespace
+    metadata_timeout_s: 5.0          # [s] a parameter request unanswered this long is asked again
     status_period_s: 1.0             # [s]
