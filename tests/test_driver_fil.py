@@ -193,7 +193,12 @@ def test_the_firmware_watchdog_stops_the_motors_when_the_driver_is_killed(fil_gr
             return None
         since = st['sim_time_s'] - st['driving_since_sim_s']
         return st if since > 0.3 and probe.latest().motors_enabled else None
-    state = wait_until(flapping, 8.0, interval_s=0.05, what='the firmware driving the motors')
+    try:
+        state = wait_until(flapping, 8.0, interval_s=0.05,
+                           what='the firmware driving the motors')
+    except TimeoutError as exc:
+        pytest.fail(f'{exc}\nrig: {rig.state()}\nRigStatus: {probe.latest()}\n'
+                    f'driver output:\n{proc.output()[-3000:]}')
     os.kill(proc.proc.pid, signal.SIGKILL)   # the driver only: no close(), no SetEnable(0)
     at_kill = rig.state()                    # firmware time just after the kill
     assert at_kill['driving'], 'the motors stopped before the driver was killed'
