@@ -77,7 +77,8 @@ def test_parameters_entry_and_status_values():
 
 def test_several_types_said_once_per_set_also_when_the_second_type_comes_later():
     watch = SeveralTypes()
-    graph = [('/a', ['std_msgs/msg/String']), ('/b', ['std_msgs/msg/String', 'std_msgs/msg/Int32'])]
+    graph = [('/a', ['std_msgs/msg/String']),
+             ('/b', ['std_msgs/msg/String', 'std_msgs/msg/Int32'])]
     assert watch.new(graph) == []                        # nothing recorded yet: nothing to say
     watch.recording('/a', 'std_msgs/msg/String')
     watch.recording('/b', 'std_msgs/msg/String')
