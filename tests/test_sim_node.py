@@ -366,3 +366,57 @@ def test_a_work_thread_that_dies_is_an_error_and_the_node_exits_non_zero(graph):
     _wait(lambda: sim.exit_code == EXIT_WORKER_DIED, 10.0, 'the node failing')
     assert 'rig-drive thread stopped' in sim.last_error and 'injected' in sim.last_error
     assert not ctx.ok()          # shut down: run_node returns exit_code
+
+
+def test_on_the_command_schedule_the_diagnostics_say_which_orbit_the_twin_is_on(graph):
+    """3.5 Hz at the default c_v has two settled orbits (MODEL.md): sim_node's twin, started
+    from rest on its command schedule with the driver's ramp, says which it is on (the same as
+    the model run offline from rest with that command: a ramped start need not reach the
+    orbit a step start reaches, marked (rest)), and forgets it when the flap stops (#26 §4)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from batwing_common.qos import COMMANDS
+    from batwing_msgs.msg import FlapCommand
+    from batwing_sim.node import SimNode
+    from batwing_sim.orbit_follow import CommandWatch
+    from batwing_sim.params import load_params
+    from batwing_sim.twin import Twin
+    params = load_params()
+    offline, watch = Twin(params, dt_s=0.0025), CommandWatch(params, 0.0025, background=False)
+    offline.command(True, 3.5, 0.6, 0.0)
+    for k in range(1, 500 * 12):
+        watch.observe(offline, k / 500, offline.advance_to(k / 500))
+    expected = watch.state.labels[watch.state.twin_orbit]
+    ctx, add = graph
+    probe = add(Node('orbit_probe', context=ctx))
+    diag: dict[str, str] = {}
+
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name == 'sim_node: twin':
+                diag.clear()
+                diag.update({kv.key: kv.value for kv in st.values})
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+    add(SimNode(context=ctx, namespace=NS,
+                parameter_overrides=[Parameter('drive', value='command'),
+                                     Parameter('diagnostics_period_s', value=0.2)]))
+    pub = probe.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
+    _wait(lambda: pub.get_subscription_count() > 0, 10.0, 'command subscriber')
+    _wait(lambda: diag.get('orbit_twin') == 'unknown', 10.0, 'no orbit while at rest')
+    cmd = FlapCommand()
+    cmd.enable, cmd.frequency_hz, cmd.ramp_s = True, 3.5, 0.6
+    pub.publish(cmd)
+    try:
+        _wait(lambda: diag.get('orbit_follow_orbits') == '2' and
+              diag.get('orbit_twin') == expected and
+              float(diag.get('orbit_twin_distance_rad', 'nan')) < 1e-3, 30.0,
+              f'the twin on orbit {expected} of two, said in /diagnostics')
+    except TimeoutError as exc:
+        raise AssertionError(f'{exc}: {diag}') from None
+    assert diag['orbit_follow_table_hz'] == '3.500' and diag['orbit_moves'] == '0'
+    cmd.enable, cmd.frequency_hz, cmd.ramp_s = False, 0.0, 0.6
+    pub.publish(cmd)
+    _wait(lambda: diag.get('orbit_twin') == 'unknown' and diag.get('orbit_follow_orbits') == '0',
+          10.0, 'the orbit forgotten once the flap stopped')

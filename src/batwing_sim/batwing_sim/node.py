@@ -14,7 +14,8 @@ until a crank angle arrives again. The measured twin's output depends on the rig
 never on a clock, so ``batwing-twin-replay`` recomputes it from a bag. With ``orbit_follow``
 (default on) the twin moves to the settled orbit whose currents match the rig's where the model
 has two (:mod:`batwing_sim.orbit_follow`: the search in a background thread; /diagnostics
-``orbit_*``).
+``orbit_*``); on the command schedule the same diagnostics say which orbit the twin is on
+(:class:`~batwing_sim.orbit_follow.CommandWatch`: watched, never moved).
 
 **Command drive** (``drive`` command, and the fallback): a publishing thread paced by the
 node's clock (ROS time: with ``use_sim_time`` it waits for the clock's jump callback, which
@@ -71,6 +72,7 @@ from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus, WingState
 from batwing_sim import conversions, fast, monitor
 from batwing_sim.crank import EndStops, measured_twin, RigSample
 from batwing_sim.command_gate import CommandGate
+from batwing_sim.orbit_follow import CommandWatch
 from batwing_sim.params import ParamsError, load_params
 from batwing_sim.schedule import ScheduleError
 from batwing_sim.node_params import SPECS
@@ -131,6 +133,8 @@ class SimNode(Node):
         self.measured = measured_twin(params, p)     # batwing-twin-replay builds the same
         if self.measured.follower is not None:   # live: a late orbit search never delays a
             self.measured.follower.block = False  # sample (counted: orbit_search_late)
+        # which settled orbit the command schedule's twin is on (/diagnostics orbit_twin)
+        self.orbit_watch = CommandWatch(params, p['dt_s'], self._stops)
         self._measured_on = False
         self._last_phase_mono = -math.inf
         # measured drive, until the rig's first sample: the schedule waits (nothing to twin
@@ -213,6 +217,7 @@ class SimNode(Node):
             self.twin.set_joint_damping(c_v)
             self.params = self.twin.params
             self.measured.set_params(self.params)
+            self.orbit_watch.set_params(self.params)
         self.get_logger().info(f'joint damping now {c_v} N m s/rad')
 
     def _now_s(self) -> float:
@@ -540,6 +545,8 @@ class SimNode(Node):
         self._k += 1
         self.published += 1
         self.last_sample = sample
+        with self._lock:          # after the publish: not in the sample's delay
+            self.orbit_watch.observe(self.twin, t, sample)
         wall = time.monotonic()
         if self._last_wall is not None and len(self._wall_periods) < 100000:
             self._wall_periods.append(wall - self._last_wall)
@@ -597,7 +604,9 @@ class SimNode(Node):
             'command_fallbacks': str(self.fallbacks),
             'measured_last_event': self.measured.last_event,
         })
-        if self.measured.follower is not None:     # the rig's orbit (batwing_sim.orbit_follow)
+        if not self._measured_on:       # the command schedule's orbit, watched
+            values.update(self.orbit_watch.state.values())
+        elif self.measured.follower is not None:     # the rig's orbit, followed
             values.update(self.measured.follower.state.values())
         rig_delays, self._rig_delays = self._rig_delays, []
         if rig_delays:
@@ -626,6 +635,7 @@ class SimNode(Node):
         if self._rig is not None:
             self._rig.close()
         self.measured.close()
+        self.orbit_watch.close()
         self._wake.set()
         self._thread.join(timeout=1.0)
         self._jump.unregister()

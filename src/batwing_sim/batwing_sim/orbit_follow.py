@@ -44,6 +44,11 @@ measured figures.
    another and its residual is below ``(1 - margin)`` x the twin's orbit's, the twin's state
    is set to that shadow's, counted in ``moves``, and the evidence starts again. With one
    orbit there is nothing to choose.
+
+**Watch only** (``choose=False``, sim_node's command schedule, issue #26 §4): steps 1-3 on the
+twin's own crank (no currents, no shadows, never a move); at each cycle end ``twin_orbit`` is
+the table's orbit nearest the twin's state and ``twin_distance_rad`` how near, so the
+diagnostics say which orbit the twin is on (a start from rest: the one marked ``(rest)``).
 """
 
 from __future__ import annotations
@@ -239,6 +244,7 @@ class FollowState:
                'orbit_search_late': str(self.late)}
         for k, r in enumerate(self.residuals_a):
             out[f'orbit_{k}_residual_a'] = f'{r:.4f}'
+        out['orbit_twin_distance_rad'] = f'{self.twin_distance_rad:.5f}'
         return out
 
 
@@ -260,8 +266,10 @@ class OrbitFollower:
 
     def __init__(self, params: WingParams, cfg: FollowConfig = FollowConfig(),
                  max_step_s: float = 0.0025, background: bool = True,
-                 stops: Any = None) -> None:
+                 stops: Any = None, choose: bool = True) -> None:
         self.cfg = cfg
+        #: False: watch only (module docstring): which orbit the twin is on, never a move
+        self.choose = bool(choose)
         #: a search not done when due: True waits for it (the output a function of the rig
         #: samples: batwing-twin-replay, tests); False (sim_node) takes it at the first cycle
         #: end after it is done, counted in ``late`` (the replay may then move earlier)
@@ -301,9 +309,15 @@ class OrbitFollower:
     def set_params(self, params: WingParams) -> None:
         """New wing parameters: the table goes (the next steady cycle searches again)."""
         self.params = params
+        self.forget()
+
+    def forget(self) -> None:
+        """No table, no orbit known (the rig left the table's frequency, or stopped)."""
         self.table = None
         self._drop_shadows()
-        self.state.orbits = 0
+        s = self.state
+        s.orbits, s.best_orbit, s.twin_orbit, s.residuals_a = 0, -1, -1, ()
+        s.table_hz = s.twin_distance_rad = math.nan
 
     def close(self) -> None:
         """Stop the search thread (a search under way finishes first, in the background)."""
@@ -463,9 +477,8 @@ class OrbitFollower:
             self._evidence.clear()             # spoils the evidence, not the table
         tab = self.table
         if tab is not None and not abs(f - tab.frequency_hz) <= cfg.table_tol * f:
-            self.table = tab = None            # the rig left the table's frequency
-            self._drop_shadows()
-            s.orbits, s.best_orbit, s.twin_orbit, s.residuals_a = 0, -1, -1, ()
+            self.forget()                      # the rig left the table's frequency
+            tab = None
         if steady and tab is None:
             if self._pending is None or self._pending[0] != self._key(f):
                 s.settled_cycle = s.cycles
@@ -474,9 +487,9 @@ class OrbitFollower:
         if tab is None:
             return None
         phase = theta % TWO_PI
-        if tab.n < 2:
+        if tab.n < 2 or not self.choose:
             s.twin_orbit, s.twin_distance_rad = tab.nearest(u, ud, phase)
-            s.best_orbit = 0
+            s.best_orbit = 0 if tab.n < 2 else -1
             return None
         sh = self._shadows
         w = max(abs(omega), 1e-9)
@@ -509,3 +522,45 @@ class OrbitFollower:
         s.twin_orbit, s.twin_distance_rad = best, 0.0
         self._evidence.clear()
         return sh[best].u, sh[best].ud
+
+
+class CommandWatch:
+    """Which settled orbit the command-schedule twin (:class:`batwing_sim.twin.Twin`) is on: an
+    :class:`OrbitFollower` watching only (module docstring), fed the schedule's own crank and
+    the twin's fold per sample. A new twin (a restart, a fallback from the measured drive)
+    starts its cycles again; a stopped schedule forgets the orbit."""
+
+    def __init__(self, params: WingParams, max_step_s: float, stops: Any = None,
+                 cfg: FollowConfig = FollowConfig(), background: bool = True) -> None:
+        self.follower = OrbitFollower(params, cfg, max_step_s, background, stops,
+                                      choose=False)
+        self.follower.block = False     # live: a search not done when due is taken later
+        self._twin: Any = None
+        self._stopped = True
+
+    @property
+    def state(self) -> FollowState:
+        return self.follower.state
+
+    def observe(self, twin: Any, t_s: float, sample: Any) -> None:
+        """The twin's sample at t_s (its schedule's time)."""
+        f = self.follower
+        if twin is not self._twin:
+            self._twin = twin
+            f.reset()
+        hz = twin.schedule.frequency(t_s)
+        if not hz > 0.0:
+            if not self._stopped:
+                self._stopped = True
+                f.forget()
+                f.reset()
+            return
+        self._stopped = False
+        f.observe(t_s, twin.schedule.phase(t_s), TWO_PI * hz, 0.0, 0.0, math.nan, math.nan,
+                  float(sample.q[1]), float(sample.qd[1]))
+
+    def set_params(self, params: WingParams) -> None:
+        self.follower.set_params(params)
+
+    def close(self) -> None:
+        self.follower.close()

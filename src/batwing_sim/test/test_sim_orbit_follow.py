@@ -234,3 +234,80 @@ def test_bad_config_is_refused(bad):
     name = next(iter(bad))
     with pytest.raises(ValueError, match=name):
         FollowConfig(**bad)
+
+
+def _command_run(p, f_hz: float, seconds: float, u0=None, ud0=0.0, ramp_s: float = 0.0,
+                 watch=None):
+    """The command-schedule twin (batwing_sim.twin.Twin, sim_node's) at f_hz from t = 0 (a
+    ramp of ramp_s), watched by a CommandWatch (searches in line); the watch, the twin and
+    its state at the last crank phase 0 (u, u_dot) after ``seconds``."""
+    from batwing_sim.orbit_follow import CommandWatch
+    from batwing_sim.twin import Twin
+    tw = Twin(p, dt_s=0.0025, t0_s=0.0, u0=u0, ud0=ud0)
+    watch = watch or CommandWatch(p, 0.0025, background=False)
+    tw.command(True, f_hz, ramp_s, 0.0)
+    for k in range(1, int(seconds * RATE_HZ) + 1):
+        watch.observe(tw, k / RATE_HZ, tw.advance_to(k / RATE_HZ))
+    # phase(t) = 2 pi f (t - ramp/2) after a linear ramp from 0 Hz: phase 0 at ramp/2 + n / f
+    t0 = ramp_s / 2 + math.ceil((tw.time_s - ramp_s / 2) * f_hz) / f_hz
+    last = tw.advance_to(t0)
+    assert abs(tw.schedule.phase(t0) % TWO_PI) < 1e-6 or \
+        abs(tw.schedule.phase(t0) % TWO_PI - TWO_PI) < 1e-6
+    return watch, tw, (float(last.q[1]), float(last.qd[1]))
+
+
+@pytest.mark.parametrize('f_hz, c_v, ramp_s', [(3.5, None, 0.0), (2.5, 1e-3, 0.0),
+                                               (3.5, None, 0.6), (6.0, None, 1.0)])
+def test_the_command_watch_names_the_orbit_the_twin_is_on(f_hz, c_v, ramp_s):
+    """Two orbits at each point (found independently by orbits.orbits on its default grid):
+    the watch's orbit is the one the independent finder puts the twin's settled state nearest
+    to (a step start from rest: the one marked (rest); a ramp may reach the other: MODEL.md,
+    'Which orbit a start reaches'), and the twin is on it."""
+    p = _params(c_v)
+    found = orbits.orbits(p, f_hz)
+    assert len(found['orbits']) == 2, orbits.describe(found)
+    watch, _, (u, ud) = _command_run(p, f_hz, 12.0, ramp_s=ramp_s)
+    s = watch.state
+    assert s.orbits == 2 and abs(s.table_hz - f_hz) < 1e-9
+    assert s.twin_distance_rad < 1e-3 and s.moves == 0
+    mine = watch.follower.table.found['orbits'][s.twin_orbit]
+    theirs = found['orbits'][orbits.nearest_orbit(found, u, ud)]
+    assert abs(mine['u0_rad'] - theirs['u0_rad']) < 1e-6, (mine['u0_rad'], theirs['u0_rad'])
+    assert math.hypot(u - theirs['u0_rad'], (ud - theirs['ud0_rad_s']) / (TWO_PI * f_hz)) < 1e-3
+    if ramp_s == 0.0:
+        assert s.labels[s.twin_orbit].endswith('(rest)') and theirs['from_rest'], s.labels
+
+
+@pytest.mark.parametrize('f_hz, c_v', [(3.5, None), (2.5, 1e-3)])
+def test_the_command_watch_names_the_other_orbit_for_a_twin_started_on_it(f_hz, c_v):
+    p = _params(c_v)
+    _, _, not_rest = _two_orbits(p, f_hz)
+    watch, _, (u, ud) = _command_run(p, f_hz, 12.0, u0=not_rest['u0_rad'],
+                                     ud0=not_rest['ud0_rad_s'])
+    s = watch.state
+    assert not s.labels[s.twin_orbit].endswith('(rest)') and s.moves == 0, s
+    assert s.twin_distance_rad < 1e-3
+    assert abs(u - not_rest['u0_rad']) < 1e-3     # the twin stayed there
+
+
+def test_the_command_watch_forgets_when_the_schedule_stops_and_starts_again_on_a_new_twin():
+    from batwing_sim.twin import Twin
+    p = _params(None)
+    watch, tw, _ = _command_run(p, 3.5, 10.0)
+    assert watch.state.orbits == 2
+    tw.command(False, 0.0, 0.0, tw.time_s)
+    t = tw.time_s
+    for k in range(1, 50):
+        watch.observe(tw, t + k / RATE_HZ, tw.advance_to(t + k / RATE_HZ))
+    s = watch.state
+    assert s.orbits == 0 and s.twin_orbit == -1 and math.isnan(s.twin_distance_rad)
+    assert watch.state.values()['orbit_twin'] == 'unknown'
+    # a new twin (sim_node's restart): its cycles are counted from its own start, the cached
+    # table serves again without a second search
+    searches = s.searches
+    tw2 = Twin(p, dt_s=0.0025, t0_s=0.0)
+    tw2.command(True, 3.5, 0.0, 0.0)
+    for k in range(1, 8 * RATE_HZ):
+        watch.observe(tw2, k / RATE_HZ, tw2.advance_to(k / RATE_HZ))
+    assert watch.state.orbits == 2 and watch.state.searches == searches
+    assert watch.state.labels[watch.state.twin_orbit].endswith('(rest)')
