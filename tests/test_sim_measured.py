@@ -82,7 +82,8 @@ def run(tmp_path_factory):
         wait_until(lambda: probe.status is not None and probe.status.measured_frequency_hz > 3.0,
                    30.0, what='the rig flapping', interval_s=0.1)
         hold(FLAP_S, 'the recording (the assertions wait on nothing)')
-        probe.sim_diag = probe.wait_diag(lambda d: 'orbit_moves' in d, 10.0,
+        probe.sim_diag = probe.wait_diag(lambda d: d.get('drive_now') == 'measured' and
+                                         'orbit_moves' in d, 10.0,
                                          'sim_node /diagnostics with the orbit follower')
         probe.command(False, 0.0, 0.0)
         hold(0.5, 'the stop recorded too')
