@@ -19,12 +19,14 @@ NSGA-II constraint (a wing folded for good saves work, but loses it). A design t
 settle on a periodic orbit, or whose span falls below half its largest, at any frequency
 fails.
 
-Which orbit (issue #26: the model can have several): a design is scored on the orbit **a rig
-started from rest reaches** (every wing starts at rest at the bottom of the stroke, q2 at its
-static equilibrium), not on its worst orbit. That is the orbit the built wing, the virtual rig
-and sim_node's twin are flown on (they all start from rest), and it costs one wing per
-frequency where the worst orbit needs the orbit finder's grid (~100 wings) for each of the
-generation's designs. What the other orbits would change is reported for the chosen designs:
+Which orbit (issue #26: the model can have several): a design is scored on the orbit a **step
+start from rest** reaches (the wing at rest at the bottom of the stroke, q2 at its static
+equilibrium, the full frequency at once), not on its worst orbit: one wing per frequency where
+the worst orbit needs the orbit finder's grid (~100 wings) for each of the generation's
+designs. A rig ramps up (the driver's max_ramp_rate_hz_per_s), and where two orbits coexist a
+ramp can reach the other one (MODEL.md, "Which orbit a start reaches": 3.5 Hz at Table I);
+at the objective frequencies of Table I (1.5, 2.5 Hz) there is one orbit, so there the step
+start's orbit is the rig's. What the other orbits would change is reported for the chosen designs:
 ``orbits_with_uniform_stiffness`` lists every settled orbit at each objective frequency (basin
 share, fold, mean lift, upstroke saving; :func:`batwing_sim.orbits.orbits`, beta = 0). Writes
 DIR/explore.json (every trial, the Pareto front, the chosen designs),
