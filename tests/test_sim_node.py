@@ -303,16 +303,16 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
                    for m in list(got['mc']))
     stream(0, 100)
     _wait(lambda: paired() == 100, 10.0, 'one twin sample per rig sample')
-    assert sim.measured.n.samples_out == 100 and sim.fallbacks == 0
+    assert sim.measured.n.samples_out == 100 and sim.drive.fallbacks == 0
     # a rig publisher was there from the start: the schedule waited for its first sample
     assert len(got['mc']) == 100
     before = len(got['mc'])
-    _wait(lambda: sim.fallbacks == 1, 5.0, 'the fallback to the schedule')
+    _wait(lambda: sim.drive.fallbacks == 1, 5.0, 'the fallback to the schedule')
     _wait(lambda: len(got['mc']) > before + 20, 5.0, 'the schedule publishing again')
     assert paired() == 100     # those are the schedule's (own stamps)
     stream(400, 60)            # 1.5 s of rig time later: the measured wing restarts from rest
     _wait(lambda: paired() == 160, 10.0, 'the rig driving again')
-    assert sim.measured.n.restarts == 1 and sim.fallbacks == 1
+    assert sim.measured.n.restarts == 1 and sim.drive.fallbacks == 1
     assert 'restarted from rest' in sim.measured.last_event
 
 

@@ -72,6 +72,7 @@ from batwing_msgs.msg import FlapCommand, MotorCurrents, RigStatus, WingState
 from batwing_sim import conversions, fast, monitor
 from batwing_sim.crank import EndStops, measured_twin, RigSample
 from batwing_sim.command_gate import CommandGate
+from batwing_sim.drive_switch import DriveSwitch
 from batwing_sim.orbit_follow import CommandWatch
 from batwing_sim.params import ParamsError, load_params
 from batwing_sim.schedule import ScheduleError
@@ -135,19 +136,13 @@ class SimNode(Node):
             self.measured.follower.block = False  # sample (counted: orbit_search_late)
         # which settled orbit the command schedule's twin is on (/diagnostics orbit_twin)
         self.orbit_watch = CommandWatch(params, p['dt_s'], self._stops)
-        self._measured_on = False
-        self._last_phase_mono = -math.inf
-        # measured drive, until the rig's first sample: the schedule waits (nothing to twin
-        # yet) while a driver publishes motor_currents; with none for phase_timeout_s, or rig
-        # samples without a crank angle for that long, the schedule starts (one WARN)
-        self._waiting = p['drive'] == 'measured'
-        self._rig_first_mono: float | None = None
-        self._started_mono = self._no_rig_since = time.monotonic()
-        self._rig_checked = -math.inf
+        # the drive now (batwing_sim.drive_switch): the rig's crank, waiting for it, or the
+        # command schedule; each hand-over said once (one WARN)
+        self.drive = DriveSwitch(p['drive'] == 'measured', p['phase_timeout_s'],
+                                 p['rig_wait_s'], time.monotonic())
         self._last_pub_stamp_ns = -1
         self._last_command: tuple[bool, float, float] | None = None
         self._resumed_at = -math.inf
-        self.fallbacks = 0
         self.measured_dropped = 0
         self._rig_delays: list[float] = []   # rig sample received -> twin sample out [s]
         self._rig_rt = False
@@ -161,6 +156,7 @@ class SimNode(Node):
             self._rig_topic = self._rig.add(
                 'rig', MotorCurrents, self.resolve_topic_name('motor_currents'),
                 SAMPLES)     # resolved here: this node's namespace and remaps
+            self.drive.topic = self._rig_topic
             self._rig_wait = SubscriptionWait(self.context, self._rig.node.subscriptions)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         self.published = self.commands = self.rejected = self.resets = 0
@@ -338,8 +334,7 @@ class SimNode(Node):
                 self.get_logger().warning(rt.message)
             elif rt.message:
                 self.get_logger().info(rt.message)
-        if self._rig_first_mono is None:
-            self._rig_first_mono = time.monotonic()
+        self.drive.rig_sample(time.monotonic())
         # the four fields it needs read from the CDR bytes (no message object: issue #23)
         sec, nsec, f = currents_cdr.read(data)
         stamp_ns = nanoseconds(sec, nsec)
@@ -357,10 +352,7 @@ class SimNode(Node):
                 self._diverged.append(self.measured.last_event)
             if sample is None:
                 return
-            self._last_phase_mono = time.monotonic()
-            switched = not self._measured_on
-            self._measured_on = True
-            self._waiting = False
+            switched = self.drive.measured_sample(time.monotonic())
             overlap = stamp_ns <= self._last_pub_stamp_ns
             if overlap:
                 self.measured_dropped += 1    # the command schedule already published there
@@ -381,65 +373,31 @@ class SimNode(Node):
             self.measured.follow()      # the orbit follower's shadows: after the publish
 
     def _measured_active(self, now_ns: int) -> bool:
-        """Measured drive and rig crank angles arriving; after phase_timeout_s without one,
-        fall back to the command schedule (one WARN), starting from the measured wing's state
-        at the last crank angle and frequency."""
-        if self._waiting:
-            return self._still_waiting()
-        if not self._measured_on:
-            return False
-        if time.monotonic() - self._last_phase_mono <= self.cfg['phase_timeout_s']:
-            return True
+        """The rig's crank drives the twin now (:class:`DriveSwitch`). When the schedule takes
+        over (one WARN): after a fallback it starts from the measured wing's state at the last
+        crank angle and frequency, after the wait from rest."""
         with self._lock:
-            self._measured_on = False
-            self.fallbacks += 1
-            m = self.measured
-            why = (f"no rig crank angle for {self.cfg['phase_timeout_s']:g} s: the twin "
-                   f"follows its flap schedule until the rig's crank returns")
-            self.last_error = why
-            self._origin_ns = now_ns
+            d = self.drive.check(time.monotonic(), self._rig_publishers)
+            if d.why is None:
+                return d.rig_drives
+            self.last_error = d.why
             self._k = 1
-            self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
-                             u0=m.wing.u, ud0=m.wing.ud,
-                             max_frequency_hz=self.cfg['max_frequency_hz'], stops=self._stops)
-            self.twin.schedule.start_at(0.0, m.crank.theta, m.crank.omega / TWO_PI)
-            self._resume_command(0.0)
-        self.get_logger().warning(why)
+            if d.fallback:
+                m = self.measured
+                self._origin_ns = now_ns
+                self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
+                                 u0=m.wing.u, ud0=m.wing.ud,
+                                 max_frequency_hz=self.cfg['max_frequency_hz'],
+                                 stops=self._stops)
+                self.twin.schedule.start_at(0.0, m.crank.theta, m.crank.omega / TWO_PI)
+                self._resume_command(0.0)
+            else:
+                self._origin_ns = self.get_clock().now().nanoseconds
+        self.get_logger().warning(d.why)
         return False
 
-    def _still_waiting(self) -> bool:
-        """Measured drive before the rig's first crank angle: True while the schedule waits
-        for it (a driver is there, or was until phase_timeout_s ago, and no rig sample without
-        an angle has been coming for that long); False once the schedule starts (one WARN)."""
-        now = time.monotonic()
-        timeout = self.cfg['phase_timeout_s']
-        first = self._rig_first_mono
-        if first is not None:
-            if now - first <= timeout:
-                return True
-            why = (f'the rig sends samples without a crank angle (flap_phase_rad NaN) for '
-                   f'{timeout:g} s: the twin follows its flap schedule until one comes')
-        else:
-            if now - self._rig_checked >= 0.1:        # a graph query, not every sample
-                self._rig_checked = now
-                if self._rig is not None and self._rig.node.count_publishers(
-                        self._rig_topic) > 0:
-                    self._no_rig_since = now
-            # before any rig: rig_wait_s for a driver to start (its process, discovery);
-            # after one went away: phase_timeout_s
-            wait = self.cfg['rig_wait_s'] if self._rig_first_mono is None and \
-                self._no_rig_since == self._started_mono else timeout
-            if now - self._no_rig_since <= wait:
-                return True
-            why = (f'no rig publishes {self._rig_topic} ({wait:g} s): the twin follows its '
-                   f'flap schedule until the rig\'s crank angles come')
-        with self._lock:
-            self._waiting = False
-            self.last_error = why
-            self._origin_ns = self.get_clock().now().nanoseconds
-            self._k = 1
-        self.get_logger().warning(why)
-        return False
+    def _rig_publishers(self) -> int:
+        return self._rig.node.count_publishers(self._rig_topic) if self._rig is not None else 0
 
     def _loop(self) -> None:
         rt = enter_realtime(self.cfg['realtime_priority'], 'sim_node publisher thread',
@@ -457,9 +415,9 @@ class SimNode(Node):
                 if self._measured_active(now):
                     # the rig drives: look again when phase_timeout_s could have run out
                     # since its last crank angle (not every period: issue #23)
-                    left = self._last_phase_mono + self.cfg['phase_timeout_s'] - \
-                        time.monotonic()
-                    time.sleep(min(max(left, self._period_ns * 1e-9), MEASURED_CHECK_S))
+                    time.sleep(min(self.drive.recheck_in(time.monotonic(),
+                                                         self._period_ns * 1e-9),
+                                   MEASURED_CHECK_S))
                     continue
                 target = self._origin_ns + self._k * self._period_ns   # after a hand-over
                 sim_time = getattr(clock, 'ros_time_is_active', False)
@@ -538,7 +496,7 @@ class SimNode(Node):
             if held_s:
                 time.sleep(held_s)
         with self._lock:
-            if self._measured_on:
+            if self.drive.measured_on:
                 return        # the rig's crank took over while this sample was computed
             self._last_pub_stamp_ns = target_ns
         self._publish(sample, target_ns)
@@ -593,18 +551,17 @@ class SimNode(Node):
         m = self.measured.n
         values.update({
             'drive': self.cfg['drive'],
-            'drive_now': ('measured' if self._measured_on else
-                          'waiting for the rig' if self._waiting else 'command'),
+            'drive_now': self.drive.now_label,
             'measured_samples': str(m.samples_out), 'rig_samples_taken': str(m.samples_in),
             'rig_no_phase': str(m.no_phase), 'rig_gaps_bridged': str(m.gaps),
             'rig_samples_missing': str(m.samples_missing),
             'measured_restarts': str(m.restarts), 'rig_duplicates': str(m.duplicates),
             'measured_divergences': str(m.divergences),
             'measured_dropped_overlap': str(self.measured_dropped),
-            'command_fallbacks': str(self.fallbacks),
+            'command_fallbacks': str(self.drive.fallbacks),
             'measured_last_event': self.measured.last_event,
         })
-        if not self._measured_on:       # the command schedule's orbit, watched
+        if not self.drive.measured_on:       # the command schedule's orbit, watched
             values.update(self.orbit_watch.state.values())
         elif self.measured.follower is not None:     # the rig's orbit, followed
             values.update(self.measured.follower.state.values())
