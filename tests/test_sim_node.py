@@ -370,7 +370,7 @@ def test_a_work_thread_that_dies_is_an_error_and_the_node_exits_non_zero(graph):
 
 def test_on_the_command_schedule_the_diagnostics_say_which_orbit_the_twin_is_on(graph):
     """3.5 Hz at the default c_v has two settled orbits (MODEL.md): sim_node's twin, started
-    from rest on its command schedule with the driver's ramp, says which it is on (the same as
+    from rest on its command schedule with a 0.6 s ramp, says which it is on (the same as
     the model run offline from rest with that command: a ramped start need not reach the
     orbit a step start reaches, marked (rest)), and forgets it when the flap stops (#26 §4)."""
     from diagnostic_msgs.msg import DiagnosticArray

@@ -23,7 +23,7 @@ Which orbit (issue #26: the model can have several): a design is scored on the o
 start from rest** reaches (the wing at rest at the bottom of the stroke, q2 at its static
 equilibrium, the full frequency at once), not on its worst orbit: one wing per frequency where
 the worst orbit needs the orbit finder's grid (~100 wings) for each of the generation's
-designs. A rig ramps up (the driver's max_ramp_rate_hz_per_s), and where two orbits coexist a
+designs. A rig ramps up (the main job over 1 s), and where two orbits coexist a
 ramp can reach the other one (MODEL.md, "Which orbit a start reaches": 3.5 Hz at Table I);
 at the objective frequencies of Table I (1.5, 2.5 Hz) there is one orbit, so there the step
 start's orbit is the rig's. What the other orbits would change is reported for the chosen designs:
