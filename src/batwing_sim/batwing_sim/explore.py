@@ -28,7 +28,9 @@ ramp can reach the other one (MODEL.md, "Which orbit a start reaches": 3.5 Hz at
 at the objective frequencies of Table I (1.5, 2.5 Hz) there is one orbit, so there the step
 start's orbit is the rig's. What the other orbits would change is reported for the chosen designs:
 ``orbits_with_uniform_stiffness`` lists every settled orbit at each objective frequency (basin
-share, fold, mean lift, upstroke saving; :func:`batwing_sim.orbits.orbits`, beta = 0). Writes
+share, fold, mean lift, upstroke saving; :func:`batwing_sim.orbits.orbits`, beta = 0), with
+``from_rest`` (the step start's) and ``from_main_job_ramp`` (the one the main job's 1 s ramp
+from rest reaches: :func:`batwing_sim.orbits.reached_by_ramp`). Writes
 DIR/explore.json (every trial, the Pareto front, the chosen designs),
 DIR/pareto.png, DIR/best_tip_paths.png, DIR/best_fold_vs_frequency.png and
 DIR/designs/<name>.yaml per chosen design, a complete parameter file for sim_node's
@@ -227,11 +229,13 @@ def follow_up(base_path: str | None, chosen: list[dict[str, Any]],
         for f, held_w in zip(freqs, uniform[1::2]):
             ref = efficiency.figures(results[held_w.key])
             found = orbits.orbits(p, f, n_u=ORBIT_GRID[0], n_ud=ORBIT_GRID[1])
+            ramped = orbits.reached_by_ramp(p, found) if found['orbits'] else None
             per_orbit[f'{f:g}'] = [{
                 'basin_share': o['basin_share'], 'from_rest': o['from_rest'],
+                'from_main_job_ramp': k == ramped,
                 'fold_deg': o['fold_deg'], 'mean_lift_n': o['mean_lift_n'],
                 'upstroke_saving': 1.0 - o['upstroke_work_j'] / ref['upstroke_work_j']}
-                for o in found['orbits']]
+                for k, o in enumerate(found['orbits'])]
         out.append({**t, 'orbits_with_uniform_stiffness': per_orbit, 'tip_paths_m': paths,
                     'fold_vs_frequency': {
                         'frequency_hz': list(sweep_freqs),

@@ -253,6 +253,34 @@ def settle_to(p: WingParams, found: dict[str, Any], u: float, ud: float, cycles:
     return k if d < tol else None
 
 
+#: the main job's ramp from rest to a frequency (batwing_bringup config/main_job.yaml ramp_s)
+MAIN_JOB_RAMP_S = 1.0
+
+
+def reached_by_ramp(p: WingParams, found: dict[str, Any], ramp_s: float = MAIN_JOB_RAMP_S,
+                    seconds: float = 12.0, tol: float = 1e-3) -> int | None:
+    """The orbit (index into found['orbits']) that the command-schedule twin
+    (:class:`batwing_sim.twin.Twin`, the flap schedule sim_node and the firmware run, beta = 0)
+    reaches from rest with a linear ramp of ``ramp_s`` to found's frequency, after ``seconds``;
+    None if it settles on none of them (nearer than ``tol``, scaled). The finder's
+    ``from_rest`` is the step start, which a rig does not make (MODEL.md, "Which orbit a start
+    reaches")."""
+    from batwing_sim.twin import Twin
+    f = found['frequency_hz']
+    tw = Twin(p, t0_s=0.0)
+    tw.command(True, f, ramp_s, 0.0)
+    # crank phase 0 (the Poincare section) after the ramp: phase = 2 pi f (t - ramp / 2)
+    t = ramp_s / 2 + math.ceil((seconds - ramp_s / 2) * f) / f
+    s = tw.advance_to(t)
+    u, ud = float(s.q[1]), float(s.qd[1])
+    k = nearest_orbit(found, u, ud)
+    if k is None or not math.isfinite(u):
+        return None
+    o = found['orbits'][k]
+    d = math.hypot(u - o['u0_rad'], (ud - o['ud0_rad_s']) / (2.0 * math.pi * f))
+    return k if d < tol else None
+
+
 def summary(found: dict[str, Any]) -> list[dict[str, Any]]:
     """Per orbit, the few figures a table shows."""
     return [{'basin_share': o['basin_share'], 'from_rest': o['from_rest'],

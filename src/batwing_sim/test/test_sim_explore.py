@@ -60,6 +60,18 @@ def test_design_yaml_loads_as_the_design(single, tmp_path):
     assert set(b['tip_paths_m']) == {'2.5'} and len(b['fold_vs_frequency']['fold_deg']) == 2
 
 
+def test_the_chosen_designs_say_which_orbit_the_main_jobs_ramp_reaches(single):
+    lists = [found for b in single['best']
+             for found in b['orbits_with_uniform_stiffness'].values()]
+    assert any(lists), 'no chosen design has a settled orbit to judge'
+    for b in single['best']:
+        for f, found in b['orbits_with_uniform_stiffness'].items():
+            assert sum(o['from_main_job_ramp'] for o in found) <= 1
+            assert sum(o['from_rest'] for o in found) <= 1
+            if len(found) == 1:     # one orbit: every start reaches it
+                assert found[0]['from_main_job_ramp'] and found[0]['from_rest'], (f, found)
+
+
 def test_cli_writes_front_plots_and_designs(tmp_path):
     out = tmp_path / 'x'
     assert explore.main(['--out', str(out), '--population', '4', '--generations', '1',

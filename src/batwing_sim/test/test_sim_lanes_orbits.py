@@ -134,3 +134,19 @@ def test_efficiency_reports_every_orbit(tmp_path):
                                                                                  abs=0.002)
     assert sum(r['from_rest'] for r in rows) == 1
     assert 'on every orbit' in data['conclusion_per_orbit']
+
+
+def test_the_orbit_a_ramped_start_reaches_and_the_step_start_agree_with_the_finder():
+    """reached_by_ramp runs the command-schedule twin (batwing_sim.twin, its own integrator):
+    with no ramp it lands on the finder's from_rest orbit (the SIMD kernel's step start); the
+    main job's 1 s ramp to 3.5 Hz lands on the other one (MODEL.md, 'Which orbit a start
+    reaches'); with one orbit (2.5 Hz) every start reaches it."""
+    p = load_params()
+    found = orbits.orbits(p, 3.5, n_u=10, n_ud=10)
+    assert len(found['orbits']) == 2 and found['rest'] is not None
+    assert orbits.reached_by_ramp(p, found, ramp_s=0.0) == found['rest']
+    ramped = orbits.reached_by_ramp(p, found)
+    assert ramped is not None and ramped != found['rest']
+    one = orbits.orbits(p, 2.5, n_u=6, n_ud=6)
+    assert len(one['orbits']) == 1
+    assert orbits.reached_by_ramp(p, one) == 0 == orbits.reached_by_ramp(p, one, ramp_s=0.0)
