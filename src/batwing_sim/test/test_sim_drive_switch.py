@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import pytest
 
+from batwing_common.topics import MOTOR_CURRENTS, full
 from batwing_sim.drive_switch import GRAPH_CHECK_S, DriveSwitch
 
 TIMEOUT, RIG_WAIT = 0.5, 10.0
 
 
 def _switch(measured=True):
-    return DriveSwitch(measured, TIMEOUT, RIG_WAIT, started=100.0, topic='/batwing/motor_currents')
+    return DriveSwitch(measured, TIMEOUT, RIG_WAIT, started=100.0, topic=full(MOTOR_CURRENTS))
 
 
 class Graph:
@@ -40,7 +41,7 @@ def test_without_a_rig_the_schedule_starts_after_rig_wait_s_once_with_its_reason
         assert d.rig_drives and d.why is None
     d = sw.check(100.0 + RIG_WAIT + 0.01, g)
     assert not d.rig_drives and not d.fallback
-    assert d.why == ("no rig publishes /batwing/motor_currents (10 s): the twin follows its "
+    assert d.why == (f"no rig publishes {full(MOTOR_CURRENTS)} (10 s): the twin follows its "
                      "flap schedule until the rig's crank angles come")
     assert sw.now_label == 'command' and sw.check(200.0, g).why is None     # said once
 
