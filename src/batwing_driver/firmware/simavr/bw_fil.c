@@ -31,6 +31,11 @@
  *   bw boot <sim_us>                           the bootloader ended ("B"): the sketch starts
  *   bw exit <reason>
  * --fast: do not pace the simulation to the wall clock.
+ * Pacing never catches up: a simulation that fell more than kMaxLagUs behind the wall clock (a
+ *   stalled plant, a loaded host) drops the rest of the lag instead of running faster than real
+ *   time to make it up. A real board's clock never jumps ahead of the host's: catching up would
+ *   squeeze the host's 100 ms heartbeats into more than the firmware's 300 ms watchdog of
+ *   simulated time and trip it on a healthy link. "bw stat" still gives the real wall time.
  * --step-us N: lock-step with a plant: every N us of simulated time print
  *   "bw step <sim_us> <up_permille> <down_permille>" and wait for "s <up> <down> [<hall>]" (ADC
  *   counts and the hall level for the next step), so the plant runs in simulated time exactly.
@@ -69,6 +74,8 @@ enum {
 enum { kCOM2A1 = 7, kCOM2B1 = 5 };
 
 static const uint32_t kFreq = 16000000UL;
+/* the most the simulation may lag the wall clock before the rest of the lag is dropped [us] */
+static const uint64_t kMaxLagUs = 5000;
 
 /* ---- UART <-> pty bridge ---- */
 static uint8_t g_out[1 << 16]; /* device -> host, 1.5 s at 2 kHz sampling */
@@ -356,6 +363,7 @@ int main(int argc, char** argv) {
   /* 1 ms of simulated time per slice, or the lock-step period */
   const uint64_t step = step_us > 0 ? (uint64_t)step_us * (kFreq / 1000000UL) : kFreq / 1000;
   const uint64_t t0 = wall_us();
+  uint64_t lost_us = 0; /* wall time the simulation fell behind and did not make up */
   uint64_t next_stat_us = 1000000ULL;
   const char* reason = "quit";
   int state = cpu_Running;
@@ -443,7 +451,13 @@ int main(int argc, char** argv) {
       fflush(stdout);
       next_stat_us += 1000000ULL;
     }
-    if (!fast && sim_us > w + 200) usleep((useconds_t)(sim_us - w));
+    if (!fast) {
+      const uint64_t paced = w - lost_us; /* the wall clock the simulation keeps pace with */
+      if (sim_us + kMaxLagUs < paced)
+        lost_us += paced - sim_us - kMaxLagUs; /* behind: never run faster to catch up */
+      else if (sim_us > paced + 200)
+        usleep((useconds_t)(sim_us - paced));
+    }
   }
   if (prof_hist) {
     FILE* f = fopen(prof_path, "w");
