@@ -140,6 +140,23 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(')', 1)[1].split()[0] != 'Z'
 
 
+def _states(pids: dict[str, int]) -> dict[str, str]:
+    """Each process's state, pending and caught signals and kernel wait channel (for a failure
+    message: which of them is still there, and why)."""
+    out = {}
+    for name, pid in pids.items():
+        try:
+            status = Path(f'/proc/{pid}/status').read_text()
+            wchan = Path(f'/proc/{pid}/wchan').read_text()
+        except OSError as exc:
+            out[name] = f'gone ({exc.__class__.__name__})'
+            continue
+        keep = [ln for ln in status.splitlines()
+                if ln.split(':')[0] in ('State', 'PPid', 'SigPnd', 'ShdPnd', 'SigCgt', 'Threads')]
+        out[name] = '; '.join(keep) + f'; wchan {wchan}'
+    return out
+
+
 def _motors_on(rig) -> bool:
     return bool(rig.state()['firmware']['enabled'])
 
@@ -165,8 +182,11 @@ def test_sigkill_of_the_job_ends_every_node_and_the_motors_stop(jobs, rig, node_
     os.kill(job.proc.pid, signal.SIGKILL)
     job.proc.wait(5)
     t_kill = time.monotonic()
-    left = wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, 2.0,
-                      what=f'every node of the killed job gone ({pids})')
+    try:
+        left = wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, 2.0,
+                          what=f'every node of the killed job gone ({pids})')
+    except TimeoutError as exc:
+        raise AssertionError(f'{exc}: {_states(pids)}') from None
     assert left
     wait_until(lambda: not _motors_on(rig), max(0.1, 2.0 - (time.monotonic() - t_kill)),
                what='the rig reporting the motors off')
