@@ -9,13 +9,19 @@ sample of both streams straight from DDS. Then:
   the twin's first on has exactly one twin sample (the streams line up sample by sample);
 - the twin's crank phase is the rig's (it flaps at the rig's frequency, not the command's);
 - recomputing the twin offline from the rig samples it took (batwing_sim.crank.MeasuredTwin,
-  no ROS, the replay's engine, its orbit follower included) gives the published currents to
-  1e-9 A.
+  no ROS, the replay's engine, its orbit follower included, given the live record sim_node
+  published) gives the published currents to 1e-9 A.
+
+Midway sim_node is stopped (SIGSTOP) for STALL_S, longer than its phase_timeout_s, while the
+rig flaps on: a stall of the twin's process, not silence of the rig, so the twin stays on the
+measured drive and gives every rig sample of the stall its twin sample when it resumes
+(batwing_sim.drive_switch, Stalls).
 """
 
 from __future__ import annotations
 
 import math
+import signal
 
 import numpy as np
 import pytest
@@ -31,6 +37,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 RATE_HZ = 500
 FLAP_HZ = 3.5
 FLAP_S = 8.0
+STALL_S = 1.2      # sim_node stopped this long (phase_timeout_s 0.5 s; 600 samples queued)
 
 
 class StreamProbe(GraphProbe):
@@ -55,6 +62,16 @@ class StreamProbe(GraphProbe):
         self.drain.add('twin', MotorCurrents, full(SIM_MOTOR_CURRENTS), SAMPLES)
         self.drain.start()
         self.subscribe_diagnostics(lambda name: name == 'sim_node: twin')
+        self.record = None          # sim_node's live record (batwing_sim.live_record)
+
+        def on_record(msg) -> None:
+            from batwing_sim.live_record import KEY, LiveRecord, STATUS_NAME
+            for st in msg.status:
+                if st.name == STATUS_NAME:
+                    self.record = LiveRecord.decode(
+                        next(kv.value for kv in st.values if kv.key == KEY))
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', on_record, 10)
         self.spin_in_thread()
 
     def close(self) -> None:
@@ -81,7 +98,13 @@ def run(tmp_path_factory):
         probe.command(True, FLAP_HZ, 1.0)
         wait_until(lambda: probe.status is not None and probe.status.measured_frequency_hz > 3.0,
                    30.0, what='the rig flapping', interval_s=0.1)
-        hold(FLAP_S, 'the recording (the assertions wait on nothing)')
+        hold(FLAP_S / 2, 'the recording (the assertions wait on nothing)')
+        sim.proc.send_signal(signal.SIGSTOP)
+        try:
+            hold(STALL_S, 'sim_node stalled while the rig flaps')
+        finally:
+            sim.proc.send_signal(signal.SIGCONT)
+        hold(FLAP_S / 2, 'the recording after the stall')
         probe.sim_diag = probe.wait_diag(lambda d: d.get('drive_now') == 'measured' and
                                          'orbit_moves' in d, 10.0,
                                          'sim_node /diagnostics with the orbit follower')
@@ -123,6 +146,10 @@ def test_one_twin_sample_per_rig_sample_with_its_stamp_and_seq(run):
     others = [r for r in probe.rows['twin'][i0:] if r not in twin]
     assert not others, f'{len(others)} command-schedule samples inside the measured stretch'
     assert 'measured drive: the twin follows' in sim.output()
+    d = probe.sim_diag      # the stall seen as one, and no fallback to the schedule
+    assert int(d['drive_stalls']) >= 1 and float(d['drive_longest_stall_s']) >= STALL_S * 0.9
+    assert d['command_fallbacks'] == '0' and d['measured_dropped_overlap'] == '0'
+    assert 'no rig crank angle for' not in sim.output()
 
 
 def test_the_twin_flaps_at_the_rigs_frequency_where_the_drive_saturates(run):
@@ -154,6 +181,10 @@ def test_the_twin_is_a_function_of_the_rig_samples_alone(run):
     # sim.yaml's parameters, the orbit follower included: its moves are a function of the rig
     # samples too (batwing_sim.orbit_follow)
     engine = ReplayConfig.from_parameters(None).twin()
+    record = probe.record       # a search the stall made late: taken where the live one was
+    if record is not None:
+        engine.follower.take_at = dict(record.late)
+        assert not record.missed, f'the live twin missed rig samples: {record.describe()}'
     out = {}
     for seq, stamp, phase, dev, up, down in rig[start[0]:]:
         s = engine.step(RigSample(stamp, seq, phase, dev, up, down))

@@ -4,8 +4,8 @@ processes, then ``batwing-twin-replay`` on its bag (issue #21 section 3).
 Two ``while True: pass`` hogs (one per core of the 2-core CI machine, normal priority, as
 bench/graph_timing.py's ``--hogs 2``) run for the whole main job. The replay of the bag's rig
 samples, offline, must equal the recorded /batwing/sim/* to 1e-9 in every field of every paired
-sample, every recorded measured twin sample must have its replayed one, and nearly every rig
-sample from the twin's first on must have its recorded twin sample.
+sample, every recorded measured twin sample must have its replayed one, and every rig sample
+from the twin's first on must have its recorded twin sample (the last ones included).
 """
 
 from __future__ import annotations
@@ -84,17 +84,25 @@ def test_replay_of_a_loaded_run_equals_the_recorded_twin(replay):
         assert not d['mismatched_fields'], topic
 
 
-def test_nearly_every_rig_sample_has_its_twin_sample(loaded_run, replay):
-    """From the rig sample the twin started on, the recorded twin has a sample for nearly
-    every rig sample with a crank angle (those the live twin took while its command schedule
-    had published a later stamp, and the last ones after sim_node stopped, excepted)."""
+def test_every_rig_sample_has_its_twin_sample(loaded_run, replay):
+    """From the rig sample the twin started on, the recorded twin has a sample for every rig
+    sample with a crank angle, the last ones included (batwing-run stops the driver before
+    sim_node, and sim_node takes what is queued for it before it exits), except those the live
+    twin took at its start while its command schedule had published a later stamp: the
+    replayed samples without a recorded partner are one run at the start, if any."""
     from batwing_analysis.replay import read_drive
-    _, out = replay
+    proc, out = replay
     doc = json.loads((out / 'replay.json').read_text())
     drive = read_drive(loaded_run / 'bag')
     rig = [r for r in drive.rig[doc['start_index']:] if math.isfinite(r.phase_rad)]
-    paired = doc['comparison']['paired']
-    assert paired >= 0.99 * len(rig), f'{paired} of {len(rig)} rig samples have a twin sample'
+    c = doc['comparison']
+    runs = c['replayed_without_recorded_runs']
+    said = (f"{c['paired']} of {len(rig)} rig samples have a twin sample; replayed without a "
+            f"recorded one (first seq, last, n): {runs}; {doc['live_record']}; the live "
+            f"twin's counters: {doc['live_counters']}\n{proc.stdout}")
+    assert c['paired'] + doc['skipped_rig_samples'] + c['replayed_without_recorded'] == len(rig)
+    assert all(r[0] == rig[0].seq for r in runs), said
+    assert c['replayed_without_recorded'] < 50, said
 
 
 def test_the_replayed_bag_reads_with_our_reader(replay):

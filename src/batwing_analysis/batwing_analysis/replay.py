@@ -41,6 +41,10 @@ from batwing_analysis.errors import BagError
 from batwing_common.stamps import nanoseconds, stamp_ns
 
 RIG_TOPIC = CURRENT_TOPICS['rig']
+DIAGNOSTICS = '/diagnostics'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+#: sim_node's own /diagnostics status (its counters)
+TWIN_STATUS = 'sim_node: twin'
 TWIN_CURRENTS = CURRENT_TOPICS['twin']
 PARAMETERS_KEY = 'batwing.parameters.sim_node'
 #: how many rig samples before the first recorded measured twin sample the start may lie
@@ -69,6 +73,12 @@ class DriveBag:
     recorded: dict[str, list[tuple[int, int | None, bytes]]]  # topic -> (stamp, seq, CDR)
     types: dict[str, str]                   # topic -> message type, as the bag has it
     store: Any                              # the bag's type store (its own definitions first)
+    #: the live twin's record (batwing_sim.live_record) from the bag's /diagnostics, None:
+    #: none recorded; ``live_note`` says what was wrong with an unreadable one
+    live: Any = None
+    live_note: str = ''
+    #: the last 'sim_node: twin' /diagnostics values the bag has (the live twin's counters)
+    live_counters: dict[str, str] = field(default_factory=dict)
 
     @property
     def has_twin(self) -> bool:
@@ -108,9 +118,14 @@ def read_drive(path: str | Path) -> DriveBag:
         store = reader.store
         rig, rig_log = [], []
         recorded: dict[str, list] = {t: [] for t, _ in TWIN_TOPICS if t in types}
+        live = _LiveReader()
+        diag = {DIAGNOSTICS} if types.get(DIAGNOSTICS) == DIAGNOSTICS_TYPE else set()
         # the rig's and the twin's currents decoded; the other twin topics kept as CDR
-        for topic, log_ns, raw, m in reader.messages(want, decode=(RIG_TOPIC, TWIN_CURRENTS)):
-            if topic == RIG_TOPIC:
+        for topic, log_ns, raw, m in reader.messages(
+                {*want, *diag}, decode=(RIG_TOPIC, TWIN_CURRENTS, DIAGNOSTICS)):
+            if topic == DIAGNOSTICS:
+                live.add(m)
+            elif topic == RIG_TOPIC:
                 rig.append(RigSample(stamp_ns(m.header.stamp), int(m.seq),
                                      float(m.flap_phase_rad), float(m.device_time_s),
                                      float(m.upstroke_raw_a), float(m.downstroke_raw_a)))
@@ -123,7 +138,34 @@ def read_drive(path: str | Path) -> DriveBag:
         raise NoDriveError(f"bag '{bag}' has no rig sample with a crank angle on {RIG_TOPIC} "
                            f'({len(rig)} samples, flap_phase_rad NaN in all): nothing drives '
                            f'the twin')
-    return DriveBag(bag, rig, rig_log, recorded_parameters(bag), recorded, types, store)
+    return DriveBag(bag, rig, rig_log, recorded_parameters(bag), recorded, types, store,
+                    live.record, live.note, live.counters)
+
+
+class _LiveReader:
+    """The live twin's record and last counters from the bag's /diagnostics messages."""
+
+    def __init__(self) -> None:
+        self.record: Any = None
+        self.note = ''
+        self.counters: dict[str, str] = {}
+
+    def add(self, msg: Any) -> None:
+        from batwing_sim.live_record import KEY, LiveRecord, STATUS_NAME
+        for st in msg.status:
+            if st.name == TWIN_STATUS:
+                self.counters = {kv.key: kv.value for kv in st.values}
+            elif st.name == STATUS_NAME:
+                text = next((kv.value for kv in st.values if kv.key == KEY), '')
+                try:
+                    rec = LiveRecord.decode(text)
+                except ValueError as exc:
+                    self.note = f'a live record in /diagnostics is unreadable ({exc})'
+                    continue
+                if self.record is None:
+                    self.record = rec
+                else:
+                    self.record.merge(rec)
 
 
 def recorded_parameters(bag: Path) -> dict[str, Any] | None:
@@ -233,6 +275,8 @@ class Comparison:
     recorded_unpaired: int        # recorded measured samples the replay did not produce
     replayed_unpaired: int        # replayed samples without a recorded one
     topics: dict[str, TopicDiff]
+    #: those, as runs of consecutive replayed samples: (first rig seq, last, how many)
+    unpaired_runs: list[tuple[int, int, int]] = field(default_factory=list)
 
     def largest(self) -> tuple[str, str, float]:
         out = ('', '', 0.0)
@@ -252,6 +296,7 @@ class Comparison:
                 'recorded_measured_twin_samples': self.recorded_measured,
                 'paired': self.paired, 'recorded_without_replayed': self.recorded_unpaired,
                 'replayed_without_recorded': self.replayed_unpaired,
+                'replayed_without_recorded_runs': [list(r) for r in self.unpaired_runs[:100]],
                 'largest': dict(zip(('topic', 'field', 'abs_difference'), self.largest())),
                 'topics': {t: {'type': d.msgtype, 'paired': d.paired,
                                'identical_bytes': d.identical,
@@ -275,6 +320,9 @@ class ReplayResult:
     events: list[str]
     comparison: Comparison | None
     seconds: float                # wall time of the replay pass (steady clock)
+    live_note: str = 'none recorded'  # what the replay took from the live twin's record
+    skipped: int = 0              # rig samples of the bag the live twin never got: skipped
+    live_counters: dict[str, str] = field(default_factory=dict)   # its last /diagnostics
 
     @property
     def samples_in(self) -> int:
@@ -292,12 +340,22 @@ class ReplayResult:
                 f'{n.divergences} divergences, {n.no_phase} without crank angle, '
                 f'{n.duplicates} duplicates; {self.seconds:.2f} s ({rate:.0f} samples/s)')
 
+    def live_line(self) -> str:
+        """The live twin's record and its last counters, for people."""
+        c = self.live_counters
+        counters = ', '.join(f'{k} {c[k]}' for k in LIVE_COUNTERS if k in c)
+        return (f'live twin: record {self.live_note}; its last /diagnostics: '
+                f'{counters or "none in the bag"}')
+
     def as_dict(self, tolerance: float | None = None) -> dict[str, Any]:
         from dataclasses import asdict
         doc = {'bag': str(self.bag), 'sim_node_parameters': self.config_source,
                'parameters': self.config.values, 'rig_samples': self.rig_samples,
                'start_index': self.start_index, 'start': self.start_note,
                'counters': asdict(self.counters), 'events': self.events[:100],
+               'live_record': self.live_note, 'skipped_rig_samples': self.skipped,
+               'live_counters': {k: self.live_counters[k] for k in LIVE_COUNTERS
+                                 if k in self.live_counters},
                'seconds': self.seconds,
                'comparison': self.comparison.as_dict() if self.comparison else None}
         if tolerance is not None and self.comparison is not None:
@@ -355,14 +413,17 @@ class _Recorded:
 
 
 def _reproduces(drive: DriveBag, cfg: Any, rec: _Recorded, j: int, i0: int,
-                tolerance: float) -> bool:
+                tolerance: float, skip: set[int]) -> bool:
     """Does a replay started at rig sample j give the recorded twin samples from i0 on?"""
     from batwing_sim.replay import Replay, TwinCdr
-    rp, cdr = Replay(cfg), TwinCdr(cfg)
+    rp, cdr = Replay(cfg, drive.live), TwinCdr(cfg)
     topics = [t for t, _ in cfg.topics()]
     rep_store = typestore(())
     seen = 0
-    for rs in drive.rig[j:]:
+    for i in range(j, len(drive.rig)):
+        if i in skip:
+            continue
+        rs = drive.rig[i]
         s = rp.step(rs)
         if s is None:
             continue
@@ -391,6 +452,7 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
     from batwing_sim.replay import Replay, TwinCdr
     cfg, source = config_of(drive)
     rec = _Recorded(drive) if drive.has_twin else None
+    skip, live_note = _live_skips(drive, rec)
     start, note = 0, 'the first rig sample (the bag has no recorded twin)'
     if rec is not None and rec.first_index is None:
         note = ('the first rig sample (no recorded twin sample has the seq and stamp of a rig '
@@ -400,7 +462,7 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
         start = i0
         note = f'rig seq {drive.rig[i0].seq}, paired with the first recorded measured twin sample'
         for j in range(i0, max(-1, i0 - LOOKBACK - 1), -1):
-            if _reproduces(drive, cfg, rec, j, i0, tolerance):
+            if _reproduces(drive, cfg, rec, j, i0, tolerance, skip):
                 start = j
                 if j < i0:
                     note = (f'rig seq {drive.rig[j].seq}, {i0 - j} rig samples before the first '
@@ -415,12 +477,15 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
     diffs = {t: TopicDiff(drive.types.get(t, ty)) for t, ty in cfg.topics()
              if rec is not None and t in drive.recorded}
     rep_store = typestore(()) if diffs else None
-    rp, cdr = Replay(cfg), TwinCdr(cfg)
-    paired = replayed_unpaired = 0
+    rp, cdr = Replay(cfg, drive.live), TwinCdr(cfg)
+    paired = replayed_unpaired = n_out = 0
+    runs: list[list[int]] = []       # [first seq, last seq, count, index of the last out]
     used: set[tuple[int, int]] = set()
     log = drive.rig_log_ns
     t0 = time.perf_counter()
     for i in range(start, len(drive.rig)):
+        if i in skip:
+            continue
         rs = drive.rig[i]
         s = rp.step(rs)
         if s is None:
@@ -433,7 +498,13 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
         key = (rs.seq, rs.stamp_ns)
         if key not in rec.currents or key in used:
             replayed_unpaired += 1
+            if runs and runs[-1][3] == n_out - 1:
+                runs[-1][1:] = [rs.seq, runs[-1][2] + 1, n_out]
+            else:
+                runs.append([rs.seq, rs.seq, 1, n_out])
+            n_out += 1
             continue
+        n_out += 1
         used.add(key)
         paired += 1
         for topic, data in zip(topics, payloads):
@@ -444,9 +515,36 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
     comparison = None
     if rec is not None:
         comparison = Comparison(rec.total, len(rec.currents), paired,
-                                len(rec.currents) - paired, replayed_unpaired, diffs)
+                                len(rec.currents) - paired, replayed_unpaired, diffs,
+                                [(a, b, n) for a, b, n, _ in runs])
     return ReplayResult(drive.path, cfg, source, len(drive.rig), start, note, rp.counters,
-                        rp.events, comparison, seconds)
+                        rp.events, comparison, seconds, live_note, len(skip),
+                        dict(drive.live_counters))
+
+
+#: the live twin's /diagnostics counters a replay reports (what it did that a bag shows only
+#: as its consequences)
+LIVE_COUNTERS = ('rig_samples_missing', 'rig_gaps_bridged', 'measured_restarts',
+                 'command_fallbacks', 'measured_dropped_overlap', 'orbit_search_late',
+                 'orbit_moves', 'drive_stalls', 'drive_longest_stall_s')
+
+
+def _live_skips(drive: DriveBag, rec: Any) -> tuple[set[int], str]:
+    """The bag's rig samples the live twin never got (its live record) and a note on what the
+    replay takes from that record."""
+    live = drive.live
+    if live is None:
+        return set(), drive.live_note or 'none recorded'
+    keys = rec.rig_keys if rec is not None else {
+        (r.seq, r.stamp_ns): i for i, r in reversed(list(enumerate(drive.rig)))}
+    skip, unplaced = live.skipped(keys)
+    note = (f'{live.describe()}: replayed as the live twin ran ({len(skip)} rig samples of the '
+            f'bag it never got skipped'
+            + (f', {unplaced} gaps whose neighbours are not in the bag not placed' if unplaced
+               else '') + ')')
+    if drive.live_note:
+        note += f'; {drive.live_note}'
+    return skip, note
 
 
 class SeriesSink:

@@ -328,25 +328,42 @@ class Child:
             return ''
 
 
+#: the order batwing-run stops the graph in, stage by stage (None: every node no stage names):
+#: the command source; the rig (its motors stop, its samples end); their consumers, each
+#: taking what is queued for it (the twin a sample for each of the rig's last ones); the
+#: recorder last, so that the bag holds every message the graph published
+STOP_ORDER: tuple[tuple[str, ...] | None, ...] = (
+    ('flap_profile',), ('driver_node',), None, ('recorder_node',))
+
+
+def stop_stages(children: Sequence[Child], order: Sequence[tuple[str, ...] | None] = STOP_ORDER
+                ) -> list[list[Child]]:
+    """The children in their stop stages (``order``), empty stages left out."""
+    named = {n for stage in order if stage for n in stage}
+    stages = [[c for c in children
+               if (c.spec.name in stage if stage is not None else c.spec.name not in named)]
+              for stage in order]
+    return [g for g in stages if g]
+
+
 def stop_children(children: Sequence[Child], timeout_s: float,
-                  first: Sequence[str] = ('flap_profile',)) -> None:
-    """SIGINT every child (the command source first), wait, SIGKILL stragglers."""
-    for c in children:
-        if c.spec.name in first:
+                  order: Sequence[tuple[str, ...] | None] = STOP_ORDER) -> None:
+    """Stop the children stage by stage (:data:`STOP_ORDER`): SIGINT a stage's, wait for
+    them, SIGKILL one still running ``timeout_s`` after its SIGINT; then the next stage."""
+    for group in stop_stages(children, order):
+        for c in group:
             c.signal(signal.SIGINT)
+        deadline = time.monotonic() + timeout_s
+        for c in group:
+            if c.proc is None:
+                continue
+            try:
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.signal(signal.SIGKILL)
+                c.killed = True
+                c.proc.wait(timeout=5)
     for c in children:
-        if c.spec.name not in first:
-            c.signal(signal.SIGINT)
-    deadline = time.monotonic() + timeout_s
-    for c in children:
-        if c.proc is None:
-            continue
-        try:
-            c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            c.signal(signal.SIGKILL)
-            c.killed = True
-            c.proc.wait(timeout=5)
         c.finish()
 
 

@@ -11,7 +11,8 @@ ROS domain for ``domain_probe_s`` and refuses (one line) if another batwing grap
 prints a progress line every second (time, commanded and measured frequency, rig samples, rig
 link state, messages recorded), stops ``--duration`` seconds after the graph is ready (the
 first flap command, sent once the driver's link is up and the twin listens), on Ctrl-C, SIGTERM
-or SIGHUP (SIGINT to every child, a wait, SIGKILL for stragglers), or at a fault: a node exits,
+or SIGHUP (SIGINT stage by stage: flap_profile, the driver, the other nodes, the recorder
+last, each waited for, SIGKILL for stragglers: graph.STOP_ORDER), or at a fault: a node exits,
 the rig link never comes up, the recorder reports ERROR. It leaves ``<out>/<timestamp>/bag``
 (rosbag2, MCAP) and ``<out>/<timestamp>/report`` (batwing-analyze figures and analysis.json,
 plus summary.txt/summary.json and index.html, the page of it all; the summary is also

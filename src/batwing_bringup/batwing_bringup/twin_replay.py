@@ -79,6 +79,11 @@ def report_lines(result: Any, tolerance: float) -> list[str]:
              + (f'; {c.recorded - c.recorded_measured} recorded twin samples of the command '
                 f'schedule (no rig sample with their seq and stamp: not replayed)'
                 if c.recorded > c.recorded_measured else '')]
+    if c.unpaired_runs:
+        lines.append('  replayed without a recorded partner, by rig seq: ' + ', '.join(
+            f'{a}-{b} ({n})' if n > 1 else f'{a}' for a, b, n in c.unpaired_runs[:8])
+            + (f' and {len(c.unpaired_runs) - 8} more runs' if len(c.unpaired_runs) > 8
+               else ''))
     for topic, d in c.topics.items():
         f, v = d.largest()
         over = sorted((k for k, x in d.max_abs.items() if x > tolerance),
@@ -150,6 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'note: the recorded sim_node ran drive {cfg.drive}: its twin is not the '
               f'measured twin replayed here')
     print(f'start: {result.start_note}')
+    print(result.live_line())
     print(result.summary_line() + f'; wrote {out / "bag"}')
     for line in report_lines(result, args.tolerance):
         print(line)

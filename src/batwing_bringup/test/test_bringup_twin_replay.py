@@ -18,7 +18,7 @@ from batwing_analysis.replay import read_drive, replay_bag
 from batwing_analysis.synthetic import motor_currents_msg
 from batwing_bringup.msgdefs import MessageDefinitions
 from batwing_bringup.recorder import BagWriter, TopicSpec, default_qos_dict
-from batwing_bringup.twin_replay import main
+from batwing_bringup.twin_replay import EXIT_DIFFERENT, main
 from batwing_sim.conversions import SampleCdr
 from batwing_sim.crank import MeasuredTwin, RigSample
 from batwing_sim.params import load_params
@@ -26,6 +26,7 @@ from batwing_sim.replay import TWIN_TOPICS
 from batwing_common.topics import MOTOR_CURRENTS, SIM_MOTOR_CURRENTS, SIM_WING_STATE, full
 
 RIG = full(MOTOR_CURRENTS)
+DIAG, DIAG_TYPE = '/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray'
 T0_NS = 1_700_000_000_000_000_000
 DT_NS = 2_000_000
 PARAMS = {'joint_damping_n_m_s': 0.003, 'rig_phase_offset_rad': 0.4, 'dt_s': 0.0025,
@@ -73,13 +74,14 @@ def _live_twin(rig: list[RigSample], params: dict) -> list[tuple[int, int, tuple
     return out
 
 
-def _write(path, rig, twin, params=None, command_samples=3, storage='mcap'):
-    """A bag with the rig samples, the twin messages and (optionally) sim_node's parameters,
-    in log-time order (a message logged 0.5 ms after its stamp)."""
+def _write(path, rig, twin, params=None, command_samples=3, storage='mcap', diagnostics=()):
+    """A bag with the rig samples, the twin messages, (optionally) sim_node's parameters and
+    /diagnostics messages ((log_ns, CDR) pairs), in log-time order (a message logged 0.5 ms
+    after its stamp)."""
     store = typestore()
     defs = MessageDefinitions()
     qos = (default_qos_dict(depth=1000),)
-    rows = []
+    rows = [(log_ns, DIAG, data) for log_ns, data in diagnostics]
     for rs in rig:
         m = motor_currents_msg(store, rs.stamp_ns * 1e-9, rs.seq, 0.3, 0.2, 'rig', rs.phase_rad)
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(rs.stamp_ns, 1_000_000_000)
@@ -98,7 +100,8 @@ def _write(path, rig, twin, params=None, command_samples=3, storage='mcap'):
     rows.sort(key=lambda r: r[0])
     with BagWriter(path, storage=storage) as w:
         ids = {}
-        for topic, msgtype in [(RIG, 'batwing_msgs/msg/MotorCurrents'), *TWIN_TOPICS]:
+        for topic, msgtype in [(RIG, 'batwing_msgs/msg/MotorCurrents'), *TWIN_TOPICS,
+                               *([(DIAG, DIAG_TYPE)] if diagnostics else [])]:
             definition, rihs01 = defs.get(msgtype)
             ids[topic] = w.add_topic(TopicSpec(topic, msgtype, definition, rihs01, qos))
         if params is not None:
@@ -159,6 +162,55 @@ def test_replay_equals_the_recorded_twin_from_the_recorded_parameters(tmp_path, 
     twin = data.currents['twin']
     assert twin.seq.tolist() == [rs.seq for rs in rig if math.isfinite(rs.phase_rad)]
     assert twin.source == 'twin'
+
+
+def _diagnostics(log_ns: int, statuses: dict[str, dict[str, str]]) -> tuple[int, bytes]:
+    """One /diagnostics message: status name -> its key/value pairs."""
+    store = typestore()
+    D = store.types
+    arr = D['diagnostic_msgs/msg/DiagnosticArray'](
+        header=D['std_msgs/msg/Header'](stamp=D['builtin_interfaces/msg/Time'](
+            sec=log_ns // 10**9, nanosec=log_ns % 10**9), frame_id=''),
+        status=[D['diagnostic_msgs/msg/DiagnosticStatus'](
+            level=0, name=name, message='', hardware_id='batwing_twin',
+            values=[D['diagnostic_msgs/msg/KeyValue'](key=k, value=v) for k, v in kv.items()])
+            for name, kv in statuses.items()])
+    return log_ns, bytes(store.serialize_cdr(arr, DIAG_TYPE))
+
+
+def test_the_live_twins_record_makes_a_replay_of_what_it_missed_equal(tmp_path, rig, capsys):
+    """The live twin never got 30 of the bag's rig samples (a DDS loss: the recorder has
+    them) and said so in /diagnostics (batwing_sim.live_record): the replay skips them and
+    equals it; the same bag without that record differs, and says where the replay has
+    samples the recording lacks."""
+    from batwing_sim.live_record import KEY, LiveRecord, STATUS_NAME
+    lost = set(range(60, 90))
+    seen = [rs for i, rs in enumerate(rig) if i not in lost]
+    twin = _live_twin(seen, PARAMS)
+    engine = MeasuredTwin(load_params(None))
+    for rs in seen:
+        engine.step(rs)
+    rec = LiveRecord.of(engine)
+    assert (rig[59].seq, rig[59].stamp_ns, rig[90].seq, rig[90].stamp_ns) in rec.missed
+    counters = {'rig_samples_missing': '184', 'command_fallbacks': '0', 'drive_stalls': '1'}
+    diag = [_diagnostics(rig[100].stamp_ns, {'sim_node: twin': counters,
+                                             STATUS_NAME: {KEY: rec.encode()}})]
+    with_record = _write(tmp_path / 'rec', rig, twin, PARAMS, diagnostics=diag)
+    assert main([str(with_record), '--out', str(tmp_path / 'o1')]) == 0
+    out = capsys.readouterr().out
+    assert ('live twin: record 3 seq gaps in the rig samples the live twin took: replayed as '
+            'the live twin ran (30 rig samples of the bag it never got skipped); its last '
+            '/diagnostics: rig_samples_missing 184, command_fallbacks 0, drive_stalls 1') in out
+    assert 'equal: the replay equals' in out
+    doc = json.loads((tmp_path / 'o1' / 'replay.json').read_text())
+    assert doc['skipped_rig_samples'] == 30 and doc['live_counters']['drive_stalls'] == '1'
+    bare = _write(tmp_path / 'bare', rig, twin, PARAMS,
+                  diagnostics=[_diagnostics(rig[100].stamp_ns, {'sim_node: twin': counters})])
+    assert main([str(bare), '--out', str(tmp_path / 'o2')]) == EXIT_DIFFERENT
+    out = capsys.readouterr().out
+    assert 'live twin: record none recorded' in out
+    assert (f'replayed without a recorded partner, by rig seq: {rig[0].seq}-{rig[1].seq} (2), '
+            f'{rig[60].seq}-{rig[89].seq} (30)') in out
 
 
 def test_the_mcap_reader_with_its_ros2_decoder_reads_the_output(tmp_path, rig, recorded):

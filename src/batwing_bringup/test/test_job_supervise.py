@@ -204,3 +204,19 @@ def test_a_fake_child_has_what_supervise_reads_of_a_child():
     real = Child(NodeSpec('p', 'e', 'n'), ['true'], Path('/dev/null'))
     for name in ('spec', 'proc', 'returncode', 'killed', 'alive', 'tail'):
         assert hasattr(real, name) and hasattr(FakeChild('n'), name)
+
+
+def test_the_graph_stops_source_first_and_the_recorder_last():
+    """graph.STOP_ORDER: the profile, the driver, every other node (those no stage names,
+    in the job's order), the recorder; a stage without its node is left out."""
+    from types import SimpleNamespace
+    from batwing_bringup.graph import stop_stages
+    names = ['recorder_node', 'driver_node', 'sim_node', 'analysis_node', 'flap_profile',
+             'foxglove_node']
+    kids = [SimpleNamespace(spec=SimpleNamespace(name=n)) for n in names]
+    stages = [[c.spec.name for c in g] for g in stop_stages(kids)]
+    assert stages == [['flap_profile'], ['driver_node'],
+                      ['sim_node', 'analysis_node', 'foxglove_node'], ['recorder_node']]
+    remote = [c for c in kids if c.spec.name != 'driver_node']     # --remote-driver
+    assert [[c.spec.name for c in g] for g in stop_stages(remote)] == [
+        ['flap_profile'], ['sim_node', 'analysis_node', 'foxglove_node'], ['recorder_node']]

@@ -315,6 +315,8 @@ class RigSample:
 
 
 SEQ_MODULUS = 1 << 32
+#: seq gaps kept in MeasuredTwin.missed (more are counted in ``missed_dropped``)
+MAX_MISSED = 1000
 
 
 class MeasuredTwin:
@@ -338,6 +340,11 @@ class MeasuredTwin:
         self._last: RigSample | None = None
         self._started = False     # the wing has a state (a sample since the last restart)
         self._pending: tuple | None = None    # the follower's step for the last sample
+        #: the rig samples this twin never got: (seq, stamp_ns) of the sample before each
+        #: seq gap and of the one after (batwing_sim.live_record; at most MAX_MISSED kept)
+        self.missed: list[tuple[int, int, int, int]] = []
+        self.missed_dropped = 0
+        self._seen: RigSample | None = None     # the last sample taken, phase or not
 
     @property
     def origin_ns(self) -> int | None:
@@ -381,6 +388,9 @@ class MeasuredTwin:
         if last is not None and rs.seq == last.seq and rs.stamp_ns == last.stamp_ns:
             n.duplicates += 1
             return None
+        seen, self._seen = self._seen, rs        # every sample, with a phase or without
+        if seen is not None and 1 < (rs.seq - seen.seq) % SEQ_MODULUS < SEQ_MODULUS // 2:
+            self._missed(seen, rs)
         if not math.isfinite(rs.phase_rad):
             n.no_phase += 1
             return None
@@ -439,6 +449,12 @@ class MeasuredTwin:
             if follow:
                 self.follow()
         return sample
+
+    def _missed(self, before: RigSample, after: RigSample) -> None:
+        if len(self.missed) < MAX_MISSED:
+            self.missed.append((before.seq, before.stamp_ns, after.seq, after.stamp_ns))
+        else:
+            self.missed_dropped += 1
 
     def follow(self) -> None:
         """The orbit follower's step for the last sample :meth:`step` built (with

@@ -14,6 +14,14 @@ A sample with a crank angle puts it on the **measured** drive (at once, also fro
 schedule); ``phase_timeout_s`` without one there falls back to the **command** schedule (a
 reason, counted in ``fallbacks``), until angles come again. With ``drive: command`` the
 schedule always publishes.
+
+**Stalls.** The timeouts count only time the node ran: :meth:`DriveSwitch.check` is called at
+least every ``stall_s`` (sim_node's publisher thread: every MEASURED_CHECK_S at most), so a
+longer interval between two calls is a stall of the process (an overloaded or suspended
+machine, a debugger), not silence of the rig; it is taken off every timeout (counted in
+``stalls``, the longest in ``longest_stall_s``). Without that, a 2 s stall of a loaded machine
+ran the timeout out while the rig's samples of those 2 s waited in the queue: the schedule
+took over and the twin published nothing for them (CI, 25 December).
 Tests: src/batwing_sim/test/test_sim_drive_switch.py.
 """
 
@@ -45,6 +53,7 @@ class DriveSwitch:
     rig_wait_s: float
     started: float
     topic: str = 'motor_currents'     # for the reasons' words
+    stall_s: float = math.inf         # a longer interval between two checks: a stall
 
     def __post_init__(self) -> None:
         self.waiting = self.measured_drive
@@ -54,6 +63,9 @@ class DriveSwitch:
         self.rig_first: float | None = None
         self.no_rig_since = self.started
         self._checked = -math.inf
+        self._last_check: float | None = None
+        self.stalls = 0
+        self.longest_stall_s = 0.0
 
     @property
     def now_label(self) -> str:
@@ -84,6 +96,7 @@ class DriveSwitch:
 
         ``rig_publishers`` counts the rig topic's publishers (asked at most every
         GRAPH_CHECK_S while waiting, never otherwise)."""
+        self._discount_stall(now)
         if self.waiting:
             why = self._wait_over(now, rig_publishers)
             if why is None:
@@ -99,6 +112,21 @@ class DriveSwitch:
         return Decision(False, f'no rig crank angle for {self.phase_timeout_s:g} s: the twin '
                                f"follows its flap schedule until the rig's crank returns",
                         fallback=True)
+
+    def _discount_stall(self, now: float) -> None:
+        """An interval since the last check longer than ``stall_s`` is taken off every
+        timeout (module docstring, Stalls)."""
+        last, self._last_check = self._last_check, now
+        if last is None or not now - last > self.stall_s:
+            return
+        gap = now - last
+        self.stalls += 1
+        self.longest_stall_s = max(self.longest_stall_s, gap)
+        self.last_phase += gap
+        self.started += gap
+        self.no_rig_since += gap      # before any rig it stays equal to started
+        if self.rig_first is not None:
+            self.rig_first += gap
 
     def _wait_over(self, now: float, rig_publishers: Callable[[], int]) -> str | None:
         timeout = self.phase_timeout_s

@@ -3,19 +3,22 @@
 **Measured drive** (``drive`` measured, the default): a drain thread takes every rig sample of
 ``motor_currents`` (reliable, as recorded) and hands it to :class:`batwing_sim.crank.
 MeasuredTwin`, which advances the wing to that sample's stamp with the shoulder path of the
-rig's measured crank angle (its rate and acceleration estimated causally); the twin's sample
-is published at once on sim/{joint_states, aero_wrench, tip, motor_currents, wing_state}
+rig's measured crank angle (its rate and acceleration estimated causally); the twin's sample is
+published at once on sim/{joint_states, aero_wrench, tip, motor_currents, wing_state}
 (relative: /batwing/sim/... under ``-r __ns:=/batwing``) with the *rig sample's stamp*, and
 sim/motor_currents carries the rig's seq: one twin sample per rig sample with a crank angle.
 Gaps, NaN phases, clock and board resets: batwing_sim.crank says how each is handled; all are
 counted in /diagnostics. No crank angle for ``phase_timeout_s`` (no rig, a board without an
 encoder): the command schedule below takes over (one WARN), from the measured wing's state,
 until a crank angle arrives again. The measured twin's output depends on the rig samples only,
-never on a clock, so ``batwing-twin-replay`` recomputes it from a bag. With ``orbit_follow``
-(default on) the twin moves to the settled orbit whose currents match the rig's where the model
-has two (:mod:`batwing_sim.orbit_follow`: the search in a background thread; /diagnostics
-``orbit_*``); on the command schedule the same diagnostics say which orbit the twin is on
-(:class:`~batwing_sim.orbit_follow.CommandWatch`: watched, never moved).
+never on a clock, so ``batwing-twin-replay`` recomputes it from a bag; what the bag cannot say
+(rig samples this twin never received, the cycle it took a late orbit search at) is on
+/diagnostics status ``sim_node: live record`` (:mod:`batwing_sim.live_record`), for the replay.
+The timeouts discount stalls of the process (:mod:`batwing_sim.drive_switch`). With
+``orbit_follow`` (default on) the twin moves to the settled orbit whose currents match the
+rig's where the model has two (:mod:`batwing_sim.orbit_follow`: the search in a background
+thread; /diagnostics ``orbit_*``); on the command schedule the same diagnostics say which orbit
+the twin is on (:class:`~batwing_sim.orbit_follow.CommandWatch`: watched, never moved).
 
 **Command drive** (``drive`` command, and the fallback): a publishing thread paced by the
 node's clock (ROS time: with ``use_sim_time`` it waits for the clock's jump callback, which
@@ -73,6 +76,7 @@ from batwing_sim import conversions, fast, monitor
 from batwing_sim.crank import EndStops, measured_twin, RigSample
 from batwing_sim.command_gate import CommandGate
 from batwing_sim.drive_switch import DriveSwitch
+from batwing_sim.live_record import KEY as RECORD_KEY, LiveRecord, STATUS_NAME as RECORD_STATUS
 from batwing_sim.orbit_follow import CommandWatch
 from batwing_sim.params import ParamsError, load_params
 from batwing_sim.schedule import ScheduleError
@@ -88,6 +92,12 @@ RESUME_HOLDOFF_S = 2.0
 #: rig's crank still comes [s]
 RIG_WAIT_S = 0.05
 MEASURED_CHECK_S = 0.05
+#: the publisher thread checks the drive at least every MEASURED_CHECK_S (0.1 s with sim time
+#: standing still): a longer interval is a stall of the process, taken off the rig timeouts
+#: (batwing_sim.drive_switch, Stalls)
+STALL_S = 0.25
+#: how soon a change of the live record (a seq gap, a late orbit search) is on /diagnostics [s]
+RECORD_CHECK_S = 0.05
 
 
 class SimNode(Node):
@@ -139,7 +149,7 @@ class SimNode(Node):
         # the drive now (batwing_sim.drive_switch): the rig's crank, waiting for it, or the
         # command schedule; each hand-over said once (one WARN)
         self.drive = DriveSwitch(p['drive'] == 'measured', p['phase_timeout_s'],
-                                 p['rig_wait_s'], time.monotonic())
+                                 p['rig_wait_s'], time.monotonic(), stall_s=STALL_S)
         self._last_pub_stamp_ns = -1
         self._last_command: tuple[bool, float, float] | None = None
         self._resumed_at = -math.inf
@@ -159,6 +169,9 @@ class SimNode(Node):
             self.drive.topic = self._rig_topic
             self._rig_wait = SubscriptionWait(self.context, self._rig.node.subscriptions)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
+        # the live record (batwing_sim.live_record) on /diagnostics soon after it changes
+        self._record_said: tuple[int, int, int] = (0, 0, 0)
+        self.create_timer(RECORD_CHECK_S, self._on_record_check)
         self.published = self.commands = self.rejected = self.resets = 0
         self.skipped = self.divergences = 0
         self.last_error = ''
@@ -559,6 +572,8 @@ class SimNode(Node):
             'measured_divergences': str(m.divergences),
             'measured_dropped_overlap': str(self.measured_dropped),
             'command_fallbacks': str(self.drive.fallbacks),
+            'drive_stalls': str(self.drive.stalls),
+            'drive_longest_stall_s': f'{self.drive.longest_stall_s:.3f}',
             'measured_last_event': self.measured.last_event,
         })
         if not self.drive.measured_on:       # the command schedule's orbit, watched
@@ -582,14 +597,47 @@ class SimNode(Node):
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
+        record = self._live_record_status()
+        arr.status = [st] if record is None else [st, record]
         self.pub_diag.publish(arr)
         self.max_tick_s = 0.0
+
+    def _record_version(self) -> tuple[int, int, int]:
+        m = self.measured
+        return (len(m.missed), m.missed_dropped,
+                len(m.follower.taken_late) if m.follower is not None else 0)
+
+    def _on_record_check(self) -> None:
+        if self._record_version() != self._record_said:
+            self._on_diagnostics()
+
+    def _live_record_status(self) -> DiagnosticStatus | None:
+        """The live record's status (batwing_sim.live_record), once it has an entry."""
+        with self._lock:
+            self._record_said = self._record_version()
+            rec = LiveRecord.of(self.measured)
+        if not rec:
+            return None
+        st = DiagnosticStatus()
+        st.name, st.hardware_id = RECORD_STATUS, 'batwing_twin'
+        st.level = bytes([monitor.OK])
+        st.message = f'for batwing-twin-replay: {rec.describe()}'
+        st.values = [KeyValue(key=RECORD_KEY, value=rec.encode())]
+        return st
 
     def close(self) -> None:
         """Stop and join the publisher thread; print the totals (the context may be gone)."""
         self._running = False
         if self._rig is not None:
+            # the rig samples still queued each get their twin sample (a graph stopped in
+            # order stops the driver first: its last samples are here), then the drain goes
+            if self._rig.stop(timeout_s=1.0):
+                try:
+                    started = time.monotonic()
+                    while self._rig.drain_once() and time.monotonic() - started < 2.0:
+                        pass
+                except Exception:  # noqa: BLE001 - the context may be going: stop as it is
+                    pass
             self._rig.close()
         self.measured.close()
         self.orbit_watch.close()

@@ -19,8 +19,11 @@ measured figures.
    twin's output stays a function of them (batwing-twin-replay recomputes the moves). A
    search slower than ``ready_s`` makes that sample wait (``block``, the replay's default:
    counted in ``waits``, ``wait_s``) or, in sim_node (``block`` False: never a delayed
-   sample), is taken at the first cycle end after it is done (counted in ``late``; a replay
-   of that run may then move the twin earlier).
+   sample), is taken at the first cycle end after it is done (counted in ``late``). Each
+   search has an ordinal (``searches`` at its start); a late one's cycle of taking (or -1,
+   never: another search replaced it first) is kept in ``taken_late``, which sim_node
+   publishes (:mod:`batwing_sim.live_record`), and a replay given it as ``take_at`` takes
+   that search at that cycle: the replay moves the twin where the live one moved.
 3. **A table per orbit**: one cycle on the orbit at a constant crank rate through
    :class:`batwing_sim.crank.CrankWing` (the twin's integrator): the state (u, u_dot) at
    ``steps`` crank phases, and the predicted currents per phase bin for each lag up to
@@ -272,8 +275,13 @@ class OrbitFollower:
         self.choose = bool(choose)
         #: a search not done when due: True waits for it (the output a function of the rig
         #: samples: batwing-twin-replay, tests); False (sim_node) takes it at the first cycle
-        #: end after it is done, counted in ``late`` (the replay may then move earlier)
+        #: end after it is done, counted in ``late`` and kept in ``taken_late``
         self.block = True
+        #: live (block False): search ordinal -> the cycle a late search was taken at, -1
+        #: never (replaced first); a replay's ``take_at`` is that record of the live run
+        self.taken_late: dict[int, int] = {}
+        self.take_at: dict[int, int] = {}
+        self._late_open: set[int] = set()
         self.stops = stops              # the twin's end stops (crank.EndStops): the shadows'
         self.params = params
         self.max_step_s = float(max_step_s)
@@ -281,7 +289,8 @@ class OrbitFollower:
         self._background = bool(background)
         self._pool: ThreadPoolExecutor | None = None     # started with the first rig sample
         self._cache: dict[tuple, OrbitTable] = {}
-        self._pending: tuple[tuple, Future | OrbitTable, int, float] | None = None
+        #: (key, the search or its table, the cycle it is due at, its ordinal)
+        self._pending: tuple[tuple, Future | OrbitTable, int, int] | None = None
         self.table: OrbitTable | None = None
         self._evidence: deque[np.ndarray] = deque(maxlen=cfg.evidence_cycles)
         self._freqs: deque[float] = deque(maxlen=cfg.settle_cycles)
@@ -348,23 +357,42 @@ class OrbitFollower:
         if key in self._cache:
             self._use(self._cache[key])
             return
+        self._supersede()
         self.state.searches += 1
+        k = self.state.searches
         due = self.state.cycles + math.ceil(self.cfg.ready_s * f_hz - 1e-9)
         if self._pool is None:         # background=False: in line (a test's reference)
             tab, dt = self._search(key[0], self.params)
             self.state.search_s = dt
-            self._pending = (key, tab, due, dt)
+            self._pending = (key, tab, due, k)
         else:
-            self._pending = (key, self._pool.submit(self._search, key[0], self.params), due, 0.0)
+            self._pending = (key, self._pool.submit(self._search, key[0], self.params), due, k)
+
+    def _supersede(self) -> None:
+        """A new search replaces the pending one: a late one is never taken (recorded), a
+        queued one is cancelled (the search thread goes on to the new one)."""
+        if self._pending is None:
+            return
+        _, job, _, k = self._pending
+        if k in self._late_open:
+            self._late_open.discard(k)
+            self.taken_late[k] = -1
+        if isinstance(job, Future):
+            job.cancel()
+        self._pending = None
 
     def _collect(self) -> None:
-        if self._pending is None or self.state.cycles < self._pending[2]:
+        if self._pending is None:
             return
-        key, job, due, _ = self._pending
+        key, job, due, k = self._pending
+        due = self.take_at.get(k, due)        # a replay: when the live twin took it
+        if due < 0 or self.state.cycles < due:
+            return
         if isinstance(job, Future):
             if not job.done():
                 if not self.block:          # live: never a delayed sample; said, counted
-                    if self.state.cycles == due:
+                    if k not in self._late_open:
+                        self._late_open.add(k)
                         self.state.late += 1
                     return
                 t0 = time.perf_counter()
@@ -375,6 +403,9 @@ class OrbitFollower:
             self.state.search_s = dt
         else:
             tab = job
+        if k in self._late_open:
+            self._late_open.discard(k)
+            self.taken_late[k] = self.state.cycles
         self._pending = None
         self._cache[key] = tab
         self._use(tab)

@@ -5,10 +5,11 @@
 ``bridge_max_s``, ``crank_window``, ``crank_window_s``, ``rig_phase_offset_rad``, ``frame_id``,
 ``publish_wing_state``; built from a sim_node parameter set (as a bag records it) or from
 config/sim.yaml over the ParamSpec defaults. :func:`replay` runs the rig samples, in order,
-through :class:`batwing_sim.crank.MeasuredTwin` as sim_node does (the phase offset added mod
-2 pi), and :class:`TwinCdr` gives the five messages' CDR bytes as sim_node publishes them
-(:class:`batwing_sim.conversions.SampleCdr`). No clock is read: the same rig samples give the
-same bytes. The bag side (reading, pairing, comparing, writing) is in
+through :class:`batwing_sim.crank.MeasuredTwin` as sim_node does (the phase offset added mod 2
+pi; given the live twin's :class:`~batwing_sim.live_record.LiveRecord`, its late orbit searches
+at its cycles), and :class:`TwinCdr` gives the five messages' CDR bytes as sim_node publishes
+them (:class:`batwing_sim.conversions.SampleCdr`). No clock is read: the same rig samples give
+the same bytes. The bag side (reading, pairing, comparing, writing) is in
 ``batwing_analysis.replay`` and ``batwing-twin-replay`` (batwing_bringup).
 """
 
@@ -21,6 +22,7 @@ from typing import Any, Iterable, Iterator, Mapping
 
 from batwing_common import topics as names
 from batwing_sim.crank import measured_twin, MeasuredCounters, MeasuredTwin, RigSample
+from batwing_sim.live_record import LiveRecord
 from batwing_sim.params import ParamsError, WingParams, load_params
 from batwing_sim.twin import TwinSample
 
@@ -122,9 +124,12 @@ class Replay:
     """Rig samples in, (rig sample, twin sample) out, as sim_node's ``_on_rig`` steps them;
     ``counters`` (MeasuredCounters) and ``engine`` as the run left them."""
 
-    def __init__(self, cfg: ReplayConfig) -> None:
+    def __init__(self, cfg: ReplayConfig, live: LiveRecord | None = None) -> None:
         self.cfg = cfg
         self.engine = cfg.twin()
+        if live is not None and self.engine.follower is not None:
+            # the live twin's late orbit searches, taken at its cycles (batwing_sim.live_record)
+            self.engine.follower.take_at = dict(live.late)
         self.events: list[str] = []      # the engine's gap, restart and divergence notes
 
     @property

@@ -90,3 +90,56 @@ def test_measured_then_fallback_then_back_each_said_once_and_counted():
     assert sw.measured_sample(104.0) is True and sw.now_label == 'measured'
     assert sw.check(104.0 + TIMEOUT + 0.1, g).fallback and sw.fallbacks == 2
     assert g.asked == 0            # the graph is only asked while waiting
+
+
+def _stalling(timeout=TIMEOUT):
+    return DriveSwitch(True, timeout, RIG_WAIT, started=100.0, topic=full(MOTOR_CURRENTS),
+                       stall_s=0.25)
+
+
+def _checks(sw, g, t0, t1, every=0.05):
+    """check() every ``every`` s from t0 to t1 (sim_node's publisher thread); the decisions."""
+    out, k = [], 0
+    while t0 + k * every <= t1 + 1e-12:
+        out.append(sw.check(t0 + k * every, g))
+        k += 1
+    return out
+
+
+def test_a_stall_of_the_process_is_no_silence_of_the_rig():
+    """2 s without a check (the machine stalled): the rig's samples of those 2 s wait in the
+    queue, so the measured drive stays; the same 2 s of real checks without a crank angle
+    fall back."""
+    sw, g = _stalling(), Graph(1)
+    sw.rig_sample(100.0)
+    sw.measured_sample(100.0)
+    assert all(d.rig_drives for d in _checks(sw, g, 100.0, 100.2))
+    d = sw.check(102.2, g)                       # woke 2 s later: a stall
+    assert d.rig_drives and d.why is None and sw.measured_on
+    assert sw.stalls == 1 and sw.longest_stall_s == pytest.approx(2.0)
+    sw.measured_sample(102.21)                  # the queued samples come
+    assert all(d.rig_drives for d in _checks(sw, g, 102.25, 102.21 + TIMEOUT - 0.01))
+    # awake and without a crank angle for phase_timeout_s: the fallback, at its time
+    ds = _checks(sw, g, 102.25, 103.0)
+    first = next(i for i, d in enumerate(ds) if not d.rig_drives)
+    assert 102.25 + 0.05 * first == pytest.approx(102.21 + TIMEOUT, abs=0.051)
+    assert ds[first].fallback and sw.fallbacks == 1 and sw.stalls == 1
+
+
+def test_checks_just_inside_stall_s_count_as_time_awake():
+    sw, g = _stalling(), Graph(1)
+    sw.rig_sample(100.0)
+    sw.measured_sample(100.0)
+    ds = _checks(sw, g, 100.0, 101.0, every=0.24)
+    assert sw.stalls == 0 and sw.fallbacks == 1
+    assert [d.rig_drives for d in ds].count(False) >= 1
+
+
+def test_a_stall_while_waiting_for_the_rig_extends_the_wait():
+    sw, g = _stalling(), Graph(0)
+    assert all(d.rig_drives for d in _checks(sw, g, 100.0, 105.0))
+    assert sw.check(111.0, g).rig_drives         # 6 s stalled: only 5 s of the 10 s waited
+    ds = _checks(sw, g, 111.05, 117.0)
+    first = next(i for i, d in enumerate(ds) if not d.rig_drives)
+    assert 111.05 + 0.05 * first == pytest.approx(116.0, abs=0.051)
+    assert 'no rig publishes' in ds[first].why and sw.stalls == 1

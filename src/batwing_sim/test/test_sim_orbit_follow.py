@@ -194,6 +194,91 @@ def test_a_late_search_never_delays_a_sample_when_not_blocking():
     assert fol.state.orbits == 2 and fol.state.moves == 1
 
 
+def _live_with_a_late_search(rig, p, late_cycles: int = 3):
+    """sim_node's twin (block False) whose search is held until ``late_cycles`` cycles after
+    it was due: its samples and its follower."""
+    import threading
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    fol = twin.follower
+    fol.block = False
+    release = threading.Event()
+    search = fol._search
+
+    def held(f_hz, params):
+        release.wait(30.0)
+        return search(f_hz, params)
+    fol._search = held
+    out, due = [], None
+    for rs in rig:
+        out.append(twin.step(rs))
+        if fol._pending is not None and due is None:
+            due = fol._pending[2]
+        if due is not None and fol.state.cycles == due + late_cycles and not release.is_set():
+            release.set()
+            wait_until(fol._pending[1].done, 60.0, what='the released orbit search done')
+    twin.close()
+    return out, fol
+
+
+def _same(a, b) -> bool:
+    return all((x is None) == (y is None) and (x is None or (
+        (x.q == y.q).all() and (x.qd == y.qd).all()
+        and x.upstroke_current_a == y.upstroke_current_a)) for x, y in zip(a, b))
+
+
+def test_a_replay_given_the_live_record_moves_where_the_late_live_twin_moved():
+    """The live twin took its search 3 cycles late (kept in taken_late, which sim_node
+    publishes: batwing_sim.live_record); a replay (block True) given that record as take_at
+    gives its samples bit for bit; one without it takes the search when due and differs."""
+    p = _params(None)
+    _, _, other = _two_orbits(p, 3.5)
+    rig = rig_truth(p, 3.5, other['u0_rad'], other['ud0_rad_s'], 9.0, noise_a=0.05, seed=11)
+    live, fol = _live_with_a_late_search(rig, p)
+    assert fol.state.late == 1 and fol.state.moves == 1
+    (k, cycle), = fol.taken_late.items()
+    assert k == 1 and cycle >= 3
+
+    def replay(take_at):
+        twin = MeasuredTwin(p, follow=FollowConfig())
+        twin.follower.take_at = dict(take_at)
+        out = [twin.step(rs) for rs in rig]
+        twin.close()
+        return out, twin.follower
+
+    same, fs = replay(fol.taken_late)
+    assert fs.state.moves == 1 and fs.taken_late == {} and fs.state.late == 0
+    assert _same(live, same)
+    plain, fp = replay({})
+    assert fp.state.moves == 1 and not _same(live, plain)
+
+
+def test_a_late_search_replaced_before_it_is_done_is_recorded_as_never_taken():
+    """A new search (the rig moved to another frequency) while the late one still runs: the
+    record says -1 (never), and the queued one's place goes to the new search."""
+    import threading
+    p = _params(None)
+    rig = rig_truth(p, 3.5, 0.0, 0.0, 6.0) + [
+        RigSample(r.stamp_ns + 6 * 10**9, r.seq + 3000, r.phase_rad, r.device_time_s + 6.0,
+                  r.upstroke_a, r.downstroke_a) for r in rig_truth(p, 4.0, 0.0, 0.0, 6.0)]
+    twin = MeasuredTwin(p, follow=FollowConfig())
+    fol = twin.follower
+    fol.block = False
+    release = threading.Event()
+    search = fol._search
+
+    def held(f_hz, params):
+        if f_hz < 3.75:
+            release.wait(30.0)       # the 3.5 Hz search: still running at the switch
+        return search(f_hz, params)
+    fol._search = held
+    for rs in rig:
+        twin.step(rs)
+    release.set()
+    twin.close()
+    assert fol.state.late >= 1 and fol.taken_late.get(1) == -1
+    assert fol.state.searches >= 2
+
+
 def test_the_builder_follows_only_when_asked():
     p = _params(None)
     base = {'dt_s': 0.0025, 'bridge_max_s': 0.1, 'crank_window': 8, 'crank_window_s': 0.02}
