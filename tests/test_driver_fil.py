@@ -193,12 +193,24 @@ def test_the_firmware_watchdog_stops_the_motors_when_the_driver_is_killed(fil_gr
             return None
         since = st['sim_time_s'] - st['driving_since_sim_s']
         return st if since > 0.3 and probe.latest().motors_enabled else None
-    try:
-        state = wait_until(flapping, 8.0, interval_s=0.05,
-                           what='the firmware driving the motors')
-    except TimeoutError as exc:
-        pytest.fail(f'{exc}\nrig: {rig.state()}\nRigStatus: {probe.latest()}\n'
-                    f'driver output:\n{proc.output()[-3000:]}')
+    # The precondition, not the claim: the firmware driving with the driver alive. A host
+    # stall longer than the watchdog's 300 ms (seen once in CI, 171 ms after arming) trips it
+    # legitimately and latches the stop; then re-arm and command again (at most twice more),
+    # saying so.
+    tries = []
+    for attempt in range(3):
+        try:
+            wait_until(flapping, 8.0, interval_s=0.05, what='the firmware driving the motors')
+            break
+        except TimeoutError as exc:
+            status = probe.latest()
+            tries.append(f'{exc}\nrig: {rig.state()}\nRigStatus: {status}')
+            if attempt == 2 or status is None or not status.stop_latched:
+                pytest.fail('\n'.join(tries) + f'\ndriver output:\n{proc.output()[-3000:]}')
+            print(f'\nattempt {attempt + 1}: the stop latched before the kill '
+                  f'({status.last_error}): re-armed')
+            assert probe.trigger('/batwing/arm').success
+            probe.command(True, 2.0, 1.0)
     os.kill(proc.proc.pid, signal.SIGKILL)   # the driver only: no close(), no SetEnable(0)
     at_kill = rig.state()                    # firmware time just after the kill
     assert at_kill['driving'], 'the motors stopped before the driver was killed'

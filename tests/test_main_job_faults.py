@@ -28,6 +28,9 @@ from batwing_common.topics import MOTOR_CURRENTS, full
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 LIGHT = ['--skip', 'sim_node', 'analysis_node', '--no-report']
+#: every node of a job killed by SIGKILL is gone this soon (a liveness bound: the lifeline
+#: ends them within ~0.5 s here; a stalled machine may take longer)
+GONE_S = 10.0
 
 
 @pytest.fixture
@@ -182,14 +185,19 @@ def test_sigkill_of_the_job_ends_every_node_and_the_motors_stop(jobs, rig, node_
     os.kill(job.proc.pid, signal.SIGKILL)
     job.proc.wait(5)
     t_kill = time.monotonic()
+    # a liveness bound, not a timing target (~0.5 s on a quiet machine; once in CI no node
+    # had gone after 2 s, the machine stalled): the lifeline ends them, or never
     try:
-        left = wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, 2.0,
+        left = wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, GONE_S,
                           what=f'every node of the killed job gone ({pids})')
     except TimeoutError as exc:
         raise AssertionError(f'{exc}: {_states(pids)}') from None
     assert left
-    wait_until(lambda: not _motors_on(rig), max(0.1, 2.0 - (time.monotonic() - t_kill)),
+    gone_s = time.monotonic() - t_kill
+    wait_until(lambda: not _motors_on(rig), max(0.1, GONE_S - gone_s),
                what='the rig reporting the motors off')
+    print(f'\nnodes gone {gone_s:.2f} s, motors off {time.monotonic() - t_kill:.2f} s after '
+          f'the kill')
 
 
 def _descendants(pid: int) -> set[int]:
@@ -210,7 +218,7 @@ def _descendants(pid: int) -> set[int]:
 
 def test_sigkill_of_the_job_also_ends_the_drivers_own_rig(jobs, node_env, tmp_path):
     """Without --port the driver starts the hardware-free rig itself: it goes too (the driver
-    first stops the motors, then its rig, so 3 s for the whole tree)."""
+    first stops the motors, then its rig)."""
     job = _start(jobs, ['--duration', '60', '--out', str(tmp_path / 'runs'), *LIGHT],
                  node_env, tmp_path)
     job.wait_for(r'graph ready after', 120.0)
@@ -219,7 +227,7 @@ def test_sigkill_of_the_job_also_ends_the_drivers_own_rig(jobs, node_env, tmp_pa
     assert _descendants(driver), 'the driver has no rig process'
     os.kill(job.proc.pid, signal.SIGKILL)
     job.proc.wait(5)
-    wait_until(lambda: not any(_alive(p) for p in tree) or None, 3.0,
+    wait_until(lambda: not any(_alive(p) for p in tree) or None, GONE_S,
                what=f'every process of the killed job gone ({sorted(tree)})')
 
 
