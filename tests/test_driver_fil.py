@@ -20,7 +20,7 @@ import time
 import pytest
 
 from batwing_testing import GraphProbe, NodeProcess, hold, new_domain_id, ros_env, wait_until
-from batwing_common.topics import MOTOR_CURRENTS, full
+from batwing_common.topics import ARM, MOTOR_CURRENTS, full
 from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -209,7 +209,7 @@ def test_the_firmware_watchdog_stops_the_motors_when_the_driver_is_killed(fil_gr
                 pytest.fail('\n'.join(tries) + f'\ndriver output:\n{proc.output()[-3000:]}')
             print(f'\nattempt {attempt + 1}: the stop latched before the kill '
                   f'({status.last_error}): re-armed')
-            assert probe.trigger('/batwing/arm').success
+            assert probe.trigger(full(ARM)).success
             probe.command(True, 2.0, 1.0)
     os.kill(proc.proc.pid, signal.SIGKILL)   # the driver only: no close(), no SetEnable(0)
     at_kill = rig.state()                    # firmware time just after the kill

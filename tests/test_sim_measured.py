@@ -37,7 +37,12 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 RATE_HZ = 500
 FLAP_HZ = 3.5
 FLAP_S = 8.0
-STALL_S = 1.2      # sim_node stopped this long (phase_timeout_s 0.5 s; 600 samples queued)
+#: sim_node stopped this long: more than phase_timeout_s (0.5 s), less than what the DDS
+#: transport holds for a stopped reader (Fast DDS's shared-memory port queue, 512 messages by
+#: default: under 1 s of all it receives here). A 1.2 s stall overflowed it once in CI: the
+#: reliable protocol repairs the loss only at a later heartbeat, the rig's samples stopped for
+#: longer than phase_timeout_s of awake time, and the fallback then was the rule (MODEL.md).
+STALL_S = 0.7
 
 
 class StreamProbe(GraphProbe):

@@ -5,7 +5,8 @@ Two ``while True: pass`` hogs (one per core of the 2-core CI machine, normal pri
 bench/graph_timing.py's ``--hogs 2``) run for the whole main job. The replay of the bag's rig
 samples, offline, must equal the recorded /batwing/sim/* to 1e-9 in every field of every paired
 sample, every recorded measured twin sample must have its replayed one, and every rig sample
-from the twin's first on must have its recorded twin sample (the last ones included).
+from the twin's first on must have its recorded twin sample (the last ones included) or be
+one that sim_node itself counted as dropped.
 """
 
 from __future__ import annotations
@@ -84,25 +85,28 @@ def test_replay_of_a_loaded_run_equals_the_recorded_twin(replay):
         assert not d['mismatched_fields'], topic
 
 
-def test_every_rig_sample_has_its_twin_sample(loaded_run, replay):
-    """From the rig sample the twin started on, the recorded twin has a sample for every rig
-    sample with a crank angle, the last ones included (batwing-run stops the driver before
-    sim_node, and sim_node takes what is queued for it before it exits), except those the live
-    twin took at its start while its command schedule had published a later stamp: the
-    replayed samples without a recorded partner are one run at the start, if any."""
+def test_every_rig_sample_has_its_twin_sample_or_the_live_twin_says_why(loaded_run, replay):
+    """From the rig sample the twin started on, every rig sample with a crank angle has its
+    recorded twin sample, the last ones included (batwing-run stops the driver before sim_node,
+    which takes what is queued for it before it exits), except the ones sim_node dropped and
+    counted itself (``measured_dropped_overlap`` in its final /diagnostics): those it took
+    while its command schedule had published a later stamp, at its start or on the return
+    from a fallback. Without a fallback they are one run at the start."""
     from batwing_analysis.replay import read_drive
     proc, out = replay
     doc = json.loads((out / 'replay.json').read_text())
     drive = read_drive(loaded_run / 'bag')
     rig = [r for r in drive.rig[doc['start_index']:] if math.isfinite(r.phase_rad)]
-    c = doc['comparison']
+    c, live = doc['comparison'], doc['live_counters']
     runs = c['replayed_without_recorded_runs']
     said = (f"{c['paired']} of {len(rig)} rig samples have a twin sample; replayed without a "
             f"recorded one (first seq, last, n): {runs}; {doc['live_record']}; the live "
-            f"twin's counters: {doc['live_counters']}\n{proc.stdout}")
-    assert c['paired'] + doc['skipped_rig_samples'] + c['replayed_without_recorded'] == len(rig)
-    assert all(r[0] == rig[0].seq for r in runs), said
-    assert c['replayed_without_recorded'] < 50, said
+            f"twin's counters: {live}\n{proc.stdout}")
+    assert c['paired'] + doc['skipped_rig_samples'] + c['replayed_without_recorded'] == \
+        len(rig), said
+    assert c['replayed_without_recorded'] == int(live['measured_dropped_overlap']), said
+    if live['command_fallbacks'] == '0':
+        assert all(r[0] == rig[0].seq for r in runs), said
 
 
 def test_the_replayed_bag_reads_with_our_reader(replay):

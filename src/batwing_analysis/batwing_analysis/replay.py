@@ -10,12 +10,15 @@ recorded twin, pairs the two and compares them field by field.
 
 **Where it starts.** A twin sample is paired with its rig sample by equal (seq, stamp); the
 recorded twin samples paired so are the *measured* ones (the command schedule's, before the
-first rig crank angle or in a fallback, stamp on a grid of their own). The replay starts at
-the rig sample paired with the bag's first measured twin sample, or, if that does not
-reproduce it, at the nearest earlier rig sample that does (at most :data:`LOOKBACK` back): the
-live twin takes the first rig samples while the command schedule has published a later stamp
-already, and drops their output (sim_node ``measured_dropped_overlap``), but its state
-advanced through them. A bag without a recorded measured twin starts at its first rig sample.
+first rig crank angle or in a fallback, stamp on a grid of their own). The live twin takes the
+first rig samples while the command schedule has published a later stamp already, and drops
+their output (sim_node ``measured_dropped_overlap``), but its state advanced through them: on a
+loaded machine that was 235 samples once. So the replay starts at the rig sample the live twin
+started on, found from the first recorded measured twin sample (its stamp minus its
+``device_time_s``, the twin's time since its first sample), if that reproduces it; else at the
+first measured sample's own rig sample or the nearest earlier one that does (at most
+:data:`LOOKBACK` back). A bag without a recorded measured twin starts at its first rig
+sample.
 
 **Pairing.** sim/motor_currents by (seq, stamp); the other topics, which carry no seq, by
 stamp among the measured samples' stamps. Identical bytes are equal in every field; where the
@@ -444,6 +447,31 @@ def _reproduces(drive: DriveBag, cfg: Any, rec: _Recorded, j: int, i0: int,
     return seen > 0
 
 
+def _live_origin(drive: DriveBag, rec: _Recorded, i0: int) -> int | None:
+    """The rig sample the live twin started on (its time 0), from the first recorded measured
+    twin sample: its device_time_s is the twin's time since then, so that sample's stamp
+    minus it is the first sample's stamp (to 1 us, float rounding); None if no rig sample of
+    the bag has it (the live twin started on one the recorder never got)."""
+    r = drive.rig[i0]
+    raw = rec.currents.get((r.seq, r.stamp_ns))
+    if raw is None:
+        return None
+    try:
+        t = float(deserialize(drive.store, raw, 'batwing_msgs/msg/MotorCurrents').device_time_s)
+    except Exception:  # noqa: BLE001 - an unreadable message: no origin, the search goes on
+        return None
+    if not (math.isfinite(t) and t >= 0.0):
+        return None
+    origin_ns = r.stamp_ns - round(t * 1e9)
+    for j in range(i0, -1, -1):
+        d = drive.rig[j].stamp_ns - origin_ns
+        if abs(d) <= 1000 and math.isfinite(drive.rig[j].phase_rad):
+            return j
+        if d < -1000:
+            return None
+    return None
+
+
 def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = None
                ) -> ReplayResult:
     """Replay ``drive``; each twin sample goes to ``sink(log_ns, stamp_ns, seq, payloads,
@@ -461,7 +489,10 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
         i0 = rec.first_index
         start = i0
         note = f'rig seq {drive.rig[i0].seq}, paired with the first recorded measured twin sample'
-        for j in range(i0, max(-1, i0 - LOOKBACK - 1), -1):
+        origin = _live_origin(drive, rec, i0)
+        candidates = ([origin] if origin is not None else []) + [
+            j for j in range(i0, max(-1, i0 - LOOKBACK - 1), -1) if j != origin]
+        for j in candidates:
             if _reproduces(drive, cfg, rec, j, i0, tolerance, skip):
                 start = j
                 if j < i0:

@@ -57,8 +57,10 @@ def _rig_samples(n: int = 400) -> list[RigSample]:
     return out
 
 
-def _live_twin(rig: list[RigSample], params: dict) -> list[tuple[int, int, tuple[bytes, ...]]]:
-    """What sim_node publishes for these rig samples: (stamp, seq, five CDR messages)."""
+def _live_twin(rig: list[RigSample], params: dict, dropped: int = DROPPED
+               ) -> list[tuple[int, int, tuple[bytes, ...]]]:
+    """What sim_node publishes for these rig samples: (stamp, seq, five CDR messages), the
+    first ``dropped`` samples' output dropped behind its command schedule."""
     p = load_params(None).with_(c_v_n_m_s=params['joint_damping_n_m_s'])
     engine = MeasuredTwin(p, max_step_s=params['dt_s'], bridge_max_s=params['bridge_max_s'],
                           window=params['crank_window'], window_s=params['crank_window_s'])
@@ -69,7 +71,7 @@ def _live_twin(rig: list[RigSample], params: dict) -> list[tuple[int, int, tuple
         if math.isfinite(phase):
             phase = (phase + params['rig_phase_offset_rad']) % (2 * math.pi)
         s = engine.step(RigSample(rs.stamp_ns, rs.seq, phase, rs.device_time_s))
-        if s is not None and k >= DROPPED:
+        if s is not None and k >= dropped:
             out.append((rs.stamp_ns, rs.seq, cdr.fill(s, rs.stamp_ns)))
     return out
 
@@ -211,6 +213,21 @@ def test_the_live_twins_record_makes_a_replay_of_what_it_missed_equal(tmp_path, 
     assert 'live twin: record none recorded' in out
     assert (f'replayed without a recorded partner, by rig seq: {rig[0].seq}-{rig[1].seq} (2), '
             f'{rig[60].seq}-{rig[89].seq} (30)') in out
+
+
+def test_a_start_far_behind_the_schedules_stamps_is_found_from_the_twins_time(tmp_path, rig,
+                                                                            capsys):
+    """On a loaded machine the live twin once dropped its first 235 samples' output behind
+    its command schedule's stamps, more than the 50 the start search looks back. The first
+    recorded measured sample's device_time_s (the twin's time since its first sample) says
+    where it started: the replay equals it from there."""
+    twin = _live_twin(rig, PARAMS, dropped=120)
+    bag = _write(tmp_path / 'in', rig, twin, PARAMS)
+    assert main([str(bag), '--out', str(tmp_path / 'out')]) == 0
+    out = capsys.readouterr().out
+    assert (f'start: rig seq {rig[0].seq}, 120 rig samples before the first recorded measured '
+            f'twin sample') in out
+    assert 'equal: the replay equals' in out
 
 
 def test_the_mcap_reader_with_its_ros2_decoder_reads_the_output(tmp_path, rig, recorded):

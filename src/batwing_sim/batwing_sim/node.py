@@ -96,8 +96,6 @@ MEASURED_CHECK_S = 0.05
 #: standing still): a longer interval is a stall of the process, taken off the rig timeouts
 #: (batwing_sim.drive_switch, Stalls)
 STALL_S = 0.25
-#: how soon a change of the live record (a seq gap, a late orbit search) is on /diagnostics [s]
-RECORD_CHECK_S = 0.05
 
 
 class SimNode(Node):
@@ -126,8 +124,7 @@ class SimNode(Node):
         self._dead = ''           # why a work thread ended (then ERROR, exit non-zero)
         self.exit_code = 0
         self._origin_ns = self.get_clock().now().nanoseconds
-        self.twin = Twin(params, dt_s=p['dt_s'], t0_s=0.0,
-                         max_frequency_hz=p['max_frequency_hz'], stops=self._stops)
+        self.twin = self._new_twin()
         self._frame = p['frame_id']
         self.pub_joints = self.create_publisher(JointState, topics.SIM_JOINT_STATES, SAMPLES)
         self.pub_wrench = self.create_publisher(WrenchStamped, topics.SIM_AERO_WRENCH, SAMPLES)
@@ -169,9 +166,10 @@ class SimNode(Node):
             self.drive.topic = self._rig_topic
             self._rig_wait = SubscriptionWait(self.context, self._rig.node.subscriptions)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
-        # the live record (batwing_sim.live_record) on /diagnostics soon after it changes
-        self._record_said: tuple[int, int, int] = (0, 0, 0)
-        self.create_timer(RECORD_CHECK_S, self._on_record_check)
+        # the live record (batwing_sim.live_record) on /diagnostics as soon as it changes: the
+        # rig-drive thread triggers a guard condition, the executor publishes (no polling)
+        self._record_said = self._record_seen = (0, 0, 0)
+        self._record_news = self.create_guard_condition(self._on_record_news)
         self.published = self.commands = self.rejected = self.resets = 0
         self.skipped = self.divergences = 0
         self.last_error = ''
@@ -201,6 +199,12 @@ class SimNode(Node):
         self.get_logger().info(
             f"twin up: {p['publish_rate_hz']} Hz, dt {p['dt_s']} s, damping "
             f'{params.c_v_n_m_s} N m s/rad, params {p["params_file"] or "Table I"}')
+
+    def _new_twin(self, **start: Any) -> Twin:
+        """A command-schedule twin at time 0 with this node's parameters (``start``: u0, ud0
+        for a start other than rest)."""
+        return Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
+                    max_frequency_hz=self.cfg['max_frequency_hz'], stops=self._stops, **start)
 
     @staticmethod
     def _check_damping(params: Any, dt_s: float, name: str) -> None:
@@ -254,8 +258,7 @@ class SimNode(Node):
         else:
             self.get_logger().warning(why + ': twin restarted from rest' + what)
         self._origin_ns = self.get_clock().now().nanoseconds
-        self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
-                         max_frequency_hz=self.cfg['max_frequency_hz'], stops=self._stops)
+        self.twin = self._new_twin()
         if resume:
             self._resumed_at = now
             self._resume_command(0.0)
@@ -384,6 +387,10 @@ class SimNode(Node):
                 self._rig_delays.append((time.time_ns() - got) * 1e-9)
         with self._lock:
             self.measured.follow()      # the orbit follower's shadows: after the publish
+            version = self._record_version()
+        if version != self._record_seen:     # a seq gap or a late search: on /diagnostics
+            self._record_seen = version
+            self._record_news.trigger()
 
     def _measured_active(self, now_ns: int) -> bool:
         """The rig's crank drives the twin now (:class:`DriveSwitch`). When the schedule takes
@@ -398,10 +405,7 @@ class SimNode(Node):
             if d.fallback:
                 m = self.measured
                 self._origin_ns = now_ns
-                self.twin = Twin(self.params, dt_s=self.cfg['dt_s'], t0_s=0.0,
-                                 u0=m.wing.u, ud0=m.wing.ud,
-                                 max_frequency_hz=self.cfg['max_frequency_hz'],
-                                 stops=self._stops)
+                self.twin = self._new_twin(u0=m.wing.u, ud0=m.wing.ud)
                 self.twin.schedule.start_at(0.0, m.crank.theta, m.crank.omega / TWO_PI)
                 self._resume_command(0.0)
             else:
@@ -607,7 +611,7 @@ class SimNode(Node):
         return (len(m.missed), m.missed_dropped,
                 len(m.follower.taken_late) if m.follower is not None else 0)
 
-    def _on_record_check(self) -> None:
+    def _on_record_news(self) -> None:
         if self._record_version() != self._record_said:
             self._on_diagnostics()
 
@@ -636,6 +640,7 @@ class SimNode(Node):
                     started = time.monotonic()
                     while self._rig.drain_once() and time.monotonic() - started < 2.0:
                         pass
+                    self._on_diagnostics()     # the final counters and record: in the bag
                 except Exception:  # noqa: BLE001 - the context may be going: stop as it is
                     pass
             self._rig.close()

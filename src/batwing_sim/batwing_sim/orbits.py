@@ -245,16 +245,30 @@ def settle_to(p: WingParams, found: dict[str, Any], u: float, ud: float, cycles:
     us, uds, ex = wings.poincare([u], [ud], cycles, 0)
     if ex[0] >= 0:
         return None
-    k = nearest_orbit(found, float(us[0, 0]), float(uds[0, 0]))
-    if k is None:
+    return on_orbit(found, float(us[0, 0]), float(uds[0, 0]), tol)
+
+
+def on_orbit(found: dict[str, Any], u: float, ud: float, tol: float) -> int | None:
+    """The orbit (index into found['orbits']) whose phase-0 state is within ``tol`` of (u, ud)
+    (scaled distance, as :func:`nearest_orbit`), or None."""
+    k = nearest_orbit(found, u, ud)
+    if k is None or not (math.isfinite(u) and math.isfinite(ud)):
         return None
     o = found['orbits'][k]
-    d = math.hypot(us[0, 0] - o['u0_rad'], (uds[0, 0] - o['ud0_rad_s']) / wings.w)
+    w = 2.0 * math.pi * found['frequency_hz']
+    d = math.hypot(u - o['u0_rad'], (ud - o['ud0_rad_s']) / w)
     return k if d < tol else None
 
 
 #: the main job's ramp from rest to a frequency (batwing_bringup config/main_job.yaml ramp_s)
 MAIN_JOB_RAMP_S = 1.0
+
+
+def phase_zero_after_ramp(ramp_s: float, f_hz: float, t_s: float) -> float:
+    """The first time >= t_s (past the ramp) at crank phase 0, the Poincare section, of a
+    schedule ramped linearly from 0 to f_hz over ramp_s from t = 0: there the phase is
+    2 pi f (t - ramp_s / 2)."""
+    return ramp_s / 2 + math.ceil((t_s - ramp_s / 2) * f_hz) / f_hz
 
 
 def reached_by_ramp(p: WingParams, found: dict[str, Any], ramp_s: float = MAIN_JOB_RAMP_S,
@@ -269,16 +283,8 @@ def reached_by_ramp(p: WingParams, found: dict[str, Any], ramp_s: float = MAIN_J
     f = found['frequency_hz']
     tw = Twin(p, t0_s=0.0)
     tw.command(True, f, ramp_s, 0.0)
-    # crank phase 0 (the Poincare section) after the ramp: phase = 2 pi f (t - ramp / 2)
-    t = ramp_s / 2 + math.ceil((seconds - ramp_s / 2) * f) / f
-    s = tw.advance_to(t)
-    u, ud = float(s.q[1]), float(s.qd[1])
-    k = nearest_orbit(found, u, ud)
-    if k is None or not math.isfinite(u):
-        return None
-    o = found['orbits'][k]
-    d = math.hypot(u - o['u0_rad'], (ud - o['ud0_rad_s']) / (2.0 * math.pi * f))
-    return k if d < tol else None
+    s = tw.advance_to(phase_zero_after_ramp(ramp_s, f, seconds))
+    return on_orbit(found, float(s.q[1]), float(s.qd[1]), tol)
 
 
 def summary(found: dict[str, Any]) -> list[dict[str, Any]]:

@@ -333,8 +333,7 @@ def _command_run(p, f_hz: float, seconds: float, u0=None, ud0=0.0, ramp_s: float
     tw.command(True, f_hz, ramp_s, 0.0)
     for k in range(1, int(seconds * RATE_HZ) + 1):
         watch.observe(tw, k / RATE_HZ, tw.advance_to(k / RATE_HZ))
-    # phase(t) = 2 pi f (t - ramp/2) after a linear ramp from 0 Hz: phase 0 at ramp/2 + n / f
-    t0 = ramp_s / 2 + math.ceil((tw.time_s - ramp_s / 2) * f_hz) / f_hz
+    t0 = orbits.phase_zero_after_ramp(ramp_s, f_hz, tw.time_s)      # the schedule says so:
     last = tw.advance_to(t0)
     assert abs(tw.schedule.phase(t0) % TWO_PI) < 1e-6 or \
         abs(tw.schedule.phase(t0) % TWO_PI - TWO_PI) < 1e-6
