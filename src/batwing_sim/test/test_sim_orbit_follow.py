@@ -163,23 +163,31 @@ def test_the_output_is_a_function_of_the_rig_samples():
     assert a.follower.state.moves == b.follower.state.moves == 1
 
 
+def _hold_searches(fol, which=lambda f_hz: True):
+    """The follower's background searches (those ``which`` picks by frequency) held until the
+    returned event is set: the test decides when a search is done."""
+    import threading
+    release = threading.Event()
+    search = fol._search
+
+    def held(f_hz, params):
+        if which(f_hz):
+            release.wait(30.0)
+        return search(f_hz, params)
+    fol._search = held
+    return release
+
+
 def test_a_late_search_never_delays_a_sample_when_not_blocking():
     """sim_node's follower (block False): a search not done when due is counted late and
     taken at the first cycle end after it is done; no sample waited for it."""
-    import threading
     p = _params(None)
     _, _, other = _two_orbits(p, 3.5)
     rig = rig_truth(p, 3.5, other['u0_rad'], other['ud0_rad_s'], 8.0, noise_a=0.05)
     twin = MeasuredTwin(p, follow=FollowConfig())
     fol = twin.follower
     fol.block = False
-    release = threading.Event()
-    search = fol._search
-
-    def held(f_hz, params):
-        release.wait(30.0)           # the search held until the test lets it go
-        return search(f_hz, params)
-    fol._search = held
+    release = _hold_searches(fol)
     due = None
     for rs in rig:
         twin.step(rs)
@@ -197,17 +205,10 @@ def test_a_late_search_never_delays_a_sample_when_not_blocking():
 def _live_with_a_late_search(rig, p, late_cycles: int = 3):
     """sim_node's twin (block False) whose search is held until ``late_cycles`` cycles after
     it was due: its samples and its follower."""
-    import threading
     twin = MeasuredTwin(p, follow=FollowConfig())
     fol = twin.follower
     fol.block = False
-    release = threading.Event()
-    search = fol._search
-
-    def held(f_hz, params):
-        release.wait(30.0)
-        return search(f_hz, params)
-    fol._search = held
+    release = _hold_searches(fol)
     out, due = [], None
     for rs in rig:
         out.append(twin.step(rs))
@@ -255,7 +256,6 @@ def test_a_replay_given_the_live_record_moves_where_the_late_live_twin_moved():
 def test_a_late_search_replaced_before_it_is_done_is_recorded_as_never_taken():
     """A new search (the rig moved to another frequency) while the late one still runs: the
     record says -1 (never), and the queued one's place goes to the new search."""
-    import threading
     p = _params(None)
     rig = rig_truth(p, 3.5, 0.0, 0.0, 6.0) + [
         RigSample(r.stamp_ns + 6 * 10**9, r.seq + 3000, r.phase_rad, r.device_time_s + 6.0,
@@ -263,14 +263,7 @@ def test_a_late_search_replaced_before_it_is_done_is_recorded_as_never_taken():
     twin = MeasuredTwin(p, follow=FollowConfig())
     fol = twin.follower
     fol.block = False
-    release = threading.Event()
-    search = fol._search
-
-    def held(f_hz, params):
-        if f_hz < 3.75:
-            release.wait(30.0)       # the 3.5 Hz search: still running at the switch
-        return search(f_hz, params)
-    fol._search = held
+    release = _hold_searches(fol, lambda f_hz: f_hz < 3.75)    # 3.5 Hz: running at the switch
     for rs in rig:
         twin.step(rs)
     release.set()
