@@ -447,11 +447,12 @@ def _reproduces(drive: DriveBag, cfg: Any, rec: _Recorded, j: int, i0: int,
     return seen > 0
 
 
-def _live_origin(drive: DriveBag, rec: _Recorded, i0: int) -> int | None:
-    """The rig sample the live twin started on (its time 0), from the first recorded measured
-    twin sample: its device_time_s is the twin's time since then, so that sample's stamp
-    minus it is the first sample's stamp (to 1 us, float rounding); None if no rig sample of
-    the bag has it (the live twin started on one the recorder never got)."""
+def _live_origin(drive: DriveBag, rec: _Recorded, i0: int) -> int | float | None:
+    """The rig sample the live twin started on (its time 0; an index of drive.rig), from the
+    first recorded measured twin sample: its device_time_s is the twin's time since then, so
+    that sample's stamp minus it is the first sample's stamp (to 1 us, float rounding). A
+    float: how long before the bag's first rig sample the twin started [s] (the recorder
+    missed it); None when no rig sample of the bag has it."""
     r = drive.rig[i0]
     raw = rec.currents.get((r.seq, r.stamp_ns))
     if raw is None:
@@ -463,6 +464,9 @@ def _live_origin(drive: DriveBag, rec: _Recorded, i0: int) -> int | None:
     if not (math.isfinite(t) and t >= 0.0):
         return None
     origin_ns = r.stamp_ns - round(t * 1e9)
+    first = min(x.stamp_ns for x in drive.rig)
+    if origin_ns < first - 1000:
+        return (first - origin_ns) * 1e-9     # before the bag's first rig sample [s]
     for j in range(i0, -1, -1):
         d = drive.rig[j].stamp_ns - origin_ns
         if abs(d) <= 1000 and math.isfinite(drive.rig[j].phase_rad):
@@ -490,6 +494,8 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
         start = i0
         note = f'rig seq {drive.rig[i0].seq}, paired with the first recorded measured twin sample'
         origin = _live_origin(drive, rec, i0)
+        missed_start = origin if isinstance(origin, float) else None
+        origin = origin if isinstance(origin, int) else None
         candidates = ([origin] if origin is not None else []) + [
             j for j in range(i0, max(-1, i0 - LOOKBACK - 1), -1) if j != origin]
         for j in candidates:
@@ -504,6 +510,10 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
         else:
             note += ' (it does not reproduce the recorded twin, nor does any of the '
             note += f'{LOOKBACK} rig samples before it)'
+            if missed_start is not None:
+                note += (f'; the live twin started {missed_start:.3f} s before the bag\'s first '
+                         f'rig sample: the recorder missed its start, so no replay of this bag '
+                         f'can equal it')
     topics = [t for t, _ in cfg.topics()]
     diffs = {t: TopicDiff(drive.types.get(t, ty)) for t, ty in cfg.topics()
              if rec is not None and t in drive.recorded}

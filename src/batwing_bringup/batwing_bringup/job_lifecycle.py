@@ -4,22 +4,75 @@ driver_node is a managed node (DRIVER.md); batwing-run starts it with ``autostar
 calls its ``change_state`` service as ``ros2 lifecycle set /batwing/driver_node configure`` and
 ``activate`` do. configure is retried every ``retry_s`` while it fails (a board not plugged in
 yet, a silent device: the job's link timeout and its PROBLEM line come from RigStatus as
-before); activate follows the first configure that succeeds.
+before); activate follows the first configure that succeeds, once the recorder records the
+rig's and the twin's sample topics (:func:`wait_recorded`: the bag then has their first
+samples).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 RETRY_S = 1.0
 
 
+#: how long activate waits at most for the recorder to record the rig's and the twin's topics
+RECORDER_WAIT_S = 30.0
+
+
+def unrecorded(node: Any, topics: Sequence[str], recorder: str, namespace: str) -> list[str]:
+    """Those of ``topics`` that the recorder (node ``recorder`` in ``namespace``) does not
+    subscribe to yet, by the ROS graph as ``node`` sees it: its subscriptions belong to its
+    hidden drain node ``_<recorder>_drain`` (batwing_common.drain)."""
+    drain = f'_{recorder}_drain'
+    missing = []
+    for topic in topics:
+        infos = node.get_subscriptions_info_by_topic(topic)
+        if not any(i.node_name == drain and i.node_namespace == namespace for i in infos):
+            missing.append(topic)
+    return missing
+
+
+def recorded_first(nodes: set[str]) -> list[str]:
+    """The topics the recorder must record before the driver activates, for a job of these
+    nodes: the rig's samples, and the twin's (sim_node publishes them from its start)."""
+    from batwing_common import topics as t
+    out = [t.full(t.MOTOR_CURRENTS)]
+    if 'sim_node' in nodes:
+        out += [t.full(n) for n in (t.SIM_JOINT_STATES, t.SIM_AERO_WRENCH, t.SIM_TIP,
+                                    t.SIM_MOTOR_CURRENTS)]
+    return out
+
+
+def wait_recorded(node: Any, topics: Sequence[str], stop: threading.Event,
+                  say: Callable[[str], None], recorder: str = 'recorder_node',
+                  namespace: str = '/batwing', timeout_s: float = RECORDER_WAIT_S) -> bool:
+    """Wait until the recorder subscribes to every one of ``topics`` (their publishers exist:
+    the driver's from its start, sim_node's), so that the bag has the rig's first sample and
+    the twin's; False (one line) after ``timeout_s`` or a stop. Under load the recorder's graph
+    scan once saw the rig's topics 3 s after the publishers came, and the bag missed the first
+    second of the flap and of the twin (CI, 25 December)."""
+    t0 = time.monotonic()
+    while True:
+        missing = unrecorded(node, topics, recorder, namespace)
+        if not missing:
+            return True
+        if time.monotonic() - t0 > timeout_s:
+            say(f'  the recorder does not record {", ".join(missing)} after {timeout_s:g} s: '
+                f'activating the driver anyway (the bag misses their start)')
+            return False
+        if stop.wait(0.05):
+            return False
+
+
 def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
-                 name: str = 'driver_node', retry_s: float = RETRY_S) -> threading.Thread:
+                 name: str = 'driver_node', retry_s: float = RETRY_S,
+                 before_activate: Callable[[], object] | None = None) -> threading.Thread:
     """Start a thread that configures and activates ``name`` through ``node`` (spun
-    elsewhere); it ends when the driver is active or ``stop`` is set."""
+    elsewhere); it ends when the driver is active or ``stop`` is set. ``before_activate``
+    runs between the two (batwing-run: :func:`wait_recorded`)."""
     from lifecycle_msgs.srv import ChangeState
 
     client = node.create_client(ChangeState, f'{name}/change_state')
@@ -45,6 +98,10 @@ def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
                 return
             if ok:
                 say(f'  {name} configured ({time.monotonic() - t0:.1f} s)')
+                if before_activate is not None:
+                    before_activate()
+                if stop.is_set():
+                    return
                 if call('activate'):
                     say(f'  {name} active')
                 else:
@@ -70,4 +127,5 @@ def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
     return thread
 
 
-__all__ = ['RETRY_S', 'drive_driver']
+__all__ = ['RECORDER_WAIT_S', 'RETRY_S', 'drive_driver', 'recorded_first', 'unrecorded',
+           'wait_recorded']

@@ -43,7 +43,7 @@ from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tes
     refusal, rig_samples_recorded, stop_children, summary_files, viewer_url, write_files)
 from batwing_bringup.job_plan import (  # noqa: F401 (re-exported: tests, tools)
     UsageError, build_children, has_driver, job_options, parse_args, plan, rig_name)
-from batwing_bringup.job_lifecycle import drive_driver
+from batwing_bringup.job_lifecycle import drive_driver, recorded_first, wait_recorded
 from batwing_bringup.job_progress import Progress
 from batwing_bringup.job_report import bag_and_report, report_page, rig_events, run_doc, \
     run_report  # noqa: F401
@@ -138,7 +138,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             console.say(f'  started {c.spec.name} (pid {c.proc.pid})'
                         + (f' with {c.params_file}' if c.params_file else ' (no params file)'))
         if not problems and any(c.spec.name == 'driver_node' for c in children):
-            drive_driver(progress.node, stop, console.say)   # configure, activate
+            # configure, then (the recorder recording the rig's and the twin's samples) activate
+            names = {c.spec.name for c in children}
+            topics = recorded_first(names) if 'recorder_node' in names else []
+            drive_driver(progress.node, stop, console.say, before_activate=lambda: wait_recorded(
+                progress.node, topics, stop, console.say, namespace=NAMESPACE))
         if not problems:
             t_start = supervise(children, progress, cfg, run, stop, console.say)
     finally:
