@@ -73,6 +73,14 @@ class RigEvents:
         self._up_until: float | None = None     # link left UP then (None: UP or never up)
         self._ever_up = False
         self._finished = False
+        self._t0: float | None = None           # the run's start (graph ready)
+
+    def started(self, t: float) -> None:
+        """The run starts at ``t`` (the graph ready): a stretch without rig data counts from
+        here on only. Before it the driver is configured and activated, and batwing-run holds
+        the activation until the recorder records (job_lifecycle.wait_recorded): the driver,
+        inactive, sends nothing then, and that is no stretch of the run."""
+        self._t0 = t
 
     # ------------------------------------------------------------------ input
     def status(self, t: float, msg: Any) -> None:
@@ -130,9 +138,13 @@ class RigEvents:
             self.short_link_losses += 1
 
     def _close_gap(self, t: float, since: float, open_: bool) -> None:
-        # the graph's start-up (t < 0: the driver configured and activated, its executor
-        # busy in the transitions) is no stretch of the run: only the part after t = 0 counts
-        since = max(since, 0.0)
+        # the graph's start-up (before started(): the driver configured and activated, its
+        # executor busy in the transitions) is no stretch of the run: only the part after the
+        # start counts (this clamped at 0.0 before, which job times never come near: a
+        # start-up gap was a PROBLEM once the activation waited for the recorder)
+        if self._t0 is None:
+            return
+        since = max(since, self._t0)
         length = t - since
         if length > self.gap_s:
             cause = ('no rig status either' if self._last_at is not None

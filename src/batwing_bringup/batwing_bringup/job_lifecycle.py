@@ -15,6 +15,8 @@ import threading
 import time
 from typing import Any, Callable, Sequence
 
+from batwing_common.topics import NAMESPACE
+
 RETRY_S = 1.0
 
 
@@ -48,7 +50,7 @@ def recorded_first(nodes: set[str]) -> list[str]:
 
 def wait_recorded(node: Any, topics: Sequence[str], stop: threading.Event,
                   say: Callable[[str], None], recorder: str = 'recorder_node',
-                  namespace: str = '/batwing', timeout_s: float = RECORDER_WAIT_S) -> bool:
+                  namespace: str = NAMESPACE, timeout_s: float = RECORDER_WAIT_S) -> bool:
     """Wait until the recorder subscribes to every one of ``topics`` (their publishers exist:
     the driver's from its start, sim_node's), so that the bag has the rig's first sample and
     the twin's; False (one line) after ``timeout_s`` or a stop. Under load the recorder's graph

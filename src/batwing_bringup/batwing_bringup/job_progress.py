@@ -133,6 +133,10 @@ class Progress:
                 if self.recorder_level is None or level >= self.recorder_level:
                     self.recorder_level, self.recorder_message = level, st.message
 
+    def started(self, t: float) -> None:
+        """The run starts at ``t`` (graph ready): its rig events count from then on."""
+        self.events.started(t)
+
     def line(self, t_s: float, duration_s: float) -> str:
         return (progress_line(t_s, duration_s, self.command, self.rig, self.recorder)
                 + self.events.progress_text(time.monotonic()))

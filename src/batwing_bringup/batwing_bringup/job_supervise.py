@@ -31,6 +31,8 @@ class Heard(Protocol):
 
     def line(self, t_s: float, duration_s: float) -> str: ...
 
+    def started(self, t: float) -> None: ...     # the run starts (graph ready) at t
+
 
 class Waiter(Protocol):
     def is_set(self) -> bool: ...
@@ -66,6 +68,7 @@ def supervise(children: Sequence[Child], heard: Heard, cfg: JobConfig, run: Run,
                      else now - t_launch >= NO_PROFILE_READY_S)
             if ready:
                 t_start = now
+                heard.started(now)
                 say(f'batwing-run: graph ready after {now - t_launch:.1f} s; running '
                     f'{run.duration_s:.0f} s')
             elif now - t_launch > cfg.startup_timeout_s:

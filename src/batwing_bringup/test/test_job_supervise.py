@@ -51,6 +51,10 @@ class Heard:
     recorder_level: int | None = None
     recorder_message: str = ''
     lines: list[float] = field(default_factory=list)
+    started_at: float | None = None
+
+    def started(self, t: float) -> None:
+        self.started_at = t
 
     def nodes_seen(self) -> str:
         return 'driver_node, sim_node (not yet)'
@@ -103,6 +107,7 @@ def test_a_complete_run_starts_at_the_first_command_and_lasts_its_duration():
     assert 2.5 <= t_start <= 2.7 and t_start + 5.0 <= ended <= t_start + 5.2
     assert said[0].startswith('starting') and 'graph ready after 2.' in said[2]
     assert heard.lines and all(0 < t <= 5.0 for t in heard.lines)
+    assert heard.started_at is not None      # the rig events count from the run's start
 
 
 def test_without_a_profile_the_graph_counts_as_ready_after_a_fixed_wait():
