@@ -380,14 +380,19 @@ def config_of(drive: DriveBag) -> tuple[Any, str]:
 Sink = Callable[[int, int, int, tuple[bytes, ...], Any], None]
 
 
+def rig_index(drive: DriveBag) -> dict[tuple[int, int], int]:
+    """(seq, stamp_ns) -> the index of the bag's first rig sample with it."""
+    keys: dict[tuple[int, int], int] = {}
+    for i, r in enumerate(drive.rig):
+        keys.setdefault((r.seq, r.stamp_ns), i)
+    return keys
+
+
 class _Recorded:
     """The recorded twin indexed for pairing."""
 
     def __init__(self, drive: DriveBag) -> None:
-        rig_keys: dict[tuple[int, int], int] = {}
-        for i, r in enumerate(drive.rig):
-            rig_keys.setdefault((r.seq, r.stamp_ns), i)
-        self.rig_keys = rig_keys
+        self.rig_keys = rig_keys = rig_index(drive)
         cur = drive.recorded.get(TWIN_CURRENTS, [])
         self.total = len(cur)
         self.currents: dict[tuple[int, int], bytes] = {}
@@ -576,8 +581,7 @@ def _live_skips(drive: DriveBag, rec: Any) -> tuple[set[int], str]:
     live = drive.live
     if live is None:
         return set(), drive.live_note or 'none recorded'
-    keys = rec.rig_keys if rec is not None else {
-        (r.seq, r.stamp_ns): i for i, r in reversed(list(enumerate(drive.rig)))}
+    keys = rec.rig_keys if rec is not None else rig_index(drive)
     skip, unplaced = live.skipped(keys)
     note = (f'{live.describe()}: replayed as the live twin ran ({len(skip)} rig samples of the '
             f'bag it never got skipped'
