@@ -227,8 +227,11 @@ def test_sigkill_of_the_job_also_ends_the_drivers_own_rig(jobs, node_env, tmp_pa
     assert _descendants(driver), 'the driver has no rig process'
     os.kill(job.proc.pid, signal.SIGKILL)
     job.proc.wait(5)
-    wait_until(lambda: not any(_alive(p) for p in tree) or None, GONE_S,
-               what=f'every process of the killed job gone ({sorted(tree)})')
+    try:
+        wait_until(lambda: not any(_alive(p) for p in tree) or None, GONE_S,
+                   what=f'every process of the killed job gone ({sorted(tree)})')
+    except TimeoutError as exc:         # which one stayed, and in what state (CI, once)
+        raise AssertionError(f'{exc}: {_states({str(p): p for p in tree})}') from None
 
 
 def test_sighup_stops_the_graph_cleanly_with_the_terminal_gone(jobs, rig, node_env, tmp_path):
