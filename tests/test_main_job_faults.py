@@ -18,19 +18,23 @@ import signal
 import subprocess
 import threading
 import time
+import warnings
 
 import pytest
 import yaml
 
 from batwing_testing import executable, share, small_tmpfs, wait_until
+from batwing_common.node_main import STOP_DEADLINE_S
 from batwing_common.topics import MOTOR_CURRENTS, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 LIGHT = ['--skip', 'sim_node', 'analysis_node', '--no-report']
 #: every node of a job killed by SIGKILL is gone this soon (a liveness bound: the lifeline
-#: ends them within ~0.5 s here; a stalled machine may take longer)
+#: ends them within ~0.5 s here; a stalled machine may take longer; a node whose stop is stuck
+#: ends itself at its STOP_DEADLINE_S, and the driver's rig 1 s after its driver)
 GONE_S = 10.0
+assert GONE_S > STOP_DEADLINE_S + 2.0
 
 
 @pytest.fixture
@@ -160,6 +164,26 @@ def _states(pids: dict[str, int]) -> dict[str, str]:
     return out
 
 
+def _stuck_stops(runs: Path) -> dict[str, str]:
+    """The node logs of a run in which a node's stop hit its deadline (run_node: every thread's
+    stack under 'Timeout (0:00:05)!'), each from that line on."""
+    found = {}
+    for log in sorted(runs.glob('*/logs/*.log')):
+        text = log.read_text(errors='replace')
+        at = text.find('Timeout (0:')
+        if at >= 0:
+            found[log.name] = text[at:at + 4000]
+    return found
+
+
+def _say_stuck_stops(runs: Path) -> None:
+    """The kill's claim held, but a node got there by its stop deadline, not its clean stop:
+    a warning with the stacks (the CI summary shows it), which name where the stop hung."""
+    for name, stacks in _stuck_stops(runs).items():
+        warnings.warn(f'{name}: the stop hit its {STOP_DEADLINE_S} s deadline:\n{stacks}',
+                      stacklevel=2)
+
+
 def _motors_on(rig) -> bool:
     return bool(rig.state()['firmware']['enabled'])
 
@@ -191,8 +215,10 @@ def test_sigkill_of_the_job_ends_every_node_and_the_motors_stop(jobs, rig, node_
         left = wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, GONE_S,
                           what=f'every node of the killed job gone ({pids})')
     except TimeoutError as exc:
-        raise AssertionError(f'{exc}: {_states(pids)}') from None
+        raise AssertionError(f'{exc}: {_states(pids)} {_stuck_stops(tmp_path / "runs")}') \
+            from None
     assert left
+    _say_stuck_stops(tmp_path / 'runs')
     gone_s = time.monotonic() - t_kill
     wait_until(lambda: not _motors_on(rig), max(0.1, GONE_S - gone_s),
                what='the rig reporting the motors off')
@@ -231,7 +257,9 @@ def test_sigkill_of_the_job_also_ends_the_drivers_own_rig(jobs, node_env, tmp_pa
         wait_until(lambda: not any(_alive(p) for p in tree) or None, GONE_S,
                    what=f'every process of the killed job gone ({sorted(tree)})')
     except TimeoutError as exc:         # which one stayed, and in what state (CI, once)
-        raise AssertionError(f'{exc}: {_states({str(p): p for p in tree})}') from None
+        raise AssertionError(f'{exc}: {_states({str(p): p for p in tree})} '
+                             f'{_stuck_stops(tmp_path / "runs")}') from None
+    _say_stuck_stops(tmp_path / 'runs')
 
 
 def test_sighup_stops_the_graph_cleanly_with_the_terminal_gone(jobs, rig, node_env, tmp_path):

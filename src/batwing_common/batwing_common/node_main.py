@@ -22,6 +22,15 @@ socket: the C-level handler writes the signal's number to it at once, a thread r
 the executor (:meth:`Executor.wake`), ``rcl_wait`` returns, and the Python handler runs. Idle,
 this costs nothing (no polling timeout).
 
+A stop is bounded: from the first SIGINT/SIGTERM the process has :data:`STOP_DEADLINE_S` (5 s)
+to close the node and shut rclpy down. Past it, :mod:`faulthandler`'s own C thread (it needs
+neither the GIL nor the main thread) writes every thread's stack to stderr, which is the node's
+log under batwing-run, under a line ``Timeout (0:00:05)!``, and ends the process with status 1.
+Nothing else ends a node whose parent is gone (the job killed by SIGKILL sends SIGTERM through
+the lifeline, and nobody escalates after it): a driver stuck in its stop would go on sending
+heartbeats, so the firmware's watchdog would never stop the motors. The normal stop takes
+0.05-0.5 s.
+
 Garbage collector (``BATWING_GC``, read when the node has been built): ``freeze`` (the default)
 collects once and then moves every object alive at that point (the node, rclpy, numpy, numba,
 ...: some 140,000 in sim_node) to the permanent generation with :func:`gc.freeze`, so that a
@@ -34,6 +43,7 @@ value is refused like a bad parameter (exit status 2, one line naming it).
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import os
 import signal
@@ -52,6 +62,36 @@ GC_MODES = ('freeze', 'default')
 
 #: exit status of a node whose work thread ended unexpectedly (its /diagnostics says why)
 EXIT_WORKER_DIED = 3
+
+
+#: the longest a node's stop may take after its first stop signal (then its threads' stacks
+#: are written to stderr and the process exits with status 1)
+STOP_DEADLINE_S = 5.0
+
+_deadline_lock = threading.Lock()
+_deadline_armed = False
+
+
+def arm_stop_deadline(seconds: float | None = None) -> bool:
+    """Start the stop's deadline (once per process; a second stop signal does not extend it).
+    True if this call armed it."""
+    global _deadline_armed
+    with _deadline_lock:
+        if _deadline_armed:
+            return False
+        _deadline_armed = True
+    faulthandler.dump_traceback_later(STOP_DEADLINE_S if seconds is None else seconds,
+                                      repeat=False, file=sys.stderr, exit=True)
+    return True
+
+
+def cancel_stop_deadline() -> None:
+    """The stop is over (or the process runs on, e.g. a test that built a node in-process)."""
+    global _deadline_armed
+    with _deadline_lock:
+        if _deadline_armed:
+            faulthandler.cancel_dump_traceback_later()
+        _deadline_armed = False
 
 
 #: set by run_node's stop signal: a node's long wait (a transition, a device's boot) that
@@ -95,6 +135,8 @@ class SignalWakeup:
 
     def __init__(self) -> None:
         self.target: Callable[[], object] | None = None
+        #: called with each signal number that arrives (before ``target``), from the thread
+        self.on_signal: Callable[[int], object] | None = None
         self._rx, self._tx = socket.socketpair()
         self._tx.setblocking(False)
         self._previous = signal.set_wakeup_fd(self._tx.fileno(), warn_on_full_buffer=False)
@@ -104,10 +146,15 @@ class SignalWakeup:
     def _run(self) -> None:
         while True:
             try:
-                if not self._rx.recv(64):
-                    return       # the write end was closed
+                data = self._rx.recv(64)
             except OSError:
                 return
+            if not data:
+                return       # the write end was closed
+            seen = self.on_signal
+            if seen is not None:
+                for signum in set(data):
+                    seen(signum)
             target = self.target
             if target is not None:
                 try:
@@ -142,6 +189,7 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         # call argument '0'", a traceback and exit 1 (wing_tf_node at a stop, issue #24).
         # The flag ends the spin below; the wakeup fd's thread wakes the executor.
         nonlocal interrupted
+        arm_stop_deadline()  # also from the wakeup thread: whichever runs first
         interrupted = True  # while building: finish the node, then stop cleanly
         STOP_REQUESTED.set()     # long waits inside the node's construction may end early
 
@@ -154,6 +202,9 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
     rclpy.init(args=list(args) if args is not None else None,
                signal_handler_options=SignalHandlerOptions.NO)
     wakeup = SignalWakeup()
+    # the deadline starts when the signal arrives, even while the main thread is stuck in C
+    # (its Python handler would run only when it gets back to Python)
+    wakeup.on_signal = lambda signum: signum in _STOP_SIGNALS and arm_stop_deadline()
     node = None
     try:
         try:
@@ -202,3 +253,4 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         wakeup.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        cancel_stop_deadline()
