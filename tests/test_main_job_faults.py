@@ -203,6 +203,11 @@ def test_sigkill_of_the_job_ends_every_node_and_the_motors_stop(jobs, rig, node_
     job = _start(jobs, ['--port', rig.port, '--duration', '60', '--out', str(tmp_path / 'runs'),
                         *LIGHT], node_env, tmp_path)
     _flapping(job, rig)
+    # the profile started once the driver was active (wait_for_rig): its first step was not
+    # refused (before, a job without the twin started at the link's UP, the driver still
+    # inactive, and the rig flapped only at the resend a second later)
+    driver_log = next((tmp_path / 'runs').glob('*/logs/driver_node.log')).read_text()
+    assert 'refused' not in driver_log, driver_log
     pids = job.child_pids()
     assert set(pids) == {'recorder_node', 'driver_node', 'flap_profile'}
     assert all(_alive(p) for p in pids.values())

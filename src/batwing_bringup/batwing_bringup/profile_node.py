@@ -3,8 +3,10 @@
 The profile (parallel lists ``t_s``, ``frequency_hz``, ``ramp_s``, and ``stop_after_s``) comes
 from config/main_job.yaml, the file that batwing-run and the launch file both use. The profile
 clock starts once the nodes ``wait_for_nodes`` (driver_node and sim_node) listen, the rig's
-link is up (``wait_for_rig_link``) and the twin publishes (``wait_for_twin``: driven by the
-rig's crank, it publishes once the rig's samples reach it), or after ``wait_timeout_s``; the
+link is up (``wait_for_rig_link``), the driver publishes the rig's samples (``wait_for_rig``:
+driver_node is active; before that it refuses a flap command, and the first step would wait
+for the next resend) and the twin publishes (``wait_for_twin``: driven by the rig's crank, it
+publishes once the rig's samples reach it), or after ``wait_timeout_s``; the
 current command is re-sent every ``resend_period_s`` so a node that restarts picks it up.
 Once started, the timer wakes only for that work: at the next step or resend (an idle profile
 costs nothing; at 50 Hz it took 5 % of a core, issue #23). While
@@ -42,6 +44,9 @@ SPECS = (
     ParamSpec('wait_for_nodes', ['driver_node', 'sim_node'],
               'start once these nodes subscribe to /batwing/flap_command ([""] = none)'),
     ParamSpec('wait_for_rig_link', True, 'and once /batwing/rig_status reports the link up'),
+    ParamSpec('wait_for_rig', True,
+              'and, when driver_node is among wait_for_nodes, once it publishes the rig\'s '
+              'motor_currents (it is active: an inactive driver refuses flap commands)'),
     ParamSpec('wait_for_twin', True,
               'and, when sim_node is among wait_for_nodes, once the twin publishes '
               'sim/motor_currents (measured drive: once it follows the rig\'s samples)'),
@@ -84,19 +89,20 @@ class FlapProfileNode(Node):
         from batwing_common.qos import STATUS
         self._status_sub = self.create_subscription(
             RigStatus, topics.RIG_STATUS, self._on_status, STATUS)
-        # The twin driven by the rig's crank publishes once the rig's samples reach it: on
-        # two hosts, discovery across the link takes seconds after sim_node subscribed to
-        # flap_command, and a profile started then flapped the rig without its twin (the
-        # two-host test's twin began 2.7 s after the rig). Waited for only until the start.
-        self._twin_sub = None
-        self._twin_seen = True
-        if p['wait_for_twin'] and 'sim_node' in p['wait_for_nodes']:
-            from batwing_msgs.msg import MotorCurrents
-
-            from batwing_common.qos import SAMPLES
-            self._twin_seen = False
-            self._twin_sub = self.create_subscription(
-                MotorCurrents, topics.SIM_MOTOR_CURRENTS, self._on_twin, SAMPLES, raw=True)
+        # Streams waited for until the start (then dropped), each as the node that publishes
+        # it. The driver publishes motor_currents once active: an inactive driver refuses a
+        # flap command (a job without the twin started the profile at the link's UP, and its
+        # first step waited for the next resend). The twin driven by the rig's crank publishes
+        # once the rig's samples reach it: on two hosts, discovery across the link takes
+        # seconds after sim_node subscribed to flap_command, and a profile started then flapped
+        # the rig without its twin (the two-host test's twin began 2.7 s after the rig).
+        self._waits: dict[str, Any] = {}       # what -> its subscription, until the start
+        self._heard: set[str] = set()
+        for wanted, node, topic, what in (
+                ('wait_for_rig', 'driver_node', topics.MOTOR_CURRENTS, 'rig samples'),
+                ('wait_for_twin', 'sim_node', topics.SIM_MOTOR_CURRENTS, 'twin samples')):
+            if p[wanted] and node in p['wait_for_nodes']:
+                self._waits[what] = self._wait_for_stream(topic, what)
         self._p = p
         self._created = self._now_s()
         self._t0: float | None = None
@@ -115,17 +121,18 @@ class FlapProfileNode(Node):
                          self.get_subscriptions_info_by_topic(self._pub.topic_name)}
             missing = [n for n in self._p['wait_for_nodes'] if n and n not in listening]
             waited = now - self._created
-            ready = not missing and self._link_up and self._twin_seen
+            streams = [what for what in self._waits if what not in self._heard]
+            ready = not missing and self._link_up and not streams
             if not ready and waited < self._p['wait_timeout_s']:
                 return
             if not ready:
                 without = [*missing, *([] if self._link_up else ['rig link']),
-                           *([] if self._twin_seen else ['twin samples'])]
+                           *streams]
                 self.get_logger().warning(f'starting the profile after {waited:.1f} s without '
                                           f'{", ".join(without)}')
-            if self._twin_sub is not None:
-                self.destroy_subscription(self._twin_sub)   # what it waited for is over
-                self._twin_sub = None
+            for sub in self._waits.values():     # what it waited for is over
+                self.destroy_subscription(sub)
+            self._waits.clear()
             self._t0 = now
             self.get_logger().info(f'profile started after {waited:.1f} s: '
                                    f'{[(s.t_s, s.frequency_hz) for s in self.profile.steps]}')
@@ -163,8 +170,12 @@ class FlapProfileNode(Node):
         self._timer.timer_period_ns = int(delay * 1e9)
         self._timer.reset()
 
-    def _on_twin(self, _data: bytes) -> None:
-        self._twin_seen = True
+    def _wait_for_stream(self, topic: str, what: str) -> Any:
+        from batwing_msgs.msg import MotorCurrents
+
+        from batwing_common.qos import SAMPLES
+        return self.create_subscription(MotorCurrents, topic,
+                                        lambda _data: self._heard.add(what), SAMPLES, raw=True)
 
     def _on_status(self, msg: Any) -> None:
         if msg.link_state == msg.LINK_UP:

@@ -11,6 +11,7 @@
     max_frequency_hz: 6.0            # [Hz] refuse a profile above this (= the rig firmware's limit)
     wait_for_nodes: [driver_node, sim_node]  # start once both listen to /batwing/flap_command
     wait_for_rig_link: true          # and the rig's link is up (driver rejects commands before)
+    wait_for_rig: true               # and the driver publishes the rig's samples (active)
     wait_for_twin: true              # and the twin publishes (it follows the rig's samples)
     wait_timeout_s: 20.0             # [s]
     resend_period_s: 1.0             # [s]
