@@ -38,6 +38,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 import enum
 import os
+import select
 import threading
 import time
 import traceback
@@ -160,6 +161,29 @@ SampleCallback = Callable[[list[TimedSample]], None]
 #: (the device's Nack, the refused command as sent or None if no longer pending)
 NackCallback = Callable[[proto.Nack, 'proto.Frame | None'], None]
 EventCallback = Callable[[LinkEvent], None]
+
+
+#: the most one read takes from the port (an Uno at 115200 baud sends ~11.5 kB/s)
+READ_MAX = 65536
+
+
+def read_available(fd: int, timeout_s: float) -> bytes:
+    """What the port ``fd`` holds now, or the first bytes that come within ``timeout_s``
+    (``b''`` if none): one ``select`` and one ``read`` per wake-up. pyserial's
+    ``in_waiting`` + ``read(1)`` + ``read(n)`` took an ioctl, two selects and two reads, and its
+    Python around them, per frame (issue #23). A port that is readable but gives no bytes is
+    gone (an unplugged board, a pty whose other side closed): SerialException, like pyserial."""
+    ready, _, _ = select.select([fd], [], [], timeout_s)
+    if not ready:
+        return b''
+    try:
+        data = os.read(fd, READ_MAX)
+    except BlockingIOError:      # pyserial opens the port O_NONBLOCK: readable, then taken
+        return b''
+    if not data:
+        raise serial.SerialException('device reports readiness to read but returned no data '
+                                     '(device disconnected or multiple access on port?)')
+    return data
 
 
 class SerialLink:
@@ -365,11 +389,8 @@ class SerialLink:
                 self._stop.wait(cfg.reopen_period_s)
             return
         try:
-            waiting = port.in_waiting
-            data = port.read(waiting if waiting > 0 else 1)
-            if data and waiting == 0 and port.in_waiting:
-                data += port.read(port.in_waiting)
-        except (serial.SerialException, OSError, TypeError) as exc:
+            data = read_available(port.fileno(), cfg.read_timeout_s)
+        except (serial.SerialException, OSError, TypeError, ValueError) as exc:
             # pyserial raises TypeError from a closed fd on some versions.
             with self._stats_lock:
                 self._stats.disconnects += 1
