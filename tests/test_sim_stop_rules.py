@@ -25,8 +25,19 @@ NS = NAMESPACE
 
 @pytest.fixture()
 def twin(domain_id):
-    """A SimNode at 200 Hz and a probe node (publishers of flap_command and rig_status, a
-    wing_state subscriber), spun in a thread."""
+    """A SimNode at 200 Hz on its flap schedule and a probe node (publishers of flap_command
+    and rig_status, a wing_state subscriber), spun in a thread."""
+    yield from _twin(domain_id, 'command')
+
+
+@pytest.fixture()
+def measured(domain_id):
+    """The same on the measured drive (the default), no rig publishing: its rig-drive thread,
+    not the executor, takes rig_status."""
+    yield from _twin(domain_id, 'measured')
+
+
+def _twin(domain_id, drive):
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -47,8 +58,8 @@ def twin(domain_id):
     from batwing_sim.node_params import SPECS
     names = {s.name for s in SPECS}
     params = [Parameter('publish_rate_hz', value=200.0)]
-    if 'drive' in names:            # the flap schedule drives the twin, not a rig's crank
-        params.append(Parameter('drive', value='command'))
+    if 'drive' in names:            # command: the flap schedule drives the twin
+        params.append(Parameter('drive', value=drive))
     if 'follow_rig_phase' in names:
         params.append(Parameter('follow_rig_phase', value=False))
     sim = SimNode(context=ctx, namespace=NS, parameter_overrides=params)
@@ -145,6 +156,19 @@ def test_the_twin_follows_the_rigs_stop_latch(twin):
     twin.hold_stopped()
     twin.command(True, 3.0, 0.5)
     twin.wait_frequency(lambda f: f == pytest.approx(3.0), 'flapping again on a new command')
+
+
+def test_the_measured_drive_takes_the_rigs_stop_latch_in_its_rig_drive_thread(measured):
+    """In measured drive the latch reaches the gate through the rig-drive thread's wait set
+    (an executor wake-up per rig_status took the GIL from that thread, issue #21): set and
+    cleared, with the cause; the executor has no rig_status subscription of its own."""
+    sim = measured.node
+    assert not [s for s in sim.subscriptions if s.topic_name == f'{NS}/rig_status']
+    measured.rig_latched(True, 'motors stopped: link lost (UP -> TIMEOUT)')
+    wait_until(lambda: sim.gate.latched, 5.0, what='the latch set in the twin')
+    assert 'link lost' in sim.last_error
+    measured.rig_latched(False)
+    wait_until(lambda: not sim.gate.latched, 5.0, what='the latch cleared in the twin')
 
 
 def test_the_twin_takes_the_drivers_limits_by_default():

@@ -164,7 +164,15 @@ class SimNode(Node):
                 'rig', MotorCurrents, self.resolve_topic_name('motor_currents'),
                 SAMPLES)     # resolved here: this node's namespace and remaps
             self.drive.topic = self._rig_topic
+            # the rig's stop latch in the same pass, as messages (10 Hz): an executor wake-up
+            # for each took the GIL from this thread for its Python (rclpy's wait set, the
+            # message, the callback), and the twin samples that met one were late: they made
+            # most of the 1 % tail of twin_after_rig (issue #21)
+            self._rig.add('status', RigStatus, self.resolve_topic_name(topics.RIG_STATUS),
+                          STATUS, raw=False)
             self._rig_wait = SubscriptionWait(self.context, self._rig.node.subscriptions)
+        else:        # command drive: no drain thread, the executor takes the latch
+            self.create_subscription(RigStatus, topics.RIG_STATUS, self._on_rig_status, STATUS)
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         # the live record (batwing_sim.live_record) on /diagnostics as soon as it changes: the
         # rig-drive thread triggers a guard condition, the executor publishes (no polling)
@@ -267,9 +275,9 @@ class SimNode(Node):
     def _init_command_gate(self, p: dict) -> None:
         """The driver's command rules with this node's limits, and the rig's stop latch from
         rig_status (RigStatus.stop_latched; transient local: a latch set before this node
-        started is seen at once). batwing_sim.command_gate says what each does."""
+        started is seen at once; taken by the rig-drive thread in measured drive, by the
+        executor in command drive). batwing_sim.command_gate says what each does."""
         self.gate = CommandGate(FlapLimits(p['max_frequency_hz'], p['max_ramp_rate_hz_per_s']))
-        self.create_subscription(RigStatus, topics.RIG_STATUS, self._on_rig_status, STATUS)
 
     def _command_time_s(self) -> float:
         """When a command acts (lock held): at its arrival, but never past the next sample
@@ -299,6 +307,9 @@ class SimNode(Node):
         if d.note:
             self.last_error = d.note
             self.get_logger().warning(d.note, throttle_duration_sec=1.0)
+
+    def _on_status_taken(self, _key: Any, msg: RigStatus, _info: dict) -> None:
+        self._on_rig_status(msg)
 
     def _on_rig_status(self, msg: RigStatus) -> None:
         """The rig's stop latch: set, the twin stops at once (enable false, ramp 0); cleared,
@@ -330,11 +341,12 @@ class SimNode(Node):
         :meth:`_on_rig`; with none, block until one arrives (at most RIG_WAIT_S)."""
         got = 0
         for take, key in queues:
+            on = self._on_status_taken if key == 'status' else self._on_rig
             while True:
                 taken = take()
                 if taken is None:
                     break
-                self._on_rig(key, taken[0], taken[1])
+                on(key, taken[0], taken[1])
                 got += 1
         if not got and self._running:
             self._rig_wait.wait(RIG_WAIT_S)
