@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""CPU used by driver_node at 500 Hz (flapping at 2.5 Hz, one subscriber draining its topics).
+"""CPU used by driver_node at 500 Hz (flapping at 2.5 Hz, one subscriber draining its topics),
+and a soak: every sample of the measured span accounted for (its seq: none lost, none twice).
 
 The driver runs as its own process against the hardware-free rig (a separate process, at
 real-time priority when permitted: the board is not part of the driver's budget); its CPU time
@@ -8,8 +9,11 @@ is read from /proc/<pid>/stat over ``--seconds``. Baseline, same run: the link a
 publishing) in a plain Python process against the same kind of rig.
 
     source scripts/env.sh && python bench/driver_cpu.py [--seconds 30] [--rate 500]
+    source scripts/env.sh && python bench/driver_cpu.py --seconds 600     # a 10-minute soak
 
-Prints one JSON object as the last line.
+Prints one JSON object as the last line (``driver.seq_gaps``, ``driver.missing_samples``,
+``driver.duplicates``); exits 1 if a sample of the measured span was lost or came twice. The
+test suite's soak (tests/test_driver_node.py) is 20 s; a long one belongs here.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from batwing_common import currents_cdr
 from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, full
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -97,6 +102,7 @@ def driver(rate_hz: int, seconds: float) -> dict[str, float]:
                                        lambda m: None, SAMPLES)
         pub = node.create_publisher(FlapCommand, full(FLAP_COMMAND), COMMANDS)
         count = [0]
+        seqs = {'measure': False, 'last': None, 'gaps': 0, 'missing': 0, 'dups': 0}
 
         def drain(seconds_: float) -> None:
             end = time.monotonic() + seconds_
@@ -105,8 +111,17 @@ def driver(rate_hz: int, seconds: float) -> dict[str, float]:
                     taken = sub.handle.take_message(MotorCurrents, True)
                 if taken is None:
                     time.sleep(0.001)
-                else:
-                    count[0] += 1
+                    continue
+                count[0] += 1
+                seq = currents_cdr.read(taken[0])[2].seq
+                last, seqs['last'] = seqs['last'], seq
+                if not seqs['measure'] or last is None:
+                    continue
+                if seq <= last:
+                    seqs['dups'] += 1
+                elif seq != last + 1:
+                    seqs['gaps'] += 1
+                    seqs['missing'] += seq - last - 1
         try:
             deadline = time.monotonic() + 30
             while count[0] < 100 and time.monotonic() < deadline:
@@ -117,6 +132,7 @@ def driver(rate_hz: int, seconds: float) -> dict[str, float]:
             cmd.enable, cmd.frequency_hz, cmd.ramp_s = True, 2.5, 0.5
             pub.publish(cmd)
             drain(2.0)
+            seqs['measure'] = True
             c0, r0, n0, w0 = _cpu_s(proc.pid), _cpu_s(rig.pid), count[0], time.monotonic()
             drain(seconds)
             c1, r1, n1, w1 = _cpu_s(proc.pid), _cpu_s(rig.pid), count[0], time.monotonic()
@@ -130,7 +146,9 @@ def driver(rate_hz: int, seconds: float) -> dict[str, float]:
     samples = n1 - n0
     return {'cpu_fraction': (c1 - c0) / wall, 'samples': samples,
             'us_per_sample': (c1 - c0) / max(samples, 1) * 1e6,
-            'rig_cpu_fraction': (r1 - r0) / wall, 'flapping': flapping}
+            'rig_cpu_fraction': (r1 - r0) / wall, 'flapping': flapping,
+            'seq_gaps': seqs['gaps'], 'missing_samples': seqs['missing'],
+            'duplicates': seqs['dups']}
 
 
 def main() -> int:
@@ -152,7 +170,12 @@ def main() -> int:
         if base['cpu_fraction'] > 0 else None,
         'loadavg': os.getloadavg(),
     }))
-    return 0
+    lost = drv['missing_samples'] or drv['duplicates'] or not drv['flapping']
+    if lost:
+        print(f'soak FAILED: {drv["missing_samples"]} samples missing in {drv["seq_gaps"]} '
+              f'gaps, {drv["duplicates"]} duplicates, flapping {drv["flapping"]}',
+              file=sys.stderr)
+    return 1 if lost else 0
 
 
 if __name__ == '__main__':

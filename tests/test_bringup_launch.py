@@ -92,7 +92,12 @@ def test_launch_starts_flap_profile_only_when_asked(monkeypatch) -> None:
     asked = _launch_nodes(monkeypatch, profile='true')
     assert [n['executable'] for n in asked][-1] == 'flap_profile'
     waited = [p for p in asked[-1]['parameters'] if isinstance(p, dict)]
-    assert waited == [{'wait_for_nodes': ['driver_node', 'sim_node']}]
+    # recording: the first step waits for the recorder too (the bag has the flap's start)
+    assert waited == [{'wait_for_nodes': ['driver_node', 'sim_node']},
+                      {'wait_for_recorder': 'recorder_node'}]
+    unrecorded = _launch_nodes(monkeypatch, profile='true', record='false')[-1]['parameters']
+    assert [p for p in unrecorded if isinstance(p, dict)] == \
+        [{'wait_for_nodes': ['driver_node', 'sim_node']}]
     assert [n['executable'] for n in _launch_nodes(monkeypatch, profile='true', use_sim='false',
                                                    record='false')] == \
         ['driver_node', 'analysis_node', 'flap_profile']
@@ -169,9 +174,15 @@ def test_remote_driver_leaves_the_driver_out_and_the_profile_waits_for_it(tmp_pa
     profile = next(c for c in children if c.spec.name == 'flap_profile').cmd
     assert 'wait_for_nodes:=[driver_node,sim_node]' in profile
     assert 'wait_for_rig_link:=false' not in profile
+    # the workstation records: the first step waits for its recorder (the bag has the flap)
+    assert 'wait_for_recorder:=recorder_node' in profile
     local = _plan(parse_args(['--skip', 'driver_node', '--out', str(tmp_path), '--domain', '7']))
     assert 'wait_for_rig_link:=false' in next(
         c for c in local[1] if c.spec.name == 'flap_profile').cmd
+    unrecorded = _plan(parse_args(['--skip', 'recorder_node', '--out', str(tmp_path),
+                                   '--domain', '7']))
+    assert not any('wait_for_recorder' in a for a in next(
+        c for c in unrecorded[1] if c.spec.name == 'flap_profile').cmd)
 
 
 def test_launch_and_main_job_put_every_node_in_the_batwing_namespace(monkeypatch,

@@ -6,7 +6,8 @@ through the rig's control socket (next to its pty link); the test watches /batwi
 /batwing/motor_currents and the rig's own state.
 
 - ``soak`` graph: the driver starts its own rig (port ''); a subscriber records every sample's
-  sequence number for 60 s while the command tests run (none of which may cost a sample).
+  sequence number for SOAK_S (20 s) while the command tests run (none of which may cost a
+  sample); the long soak is a benchmark (``bench/driver_cpu.py --seconds 600``).
 - ``faults`` graph: the test starts the rig itself and passes its port, so the rig outlives the
   driver when the driver is SIGKILLed.
 """
@@ -30,7 +31,10 @@ from batwing_common.link_state import LinkState
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-SOAK_S = 60.0
+#: the suite's soak: 10,000 samples at 500 Hz, every one accounted for, while the module's
+#: other tests command the rig; a long soak is `python bench/driver_cpu.py --seconds 600`
+#: (the same check, exit 1 on a sample lost or duplicated)
+SOAK_S = 20.0
 RATE_HZ = 500
 
 
@@ -220,7 +224,7 @@ def test_currents_are_calibrated_filtered_and_stamped_from_the_device_clock(soak
 
 
 @pytest.mark.slow
-def test_soak_60_s_no_sample_lost_or_duplicated(soak):
+def test_soak_no_sample_lost_or_duplicated(soak):
     probe, proc, started = soak
     hold(max(0.0, SOAK_S - (time.monotonic() - started)), 'the rest of the soak')
     with probe.lock:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Collection, Sequence
 
 from batwing_common.topics import NAMESPACE
 
@@ -37,15 +37,21 @@ def unrecorded(node: Any, topics: Sequence[str], recorder: str, namespace: str) 
     return missing
 
 
+def sample_topics(nodes: Collection[str]) -> list[str]:
+    """The sample topics (relative names) of these nodes that a bag must hold from their
+    start: the rig's (driver_node), and the twin's (sim_node)."""
+    from batwing_common import topics as t
+    out = [t.MOTOR_CURRENTS] if 'driver_node' in nodes else []
+    if 'sim_node' in nodes:
+        out += [t.SIM_JOINT_STATES, t.SIM_AERO_WRENCH, t.SIM_TIP, t.SIM_MOTOR_CURRENTS]
+    return out
+
+
 def recorded_first(nodes: set[str]) -> list[str]:
     """The topics the recorder must record before the driver activates, for a job of these
     nodes: the rig's samples, and the twin's (sim_node publishes them from its start)."""
     from batwing_common import topics as t
-    out = [t.full(t.MOTOR_CURRENTS)]
-    if 'sim_node' in nodes:
-        out += [t.full(n) for n in (t.SIM_JOINT_STATES, t.SIM_AERO_WRENCH, t.SIM_TIP,
-                                    t.SIM_MOTOR_CURRENTS)]
-    return out
+    return [t.full(n) for n in sample_topics({'driver_node', *nodes})]
 
 
 def wait_recorded(node: Any, topics: Sequence[str], stop: threading.Event,
@@ -129,5 +135,5 @@ def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
     return thread
 
 
-__all__ = ['RECORDER_WAIT_S', 'RETRY_S', 'drive_driver', 'recorded_first', 'unrecorded',
-           'wait_recorded']
+__all__ = ['RECORDER_WAIT_S', 'RETRY_S', 'drive_driver', 'recorded_first', 'sample_topics',
+           'unrecorded', 'wait_recorded']

@@ -75,6 +75,8 @@ def build_children(cfg: JobConfig, run_dir: Path, port: str | None,
             cmd += ['-p', f'wait_for_nodes:=[{",".join(names) or chr(39) * 2}]']
             if 'driver_node' not in names:
                 cmd += ['-p', 'wait_for_rig_link:=false']
+            if any(s.name == 'recorder_node' for s in cfg.nodes):
+                cmd += ['-p', 'wait_for_recorder:=recorder_node']   # the bag has the flap
             if frequency_hz is not None:
                 cmd += ['-p', 't_s:=[0.0]', '-p', f'frequency_hz:=[{frequency_hz!r}]',
                         '-p', 'ramp_s:=[1.0]', '-p', 'stop_after_s:=0.0']

@@ -6,7 +6,9 @@ clock starts once the nodes ``wait_for_nodes`` (driver_node and sim_node) listen
 link is up (``wait_for_rig_link``), the driver publishes the rig's samples (``wait_for_rig``:
 driver_node is active; before that it refuses a flap command, and the first step would wait
 for the next resend) and the twin publishes (``wait_for_twin``: driven by the rig's crank, it
-publishes once the rig's samples reach it), or after ``wait_timeout_s``; the
+publishes once the rig's samples reach it) and the recorder records (``wait_for_recorder``:
+the bag then holds the flap from its first command, whoever started the graph: batwing-run,
+the launch file, a rig host's driver), or after ``wait_timeout_s``; the
 current command is re-sent every ``resend_period_s`` so a node that restarts picks it up.
 Once started, the timer wakes only for that work: at the next step or resend (an idle profile
 costs nothing; at 50 Hz it took 5 % of a core, issue #23). While
@@ -25,6 +27,7 @@ from typing import Any
 
 from rclpy.node import Node
 
+from batwing_bringup.job_lifecycle import sample_topics, unrecorded
 from batwing_bringup.profile import FlapProfile, LatchGate, ProfileError, Step
 from batwing_common import limits, topics
 from batwing_common.node_main import run_node
@@ -50,6 +53,10 @@ SPECS = (
     ParamSpec('wait_for_twin', True,
               'and, when sim_node is among wait_for_nodes, once the twin publishes '
               'sim/motor_currents (measured drive: once it follows the rig\'s samples)'),
+    ParamSpec('wait_for_recorder', '',
+              'and, if not empty, once this recorder node records flap_command and the sample '
+              'topics of wait_for_nodes (batwing-run and the launch file set recorder_node when '
+              'they record)'),
     ParamSpec('wait_timeout_s', 20.0, 'start anyway after this long [s]', min=0.0, max=600.0),
     ParamSpec('resend_period_s', 1.0, 're-send the current command this often (0 = never)',
               min=0.0, max=60.0),
@@ -103,6 +110,7 @@ class FlapProfileNode(Node):
                 ('wait_for_twin', 'sim_node', topics.SIM_MOTOR_CURRENTS, 'twin samples')):
             if p[wanted] and node in p['wait_for_nodes']:
                 self._waits[what] = self._wait_for_stream(topic, what)
+        self._recorded = self._recorded_topics(p)
         self._p = p
         self._created = self._now_s()
         self._t0: float | None = None
@@ -122,6 +130,11 @@ class FlapProfileNode(Node):
             missing = [n for n in self._p['wait_for_nodes'] if n and n not in listening]
             waited = now - self._created
             streams = [what for what in self._waits if what not in self._heard]
+            unrec = (unrecorded(self, self._recorded, self._p['wait_for_recorder'],
+                                self.get_namespace())
+                     if self._recorded and not missing and not streams else [])
+            if unrec:
+                streams.append(f'{self._p["wait_for_recorder"]} recording {", ".join(unrec)}')
             ready = not missing and self._link_up and not streams
             if not ready and waited < self._p['wait_timeout_s']:
                 return
@@ -169,6 +182,13 @@ class FlapProfileNode(Node):
         delay = min(max(at_s - self._now_s(), self._p['period_s']), MAX_SLEEP_S)
         self._timer.timer_period_ns = int(delay * 1e9)
         self._timer.reset()
+
+    def _recorded_topics(self, p: dict) -> list[str]:
+        """What the recorder must record before the first step (none without a recorder)."""
+        if not p['wait_for_recorder']:
+            return []
+        names = [topics.FLAP_COMMAND, *sample_topics(p['wait_for_nodes'])]
+        return [self.resolve_topic_name(n) for n in names]
 
     def _wait_for_stream(self, topic: str, what: str) -> Any:
         from batwing_msgs.msg import MotorCurrents

@@ -13,6 +13,8 @@
     wait_for_rig_link: true          # and the rig's link is up (driver rejects commands before)
     wait_for_rig: true               # and the driver publishes the rig's samples (active)
     wait_for_twin: true              # and the twin publishes (it follows the rig's samples)
+    wait_for_recorder: ''            # and this recorder records (batwing-run and the launch
+                                     # file set recorder_node when they record)
     wait_timeout_s: 20.0             # [s]
     resend_period_s: 1.0             # [s]
     period_s: 0.02                   # [s]

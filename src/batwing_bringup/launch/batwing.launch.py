@@ -67,6 +67,8 @@ def _nodes(context, *args, **kwargs):
             params.append(str(job.config_file))
             waited = ['driver_node'] + (['sim_node'] if use_sim else [])
             params.append({'wait_for_nodes': waited})
+            if record:          # the first step once the recorder records: the bag has it
+                params.append({'wait_for_recorder': 'recorder_node'})
         else:
             found = find_params_file(spec.package, spec.name)
             if found is not None:
