@@ -110,4 +110,39 @@ class LiveRecord:
         return '; '.join(parts) or 'nothing'
 
 
-__all__ = ['KEY', 'LiveRecord', 'STATUS_NAME']
+def version(twin: Any) -> tuple[int, int, int]:
+    """Changes whenever the record of ``twin`` (a MeasuredTwin) does; three lengths, cheap
+    enough for every rig sample."""
+    fol = twin.follower
+    return (len(twin.missed), twin.missed_dropped,
+            len(fol.taken_late) if fol is not None else 0)
+
+
+class RecordNews:
+    """When the record is news: sim_node's rig-drive thread asks :meth:`changed` after each
+    sample (True: wake the executor), the executor publishes :meth:`take` (the status's
+    message and value, or None while the record is empty) and asks :meth:`unsaid` when woken.
+    The twin's lock is the caller's to hold around :meth:`take`."""
+
+    def __init__(self) -> None:
+        self._seen = self._said = (0, 0, 0)
+
+    def changed(self, twin: Any) -> bool:
+        now = version(twin)
+        if now == self._seen:
+            return False
+        self._seen = now
+        return True
+
+    def unsaid(self, twin: Any) -> bool:
+        return version(twin) != self._said
+
+    def take(self, twin: Any) -> tuple[str, str] | None:
+        self._said = version(twin)
+        rec = LiveRecord.of(twin)
+        if not rec:
+            return None
+        return f'for batwing-twin-replay: {rec.describe()}', rec.encode()
+
+
+__all__ = ['KEY', 'LiveRecord', 'RecordNews', 'STATUS_NAME', 'version']

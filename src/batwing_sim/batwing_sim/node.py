@@ -76,7 +76,7 @@ from batwing_sim import conversions, fast, monitor
 from batwing_sim.crank import EndStops, measured_twin, RigSample
 from batwing_sim.command_gate import CommandGate
 from batwing_sim.drive_switch import DriveSwitch
-from batwing_sim.live_record import KEY as RECORD_KEY, LiveRecord, STATUS_NAME as RECORD_STATUS
+from batwing_sim.live_record import KEY as RECORD_KEY, RecordNews, STATUS_NAME as RECORD_STATUS
 from batwing_sim.orbit_follow import CommandWatch
 from batwing_sim.params import ParamsError, load_params
 from batwing_sim.schedule import ScheduleError
@@ -176,7 +176,7 @@ class SimNode(Node):
         self.create_timer(p['diagnostics_period_s'], self._on_diagnostics)
         # the live record (batwing_sim.live_record) on /diagnostics as soon as it changes: the
         # rig-drive thread triggers a guard condition, the executor publishes (no polling)
-        self._record_said = self._record_seen = (0, 0, 0)
+        self._record = RecordNews()
         self._record_news = self.create_guard_condition(self._on_record_news)
         self.published = self.commands = self.rejected = self.resets = 0
         self.skipped = self.divergences = 0
@@ -399,9 +399,8 @@ class SimNode(Node):
                 self._rig_delays.append((time.time_ns() - got) * 1e-9)
         with self._lock:
             self.measured.follow()      # the orbit follower's shadows: after the publish
-            version = self._record_version()
-        if version != self._record_seen:     # a seq gap or a late search: on /diagnostics
-            self._record_seen = version
+            news = self._record.changed(self.measured)
+        if news:            # a seq gap or a late search: on /diagnostics at once
             self._record_news.trigger()
 
     def _measured_active(self, now_ns: int) -> bool:
@@ -618,27 +617,21 @@ class SimNode(Node):
         self.pub_diag.publish(arr)
         self.max_tick_s = 0.0
 
-    def _record_version(self) -> tuple[int, int, int]:
-        m = self.measured
-        return (len(m.missed), m.missed_dropped,
-                len(m.follower.taken_late) if m.follower is not None else 0)
-
     def _on_record_news(self) -> None:
-        if self._record_version() != self._record_said:
+        if self._record.unsaid(self.measured):
             self._on_diagnostics()
 
     def _live_record_status(self) -> DiagnosticStatus | None:
         """The live record's status (batwing_sim.live_record), once it has an entry."""
         with self._lock:
-            self._record_said = self._record_version()
-            rec = LiveRecord.of(self.measured)
-        if not rec:
+            said = self._record.take(self.measured)
+        if said is None:
             return None
         st = DiagnosticStatus()
         st.name, st.hardware_id = RECORD_STATUS, 'batwing_twin'
         st.level = bytes([monitor.OK])
-        st.message = f'for batwing-twin-replay: {rec.describe()}'
-        st.values = [KeyValue(key=RECORD_KEY, value=rec.encode())]
+        st.message, value = said
+        st.values = [KeyValue(key=RECORD_KEY, value=value)]
         return st
 
     def close(self) -> None:

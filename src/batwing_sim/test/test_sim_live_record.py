@@ -9,7 +9,7 @@ import math
 import pytest
 
 from batwing_sim.crank import MAX_MISSED, MeasuredTwin, RigSample
-from batwing_sim.live_record import LiveRecord
+from batwing_sim.live_record import LiveRecord, RecordNews
 from batwing_sim.params import load_params
 
 TWO_PI = 2.0 * math.pi
@@ -93,3 +93,25 @@ def test_a_gap_whose_neighbours_the_bag_lacks_is_counted_not_placed():
 def test_a_malformed_record_is_refused_with_what_is_wrong(text, words):
     with pytest.raises(ValueError, match=words):
         LiveRecord.decode(text)
+
+
+def test_record_news_wakes_once_per_change_and_publishes_nothing_while_empty():
+    """sim_node's use (RecordNews): a real MeasuredTwin over a rig stream with one seq gap;
+    the rig-drive side hears the change once, the executor side takes the status once."""
+    rig = _rig(1.0)
+    twin = MeasuredTwin(load_params(None))
+    news = RecordNews()
+    woken = []
+    for i, rs in enumerate(rig[:200] + rig[220:]):
+        twin.step(rs)
+        if news.changed(twin):
+            woken.append(i)
+        if i == 150:                          # nothing to say yet: no status
+            assert not news.unsaid(twin) and news.take(twin) is None
+    assert woken == [200]                     # the sample after the gap, once
+    assert news.unsaid(twin)
+    message, value = news.take(twin)
+    assert LiveRecord.decode(value).missed == [(rig[199].seq, rig[199].stamp_ns,
+                                                rig[220].seq, rig[220].stamp_ns)]
+    assert 'for batwing-twin-replay' in message
+    assert not news.unsaid(twin) and not news.changed(twin)
