@@ -289,6 +289,48 @@ class NodeProcess:
             self._log.close()
 
 
+@contextlib.contextmanager
+def spun_graph(domain_id: int) -> Iterator[tuple[Any, Callable[[Any], Any]]]:
+    """(context, add): an rclpy context of the test process on ``domain_id`` (DDS on this
+    machine) whose nodes, each given to ``add`` (which returns it), a thread spins; at the end
+    each node's ``close()`` (if it has one) and ``destroy_node()``, then the context's
+    shutdown. A node that shuts the context down (a failed work thread) ends the spin."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain_id)
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes: list[Any] = []
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set() and ctx.ok():
+            try:
+                ex.spin_once(timeout_sec=0.01)
+            except ExternalShutdownException:
+                return
+
+    def add(node: Any) -> Any:
+        nodes.append(node)
+        ex.add_node(node)
+        return node
+    th = threading.Thread(target=spin, daemon=True)
+    th.start()
+    try:
+        yield ctx, add
+    finally:
+        stop.set()
+        th.join(2.0)
+        for n in nodes:
+            if hasattr(n, 'close'):
+                n.close()
+            n.destroy_node()
+        ex.shutdown()
+        rclpy.try_shutdown(context=ctx)
+
+
 class GraphProbe:
     """An rclpy node of the test process, in an rclpy context of its own on ``domain_id``.
 

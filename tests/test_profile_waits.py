@@ -10,12 +10,9 @@ flap's start).
 
 from __future__ import annotations
 
-import os
-import threading
-
 import pytest
 
-from batwing_testing import assert_throughout, wait_until
+from batwing_testing import assert_throughout, spun_graph, wait_until
 from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, NAMESPACE, full
 
 rclpy = pytest.importorskip('rclpy')
@@ -26,43 +23,16 @@ NS = NAMESPACE
 
 @pytest.fixture()
 def graph(domain_id):
-    """(add, commands, logs): nodes added are spun in a thread; the flap commands heard."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
+    """(context, add, commands): nodes added are spun in a thread; the flap commands heard."""
     from rclpy.node import Node
 
     from batwing_common.qos import COMMANDS
     from batwing_msgs.msg import FlapCommand
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    ex = SingleThreadedExecutor(context=ctx)
-    probe = Node('profile_waits_probe', context=ctx)
-    commands: list = []
-    probe.create_subscription(FlapCommand, full(FLAP_COMMAND), commands.append, COMMANDS)
-    nodes = [probe]
-    ex.add_node(probe)
-    stop = threading.Event()
-
-    def spin():
-        while not stop.is_set() and ctx.ok():
-            ex.spin_once(timeout_sec=0.01)
-    th = threading.Thread(target=spin, daemon=True)
-    th.start()
-
-    def add(node):
-        nodes.append(node)
-        ex.add_node(node)
-        return node
-    try:
+    with spun_graph(domain_id) as (ctx, add):
+        probe = add(Node('profile_waits_probe', context=ctx))
+        commands: list = []
+        probe.create_subscription(FlapCommand, full(FLAP_COMMAND), commands.append, COMMANDS)
         yield ctx, add, commands
-    finally:
-        stop.set()
-        th.join(2.0)
-        for n in nodes:
-            n.destroy_node()
-        ex.shutdown()
-        rclpy.try_shutdown(context=ctx)
 
 
 def _profile(ctx, **params):

@@ -5,11 +5,9 @@ Domain: the test's own (conftest.py's domain_id), discovery on localhost only.
 
 from __future__ import annotations
 
-import os
-import threading
 import time
 
-from batwing_testing import Pacer, wait_until
+from batwing_testing import Pacer, spun_graph, wait_until
 import pytest
 from batwing_common.topics import FLAP_COMMAND, MOTOR_CURRENTS, NAMESPACE, SIM_JOINT_STATES, \
     SIM_MOTOR_CURRENTS, SIM_WING_STATE, full
@@ -25,39 +23,8 @@ def _wait(pred, timeout_s, what):
 
 @pytest.fixture()
 def graph(domain_id):
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=domain_id)
-    ex = SingleThreadedExecutor(context=ctx)
-    nodes = []
-    stop = threading.Event()
-
-    def spin():
-        from rclpy.executors import ExternalShutdownException
-        while not stop.is_set() and ctx.ok():
-            try:
-                ex.spin_once(timeout_sec=0.01)
-            except ExternalShutdownException:
-                return         # a node shut the context down (a failed work thread)
-
-    th = threading.Thread(target=spin, daemon=True)
-
-    def add(node):
-        nodes.append(node)
-        ex.add_node(node)
-        return node
-    th.start()
-    yield ctx, add
-    stop.set()
-    th.join(2.0)
-    for n in nodes:
-        if hasattr(n, 'close'):
-            n.close()
-        n.destroy_node()
-    ex.shutdown()
-    rclpy.try_shutdown(context=ctx)
+    with spun_graph(domain_id) as (ctx, add):
+        yield ctx, add
 
 
 NS = NAMESPACE     # the namespace the launch file and batwing-run set (topics relative)
