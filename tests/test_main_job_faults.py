@@ -24,7 +24,7 @@ import pytest
 import yaml
 
 from batwing_testing import executable, share, small_tmpfs, wait_until
-from batwing_common.node_main import STOP_DEADLINE_S
+from batwing_common.node_main import EXIT_DEADLINE_S, STOP_DEADLINE_S
 from batwing_common.topics import MOTOR_CURRENTS, full
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -32,9 +32,10 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 LIGHT = ['--skip', 'sim_node', 'analysis_node', '--no-report']
 #: every node of a job killed by SIGKILL is gone this soon (a liveness bound: the lifeline
 #: ends them within ~0.5 s here; a stalled machine may take longer; a node whose stop is stuck
-#: ends itself at its STOP_DEADLINE_S, and the driver's rig 1 s after its driver)
+#: ends itself at its STOP_DEADLINE_S, or EXIT_DEADLINE_S later if its exit is, and the
+#: driver's rig 1 s after its driver)
 GONE_S = 10.0
-assert GONE_S > STOP_DEADLINE_S + 2.0
+assert GONE_S > STOP_DEADLINE_S + EXIT_DEADLINE_S + 1.0
 
 
 @pytest.fixture
@@ -165,8 +166,8 @@ def _states(pids: dict[str, int]) -> dict[str, str]:
 
 
 def _stuck_stops(runs: Path) -> dict[str, str]:
-    """The node logs of a run in which a node's stop hit its deadline (run_node: every thread's
-    stack under 'Timeout (0:00:05)!'), each from that line on."""
+    """The node logs of a run in which a node's stop or exit hit its deadline (run_node: every
+    thread's stack under 'Timeout (0:00:05)!' or 'Timeout (0:00:03)!'), each from that line on."""
     found = {}
     for log in sorted(runs.glob('*/logs/*.log')):
         text = log.read_text(errors='replace')
@@ -180,7 +181,7 @@ def _say_stuck_stops(runs: Path) -> None:
     """The kill's claim held, but a node got there by its stop deadline, not its clean stop:
     a warning with the stacks (the CI summary shows it), which name where the stop hung."""
     for name, stacks in _stuck_stops(runs).items():
-        warnings.warn(f'{name}: the stop hit its {STOP_DEADLINE_S} s deadline:\n{stacks}',
+        warnings.warn(f'{name}: the stop or the exit hit its deadline:\n{stacks}',
                       stacklevel=2)
 
 

@@ -1,5 +1,6 @@
 """run_node bounds a node's stop: STOP_DEADLINE_S after the first SIGTERM a process whose stop
-is stuck writes every thread's stack to its stderr and exits with status 1.
+is stuck writes every thread's stack to its stderr and exits with status 1; once run_node has
+returned, the interpreter's exit has EXIT_DEADLINE_S more.
 
 Why it matters: batwing-run killed by SIGKILL sends each node SIGTERM through the lifeline and
 nobody escalates after that. A driver stuck in its stop would keep its port and send heartbeats,
@@ -19,7 +20,7 @@ import time
 import pytest
 
 from batwing_testing import wait_until
-from batwing_common.node_main import STOP_DEADLINE_S
+from batwing_common.node_main import EXIT_DEADLINE_S, STOP_DEADLINE_S
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -30,12 +31,17 @@ _CHILD = textwrap.dedent('''
 
     WHERE = sys.argv[1]
 
+    def stuck_at_exit():
+        threading.Event().wait()
+
     class Stuck(Node):
         def __init__(self):
             super().__init__('stuck_probe')
             print('built', flush=True)
             if WHERE == 'construction':
                 self.stuck_in_construction()
+            if WHERE == 'exit':      # not a daemon: the interpreter's exit waits for it
+                threading.Thread(target=stuck_at_exit, name='stuck_at_exit').start()
             self.create_timer(0.01, self.tick)
             self.said = False
 
@@ -59,12 +65,15 @@ _CHILD = textwrap.dedent('''
 ''')
 
 
-@pytest.mark.parametrize('where, ready, frame', [
-    ('close', 'spinning', 'stuck_in_close'),
-    ('construction', 'built', 'stuck_in_construction'),
+@pytest.mark.parametrize('where, ready, frame, deadline_s', [
+    ('close', 'spinning', 'stuck_in_close', STOP_DEADLINE_S),
+    ('construction', 'built', 'stuck_in_construction', STOP_DEADLINE_S),
+    # run_node returned (the node closed at once), the interpreter's exit waits on a thread
+    ('exit', 'spinning', 'stuck_at_exit', EXIT_DEADLINE_S),
 ])
 def test_a_stop_stuck_ends_the_process_with_its_stacks_after_the_deadline(node_env, where,
-                                                                           ready, frame):
+                                                                           ready, frame,
+                                                                           deadline_s):
     proc = subprocess.Popen([sys.executable, '-c', _CHILD, where], env=node_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -84,7 +93,7 @@ def test_a_stop_stuck_ends_the_process_with_its_stacks_after_the_deadline(node_e
     print(f'\nstuck in {where}: exit {rc} {took:.2f} s after SIGTERM')
     assert rc == 1, (rc, err[-2000:])
     # not before the deadline (a stop that takes 1-4 s is a stop, not a hang) ...
-    assert took >= STOP_DEADLINE_S - 0.05, took
+    assert took >= deadline_s - 0.05, took
     # ... and the log says where it was stuck
-    assert 'Timeout (0:00:05)!' in err, err[-2000:]
+    assert f'Timeout (0:00:0{int(deadline_s)})!' in err, err[-2000:]
     assert f'in {frame}' in err, err[-2000:]

@@ -26,6 +26,9 @@ A stop is bounded: from the first SIGINT/SIGTERM the process has :data:`STOP_DEA
 to close the node and shut rclpy down. Past it, :mod:`faulthandler`'s own C thread (it needs
 neither the GIL nor the main thread) writes every thread's stack to stderr, which is the node's
 log under batwing-run, under a line ``Timeout (0:00:05)!``, and ends the process with status 1.
+Once run_node has returned, the interpreter's exit (threads that are not daemons, the modules'
+finalization, rclpy's and Fast DDS's objects) has :data:`EXIT_DEADLINE_S` (3 s) more, the same
+way (``Timeout (0:00:03)!``); only C++ static destructors after the interpreter are outside it.
 Nothing else ends a node whose parent is gone (the job killed by SIGKILL sends SIGTERM through
 the lifeline, and nobody escalates after it): a driver stuck in its stop would go on sending
 heartbeats, so the firmware's watchdog would never stop the motors. The normal stop takes
@@ -82,6 +85,22 @@ def arm_stop_deadline(seconds: float | None = None) -> bool:
         _deadline_armed = True
     faulthandler.dump_traceback_later(STOP_DEADLINE_S if seconds is None else seconds,
                                       repeat=False, file=sys.stderr, exit=True)
+    return True
+
+
+#: after a stopped node's run_node has returned: the interpreter's own exit (joining threads
+#: that are not daemons, finalizing modules, rclpy's and Fast DDS's objects among them) has
+#: this long before the same stacks-and-exit
+EXIT_DEADLINE_S = 3.0
+
+
+def arm_exit_deadline() -> bool:
+    """After a stop signal (the stop deadline armed): a fresh deadline, EXIT_DEADLINE_S, for
+    the interpreter's exit; it stays armed past run_node's return. False if no stop came."""
+    with _deadline_lock:
+        if not _deadline_armed:
+            return False
+    faulthandler.dump_traceback_later(EXIT_DEADLINE_S, repeat=False, file=sys.stderr, exit=True)
     return True
 
 
@@ -253,4 +272,5 @@ def run_node(factory: Callable[[], object], args: Sequence[str] | None = None,
         wakeup.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        cancel_stop_deadline()
+        if not arm_exit_deadline():      # stopped by a signal: the exit is bounded too
+            cancel_stop_deadline()
