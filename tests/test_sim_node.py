@@ -283,6 +283,46 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
     assert 'restarted from rest' in sim.measured.last_event
 
 
+def test_the_timing_trace_holds_one_ordered_row_per_measured_sample(graph, tmp_path, capfd):
+    """timing_trace_path (batwing_sim.timing_trace): at close, one row per twin sample the rig
+    drove, in the order arrival <= taken <= out, with the thread's CPU; said in one line."""
+    import math
+
+    import numpy as np
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+
+    from batwing_common.qos import SAMPLES
+    from batwing_msgs.msg import MotorCurrents
+    from batwing_sim.node import SimNode
+    from batwing_sim.timing_trace import summarize
+    ctx, add = graph
+    rig = add(Node('fake_rig_stream', context=ctx))
+    pub = rig.create_publisher(MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
+    path = tmp_path / 'twin_trace.npy'
+    sim = add(SimNode(context=ctx, namespace=NS, parameter_overrides=[
+        Parameter('publish_rate_hz', value=200.0),
+        Parameter('timing_trace_path', value=str(path))]))
+    _wait(lambda: pub.get_subscription_count() >= 1, 10.0, 'the twin subscribed the rig')
+    t0 = time.time_ns()
+    pace = Pacer(200.0)
+    for k in range(300):
+        m = MotorCurrents(source=MotorCurrents.SOURCE_RIG, seq=k, device_time_s=k * 0.005)
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t0 + k * 5_000_000, 1_000_000_000)
+        m.flap_phase_rad = (2 * math.pi * 2.0 * k * 0.005) % (2 * math.pi)
+        pub.publish(m)
+        pace.tick()
+    _wait(lambda: sim.measured.n.samples_out == 300, 10.0, 'a twin sample per rig sample')
+    sim.close()
+    rows = np.load(path)
+    assert rows.shape == (300, 4)
+    received, taken, out, cpu = rows.T
+    assert (received <= taken).all() and (taken < out).all() and (cpu > 0).all()
+    assert (out - received).max() < 1e9          # each a sample's own time, not the run's
+    assert summarize(rows, skip_s=0.0)['samples'] == 300
+    assert f'timing trace of 300 samples written to {path}' in capfd.readouterr().err
+
+
 def test_a_damping_the_twin_cannot_integrate_is_refused(graph):
     """joint_damping_n_m_s within its declared range but above what RK4 at dt_s integrates
     (max_stable_damping_n_m_s: 0.22 N m s/rad at 2.5 ms) is refused at start-up and at run

@@ -80,6 +80,7 @@ from batwing_sim.live_record import KEY as RECORD_KEY, RecordNews, STATUS_NAME a
 from batwing_sim.orbit_follow import CommandWatch
 from batwing_sim.params import ParamsError, load_params
 from batwing_sim.schedule import ScheduleError
+from batwing_sim.timing_trace import SampleTrace
 from batwing_sim.node_params import SPECS
 from batwing_sim.twin import (max_stable_damping_n_m_s, max_stable_dt_s, Twin,
                                TwinDivergedError, TwinError)
@@ -152,6 +153,9 @@ class SimNode(Node):
         self._resumed_at = -math.inf
         self.measured_dropped = 0
         self._rig_delays: list[float] = []   # rig sample received -> twin sample out [s]
+        # every measured sample's timing, if asked for (batwing_sim.timing_trace; issue #21)
+        self._trace = SampleTrace() if p['timing_trace_path'] and p['drive'] == 'measured' \
+            else None
         self._rig_rt = False
         self._rig = None      # the rig's samples, drained by a thread (not the executor)
         if p['drive'] == 'measured':
@@ -354,6 +358,8 @@ class SimNode(Node):
 
     def _on_rig(self, _key: Any, data: bytes, info: dict) -> None:
         """Measured drive (drain thread): one rig sample in, its twin sample out."""
+        if self._trace is not None:
+            taken_ns, cpu_ns = time.time_ns(), time.thread_time_ns()
         if not self._rig_rt:
             self._rig_rt = True
             rt = enter_realtime(self.cfg['realtime_priority'], 'sim_node rig-drive thread',
@@ -395,8 +401,11 @@ class SimNode(Node):
             self.published += 1
             self.last_sample = sample
             got = info.get('received_timestamp') if isinstance(info, dict) else None
+            out_ns = time.time_ns()
             if got and len(self._rig_delays) < 100000:     # arrival -> the sample out
-                self._rig_delays.append((time.time_ns() - got) * 1e-9)
+                self._rig_delays.append((out_ns - got) * 1e-9)
+            if got and self._trace is not None:
+                self._trace.add(got, taken_ns, out_ns, time.thread_time_ns() - cpu_ns)
         with self._lock:
             self.measured.follow()      # the orbit follower's shadows: after the publish
             news = self._record.changed(self.measured)
@@ -654,8 +663,24 @@ class SimNode(Node):
         self._wake.set()
         self._thread.join(timeout=1.0)
         self._jump.unregister()
+        self._save_trace()
         print(f'[sim_node] twin stopped after {self.published} samples (pid {os.getpid()})',
               file=sys.stderr, flush=True)
+
+
+    def _save_trace(self) -> None:
+        """The timing trace to timing_trace_path, once (a failed write is said, not raised)."""
+        trace, self._trace = self._trace, None
+        if trace is None:
+            return
+        try:
+            path = trace.save(self.cfg['timing_trace_path'])
+            said = f'timing trace of {trace.n} samples written to {path}'
+            if trace.dropped:
+                said += f' ({trace.dropped} later ones not kept)'
+        except (OSError, ValueError) as exc:
+            said = f'timing trace not written: {exc}'
+        print(f'[sim_node] {said}', file=sys.stderr, flush=True)
 
 
 def main(args: Any = None) -> int:

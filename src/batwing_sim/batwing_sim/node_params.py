@@ -81,6 +81,8 @@ SPECS = (
               'the rig\'s (batwing_sim.orbit_follow: the search in a background thread, '
               'moves in /diagnostics orbit_*; MODEL.md, Following the rig\'s orbit)'),
     ParamSpec('rig_phase_offset_rad', 0.0, 'added to the rig\'s reported crank angle (an '
-              'encoder zero elsewhere than the twin\'s phase 0) [rad]', -math.pi, math.pi)
-,
+              'encoder zero elsewhere than the twin\'s phase 0) [rad]', -math.pi, math.pi),
+    ParamSpec('timing_trace_path', '', 'measured drive: write each twin sample\'s timing '
+              '(arrival, taken, out, CPU) to this .npy file when the node stops; empty: none '
+              '(batwing_sim.timing_trace; python -m batwing_sim.timing_trace FILE summarizes)'),
 )

@@ -28,3 +28,4 @@
     crank_window: 8               # measured: previous crank angles in the causal rate/acceleration fit
     crank_window_s: 0.02          # [s] measured: no older than this
     rig_phase_offset_rad: 0.0     # [rad] added to the rig's crank angle (an encoder zero elsewhere than the twin's)
+    timing_trace_path: ''         # measured: each twin sample's timing to this .npy at the stop (batwing_sim.timing_trace)
