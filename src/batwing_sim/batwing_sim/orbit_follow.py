@@ -57,11 +57,13 @@ diagnostics say which orbit the twin is on (a start from rest: the one marked ``
 from __future__ import annotations
 
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 import math
+import queue
+import threading
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -70,6 +72,60 @@ from batwing_sim.params import WingParams
 
 TWO_PI = 2.0 * math.pi
 
+
+
+class SearchThread:
+    """One daemon thread that runs the submitted calls in turn, each behind a Future: what
+    ``ThreadPoolExecutor(1)`` did here, except that the interpreter's exit does not wait for
+    a search under way. After :meth:`shutdown` nobody takes its result, and a node's exit is
+    bounded (run_node's EXIT_DEADLINE_S): a pool's worker, joined at exit, would have held a
+    stopping sim_node for the rest of a search (0.5-1.5 s of CPU, more on a loaded machine)."""
+
+    def __init__(self, name: str) -> None:
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future:
+        if self._closed:
+            raise RuntimeError('the search thread is shut down')
+        job: Future = Future()
+        self._jobs.put((job, fn, args))
+        return job
+
+    def _run(self) -> None:
+        while True:
+            item = self._jobs.get()
+            if item is None:
+                return
+            job, fn, args = item
+            if not job.set_running_or_notify_cancel():
+                continue                           # cancelled while queued
+            try:
+                job.set_result(fn(*args))
+            except BaseException as exc:  # noqa: BLE001 - the caller's result() raises it
+                job.set_exception(exc)
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        """No more jobs; the queued ones cancelled if asked; the thread ends after the job
+        under way (joined if ``wait``)."""
+        self._closed = True
+        if cancel_futures:
+            while True:
+                try:
+                    item = self._jobs.get_nowait()
+                except queue.Empty:
+                    break
+                if item is not None:
+                    item[0].cancel()
+        self._jobs.put(None)
+        if wait:
+            self._thread.join()
+
+    @property
+    def thread(self) -> threading.Thread:
+        return self._thread
 
 @dataclass(frozen=True)
 class FollowConfig:
@@ -287,7 +343,7 @@ class OrbitFollower:
         self.max_step_s = float(max_step_s)
         self.state = FollowState()
         self._background = bool(background)
-        self._pool: ThreadPoolExecutor | None = None     # started with the first rig sample
+        self._pool: SearchThread | None = None     # started with the first rig sample
         self._cache: dict[tuple, OrbitTable] = {}
         #: (key, the search or its table, the cycle it is due at, its ordinal)
         self._pending: tuple[tuple, Future | OrbitTable, int, int] | None = None
@@ -337,7 +393,7 @@ class OrbitFollower:
             self._pending = None
 
     def _start_pool(self) -> None:
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix='orbit_search')
+        self._pool = SearchThread('orbit_search')
 
     # -- the search
     def _key(self, f_hz: float) -> tuple:
