@@ -452,33 +452,33 @@ def _reproduces(drive: DriveBag, cfg: Any, rec: _Recorded, j: int, i0: int,
     return seen > 0
 
 
-def _live_origin(drive: DriveBag, rec: _Recorded, i0: int) -> int | float | None:
-    """The rig sample the live twin started on (its time 0; an index of drive.rig), from the
-    first recorded measured twin sample: its device_time_s is the twin's time since then, so
-    that sample's stamp minus it is the first sample's stamp (to 1 us, float rounding). A
-    float: how long before the bag's first rig sample the twin started [s] (the recorder
-    missed it); None when no rig sample of the bag has it."""
+def _live_origin(drive: DriveBag, rec: _Recorded, i0: int) -> tuple[int | None, float | None]:
+    """(the rig sample the live twin started on, its time 0: an index of drive.rig or None;
+    how long before the bag's first rig sample it started [s], when the recorder missed that
+    start, else None), from the first recorded measured twin sample: its device_time_s is the
+    twin's time since then, so that sample's stamp minus it is the first sample's stamp (to
+    1 us, float rounding). (None, None) when the recorded sample does not say."""
     r = drive.rig[i0]
     raw = rec.currents.get((r.seq, r.stamp_ns))
     if raw is None:
-        return None
+        return None, None
     try:
         t = float(deserialize(drive.store, raw, 'batwing_msgs/msg/MotorCurrents').device_time_s)
     except Exception:  # noqa: BLE001 - an unreadable message: no origin, the search goes on
-        return None
+        return None, None
     if not (math.isfinite(t) and t >= 0.0):
-        return None
+        return None, None
     origin_ns = r.stamp_ns - round(t * 1e9)
     first = min(x.stamp_ns for x in drive.rig)
     if origin_ns < first - 1000:
-        return (first - origin_ns) * 1e-9     # before the bag's first rig sample [s]
+        return None, (first - origin_ns) * 1e-9     # before the bag's first rig sample
     for j in range(i0, -1, -1):
         d = drive.rig[j].stamp_ns - origin_ns
         if abs(d) <= 1000 and math.isfinite(drive.rig[j].phase_rad):
-            return j
+            return j, None
         if d < -1000:
-            return None
-    return None
+            break
+    return None, None
 
 
 def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = None
@@ -498,9 +498,7 @@ def replay_bag(drive: DriveBag, tolerance: float = 1e-9, sink: Sink | None = Non
         i0 = rec.first_index
         start = i0
         note = f'rig seq {drive.rig[i0].seq}, paired with the first recorded measured twin sample'
-        origin = _live_origin(drive, rec, i0)
-        missed_start = origin if isinstance(origin, float) else None
-        origin = origin if isinstance(origin, int) else None
+        origin, missed_start = _live_origin(drive, rec, i0)
         candidates = ([origin] if origin is not None else []) + [
             j for j in range(i0, max(-1, i0 - LOOKBACK - 1), -1) if j != origin]
         for j in candidates:
