@@ -75,16 +75,15 @@ _deadline_lock = threading.Lock()
 _deadline_armed = False
 
 
-def arm_stop_deadline(seconds: float | None = None) -> bool:
-    """Start the stop's deadline (once per process; a second stop signal does not extend it).
-    True if this call armed it."""
+def arm_stop_deadline() -> bool:
+    """Start the stop's deadline, STOP_DEADLINE_S (once per process; a second stop signal does
+    not extend it). True if this call armed it."""
     global _deadline_armed
     with _deadline_lock:
         if _deadline_armed:
             return False
         _deadline_armed = True
-    faulthandler.dump_traceback_later(STOP_DEADLINE_S if seconds is None else seconds,
-                                      repeat=False, file=sys.stderr, exit=True)
+    faulthandler.dump_traceback_later(STOP_DEADLINE_S, repeat=False, file=sys.stderr, exit=True)
     return True
 
 

@@ -391,7 +391,8 @@ class SerialLink:
         try:
             data = read_available(port.fileno(), cfg.read_timeout_s)
         except (serial.SerialException, OSError, TypeError, ValueError) as exc:
-            # pyserial raises TypeError from a closed fd on some versions.
+            # a port closed under the reader: pyserial's fileno() raises SerialException,
+            # select() a ValueError (fd -1) or OSError (EBADF); TypeError from some pyserials
             with self._stats_lock:
                 self._stats.disconnects += 1
             self._timed_out = False       # gone, not silent: DOWN, then CONNECTING on return

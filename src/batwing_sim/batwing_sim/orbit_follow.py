@@ -73,7 +73,6 @@ from batwing_sim.params import WingParams
 TWO_PI = 2.0 * math.pi
 
 
-
 class SearchThread:
     """One daemon thread that runs the submitted calls in turn, each behind a Future: what
     ``ThreadPoolExecutor(1)`` did here, except that the interpreter's exit does not wait for
@@ -126,6 +125,7 @@ class SearchThread:
     @property
     def thread(self) -> threading.Thread:
         return self._thread
+
 
 @dataclass(frozen=True)
 class FollowConfig:
