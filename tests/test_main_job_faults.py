@@ -185,6 +185,17 @@ def _say_stuck_stops(runs: Path) -> None:
                       stacklevel=2)
 
 
+def _all_gone(pids: dict[str, int], runs: Path, what: str) -> None:
+    """Wait (GONE_S, a liveness bound) until every process of ``pids`` is gone; if one stays,
+    fail with each one's state and any stop-deadline stacks in the run's logs (CI saw one stay
+    once); if they went by a deadline, warn with those stacks."""
+    try:
+        wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, GONE_S, what=what)
+    except TimeoutError as exc:
+        raise AssertionError(f'{exc}: {_states(pids)} {_stuck_stops(runs)}') from None
+    _say_stuck_stops(runs)
+
+
 def _motors_on(rig) -> bool:
     return bool(rig.state()['firmware']['enabled'])
 
@@ -217,14 +228,7 @@ def test_sigkill_of_the_job_ends_every_node_and_the_motors_stop(jobs, rig, node_
     t_kill = time.monotonic()
     # a liveness bound, not a timing target (~0.5 s on a quiet machine; once in CI no node
     # had gone after 2 s, the machine stalled): the lifeline ends them, or never
-    try:
-        left = wait_until(lambda: not any(_alive(p) for p in pids.values()) or None, GONE_S,
-                          what=f'every node of the killed job gone ({pids})')
-    except TimeoutError as exc:
-        raise AssertionError(f'{exc}: {_states(pids)} {_stuck_stops(tmp_path / "runs")}') \
-            from None
-    assert left
-    _say_stuck_stops(tmp_path / 'runs')
+    _all_gone(pids, tmp_path / 'runs', f'every node of the killed job gone ({pids})')
     gone_s = time.monotonic() - t_kill
     wait_until(lambda: not _motors_on(rig), max(0.1, GONE_S - gone_s),
                what='the rig reporting the motors off')
@@ -259,13 +263,8 @@ def test_sigkill_of_the_job_also_ends_the_drivers_own_rig(jobs, node_env, tmp_pa
     assert _descendants(driver), 'the driver has no rig process'
     os.kill(job.proc.pid, signal.SIGKILL)
     job.proc.wait(5)
-    try:
-        wait_until(lambda: not any(_alive(p) for p in tree) or None, GONE_S,
-                   what=f'every process of the killed job gone ({sorted(tree)})')
-    except TimeoutError as exc:         # which one stayed, and in what state (CI, once)
-        raise AssertionError(f'{exc}: {_states({str(p): p for p in tree})} '
-                             f'{_stuck_stops(tmp_path / "runs")}') from None
-    _say_stuck_stops(tmp_path / 'runs')
+    _all_gone({str(p): p for p in tree}, tmp_path / 'runs',
+              f'every process of the killed job gone ({sorted(tree)})')
 
 
 def test_sighup_stops_the_graph_cleanly_with_the_terminal_gone(jobs, rig, node_env, tmp_path):

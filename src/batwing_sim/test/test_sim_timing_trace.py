@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 import pytest
@@ -77,4 +76,5 @@ def test_a_file_that_is_not_a_trace_is_refused_with_why(tmp_path, capsys):
     assert 'rows of 4 fields' in capsys.readouterr().err
     assert main([str(tmp_path / 'missing.npy')]) == 1
     assert main([]) == 2
-    assert not math.isnan(summarize(np.zeros((0, 4), dtype=np.int64))['samples'])
+    empty = summarize(np.zeros((0, 4), dtype=np.int64))
+    assert empty['samples'] == 0 and empty['latency'] == {} and 'slowest' not in empty
