@@ -32,9 +32,9 @@ class Probe(GraphProbe):
         super().__init__(domain_id, 'params_probe')
         self.got: dict[str, list[tuple[float, object]]] = {k: [] for k in topics}
         clock = self.node.get_clock()
-        for name, (msg_type, qos) in topics.items():
-            self.node.create_subscription(
-                msg_type, name, lambda m, n=name: self._on(n, clock, m), qos)
+        self.subs = {name: self.node.create_subscription(
+            msg_type, name, lambda m, n=name: self._on(n, clock, m), qos)
+            for name, (msg_type, qos) in topics.items()}
         self._clients: dict[str, object] = {}
         self.spin_in_thread()
 
@@ -97,6 +97,11 @@ def test_analysis_cutoff_is_retuned_live_exactly_as_the_library_does(start_node,
         pub = probe.node.create_publisher(MotorCurrents, full(MOTOR_CURRENTS), SAMPLES)
         proc.wait_for_output(r'analysing', timeout_s=60.0)
         wait_until(lambda: pub.get_subscription_count() >= 1, 30.0, what='analysis listens')
+        # and the way back: every low-pass sample from the first one is asserted below, so the
+        # probe's reader must be matched with the analysis' writer before anything is sent (a
+        # fresh-clone run once lost seq 0's, sent before that match)
+        wait_until(lambda: probe.subs[out].get_publisher_count() >= 1, 30.0,
+                   what="the probe matched with analysis' low-pass publisher")
 
         def send(first: int, n: int, value: float) -> None:
             for i in range(first, first + n):
