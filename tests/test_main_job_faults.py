@@ -286,20 +286,49 @@ def test_sighup_stops_the_graph_cleanly_with_the_terminal_gone(jobs, rig, node_e
     assert summary['bag']['topics'][full(MOTOR_CURRENTS)]['count'] > 0
 
 
-def test_a_second_job_on_the_domain_refuses_to_start(jobs, rig, node_env, domain_id, tmp_path):
+def _config_with(tmp_path: Path, **job: object) -> Path:
+    """The installed main_job.yaml with batwing_run's parameters ``job`` changed."""
+    doc = yaml.safe_load((share('batwing_bringup') / 'config' / 'main_job.yaml').read_text())
+    doc['batwing_run']['ros__parameters'].update(job)
+    path = tmp_path / 'main_job.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.mark.parametrize('probe', ['window', 'start'])
+def test_a_second_job_on_the_domain_refuses_to_start(jobs, rig, node_env, domain_id, tmp_path,
+                                                     probe):
+    """``window``: the probe before anything starts sees the first job, and nothing of the
+    second starts. ``start``: with no probe window (domain_probe_s 0: discovery slower than
+    the window, as once in CI under load with the 2 s window of then), the second job sees it
+    before its driver's first transition and stops, its driver never configured (so never on
+    the port) nor activated. (Its flap_profile, already up, may have stopped the first job's
+    rig on its way down: the same topic; the safe side, not asserted either way.)"""
     first = _start(jobs, ['--port', rig.port, '--duration', '60', '--out',
                           str(tmp_path / 'a'), *LIGHT], node_env, tmp_path)
     _flapping(first, rig)
+    extra = ['--config', str(_config_with(tmp_path, domain_probe_s=0.0))] \
+        if probe == 'start' else []
     second = _start(jobs, ['--port', rig.port, '--duration', '3', '--out',
-                           str(tmp_path / 'b'), *LIGHT], node_env, tmp_path)
-    rc = second.wait(40.0)
+                           str(tmp_path / 'b'), *LIGHT, *extra], node_env, tmp_path)
+    rc = second.wait(60.0)
     err = second.stderr().strip().splitlines()
-    assert rc != 0 and len(err) == 1, second.stdout() + second.stderr()
+    out = second.stdout()
+    assert rc != 0 and len(err) == 1, out + second.stderr()
     assert f'ROS_DOMAIN_ID={domain_id}' in err[0] and 'another batwing graph' in err[0]
     assert re.search(r'ROS_DOMAIN_ID=\d+ \./run\.sh', err[0]) and '--domain' in err[0]
-    assert 'started' not in second.stdout()
-    assert not list((tmp_path / 'b').glob('*/logs'))        # nothing left of the refused job
-    assert first.proc.poll() is None and _motors_on(rig)      # the first job flaps on
+    if probe == 'window':
+        assert 'started' not in out
+        assert not list((tmp_path / 'b').glob('*/logs'))    # nothing left of the refused job
+    else:
+        assert 'started driver_node' in out                 # the probe did not see it
+        assert 'driver_node configured' not in out and 'driver_node active' not in out
+        log = next((tmp_path / 'b').glob('*/logs/driver_node.log')).read_text()
+        assert 'configure failed' not in log and 'active:' not in log, log
+        assert f'PROBLEM: {err[0].removeprefix("batwing-run: ")}' in out
+    assert first.proc.poll() is None
+    if probe == 'window':
+        assert _motors_on(rig)                                # the first job flaps on
     first.proc.send_signal(signal.SIGINT)
     assert first.wait(30.0) == 0, first.stdout()[-3000:]
 

@@ -285,7 +285,8 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
 
 def test_the_timing_trace_holds_one_ordered_row_per_measured_sample(graph, tmp_path, capfd):
     """timing_trace_path (batwing_sim.timing_trace): at close, one row per twin sample the rig
-    drove, in the order arrival <= taken <= out, with the thread's CPU; said in one line."""
+    drove, in the order arrival <= taken <= stepped < out, with the thread's CPU and its step's
+    part of it; said in one line."""
     import math
 
     import numpy as np
@@ -315,9 +316,10 @@ def test_the_timing_trace_holds_one_ordered_row_per_measured_sample(graph, tmp_p
     _wait(lambda: sim.measured.n.samples_out == 300, 10.0, 'a twin sample per rig sample')
     sim.close()
     rows = np.load(path)
-    assert rows.shape == (300, 4)
-    received, taken, out, cpu = rows.T
-    assert (received <= taken).all() and (taken < out).all() and (cpu > 0).all()
+    assert rows.shape == (300, 6)
+    received, taken, stepped, out, cpu, step_cpu = rows.T
+    assert (received <= taken).all() and (taken <= stepped).all() and (stepped < out).all()
+    assert (0 < step_cpu).all() and (step_cpu < cpu).all()
     assert (out - received).max() < 1e9          # each a sample's own time, not the run's
     assert summarize(rows, skip_s=0.0)['samples'] == 300
     assert f'timing trace of 300 samples written to {path}' in capfd.readouterr().err

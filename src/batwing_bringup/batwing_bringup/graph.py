@@ -139,6 +139,14 @@ class NodeSpec:
     name: str
 
 
+#: [s] how long batwing-run watches its domain for another batwing graph, from its probe's
+#: start to its driver's first transition (main_job): Fast DDS announces a participant every
+#: 3 s after its first few announcements, so one that missed those is seen up to 3 s late
+#: (here, quiet machine: a LIGHT job's nodes were each seen 0.05-2.4 s after a new
+#: participant's start); 1 s more for a loaded machine
+DOMAIN_WATCH_S = 4.0
+
+
 @dataclass(frozen=True)
 class JobConfig:
     duration_s: float = 15.0
@@ -147,7 +155,7 @@ class JobConfig:
     startup_timeout_s: float = 120.0
     nodes: tuple[NodeSpec, ...] = ()
     config_file: Path | None = None
-    domain_probe_s: float = 2.0
+    domain_probe_s: float = DOMAIN_WATCH_S
     link_timeout_s: float = 60.0
     viewer_nodes: tuple[NodeSpec, ...] = ()   # started with --viewer (launch: viewer:=true)
 
@@ -173,7 +181,7 @@ class JobConfig:
         return cls(float(job.get('duration_s', 15.0)), float(job.get('stop_timeout_s', 10.0)),
                    float(job.get('progress_period_s', 1.0)),
                    float(job.get('startup_timeout_s', 120.0)), tuple(nodes), path,
-                   float(job.get('domain_probe_s', 2.0)),
+                   float(job.get('domain_probe_s', DOMAIN_WATCH_S)),
                    float(job.get('link_timeout_s', 60.0)),
                    _node_specs(path, job, 'viewer_nodes'))
 
@@ -223,13 +231,17 @@ def parse_domain_id(text: str, what: str) -> int:
 
 
 def other_graph(node_names: Sequence[str], own: str = 'batwing_run',
-                allowed: frozenset[str] = frozenset()) -> list[str]:
+                allowed: frozenset[str] = frozenset(),
+                started: frozenset[str] = frozenset()) -> list[str]:
     """The batwing nodes in ``node_names`` (a domain's node list, with this job's own ``own``
     node in it once) that belong to another graph; empty if there is none. ``allowed``: nodes
-    this job expects on another host (``--remote-driver``: driver_node, once)."""
-    others = sorted({n for n in node_names if n in BATWING_NODE_NAMES and n != own
-                     and not (n in allowed and list(node_names).count(n) == 1)})
-    if list(node_names).count(own) > 1:
+    this job expects on another host (``--remote-driver``: driver_node, once); ``started``:
+    the nodes this job has started itself (each of them, seen twice, is another graph's)."""
+    names = list(node_names)
+    once = allowed | started
+    others = sorted({n for n in names if n in BATWING_NODE_NAMES and n != own
+                     and not (n in once and names.count(n) == 1)})
+    if names.count(own) > 1:
         others.insert(0, own)
     return others
 

@@ -77,10 +77,13 @@ def wait_recorded(node: Any, topics: Sequence[str], stop: threading.Event,
 
 def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
                  name: str = 'driver_node', retry_s: float = RETRY_S,
-                 before_activate: Callable[[], object] | None = None) -> threading.Thread:
+                 before_activate: Callable[[], object] | None = None,
+                 may_go_on: Callable[[], bool] | None = None) -> threading.Thread:
     """Start a thread that configures and activates ``name`` through ``node`` (spun
     elsewhere); it ends when the driver is active or ``stop`` is set. ``before_activate``
-    runs between the two (batwing-run: :func:`wait_recorded`)."""
+    runs between the two (batwing-run: :func:`wait_recorded`). ``may_go_on`` is asked before
+    each transition (each configure try, the activate); False ends the thread with none
+    requested (batwing-run: another batwing graph has been seen on the domain)."""
     from lifecycle_msgs.srv import ChangeState
 
     client = node.create_client(ChangeState, f'{name}/change_state')
@@ -100,6 +103,8 @@ def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
             pass
         failures = 0
         while not stop.is_set():
+            if may_go_on is not None and not may_go_on():
+                return
             t0 = time.monotonic()
             ok = call('configure')
             if ok is None:
@@ -108,7 +113,7 @@ def drive_driver(node: Any, stop: threading.Event, say: Callable[[str], None],
                 say(f'  {name} configured ({time.monotonic() - t0:.1f} s)')
                 if before_activate is not None:
                     before_activate()
-                if stop.is_set():
+                if stop.is_set() or (may_go_on is not None and not may_go_on()):
                     return
                 if call('activate'):
                     say(f'  {name} active')

@@ -116,6 +116,12 @@ class Progress:
             if others or time.monotonic() >= deadline or stop.wait(0.1):
                 return others
 
+    def other_graph_now(self, started: frozenset[str],
+                        allowed: frozenset[str] = frozenset()) -> list[str]:
+        """Another graph's batwing nodes on the domain now, this job's ``started`` nodes
+        running (each name once is taken for this job's; twice, another graph has it too)."""
+        return other_graph(self.node_names(), allowed=allowed, started=started)
+
     def nodes_seen(self) -> str:
         try:
             names = self.node_names()

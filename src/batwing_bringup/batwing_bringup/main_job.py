@@ -7,16 +7,22 @@ starts, each as its own process (the installed executables, as ``ros2 run`` woul
 ``--ros-args --params-file <share>/config/<file>.yaml``): recorder_node, driver_node (the
 hardware-free rig unless ``--port`` names a board), sim_node, analysis_node and flap_profile
 (the flap-command profile of config/main_job.yaml). Before starting anything it listens on its
-ROS domain for ``domain_probe_s`` and refuses (one line) if another batwing graph is there. It
-prints a progress line every second (time, commanded and measured frequency, rig samples, rig
-link state, messages recorded), stops ``--duration`` seconds after the graph is ready (the
-first flap command, sent once the driver's link is up and the twin listens), on Ctrl-C, SIGTERM
-or SIGHUP (SIGINT stage by stage: flap_profile, the driver, the other nodes, the recorder
-last, each waited for, SIGKILL for stragglers: graph.STOP_ORDER), or at a fault: a node exits,
-the rig link never comes up, the recorder reports ERROR. It leaves ``<out>/<timestamp>/bag``
-(rosbag2, MCAP) and ``<out>/<timestamp>/report`` (batwing-analyze figures and analysis.json,
-plus summary.txt/summary.json and index.html, the page of it all; the summary is also
-printed). Every node is tied to batwing-run
+ROS domain for ``domain_probe_s`` and refuses (one line) if another batwing graph is there. A
+participant that missed the first announcements is discovered at its next periodic one (Fast
+DDS: every 3 s), later than that window; so before the driver's first transition the job
+watches on until its own nodes are all seen and :data:`DOMAIN_WATCH_S` have passed since the
+probe began (its nodes' own start-up, 1.5-3 s, mostly covers it), and looks again before the
+activate. Another graph seen then stops this job with the same line, its driver never
+configured or activated (its lifecycle requests would reach the other graph's driver, which has
+the same name, too). It prints a progress line every second (time, commanded and measured
+frequency, rig samples, rig link state, messages recorded), stops ``--duration`` seconds after
+the graph is ready (the first flap command, sent once the driver's link is up and the twin
+listens), on Ctrl-C, SIGTERM or SIGHUP (SIGINT stage by stage: flap_profile, the driver, the
+other nodes, the recorder last, each waited for, SIGKILL for stragglers: graph.STOP_ORDER), or
+at a fault: a node exits, the rig link never comes up, the recorder reports ERROR. It leaves
+``<out>/<timestamp>/bag`` (rosbag2, MCAP) and ``<out>/<timestamp>/report`` (batwing-analyze
+figures and analysis.json, plus summary.txt/summary.json and index.html, the page of it all;
+the summary is also printed). Every node is tied to batwing-run
 (:mod:`batwing_common.lifeline`): killed by SIGKILL, it takes them with it (SIGTERM each: the
 driver stops the motors, the recorder closes the bag).
 
@@ -35,6 +41,7 @@ import time
 from typing import Any, Sequence
 
 from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tests, tools)
+    DOMAIN_WATCH_S,
     EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, NAMESPACE, NAMESPACE_ARGS,
     REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY,
     REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
@@ -115,9 +122,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         console.say(f'batwing-run: viewer at {viewer_url()} (Foxglove or Lichtblick: Open '
                     'connection -> Foxglove WebSocket; layouts in share/batwing_bringup/layouts)')
     progress = Progress([c.spec.name for c in children])
-    others = progress.other_graph(
-        cfg.domain_probe_s, stop,
-        frozenset({'driver_node'}) if args.remote_driver else frozenset())
+    allowed = frozenset({'driver_node'}) if args.remote_driver else frozenset()
+    t_probe = time.monotonic()
+    others = progress.other_graph(cfg.domain_probe_s, stop, allowed)
+    refused: list[str] = []     # another graph seen during the start (before a transition)
     if others or stop.is_set():
         progress.close()
         for s, h in old.items():
@@ -141,8 +149,28 @@ def main(argv: Sequence[str] | None = None) -> int:
             # configure, then (the recorder recording the rig's and the twin's samples) activate
             names = {c.spec.name for c in children}
             topics = recorded_first(names) if 'recorder_node' in names else []
+
+            def no_other_graph() -> bool:
+                """Before a transition: watch until this job's running nodes are all seen and
+                DOMAIN_WATCH_S have passed since the probe began; False (the job stopped, the
+                refusal kept) as soon as another graph is seen."""
+                while True:
+                    found = progress.other_graph_now(frozenset(names), allowed)
+                    if found:
+                        if not refused:
+                            refused.append(refusal(args.domain, found))
+                        stop.set()
+                        return False
+                    running = {c.spec.name for c in children if c.alive()}
+                    if (time.monotonic() >= t_probe + DOMAIN_WATCH_S
+                            and running <= set(progress.node_names())):
+                        return True
+                    if stop.wait(0.1):
+                        return False
+
             drive_driver(progress.node, stop, console.say, before_activate=lambda: wait_recorded(
-                progress.node, topics, stop, console.say, namespace=NAMESPACE))
+                progress.node, topics, stop, console.say, namespace=NAMESPACE),
+                may_go_on=no_other_graph)
         if not problems:
             t_start = supervise(children, progress, cfg, run, stop, console.say)
     finally:
@@ -153,6 +181,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop_children(children, cfg.stop_timeout_s)
         stop_s = time.monotonic() - t_stop
         link_up = progress.link_up_seen or not run.has_driver
+        if refused:
+            console.say(f'batwing-run: {refused[0]}', err=True)
+            problems.append(refused[0])
         rec = recorder_problem(progress.recorder_level, progress.recorder_message)
         progress.close()
         for s, h in old.items():

@@ -28,8 +28,9 @@ batwing_run:
     startup_timeout_s: 120.0         # [s] give up if the graph is not ready by then
     stop_timeout_s: 10.0             # [s] SIGINT -> wait this long -> SIGKILL
     progress_period_s: 1.0           # [s]
-    domain_probe_s: 2.0              # [s] listen this long for another batwing graph on the
-                                     # job's ROS domain before starting (refuse if one is there)
+    domain_probe_s: 4.0              # [s] listen this long for another batwing graph on the
+                                     # job's ROS domain before starting (refuse if one is there;
+                                     # > Fast DDS's 3 s announcement period: graph.DOMAIN_WATCH_S)
     link_timeout_s: 60.0             # [s] stop with a PROBLEM if the rig link is not up by then
     nodes:                           # package/executable, started in this order
       - batwing_bringup/recorder_node

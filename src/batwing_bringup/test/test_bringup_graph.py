@@ -120,6 +120,19 @@ def test_a_remote_driver_is_expected_once_not_another_graph() -> None:
                        allowed=allowed) == ['sim_node']
 
 
+def test_once_started_this_jobs_nodes_are_its_own_and_a_second_of_a_name_is_another_graph():
+    from batwing_bringup.graph import other_graph
+    started = frozenset({'recorder_node', 'driver_node', 'flap_profile'})
+    mine = ['batwing_run', 'recorder_node', 'driver_node', 'flap_profile']
+    assert other_graph(mine, started=started) == []
+    assert other_graph(mine[:2], started=started) == []           # not all discovered yet
+    assert other_graph(mine + ['driver_node'], started=started) == ['driver_node']
+    assert other_graph(mine + ['sim_node'], started=started) == ['sim_node']
+    assert other_graph(mine + ['batwing_run'], started=started) == ['batwing_run']
+    # the same names before this job started them: another graph's
+    assert other_graph(mine) == ['driver_node', 'flap_profile', 'recorder_node']
+
+
 def test_rig_samples_recorded_counts_the_bags_rig_samples(tmp_path: Path) -> None:
     import yaml
     from batwing_bringup.graph import rig_samples_recorded

@@ -397,7 +397,10 @@ class SimNode(Node):
                 f"measured drive: the twin follows the rig's crank from rig seq {rs.seq} "
                 f"(one sample per rig sample, stamped as the rig's)")
         if not overlap:
-            self._publish(sample, stamp_ns)
+            messages = self._cdr.fill(sample, stamp_ns)
+            if self._trace is not None:
+                stepped_ns, step_cpu_ns = time.time_ns(), time.thread_time_ns()
+            self._publish_messages(messages)
             self.published += 1
             self.last_sample = sample
             got = info.get('received_timestamp') if isinstance(info, dict) else None
@@ -405,7 +408,8 @@ class SimNode(Node):
             if got and len(self._rig_delays) < 100000:     # arrival -> the sample out
                 self._rig_delays.append((out_ns - got) * 1e-9)
             if got and self._trace is not None:
-                self._trace.add(got, taken_ns, out_ns, time.thread_time_ns() - cpu_ns)
+                self._trace.add(got, taken_ns, stepped_ns, out_ns,
+                                time.thread_time_ns() - cpu_ns, step_cpu_ns - cpu_ns)
         with self._lock:
             self.measured.follow()      # the orbit follower's shadows: after the publish
             news = self._record.changed(self.measured)
@@ -553,7 +557,11 @@ class SimNode(Node):
 
     def _publish(self, sample: Any, stamp_ns: int) -> None:
         """One twin sample on every sim topic, stamped stamp_ns."""
-        joints, wrench, tip, currents, state = self._cdr.fill(sample, stamp_ns)
+        self._publish_messages(self._cdr.fill(sample, stamp_ns))
+
+    def _publish_messages(self, messages: tuple) -> None:
+        """The five encoded messages of one twin sample (SampleCdr.fill), each on its topic."""
+        joints, wrench, tip, currents, state = messages
         self.pub_joints.publish(joints)
         self.pub_wrench.publish(wrench)
         self.pub_tip.publish(tip)

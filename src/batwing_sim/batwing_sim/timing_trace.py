@@ -5,13 +5,18 @@ sim_node (``timing_trace_path``, measured drive) adds one row per twin sample it
 - ``received_ns``: the rig sample's arrival at sim_node (DDS ``received_timestamp``, system
   clock);
 - ``taken_ns``: when the rig-drive thread took it from its wait set;
+- ``stepped_ns``: when the twin's sample was computed and its five messages encoded, before
+  the first publish;
 - ``published_ns``: when the last of the twin's five messages was out;
-- ``cpu_ns``: the rig-drive thread's CPU time from taking it to that point.
+- ``cpu_ns``: the rig-drive thread's CPU time from taking it to that point;
+- ``step_cpu_ns``: the part of it up to ``stepped_ns`` (the model step and the encoding; the
+  rest is the five publishes).
 
 ``published - received`` is #21's ``twin_after_rig`` for that sample. ``taken - received`` is
 how long it waited for the thread, which was busy with the sample before or not running.
 ``(published - taken) - cpu`` is the time the thread was off its core or waiting for the GIL
-while it worked on the sample. :func:`summarize` gives their percentiles, and checks whether
+while it worked on the sample; ``published - stepped`` the five publishes (DDS writes to every
+reader process). :func:`summarize` gives their percentiles, and checks whether
 the slowest samples' arrivals bunch at one phase of a 10 Hz, 2 Hz or 1 Hz clock. An event at
 that rate in the graph (a status topic, a timer) then delays them. Found that way: sim_node's
 executor wake-ups for rig_status (10 Hz), which took the GIL from the rig-drive thread.
@@ -28,7 +33,7 @@ from typing import Sequence
 
 import numpy as np
 
-FIELDS = ('received_ns', 'taken_ns', 'published_ns', 'cpu_ns')
+FIELDS = ('received_ns', 'taken_ns', 'stepped_ns', 'published_ns', 'cpu_ns', 'step_cpu_ns')
 #: rows kept at the most (33 minutes at 500 Hz, 32 MB); later samples are counted, not kept
 CAPACITY = 1_000_000
 #: the rates whose phase the slowest samples are checked for bunching [Hz]
@@ -43,11 +48,13 @@ class SampleTrace:
         self.n = 0
         self.dropped = 0
 
-    def add(self, received_ns: int, taken_ns: int, published_ns: int, cpu_ns: int) -> None:
+    def add(self, received_ns: int, taken_ns: int, stepped_ns: int, published_ns: int,
+            cpu_ns: int, step_cpu_ns: int) -> None:
         if self.n >= len(self._rows):
             self.dropped += 1
             return
-        self._rows[self.n] = (received_ns, taken_ns, published_ns, cpu_ns)
+        self._rows[self.n] = (received_ns, taken_ns, stepped_ns, published_ns, cpu_ns,
+                              step_cpu_ns)
         self.n += 1
 
     def array(self) -> np.ndarray:
@@ -92,14 +99,19 @@ def summarize(rows: np.ndarray, skip_s: float = 1.0, slow_quantile: float = 0.99
                          f'not shape {rows.shape}')
     if len(rows):
         rows = rows[rows[:, 0] >= rows[0, 0] + int(skip_s * 1e9)]
-    received, taken, published, cpu = (rows[:, i] for i in range(len(FIELDS)))
+    received, taken, stepped, published, cpu, step_cpu = (rows[:, i]
+                                                          for i in range(len(FIELDS)))
     latency = published - received
     out: dict = {'samples': int(len(rows)),
                  'latency': _percentiles_us(latency),
                  'wait_for_thread': _percentiles_us(taken - received),
                  'work': _percentiles_us(published - taken),
                  'cpu': _percentiles_us(cpu),
-                 'off_cpu': _percentiles_us((published - taken) - cpu)}
+                 'off_cpu': _percentiles_us((published - taken) - cpu),
+                 'step': _percentiles_us(stepped - taken),
+                 'step_cpu': _percentiles_us(step_cpu),
+                 'publish': _percentiles_us(published - stepped),
+                 'publish_cpu': _percentiles_us(cpu - step_cpu)}
     if not len(rows):
         return out
     out['over_1ms_percent'] = round(float(np.mean(latency > 1_000_000)) * 100.0, 3)
@@ -109,6 +121,8 @@ def summarize(rows: np.ndarray, skip_s: float = 1.0, slow_quantile: float = 0.99
         'samples': n_slow,
         'mean_wait_us': _mean_us((taken - received)[slow]),
         'mean_off_cpu_us': _mean_us(((published - taken) - cpu)[slow]),
+        'mean_step_cpu_us': _mean_us(step_cpu[slow]),
+        'mean_publish_cpu_us': _mean_us((cpu - step_cpu)[slow]),
         'bunching_r': {f'{r:g}_hz': round(bunching(received[slow], r), 3) for r in RATES_HZ},
         'bunching_r_at_random': round(1.0 / math.sqrt(max(n_slow, 1)), 3)}
     return out
