@@ -223,6 +223,7 @@ def test_live_peaks_equal_offline_peaks_of_the_recorded_bag(start_node, rclpy_no
     assert doc['signals']['rig/upstroke']['nan_skipped'] == len(NAN_AT)
 
 
+@pytest.mark.slow
 def test_cutoff_at_nyquist_exits_2_naming_the_parameter(start_node):
     proc = start_node('batwing_analysis', 'analysis_node',
                       params={'sample_rate_hz': 500.0, 'cutoff_hz': 250.0})
@@ -232,6 +233,7 @@ def test_cutoff_at_nyquist_exits_2_naming_the_parameter(start_node):
     assert len(lines) == 1 and '250.0' in lines[0] and 'Nyquist' in lines[0], proc.output()
 
 
+@pytest.mark.slow
 def test_sigterm_exits_0_within_2_s(start_node):
     import signal
     proc = start_node('batwing_analysis', 'analysis_node')

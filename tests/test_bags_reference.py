@@ -169,6 +169,7 @@ def _offline(name: str) -> dict:
     return _OFFLINE[name]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('source', ['twin', 'rig'])
 def test_offline_one_peak_per_stroke_per_cycle_settled(ref, source) -> None:
     """Issue 16: the recorded currents carry the flap phase, so each motor's peaks are

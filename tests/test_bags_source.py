@@ -41,6 +41,7 @@ def ref():
     return REF
 
 
+@pytest.mark.slow
 def test_reference_bags_predate_the_field_and_read_their_source_from_frame_id(ref) -> None:
     from batwing_analysis.bagio import message_source, read_bag
     old = _embedded(ref, full(MOTOR_CURRENTS))

@@ -45,6 +45,7 @@ def _damaged_bag(tmp_path: Path) -> Path:
     return bag
 
 
+@pytest.mark.slow
 def test_a_damaged_chunk_stops_playback_with_a_non_zero_exit(tmp_path):
     bag = _damaged_bag(tmp_path)
     proc = subprocess.run([str(executable('batwing_bringup', 'player_node')), str(bag),

@@ -139,6 +139,7 @@ def _fw(rig) -> dict:
     return rig.state()['firmware']
 
 
+@pytest.mark.slow
 def test_each_transition_on_a_board_that_resets_when_its_port_is_opened(managed):
     rig, proc, client = managed
     counters = lambda: rig.state()['counters']  # noqa: E731
@@ -219,6 +220,7 @@ def test_each_transition_on_a_board_that_resets_when_its_port_is_opened(managed)
     assert 'no hello' not in proc.output()
 
 
+@pytest.mark.slow
 def test_configure_fails_cleanly_on_a_silent_port_and_succeeds_later(managed, tmp_path):
     """A device that never says hello: configure FAILURE within configure_timeout_s, back
     to unconfigured with the port closed; once it talks, configure succeeds."""

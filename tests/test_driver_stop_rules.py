@@ -81,6 +81,7 @@ def graph(tmp_path_factory):
     (0.0, 100.0, 'ramp_s 100.0'),          # above the longest ramp (65 s)
     (0.0, -0.5, 'ramp_s -0.5'),
 ])
+@pytest.mark.slow
 def test_a_malformed_stop_stops_the_motors_and_says_what_it_ignored(graph, frequency_hz,
                                                                     ramp_s, ignored):
     g = graph
@@ -96,6 +97,7 @@ def test_a_malformed_stop_stops_the_motors_and_says_what_it_ignored(graph, frequ
     assert st.rejected_commands == rejected and ignored in st.last_error, st
 
 
+@pytest.mark.slow
 def test_after_the_rig_froze_a_resend_needs_arm(graph):
     """SIGSTOP the rig for longer than silence_timeout_s: the link times out, reconnects and
     disarms; the stop is latched, so the profile's resend restarts nothing; /batwing/arm

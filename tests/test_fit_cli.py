@@ -16,6 +16,7 @@ from batwing_testing import ROOT
     ('/nonexistent/bag', ['/nonexistent/bag']),
     ('@refbag', ['too short']),          # a reference bag flaps at one frequency only
 ])
+@pytest.mark.slow
 def test_batwing_fit_refuses_a_bad_or_short_bag_in_one_line(bag, words, tmp_path):
     if bag == '@refbag':
         bag = str(ROOT / 'bags' / 'ref_mid')

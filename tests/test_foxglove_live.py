@@ -83,6 +83,7 @@ class Publisher:
         self._thread.join(2.0)
 
 
+@pytest.mark.slow
 def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_path):
     missing = _client_missing()
     if missing:
@@ -138,6 +139,7 @@ def test_foxglove_client_decodes_what_was_published(rclpy_node, start_node, tmp_
     assert tail == list(range(tail[0], tail[0] + 50))
 
 
+@pytest.mark.slow
 def test_foxglove_node_refuses_a_busy_port(start_node):
     import socket
     with socket.socket() as s:

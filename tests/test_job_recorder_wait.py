@@ -21,6 +21,7 @@ from batwing_common.topics import MOTOR_CURRENTS, NAMESPACE, SIM_MOTOR_CURRENTS,
 pytestmark = pytest.mark.ros
 
 
+@pytest.mark.slow
 def test_the_driver_waits_for_the_recorders_subscriptions_and_no_one_elses(rclpy_node):
     import rclpy
     from batwing_msgs.msg import MotorCurrents

@@ -114,6 +114,7 @@ def test_no_call_site_chooses_its_severity_at_run_time():
                         'cannot be changed between calls"): ' + '; '.join(chosen))
 
 
+@pytest.mark.slow
 def test_every_module_with_a_logging_site_has_a_test_that_reaches_them_all():
     found = {p for p, ss in log_sites.all_sites().items() if ss}
     assert found <= set(COVERED_BY), f'no log-site test for {sorted(found - set(COVERED_BY))}'

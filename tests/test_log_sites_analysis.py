@@ -39,6 +39,7 @@ def _set(node, target: str, **values: object):
     return future.result().results
 
 
+@pytest.mark.slow
 def test_analysis_node_reaches_each_logging_site(start_node, rclpy_node, node_env):
     from batwing_msgs.msg import MotorCurrents
 
@@ -89,6 +90,7 @@ rclpy.shutdown()
 '''
 
 
+@pytest.mark.slow
 def test_a_bug_in_on_change_is_refused_with_its_cause_and_logged(node_env):
     out = subprocess.run([sys.executable, '-c', _BUGGY_ON_CHANGE], capture_output=True,
                          text=True, timeout=60, env=log_sites.site_env(node_env))
@@ -100,6 +102,7 @@ def test_a_bug_in_on_change_is_refused_with_its_cause_and_logged(node_env):
                    r"\{'gain': 2\.0\}$", 'ERROR')
 
 
+@pytest.mark.slow
 def test_wing_tf_node_reaches_each_logging_site(start_node, rclpy_node, node_env):
     from sensor_msgs.msg import JointState
 

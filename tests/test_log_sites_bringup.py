@@ -40,6 +40,7 @@ ELSEWHERE = {
 LEGACY_BAG = ROOT / 'tests' / 'data' / 'legacy_source_in_frame_id'
 
 
+@pytest.mark.slow
 def test_flap_profile_reaches_each_logging_site(start_node, rclpy_node, node_env):
     from batwing_msgs.msg import RigStatus
 
@@ -68,6 +69,7 @@ def test_flap_profile_reaches_each_logging_site(start_node, rclpy_node, node_env
     log_sites.find(seen, PROFILE, r'^driver stop latch cleared', 'INFO')
 
 
+@pytest.mark.slow
 def test_player_node_reaches_each_logging_site(tmp_path, node_env):
     from test_bringup_player_damaged import _damaged_bag
 
@@ -152,6 +154,7 @@ def publishers(rclpy_node, domain_id):
         rclpy.try_shutdown(context=context)
 
 
+@pytest.mark.slow
 def test_recorder_node_reaches_each_logging_site(rclpy_node, publishers, node_env, tmp_path):
     pubs = publishers
     flag = tmp_path / 'fail-now'
@@ -211,6 +214,7 @@ def test_recorder_node_reaches_each_logging_site(rclpy_node, publishers, node_en
                    r'asking again$', 'WARN')
 
 
+@pytest.mark.slow
 def test_foxglove_node_reaches_each_logging_site(start_node, publishers, node_env):
     pubs = publishers
     env = log_sites.site_env(log_sites.without_packages(node_env, 'tf2_msgs', 'batwing_sim'))

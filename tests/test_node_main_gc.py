@@ -59,6 +59,7 @@ def test_node_runs_with_its_construction_frozen(node_env):
     assert 'closed' in res.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.ros
 def test_default_mode_leaves_the_collector_alone(node_env):
     res = _run_child(node_env, 'default')

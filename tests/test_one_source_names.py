@@ -50,6 +50,7 @@ def _rel(f: Path) -> str:
 
 
 # ---- topic names -------------------------------------------------------------------------
+@pytest.mark.slow
 def test_no_code_spells_out_a_full_topic_name() -> None:
     """A full name is ``topics.full(<relative name>)``; the namespace is written once, in
     topics.py (and batwing_testing's copy, checked by test_bringup_launch). Docstrings and
@@ -69,6 +70,7 @@ def test_no_code_spells_out_a_full_topic_name() -> None:
 _CREATE = ('create_publisher', 'create_subscription', 'create_service', 'create_client')
 
 
+@pytest.mark.slow
 def test_every_node_names_its_topics_from_batwing_common_topics() -> None:
     """No literal topic or service name in a create_publisher / create_subscription /
     create_service / create_client call of the packages: each takes batwing_common.topics'

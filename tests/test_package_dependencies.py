@@ -63,6 +63,7 @@ DRIVER_NEVER = ('batwing_sim', 'batwing_analysis', 'batwing_rig', 'batwing_fit',
                 'batwing_bringup', 'numba', 'sympy', 'matplotlib')
 
 
+@pytest.mark.slow
 def test_driver_imports_nothing_of_the_twin_the_analysis_or_the_rig() -> None:
     """batwing_driver's code, every import (also those inside functions), and what importing
     its modules loads: none of DRIVER_NEVER (it starts batwing-fake-rig as a process)."""
@@ -81,6 +82,7 @@ def test_driver_imports_nothing_of_the_twin_the_analysis_or_the_rig() -> None:
     assert out.stdout.strip().splitlines()[-1] == '[]', out.stdout
 
 
+@pytest.mark.slow
 def test_no_private_module_of_another_package_is_imported() -> None:
     """No ``scipy.signal._sosfilt``-like imports: other packages' private modules change
     without notice (issue #11)."""
@@ -98,6 +100,7 @@ def test_no_private_module_of_another_package_is_imported() -> None:
     assert not bad, bad
 
 
+@pytest.mark.slow
 def test_no_private_name_of_another_batwing_package_is_used() -> None:
     """No ``bagio._check_path`` across packages (issue #27): what one package uses of another
     is public (a private name may change with its module). Checked: ``from batwing_x.m import

@@ -46,6 +46,7 @@ def _profile(ctx, **params):
                            parameter_overrides=[Parameter(k, value=v) for k, v in base.items()])
 
 
+@pytest.mark.slow
 def test_the_first_step_waits_for_the_recorder_to_record_it(graph):
     """wait_for_recorder: no command while the recorder does not subscribe to flap_command;
     the first step once its drain node does (the recorder's subscriptions are its drain's)."""
@@ -64,6 +65,7 @@ def test_the_first_step_waits_for_the_recorder_to_record_it(graph):
     assert commands[0].enable and commands[0].frequency_hz == pytest.approx(2.0)
 
 
+@pytest.mark.slow
 def test_the_first_step_waits_for_the_drivers_samples(graph):
     """wait_for_rig: a driver that listens but publishes no samples (inactive) gets no command;
     its first sample starts the profile."""
@@ -85,6 +87,7 @@ def test_the_first_step_waits_for_the_drivers_samples(graph):
     wait_until(lambda: commands, 10.0, what="the first step once the driver's samples come")
 
 
+@pytest.mark.slow
 def test_a_wait_that_runs_out_starts_anyway_and_names_what_was_missing(graph, capfd):
     ctx, add, commands = graph
     add(_profile(ctx, wait_for_recorder='fake_recorder', wait_timeout_s=0.5))

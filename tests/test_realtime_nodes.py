@@ -186,11 +186,13 @@ def _threads_field_of_child(tmp_path, field: int, **child) -> str:
     return (tmp_path / 'x.log').read_text().strip()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _fifo_permitted(), reason='SCHED_FIFO not permitted here')
 def test_a_graph_node_started_at_sched_fifo_has_every_thread_there(tmp_path):
     assert _threads_field_of_child(tmp_path, 38, sched_fifo=3) == "['1']"   # both SCHED_FIFO
 
 
+@pytest.mark.slow
 def test_a_graph_node_started_niced_has_every_thread_niced(tmp_path):
     want = os.getpriority(os.PRIO_PROCESS, 0) + 7
     assert _threads_field_of_child(tmp_path, 16, nice=7) == f"['{want}']"   # both niced

@@ -87,6 +87,7 @@ def report(tmp_path_factory):
     return out, doc, fit
 
 
+@pytest.mark.slow
 def test_report_page_in_chromium(report, tmp_path):
     out, summary, fit = report
     analysis = json.loads((out / 'analysis.json').read_text())

@@ -51,6 +51,7 @@ def _t(stamp):
     return stamp_s(stamp)
 
 
+@pytest.mark.slow
 def test_topics_rate_names_and_flap_commands(graph):
     from rclpy.parameter import Parameter
 
@@ -95,6 +96,7 @@ def test_topics_rate_names_and_flap_commands(graph):
     assert got['ws'][-1].frequency_hz == 0.0
 
 
+@pytest.mark.slow
 def test_paced_by_sim_time(graph):
     from rclpy.node import Node
     from rclpy.parameter import Parameter
@@ -189,6 +191,7 @@ def test_the_rig_samples_come_from_the_namespaces_motor_currents(graph):
     assert sim.measured.n.samples_in == 20
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('lead_s', [0.0, 0.003])
 def test_computed_ahead_a_sample_never_goes_out_before_its_time(graph, lead_s):
     # compute_lead_s: computed that long before its stamp, published at it; the DDS source
@@ -230,6 +233,7 @@ def test_computed_ahead_a_sample_never_goes_out_before_its_time(graph, lead_s):
     assert delays[len(delays) // 2] < 0.002e9     # at its time, not a lead late
 
 
+@pytest.mark.slow
 def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
     """Measured drive: while a rig publisher is there the twin waits for its first sample;
     rig samples with a crank angle drive it (stamps and seqs of the rig); none for
@@ -283,6 +287,7 @@ def test_without_rig_crank_angles_the_schedule_takes_over_and_hands_back(graph):
     assert 'restarted from rest' in sim.measured.last_event
 
 
+@pytest.mark.slow
 def test_the_timing_trace_holds_one_ordered_row_per_measured_sample(graph, tmp_path, capfd):
     """timing_trace_path (batwing_sim.timing_trace): at close, one row per twin sample the rig
     drove, in the order arrival <= taken <= stepped < out, with the thread's CPU and its step's
@@ -377,6 +382,7 @@ def test_a_work_thread_that_dies_is_an_error_and_the_node_exits_non_zero(graph):
     assert not ctx.ok()          # shut down: run_node returns exit_code
 
 
+@pytest.mark.slow
 def test_on_the_command_schedule_the_diagnostics_say_which_orbit_the_twin_is_on(graph):
     """3.5 Hz at the default c_v has two settled orbits (MODEL.md): sim_node's twin, started
     from rest on its command schedule with a 0.6 s ramp, says which it is on (the same as

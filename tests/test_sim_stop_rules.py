@@ -133,6 +133,7 @@ def test_the_twin_refuses_the_commands_the_driver_refuses(twin, ramp_s, words):
     assert twin.node.commands == 0
 
 
+@pytest.mark.slow
 def test_a_malformed_stop_stops_the_twin(twin):
     twin.command(True, 3.0, 0.5)
     twin.wait_frequency(lambda f: f == pytest.approx(3.0), 'flapping at 3 Hz')
@@ -142,6 +143,7 @@ def test_a_malformed_stop_stops_the_twin(twin):
     assert twin.node.rejected == 0
 
 
+@pytest.mark.slow
 def test_the_twin_follows_the_rigs_stop_latch(twin):
     twin.command(True, 3.0, 0.5)
     twin.wait_frequency(lambda f: f == pytest.approx(3.0), 'flapping at 3 Hz')

@@ -50,6 +50,7 @@ def test_the_rule_reader_finds_a_sleep(tmp_path):
     assert _sleep_calls(p) == [6, 7]
 
 
+@pytest.mark.slow
 def test_no_test_calls_time_sleep():
     assert len(TEST_FILES) > 50, TEST_FILES      # the glob found the suite
     found = {str(p.relative_to(ROOT)): lines for p in TEST_FILES
@@ -104,6 +105,7 @@ def test_the_process_readers_see_what_they_look_for():
     assert not _runs_our_executable(ast.parse("subprocess.run(['avr-nm', '-C', elf])"))
 
 
+@pytest.mark.slow
 def test_unit_tests_start_no_node_and_no_executable_of_ours():
     """CONTRIBUTING: a test that starts a node or runs one of our executables is a process
     test and lives in tests/; a unit test file with a child process of its own carries the

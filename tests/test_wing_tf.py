@@ -28,6 +28,7 @@ def _matrix(t) -> np.ndarray:
     return m
 
 
+@pytest.mark.slow
 def test_tf_of_the_wing_puts_the_tip_where_the_model_does(rclpy_node, start_node):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -88,6 +89,7 @@ def test_tf_of_the_wing_puts_the_tip_where_the_model_does(rclpy_node, start_node
         np.testing.assert_allclose(pose[:3, 3], tip, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_stop_while_joint_states_stream_is_a_clean_exit(rclpy_node, start_node):
     """Issue #24 §2: wing_tf_node exited 1 at shutdown with a traceback in ``take_message``
     ("Unable to convert call argument '0'") in 1 of 2 ``--viewer`` runs. The cause: the stop

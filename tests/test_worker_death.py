@@ -102,6 +102,7 @@ def _failed(node, ctx, errors, status, cause, timeout_s=20.0):
                what=f'ERROR {cause!r} on /diagnostics from {status!r}')
 
 
+@pytest.mark.slow
 def test_driver_reader_thread_death(graph):
     from batwing_driver.node import DriverNode
     ctx, add, errors, _ = graph
@@ -117,6 +118,7 @@ def test_driver_reader_thread_death(graph):
     assert 'injected: the reader met a BaseException' in node.worker_error
 
 
+@pytest.mark.slow
 def test_recorder_drain_thread_death(graph, tmp_path):
     from rclpy.parameter import Parameter
 
@@ -133,6 +135,7 @@ def test_recorder_drain_thread_death(graph, tmp_path):
     assert 'injected: the pass failed' in node.worker_error
 
 
+@pytest.mark.slow
 def test_analysis_intake_thread_death(graph):
     from batwing_analysis.node import AnalysisNode
     ctx, add, errors, _ = graph
@@ -145,6 +148,7 @@ def test_analysis_intake_thread_death(graph):
     _failed(node, ctx, errors, 'analysis_node: rig', 'drain thread stopped')
 
 
+@pytest.mark.slow
 def test_foxglove_relay_thread_death(graph):
     from rclpy.parameter import Parameter
     from std_msgs.msg import String
@@ -198,6 +202,7 @@ def _run_node_with(factory, domain_id, monkeypatch) -> tuple[int, dict]:
     return code, errors
 
 
+@pytest.mark.slow
 def test_wing_tf_node_callback_failure(domain_id, monkeypatch):
     """An executor callback that raises (wing_tf_node has no thread but the executor's): ERROR
     on /diagnostics with the cause, status 3 (it used to leave run_node as a traceback)."""
@@ -233,6 +238,7 @@ def test_flap_profile_callback_failure(domain_id, monkeypatch):
                for m in errors.get('flap_profile', [])), errors
 
 
+@pytest.mark.slow
 def test_player_failure_is_an_error_on_diagnostics(tmp_path, domain_id):
     """player_node on a damaged bag (a real process): exit 1 (as before) and now ERROR on
     /diagnostics with the cause."""

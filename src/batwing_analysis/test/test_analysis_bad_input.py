@@ -46,6 +46,7 @@ def test_fixed_point_slope_of_extreme_values_is_nan_not_overflow():
     assert fixed_point_slope([1.0, 0.5, 0.25, 0.125, 0.0625]) == pytest.approx(0.5)
 
 
+@pytest.mark.slow
 def test_samples_of_1e308_are_skipped_counted_and_said(tmp_path, capsys, rig):
     s = _copy(rig)
     s['upstroke'][[500, 501, 502]] = 1e308
@@ -83,6 +84,7 @@ def test_a_third_stepped_back_5_s_is_refused(tmp_path, capsys, rig):
     assert code == 1 and 'largest back' in err and 'refused' in err
 
 
+@pytest.mark.slow
 def test_duplicated_samples_are_dropped_not_gaps(tmp_path, capsys, rig):
     s = _copy(rig)
     n = s['t'].size

@@ -28,6 +28,7 @@ def twin_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
                               {'twin': settling_currents(4.0, seed=2, noise_a=0.0)})
 
 
+@pytest.mark.slow
 def test_a_figure_registered_in_one_place_is_drawn_listed_and_shown(registry, twin_bag,
                                                                     tmp_path):
     from batwing_common.figures import save_figure
@@ -53,6 +54,7 @@ def test_a_figure_registered_in_one_place_is_drawn_listed_and_shown(registry, tw
     assert 'src="peak_counts.png"' in page and 'Peaks per signal' in page
 
 
+@pytest.mark.slow
 def test_only_the_figures_that_apply_are_written(registry, twin_bag, tmp_path):
     figures.add(Figure('never', 'never.png', 'Never drawn', draw=_fail,
                        applies=lambda result: False))

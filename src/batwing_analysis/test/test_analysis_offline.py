@@ -35,6 +35,7 @@ def test_bag_roundtrip(tmp_path, streams, storage):
     np.testing.assert_allclose(data.currents['twin'].t, streams['twin']['t'], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_cli_writes_figures_and_json_with_scipy_peaks(tmp_path, streams):
     bag = write_currents_bag(tmp_path / 'run', streams)
     out = tmp_path / 'out'
@@ -129,6 +130,7 @@ def test_cutoff_above_nyquist_cli(tmp_path, streams, capsys):
     assert 'cutoff_hz 300.0 must be in (0, 250.0)' in _one_error_line(capsys)
 
 
+@pytest.mark.slow
 def test_nan_samples_skipped_and_counted(tmp_path, streams):
     twin = {k: v.copy() for k, v in streams['twin'].items()}
     twin['upstroke'][[100, 2000, 2001]] = np.nan
@@ -172,6 +174,7 @@ def _joint_and_tip_rows(t, q2):
     return js, tip
 
 
+@pytest.mark.slow
 def test_joint_angle_poincare_section_and_tip_path(tmp_path, streams):
     t = streams['twin']['t']
     q2 = 0.4 + 0.3 * np.sin(2 * np.pi * 2.0 * (t - t[0]))
@@ -285,6 +288,7 @@ def test_envelope_is_min_and_max_per_column_and_steps_from_commands():
     assert t0 == 5.0 and np.isnan(f0)
 
 
+@pytest.mark.slow
 def test_saturated_rig_at_equal_crank_angle_and_commanded_against_reached(tmp_path, capsys):
     """A rig whose crank turns at 3.38 Hz when 3.5 Hz is commanded, the twin at 3.5 Hz, both
     reporting their crank phase: every compared cycle at equal crank angle gives the closed

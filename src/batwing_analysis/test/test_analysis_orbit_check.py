@@ -65,6 +65,7 @@ def _data(p, found, rig_k: int, twin_k: int):
     return SimpleNamespace(currents={'rig': rig, 'twin': twin}), [step]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('rig_k, twin_k', [(0, 1), (1, 0)])
 def test_different_orbits_are_flagged(case, rig_k, twin_k):
     p, found, cfg = case
@@ -78,6 +79,7 @@ def test_different_orbits_are_flagged(case, rig_k, twin_k):
     assert 'DIFFERENT orbits' in c.line()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('k', [0, 1])
 def test_the_same_orbit_is_not_flagged(case, k):
     p, found, cfg = case
@@ -87,6 +89,7 @@ def test_the_same_orbit_is_not_flagged(case, k):
     assert 'DIFFERENT' not in c.line()
 
 
+@pytest.mark.slow
 def test_the_rigs_phase_offset_is_applied(case):
     """sim_node adds rig_phase_offset_rad to the rig's angle: so does the check."""
     p, found, cfg = case
@@ -132,6 +135,7 @@ def test_analysis_json_and_the_page_say_so():
     assert not any('different orbits' in n for n in notes)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('rig_k, twin_k', [(0, 1), (1, 1)])
 def test_a_bag_where_they_differ_is_flagged_and_one_where_they_agree_is_not(
         case, tmp_path, capsys, rig_k, twin_k):

@@ -19,6 +19,7 @@ def _rig(duration_s: float = 6.0, flap_hz: float = 2.0, phase: bool = True) -> d
     return s
 
 
+@pytest.mark.slow
 def test_rig_only_bag_gets_a_replayed_twin(tmp_path, capsys):
     bag = write_currents_bag(tmp_path / 'rig_only', {'rig': _rig()})
     assert main([str(bag), '--no-figures', '--out', str(tmp_path / 'out')]) == 0
@@ -42,6 +43,7 @@ def test_rig_only_bag_gets_a_replayed_twin(tmp_path, capsys):
         pytest.approx(2.0, rel=1e-2)
 
 
+@pytest.mark.slow
 def test_a_bag_with_its_twin_keeps_the_recorded_one(tmp_path):
     twin = settling_currents(6.0, flap_hz=2.0, seed=1)
     bag = write_currents_bag(tmp_path / 'both', {'rig': _rig(), 'twin': twin})

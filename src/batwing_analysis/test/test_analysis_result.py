@@ -27,6 +27,7 @@ def written(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return json.loads((out / 'analysis.json').read_text())
 
 
+@pytest.mark.slow
 def test_analysis_json_reads_back_into_the_typed_summary_and_writes_the_same(written):
     summary = AnalysisSummary.from_dict(written)
     assert json.loads(json.dumps(json_safe(summary.as_dict()))) == written
@@ -37,6 +38,7 @@ def test_analysis_json_reads_back_into_the_typed_summary_and_writes_the_same(wri
     assert summary.topics and summary.sources and summary.recording
 
 
+@pytest.mark.slow
 def test_the_typed_result_of_analyze_is_what_analysis_json_holds(written):
     result = analyze(read_bag(BAG), AnalysisConfig(**written['config']))
     assert json_safe(result.signals_doc()) == written['signals']

@@ -94,6 +94,7 @@ def test_plotjuggler_layout_names_real_topics_and_fields(topics, defs):
         resolve(defs, topics[p.topic], p)
 
 
+@pytest.mark.slow
 def test_preview_draws_every_plot_panel_from_a_bag(tmp_path):
     doc = json.loads((LAYOUTS / 'batwing.foxglove.json').read_text())
     out = tmp_path / 'preview.png'

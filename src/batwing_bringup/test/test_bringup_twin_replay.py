@@ -137,6 +137,7 @@ def recorded(rig):
     return _live_twin(rig, PARAMS)
 
 
+@pytest.mark.slow
 def test_replay_equals_the_recorded_twin_from_the_recorded_parameters(tmp_path, rig, recorded,
                                                                       capsys):
     bag = _write(tmp_path / 'in', rig, recorded, PARAMS)
@@ -180,6 +181,7 @@ def _diagnostics(log_ns: int, statuses: dict[str, dict[str, str]]) -> tuple[int,
     return log_ns, bytes(store.serialize_cdr(arr, DIAG_TYPE))
 
 
+@pytest.mark.slow
 def test_the_live_twins_record_makes_a_replay_of_what_it_missed_equal(tmp_path, rig, capsys):
     """The live twin never got 30 of the bag's rig samples (a DDS loss: the recorder has
     them) and said so in /diagnostics (batwing_sim.live_record): the replay skips them and
@@ -243,6 +245,7 @@ def test_the_mcap_reader_with_its_ros2_decoder_reads_the_output(tmp_path, rig, r
     assert len(got) == len(rig) - 1 and all(0.0 <= ph < 2 * math.pi for _, ph in got)
 
 
+@pytest.mark.slow
 def test_without_recorded_parameters_sim_yaml_is_used_and_says_so(tmp_path, rig, recorded,
                                                                  capsys):
     bag = _write(tmp_path / 'in', rig, recorded, params=None, storage='sqlite3')
@@ -257,6 +260,7 @@ def test_without_recorded_parameters_sim_yaml_is_used_and_says_so(tmp_path, rig,
     assert list((tmp_path / 'out' / 'bag').glob('*.db3'))
 
 
+@pytest.mark.slow
 def test_a_changed_field_is_named(tmp_path, rig, recorded, capsys):
     store = typestore()
     k = 100
@@ -294,6 +298,7 @@ def _error_line(capsys) -> str:
     return lines[0]
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line(tmp_path, rig, recorded, capsys):
     assert main([str(tmp_path / 'nope')]) == 2
     assert 'does not exist' in _error_line(capsys)

@@ -134,6 +134,7 @@ FILE_SIZE_LIMITED = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.slow
 def test_any_os_error_closes_the_bag_too(tmp_path) -> None:
     """EFBIG (a file size limit, no root needed): the same as a full disk."""
     import json

@@ -45,6 +45,7 @@ def _gone_within(pid: int, timeout_s: float) -> bool:
     return True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('tie', [True, False])
 def test_a_child_started_with_preexec_dies_with_its_sigkilled_parent(tie: bool) -> None:
     parent = subprocess.Popen([sys.executable, '-c', PARENT, 'tie' if tie else 'free'],

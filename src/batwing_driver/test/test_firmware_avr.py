@@ -19,6 +19,7 @@ RAM_MAX = 2048
 STACK_MARGIN = 512            # static RAM must leave this much for the stack
 
 
+@pytest.mark.slow
 def test_firmware_builds_for_the_uno_and_fits(tmp_path: Path) -> None:
     r = subprocess.run([str(FW / 'build.sh'), str(tmp_path / 'build-uno')],
                        capture_output=True, text=True, timeout=300)

@@ -13,7 +13,7 @@ import pytest
 from batwing_driver import protocol as p
 from batwing_testing import build_firmware_host_test
 
-pytestmark = pytest.mark.process   # the codec's compiled host build
+pytestmark = [pytest.mark.process, pytest.mark.slow]   # the codec's compiled host build
 
 PKG = Path(__file__).resolve().parents[1]
 FW = PKG / 'firmware'

@@ -108,6 +108,7 @@ def _bursty_reads(seconds: float, rate_hz: float, drift: float, seed: int = 5):
     return reads
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('drift_ppm', [0.0, 300.0, -250.0])
 def test_host_stamps_strictly_increase_when_frames_come_in_bursts(drift_ppm):
     """Frames read at once share a receive time: mapping each against that same time used to

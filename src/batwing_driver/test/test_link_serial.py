@@ -19,6 +19,8 @@ from batwing_driver.link import EventKind, LinkConfig, LinkEvent, LinkState, Ser
 from batwing_driver.rig_process import RigProcess
 from batwing_testing import assert_throughout, hold, wait_until
 
+pytestmark = pytest.mark.slow   # a hardware-free rig process per test, over a real pty
+
 
 class Recorder:
     """Collects the link's samples and events (they arrive in the reader thread)."""

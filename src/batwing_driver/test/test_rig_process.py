@@ -44,6 +44,7 @@ def test_the_rig_backend_parameter_offers_the_names_of_rig_process() -> None:
     assert tuple(spec.choices) == RIG_BACKENDS and spec.default == RIG_BACKENDS[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('lead_us', [0, 3000])
 def test_the_rig_writes_each_sample_at_its_time_never_before(lead_us: int) -> None:
     # --lead-us: computed ahead, written at its instant; the write log (CLOCK_MONOTONIC once

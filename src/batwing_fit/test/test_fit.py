@@ -72,6 +72,7 @@ def default_fit(model):
     return rec, fit.fit(rec, model=model)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('draw', list(DRAWS))
 def test_the_fit_recovers_the_virtual_rigs_truth(draw, model, default_fit):
     sets = DRAWS[draw]
@@ -106,6 +107,7 @@ def test_the_fit_recovers_the_virtual_rigs_truth(draw, model, default_fit):
         assert lo < v[name] < hi
 
 
+@pytest.mark.slow
 def test_held_out_the_fitted_twin_predicts_other_frequencies_three_times_better(
         model, default_fit):
     _, res = default_fit
@@ -117,6 +119,7 @@ def test_held_out_the_fitted_twin_predicts_other_frequencies_three_times_better(
     assert fitted_rms <= nominal_rms / 3.0, (fitted_rms, nominal_rms)
 
 
+@pytest.mark.slow
 def test_a_pair_the_data_cannot_separate_is_reported_as_its_product(model, default_fit):
     """K_t and the gear ratio only ever appear as N K_t in the currents."""
     rec, _ = default_fit
@@ -136,6 +139,7 @@ def test_a_pair_the_data_cannot_separate_is_reported_as_its_product(model, defau
     json.dumps(doc)
 
 
+@pytest.mark.slow
 def test_outputs_follow_the_schema_and_params_yaml_is_a_wing_file(default_fit, tmp_path,
                                                                   model):
     from batwing_sim.params import load_params
@@ -178,6 +182,7 @@ def test_steady_samples_drop_gaps_stops_and_saturation():
     assert not keep[(t > 7) & (t < 8.05)].any() and keep[t > 8.2].all()
 
 
+@pytest.mark.slow
 def test_compare_twins_scores_a_fitted_file_against_the_nominal_twin(default_fit, tmp_path):
     """What batwing-run --twin-params prints: the twin on the fitted file predicts a held-out
     record three times better than the nominal twin; on the nominal file, equally well."""
@@ -204,6 +209,7 @@ def _folded_record():
                                                      'stops.stiffness_n_m_per_rad=0'])
 
 
+@pytest.mark.slow
 def test_a_rig_whose_wing_folded_through_is_refused_with_reasons_not_fitted(model):
     rec = _folded_record()
     assert rec.rig_events['wing_domain_exits'] >= 1       # the plant's own count
@@ -234,6 +240,7 @@ def test_an_orbit_outside_the_valid_domain_is_a_rejected_step_not_a_crash(model)
     assert ok.valid and lo < ok.q2_min_rad < ok.q2_max_rad < hi
 
 
+@pytest.mark.slow
 def test_the_time_offset_is_found_over_its_whole_range(model, default_fit):
     """Currents delayed by 20 ms more than the rig's sensor chain: the global search finds it
     (a local search from 0 ms sits in the nearest dip), and the fit reports the full
@@ -251,6 +258,7 @@ def test_the_time_offset_is_found_over_its_whole_range(model, default_fit):
     assert 1.0 <= res.condition_number < 1e4
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('index', [0, 1])
 def test_held_out_truths_drawn_over_the_ranges_are_recovered(index):
     """Two truths of bench/fit_truths.py's draw (seed 3) over the stated ranges, on the
@@ -284,6 +292,7 @@ def built_wing():
     return rec, fit.fit(rec, model=TwinModel())
 
 
+@pytest.mark.slow
 def test_a_built_wing_is_reported_as_a_model_error_not_absorbed(built_wing, default_fit):
     _, res = built_wing
     me = res.model_error
@@ -307,6 +316,7 @@ def test_a_built_wing_is_reported_as_a_model_error_not_absorbed(built_wing, defa
     json.dumps(doc, default=cli._json_default)
 
 
+@pytest.mark.slow
 def test_fitting_a_length_scale_predicts_held_out_frequencies_again():
     """--fit DEFAULT,length_scale on the built wing: fitted on 1.75 / 2.25 Hz, the twin
     predicts 2.0 / 2.5 Hz within a third of the nominal twin's residual, better than the

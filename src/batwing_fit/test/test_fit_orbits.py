@@ -18,6 +18,8 @@ import pytest
 from batwing_fit import cli, fit, orbit_choice, record
 from batwing_fit.twin_model import OrbitHold, TwinModel
 
+pytestmark = pytest.mark.slow   # fits on simulated records: seconds each, a shared record of ~7 s
+
 LOW_CV = 1e-3
 SETS = [f'c_v_n_m_s={LOW_CV}']
 FREQS = [1.75, 2.5, 2.75]

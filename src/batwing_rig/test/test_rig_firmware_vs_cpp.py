@@ -156,6 +156,7 @@ def _python_firmware(script: list[tuple[str, int, bytes]]) -> list[list[str]]:
     return lines
 
 
+@pytest.mark.slow
 def test_python_firmware_matches_the_cpp_controller_sample_by_sample(host_test: Path) -> None:
     """One command script (enable, frequency steps and ramps, a ramped stop, duty mode,
     sample-rate changes, two watchdog lapses, every NACK case, noise) through the host-built

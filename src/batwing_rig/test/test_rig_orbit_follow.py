@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from batwing_common import limits
 from batwing_rig import truth
 from batwing_rig.plant import RigPlant
@@ -21,6 +23,7 @@ RATE_HZ = 500
 SECONDS = 14.0
 
 
+@pytest.mark.slow
 def test_no_move_where_the_virtual_rig_and_the_twin_share_an_orbit():
     plant = RigPlant(config=truth.load_plant(seed=1))
     sched = FlapSchedule(max_frequency_hz=10.0)

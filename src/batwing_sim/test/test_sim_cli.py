@@ -3,9 +3,12 @@
 import csv
 import json
 
+import pytest
+
 from batwing_sim import report, sweep
 
 
+@pytest.mark.slow
 def test_report_writes_figures_and_key_numbers(tmp_path):
     assert report.main(['--out', str(tmp_path), '--cycles', '2']) == 0
     for name in ('joints.png', 'aero_force.png', 'tip_path.png'):
@@ -24,6 +27,7 @@ def test_report_refuses_bad_parameters(tmp_path, capsys):
     assert 'm_a_kg' in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sweep_writes_csv_and_plot_with_progress(tmp_path, capsys):
     assert sweep.main(['--out', str(tmp_path), '--fmin', '2', '--fmax', '3', '--n', '3',
                        '--cycles', '6', '--measure', '2']) == 0

@@ -4,6 +4,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 from scipy.integrate import simpson
 
 from batwing_sim import distributed, efficiency, fast, integrate, model
@@ -14,6 +15,7 @@ def _run(wings):
     return dict(distributed.evaluate_batch(wings))
 
 
+@pytest.mark.slow
 def test_upstroke_work_equals_full_state_quadrature():
     """Kernel (reduced RK4, trapezoid of lambda_1 q1_dot at 400 steps/cycle) against the
     full-state RK4 with projection and model.solve's KKT multiplier, Simpson on 2000 points."""
@@ -77,6 +79,7 @@ def test_chord_distribution_term_equals_quadrature_of_eq6():
                                 rel_tol=1e-9, abs_tol=1e-15)
 
 
+@pytest.mark.slow
 def test_cli_writes_json_with_the_issue_keys(tmp_path):
     out = tmp_path / 'eff'
     assert efficiency.main(['--out', str(out), '--freqs', '1.5,4', '--steps', '100',

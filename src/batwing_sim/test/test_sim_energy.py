@@ -1,6 +1,7 @@
 """Aero and membrane off, q1 held (A = 0), no damping: total mechanical energy is conserved."""
 
 import numpy as np
+import pytest
 
 from batwing_sim import _generated as gen
 from batwing_sim import outputs as ov
@@ -23,6 +24,7 @@ def _params():
                                   'c_v_n_m_s': 0.0})
 
 
+@pytest.mark.slow
 def test_energy_conserved_full_state_rk4():
     p = _params()
     path = integrate.cosine_path_fn(p)

@@ -8,6 +8,7 @@ complex-step derivatives (round-off accurate) of the hand-tip and CoP positions.
 """
 
 import numpy as np
+import pytest
 import sympy as sp
 
 from batwing_sim import model
@@ -130,6 +131,7 @@ def _aero_q(p, qq, qdq):
     return Q
 
 
+@pytest.mark.slow
 def test_mass_matrix_and_rhs_match_independent_lagrange():
     p = load_params(overrides={'c_v_n_m_s': 0.0, 'gyroscopic': True})
     Mf, rhsf = _lagrangian_terms(p)
@@ -154,6 +156,7 @@ def test_mass_matrix_and_rhs_match_independent_lagrange():
         assert np.max(np.abs(d2 - d_eom)) < 1e-12 * np.max(np.abs(full))
 
 
+@pytest.mark.slow
 def test_printed_convective_term_without_gyroscopic_torque_is_not_lagrange():
     """As printed (no omega x I omega) the rotational rows miss a term (MODEL.md)."""
     p = load_params(overrides={'gyroscopic': False, 'membrane': False, 'aero': False})

@@ -23,6 +23,7 @@ def single(tmp_path_factory):
     return _explore(tmp_path_factory.mktemp('x'), 'single', 0)[0]
 
 
+@pytest.mark.slow
 def test_search_is_seeded_and_complete(single, tmp_path):
     trials = single['trials']
     assert len(trials) == 12 and {t['generation'] for t in trials} == {0, 1}
@@ -43,6 +44,7 @@ def test_search_is_seeded_and_complete(single, tmp_path):
     assert again == single
 
 
+@pytest.mark.slow
 def test_two_local_workers_equal_one_process(single, tmp_path):
     data, tasks = _explore(tmp_path, 'local', 2)
     assert tasks > 0 and data == single
@@ -72,6 +74,7 @@ def test_the_chosen_designs_say_which_orbit_the_main_jobs_ramp_reaches(single):
                 assert found[0]['from_main_job_ramp'] and found[0]['from_rest'], (f, found)
 
 
+@pytest.mark.slow
 def test_cli_writes_front_plots_and_designs(tmp_path):
     out = tmp_path / 'x'
     assert explore.main(['--out', str(out), '--population', '4', '--generations', '1',

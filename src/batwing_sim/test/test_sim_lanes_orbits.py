@@ -33,6 +33,7 @@ def _wings(n, f_lo=2.0, f_hi=3.5):
     return p, Pm, np.full(n, p.amplitude_rad), w, np.full(n, p.q1_mean_rad)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('threads', [1, 2])
 def test_cosine_batch_equals_todays_kernel(threads):
     p, Pm, A, w, qm = _wings(11)
@@ -45,6 +46,7 @@ def test_cosine_batch_equals_todays_kernel(threads):
         assert np.max(np.abs(a - b)) < 1e-12
 
 
+@pytest.mark.slow
 def test_orbit_batch_equals_todays_kernel_with_variants():
     p, Pm, A, w, qm = _wings(9, 1.5, 6.0)
     u0 = np.full(9, 0.04)
@@ -98,6 +100,7 @@ def test_starts_outside_the_domain_are_counted_not_clustered():
     assert all(o['basin_share'] < 1.0 for o in found['orbits'])
 
 
+@pytest.mark.slow
 def test_orbits_cli_writes_map_and_resumes(tmp_path, capsys):
     import json
 
@@ -120,6 +123,7 @@ def test_orbits_cli_writes_map_and_resumes(tmp_path, capsys):
     assert '2 from' in capsys.readouterr().err     # resumed: nothing recomputed
 
 
+@pytest.mark.slow
 def test_efficiency_reports_every_orbit(tmp_path):
     from batwing_sim import distributed, efficiency
     p = load_params()
@@ -136,6 +140,7 @@ def test_efficiency_reports_every_orbit(tmp_path):
     assert 'on every orbit' in data['conclusion_per_orbit']
 
 
+@pytest.mark.slow
 def test_the_orbit_a_ramped_start_reaches_and_the_step_start_agree_with_the_finder():
     """reached_by_ramp runs the command-schedule twin (batwing_sim.twin, its own integrator):
     with no ramp it lands on the finder's from_rest orbit (the SIMD kernel's step start); the

@@ -83,6 +83,7 @@ def _run(twin: MeasuredTwin, samples: list[RigSample]):
 CASES = [pytest.param(3.5, None, id='3.5Hz-default'), pytest.param(2.5, 1e-3, id='2.5Hz-cv1e-3')]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('f_hz, c_v', CASES)
 def test_twin_from_rest_moves_to_the_rigs_orbit(f_hz, c_v):
     p = _params(c_v)
@@ -119,6 +120,7 @@ def test_without_the_follower_the_twin_stays_on_the_other_orbit():
     assert k == found['rest'] and d < 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('noise_a', [0.0, 0.1])
 def test_a_twin_on_the_rigs_orbit_never_moves(noise_a):
     """The rig on the orbit from rest: the twin reaches it itself and never moves, over a
@@ -136,6 +138,7 @@ def test_a_twin_on_the_rigs_orbit_never_moves(noise_a):
     assert st.best_orbit == st.twin_orbit
 
 
+@pytest.mark.slow
 def test_after_its_move_the_twin_stays():
     """Moved onto the rig's orbit, the twin does not move again over a long run with noise."""
     p = _params(None)
@@ -146,6 +149,7 @@ def test_after_its_move_the_twin_stays():
     assert len(moves_at) == 1
 
 
+@pytest.mark.slow
 def test_the_output_is_a_function_of_the_rig_samples():
     """The search in a background thread or in line: the same twin samples, bit for bit (so
     batwing-twin-replay recomputes a live twin's moves)."""
@@ -178,6 +182,7 @@ def _hold_searches(fol, which=lambda f_hz: True):
     return release
 
 
+@pytest.mark.slow
 def test_a_late_search_never_delays_a_sample_when_not_blocking():
     """sim_node's follower (block False): a search not done when due is counted late and
     taken at the first cycle end after it is done; no sample waited for it."""
@@ -227,6 +232,7 @@ def _same(a, b) -> bool:
         and x.upstroke_current_a == y.upstroke_current_a)) for x, y in zip(a, b))
 
 
+@pytest.mark.slow
 def test_a_replay_given_the_live_record_moves_where_the_late_live_twin_moved():
     """The live twin took its search 3 cycles late (kept in taken_late, which sim_node
     publishes: batwing_sim.live_record); a replay (block True) given that record as take_at
@@ -279,6 +285,7 @@ def test_the_builder_follows_only_when_asked():
     assert measured_twin(p, {**base, 'orbit_follow': True}).follower is not None
 
 
+@pytest.mark.slow
 def test_one_orbit_nothing_to_choose():
     """2.5 Hz at the default c_v has one orbit: the follower names it and never moves."""
     p = _params(None)
@@ -333,6 +340,7 @@ def _command_run(p, f_hz: float, seconds: float, u0=None, ud0=0.0, ramp_s: float
     return watch, tw, (float(last.q[1]), float(last.qd[1]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('f_hz, c_v, ramp_s', [(3.5, None, 0.0), (2.5, 1e-3, 0.0),
                                                (3.5, None, 0.6), (6.0, None, 1.0)])
 def test_the_command_watch_names_the_orbit_the_twin_is_on(f_hz, c_v, ramp_s):
@@ -355,6 +363,7 @@ def test_the_command_watch_names_the_orbit_the_twin_is_on(f_hz, c_v, ramp_s):
         assert s.labels[s.twin_orbit].endswith('(rest)') and theirs['from_rest'], s.labels
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('f_hz, c_v', [(3.5, None), (2.5, 1e-3)])
 def test_the_command_watch_names_the_other_orbit_for_a_twin_started_on_it(f_hz, c_v):
     p = _params(c_v)
@@ -367,6 +376,7 @@ def test_the_command_watch_names_the_other_orbit_for_a_twin_started_on_it(f_hz, 
     assert abs(u - not_rest['u0_rad']) < 1e-3     # the twin stayed there
 
 
+@pytest.mark.slow
 def test_the_command_watch_forgets_when_the_schedule_stops_and_starts_again_on_a_new_twin():
     from batwing_sim.twin import Twin
     p = _params(None)

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from batwing_sim import integrate, readings
 from batwing_sim.params import load_params
@@ -31,6 +32,7 @@ def test_printed_damping_is_elliptic():
     assert np.allclose(mods, 1.0, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_readings_cli_prints_tables_and_json(capsys):
     assert readings.main(['--freqs', '2.0,2.5', '--damping', '2e-3']) == 0
     out = capsys.readouterr().out.strip().splitlines()

@@ -4,6 +4,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from batwing_sim import distributed, efficiency, report
 from batwing_sim.params import load_params
@@ -36,6 +37,7 @@ def test_long_exposure_covers_the_exposure_and_folds_more_at_the_high_frequency(
     assert (tmp_path / 'long_exposure.png').stat().st_size > 5000 and png.endswith('.png')
 
 
+@pytest.mark.slow
 def test_report_cli_writes_the_long_exposure(tmp_path):
     assert report.main(['--out', str(tmp_path), '--exposure-freqs', '2,5',
                         '--exposure-s', '2']) == 0
