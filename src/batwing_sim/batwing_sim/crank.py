@@ -54,7 +54,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from batwing_sim import fast, model, monitor
+from batwing_sim import fast, monitor
 from batwing_sim.orbit_follow import FollowConfig, OrbitFollower
 from batwing_sim.params import WingParams
 from batwing_sim.shoulder import shoulder_path
@@ -94,38 +94,8 @@ class EndStops:
                          self.damping_n_m_s_per_rad])
 
 
-def _reversal_times(theta0: float, omega0: float, alpha: float, h: float) -> list[float]:
-    """Times in (0, h) where q1_dot = A sin(theta) omega changes sign: theta crossing k pi,
-    omega crossing 0."""
-    out = []
-    if alpha != 0.0:
-        t_w = -omega0 / alpha
-        if 0.0 < t_w < h:
-            out.append(t_w)
-    th1 = theta0 + omega0 * h + 0.5 * alpha * h * h
-    lo, hi = min(theta0, th1), max(theta0, th1)
-    if out:   # the crank turns back inside the step: its extreme angle bounds the sweep
-        th_w = theta0 + omega0 * out[0] + 0.5 * alpha * out[0] ** 2
-        lo, hi = min(lo, th_w), max(hi, th_w)
-    k = math.floor(lo / math.pi) + 1
-    while k * math.pi < hi:
-        d = k * math.pi - theta0
-        for t in _times_to_angle(d, omega0, alpha):
-            if 0.0 < t < h:
-                out.append(t)
-        k += 1
-    return sorted(out)
-
-
-def _times_to_angle(d: float, omega0: float, alpha: float) -> list[float]:
-    """All t with omega0 t + alpha t^2 / 2 = d."""
-    if abs(alpha) < 1e-12:
-        return [d / omega0] if omega0 != 0.0 else []
-    disc = omega0 * omega0 + 2.0 * alpha * d
-    if disc < 0.0:
-        return []
-    r = math.sqrt(disc)
-    return [(-omega0 + r) / alpha, (-omega0 - r) / alpha]
+#: the stops argument of the compiled step when there are none (never read then)
+_NO_STOPS = np.zeros(4)
 
 
 class CrankWing:
@@ -160,39 +130,14 @@ class CrankWing:
                                                                0.0, 0.0)[0])
         self.ud = 0.0
 
-    def _row(self, row: int, theta: float, omega: float, alpha: float) -> None:
-        st = self._stage
-        st[row, 0], st[row, 1], st[row, 2] = shoulder_path(self.A, self.q1_mean, theta, omega,
-                                                           alpha)
-
-    def _rk4(self, theta0: float, omega0: float, alpha: float, h: float) -> None:
-        hh = 0.5 * h
-        self._row(0, theta0, omega0, alpha)
-        self._row(1, theta0 + omega0 * hh + 0.5 * alpha * hh * hh, omega0 + alpha * hh, alpha)
-        self._row(2, theta0 + omega0 * h + 0.5 * alpha * h * h, omega0 + alpha * h, alpha)
-        v = self._stage[1, 1]
-        s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
-        if self._stops is None:
-            self.u, self.ud = fast.rk4_step(self._pv, self.u, self.ud, h, self._stage, s)
-        else:
-            self.u, self.ud = fast.rk4_step_stops(self._pv, self.u, self.ud, h, self._stage, s,
-                                                  self._stops)
-
     def advance(self, theta0: float, omega0: float, alpha: float, h: float) -> None:
         """Integrate over h [s] along theta0 + omega0 t + alpha t^2 / 2 (sub-steps no longer
-        than max_step_s, split at the reversals of q1)."""
-        if not h > 0.0:
-            return
-        n = max(1, math.ceil(h / self.max_step_s - 1e-9))
-        dh = h / n
-        for i in range(n):
-            t0 = i * dh
-            th = theta0 + omega0 * t0 + 0.5 * alpha * t0 * t0
-            w = omega0 + alpha * t0
-            edges = [0.0] + [t for t in _reversal_times(th, w, alpha, dh)
-                             if 1e-9 * dh < t < dh * (1.0 - 1e-9)] + [dh]
-            for a, b in zip(edges[:-1], edges[1:]):
-                self._rk4(th + w * a + 0.5 * alpha * a * a, w + alpha * a, alpha, b - a)
+        than max_step_s, split at the reversals of q1): one compiled call
+        (:func:`batwing_sim.fast.crank_advance`)."""
+        self.u, self.ud = fast.crank_advance(
+            self._pv, self.u, self.ud, theta0, omega0, alpha, h, self.max_step_s, self.A,
+            self.q1_mean, self._stops if self._stops is not None else _NO_STOPS,
+            self._stops is not None, self._stage)
 
     @property
     def finite(self) -> bool:
@@ -204,11 +149,8 @@ class CrankWing:
     def solution(self, theta: float, omega: float, alpha: float) -> tuple:
         """(q, qd, qdd, lambda, Q_k, outputs, path) at the present state, the crank at
         (theta, omega, alpha): the full KKT solution (:func:`batwing_sim.fast.solve_full`)."""
-        path = self.path(theta, omega, alpha)
-        q, qd = model.on_manifold(self.params, self.u, self.ud, path)
-        s = 1.0 if path[1] > 0.0 else (-1.0 if path[1] < 0.0 else 0.0)
-        qdd, lam, Qk, _, o = fast.solve_full(q, qd, path[2], s, self._pv)
-        return q, qd, qdd, lam, Qk, o, path
+        return fast.crank_solution(self._pv, self.u, self.ud, theta, omega, alpha, self.A,
+                                   self.q1_mean)
 
     def shoulder_torque(self, theta: float, omega: float, alpha: float) -> float:
         """lambda_1 [N m] at the present state."""

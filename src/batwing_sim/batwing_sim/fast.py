@@ -119,6 +119,150 @@ def rk4_step_stops(P, u, ud, h, path, s, stops):
             ud + h * (k1v + 2.0 * k2v + 2.0 * k3v + k4v) / 6.0)
 
 
+# --- the crank-driven wing (batwing_sim.crank.CrankWing), compiled --------------------------
+#
+# CrankWing.advance and .solution in one call each: the same arithmetic, in the same order, as
+# the Python they replace (the test pins them to it), so that a measured twin sample, a shadow's
+# step and the virtual rig's plant step are one compiled call instead of ~40 interpreted ones:
+# a sample paced at 500 Hz runs with cold caches, where each interpreted call costs several
+# times its hot price (bench/sim_sample_cost.py, MODEL.md).
+
+#: reversals of q1_dot kept per sub-step (a 2.5 ms sub-step sweeps well under one turn)
+MAX_REVERSALS = 64
+
+
+@_jit()
+def _times_to_angle(d, omega0, alpha, h, out, n):
+    """Append to out[n:] the t in (0, h) with omega0 t + alpha t^2 / 2 = d; the new n."""
+    if abs(alpha) < 1e-12:
+        if omega0 != 0.0:
+            t = d / omega0
+            if 0.0 < t < h:
+                out[n] = t
+                n += 1
+        return n
+    disc = omega0 * omega0 + 2.0 * alpha * d
+    if disc < 0.0:
+        return n
+    r = math.sqrt(disc)
+    t = (-omega0 + r) / alpha
+    if 0.0 < t < h:
+        out[n] = t
+        n += 1
+    t = (-omega0 - r) / alpha
+    if 0.0 < t < h:
+        out[n] = t
+        n += 1
+    return n
+
+
+@_jit()
+def reversal_times(theta0, omega0, alpha, h, out):
+    """The times in (0, h) where q1_dot = A sin(theta) omega changes sign (theta crossing
+    k pi, omega crossing 0), sorted, in out[:n]; n (crank._reversal_times, compiled)."""
+    n = 0
+    if alpha != 0.0:
+        t_w = -omega0 / alpha
+        if 0.0 < t_w < h:
+            out[0] = t_w
+            n = 1
+    th1 = theta0 + omega0 * h + 0.5 * alpha * h * h
+    lo, hi = min(theta0, th1), max(theta0, th1)
+    if n:
+        th_w = theta0 + omega0 * out[0] + 0.5 * alpha * out[0] ** 2
+        lo, hi = min(lo, th_w), max(hi, th_w)
+    k = math.floor(lo / math.pi) + 1
+    while k * math.pi < hi:
+        if n + 2 > len(out):
+            raise ValueError('more reversals of q1_dot in one sub-step than MAX_REVERSALS')
+        n = _times_to_angle(k * math.pi - theta0, omega0, alpha, h, out, n)
+        k += 1
+    for i in range(1, n):          # insertion sort: a handful of values
+        v = out[i]
+        j = i - 1
+        while j >= 0 and out[j] > v:
+            out[j + 1] = out[j]
+            j -= 1
+        out[j + 1] = v
+    return n
+
+
+@_jit()
+def _crank_row(st, row, A, qm, theta, omega, alpha):
+    q1, qd1, qdd1 = shoulder_path(A, qm, theta, omega, alpha)
+    st[row, 0] = q1
+    st[row, 1] = qd1
+    st[row, 2] = qdd1
+
+
+@_jit()
+def crank_rk4(P, u, ud, theta0, omega0, alpha, h, A, qm, stops, use_stops, st):
+    """One RK4 step of (u, ud) over h along theta0 + omega0 t + alpha t^2 / 2, the sign of
+    q1_dot taken at the step's midpoint (CrankWing._rk4)."""
+    hh = 0.5 * h
+    _crank_row(st, 0, A, qm, theta0, omega0, alpha)
+    _crank_row(st, 1, A, qm, theta0 + omega0 * hh + 0.5 * alpha * hh * hh, omega0 + alpha * hh,
+               alpha)
+    _crank_row(st, 2, A, qm, theta0 + omega0 * h + 0.5 * alpha * h * h, omega0 + alpha * h,
+               alpha)
+    v = st[1, 1]
+    s = 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+    if use_stops:
+        return rk4_step_stops(P, u, ud, h, st, s, stops)
+    return rk4_step(P, u, ud, h, st, s)
+
+
+@_jit()
+def crank_advance(P, u, ud, theta0, omega0, alpha, h, max_step, A, qm, stops, use_stops, st):
+    """(u, ud) after h [s] along theta0 + omega0 t + alpha t^2 / 2: sub-steps no longer than
+    max_step, each split at the reversals of q1 (CrankWing.advance)."""
+    if not h > 0.0:
+        return u, ud
+    n = max(1, math.ceil(h / max_step - 1e-9))
+    dh = h / n
+    rev = np.empty(MAX_REVERSALS)
+    for i in range(n):
+        t0 = i * dh
+        th = theta0 + omega0 * t0 + 0.5 * alpha * t0 * t0
+        w = omega0 + alpha * t0
+        m = reversal_times(th, w, alpha, dh, rev)
+        a = 0.0
+        for j in range(m + 1):
+            if j < m:
+                b = rev[j]
+                if not (1e-9 * dh < b < dh * (1.0 - 1e-9)):
+                    continue
+            else:
+                b = dh
+            u, ud = crank_rk4(P, u, ud, th + w * a + 0.5 * alpha * a * a, w + alpha * a, alpha,
+                              b - a, A, qm, stops, use_stops, st)
+            a = b
+    return u, ud
+
+
+@_jit()
+def crank_solution(P, u, ud, theta, omega, alpha, A, qm):
+    """The full KKT solution at the state (u, ud), the crank at (theta, omega, alpha):
+    (q, qd, qdd, lambda, Q_k, outputs, (q1, qd1, qdd1)) (CrankWing.solution: on_manifold,
+    then solve_full)."""
+    q1, qd1, qdd1 = shoulder_path(A, qm, theta, omega, alpha)
+    r3, r4, off = P[31], P[32], P[33]
+    n3 = r3 * r4
+    q = np.empty(4)
+    qd = np.empty(4)
+    q[0] = q1 + 0.0 * u
+    q[1] = 0.0 + 1.0 * u
+    q[2] = 0.0 + r3 * u
+    q[3] = -off + n3 * u
+    qd[0] = qd1 + 0.0 * ud
+    qd[1] = 0.0 + 1.0 * ud
+    qd[2] = 0.0 + r3 * ud
+    qd[3] = 0.0 + n3 * ud
+    s = 1.0 if qd1 > 0.0 else (-1.0 if qd1 < 0.0 else 0.0)
+    qdd, lam, Qk, _, o = solve_full(q, qd, qdd1, s, P)
+    return q, qd, qdd, lam, Qk, o, (q1, qd1, qdd1)
+
+
 @_jit()
 def _cos_path(A, w, qm, t, out, row):
     q1, qd1, qdd1 = shoulder_path(A, qm, w * t, w, 0.0)
@@ -244,6 +388,11 @@ def warm_up() -> None:
     eom(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
     outputs(0.0, 0.1, 0.2, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, pv)
     solve_full(np.array([0.0, 0.1, 0.2, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), 0.0, 1.0, pv)
+    st = np.zeros((3, 3))
+    for use_stops in (False, True):
+        crank_advance(pv, 0.1, 0.0, 0.0, 10.0, 0.0, 1e-3, 2.5e-3, p.amplitude_rad,
+                      p.q1_mean_rad, np.zeros(4), use_stops, st)
+    crank_solution(pv, 0.1, 0.0, 0.0, 10.0, 0.0, p.amplitude_rad, p.q1_mean_rad)
 
 
 # --- batch kernels for many wings (efficiency, design exploration, sweep) --------------------
