@@ -52,8 +52,11 @@ and measures over ``--duration`` seconds:
   the kernel's fair server (Linux 6.12+) runs them for tens of ms ahead of real-time threads.
 
 Keys ``<mode>.sim_delay_p99_ms``, ``<mode>.driver_latency_p99_ms``, ``<mode>.floor_p99_ms`` (the
-SCHED_FIFO floor) and ``<mode>.twin_after_rig_p99_ms`` (measured drive: from rig sample k's DDS
-write to the twin's sample k's, paired by stamp) are the worst over the rates; per rate under
+SCHED_FIFO floor), ``<mode>.twin_after_arrival_p99_ms`` (measured drive, #21's definition:
+from rig sample k's arrival at sim_node to the twin's sample k out, from sim_node's
+``timing_trace_path``, which every run sets) and ``<mode>.twin_after_rig_p99_ms`` (from rig
+sample k's DDS write to the twin's sample k's, paired by stamp: the same plus the transit
+from the driver) are the worst over the rates; per rate under
 ``<mode>.<rate>hz``. When a run's floor p99 is above 1 ms, ``floor_above_1ms`` says so and
 ``ratio_to_floor`` is the figure.
 ``--suspects`` adds, at ``--suspect-rate`` in real-time mode, one run per suspect of the tail
@@ -368,6 +371,8 @@ def _mono_to_real_ns() -> int:
 # --- one graph run ---------------------------------------------------------------------------
 #: --param NODE:NAME:=VALUE, for every run
 EXTRA_PARAMS: list[str] = []
+#: --rig-args ARGS, for every run (the hardware-free rig's own options, e.g. --lead-us 1000)
+EXTRA_RIG_ARGS: list[str] = []
 #: node of the graph -> its role in the rclpy floor (bench/_rclpy_floor.py)
 FLOOR_ROLES = {'driver_node': 'driver', 'sim_node': 'sim', 'analysis_node': 'analysis',
                'recorder_node': 'recorder', 'flap_profile': 'profile', 'probe': 'probe'}
@@ -429,13 +434,21 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     extra = {'sim_node': [f'publish_rate_hz:={float(rate)}'],
              'driver_node': [f'sample_rate_hz:={rate}',
                              f'fake_rig_args:={RIG_ARGS} --info-file {info_file} '
-                             f'{variant.get("rig_args", "")}'.rstrip()],
+                             f'{variant.get("rig_args", "")} {" ".join(EXTRA_RIG_ARGS)}'
+                             .rstrip()],
              'analysis_node': [f'sample_rate_hz:={float(rate)}']}
     for name, ps in variant.get('params', {}).items():
         extra.setdefault(name, []).extend(ps)
     for spec in EXTRA_PARAMS:          # --param NODE:NAME:=VALUE
         name, _, p = spec.partition(':')
         extra.setdefault(name, []).append(p)
+    # sim_node's per-sample trace (batwing_sim.timing_trace): #21's latency as the issue
+    # defines it, from the rig sample's arrival at sim_node; a --param one is kept
+    trace_path = next((p.partition(':=')[2] for p in extra.get('sim_node', [])
+                       if p.startswith('timing_trace_path:=')), '')
+    if not trace_path:
+        trace_path = str(run_dir / 'twin_trace.npy')
+        extra.setdefault('sim_node', []).append(f'timing_trace_path:={trace_path}')
     for c in children:
         for p in extra.get(c.spec.name, []):
             c.cmd += ['-p', p]
@@ -525,6 +538,8 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
                     full(MOTOR_CURRENTS), full(SIM_WING_STATE)) if t in topics}
         except Exception as exc:  # noqa: BLE001 - a report, not the measurement
             out['bag_rate_hz'] = f'unreadable: {exc}'
+        trace = Path(trace_path if trace_path.endswith('.npy') else trace_path + '.npy')
+        trace_rows = np.load(trace) if trace.is_file() else None    # sim_node saved it at close
         if not keep:
             shutil.rmtree(run_dir, ignore_errors=True)
     wall = w1 - w0
@@ -585,6 +600,15 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
             pt = np.array(pairs, dtype=float)
             out['twin_after_rig'] = timing_stats(1e-9 * (pt[:, 0] - pt[0, 0]), 1e-6 * pt[:, 1])
             out['twin_after_rig']['paired_samples'] = len(pairs)
+    if trace_rows is not None:
+        # the same twin samples from the rig sample's arrival at sim_node (DDS receive time)
+        # to its five messages out, from sim_node's own trace; the parts in the summary
+        from batwing_sim.timing_trace import summarize
+        rows = trace_rows[(trace_rows[:, 0] >= r0) & (trace_rows[:, 0] < r1)]
+        if len(rows):
+            out['twin_after_arrival'] = timing_stats(1e-9 * (rows[:, 0] - rows[0, 0]),
+                                                     1e-6 * (rows[:, 3] - rows[:, 0]))
+            out['twin_after_arrival']['parts'] = summarize(rows, skip_s=0.0)
     dev_real_ns = np.array([round((t_boot + m.device_time_s) * 1e9) + off_ns for m in msgs])
     keep_ = (dev_real_ns >= r0) & (dev_real_ns < r1)
     msgs = [m for m, k in zip(msgs, keep_) if k]
@@ -637,6 +661,7 @@ def headline(r: dict) -> dict:
          'floor_pty_p99_ms': r['floor_pty_fifo']['p99_ms'], 'floor_above_1ms': fl > 1.0,
          'driver_after_write_p99_ms': r.get('driver_after_write', {}).get('p99_ms'),
          'twin_after_rig_p99_ms': r.get('twin_after_rig', {}).get('p99_ms'),
+         'twin_after_arrival_p99_ms': r.get('twin_after_arrival', {}).get('p99_ms'),
          'rig_write_lateness_p99_ms': r.get('rig_write_lateness', {}).get('p99_ms'),
          'worst_window_p99_ms': worst, 'steal_percent': r.get('steal_percent'),
          'worst_window': {k: worst_window(r.get(k, {}), r['floor_fifo'])
@@ -687,10 +712,14 @@ def main() -> int:
     ap.add_argument('--param', action='append', default=[], metavar='NODE:NAME:=VALUE',
                     help='an extra -p for one node in every run (e.g. the code before a change: '
                     'recorder_node:drain_period_s:=0.005)')
+    ap.add_argument('--rig-args', default='', metavar='ARGS',
+                    help='extra options of the hardware-free rig in every run (e.g. '
+                    '"--lead-us 1000": it computes each sample 1 ms before it is due)')
     ap.add_argument('--no-rclpy-floor', action='store_true',
                     help='skip the rclpy floor after each run (bench/_rclpy_floor.py)')
     args = ap.parse_args()
     EXTRA_PARAMS.extend(args.param)
+    EXTRA_RIG_ARGS.extend(args.rig_args.split())
     from batwing_bringup.main_job import REALTIME_PRIORITY
     prio = args.priority or REALTIME_PRIORITY
     domain = int(os.environ.get('BATWING_BENCH_DOMAIN') or os.environ.get('ROS_DOMAIN_ID')
@@ -718,7 +747,7 @@ def main() -> int:
         for key in ('sim_delay_p99_ms', 'driver_latency_p99_ms', 'floor_p99_ms',
                     'floor_normal_p99_ms', 'floor_pty_p99_ms', 'worst_window_p99_ms',
                     'driver_after_write_p99_ms', 'rig_write_lateness_p99_ms',
-                    'twin_after_rig_p99_ms'):
+                    'twin_after_rig_p99_ms', 'twin_after_arrival_p99_ms'):
             vals = [h[key] for h in hs if h[key] is not None]
             out[mode][key] = max(vals) if vals else None
         out[mode]['floor_above_1ms'] = any(h['floor_above_1ms'] for h in hs)
