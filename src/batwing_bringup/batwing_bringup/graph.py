@@ -17,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import yaml
 
@@ -228,6 +228,61 @@ def parse_domain_id(text: str, what: str) -> int:
         raise JobError(f'{what}={text!r}: a ROS domain id is an integer in '
                        f'0..{DOMAIN_ID_LIMIT} (0..{DOMAIN_ID_MAX} on every host)')
     return value
+
+
+#: RTPS's port mapping (the DDS interoperability spec, every vendor): a participant of domain d
+#: with participant id i listens on PB + DG d + 10 + 2 i (metatraffic) and + 11 + 2 i (user
+#: unicast); multicast, which LOCALHOST does not use, on PB + DG d (+ 1)
+RTPS_PORT_BASE, RTPS_DOMAIN_GAIN = 7400, 250
+
+
+def udp_ports_bound(exclude_inodes: frozenset[int] = frozenset(),
+                    tables: Sequence[str] = ('/proc/net/udp', '/proc/net/udp6')) -> set[int]:
+    """The local UDP ports with a bound socket in this network namespace, but those of the
+    sockets ``exclude_inodes``; OSError if the tables cannot be read."""
+    ports = set()
+    for table in tables:
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except FileNotFoundError:
+            continue          # no IPv6
+        for line in lines:
+            f = line.split()
+            if len(f) > 9 and int(f[9]) not in exclude_inodes:
+                ports.add(int(f[1].rsplit(':', 1)[1], 16))
+    return ports
+
+
+def own_socket_inodes() -> frozenset[int]:
+    """The inodes of this process's sockets (/proc/self/fd)."""
+    out = set()
+    for fd in os.listdir('/proc/self/fd'):
+        try:
+            link = os.readlink(f'/proc/self/fd/{fd}')
+        except OSError:
+            continue
+        if link.startswith('socket:['):
+            out.add(int(link[8:-1]))
+    return frozenset(out)
+
+
+def domain_alone(domain: int, env: Mapping[str, str],
+                 own: frozenset[int] | None = None) -> bool:
+    """True if no other DDS participant can be on ``domain``: discovery stays on this host
+    (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, no ``ROS_STATIC_PEERS``) and no other
+    process of this network namespace holds a port of the domain (:data:`RTPS_PORT_BASE`).
+    False when that cannot be told (another range, static peers, no /proc): the probe then
+    listens its whole window. Lets batwing-run skip the window on an empty domain. ``own``:
+    the sockets that are this process's (default :func:`own_socket_inodes`)."""
+    if env.get('ROS_AUTOMATIC_DISCOVERY_RANGE', '').upper() != 'LOCALHOST' \
+            or env.get('ROS_STATIC_PEERS', '').strip():
+        return False
+    base = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * domain
+    try:
+        bound = udp_ports_bound(own_socket_inodes() if own is None else own)
+    except (OSError, ValueError):
+        return False
+    return not any(base <= port < base + RTPS_DOMAIN_GAIN for port in bound)
 
 
 def other_graph(node_names: Sequence[str], own: str = 'batwing_run',

@@ -7,7 +7,9 @@ starts, each as its own process (the installed executables, as ``ros2 run`` woul
 ``--ros-args --params-file <share>/config/<file>.yaml``): recorder_node, driver_node (the
 hardware-free rig unless ``--port`` names a board), sim_node, analysis_node and flap_profile
 (the flap-command profile of config/main_job.yaml). Before starting anything it listens on its
-ROS domain for ``domain_probe_s`` and refuses (one line) if another batwing graph is there. A
+ROS domain for ``domain_probe_s`` and refuses (one line) if another batwing graph is there
+(with discovery on this host only and no other process holding one of the domain's RTPS ports,
+:func:`batwing_bringup.graph.domain_alone`, there is nobody to hear and it starts at once). A
 participant that missed the first announcements is discovered at its next periodic one (Fast
 DDS: every 3 s), later than that window; so before the driver's first transition the job
 watches on until its own nodes are all seen and :data:`DOMAIN_WATCH_S` have passed since the
@@ -41,7 +43,7 @@ import time
 from typing import Any, Sequence
 
 from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tests, tools)
-    DOMAIN_WATCH_S,
+    DOMAIN_WATCH_S, domain_alone,
     EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, NAMESPACE, NAMESPACE_ARGS,
     REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY,
     REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
@@ -124,7 +126,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     progress = Progress([c.spec.name for c in children])
     allowed = frozenset({'driver_node'}) if args.remote_driver else frozenset()
     t_probe = time.monotonic()
-    others = progress.other_graph(cfg.domain_probe_s, stop, allowed)
+    # no other process of this host on the domain's ports (LOCALHOST): nobody to listen for
+    alone = domain_alone(args.domain, env)
+    watch_until = t_probe if alone else t_probe + DOMAIN_WATCH_S
+    others = [] if alone else progress.other_graph(cfg.domain_probe_s, stop, allowed)
     refused: list[str] = []     # another graph seen during the start (before a transition)
     if others or stop.is_set():
         progress.close()
@@ -152,8 +157,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             def no_other_graph() -> bool:
                 """Before a transition: watch until this job's running nodes are all seen and
-                DOMAIN_WATCH_S have passed since the probe began; False (the job stopped, the
-                refusal kept) as soon as another graph is seen."""
+                (unless the domain was empty) DOMAIN_WATCH_S have passed since the probe
+                began; False (the job stopped, the refusal kept) as soon as another graph is
+                seen."""
                 while True:
                     found = progress.other_graph_now(frozenset(names), allowed)
                     if found:
@@ -162,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                         stop.set()
                         return False
                     running = {c.spec.name for c in children if c.alive()}
-                    if (time.monotonic() >= t_probe + DOMAIN_WATCH_S
+                    if (time.monotonic() >= watch_until
                             and running <= set(progress.node_names())):
                         return True
                     if stop.wait(0.1):

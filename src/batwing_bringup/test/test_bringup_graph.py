@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -131,6 +132,34 @@ def test_once_started_this_jobs_nodes_are_its_own_and_a_second_of_a_name_is_anot
     assert other_graph(mine + ['batwing_run'], started=started) == ['batwing_run']
     # the same names before this job started them: another graph's
     assert other_graph(mine) == ['driver_node', 'flap_profile', 'recorder_node']
+
+
+def test_a_domain_is_alone_only_on_this_host_with_none_of_its_rtps_ports_held():
+    """domain_alone: LOCALHOST discovery, no static peers, and no socket (but this process's
+    own) on the domain's 250 RTPS ports; a socket this test binds there is seen."""
+    import socket
+
+    from batwing_bringup.graph import RTPS_DOMAIN_GAIN, RTPS_PORT_BASE, domain_alone, \
+        own_socket_inodes, udp_ports_bound
+    local = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
+    free = next(d for d in range(60, 100) if not any(
+        RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * d <= port < RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * (d + 1)
+        for port in udp_ports_bound()))
+    assert domain_alone(free, local)
+    assert not domain_alone(free, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET'})
+    assert not domain_alone(free, {})                 # the default range is SUBNET
+    assert not domain_alone(free, dict(local, ROS_STATIC_PEERS='192.168.1.7'))
+    port = RTPS_PORT_BASE + RTPS_DOMAIN_GAIN * free + 10 + 2 * 7     # participant 7's
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(('127.0.0.1', port))
+        assert port in udp_ports_bound()
+        assert port not in udp_ports_bound(own_socket_inodes())    # our own: not another's
+        inode = os.fstat(sock.fileno()).st_ino
+        assert inode in own_socket_inodes()
+        assert domain_alone(free, local)             # only this process holds it
+        assert not domain_alone(free, local, own=frozenset())     # as if another's
+        assert domain_alone(free, local, own=frozenset({inode}))
+    assert domain_alone(free, local, own=frozenset())     # closed: free again
 
 
 def test_rig_samples_recorded_counts_the_bags_rig_samples(tmp_path: Path) -> None:
