@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from batwing_bringup.graph import LINK_NAMES, LINK_UP, NAMESPACE, other_graph
 from batwing_bringup.job_events import RigEvents
@@ -116,11 +116,21 @@ class Progress:
             if others or time.monotonic() >= deadline or stop.wait(0.1):
                 return others
 
-    def other_graph_now(self, started: frozenset[str],
-                        allowed: frozenset[str] = frozenset()) -> list[str]:
-        """Another graph's batwing nodes on the domain now, this job's ``started`` nodes
-        running (each name once is taken for this job's; twice, another graph has it too)."""
-        return other_graph(self.node_names(), allowed=allowed, started=started)
+    def watch_start(self, started: frozenset[str], allowed: frozenset[str], until: float,
+                    running: Callable[[], set[str]], stop: threading.Event) -> list[str] | None:
+        """Watch the domain while this job's ``started`` nodes come up: another graph's
+        batwing nodes as soon as they are seen (each started name once is taken for this
+        job's; twice, another graph has it too); [] once every node still ``running()`` is
+        seen and the monotonic time ``until`` has passed; None if ``stop`` is set first."""
+        while True:
+            names = self.node_names()
+            found = other_graph(names, allowed=allowed, started=started)
+            if found:
+                return found
+            if time.monotonic() >= until and running() <= set(names):
+                return []
+            if stop.wait(0.1):
+                return None
 
     def nodes_seen(self) -> str:
         try:

@@ -156,23 +156,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             topics = recorded_first(names) if 'recorder_node' in names else []
 
             def no_other_graph() -> bool:
-                """Before a transition: watch until this job's running nodes are all seen and
-                (unless the domain was empty) DOMAIN_WATCH_S have passed since the probe
-                began; False (the job stopped, the refusal kept) as soon as another graph is
-                seen."""
-                while True:
-                    found = progress.other_graph_now(frozenset(names), allowed)
-                    if found:
-                        if not refused:
-                            refused.append(refusal(args.domain, found))
-                        stop.set()
-                        return False
-                    running = {c.spec.name for c in children if c.alive()}
-                    if (time.monotonic() >= watch_until
-                            and running <= set(progress.node_names())):
-                        return True
-                    if stop.wait(0.1):
-                        return False
+                """Before a transition: True once this job's nodes are all seen (and, unless
+                the domain was empty, DOMAIN_WATCH_S since the probe began); another graph
+                seen first stops the job, its refusal kept."""
+                found = progress.watch_start(
+                    frozenset(names), allowed, watch_until,
+                    lambda: {c.spec.name for c in children if c.alive()}, stop)
+                if found:
+                    if not refused:
+                        refused.append(refusal(args.domain, found))
+                    stop.set()
+                return found == []
 
             drive_driver(progress.node, stop, console.say, before_activate=lambda: wait_recorded(
                 progress.node, topics, stop, console.say, namespace=NAMESPACE),
