@@ -155,4 +155,28 @@ if [ "$CLIENTS" = 1 ]; then
     touch "$CLIENT_STAMP"
   fi
 fi
+# --- the compiled kernels, when the build changed: numba compiles each on its first use and
+# caches it beside its module (~55 s of CPU in all); two processes compile them here at once,
+# so that neither a fresh clone's tests nor the first ./run.sh (sim_node's start) compile them
+# one by one
+KERNEL_STAMP="$ROOT/install/.batwing-kernels"
+if [ ! -f "$KERNEL_STAMP" ] || [ "$BUILD_STAMP" -nt "$KERNEL_STAMP" ]; then
+  say "numba kernels (compiled into their cache, two processes at once)"
+  if ! (
+    set +u
+    # shellcheck source=/dev/null
+    source "$ROOT/scripts/env.sh" >/dev/null
+    set -u
+    python -c 'from batwing_sim import fast; fast.warm_up(); fast.warm_up_batch()' &
+    twin=$!
+    python -c 'from batwing_sim import orbit_follow, params
+orbit_follow.warm_up(params.load_params())' &
+    orbits=$!
+    wait "$twin" && wait "$orbits"
+  ); then
+    echo "bootstrap: compiling the numba kernels failed (the lines above say why)" >&2
+    exit 1
+  fi
+  touch "$KERNEL_STAMP"
+fi
 say "ready ($MODE mode): source scripts/env.sh"
