@@ -98,6 +98,7 @@ sys.path.insert(0, str(ROOT / 'tests'))
 
 from _floor import collect_compiled_loop, start_compiled_loop  # noqa: E402
 from batwing_common.realtime import enter_realtime  # noqa: E402
+from batwing_sim.timing_trace import summarize, trace_file  # noqa: E402
 from batwing_testing import wait_until  # noqa: E402
 
 FLAP_HZ = 2.5
@@ -538,7 +539,7 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
                     full(MOTOR_CURRENTS), full(SIM_WING_STATE)) if t in topics}
         except Exception as exc:  # noqa: BLE001 - a report, not the measurement
             out['bag_rate_hz'] = f'unreadable: {exc}'
-        trace = Path(trace_path if trace_path.endswith('.npy') else trace_path + '.npy')
+        trace = Path(trace_file(trace_path))
         trace_rows = np.load(trace) if trace.is_file() else None    # sim_node saved it at close
         if not keep:
             shutil.rmtree(run_dir, ignore_errors=True)
@@ -603,7 +604,6 @@ def run_graph(rate: int, priority: int, seconds: float, warm_s: float, domain_id
     if trace_rows is not None:
         # the same twin samples from the rig sample's arrival at sim_node (DDS receive time)
         # to its five messages out, from sim_node's own trace; the parts in the summary
-        from batwing_sim.timing_trace import summarize
         rows = trace_rows[(trace_rows[:, 0] >= r0) & (trace_rows[:, 0] < r1)]
         if len(rows):
             out['twin_after_arrival'] = timing_stats(1e-9 * (rows[:, 0] - rows[0, 0]),

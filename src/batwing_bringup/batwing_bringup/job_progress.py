@@ -110,11 +110,8 @@ class Progress:
                     allowed: frozenset[str] = frozenset()) -> list[str]:
         """Listen ``window_s`` for discovery; the batwing nodes of another graph (as soon as
         one is seen; ``allowed`` ones expected on another host excepted), or an empty list."""
-        deadline = time.monotonic() + window_s
-        while True:
-            others = other_graph(self.node_names(), allowed=allowed)
-            if others or time.monotonic() >= deadline or stop.wait(0.1):
-                return others
+        return self.watch_start(frozenset(), allowed, time.monotonic() + window_s, set,
+                                stop) or []
 
     def watch_start(self, started: frozenset[str], allowed: frozenset[str], until: float,
                     running: Callable[[], set[str]], stop: threading.Event) -> list[str] | None:

@@ -152,7 +152,8 @@ class CrankWing:
 
     def solution(self, theta: float, omega: float, alpha: float) -> tuple:
         """(q, qd, qdd, lambda, Q_k, outputs, path) at the present state, the crank at
-        (theta, omega, alpha): the full KKT solution (:func:`batwing_sim.fast.solve_full`)."""
+        (theta, omega, alpha): the full KKT solution, one compiled call
+        (:func:`batwing_sim.fast.crank_solution`)."""
         return fast.crank_solution(self._pv, self.u, self.ud, theta, omega, alpha, self.A,
                                    self.q1_mean)
 

@@ -125,7 +125,7 @@ def rk4_step_stops(P, u, ud, h, path, s, stops):
 # the Python they replace (the test pins them to it), so that a measured twin sample, a shadow's
 # step and the virtual rig's plant step are one compiled call instead of ~40 interpreted ones:
 # a sample paced at 500 Hz runs with cold caches, where each interpreted call costs several
-# times its hot price (bench/sim_sample_cost.py, MODEL.md).
+# times its hot price (bench/README.md, "fourth session").
 
 #: reversals of q1_dot kept per sub-step (a 2.5 ms sub-step sweeps well under one turn)
 MAX_REVERSALS = 64
@@ -265,10 +265,7 @@ def crank_solution(P, u, ud, theta, omega, alpha, A, qm):
 
 @_jit()
 def _cos_path(A, w, qm, t, out, row):
-    q1, qd1, qdd1 = shoulder_path(A, qm, w * t, w, 0.0)
-    out[row, 0] = q1
-    out[row, 1] = qd1
-    out[row, 2] = qdd1
+    _crank_row(out, row, A, qm, w * t, w, 0.0)      # the crank at a constant rate
 
 
 @_jit()

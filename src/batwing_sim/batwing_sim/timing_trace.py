@@ -61,10 +61,15 @@ class SampleTrace:
         return self._rows[:self.n]
 
     def save(self, path: str) -> str:
-        """Write the rows as ``.npy`` (numpy adds the suffix if missing); the path written."""
-        out = path if path.endswith('.npy') else path + '.npy'
+        """Write the rows as ``.npy`` (:func:`trace_file`); the path written."""
+        out = trace_file(path)
         np.save(out, self.array())
         return out
+
+
+def trace_file(path: str) -> str:
+    """The file a trace asked for at ``path`` is written to: numpy adds ``.npy`` if missing."""
+    return path if path.endswith('.npy') else path + '.npy'
 
 
 def _percentiles_us(x: np.ndarray) -> dict[str, float]:
