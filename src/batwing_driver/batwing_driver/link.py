@@ -186,16 +186,21 @@ def read_available(fd: int, timeout_s: float) -> bytes:
     return data
 
 
+#: samples handed to ``on_samples`` at a time: between two chunks a due heartbeat goes out
+#: (16 samples: 32 ms of a 500 Hz stream; publishing them takes ~1-2 ms on a quiet host)
+SAMPLE_CHUNK = 16
+
+
 class SerialLink:
     """The port, its reader thread and its counters. Call :meth:`start`, then :meth:`close`.
 
-    ``on_samples`` gets each read's samples (in order) in the reader thread; ``on_event`` gets
-    a :class:`LinkEvent` for each state change and fault (in the reader thread or, for a
-    failed write, the sender's). A missing device path is reported once per outage (an
-    ``ERROR`` naming the path), then polled quietly. ``on_nack`` gets each device Nack
-    with the refused command frame (None when it was no longer pending), in the reader thread,
-    before the ``nack`` event. ``clock`` is the host time source (seconds), injectable for
-    tests.
+    ``on_samples`` gets each read's samples (in order, at most :data:`SAMPLE_CHUNK` a call) in
+    the reader thread; ``on_event`` gets a :class:`LinkEvent` for each state change and fault
+    (in the reader thread or, for a failed write, the sender's). A missing device path is
+    reported once per outage (an ``ERROR`` naming the path), then polled quietly. ``on_nack``
+    gets each device Nack with the refused command frame (None when it was no longer pending),
+    in the reader thread, before the ``nack`` event. ``clock`` is the host time source
+    (seconds), injectable for tests.
     """
 
     def __init__(self, config: LinkConfig, on_samples: SampleCallback,
@@ -473,11 +478,7 @@ class SerialLink:
                             f' (timeout {cfg.silence_timeout_s} s): reconnecting')
                 self._drop_port(LinkState.TIMEOUT)
                 return
-            if now - self._last_heartbeat_at >= cfg.heartbeat_period_s:
-                self._last_heartbeat_at = now
-                if self.send(proto.Heartbeat(cmd_seq=self.next_cmd_seq())):
-                    with self._stats_lock:
-                        self._stats.heartbeats_sent += 1
+            self._heartbeat_if_due(now)
         elif self._port is not None:   # CONNECTING, or TIMEOUT with the port reopened
             # The hello wait starts with the first Identify: a reader thread starved (GIL,
             # CPU) between the open and its first look here never times out unasked.
@@ -511,6 +512,14 @@ class SerialLink:
                                               if self._rate_window_start > 0 else 0.0)
             self._rate_window_start = now
             self._rate_window_count = 0
+
+    def _heartbeat_if_due(self, now: float) -> None:
+        """Send the heartbeat when its period is up (the link UP; the caller checks)."""
+        if now - self._last_heartbeat_at >= self.config.heartbeat_period_s:
+            self._last_heartbeat_at = now
+            if self.send(proto.Heartbeat(cmd_seq=self.next_cmd_seq())):
+                with self._stats_lock:
+                    self._stats.heartbeats_sent += 1
 
     def _retry(self, now: float) -> None:
         """Resend a command that got neither Ack nor Nack within ACK_TIMEOUT_S (twice)."""
@@ -575,7 +584,14 @@ class SerialLink:
             with self._stats_lock:
                 self._stats.samples_received += len(samples)
             self._rate_window_count += len(samples)
-            self._on_samples(samples)
+            # A reader that fell behind (a starved process: its backlog comes in one read)
+            # hands the samples on in chunks and sends each heartbeat that falls due between
+            # them: the firmware's watchdog watches for a dead host, not a slow publisher.
+            for k in range(0, len(samples), SAMPLE_CHUNK):
+                if k:
+                    if self._stats.state == LinkState.UP:
+                        self._heartbeat_if_due(self._now())
+                self._on_samples(samples[k:k + SAMPLE_CHUNK])
 
     def _timed_sample(self, frame: proto.Sample, now: float,
                       arrival: float) -> TimedSample | None:

@@ -464,7 +464,7 @@ class DriverNode(LifecycleNode):
         self._filter_cutoff = cutoff
 
     def _on_samples(self, samples: list[TimedSample]) -> None:
-        """Calibrate, filter and publish a read's samples (runs in the link's thread)."""
+        """Calibrate, filter and publish a chunk of a read's samples (in the link's thread)."""
         link = self.link
         if self._closed or link is None or not self.context.ok():
             return                        # shutting down
