@@ -61,12 +61,17 @@ def test_package_xml_declares_every_import(package: Path) -> None:
 #: hardware-free rig, and what they bring (numba's JIT, sympy, matplotlib)
 DRIVER_NEVER = ('batwing_sim', 'batwing_analysis', 'batwing_rig', 'batwing_fit',
                 'batwing_bringup', 'numba', 'sympy', 'matplotlib')
+#: what loading the driver's modules must not import, although the driver may use it later:
+#: scipy (~1 s of CPU at every start of driver_node; its low-pass is designed in numpy,
+#: batwing_common.filters)
+DRIVER_NOT_AT_START = ('scipy',)
 
 
 @pytest.mark.slow
 def test_driver_imports_nothing_of_the_twin_the_analysis_or_the_rig() -> None:
     """batwing_driver's code, every import (also those inside functions), and what importing
-    its modules loads: none of DRIVER_NEVER (it starts batwing-fake-rig as a process)."""
+    its modules loads: none of DRIVER_NEVER (it starts batwing-fake-rig as a process), nor of
+    DRIVER_NOT_AT_START."""
     pkg = SRC / 'batwing_driver' / 'batwing_driver'
     files = sorted(pkg.rglob('*.py'))
     found = {m: sorted(str(f.relative_to(SRC)) for f in files if m in imports([f]))
@@ -75,7 +80,8 @@ def test_driver_imports_nothing_of_the_twin_the_analysis_or_the_rig() -> None:
     modules = sorted(f'batwing_driver.{f.stem}' for f in files if f.stem != '__init__')
     code = ('import importlib, sys\n'
             f'for m in {modules!r}: importlib.import_module(m)\n'
-            f'print(sorted(m for m in sys.modules if m.split(".")[0] in {DRIVER_NEVER!r}))')
+            'print(sorted({m.split(".")[0] for m in sys.modules} & '
+            f'{set(DRIVER_NEVER + DRIVER_NOT_AT_START)!r}))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 0, out.stderr

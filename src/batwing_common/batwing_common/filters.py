@@ -4,6 +4,12 @@ The one home of the batwing low-pass (driver_node's published filtered current, 
 live and offline): ROS-free, numpy and scipy's public API only, nothing heavier, so that the
 driver for a real board can import it.
 
+The design (Butterworth by its poles, the bilinear transform, the sections and their steady
+state) is written here in numpy, as ``scipy.signal.butter(..., output='sos')`` and
+``sosfilt_zi`` compute it (equal to them at 1e-12, tested): importing ``scipy.signal`` costs a
+node ~1 s of CPU at start, and driver_node needs nothing else of it. scipy is imported where
+its filters run (long chunks, zero phase).
+
 The streaming filters carry their state explicitly and start from the steady state of the
 first sample, so feeding a signal in chunks of any size gives the same output as
 ``scipy.signal.sosfilt(sos, x, zi=sosfilt_zi(sos) * x[0])`` over the whole signal:
@@ -23,9 +29,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import signal as sps
 
 MAX_ORDER = 12
 #: chunks shorter than this are filtered by the per-sample loop, longer ones by sosfilt (whose
@@ -76,19 +83,68 @@ def design_lowpass(cutoff_hz: float, sample_rate_hz: float, order: int) -> LowPa
             f'sample_rate_hz {sample_rate_hz!r})')
     if isinstance(order, bool) or int(order) != order or not 1 <= order <= MAX_ORDER:
         raise FilterDesignError(f'order {order!r} must be an integer in [1, {MAX_ORDER}]')
-    sos = sps.butter(int(order), cutoff_hz, btype='low', output='sos', fs=sample_rate_hz)
-    return LowPassDesign(float(cutoff_hz), float(sample_rate_hz), int(order),
-                         np.ascontiguousarray(sos, dtype=np.float64))
+    sos = butter_sos(int(order), float(cutoff_hz), float(sample_rate_hz))
+    return LowPassDesign(float(cutoff_hz), float(sample_rate_hz), int(order), sos)
+
+
+def butter_sos(order: int, cutoff_hz: float, sample_rate_hz: float) -> NDArray[np.float64]:
+    """The digital Butterworth low-pass in second-order sections, as scipy's ``butter(order,
+    cutoff_hz, output='sos', fs=sample_rate_hz)``: the analog prototype's poles, prewarped and
+    mapped by the bilinear transform, every zero at z = -1; conjugate pole pairs one section
+    each (an odd order's real pole with a pole at 0), the poles nearest the unit circle last,
+    two zeros a section (for an odd order one of them at 0, where scipy's pairing puts it), the
+    gain in the first section."""
+    fs2 = 4.0                                   # bilinear transform at scipy's fs = 2
+    warped = fs2 * math.tan(math.pi * cutoff_hz / sample_rate_hz)
+    m = np.arange(-order + 1, order, 2)
+    p = -np.exp(1j * np.pi * m / (2 * order)) * warped
+    gain = warped ** order * float(np.real(1.0 / np.prod(fs2 - p)))
+    pz = (fs2 + p) / (fs2 - p)
+    # one pole of each conjugate pair, and an odd order's real pole (with a pole at 0)
+    poles = [complex(z) for z in pz if z.imag > 0] + [complex(z.real) for z in pz
+                                                      if z.imag == 0]
+    poles.sort(key=abs)                 # the poles nearest the unit circle last
+    sos = np.array([(1.0, 2.0, 1.0, 1.0, -2.0 * z.real, abs(z) ** 2) if z.imag else
+                    (1.0, 2.0, 1.0, 1.0, -z.real, 0.0) for z in poles])
+    if order % 2:
+        # scipy's 'nearest' pairing: from the pole nearest the unit circle down, each section
+        # takes the zeros nearest its pole; the padding zero at 0 goes to the first pole
+        # nearer to 0 than to -1, else to the last section paired
+        take = next((i for i in range(len(poles) - 1, -1, -1)
+                     if abs(poles[i]) < abs(poles[i] + 1.0)), 0)
+        sos[take, :3] = (1.0, 1.0, 0.0)
+    sos[0, :3] *= gain
+    return np.ascontiguousarray(sos)
+
+
+def sosfilt_zi(sos: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each section's state for a unit step's steady state, as scipy's ``sosfilt_zi``: the
+    transposed direct form II state that a constant input 1 leaves (scaled by the DC gain of
+    the sections before it)."""
+    zi = np.empty((len(sos), 2))
+    scale = 1.0
+    for i, (b0, b1, b2, a0, a1, a2) in enumerate(np.asarray(sos, dtype=np.float64)):
+        b0, b1, b2, a1, a2 = b0 / a0, b1 / a0, b2 / a0, a1 / a0, a2 / a0
+        # zi = A zi + B with A = companion(a).T: [[1 + a1, -1], [a2, 1]] zi = B
+        r0, r1 = b1 - a1 * b0, b2 - a2 * b0
+        det = (1.0 + a1) + a2
+        zi[i, 0] = (r0 + r1) / det
+        zi[i, 1] = ((1.0 + a1) * r1 - a2 * r0) / det
+        zi[i] *= scale
+        scale *= (b0 + b1 + b2) / (1.0 + a1 + a2)
+    return zi
 
 
 def group_delay_s(sos: NDArray[np.float64], sample_rate_hz: float, freq_hz: float) -> float:
-    """Group delay of a cascade of sections at ``freq_hz`` [s] (sum over the sections)."""
-    total = 0.0
+    """Group delay of a cascade of sections at ``freq_hz`` [s] (sum over the sections): per
+    polynomial, Re(sum k c_k e^{-jwk} / sum c_k e^{-jwk}), numerator's minus denominator's."""
     w = 2.0 * np.pi * max(freq_hz, 1e-9 * sample_rate_hz) / sample_rate_hz
-    for section in np.atleast_2d(sos):
+    e = np.exp(-1j * w * np.arange(3))
+    k = np.arange(3)
+    total = 0.0
+    for section in np.atleast_2d(np.asarray(sos, dtype=np.float64)):
         b, a = section[:3], section[3:]
-        _, gd = sps.group_delay((b, a), w=[w])
-        total += float(gd[0])
+        total += float(np.real((k * b) @ e / (b @ e)) - np.real((k * a) @ e / (a @ e)))
     return total / sample_rate_hz
 
 
@@ -104,7 +160,7 @@ class StreamingLowPass:
     def __init__(self, design: LowPassDesign) -> None:
         self.design = design
         self._sections = _sections(design)
-        self._zi_unit = sps.sosfilt_zi(design.sos)
+        self._zi_unit = sosfilt_zi(design.sos)
         self.state: NDArray[np.float64] | None = None
         self.samples_in = 0
 
@@ -116,7 +172,7 @@ class StreamingLowPass:
         """Continue with another design (a new cutoff) without a step in the output: the state
         becomes the new design's steady state at the level the old state holds (its least-
         squares fit to the old unit steady state: exact once the filter has settled)."""
-        zi_new = sps.sosfilt_zi(design.sos)
+        zi_new = sosfilt_zi(design.sos)
         if self.state is not None:
             unit = self._zi_unit.ravel()
             self.state = zi_new * float(self.state.ravel() @ unit / (unit @ unit))
@@ -142,7 +198,8 @@ class StreamingLowPass:
             y = np.array([_step(self._sections, zs, x) for x in xs.tolist()])
             self.state = np.array(zs)
         else:
-            y, self.state = sps.sosfilt(self.design.sos, xs, zi=self.state)
+            from scipy.signal import sosfilt
+            y, self.state = sosfilt(self.design.sos, xs, zi=self.state)
         self.samples_in += xs.size
         return y
 
@@ -170,7 +227,8 @@ def zero_phase_lowpass(x: ArrayLike, design: LowPassDesign) -> NDArray[np.float6
         raise EmptySignalError(
             f'signal of {xs.size} samples is too short for zero-phase filtering '
             f'(needs more than {padlen})')
-    return sps.sosfiltfilt(design.sos, xs)
+    from scipy.signal import sosfiltfilt
+    return sosfiltfilt(design.sos, xs)
 
 
 def finite_only(*arrays: ArrayLike) -> tuple[list[NDArray[np.float64]], int]:
@@ -218,7 +276,7 @@ class SampleLowPass:
         self.design = design
         self.channels = channels
         self._sections = _sections(design)
-        self._zi_unit = [tuple(float(v) for v in row) for row in sps.sosfilt_zi(design.sos)]
+        self._zi_unit = [tuple(float(v) for v in row) for row in sosfilt_zi(design.sos)]
         self.state: list[list[list[float]]] | None = None
 
     def reset(self) -> None:
@@ -258,4 +316,5 @@ class SampleLowPass:
 
 __all__ = ['EmptySignalError', 'FilterDesignError', 'LowPassDesign', 'MAX_ORDER',
            'NonFiniteSampleError', 'SampleLowPass', 'SignalError', 'StreamingLowPass',
-           'design_lowpass', 'finite_only', 'group_delay_s', 'lowpass', 'zero_phase_lowpass']
+           'butter_sos', 'design_lowpass', 'finite_only', 'group_delay_s', 'lowpass',
+           'sosfilt_zi', 'zero_phase_lowpass']

@@ -4,9 +4,55 @@ import numpy as np
 import pytest
 from scipy import signal as sps
 
+import warnings
+
 from batwing_common.filters import (SHORT_CHUNK, EmptySignalError, FilterDesignError,
-                                    NonFiniteSampleError, StreamingLowPass, design_lowpass,
-                                    finite_only, lowpass, zero_phase_lowpass)
+                                    NonFiniteSampleError, StreamingLowPass, butter_sos,
+                                    design_lowpass, finite_only, group_delay_s, lowpass,
+                                    sosfilt_zi, zero_phase_lowpass)
+
+
+@pytest.mark.parametrize('order', range(1, 13))
+def test_the_design_is_scipys_butter(order):
+    """The numpy design equals scipy.signal's (independent code: its zpk2sos pairing) at every
+    order, across the band, at sample rates from 100 Hz to 48 kHz: the sections, their order
+    and the zero at 0 of an odd order where scipy puts it."""
+    rng = np.random.default_rng(100 + order)
+    for _ in range(60):
+        fs = float(rng.choice([100.0, 500.0, 1000.0, 2000.0, 48000.0]))
+        fc = float(rng.uniform(1e-4, 0.4999)) * fs
+        ref = sps.butter(order, fc, output='sos', fs=fs)
+        mine = butter_sos(order, fc, fs)
+        assert mine.shape == ref.shape
+        np.testing.assert_allclose(mine, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize('order', [1, 2, 3, 4, 7, 12])
+def test_steady_state_and_group_delay_are_scipys(order):
+    """sosfilt_zi and the group delay equal scipy's over the cutoffs a user sets (0.2 % to
+    45 % of the sample rate), wherever scipy's own group delay does not warn of a
+    near-singular denominator (its polynomial product loses digits there; ours does not form
+    it): most points."""
+    rng = np.random.default_rng(200 + order)
+    compared = 0
+    for _ in range(40):
+        fs = float(rng.choice([100.0, 500.0, 1000.0, 2000.0]))
+        fc = float(rng.uniform(0.002, 0.45)) * fs
+        sos = sps.butter(order, fc, output='sos', fs=fs)
+        zi = sps.sosfilt_zi(sos)
+        np.testing.assert_allclose(sosfilt_zi(sos), zi, rtol=0, atol=1e-10 * np.abs(zi).max())
+        for f in (0.0, 0.5 * fc, fc):
+            w = 2 * np.pi * max(f, 1e-9 * fs) / fs
+            with warnings.catch_warnings():
+                warnings.simplefilter('error')
+                try:
+                    ref = sum(sps.group_delay((s[:3], s[3:]), w=[w])[1][0] for s in sos) / fs
+                except UserWarning:
+                    continue
+            assert group_delay_s(sos, fs, f) == pytest.approx(ref, rel=1e-10)
+            compared += 1
+    assert compared >= 100, compared
+
 
 
 @pytest.mark.parametrize('long_chunks', [0.1, 0.0, 1.0])
