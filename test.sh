@@ -13,4 +13,7 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-99}"
 echo "== ruff (line length 99)"
 ruff check .
 echo "== pytest"
-python -m pytest --durations=15 "$@"
+# Two workers (pytest-xdist), a test file each at a time: the suite's processes leave a core
+# idle about half the time, and every test must hold on a loaded machine anyway. Each worker
+# takes its own slice of the test domains. BATWING_TEST_WORKERS=0 (or -n 0) runs it serially.
+python -m pytest -n "${BATWING_TEST_WORKERS:-2}" --dist loadfile --durations=15 "$@"
