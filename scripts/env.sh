@@ -40,5 +40,15 @@ fi
 
 # Keep DDS on this machine unless the user chose a range (SUBNET to spread over a lab network).
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# batwing's Fast DDS profile (nodes that start together see each other within a second, not at
+# the 3 s periodic announcement; the file says why), unless you set one of your own; batwing-run
+# does the same for its nodes where this file was not sourced
+case "${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}" in
+  rmw_fastrtps*)
+    if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] \
+        && [ -f "$_bw_root/src/batwing_bringup/config/fastdds.xml" ]; then
+      export FASTRTPS_DEFAULT_PROFILES_FILE="$_bw_root/src/batwing_bringup/config/fastdds.xml"
+    fi ;;
+esac
 export BATWING_ROOT="$_bw_root"
 unset _bw_root _bw_venv

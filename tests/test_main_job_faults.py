@@ -330,7 +330,16 @@ def test_a_second_job_on_the_domain_refuses_to_start(jobs, rig, node_env, domain
     if probe == 'window':
         assert _motors_on(rig)                                # the first job flaps on
     first.proc.send_signal(signal.SIGINT)
-    assert first.wait(30.0) == 0, first.stdout()[-3000:]
+    rc_first = first.wait(30.0)
+    if probe == 'window':
+        assert rc_first == 0, first.stdout()[-3000:]          # nothing of the second ran
+    else:
+        # the second graph's nodes were on the domain for a while: the first job may have read
+        # their status as its own or lost its motors (the safe side, above); it still stops
+        # on Ctrl-C and says how it went
+        assert rc_first in (0, 1) and re.search(r'batwing-run (complete|with problems): ',
+                                                first.stdout()), first.stdout()[-3000:]
+    wait_until(lambda: not _motors_on(rig), 10.0, what="the first job's motors off after it")
 
 
 def test_domain_option_moves_the_job_and_its_nodes(jobs, rig, node_env, domain_id, tmp_path):

@@ -17,7 +17,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, MutableMapping, Sequence
 
 import yaml
 
@@ -111,6 +111,26 @@ def find_share(package: str) -> Path | None:
         if path.is_dir():
             return path
     return None
+
+
+#: the variable Fast DDS 2.x (Jazzy's rmw_fastrtps_cpp) reads its default XML profile from
+DDS_PROFILE_VAR = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+
+def dds_profile_default(env: MutableMapping[str, str]) -> Path | None:
+    """Point ``env`` at batwing's Fast DDS profile (``share/batwing_bringup/config/fastdds.xml``:
+    longer initial announcements, so that nodes starting together see each other within a
+    second instead of at the 3 s periodic announcement) unless the user set a profile of their
+    own or another RMW than Fast DDS. Returns the profile in effect, None when there is none."""
+    rmw = env.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') or 'rmw_fastrtps_cpp'
+    if env.get(DDS_PROFILE_VAR):
+        return Path(env[DDS_PROFILE_VAR])
+    share = find_share('batwing_bringup')
+    if not rmw.startswith('rmw_fastrtps') or share is None \
+            or not (share / 'config' / 'fastdds.xml').is_file():
+        return None
+    env[DDS_PROFILE_VAR] = str(share / 'config' / 'fastdds.xml')
+    return Path(env[DDS_PROFILE_VAR])
 
 
 def find_params_file(package: str, node: str) -> Path | None:

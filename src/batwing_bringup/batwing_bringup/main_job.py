@@ -47,7 +47,8 @@ from batwing_bringup.graph import (  # noqa: F401 (re-exported: launch file, tes
     EXIT_FAILED, EXIT_OK, EXIT_USAGE, LINK_NAMES, LINK_UP, NAMESPACE, NAMESPACE_ARGS,
     REALTIME_GRAPH_NICE, REALTIME_GRAPH_PRIORITY,
     REALTIME_NODES, REALTIME_PRIORITY, Child, JobConfig, JobError, NodeSpec, realtime_priority_of,
-    bag_summary, default_domain_id, find_executable, find_params_file, find_share,
+    bag_summary, dds_profile_default, default_domain_id, find_executable, find_params_file,
+    find_share,
     format_summary, link_problem, make_run_dir, other_graph, parse_domain_id, recorder_problem,
     refusal, rig_samples_recorded, stop_children, summary_files, viewer_url, write_files)
 from batwing_bringup.job_plan import (  # noqa: F401 (re-exported: tests, tools)
@@ -99,6 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     duration = args.duration if args.duration is not None else cfg.duration_s
     os.environ['ROS_DOMAIN_ID'] = str(args.domain)      # this job's node and its children
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    dds_profile_default(os.environ)
     env = dict(os.environ)
     if args.plant_env:                  # the hardware-free rig's plant overrides (--plant-set)
         env['BATWING_PLANT_SET'] = args.plant_env

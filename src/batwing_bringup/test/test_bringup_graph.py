@@ -173,3 +173,19 @@ def test_rig_samples_recorded_counts_the_bags_rig_samples(tmp_path: Path) -> Non
     assert rig_samples_recorded(tmp_path) == 1226
     (tmp_path / 'metadata.yaml').write_text('not: [yaml')
     assert rig_samples_recorded(tmp_path) == 0
+
+
+def test_the_dds_profile_is_batwings_unless_the_user_chose_one(tmp_path):
+    """batwing-run points its nodes at share/batwing_bringup/config/fastdds.xml when nobody set
+    a Fast DDS profile; a user's own profile stays; another RMW gets none."""
+    share = graph.find_share('batwing_bringup')
+    assert share is not None and (share / 'config' / 'fastdds.xml').is_file()
+    env: dict[str, str] = {}
+    assert graph.dds_profile_default(env) == share / 'config' / 'fastdds.xml'
+    assert env[graph.DDS_PROFILE_VAR] == str(share / 'config' / 'fastdds.xml')
+    own = {graph.DDS_PROFILE_VAR: str(tmp_path / 'mine.xml')}
+    assert graph.dds_profile_default(own) == tmp_path / 'mine.xml'
+    assert own == {graph.DDS_PROFILE_VAR: str(tmp_path / 'mine.xml')}
+    cyclone = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}
+    assert graph.dds_profile_default(cyclone) is None
+    assert graph.DDS_PROFILE_VAR not in cyclone
