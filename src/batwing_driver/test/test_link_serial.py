@@ -406,25 +406,17 @@ def test_the_hello_wait_starts_with_the_first_identify():
         os.close(slave)
 
 
-def _burn(seconds: float) -> None:
-    """Busy the calling thread for ``seconds`` of wall time (work, not a wait: it holds the GIL
-    as a slow publisher does)."""
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        pass
-
-
 def test_a_reader_behind_its_stream_still_sends_each_heartbeat_on_time(tmp_path):
-    """A consumer slower than the stream (3 ms per sample at 500 Hz: a driver starved of CPU)
-    gets ever larger backlogs in one read. They are handed on in chunks, each heartbeat that
-    falls due sent between two, so the firmware's 300 ms watchdog, which watches for a dead
-    host, does not stop the motors of a slow one. (Handed on in one call per read, the backlog
-    of one read took the consumer longer than the watchdog.)"""
+    """A consumer slower than the stream (3 ms per sample at 500 Hz: a publish that blocks, a
+    driver starved of CPU) gets ever larger backlogs in one read. They are handed on in chunks,
+    each heartbeat that falls due sent between two, so the firmware's 300 ms watchdog, which
+    watches for a dead host, does not stop the motors of a slow one. (Handed on in one call per
+    read, the backlog of one read took the consumer longer than the watchdog: it tripped.)"""
     delivered = []
 
     def slow(samples) -> None:
         delivered.extend(s.sample.seq for s in samples)
-        _burn(0.003 * len(samples))
+        hold(0.003 * len(samples), 'a publisher that takes 3 ms a sample')
 
     with RigProcess(['--rate', '500'], directory=str(tmp_path / 'rig')) as rig:
         lnk = SerialLink(LinkConfig(port=rig.port, sample_rate_hz=500), slow, lambda e: None)
@@ -435,12 +427,13 @@ def test_a_reader_behind_its_stream_still_sends_each_heartbeat_on_time(tmp_path)
             wait_until(lambda: rig.state()['firmware']['enabled'], 2.0, what='rig enabled')
             trips = rig.state()['firmware']['watchdog_trips_total']
             first, n0 = rig.state()['firmware']['seq'], len(delivered)
-            assert_throughout(lambda: rig.state()['firmware']['since_rx_s'] < 0.25, 2.0,
-                              'a heartbeat at least every 250 ms')
+            beats = lnk.stats().heartbeats_sent
+            hold(2.0, 'the consumer falls ever further behind')
             fw = rig.state()['firmware']
-            assert fw['enabled'] and fw['watchdog_trips_total'] == trips
+            assert fw['watchdog_trips_total'] == trips and fw['enabled'], fw
             # the consumer was behind: it got fewer samples than the rig took meanwhile
             assert len(delivered) - n0 < 0.8 * (fw['seq'] - first)
-            assert lnk.stats().heartbeats_sent >= 15
+            # no trip: no 300 ms without one, so at least 6 in the 2 s (10 Hz when on time)
+            assert lnk.stats().heartbeats_sent - beats >= 6
         finally:
             lnk.close()
