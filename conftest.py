@@ -50,3 +50,16 @@ def rclpy_node(domain_id: int):
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def _module_is_slow(item: pytest.Item) -> bool:
+    marks = getattr(getattr(item, 'module', None), 'pytestmark', [])
+    return any(m.name == 'slow' for m in (marks if isinstance(marks, list) else [marks]))
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The files marked slow as a whole (the whole-graph and process files of tests/) first,
+    then the rest, each group in its usual order: on pytest-xdist's workers (``--dist
+    loadfile``, a file at a time, handed out in this order) the long files start early and the
+    short ones fill in at the end, instead of a worker left alone with the last long file."""
+    items.sort(key=lambda item: not _module_is_slow(item))
