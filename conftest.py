@@ -52,6 +52,7 @@ def rclpy_node(domain_id: int):
         rclpy.shutdown(context=context)
 
 
+
 def _module_is_slow(item: pytest.Item) -> bool:
     marks = getattr(getattr(item, 'module', None), 'pytestmark', [])
     return any(m.name == 'slow' for m in (marks if isinstance(marks, list) else [marks]))
@@ -59,7 +60,12 @@ def _module_is_slow(item: pytest.Item) -> bool:
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """The files marked slow as a whole (the whole-graph and process files of tests/) first,
-    then the rest, each group in its usual order: on pytest-xdist's workers (``--dist
-    loadfile``, a file at a time, handed out in this order) the long files start early and the
-    short ones fill in at the end, instead of a worker left alone with the last long file."""
-    items.sort(key=lambda item: not _module_is_slow(item))
+    then the files with the most slow tests (fits, orbit searches), then the rest, each in its
+    usual order otherwise: on pytest-xdist's workers (``--dist loadfile``, a file at a time,
+    handed out in this order) the long files start early and the short ones fill in at the
+    end, instead of a worker left alone with the last long file."""
+    slow_in: dict[str, int] = {}
+    for item in items:
+        key = str(item.path)
+        slow_in[key] = slow_in.get(key, 0) + (item.get_closest_marker('slow') is not None)
+    items.sort(key=lambda item: (not _module_is_slow(item), -slow_in[str(item.path)]))
