@@ -65,12 +65,18 @@ def test_a_killed_hardware_free_rig_fails_the_driver_and_the_run_says_so(jobs, n
     assert 'batwing-run with problems' in out and 'batwing-run complete' not in out
     assert re.search(r'PROBLEM: driver_node exited early with 3', out), out[-3000:]
     assert 'the hardware-free rig exited with -9 (killed by SIGKILL)' in out, out[-3000:]
-    assert re.search(r'PROBLEM: no rig data for \d+\.\d s from t = \d+\.\d s to the end', out)
+    # the rig's data stop to the end of the run: "rig link lost" when the driver's status said
+    # the link was down before it exited, "no rig data" once no data came for long enough;
+    # usually both, in one parallel CI run the driver exited 0.5 s after its status: only the
+    # first
+    assert re.search(r'PROBLEM: (?:no rig data|rig link lost) for \d+\.\d s from '
+                     r't = \d+\.\d s to the end', out), out[-3000:]
     doc = _summary(runs)
     nodes = {n['name']: n['returncode'] for n in doc['nodes']}
     assert nodes['driver_node'] == 3
     assert doc['status'] == 'with problems'
-    assert doc['rig_events']['counts']['no_rig_data'] == 1
+    ends = {e['kind'] for e in doc['rig_events']['events'] if e.get('until_end')}
+    assert ends and ends <= {'no_rig_data', 'link_lost'}, doc['rig_events']
     # the driver's /diagnostics: ERROR naming the rig's exit; the rig's wing events on it
     diags = [st for arr in _bag_diagnostics(Path(doc['run_dir']) / 'bag') for st in arr.status
              if st.name == 'batwing_driver: rig link']
