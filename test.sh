@@ -13,7 +13,7 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-99}"
 echo "== ruff (line length 99)"
 ruff check .
 echo "== pytest"
-# Two workers (pytest-xdist), a test file each at a time: the suite's processes leave a core
-# idle about half the time, and every test must hold on a loaded machine anyway. Each worker
-# takes its own slice of the test domains. BATWING_TEST_WORKERS=0 (or -n 0) runs it serially.
-python -m pytest -n "${BATWING_TEST_WORKERS:-2}" --dist loadfile --durations=15 "$@"
+# Serial by default (what CI runs). BATWING_TEST_WORKERS=2 runs it on two pytest-xdist
+# workers, a test file each at a time, in about half the time (each worker takes its own slice
+# of the test domains); 4 of 6 such runs had one failure under the contention (CONTRIBUTING).
+python -m pytest -n "${BATWING_TEST_WORKERS:-0}" --dist loadfile --durations=15 "$@"
