@@ -52,7 +52,6 @@ def rclpy_node(domain_id: int):
         rclpy.shutdown(context=context)
 
 
-
 def _module_is_slow(item: pytest.Item) -> bool:
     marks = getattr(getattr(item, 'module', None), 'pytestmark', [])
     return any(m.name == 'slow' for m in (marks if isinstance(marks, list) else [marks]))

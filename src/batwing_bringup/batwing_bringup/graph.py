@@ -126,11 +126,11 @@ def dds_profile_default(env: MutableMapping[str, str]) -> Path | None:
     if env.get(DDS_PROFILE_VAR):
         return Path(env[DDS_PROFILE_VAR])
     share = find_share('batwing_bringup')
-    if not rmw.startswith('rmw_fastrtps') or share is None \
-            or not (share / 'config' / 'fastdds.xml').is_file():
+    profile = share / 'config' / 'fastdds.xml' if share is not None else None
+    if not rmw.startswith('rmw_fastrtps') or profile is None or not profile.is_file():
         return None
-    env[DDS_PROFILE_VAR] = str(share / 'config' / 'fastdds.xml')
-    return Path(env[DDS_PROFILE_VAR])
+    env[DDS_PROFILE_VAR] = str(profile)
+    return profile
 
 
 def find_params_file(package: str, node: str) -> Path | None:

@@ -27,9 +27,8 @@ them to it at 1e-12.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
-
 import math
+from typing import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray

@@ -588,9 +588,8 @@ class SerialLink:
             # hands the samples on in chunks and sends each heartbeat that falls due between
             # them: the firmware's watchdog watches for a dead host, not a slow publisher.
             for k in range(0, len(samples), SAMPLE_CHUNK):
-                if k:
-                    if self._stats.state == LinkState.UP:
-                        self._heartbeat_if_due(self._now())
+                if k and self._stats.state == LinkState.UP:
+                    self._heartbeat_if_due(self._now())
                 self._on_samples(samples[k:k + SAMPLE_CHUNK])
 
     def _timed_sample(self, frame: proto.Sample, now: float,
